@@ -1,0 +1,37 @@
+# The README's two commands: `make run` and `make test`. Each sets everything up
+# on a fresh clone (venv, install, FMU build) before doing its job.
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+FMUS   := fmus/build/.built
+
+.PHONY: run test setup fmus clean bench
+
+$(BIN)/python:
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+
+$(STAMP): pyproject.toml | $(BIN)/python
+	$(BIN)/python -m pip install --quiet -e '.[dask,test]'
+	touch $(STAMP)
+
+$(FMUS): $(STAMP) $(shell find fmus -path fmus/build -prune -o -type f \( -name '*.c' -o -name '*.h' -o -name '*.xml' -o -name '*.py' \) -print)
+	$(BIN)/cosim fmu build
+	touch $(FMUS)
+
+setup: $(STAMP) $(FMUS)
+
+fmus: $(FMUS)
+
+run: setup
+	$(BIN)/cosim run docking --out results/docking
+
+test: setup
+	$(BIN)/python -m pytest
+
+bench: setup
+	$(BIN)/cosim bench
+
+clean:
+	rm -rf fmus/build results build *.egg-info

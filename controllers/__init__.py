@@ -1,0 +1,1 @@
+"""Distributed MPC for cooperative docking (Nielsen, Johansen, Blanke, ECC 2018)."""

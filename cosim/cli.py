@@ -1,0 +1,23 @@
+"""The ``cosim`` command line (Typer).
+
+Each command group lives in its own module and is registered here, so this
+file only wires them together.
+"""
+
+from __future__ import annotations
+
+import typer
+
+from cosim.fmu_cli import fmu_app
+
+app = typer.Typer(no_args_is_help=True, add_completion=False, help="Cooperative docking co-simulation and HIL harness.")
+app.add_typer(fmu_app, name="fmu")
+
+
+def main() -> None:
+    """Console-script entry point."""
+    app()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,33 @@
+"""The one virtual clock: integer nanoseconds.
+
+Control periods (50 ms), FMU communication steps and message arrivals are all
+integers, so a 50 ms period is exactly 20 FMU steps of 2.5 ms for ever, with no
+float drift (the libcosim convention).
+"""
+
+from __future__ import annotations
+
+from cosim.errors import ConfigError
+
+NS_PER_S = 1_000_000_000
+
+
+def to_ns(seconds: float) -> int:
+    """Seconds to integer nanoseconds, rounded to the nearest nanosecond."""
+    return int(round(seconds * NS_PER_S))
+
+
+def to_s(ns: int) -> float:
+    """Integer nanoseconds to float seconds (for outputs only)."""
+    return ns / NS_PER_S
+
+
+def decimation(period_ns: int, step_ns: int, what: str = "step") -> int:
+    """How many ``step_ns`` fit into ``period_ns``; an error names ``what`` if not exactly."""
+    if step_ns <= 0:
+        raise ConfigError(f"{what}: step must be positive, got {step_ns} ns")
+    if period_ns % step_ns:
+        raise ConfigError(
+            f"{what}: step {to_s(step_ns)} s does not divide the period {to_s(period_ns)} s"
+        )
+    return period_ns // step_ns

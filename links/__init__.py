@@ -1,0 +1,1 @@
+"""Underwater modem emulation, wire formats and thruster buses."""
