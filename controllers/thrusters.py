@@ -59,5 +59,17 @@ class ThrusterGeometry:
         mag = np.abs(c) ** self.exponent
         return np.where(c >= 0, self.max_forward_N * mag, -self.max_reverse_N * mag)
 
+    def command_for_thrust(self, thrust_N: np.ndarray) -> np.ndarray:
+        """Normalized command in [-1, 1] whose steady-state thrust is ``thrust_N``.
+
+        The inverse of :meth:`thrust`: ``c = sign(F) * (|F| / F_max)**(1/exponent)``
+        with ``F_max`` = ``max_forward_N`` for ``F >= 0`` and ``max_reverse_N`` for
+        ``F < 0``. Thrusts beyond a maximum give a command of magnitude 1.
+        """
+        f = np.asarray(thrust_N, dtype=float)
+        limit = np.where(f >= 0, self.max_forward_N, self.max_reverse_N)
+        ratio = np.minimum(np.abs(f) / limit, 1.0)
+        return np.sign(f) * ratio ** (1.0 / self.exponent)
+
 
 DEFAULT_GEOMETRY = ThrusterGeometry()
