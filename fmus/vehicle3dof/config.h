@@ -1,0 +1,56 @@
+/*
+ * config.h -- Vehicle3DOF: planar 3-DOF vehicle, eqs. (3)-(4) of the paper.
+ *
+ * Value references are the indices into ModelData.real (see model.h); they
+ * must match FMI2.xml and FMI3.xml.
+ */
+
+#ifndef config_h
+#define config_h
+
+#define MODEL_IDENTIFIER Vehicle3DOF
+#define INSTANTIATION_TOKEN "{8c4e810f-3df3-4a00-8276-176fa3c91701}"
+
+typedef enum {
+    vr_time = 0,
+    /* outputs: the states */
+    vr_N = 1,
+    vr_E = 2,
+    vr_psi = 3,
+    vr_u = 4,
+    vr_v = 5,
+    vr_r = 6,
+    /* inputs */
+    vr_tau_X = 7,
+    vr_tau_Y = 8,
+    vr_tau_N = 9,
+    vr_current_N = 10,
+    vr_current_E = 11,
+    /* parameters */
+    vr_m11 = 12,
+    vr_m22 = 13,
+    vr_m33 = 14,
+    vr_d11 = 15,
+    vr_d22 = 16,
+    vr_d33 = 17,
+    vr_dq11 = 18,
+    vr_dq22 = 19,
+    vr_dq33 = 20,
+    vr_N0 = 21,
+    vr_E0 = 22,
+    vr_psi0 = 23,
+    vr_u0 = 24,
+    vr_v0 = 25,
+    vr_r0 = 26,
+    N_REALS = 27
+} RealValueReference;
+
+/* Int32 (FMI 2.0 Integer) variables: value reference INTEGER_VR_BASE + index. */
+typedef enum {
+    index_substeps = 0,
+    N_INTEGERS = 1
+} IntegerIndex;
+
+#define N_INTERNAL_STATES 1
+
+#endif /* config_h */

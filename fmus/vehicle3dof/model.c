@@ -1,0 +1,148 @@
+/*
+ * model.c -- Vehicle3DOF, the planar vehicle of eqs. (3)-(4):
+ *
+ *   eta_dot = J(psi) nu,   M nu_dot + D nu_r + Dq |nu_r| nu_r = tau,
+ *   nu_r    = nu - J(psi)^T [current_N, current_E, 0]^T,
+ *
+ * with eta = (N, E, psi), nu = (u, v, r). One doStep(h) integrates `substeps`
+ * classical RK4 steps of size h/substeps with the inputs held, in the same
+ * operation order as controllers.model.rk4_step (the Python reference).
+ *
+ * Start values: the parameters N0, E0, psi0, u0, v0, r0 (the outputs are
+ * initial="calculated" from them at fmi*ExitInitializationMode).
+ *
+ * Deliberate checks: a non-finite input (tau_*, current_*) or a non-finite
+ * state after a step makes doStep return Error with a logged message naming
+ * the variable, e.g. "tau_X is not finite (nan) at t = 1.25 s".
+ */
+
+#include <math.h>
+
+#include "model.h"
+
+#define NX 6
+
+const char *const realNames[N_REALS] = {
+    "time", "N", "E", "psi", "u", "v", "r",
+    "tau_X", "tau_Y", "tau_N", "current_N", "current_E",
+    "m11", "m22", "m33", "d11", "d22", "d33", "dq11", "dq22", "dq33",
+    "N0", "E0", "psi0", "u0", "v0", "r0",
+};
+
+const VariableKind realKinds[N_REALS] = {
+    KindIndependent,
+    KindOutput, KindOutput, KindOutput, KindOutput, KindOutput, KindOutput,
+    KindInput, KindInput, KindInput, KindInput, KindInput,
+    KindParameter, KindParameter, KindParameter, KindParameter, KindParameter, KindParameter,
+    KindParameter, KindParameter, KindParameter,
+    KindParameter, KindParameter, KindParameter, KindParameter, KindParameter, KindParameter,
+};
+
+const char *const integerNames[N_INTEGERS_ALLOCATED] = {"substeps"};
+const VariableKind integerKinds[N_INTEGERS_ALLOCATED] = {KindParameter};
+
+void setStartValues(ModelInstance *comp) {
+    double *real = comp->data.real;
+    int i;
+    for (i = 0; i < N_REALS; i++) {
+        real[i] = 0.0;
+    }
+    real[vr_m11] = 10.0;
+    real[vr_m22] = 10.0;
+    real[vr_m33] = 1.0;
+    real[vr_d11] = 30.0;
+    real[vr_d22] = 30.0;
+    real[vr_d33] = 1.0;
+    comp->data.integer[index_substeps] = 1;
+}
+
+Status initialize(ModelInstance *comp) {
+    double *real = comp->data.real;
+    int i;
+    for (i = 0; i < 3; i++) {
+        if (!(real[vr_m11 + i] > 0.0) || !isfinite(real[vr_m11 + i])) {
+            logMessage(comp, Error, "logStatusError", "%s must be positive and finite, got %g.",
+                       realNames[vr_m11 + i], real[vr_m11 + i]);
+            return Error;
+        }
+        if (!isfinite(real[vr_d11 + i]) || !isfinite(real[vr_dq11 + i])) {
+            logMessage(comp, Error, "logStatusError", "The damping %s / %s must be finite.",
+                       realNames[vr_d11 + i], realNames[vr_dq11 + i]);
+            return Error;
+        }
+    }
+    if (comp->data.integer[index_substeps] < 1) {
+        logMessage(comp, Error, "logStatusError", "substeps must be at least 1, got %d.",
+                   (int)comp->data.integer[index_substeps]);
+        return Error;
+    }
+    for (i = 0; i < NX; i++) {
+        if (!isfinite(real[vr_N0 + i])) {
+            logMessage(comp, Error, "logStatusError", "%s is not finite.", realNames[vr_N0 + i]);
+            return Error;
+        }
+        real[vr_N + i] = real[vr_N0 + i];
+    }
+    return OK;
+}
+
+/* x_dot = f(x, tau) of controllers.model.vehicle_ode, same operation order. */
+static void derivatives(const double *real, const double x[NX], double xdot[NX]) {
+    const double psi = x[2];
+    const double c = cos(psi), s = sin(psi);
+    const double current_N = real[vr_current_N], current_E = real[vr_current_E];
+    double nu_r[3];
+    int i;
+
+    /* Current in the body frame: nu_c = J(psi)^T [current_N, current_E, 0]. */
+    nu_r[0] = x[3] - (c * current_N + s * current_E);
+    nu_r[1] = x[4] - (-s * current_N + c * current_E);
+    nu_r[2] = x[5];
+
+    for (i = 0; i < 3; i++) {
+        const double damping = real[vr_d11 + i] * nu_r[i] + real[vr_dq11 + i] * fabs(nu_r[i]) * nu_r[i];
+        xdot[3 + i] = (real[vr_tau_X + i] - damping) / real[vr_m11 + i];
+    }
+    xdot[0] = c * x[3] - s * x[4];
+    xdot[1] = s * x[3] + c * x[4];
+    xdot[2] = x[5];
+}
+
+Status doStep(ModelInstance *comp, double h) {
+    double *real = comp->data.real;
+    const int substeps = comp->data.integer[index_substeps];
+    const double hs = h / substeps;
+    double x[NX], k1[NX], k2[NX], k3[NX], k4[NX], xt[NX];
+    int i, k;
+
+    for (i = vr_tau_X; i <= vr_current_E; i++) {
+        if (!isfinite(real[i])) {
+            logMessage(comp, Error, "logStatusError", "%s is not finite (%g) at t = %.9g s.", realNames[i], real[i],
+                       comp->time);
+            return Error;
+        }
+    }
+
+    for (i = 0; i < NX; i++) {
+        x[i] = real[vr_N + i];
+    }
+    for (k = 0; k < substeps; k++) {
+        derivatives(real, x, k1);
+        for (i = 0; i < NX; i++) xt[i] = x[i] + hs / 2 * k1[i];
+        derivatives(real, xt, k2);
+        for (i = 0; i < NX; i++) xt[i] = x[i] + hs / 2 * k2[i];
+        derivatives(real, xt, k3);
+        for (i = 0; i < NX; i++) xt[i] = x[i] + hs * k3[i];
+        derivatives(real, xt, k4);
+        for (i = 0; i < NX; i++) x[i] = x[i] + hs / 6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]);
+    }
+    for (i = 0; i < NX; i++) {
+        if (!isfinite(x[i])) {
+            logMessage(comp, Error, "logStatusError", "The state %s became non-finite in the step from t = %.9g s.",
+                       realNames[vr_N + i], comp->time);
+            return Error;
+        }
+        real[vr_N + i] = x[i];
+    }
+    return OK;
+}
