@@ -32,7 +32,7 @@ void logMessage(ModelInstance *comp, Status status, const char *category, const 
     comp->sink(comp, status, category, message);
 }
 
-ModelInstance *createInstance(const char *instanceName, void *environment, void *fmiLogger,
+ModelInstance *createInstance(const char *instanceName, void *environment, GenericFunction fmiLogger,
                               MessageSink sink, bool loggingOn) {
     ModelInstance *comp = (ModelInstance *)calloc(1, sizeof(ModelInstance));
     size_t length;
@@ -108,7 +108,7 @@ Status getFloat64Value(ModelInstance *comp, uint32_t vr, double *value) {
 
 Status setInt32Value(ModelInstance *comp, uint32_t vr, int32_t value) {
     uint32_t index = vr - INTEGER_VR_BASE;
-    if (vr < INTEGER_VR_BASE || index >= N_INTEGERS) {
+    if (vr < INTEGER_VR_BASE || N_INTEGERS == 0 || index >= (uint32_t)N_INTEGERS_ALLOCATED) {
         logMessage(comp, Error, "logStatusError", "Unknown Int32 value reference %u.", (unsigned)vr);
         return Error;
     }
@@ -121,7 +121,7 @@ Status setInt32Value(ModelInstance *comp, uint32_t vr, int32_t value) {
 
 Status getInt32Value(ModelInstance *comp, uint32_t vr, int32_t *value) {
     uint32_t index = vr - INTEGER_VR_BASE;
-    if (vr < INTEGER_VR_BASE || index >= N_INTEGERS) {
+    if (vr < INTEGER_VR_BASE || N_INTEGERS == 0 || index >= (uint32_t)N_INTEGERS_ALLOCATED) {
         logMessage(comp, Error, "logStatusError", "Unknown Int32 value reference %u.", (unsigned)vr);
         return Error;
     }

@@ -69,7 +69,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
                           "The GUID does not match the one of this FMU.");
         return NULL;
     }
-    comp = createInstance(instanceName, functions->componentEnvironment, (void *)functions->logger,
+    comp = createInstance(instanceName, functions->componentEnvironment, (GenericFunction)functions->logger,
                           fmi2Sink, loggingOn ? true : false);
     return (fmi2Component)comp;
 }

@@ -91,7 +91,7 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String ins
                            "The instantiation token does not match the one of this FMU.");
         return NULL;
     }
-    return (fmi3Instance)createInstance(instanceName, instanceEnvironment, (void *)logMessageCallback, fmi3Sink,
+    return (fmi3Instance)createInstance(instanceName, instanceEnvironment, (GenericFunction)logMessageCallback, fmi3Sink,
                                         loggingOn ? true : false);
 }
 

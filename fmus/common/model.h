@@ -56,13 +56,16 @@ typedef struct {
 
 struct ModelInstance;
 
+/* Any function pointer (the FMI logger types differ between FMI versions). */
+typedef void (*GenericFunction)(void);
+
 /* Forwards one formatted message to the FMI logger of the wrapper in use. */
 typedef void (*MessageSink)(struct ModelInstance *comp, Status status, const char *category, const char *message);
 
 typedef struct ModelInstance {
     char *instanceName;
     void *environment;       /* FMI component / instance environment */
-    void *fmiLogger;         /* fmi2CallbackLogger or fmi3LogMessageCallback */
+    GenericFunction fmiLogger; /* fmi2CallbackLogger or fmi3LogMessageCallback */
     MessageSink sink;
     bool loggingOn;
     ModelState state;
@@ -88,7 +91,7 @@ Status setFloat64Value(ModelInstance *comp, uint32_t vr, double value);
 Status getFloat64Value(ModelInstance *comp, uint32_t vr, double *value);
 Status setInt32Value(ModelInstance *comp, uint32_t vr, int32_t value);
 Status getInt32Value(ModelInstance *comp, uint32_t vr, int32_t *value);
-ModelInstance *createInstance(const char *instanceName, void *environment, void *fmiLogger,
+ModelInstance *createInstance(const char *instanceName, void *environment, GenericFunction fmiLogger,
                               MessageSink sink, bool loggingOn);
 void freeInstance(ModelInstance *comp);
 
