@@ -1,0 +1,245 @@
+"""One vehicle's DMPC agent: Algorithm 1 behind a message interface.
+
+The agent never reads another agent's state. It learns about its neighbours
+only from :class:`NegotiationMessage` objects handed to :meth:`DmpcAgent.receive`
+by whatever sits between agents (an in-process queue, or the emulated modem
+network of :mod:`links`). One control step is::
+
+    agent.begin_step(step, x_measured)
+    for r in range(L):
+        msg = agent.solve_round(r)          # line 2: local problem (25)
+        ... deliver msg to the neighbours ...  # line 3
+        agent.receive(m) for m delivered by the next round's start
+        agent.update_duals()                # line 4: (27), (28)
+    tau = agent.control()                   # line 7
+
+Duals carry over to the next step (line 6). A round whose neighbour message is
+not the one of this very round uses the newest one the agent holds, shifted to
+the current step, and is counted as stale.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from controllers.backends import make_solver
+from controllers.duals import los_linear_cost, update_consensus_dual, update_los_dual
+from controllers.model import NU
+from controllers.ocp import local_problem, shift_knots
+from controllers.problem import Camera, DockingProblem
+
+
+@dataclass(frozen=True)
+class NegotiationMessage:
+    """What Algorithm 1 line 3 communicates: the pose trajectory and the consensus sequence.
+
+    Attributes
+    ----------
+    sender : str
+        Vehicle name.
+    step, round : int
+        Control step and negotiation round that produced it.
+    eta : ndarray, shape (N, 3)
+        Predicted N, E, psi at knots 1..N.
+    theta : ndarray, shape (N, 3)
+        Local consensus sequence Theta_i.
+    """
+
+    sender: str
+    step: int
+    round: int
+    eta: np.ndarray
+    theta: np.ndarray
+
+    def aligned(self, step: int) -> tuple[np.ndarray, np.ndarray]:
+        """``eta`` and ``theta`` shifted to the knots of ``step`` (last knot held)."""
+        shift = step - self.step
+        return shift_knots(self.eta, shift), shift_knots(self.theta, shift)
+
+
+@dataclass
+class AgentCounters:
+    """What an agent did, for the metrics."""
+
+    solves: int = 0
+    fallbacks: int = 0
+    stale_rounds: int = 0
+    solve_times_s: list[float] = field(default_factory=list)
+    iterations: list[int] = field(default_factory=list)
+    last_status: str = ""
+
+
+class DmpcAgent:
+    """Algorithm 1 for vehicle ``name`` of ``problem``.
+
+    Parameters
+    ----------
+    problem : DockingProblem
+        The whole declared problem; the agent uses only its own vehicle, the
+        cameras on its edges and the static parameters of its neighbours'
+        cameras (mount and half-angle), never their state.
+    name : str
+        The vehicle this agent controls.
+    backend : str
+        Solver backend name (see :mod:`controllers.backends`).
+    """
+
+    def __init__(self, problem: DockingProblem, name: str, backend: str = "ipopt") -> None:
+        self.name = name
+        self.mpc = problem.mpc
+        self.neighbours = problem.neighbours(name)
+        self.nlp = local_problem(problem, name)
+        self.solver = make_solver(self.nlp, backend)
+        N = self.mpc.N
+        self.cameras: tuple[Camera, ...] = tuple(
+            c for c in problem.inter_vehicle_cameras() if name in (c.vehicle, c.target) and
+            (c.vehicle in self.neighbours or c.target in self.neighbours)
+        )
+        self.lam = {c.name: np.zeros((N, 2)) for c in self.cameras}
+        self.edges = tuple(e for e in problem.edges if name in e)
+        self.mu = {e: np.zeros((N, 3)) for e in self.edges}
+        self.inbox: dict[str, NegotiationMessage] = {}
+        self.counters = AgentCounters()
+        x0 = problem.initial_state(name)
+        self._x0 = x0
+        self._step = 0
+        self._round = -1
+        self._U = np.zeros((N, NU))
+        self._X = np.tile(x0, (N, 1))
+        self._Theta = np.tile(x0[:3], (N, 1))
+        self._lam_g = None
+
+    # -- Algorithm 1 ---------------------------------------------------------
+
+    def begin_step(self, step: int, x_measured: np.ndarray) -> None:
+        """Start control step ``step`` from the measured state; shift the primal warm start."""
+        shift = step - self._step
+        self._step = step
+        self._round = -1
+        self._x0 = np.asarray(x_measured, dtype=float).copy()
+        if shift > 0:
+            self._U = shift_knots(self._U, shift)
+            self._X = shift_knots(self._X, shift)
+            self._Theta = shift_knots(self._Theta, shift)
+            if self.mpc.dual_warm_start == "shift":
+                self.lam = {k: shift_knots(v, shift) for k, v in self.lam.items()}
+                self.mu = {k: shift_knots(v, shift) for k, v in self.mu.items()}
+
+    def solve_round(self, round_index: int) -> NegotiationMessage:
+        """Solve the local problem (25) with the current duals; return the message to send.
+
+        On a solver failure the agent keeps its shifted previous solution, counts
+        a fallback, and still sends (its neighbours then see the old plan).
+        """
+        self._round = round_index
+        p = self.nlp.pack({"x0": self._x0, "c_pos": self._position_cost(), "c_theta": self._theta_cost()}, params=True)
+        w0 = self.nlp.pack({"U": self._U, "X": self._X, "Theta": self._Theta})
+        result = self.solver.solve(p, w0, self._lam_g)
+        c = self.counters
+        c.solves += 1
+        c.solve_times_s.append(result.solve_time_s)
+        c.iterations.append(result.iterations)
+        c.last_status = result.status
+        if result.success and np.all(np.isfinite(result.w)):
+            self._U = self.nlp.unpack(result.w, "U")
+            self._X = self.nlp.unpack(result.w, "X")
+            self._Theta = self.nlp.unpack(result.w, "Theta")
+            self._lam_g = result.lam_g
+        else:
+            c.fallbacks += 1
+            self._lam_g = None
+        return NegotiationMessage(self.name, self._step, round_index, self._X[:, :3].copy(), self._Theta.copy())
+
+    def receive(self, message: NegotiationMessage) -> None:
+        """Keep the newest message from each neighbour (older arrivals are ignored)."""
+        if message.sender not in self.neighbours:
+            return
+        held = self.inbox.get(message.sender)
+        if held is None or (message.step, message.round) > (held.step, held.round):
+            self.inbox[message.sender] = message
+
+    def update_duals(self) -> int:
+        """Dual steps (27) and (28) from the own solution and the newest neighbour data.
+
+        Returns the number of neighbours whose data was stale (not from this
+        step and round); a neighbour never heard from is skipped.
+        """
+        stale = 0
+        neighbour_data = {}
+        for j in self.neighbours:
+            msg = self.inbox.get(j)
+            if msg is None:
+                stale += 1
+                continue
+            if (msg.step, msg.round) != (self._step, self._round):
+                stale += 1
+            neighbour_data[j] = msg.aligned(self._step)
+        own_eta = self._X[:, :3]
+        for cam in self.cameras:
+            other = cam.target if cam.vehicle == self.name else cam.vehicle
+            if other not in neighbour_data:
+                continue
+            other_eta = neighbour_data[other][0]
+            observer, target = (own_eta, other_eta) if cam.vehicle == self.name else (other_eta, own_eta)
+            self.lam[cam.name] = update_los_dual(
+                self.lam[cam.name], self.mpc.kappa, observer[:, 2], observer[:, :2], target[:, :2], cam.phi_rad, cam.alpha_rad
+            )
+        for edge in self.edges:
+            i, j = edge
+            other = j if i == self.name else i
+            if other not in neighbour_data:
+                continue
+            other_theta = neighbour_data[other][1]
+            theta_i, theta_j = (self._Theta, other_theta) if i == self.name else (other_theta, self._Theta)
+            self.mu[edge] = update_consensus_dual(self.mu[edge], self.mpc.gamma, theta_i, theta_j)
+        self.counters.stale_rounds += stale
+        return stale
+
+    def control(self) -> np.ndarray:
+        """Line 7: the first input of the last solution."""
+        return self._U[0].copy()
+
+    # -- dual terms of (24) --------------------------------------------------
+
+    def _position_cost(self) -> np.ndarray:
+        """Sum over cameras on my edges of +lambda^T A (I am the target) or -lambda^T A (I observe)."""
+        c_pos = np.zeros((self.mpc.N, 2))
+        for cam in self.cameras:
+            if cam.vehicle == self.name:
+                headings = self._X[:, 2]
+                sign = -1.0
+            else:
+                msg = self.inbox.get(cam.vehicle)
+                if msg is None:
+                    continue
+                headings = msg.aligned(self._step)[0][:, 2]
+                sign = 1.0
+            c_pos += sign * los_linear_cost(self.lam[cam.name], headings, cam.phi_rad, cam.alpha_rad)
+        return c_pos
+
+    def _theta_cost(self) -> np.ndarray:
+        """Sum of mu over edges where I am the predecessor, minus where I am the successor."""
+        c_theta = np.zeros((self.mpc.N, 3))
+        for (i, j), mu in self.mu.items():
+            c_theta += mu if i == self.name else -mu
+        return c_theta
+
+    # -- read-only views for recorders ----------------------------------------
+
+    @property
+    def predicted_states(self) -> np.ndarray:
+        """The last planned state trajectory, knots 1..N, shape (N, 6)."""
+        return self._X.copy()
+
+    @property
+    def consensus(self) -> np.ndarray:
+        return self._Theta.copy()
+
+    def dual_norms(self) -> dict[str, float]:
+        """Max |lambda| per camera and max |mu| per edge, for plots."""
+        out = {f"lambda[{k}]": float(np.max(np.abs(v))) for k, v in self.lam.items()}
+        out.update({f"mu[{i}-{j}]": float(np.max(np.abs(v))) for (i, j), v in self.mu.items()})
+        return out
+

@@ -1,0 +1,66 @@
+"""Line-of-sight geometry: the cone normals (13), constraint matrices (22)-(23), bearings.
+
+Works on numpy arrays (for duals and metrics) and on CasADi expressions (for
+the hard object constraints inside an OCP): only ``sin``/``cos`` and products
+are used, taken from the module passed as ``xp``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def cone_normals(heading, phi, alpha, xp=np):
+    """Normals ``n+`` and ``n-`` of (13) for a camera at ``xi = heading + phi``.
+
+    A relative position ``e`` (target minus camera, N-E) is inside the cone
+    when ``n+ . e <= 0`` and ``n- . e <= 0``.
+
+    Parameters
+    ----------
+    heading : float or array
+        Vehicle heading psi [rad] (array: one per knot).
+    phi, alpha : float
+        Camera mount angle and half-angle [rad].
+    xp : module
+        ``numpy`` or ``casadi``.
+
+    Returns
+    -------
+    (n_plus, n_minus) : tuple
+        Each ``(..., 2)`` for numpy, or a pair of 2-element lists for CasADi.
+    """
+    xi = heading + phi
+    n_plus = (-xp.sin(xi + alpha), xp.cos(xi + alpha))
+    n_minus = (xp.sin(xi - alpha), -xp.cos(xi - alpha))
+    if xp is np:
+        return np.stack(n_plus, axis=-1), np.stack(n_minus, axis=-1)
+    return n_plus, n_minus
+
+
+def constraint_matrices(headings: np.ndarray, phi: float, alpha: float) -> np.ndarray:
+    """A_{ij,k} of (23) along a trajectory: shape ``(K, 2, 2)``, rows n+ and n-.
+
+    ``A[k] @ (p_j[k] - p_i[k]) <= 0`` is the LOS constraint at knot k.
+    """
+    n_plus, n_minus = cone_normals(np.asarray(headings, dtype=float), phi, alpha)
+    return np.stack([n_plus, n_minus], axis=-2)
+
+
+def bearing(observer_pose: np.ndarray, target_position: np.ndarray, phi: float) -> np.ndarray:
+    """Bearing of the target off the camera axis [rad], wrapped to (-pi, pi].
+
+    Parameters
+    ----------
+    observer_pose : array, shape (..., 3)
+        N, E, psi of the observing vehicle.
+    target_position : array, shape (..., 2)
+        N, E of what the camera looks at.
+    phi : float
+        Camera mount angle [rad].
+    """
+    pose = np.asarray(observer_pose, dtype=float)
+    tgt = np.asarray(target_position, dtype=float)
+    d = tgt - pose[..., :2]
+    angle = np.arctan2(d[..., 1], d[..., 0]) - (pose[..., 2] + phi)
+    return np.angle(np.exp(1j * angle))

@@ -1,0 +1,202 @@
+"""One closed-loop run: config -> plants, agents, transport -> recorded results.
+
+Data flows one way. :func:`build_problem` turns the validated config into the
+controllers' declarative :class:`~controllers.problem.DockingProblem`;
+:class:`ClosedLoop` steps the FMU plant (through :mod:`cosim.plant`) and the
+agents on the integer-nanosecond clock; :func:`run_scenario` writes
+``timeseries.parquet``, ``metrics.json`` and the figures. A failure mid-run
+(an FMU error) stops the run, and what was recorded up to then is still
+written, with the error in ``metrics.json``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from controllers.agent import DmpcAgent
+from controllers.centralized import CentralizedMpc
+from controllers.model import INPUT_NAMES, STATE_NAMES, VehicleParameters
+from controllers.problem import Camera, DockingProblem, FixedObject, MpcSettings, Vehicle
+from cosim.clock import to_ns, to_s
+from cosim.config import ScenarioConfig
+from cosim.errors import CosimError
+from cosim.negotiation import InProcessTransport, Transport
+from cosim.plant import FmuPlant
+from cosim.results import columns_to_table, write_json_atomic, write_parquet_atomic
+
+
+def vehicle_parameters(cfg: ScenarioConfig) -> VehicleParameters:
+    """The one vehicle model both the plant FMU and the controllers use."""
+    v = cfg.plant.vehicle
+    return VehicleParameters(M=v.M, D=v.D, D_quad=v.D_quad, tau_max=cfg.controller.tau_max)
+
+
+def build_problem(cfg: ScenarioConfig) -> DockingProblem:
+    """The declarative docking problem of a validated scenario."""
+    c = cfg.controller
+    params = vehicle_parameters(cfg)
+    vehicles = tuple(Vehicle(v.name, tuple(v.x0), params) for v in cfg.vehicles)
+    cameras = tuple(
+        Camera(f"{v.name}.{cam.name}", v.name, math.radians(cam.phi_deg), math.radians(cam.alpha_deg), cam.target)
+        for v in cfg.vehicles
+        for cam in v.cameras
+    )
+    objects = tuple(FixedObject(o.name, tuple(o.position), dict(o.keep_within)) for o in cfg.objects)
+    mpc = MpcSettings(dt=c.dt, N=c.N, L=c.L, kappa=c.kappa, gamma=c.gamma, P=c.P, W=c.W, R=c.R, dual_warm_start=c.dual_warm_start)
+    return DockingProblem(vehicles=vehicles, edges=tuple(tuple(e) for e in cfg.graph.edges), cameras=cameras, objects=objects, mpc=mpc)
+
+
+@dataclass
+class RunRecord:
+    """What a run produced: the time series (one row per control step) and counters."""
+
+    columns: dict[str, list] = field(default_factory=dict)
+    solve_times_s: list[float] = field(default_factory=list)
+    step_times_s: list[float] = field(default_factory=list)
+    error: str | None = None
+
+    def append(self, row: dict[str, float]) -> None:
+        for k, v in row.items():
+            self.columns.setdefault(k, []).append(v)
+
+    @property
+    def rows(self) -> int:
+        return len(self.columns.get("time_s", []))
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {k: np.asarray(v) for k, v in self.columns.items()}
+
+
+class ClosedLoop:
+    """The plant FMUs and the controllers of one scenario, on one virtual clock.
+
+    Parameters
+    ----------
+    cfg : ScenarioConfig
+        The validated scenario.
+    plant : FmuPlant
+        The vehicle plants (a small FMU system per vehicle).
+    transport : Transport, optional
+        What carries negotiation messages; default the ideal in-process link.
+    """
+
+    def __init__(self, cfg: ScenarioConfig, plant: FmuPlant, transport: Transport | None = None) -> None:
+        self.cfg = cfg
+        self.problem = build_problem(cfg)
+        self.plant = plant
+        self.period_ns = to_ns(cfg.controller.dt)
+        self.steps = int(round(cfg.duration_s / cfg.controller.dt))
+        names = self.problem.names
+        if cfg.controller.mode == "distributed":
+            self.agents = {n: DmpcAgent(self.problem, n, cfg.controller.backend) for n in names}
+            self.central = None
+        else:
+            self.agents = {}
+            self.central = CentralizedMpc(self.problem, cfg.controller.backend)
+        self.transport = transport or InProcessTransport({n: self.problem.neighbours(n) for n in names})
+        self.record = RunRecord()
+
+    # -- one control step ------------------------------------------------------
+
+    def _negotiate(self, step: int, t_ns: int, states: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """Algorithm 1 for every agent: L rounds spread evenly over the control period."""
+        L = self.cfg.controller.L
+        for name, agent in self.agents.items():
+            agent.begin_step(step, states[name])
+        for r in range(L):
+            for agent in self.agents.values():
+                self.transport.send(t_ns + self.period_ns * r // L, agent.solve_round(r))
+            # Usable in the dual update only if delivered by the next round's start.
+            for receiver, message in self.transport.deliveries_until(t_ns + self.period_ns * (r + 1) // L):
+                self.agents[receiver].receive(message)
+            for agent in self.agents.values():
+                agent.update_duals()
+        return {n: a.control() for n, a in self.agents.items()}
+
+    def _row(self, t_ns: int, states: dict[str, np.ndarray], taus: dict[str, np.ndarray], step_wall: float) -> dict:
+        row = {"time_s": to_s(t_ns)}
+        for name in self.problem.names:
+            for k, s in enumerate(STATE_NAMES):
+                row[f"{name}.{s}"] = float(states[name][k])
+            for k, s in enumerate(INPUT_NAMES):
+                row[f"{name}.{s}"] = float(taus[name][k])
+        for name, agent in self.agents.items():
+            row.update({f"{name}.{k}": v for k, v in agent.dual_norms().items()})
+            row[f"{name}.stale_rounds"] = agent.counters.stale_rounds
+            row[f"{name}.fallbacks"] = agent.counters.fallbacks
+        row["step_ms"] = step_wall * 1e3
+        return row
+
+    def run(self, progress=None) -> RunRecord:
+        """Step to the end (or to the first FMU error, which is kept in ``record.error``)."""
+        rec = self.record
+        solvers = [a.counters for a in self.agents.values()] or [self.central.counters]
+        for step in range(self.steps):
+            t_ns = step * self.period_ns
+            try:
+                states = self.plant.states()
+                n_solves = [len(c.solve_times_s) for c in solvers]
+                start = time.perf_counter()
+                if self.central is not None:
+                    taus = self.central.control(step, states)
+                else:
+                    taus = self._negotiate(step, t_ns, states)
+                step_wall = time.perf_counter() - start
+                for c, n0 in zip(solvers, n_solves):
+                    rec.solve_times_s.extend(c.solve_times_s[n0:])
+                rec.step_times_s.append(step_wall)
+                rec.append(self._row(t_ns, states, taus, step_wall))
+                self.plant.apply(taus)
+                self.plant.advance_to(t_ns + self.period_ns)
+            except CosimError as exc:
+                rec.error = f"t={to_s(t_ns):.3f} s: {exc}"
+                break
+            if progress is not None:
+                progress(step + 1, self.steps)
+        return rec
+
+    def counters(self) -> dict:
+        """Solver counters summed over agents (or the centralized solver)."""
+        solvers = [a.counters for a in self.agents.values()] or [self.central.counters]
+        return {
+            "solves": sum(c.solves for c in solvers),
+            "solver_fallbacks": sum(c.fallbacks for c in solvers),
+            "stale_rounds": sum(c.stale_rounds for c in solvers),
+        }
+
+
+def run_scenario(cfg: ScenarioConfig, out_dir: Path, fmu_paths: dict, progress=None, figures: bool = True) -> dict:
+    """Run one scenario and write its outputs into ``out_dir``.
+
+    Returns the metrics dict (also written to ``out_dir/metrics.json``).
+    """
+    from cosim.metrics import compute_metrics
+    from cosim.report import run_figures
+
+    out_dir = Path(out_dir)
+    with FmuPlant(cfg, fmu_paths) as plant:
+        loop = ClosedLoop(cfg, plant)
+        wall_start = time.perf_counter()
+        record = loop.run(progress)
+        wall = time.perf_counter() - wall_start
+    ts = record.arrays()
+    metrics: dict = {"run_id": cfg.run_id(), "scenario": cfg.name, "status": "failed" if record.error else "ok", "error": record.error}
+    if record.rows:
+        m = cfg.metrics
+        metrics.update(
+            compute_metrics(ts, loop.problem, m.dock_radius_m, m.dock_speed_mps, m.dock_hold_s, record.solve_times_s, record.step_times_s)
+        )
+    metrics.update(loop.counters())
+    metrics["wall_time_s"] = wall
+    metrics["config"] = cfg.model_dump(mode="json")
+    if record.rows:
+        write_parquet_atomic(out_dir / "timeseries.parquet", columns_to_table(record.columns))
+    write_json_atomic(out_dir / "metrics.json", metrics)
+    if figures and record.rows:
+        run_figures(ts, loop.problem, out_dir / "figures", cfg.metrics.dock_radius_m)
+    return metrics
