@@ -94,6 +94,8 @@ def test_unknown_interface_is_named_with_the_known_list() -> None:
     assert "hil.yaml" in message and "interface" in message and "vcan_magic" in message
     for known in ("virtual", "socketcan", "udp_multicast", "pcan", "slcan"):
         assert known in message
+    with pytest.raises(ConfigError, match="unknown python-can interface 'vcan_magic'"):
+        open_bus({"interface": "vcan_magic", "channel": "x", "node_id": 10})
 
 
 @pytest.mark.parametrize("interface", ["virtual", "udp_multicast", "socketcan", "slcan", "pcan"])
@@ -116,8 +118,8 @@ def test_bad_esc_indices_are_config_errors(esc_indices: list[int], expected: str
 def test_node_id_range(node_id: int) -> None:
     with pytest.raises(ConfigError, match="node_id"):
         load_can_bus_config({"interface": "virtual", "channel": "x", "node_id": node_id})
-    with pytest.raises(ConfigError, match="node_id"):
-        RawCommandSender(can.Bus(interface="virtual", channel=f"n{uuid.uuid4().hex}"), node_id)
+    with can.Bus(interface="virtual", channel=f"n{uuid.uuid4().hex}") as bus, pytest.raises(ConfigError, match="node_id"):
+        RawCommandSender(bus, node_id)
 
 
 def test_sender_and_endpoint_reject_wrong_esc_count(bus_pair: tuple[can.BusABC, ...]) -> None:
