@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import select
 import subprocess
 import sys
 import textwrap
@@ -438,6 +439,8 @@ def test_udp_multicast_between_two_processes() -> None:
     )
     bus = open_bus(config)
     try:
+        ready, _, _ = select.select([child.stdout], [], [], 30.0)  # bounded wait for the child's imports
+        assert ready, "ESC child process did not start within 30 s"
         assert child.stdout.readline().strip() == "ready"
         sender = RawCommandSender(bus, node_id=10)
         monitor = EscStatusMonitor()
