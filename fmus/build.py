@@ -23,6 +23,7 @@ Run it directly (``python fmus/build.py [OUT_DIR]``) or through ``cosim fmu buil
 
 from __future__ import annotations
 
+import os
 import shutil
 import subprocess
 import sys
@@ -103,7 +104,10 @@ def _assemble(model_name: str, fmi_version: str, unzip_dir: Path) -> None:
 
 def _zip(unzip_dir: Path, target: Path) -> None:
     target.parent.mkdir(parents=True, exist_ok=True)
-    partial = target.with_suffix(".fmu.partial")
+    # A unique temporary name + rename: concurrent builds never see a half-written FMU.
+    handle, partial_name = tempfile.mkstemp(prefix=target.name, suffix=".partial", dir=target.parent)
+    os.close(handle)
+    partial = Path(partial_name)
     with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as archive:
         for path in sorted(unzip_dir.rglob("*")):
             if path.is_file():
@@ -170,7 +174,6 @@ def _build_quietly(build_platform_binary, unzip_dir: Path, cmake_dir: Path) -> N
     """Run the FMPy build with the CMake output captured (shown only if it fails)."""
     import contextlib
     import io
-    import os
 
     log = tempfile.TemporaryFile(mode="w+")
     saved_stdout, saved_stderr = os.dup(1), os.dup(2)
