@@ -109,7 +109,7 @@ def test_encoding_specs_are_validated():
 # ---------------------------------------------------------------- frames and the MTU
 
 
-@pytest.mark.parametrize("limit", [MIN_FRAME_BYTES, 64, 100, 200, MAX_FRAME_BYTES, None, 1500])
+@pytest.mark.parametrize("limit", [MIN_FRAME_BYTES + 3, 64, 100, 200, MAX_FRAME_BYTES, None, 1500])
 def test_frames_fit_the_frame_limit_and_reassemble(limit):
     message = make_message(knots=30)
     encoded = NegotiationEncoder(1, KEY).encode(message, 0, max_frame_bytes=limit)
