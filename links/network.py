@@ -87,6 +87,7 @@ from links.model import (
     RangeDependentLoss,
     UniformJitter,
 )
+from links.presets import resolve_link
 
 NodeId = int
 PositionOf = Callable[[NodeId, int], Sequence[float]]
@@ -349,6 +350,46 @@ class Network:
         self._wire_bits: dict[NodeId, int] = {}
         self._payload_bits_sent: dict[NodeId, int] = {}
         self._payload_bits_delivered: dict[NodeId, int] = {}
+
+    @classmethod
+    def from_preset(
+        cls,
+        preset: Union[str, LinkParams],
+        nodes: Sequence[NodeId],
+        *,
+        overrides: Optional[Mapping[str, object]] = None,
+        shared_medium: bool = False,
+        seed: int = 0,
+        position_of: Optional[PositionOf] = None,
+        path: str = "network",
+    ) -> "Network":
+        """A network of ``nodes``, all linked by one preset with overrides.
+
+        Parameters
+        ----------
+        preset
+            Preset name (see :func:`links.presets.preset_names`) or parameters.
+        nodes
+            Node ids (vehicle ids).
+        overrides
+            Field overrides, as for :func:`links.presets.resolve_link`.
+        shared_medium
+            One shared channel for all nodes (collisions) instead of a directed
+            link for every ordered pair.
+        seed, position_of
+            As for :class:`Network`.
+        path
+            Field-path prefix for configuration errors.
+
+        Raises
+        ------
+        cosim.errors.ConfigError
+            Unknown preset or invalid overrides.
+        """
+        params = resolve_link(preset, overrides, path=path)
+        if shared_medium:
+            return cls(medium=SharedMedium(params, tuple(nodes)), seed=seed, position_of=position_of)
+        return cls(fully_connected(nodes, params), seed=seed, position_of=position_of)
 
     # ------------------------------------------------------------------ queries
 

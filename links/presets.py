@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping
+from types import MappingProxyType
 from typing import Any
 
 from cosim.errors import ConfigError
@@ -100,13 +101,13 @@ def _acoustic_paper_60m() -> LinkParams:
     )
 
 
-_PRESET_BUILDERS: Mapping[str, Callable[[], LinkParams]] = {
+_PRESET_BUILDERS: Mapping[str, Callable[[], LinkParams]] = MappingProxyType({
     "ideal": _ideal,
     "optical_bluecomm200": _optical_bluecomm200,
     "acoustic_evologics_s2c_r": _acoustic_evologics_s2c_r,
     "acoustic_whoi_micromodem": _acoustic_whoi_micromodem,
     "acoustic_paper_60m": _acoustic_paper_60m,
-}
+})
 
 
 def preset_names() -> tuple[str, ...]:

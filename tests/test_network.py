@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from cosim.errors import LinkError
+from cosim.errors import ConfigError, LinkError
 from links.model import LinkParams, parse_link_params
 from links.network import (
     DROP_CAUSES,
@@ -342,3 +342,17 @@ def test_misuse_is_a_link_error():
         Network(seed=0)
     with pytest.raises(LinkError, match="itself"):
         Network({(1, 1): link()}, seed=0)
+
+
+def test_network_from_preset_with_overrides():
+    network = Network.from_preset(
+        "acoustic_paper_60m", [0, 1, 2], overrides={"latency_ms": 2}, seed=4, position_of=on_a_line(60.0)
+    )
+    assert sorted(network.links) == [(0, 1), (0, 2), (1, 0), (1, 2), (2, 0), (2, 1)]
+    network.offer(0, 0, 1, bytes(720), message_id=1)
+    (delivery,) = network.deliveries_until(S)
+    assert delivery.t_ns == 11_520_000 + 40 * MS + 2 * MS  # 5760 bits at 0.5 Mbit/s + 60 m + latency
+    shared = Network.from_preset("acoustic_evologics_s2c_r", [0, 1], shared_medium=True, seed=0)
+    assert shared.medium is not None and shared.medium.params.half_duplex
+    with pytest.raises(ConfigError, match=r"^network\.bitrate_bps"):
+        Network.from_preset("ideal", [0, 1], overrides={"bitrate_bps": -5})
