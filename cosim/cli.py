@@ -8,10 +8,12 @@ from __future__ import annotations
 
 import typer
 
+from cosim.bench import bench_app
 from cosim.fmu_cli import fmu_app
 
 app = typer.Typer(no_args_is_help=True, add_completion=False, help="Cooperative docking co-simulation and HIL harness.")
 app.add_typer(fmu_app, name="fmu")
+app.add_typer(bench_app, name="bench")
 
 
 def main() -> None:
