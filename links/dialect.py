@@ -9,6 +9,9 @@ directory, so generation works offline. The finished module is moved into
 place with an atomic rename, so parallel processes (campaign workers) that
 generate at the same time never import a half-written file.
 
+If the package directory is read-only (a non-editable install), the module is
+generated into a per-user directory under the system temp directory instead.
+
 The imported module is cached in ``sys.modules`` under
 ``links._generated.dmpc`` (the one module-level cache this package allows).
 """
@@ -119,18 +122,25 @@ def load_dialect() -> ModuleType:
     cached = sys.modules.get(MODULE_NAME)
     if cached is not None:
         return cached
-    if needs_generation():
-        generate()
-    spec = importlib.util.spec_from_file_location(MODULE_NAME, GENERATED_MODULE)
+    module_path = GENERATED_MODULE
+    if needs_generation(DIALECT_XML, module_path):
+        try:
+            generate(DIALECT_XML, module_path)
+        except OSError:
+            # read-only install (not editable): generate into a per-user temp directory
+            module_path = Path(tempfile.gettempdir()) / f"dock_cosim_dmpc_{os.getuid()}" / "dmpc.py"
+            if needs_generation(DIALECT_XML, module_path):
+                generate(DIALECT_XML, module_path)
+    spec = importlib.util.spec_from_file_location(MODULE_NAME, module_path)
     if spec is None or spec.loader is None:
-        raise LinkError(f"cannot import generated dialect {GENERATED_MODULE}")
+        raise LinkError(f"cannot import generated dialect {module_path}")
     module = importlib.util.module_from_spec(spec)
     sys.modules[MODULE_NAME] = module
     try:
         spec.loader.exec_module(module)
     except Exception as exc:
         del sys.modules[MODULE_NAME]
-        raise LinkError(f"generated dialect {GENERATED_MODULE} does not import: {exc}") from exc
+        raise LinkError(f"generated dialect {module_path} does not import: {exc}") from exc
     return module
 
 

@@ -303,3 +303,18 @@ def test_decoder_never_raises_and_accepts_only_genuine_content(data):
     for message in decoder.decode(data):
         assert any(message.same_content(original) for original in ORIGINAL_MESSAGES)
     assert decoder.frames_rejected + decoder.frames_accepted >= 1 or data == b""
+
+
+def test_dialect_generation_is_offline_and_regenerates_when_the_xml_is_newer(tmp_path):
+    import os
+
+    from links.dialect import DIALECT_XML, generate, needs_generation
+
+    module = tmp_path / "gen" / "dmpc.py"
+    assert needs_generation(DIALECT_XML, module)
+    generate(DIALECT_XML, module)
+    assert "DMPC_TRAJECTORY_FRAGMENT" in module.read_text()
+    assert not needs_generation(DIALECT_XML, module)
+    older = DIALECT_XML.stat().st_mtime - 10
+    os.utime(module, (older, older))
+    assert needs_generation(DIALECT_XML, module)
