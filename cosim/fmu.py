@@ -329,6 +329,8 @@ class FMUInstance:
                 raise FMUError(
                     f"FMU instance {self.name!r}: variable {name!r} is of type {variable.type}, not Float64/Real"
                 )
+            if getattr(variable, "dimensions", None):
+                raise FMUError(f"FMU instance {self.name!r}: array variable {name!r} is not supported (scalars only)")
             references.append(variable.valueReference)
         return VariableBlock(names, references)
 
