@@ -10,10 +10,12 @@ import typer
 
 from cosim.bench import bench_app
 from cosim.fmu_cli import fmu_app
+from cosim.run_cli import run_command
 
 app = typer.Typer(no_args_is_help=True, add_completion=False, help="Cooperative docking co-simulation and HIL harness.")
 app.add_typer(fmu_app, name="fmu")
 app.add_typer(bench_app, name="bench")
+app.command("run")(run_command)
 
 
 def main() -> None:
