@@ -272,13 +272,22 @@ ALL_FRAMES = ORIGINAL_FRAMES + MULTI_FRAGMENT_FRAMES
 @st.composite
 def mutated_frames(draw) -> bytes:
     frame = bytearray(draw(st.sampled_from(ALL_FRAMES)))
-    how = draw(st.sampled_from(["random", "flip", "truncate", "splice", "insert", "delete", "overwrite"]))
+    how = draw(st.sampled_from(["random", "flip", "forge", "truncate", "splice", "insert", "delete", "overwrite"]))
     if how == "random":
         prefix = draw(st.sampled_from([b"", b"\xfd", bytes(frame[:10])]))
         return prefix + draw(st.binary(max_size=300))
     if how == "flip":
         for position in draw(st.lists(st.integers(0, len(frame) * 8 - 1), min_size=1, max_size=4)):
             frame[position // 8] ^= 1 << (position % 8)
+        return bytes(frame)
+    if how == "forge":
+        # change header/payload bytes and fix the CRC (anyone can): only the signature protects
+        payload_end = 10 + frame[1]
+        for position in draw(st.lists(st.integers(3, payload_end - 1), min_size=1, max_size=3)):
+            frame[position] = draw(st.integers(0, 255))
+        crc = load_dialect().x25crc(bytearray(frame[1:payload_end]))
+        crc.accumulate(bytes([load_dialect().MAVLink_dmpc_trajectory_fragment_message.crc_extra]))
+        frame[payload_end : payload_end + 2] = crc.crc.to_bytes(2, "little")
         return bytes(frame)
     if how == "truncate":
         return bytes(frame[: draw(st.integers(0, len(frame) - 1))])
@@ -318,3 +327,17 @@ def test_dialect_generation_is_offline_and_regenerates_when_the_xml_is_newer(tmp
     older = DIALECT_XML.stat().st_mtime - 10
     os.utime(module, (older, older))
     assert needs_generation(DIALECT_XML, module)
+
+
+def test_a_forged_frame_with_a_valid_crc_is_caught_by_the_signature():
+    (frame,) = NegotiationEncoder(1, KEY).encode(make_message(knots=2), 0).frames
+    forged = bytearray(frame)
+    forged[10] ^= 0x01  # step field
+    payload_end = 10 + forged[1]
+    dialect = load_dialect()
+    crc = dialect.x25crc(bytearray(forged[1:payload_end]))
+    crc.accumulate(bytes([dialect.MAVLink_dmpc_trajectory_fragment_message.crc_extra]))
+    forged[payload_end : payload_end + 2] = crc.crc.to_bytes(2, "little")
+    decoder = NegotiationDecoder(KEY)
+    assert decoder.decode(bytes(forged)) == []
+    assert decoder.rejected["bad_signature"] == 1 and decoder.rejected["crc"] == 0
