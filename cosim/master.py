@@ -418,7 +418,9 @@ class System:
             raise ConfigError(f"connection {parsed}: an instance cannot be connected to itself")
         # Resolve now so an unknown variable fails here, naming it.
         self._members[parsed.source_instance].slave.real_block([parsed.source_variable])
-        self._members[parsed.destination_instance].slave.real_block([parsed.destination_variable])
+        destination_slave = self._members[parsed.destination_instance].slave
+        destination_slave.real_block([parsed.destination_variable])
+        self._require_input(parsed.destination_instance, parsed.destination_variable, f"connection {parsed}")
         key = (parsed.destination_instance, parsed.destination_variable)
         if key in self._driven_inputs:
             raise ConfigError(f"connection {parsed}: {parsed.destination} is already driven by {self._driven_inputs[key]}")
@@ -429,6 +431,12 @@ class System:
     def connect_by_name(self, source: str, destination: str, variables: Iterable[str]) -> list[Connection]:
         """Connect equally named variables: ``source.v -> destination.v`` for each ``v``."""
         return [self.connect(Connection(source, v, destination, v)) for v in variables]
+
+    def _require_input(self, instance: str, variable: str, what: str) -> None:
+        inputs = getattr(self._members[instance].slave, "input_names", None)
+        if inputs is not None and variable not in inputs:
+            raise ConfigError(f"{what}: {instance}.{variable} is not an input of {instance!r} "
+                              f"(inputs: {', '.join(inputs) or 'none'})")
 
     def add_observer(self, observer: Observer) -> None:
         """Call ``observer(t_ns, system)`` after every master step (and never again after a failure)."""
@@ -445,6 +453,8 @@ class System:
                     f"input {qualified!r} is driven by the connection {self._driven_inputs[(instance, variable)]} "
                     "and cannot be set externally"
                 )
+            if purpose == "input":
+                self._require_input(instance, variable, f"input {qualified!r}")
             by_instance.setdefault(instance, []).append((position, variable))
         groups = []
         for instance, entries in by_instance.items():

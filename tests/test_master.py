@@ -130,12 +130,16 @@ def test_bad_connections_are_rejected_with_names():
         system.connect("c.y -> b.u")
     with pytest.raises(FMUError, match="'yy'"):
         system.connect("a.yy -> b.u")
+    with pytest.raises(ConfigError, match="not an input"):
+        system.connect("a.y -> b.y")
     system.connect(Connection("a", "y", "b", "u"))
     with pytest.raises(ConfigError, match="already driven"):
         system.connect("a.y", "b.u")
     system.setup(0)
     with pytest.raises(ConfigError, match="driven by the connection"):
         system.set_inputs({"b.u": 1.0})
+    with pytest.raises(ConfigError, match="not an input"):
+        system.input_writer(["a.y"])
 
 
 def test_failure_stops_the_run_and_keeps_recorded_data():
