@@ -82,7 +82,8 @@ SIGNING_EPOCH_UNIX_S = 1_420_070_400  # 2015-01-01T00:00:00Z
 DEFAULT_TIMESTAMP_BASE = (1_767_225_600 - SIGNING_EPOCH_UNIX_S) * SIGNING_UNITS_PER_S  # 2026-01-01
 """Signing timestamp at virtual time 0: a fixed date, so runs are reproducible."""
 
-ENCODING_IDS = {"paper": 0, "float16": 1, "knots": 2}
+ENCODING_IDS = MappingProxyType({"paper": 0, "float16": 1, "knots": 2})
+ENCODING_NAMES = MappingProxyType({value: name for name, value in ENCODING_IDS.items()})
 REJECT_REASONS = (
     "malformed",
     "truncated",
@@ -469,6 +470,9 @@ class NegotiationDecoder:
     def decode(self, frame_bytes: bytes) -> list[NegotiationMessage]:
         """Feed one delivered fragment (one or more concatenated frames).
 
+        ``decoder.decode(delivery.payload)`` (all fragments of a network delivery
+        joined) works as well as feeding ``delivery.fragments`` one by one.
+
         Parameters
         ----------
         frame_bytes
@@ -559,8 +563,7 @@ class NegotiationDecoder:
         return self._reassemble(decoded, source_system)
 
     def _reassemble(self, fragment: object, source_system: int) -> Optional[NegotiationMessage]:
-        encoding_names = {value: name for name, value in ENCODING_IDS.items()}
-        name = encoding_names.get(fragment.encoding)
+        name = ENCODING_NAMES.get(fragment.encoding)
         valid = (
             fragment.vehicle_id == source_system
             and 1 <= fragment.fragment_count <= MAX_FRAGMENTS

@@ -141,6 +141,8 @@ def test_encoded_frames_cross_an_emulated_modem_and_decode():
     (decoded,) = decode_all(decoder, delivery.fragments)
     assert np.array_equal(as_float32_bits(decoded.eta), as_float32_bits(message.eta))
     assert network.counters.payload_bits_delivered[2] == encoded.frame_bits
+    (joined,) = NegotiationDecoder(KEY).decode(delivery.payload)
+    assert joined.same_content(decoded)
 
 
 def test_encoding_is_deterministic_and_timestamps_increase():
