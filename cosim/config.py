@@ -19,6 +19,7 @@ import yaml
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from cosim.errors import ConfigError
+from cosim.hil_config import ActuationConfig
 
 
 
@@ -136,6 +137,7 @@ class ScenarioConfig(_Strict):
     graph: GraphConfig
     controller: ControllerConfig = ControllerConfig()
     plant: PlantConfig = PlantConfig()
+    actuation: ActuationConfig = ActuationConfig()
     metrics: MetricsConfig = MetricsConfig()
 
     @field_validator("vehicles")
