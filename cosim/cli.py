@@ -9,13 +9,19 @@ from __future__ import annotations
 import typer
 
 from cosim.bench import bench_app
+from cosim.campaign_cli import campaign_command, report_command
 from cosim.fmu_cli import fmu_app
+from cosim.hil_cli import esc_emulator_command, hil_command
 from cosim.run_cli import run_command
 
 app = typer.Typer(no_args_is_help=True, add_completion=False, help="Cooperative docking co-simulation and HIL harness.")
 app.add_typer(fmu_app, name="fmu")
 app.add_typer(bench_app, name="bench")
 app.command("run")(run_command)
+app.command("campaign")(campaign_command)
+app.command("report")(report_command)
+app.command("hil")(hil_command)
+app.command("esc-emulator")(esc_emulator_command)
 
 
 def main() -> None:
