@@ -13,7 +13,7 @@ import json
 import math
 from importlib import resources
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, Optional
 
 import yaml
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
@@ -117,6 +117,31 @@ class PlantConfig(_Strict):
     vehicle: VehiclePlantConfig = VehiclePlantConfig()
 
 
+class NetworkConfig(BaseModel):
+    """How negotiation messages travel: the emulated modem network (DESIGN sections 4-6).
+
+    ``preset: null`` (the default) is the ideal in-process link of Algorithm 1.
+    A preset name selects a modem from :mod:`links.presets`; any link parameter
+    (``bitrate_bps``, ``latency_ms``, ``jitter``, ``loss``, ``mtu_bytes``, ...)
+    given next to it overrides the preset, e.g.
+    ``--set network.loss='{kind: bernoulli, p: 0.1}'``. ``edges`` overrides per
+    directed edge (``"v1->v2": {bitrate_bps: 5000}``) on top of that.
+    """
+
+    model_config = ConfigDict(extra="allow", frozen=True)
+
+    preset: Optional[str] = None
+    topology: Literal["per_edge", "shared_medium"] = "per_edge"
+    encoding: str = "paper"
+    key: str = Field("dock-cosim-scenario-key", min_length=1, description="MAVLink 2 signing key (hashed with SHA-256).")
+    charge_solver_time: bool = Field(False, description="Delay each round's send by the measured solve time.")
+    edges: dict[str, dict[str, Any]] = {}
+
+    def link_overrides(self) -> dict[str, Any]:
+        """The link parameters given next to ``preset``."""
+        return dict(self.model_extra or {})
+
+
 class MetricsConfig(_Strict):
     """Docking criterion of DESIGN section 7."""
 
@@ -137,6 +162,7 @@ class ScenarioConfig(_Strict):
     graph: GraphConfig
     controller: ControllerConfig = ControllerConfig()
     plant: PlantConfig = PlantConfig()
+    network: NetworkConfig = NetworkConfig()
     actuation: ActuationConfig = ActuationConfig()
     metrics: MetricsConfig = MetricsConfig()
 
@@ -177,10 +203,34 @@ class ScenarioConfig(_Strict):
             for name in o.keep_within:
                 if name not in vehicles:
                     raise ValueError(f"objects.{o.name}.keep_within: unknown vehicle {name!r}")
+        self._check_network(vehicles)
         ratio = self.controller.dt / self.plant.step_s
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
             raise ValueError(f"plant.step_s: {self.plant.step_s} s does not divide controller.dt = {self.controller.dt} s")
         return self
+
+    def _check_network(self, vehicles: set[str]) -> None:
+        from links.codec import Encoding
+        from links.presets import resolve_link
+
+        net = self.network
+        try:
+            Encoding.parse(net.encoding, "network.encoding")
+            if net.preset is None:
+                extra = sorted(net.link_overrides()) + (["edges"] if net.edges else [])
+                if extra:
+                    raise ValueError(f"network.preset: link parameters {extra} need a preset to apply to (e.g. ideal)")
+                return
+            base = resolve_link(net.preset, net.link_overrides(), path="network")
+            for edge, overrides in net.edges.items():
+                src, arrow, dst = edge.partition("->")
+                if not arrow or src not in vehicles or dst not in vehicles or not _adjacent(self.graph.edges, src, dst):
+                    raise ValueError(f"network.edges: {edge!r} must be 'SRC->DST' for an edge of graph.edges")
+                if net.topology == "shared_medium":
+                    raise ValueError("network.edges: per-edge overrides need topology per_edge")
+                resolve_link(base, overrides, path=f"network.edges.{edge}")
+        except ConfigError as exc:
+            raise ValueError(str(exc)) from None
 
     def run_id(self) -> str:
         """A short hash of the fully resolved config: the same config gives the same id."""

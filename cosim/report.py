@@ -20,6 +20,7 @@ import numpy as np  # noqa: E402
 
 from controllers.problem import DockingProblem  # noqa: E402
 from cosim.metrics import camera_bearings, pose  # noqa: E402
+from cosim.negotiation import node_ids  # noqa: E402
 
 COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:gray")
 CONE_EVERY_S = 5.0
@@ -117,8 +118,58 @@ def plot_solve_time(ts: dict, path: Path) -> None:
     _save(fig, path)
 
 
-def run_figures(ts: dict, problem: DockingProblem, out: Path, dock_radius_m: float) -> list[Path]:
-    """Draw every figure of one run into ``out``; returns the paths."""
+def plot_network(events, out: Path, node_names: dict[int, str], bin_s: float = 1.0) -> list[Path]:
+    """Delivery latency histogram, drops over time by cause, wire bitrate over time per sender.
+
+    ``events`` is the run's ``events.parquet`` table (see :data:`links.network.EVENTS_SCHEMA`).
+    """
+    ev = {name: np.asarray(events.column(name).to_pylist(), dtype=object) for name in events.column_names}
+    t = ev["time_ns"].astype(float) / 1e9
+    kind = ev["event"]
+    paths = [out / "latency_histogram.png", out / "losses.png", out / "bitrate.png"]
+
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    delivered = kind == "delivery"
+    if delivered.any():
+        ax.hist(ev["delay_ns"][delivered].astype(float) / 1e6, bins=40, color="tab:blue")
+    ax.set_xlabel("delivery latency [ms]")
+    ax.set_ylabel("messages")
+    ax.set_title(f"{int(delivered.sum())} messages delivered")
+    ax.grid(alpha=0.3)
+    _save(fig, paths[0])
+
+    edges = np.arange(0.0, (t.max() if t.size else 0.0) + bin_s, bin_s)
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    drops = (kind == "drop") | (kind == "rejected")
+    for cause in sorted({str(c) for c in ev["cause"][drops]}):
+        sel = drops & (ev["cause"].astype(str) == cause)
+        counts, _ = np.histogram(t[sel], bins=edges) if edges.size > 1 else (np.zeros(0), None)
+        ax.step(edges[:-1], counts, where="post", label=cause)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel(f"messages lost per {bin_s:g} s")
+    ax.grid(alpha=0.3)
+    if drops.any():
+        ax.legend(loc="best")
+    ax.set_title(f"{int((kind == 'drop').sum())} dropped, {int((kind == 'rejected').sum())} frames rejected")
+    _save(fig, paths[1])
+
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    frames = kind == "fragment"
+    for node, name in node_names.items():
+        sel = frames & (ev["src"] == node)
+        if edges.size > 1:
+            bits, _ = np.histogram(t[sel], bins=edges, weights=8.0 * ev["wire_bytes"][sel].astype(float))
+            ax.step(edges[:-1], bits / bin_s / 1e3, where="post", label=name)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("wire bitrate sent [kbit/s]")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best")
+    _save(fig, paths[2])
+    return paths
+
+
+def run_figures(ts: dict, problem: DockingProblem, out: Path, dock_radius_m: float, events=None) -> list[Path]:
+    """Draw every figure of one run into ``out`` (network figures when ``events`` is given)."""
     out = Path(out)
     paths = [out / n for n in ("trajectories.png", "bearings.png", "distance.png", "duals.png", "solve_time.png")]
     plot_trajectories(ts, problem, paths[0])
@@ -126,4 +177,6 @@ def run_figures(ts: dict, problem: DockingProblem, out: Path, dock_radius_m: flo
     plot_distance(ts, problem, paths[2], dock_radius_m)
     plot_duals(ts, paths[3])
     plot_solve_time(ts, paths[4])
+    if events is not None:
+        paths += plot_network(events, out, {i: n for n, i in node_ids(problem.names).items()})
     return paths

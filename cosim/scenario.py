@@ -25,7 +25,7 @@ from controllers.problem import Camera, DockingProblem, FixedObject, MpcSettings
 from cosim.clock import to_ns, to_s
 from cosim.config import ScenarioConfig
 from cosim.errors import CosimError
-from cosim.negotiation import InProcessTransport, Transport
+from cosim.negotiation import InProcessTransport, NetworkTransport, Transport, node_ids
 from cosim.plant import FmuPlant
 from cosim.results import columns_to_table, write_json_atomic, write_parquet_atomic
 
@@ -98,24 +98,47 @@ class ClosedLoop:
         else:
             self.agents = {}
             self.central = CentralizedMpc(self.problem, cfg.controller.backend)
-        self.transport = transport or InProcessTransport({n: self.problem.neighbours(n) for n in names})
+        self.transport = transport or make_transport(cfg, self.problem)
+        self.rounds_skipped = 0
         self.record = RunRecord()
 
     # -- one control step ------------------------------------------------------
 
     def _negotiate(self, step: int, t_ns: int, states: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        """Algorithm 1 for every agent: L rounds spread evenly over the control period."""
+        """Algorithm 1 for every agent: L rounds spread evenly over the control period.
+
+        Round r starts at ``t + r * dt / L``. A message is usable in the dual
+        update that closes round r only if the transport delivered it by the
+        start of round r + 1. With ``network.charge_solver_time`` each agent
+        sends when its solve is done (start + measured solve time) and a round
+        cannot start before every agent has sent; rounds that would start past
+        the control period are skipped (and counted).
+        """
         L = self.cfg.controller.L
+        charge = self.cfg.network.charge_solver_time
+        end_ns = t_ns + self.period_ns
+        self.transport.update_positions(states)
         for name, agent in self.agents.items():
             agent.begin_step(step, states[name])
+        round_start = t_ns
         for r in range(L):
+            outgoing = []
             for agent in self.agents.values():
-                self.transport.send(t_ns + self.period_ns * r // L, agent.solve_round(r))
-            # Usable in the dual update only if delivered by the next round's start.
-            for receiver, message in self.transport.deliveries_until(t_ns + self.period_ns * (r + 1) // L):
+                n_solves = len(agent.counters.solve_times_s)
+                message = agent.solve_round(r)
+                busy_ns = to_ns(agent.counters.solve_times_s[n_solves]) if charge else 0
+                outgoing.append((round_start + busy_ns, message))
+            for send_ns, message in sorted(outgoing, key=lambda item: item[0]):
+                self.transport.send(send_ns, message)
+            next_start = max(t_ns + self.period_ns * (r + 1) // L, max(s for s, _ in outgoing))
+            for receiver, message in self.transport.deliveries_until(min(next_start, end_ns)):
                 self.agents[receiver].receive(message)
             for agent in self.agents.values():
                 agent.update_duals()
+            if next_start >= end_ns and r < L - 1:
+                self.rounds_skipped += L - 1 - r
+                break
+            round_start = next_start
         return {n: a.control() for n, a in self.agents.items()}
 
     def _row(self, t_ns: int, states: dict[str, np.ndarray], taus: dict[str, np.ndarray], step_wall: float) -> dict:
@@ -140,6 +163,8 @@ class ClosedLoop:
             t_ns = step * self.period_ns
             try:
                 states = self.plant.states()
+                if self.central is not None:
+                    self.transport.update_positions(states)
                 n_solves = [len(c.solve_times_s) for c in solvers]
                 start = time.perf_counter()
                 if self.central is not None:
@@ -167,7 +192,39 @@ class ClosedLoop:
             "solves": sum(c.solves for c in solvers),
             "solver_fallbacks": sum(c.fallbacks for c in solvers),
             "stale_rounds": sum(c.stale_rounds for c in solvers),
+            "rounds_skipped": self.rounds_skipped,
         }
+
+
+def make_transport(cfg: ScenarioConfig, problem: DockingProblem) -> Transport:
+    """The ideal in-process link (``network.preset: null``) or the emulated modem network."""
+    from links.codec import Encoding
+    from links.network import Network, SharedMedium
+    from links.presets import resolve_link
+
+    net = cfg.network
+    neighbours = {n: problem.neighbours(n) for n in problem.names}
+    if net.preset is None:
+        bits = 8 * Encoding.parse(net.encoding).payload_bytes(cfg.controller.N)
+        return InProcessTransport(neighbours, payload_bits_per_message=bits)
+    ids = node_ids(problem.names)
+    base = resolve_link(net.preset, net.link_overrides(), path="network")
+    transport_holder: list[NetworkTransport] = []
+
+    def position_of(node: int, t_ns: int):
+        return transport_holder[0].position_of(node, t_ns)
+
+    if net.topology == "shared_medium":
+        network = Network(medium=SharedMedium(base, tuple(ids.values())), seed=cfg.seed, position_of=position_of)
+    else:
+        links = {}
+        for i, j in problem.edges:
+            for src, dst in ((i, j), (j, i)):
+                links[(ids[src], ids[dst])] = resolve_link(base, net.edges.get(f"{src}->{dst}"), path=f"network.edges.{src}->{dst}")
+        network = Network(links, seed=cfg.seed, position_of=position_of)
+    transport = NetworkTransport(network, ids, neighbours, net.encoding, net.key)
+    transport_holder.append(transport)
+    return transport
 
 
 def run_scenario(cfg: ScenarioConfig, out_dir: Path, fmu_paths: dict, progress=None, figures: bool = True) -> dict:
@@ -192,11 +249,15 @@ def run_scenario(cfg: ScenarioConfig, out_dir: Path, fmu_paths: dict, progress=N
             compute_metrics(ts, loop.problem, m.dock_radius_m, m.dock_speed_mps, m.dock_hold_s, record.solve_times_s, record.step_times_s)
         )
     metrics.update(loop.counters())
+    metrics.update(loop.transport.communication_metrics(max(record.rows, 1) * cfg.controller.dt))
     metrics["wall_time_s"] = wall
     metrics["config"] = cfg.model_dump(mode="json")
     if record.rows:
         write_parquet_atomic(out_dir / "timeseries.parquet", columns_to_table(record.columns))
+    events = loop.transport.events_table()
+    if events is not None:
+        write_parquet_atomic(out_dir / "events.parquet", events)
     write_json_atomic(out_dir / "metrics.json", metrics)
     if figures and record.rows:
-        run_figures(ts, loop.problem, out_dir / "figures", cfg.metrics.dock_radius_m)
+        run_figures(ts, loop.problem, out_dir / "figures", cfg.metrics.dock_radius_m, events)
     return metrics

@@ -13,6 +13,10 @@ Encodings (payload layout: eta row-major, then theta row-major, little endian)
     float32 eta and theta at all K knots: ``K * 6 * 4`` bytes (K = 30: 720 bytes =
     5760 bits, the paper's 1.728 Mbit/s at 15 rounds per 50 ms). Decoding gives
     the float32 values back bit for bit.
+``float64``
+    double precision at all K knots: ``K * 6 * 8`` bytes. Lossless for the
+    controllers' float64 trajectories: with the ``ideal`` preset the closed loop
+    is then the in-process link's to the last bit (a test checks it).
 ``float16``
     IEEE half precision at all K knots: ``K * 6 * 2`` bytes. Relative error
     <= 2**-11; magnitudes above 65504 become inf.
@@ -23,7 +27,7 @@ Encodings (payload layout: eta row-major, then theta row-major, little endian)
     interpolates linearly (in float64, stored as float32) back to K knots; the sent
     knots come back bit for bit.
 
-Decoded arrays are float32 (shape (K, 3)).
+Decoded arrays are float32 (shape (K, 3)), float64 for ``float64``.
 
 Frames and signing
 ------------------
@@ -82,7 +86,7 @@ SIGNING_EPOCH_UNIX_S = 1_420_070_400  # 2015-01-01T00:00:00Z
 DEFAULT_TIMESTAMP_BASE = (1_767_225_600 - SIGNING_EPOCH_UNIX_S) * SIGNING_UNITS_PER_S  # 2026-01-01
 """Signing timestamp at virtual time 0: a fixed date, so runs are reproducible."""
 
-ENCODING_IDS = MappingProxyType({"paper": 0, "float16": 1, "knots": 2})
+ENCODING_IDS = MappingProxyType({"paper": 0, "float16": 1, "knots": 2, "float64": 3})
 ENCODING_NAMES = MappingProxyType({value: name for name, value in ENCODING_IDS.items()})
 REJECT_REASONS = (
     "malformed",
@@ -113,16 +117,20 @@ def signing_key(key: Union[str, bytes]) -> bytes:
 # --------------------------------------------------------------------------- encodings
 
 
+#: Encodings that send every knot, and their wire dtype.
+_WHOLE_TRAJECTORY_DTYPES = {"paper": "<f4", "float64": "<f8", "float16": "<f2"}
+
+
 @dataclass(frozen=True)
 class Encoding:
-    """A payload encoding: ``paper``, ``float16`` or ``knots`` with ``knots`` = M."""
+    """A payload encoding: ``paper``, ``float64``, ``float16`` or ``knots`` with ``knots`` = M."""
 
-    name: Literal["paper", "float16", "knots"]
+    name: Literal["paper", "float64", "float16", "knots"]
     knots: int = 0
 
     @classmethod
     def parse(cls, spec: Union[str, Encoding], path: str = "encoding") -> Encoding:
-        """``"paper"``, ``"float16"`` or ``"knots:M"`` (2 <= M <= 255) into an :class:`Encoding`.
+        """``"paper"``, ``"float64"``, ``"float16"`` or ``"knots:M"`` (2 <= M <= 255) into an :class:`Encoding`.
 
         Raises
         ------
@@ -132,7 +140,7 @@ class Encoding:
         if isinstance(spec, Encoding):
             return spec
         text = str(spec).strip()
-        if text in ("paper", "float16"):
+        if text in _WHOLE_TRAJECTORY_DTYPES:
             return cls(text)
         if text.startswith("knots:"):
             try:
@@ -142,18 +150,16 @@ class Encoding:
             if 2 <= count <= 255:
                 return cls("knots", count)
             raise ConfigError(f"{path}: knots:M needs an integer 2 <= M <= 255, got {spec!r}")
-        raise ConfigError(f"{path}: unknown encoding {spec!r}; known: paper, float16, knots:M")
+        raise ConfigError(f"{path}: unknown encoding {spec!r}; known: paper, float64, float16, knots:M")
 
     def __str__(self) -> str:
         return f"knots:{self.knots}" if self.name == "knots" else self.name
 
     def payload_bytes(self, horizon_knots: int) -> int:
         """Payload size for a trajectory of ``horizon_knots`` knots."""
-        if self.name == "paper":
-            return horizon_knots * 24
-        if self.name == "float16":
-            return horizon_knots * 12
-        return min(self.knots, horizon_knots) * 24
+        if self.name == "knots":
+            return min(self.knots, horizon_knots) * 24
+        return horizon_knots * 6 * np.dtype(_WHOLE_TRAJECTORY_DTYPES[self.name]).itemsize
 
 
 def knot_indices(horizon_knots: int, sent_knots: int) -> np.ndarray:
@@ -229,12 +235,9 @@ def _check_int(name: str, value: object, low: int, high: int) -> None:
 def encode_payload(message: NegotiationMessage, encoding: Union[str, Encoding] = "paper") -> bytes:
     """The application payload of ``message`` (what :func:`payload_bits` counts)."""
     chosen = Encoding.parse(encoding)
-    if chosen.name == "paper":
+    if chosen.name in _WHOLE_TRAJECTORY_DTYPES:
         parts = (message.eta, message.theta)
-        dtype = "<f4"
-    elif chosen.name == "float16":
-        parts = (message.eta, message.theta)
-        dtype = "<f2"
+        dtype = _WHOLE_TRAJECTORY_DTYPES[chosen.name]
     else:
         indices = knot_indices(message.horizon_knots, chosen.knots)
         parts = (message.eta[indices], message.theta[indices])
@@ -254,9 +257,10 @@ def decode_payload(payload: bytes, encoding: Encoding, horizon_knots: int) -> tu
     expected = encoding.payload_bytes(horizon_knots)
     if len(payload) != expected:
         raise LinkError(f"payload has {len(payload)} bytes, {encoding} with K={horizon_knots} needs {expected}")
-    if encoding.name in ("paper", "float16"):
-        dtype = "<f4" if encoding.name == "paper" else "<f2"
-        values = np.frombuffer(payload, dtype=dtype).reshape(2, horizon_knots, 3).astype(np.float32)
+    if encoding.name in _WHOLE_TRAJECTORY_DTYPES:
+        dtype = _WHOLE_TRAJECTORY_DTYPES[encoding.name]
+        out_dtype = np.float64 if encoding.name == "float64" else np.float32
+        values = np.frombuffer(payload, dtype=dtype).reshape(2, horizon_knots, 3).astype(out_dtype)
         return values[0].copy(), values[1].copy()
     indices = knot_indices(horizon_knots, encoding.knots)
     sent = np.frombuffer(payload, dtype="<f4").reshape(2, len(indices), 3)

@@ -115,13 +115,15 @@ def preset_names() -> tuple[str, ...]:
     return tuple(_PRESET_BUILDERS)
 
 
-def get_preset(name: str) -> LinkParams:
+def get_preset(name: str, path: str = "link preset") -> LinkParams:
     """The parameters of preset ``name``.
 
     Parameters
     ----------
     name
         One of :func:`preset_names`.
+    path
+        Field path named in the error message.
 
     Returns
     -------
@@ -135,7 +137,7 @@ def get_preset(name: str) -> LinkParams:
     builder = _PRESET_BUILDERS.get(name)
     if builder is None:
         known = ", ".join(preset_names())
-        raise ConfigError(f"link preset: unknown preset {name!r}; known presets: {known}")
+        raise ConfigError(f"{path}: unknown preset {name!r}; known presets: {known}")
     return builder()
 
 
@@ -184,7 +186,7 @@ def resolve_link(
         Unknown preset, or an override that makes the link invalid (the message
         names ``path.field``).
     """
-    base = get_preset(preset) if isinstance(preset, str) else preset
+    base = get_preset(preset, f"{path}.preset") if isinstance(preset, str) else preset
     if not overrides:
         return base
     if not isinstance(overrides, Mapping):
