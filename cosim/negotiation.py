@@ -170,7 +170,8 @@ class NetworkTransport:
     def communication_metrics(self, duration_s: float) -> dict:
         """DESIGN section 7 communication figures: rates per vehicle, counts, latency."""
         counters = self.network.counters
-        wire = {n: counters.wire_bits_sent.get(i, 0) / duration_s for n, i in self.node_ids.items()}
+        on_air = self.network.wire_bits_transmitted(int(round(duration_s * 1e9)))
+        wire = {n: on_air.get(i, 0.0) / duration_s for n, i in self.node_ids.items()}
         return {
             "payload_bits_per_s": {n: b / duration_s for n, b in self.payload_bits_sent.items()},
             "wire_bits_per_s": wire,

@@ -348,6 +348,7 @@ class Network:
         self._delivered = 0
         self._drops = dict.fromkeys(DROP_CAUSES, 0)
         self._wire_bits: dict[NodeId, int] = {}
+        self._air_time: list[tuple[NodeId, int, int, int]] = []  # (src, start, end, bits) per fragment
         self._payload_bits_sent: dict[NodeId, int] = {}
         self._payload_bits_delivered: dict[NodeId, int] = {}
 
@@ -424,6 +425,22 @@ class Network:
             payload_bits_sent=MappingProxyType(dict(self._payload_bits_sent)),
             payload_bits_delivered=MappingProxyType(dict(self._payload_bits_delivered)),
         )
+
+    def wire_bits_transmitted(self, t_ns: int) -> dict[NodeId, float]:
+        """Per transmitting node: bits actually on the air by ``t_ns``.
+
+        :attr:`counters` counts a message's bits when it is accepted into the
+        queue; this counts only what the modem has transmitted by ``t_ns``
+        (a fragment in progress pro rata), so a rate from it never exceeds the
+        bitrate.
+        """
+        out: dict[NodeId, float] = {}
+        for src, start, end, bits in self._air_time:
+            if start >= t_ns:
+                continue
+            share = 1.0 if end <= t_ns or end == start else (t_ns - start) / (end - start)
+            out[src] = out.get(src, 0.0) + bits * share
+        return out
 
     def events_table(self) -> pa.Table:
         """Every event so far, ordered by ``time_ns`` (ties: in the order they were logged).
@@ -611,6 +628,7 @@ class Network:
         transmitter.free_at_ns = start
         transmitter.unfinished.append((start, wire_total))
         self._wire_bits[src] = self._wire_bits.get(src, 0) + 8 * wire_total
+        self._air_time.extend((src, tx_start, tx_end, 8 * size) for (tx_start, tx_end, _), size in zip(schedule, wire_sizes))
         self._payload_bits_sent[src] = self._payload_bits_sent.get(src, 0) + 8 * payload_bytes * len(destinations)
         for index, ((tx_start, _tx_end, _tid), size) in enumerate(zip(schedule, wire_sizes)):
             self._log(tx_start, "fragment", src, destinations[0] if len(destinations) == 1 else None,

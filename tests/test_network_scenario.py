@@ -1,0 +1,125 @@
+"""Scenarios over the emulated modem network: identity with the ideal link, accounting, degradation."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from cosim.clock import to_ns
+from cosim.config import load_scenario
+from cosim.errors import ConfigError
+from cosim.plant import FmuPlant
+from cosim.scenario import ClosedLoop, make_transport, run_scenario
+from links.codec import NegotiationEncoder
+from links.codec import NegotiationMessage as WireMessage
+
+SMALL = ["controller.N=10", "controller.L=4"]
+
+
+@pytest.fixture(scope="module")
+def fmu_paths(built_fmus):
+    return {model: versions["2.0"] for model, versions in built_fmus.items()}
+
+
+def closed_loop(fmu_paths, overrides, duration_s=1.0):
+    cfg = load_scenario("docking", SMALL + overrides, duration_s=duration_s)
+    with FmuPlant(cfg, fmu_paths) as plant:
+        loop = ClosedLoop(cfg, plant)
+        record = loop.run()
+    assert record.error is None
+    return {k: v for k, v in record.arrays().items() if k != "step_ms"}, loop
+
+
+def test_ideal_preset_is_the_in_process_link_to_the_last_bit(fmu_paths):
+    direct, _ = closed_loop(fmu_paths, [])
+    over_network, loop = closed_loop(fmu_paths, ["network.preset=ideal", "network.encoding=float64"])
+    assert direct.keys() == over_network.keys()
+    for column in direct:
+        np.testing.assert_array_equal(direct[column], over_network[column], err_msg=column)
+    comm = loop.transport.communication_metrics(1.0)
+    assert comm["messages_sent"] == comm["messages_delivered"] == 2 * 20 * 4
+    assert comm["frames_rejected"] == 0
+
+
+def test_paper_table1_payload_is_1728_kbit_per_s_per_vehicle(tmp_path, fmu_paths):
+    cfg = load_scenario("paper_table1", ["network.preset=ideal"], duration_s=0.25)
+    metrics = run_scenario(cfg, tmp_path, fmu_paths, figures=False)
+    for vehicle in ("v1", "v2"):
+        assert metrics["payload_bits_per_s"][vehicle] == pytest.approx(1.728e6, rel=0.01)
+        # MAVLink framing (header, fragment fields, CRC, signature) comes on top.
+        assert metrics["wire_bits_per_s"][vehicle] > metrics["payload_bits_per_s"][vehicle]
+    assert metrics["stale_rounds"] == 0 and metrics["messages_dropped"] == 0
+    events = pq.read_table(tmp_path / "events.parquet").to_pydict()
+    assert events["event"].count("delivery") == metrics["messages_delivered"]
+
+
+def test_acoustic_modem_degrades_the_negotiation(tmp_path, fmu_paths):
+    cfg = load_scenario("docking", SMALL + ["network.preset=acoustic_evologics_s2c_r"], duration_s=2.0)
+    metrics = run_scenario(cfg, tmp_path, fmu_paths)
+    assert metrics["status"] == "ok"
+    rounds = 2 * 40 * 4
+    assert metrics["stale_rounds"] > 0.9 * rounds  # almost nothing arrives by the next round
+    for vehicle in ("v1", "v2"):
+        assert metrics["wire_bits_per_s"][vehicle] <= 13_900 * 1.001  # capped by the modem bitrate
+    events = pq.read_table(tmp_path / "events.parquet").to_pydict()
+    assert "drop" in events["event"] or metrics["messages_delivered"] < metrics["messages_sent"]
+    for name in ("latency_histogram", "losses", "bitrate"):
+        assert (tmp_path / "figures" / f"{name}.png").stat().st_size > 5000
+    assert json.loads((tmp_path / "metrics.json").read_text())["config"]["network"]["preset"] == "acoustic_evologics_s2c_r"
+
+
+def test_forged_frames_are_rejected_counted_and_logged(fmu_paths):
+    cfg = load_scenario("docking", SMALL + ["network.preset=ideal"], duration_s=0.05)
+    with FmuPlant(cfg, fmu_paths) as plant:
+        loop = ClosedLoop(cfg, plant)
+        transport = loop.transport
+        transport.update_positions(plant.states())
+        forger = NegotiationEncoder(2, "not-the-scenario-key")
+        wire = WireMessage(2, 0, 0, np.zeros((10, 3)), np.zeros((10, 3)))
+        frames = forger.encode(wire, 0).frames
+        transport.network.offer(0, 2, (1,), list(frames), 999)
+        assert transport.deliveries_until(0) == []
+    assert transport.frames_rejected() == len(frames)
+    table = transport.events_table().to_pydict()
+    assert table["event"].count("rejected") == len(frames)
+    assert set(c for e, c in zip(table["event"], table["cause"]) if e == "rejected") == {"bad_signature"}
+
+
+def test_charged_solver_time_delays_the_sends(fmu_paths):
+    _, loop = closed_loop(fmu_paths, ["network.preset=ideal", "network.charge_solver_time=true"], duration_s=0.1)
+    events = loop.transport.events_table().to_pydict()
+    sends = [t for t, e in zip(events["time_ns"], events["event"]) if e == "send"]
+    period = to_ns(0.05)
+    grid = {period * k // 4 for k in range(4)} | {period + period * k // 4 for k in range(4)}
+    assert any(t not in grid for t in sends)  # send = round start + measured solve time
+    assert all(t >= 0 for t in sends) and sends == sorted(sends)
+
+
+@pytest.mark.parametrize(
+    "override, expected",
+    [
+        (["network.preset=acoustic_nope"], "network.preset: unknown preset 'acoustic_nope'; known presets: ideal, optical_bluecomm200"),
+        (["network.preset=ideal", "network.bitrate_bps=-5"], "network.bitrate_bps"),
+        (["network.preset=ideal", "network.loss={kind: bernoulli, p: 1.5}"], "network.loss"),
+        (["network.preset=ideal", "network.loss={kind: gilbert_elliott, p: 0.1, r: -0.2}"], "network.loss"),
+        (["network.preset=ideal", "network.mtu_bytes=10", "network.frame_overhead_bytes=20"], "network.mtu_bytes"),
+        (["network.preset=ideal", "network.encoding=zip"], "network.encoding"),
+        (["network.bitrate_bps=1000"], "network.preset"),
+        (["network.preset=ideal", "network.edges={v1->v9: {bitrate_bps: 10}}"], "network.edges"),
+    ],
+)
+def test_bad_network_input_names_the_field(override, expected):
+    with pytest.raises(ConfigError, match=expected.replace(".", r"\.").replace("[", r"\[")):
+        load_scenario("docking", override)
+
+
+def test_per_edge_overrides_reach_the_links():
+    cfg = load_scenario("docking", ["network.preset=acoustic_evologics_s2c_r", "network.edges={v1->v2: {bitrate_bps: 2000}}"])
+    from cosim.scenario import build_problem
+
+    transport = make_transport(cfg, build_problem(cfg))
+    assert transport.network.link(1, 2).bitrate_bps == 2000
+    assert transport.network.link(2, 1).bitrate_bps == 13_900
