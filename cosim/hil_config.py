@@ -1,18 +1,193 @@
-"""Configuration of the thruster command path and the HIL runtime (scenario key ``actuation``)."""
+"""Configuration of the thruster command path and the HIL runtime.
+
+Two models live here:
+
+* :class:`ActuationConfig` (scenario key ``actuation``): how the controller's
+  tau reaches the plant. ``direct`` (tau straight to the Vehicle3DOF inputs),
+  ``dronecan`` (allocation -> ``esc.RawCommand`` frames on a python-can bus ->
+  ESC endpoint -> ``Thrusters4`` FMU -> Vehicle3DOF) or ``mavlink``
+  (ArduSub-style ``MANUAL_CONTROL`` over loopback UDP -> decoded on the plant
+  side -> allocation -> ``Thrusters4`` -> Vehicle3DOF).
+* :class:`HilConfig` (a ``hil_configs/*.yaml`` file): a scenario reference with
+  overrides, the actuation/bus, telemetry and the runtime (pacing, watchdog,
+  emulator child process).
+
+The thruster geometry is always :data:`controllers.thrusters.DEFAULT_GEOMETRY`
+(the ``Thrusters4`` FMU's defaults); only the thruster time constant can be
+overridden (``actuation.thruster_time_constant_s``, e.g. 0 to isolate the
+effect of quantization and frame timing from the thruster lag).
+
+Buses
+-----
+All vehicles share one CAN bus (``actuation.bus``). Vehicle ``k`` (0-based, in
+scenario order) sends RawCommand from node ``controller_node_id + k`` and its
+ESC endpoint has node id ``esc_node_id + k`` and accepts RawCommand only from
+its own controller node; each vehicle's thrusters are ESC indices
+``esc_indices`` (default 0..3, geometry order). On the shared bus, frames of
+all vehicles are serialized one after the other at ``bus.bitrate``.
+A real ESC obeys RawCommand from any node: on real hardware give each vehicle
+its own bus with ``actuation.vehicles.<name>.channel``.
+"""
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict
+import can
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+THRUSTER_COUNT = 4
+RAW_COMMAND_MAX_ESCS = 20
+KNOWN_CHANNEL_INTERFACES = frozenset({"virtual", "udp_multicast", "socketcan", "slcan", "pcan"})
 
 
-class ActuationConfig(BaseModel):
-    """How the controller's tau reaches the plant.
-
-    ``direct``: tau goes straight to the Vehicle3DOF inputs.
-    """
-
+class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    mode: Literal["direct"] = "direct"
+
+def _check_esc_indices(value: list[int]) -> list[int]:
+    if len(value) != THRUSTER_COUNT:
+        raise ValueError(
+            f"expected {THRUSTER_COUNT} ESC indices (one per thruster of the geometry, "
+            f"controllers/thrusters.py), got {len(value)}: {value}"
+        )
+    if len(set(value)) != len(value):
+        raise ValueError(f"ESC indices must be distinct, got {value}")
+    bad = [i for i in value if not 0 <= i < RAW_COMMAND_MAX_ESCS]
+    if bad:
+        raise ValueError(f"ESC indices must be in 0..{RAW_COMMAND_MAX_ESCS - 1} (RawCommand array length), got {bad}")
+    return value
+
+
+class BusSection(_Strict):
+    """The python-can bus (python-can's own names: interface, channel, bitrate)."""
+
+    interface: str = Field("virtual", description="python-can interface: virtual, udp_multicast, socketcan, slcan, pcan, ...")
+    channel: str | int | None = Field(
+        None, description="python-can channel; for 'virtual' a unique name is generated when omitted."
+    )
+    bitrate: int = Field(1_000_000, gt=0, le=8_000_000, description="Bit rate [bit/s]; frame timing in simulation uses it.")
+    options: dict[str, Any] = Field(default_factory=dict, description="Extra keyword arguments for can.Bus.")
+
+    @field_validator("interface")
+    @classmethod
+    def _known_interface(cls, value: str) -> str:
+        if value not in can.interfaces.VALID_INTERFACES:
+            known = ", ".join(sorted(can.interfaces.VALID_INTERFACES))
+            raise ValueError(f"unknown python-can interface {value!r}; python-can knows: {known}")
+        return value
+
+    @model_validator(mode="after")
+    def _channel_present(self) -> BusSection:
+        if self.interface != "virtual" and self.interface in KNOWN_CHANNEL_INTERFACES and self.channel in (None, ""):
+            raise ValueError(
+                f"channel: interface {self.interface!r} needs a channel "
+                "(udp_multicast: a multicast group such as 239.74.163.2; socketcan: e.g. can0; "
+                "slcan: a serial port; pcan: e.g. PCAN_USBBUS1)"
+            )
+        reserved = {"interface", "channel", "bitrate"} & set(self.options)
+        if reserved:
+            raise ValueError(f"options: must not repeat {sorted(reserved)}; use the fields of the same name")
+        return self
+
+
+class VehicleActuation(_Strict):
+    """Per-vehicle overrides of the bus layout."""
+
+    esc_indices: list[int] | None = None
+    channel: str | int | None = Field(None, description="This vehicle's own bus channel instead of the shared one.")
+
+    @field_validator("esc_indices")
+    @classmethod
+    def _indices(cls, value: list[int] | None) -> list[int] | None:
+        return None if value is None else _check_esc_indices(value)
+
+
+class MavlinkActuation(_Strict):
+    """``actuation.mode: mavlink``: MANUAL_CONTROL per vehicle over a loopback UDP pair."""
+
+    host: str = "127.0.0.1"
+    base_port: int = Field(14600, ge=1024, le=65000, description="Vehicle k listens on base_port + k.")
+    gcs_heartbeat_hz: float = Field(1.0, gt=0)
+
+
+class ActuationConfig(_Strict):
+    """How the controller's tau reaches the plant (see the module docstring)."""
+
+    mode: Literal["direct", "dronecan", "mavlink"] = "direct"
+    bus: BusSection = BusSection()
+    controller_node_id: int = Field(10, ge=1, le=127, description="Node id of vehicle 0's controller (vehicle k: + k).")
+    esc_node_id: int = Field(20, ge=1, le=127, description="Node id of vehicle 0's ESC endpoint (vehicle k: + k).")
+    esc_indices: list[int] = Field(default_factory=lambda: list(range(THRUSTER_COUNT)))
+    priority: int = Field(16, ge=0, le=31, description="DroneCAN transfer priority of the RawCommand frames.")
+    esc_status: bool = Field(False, description="ESC endpoints answer each RawCommand with esc.Status.")
+    thruster_step_s: float = Field(0.001, gt=0, description="Thrusters4 FMU communication step [s].")
+    thruster_time_constant_s: float | None = Field(None, ge=0, description="Override of the thruster lag (default: geometry).")
+    vehicles: dict[str, VehicleActuation] = Field(default_factory=dict)
+    mavlink: MavlinkActuation = MavlinkActuation()
+
+    @field_validator("esc_indices")
+    @classmethod
+    def _indices(cls, value: list[int]) -> list[int]:
+        return _check_esc_indices(value)
+
+
+class TelemetryConfig(_Strict):
+    """MAVLink telemetry out: HEARTBEAT (MAV_TYPE_SUBMARINE), LOCAL_POSITION_NED, ATTITUDE per vehicle."""
+
+    connection: str = Field("udpout:127.0.0.1:14550", description="A mavutil connection string.")
+    rate_hz: float = Field(10.0, gt=0)
+    heartbeat_rate_hz: float = Field(1.0, gt=0)
+
+    @field_validator("connection")
+    @classmethod
+    def _parse(cls, value: str) -> str:
+        from links.mavlink_io import ConnectionAddress
+        from cosim.errors import BusError
+
+        try:
+            ConnectionAddress.parse(value)
+        except BusError as error:
+            raise ValueError(str(error)) from None
+        return value
+
+
+class EmulatorConfig(_Strict):
+    """The ESC + plant emulator child process (``cosim esc-emulator``)."""
+
+    spawn: bool = Field(False, description="Spawn `cosim esc-emulator` as a child process and stop it at the end.")
+    state_port: int = Field(14570, ge=1024, le=65535, description="UDP port the emulator sends vehicle state to.")
+    step_s: float = Field(0.005, gt=0, description="Real-time step of the emulator's plant loop [s].")
+    state_rate_hz: float = Field(100.0, gt=0, description="Rate of LOCAL_POSITION_NED + ATTITUDE back to the controller.")
+    startup_timeout_s: float = Field(30.0, gt=0, description="Wait this long for the first vehicle state.")
+
+
+class RuntimeConfig(_Strict):
+    """Real-time pacing and watchdog."""
+
+    max_consecutive_misses: int = Field(5, ge=1, description="Watchdog: this many consecutive deadline misses stop the run.")
+    state_timeout_s: float = Field(0.5, gt=0, description="Watchdog: no vehicle state for this long stops the run.")
+    can_log: Literal["asc", "blf"] = "asc"
+    required_on_time_fraction: float = Field(0.99, ge=0, le=1, description="Documented bench criterion (reported).")
+
+
+class HilConfig(_Strict):
+    """A ``hil_configs/*.yaml`` file."""
+
+    scenario: str = Field("docking", description="A shipped scenario name or a YAML path.")
+    overrides: list[str] = Field(default_factory=list, description="`dotted.path=VALUE` items applied to the scenario.")
+    duration_s: float | None = Field(None, gt=0)
+    actuation: ActuationConfig = ActuationConfig(mode="dronecan")
+    telemetry: TelemetryConfig | None = None
+    emulator: EmulatorConfig = EmulatorConfig()
+    runtime: RuntimeConfig = RuntimeConfig()
+
+    @model_validator(mode="after")
+    def _consistent(self) -> HilConfig:
+        if self.actuation.mode == "direct":
+            raise ValueError("actuation.mode: a HIL run needs a command path, 'dronecan' or 'mavlink', got 'direct'")
+        if self.emulator.spawn and self.actuation.mode != "dronecan":
+            raise ValueError("emulator.spawn: the ESC emulator speaks DroneCAN; set actuation.mode: dronecan")
+        if self.emulator.spawn and self.actuation.bus.interface == "virtual":
+            raise ValueError("emulator.spawn: a 'virtual' bus does not cross processes; use udp_multicast (or a real bus)")
+        return self

@@ -1,11 +1,18 @@
 """The vehicle plants of a scenario: a small FMU system per vehicle in one master.
 
-``direct`` actuation: the controller's generalized forces go straight to the
-``Vehicle3DOF`` inputs. (The thruster path, ``Thrusters4`` driven by decoded
-DroneCAN frames, is assembled in the same system by :mod:`cosim.hil`.)
+``direct`` actuation (:class:`FmuPlant`): the controller's generalized forces
+go straight to the ``Vehicle3DOF`` inputs.
+
+Thruster path (:class:`ThrusterPlant`, ``actuation.mode: dronecan | mavlink``):
+per vehicle a ``Thrusters4`` FMU drives its ``Vehicle3DOF`` (connections
+``tau_X, tau_Y, tau_N``), and the thrusters' ``cmd1..cmd4`` come from an ESC
+slave that decodes the frames the controller side sent (see
+:mod:`cosim.actuation` for the timing rule). :func:`make_plant` picks the one a
+config asks for. Both have the interface ``states()``, ``apply(taus)``,
+``advance_to(t_ns)``, ``close()`` and are context managers.
 
 The master's step is the control period; each FMU has its own communication
-step (``plant.step_s``), which must divide it.
+step (``plant.step_s``, ``actuation.thruster_step_s``), which must divide it.
 """
 
 from __future__ import annotations
@@ -18,6 +25,7 @@ from controllers.model import INPUT_NAMES, STATE_NAMES
 from cosim.clock import to_ns
 from cosim.config import ScenarioConfig
 from cosim.fmu_cli import build_fmus
+from cosim.errors import ConfigError
 from cosim.master import FixedStepAlgorithm, System
 
 def locate_fmus(fmi_version: str) -> dict[str, Path]:
@@ -82,3 +90,214 @@ class FmuPlant:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+class ThrusterPlant:
+    """Per vehicle ``ESC slave -> Thrusters4 -> Vehicle3DOF`` in one :class:`~cosim.master.System`.
+
+    The controller side of the command path (allocation and frames) is part of
+    this object too, so :meth:`apply` has the same signature as
+    :meth:`FmuPlant.apply`: ``apply(taus)`` allocates, sends one RawCommand (or
+    MANUAL_CONTROL) per vehicle on the configured bus, and the plant only ever
+    sees what its ESC slaves decode.
+
+    Parameters
+    ----------
+    cfg : ScenarioConfig
+        The validated scenario; ``cfg.actuation.mode`` is ``dronecan`` or ``mavlink``.
+    fmu_paths : dict
+        Model name -> built ``.fmu`` path (needs ``Vehicle3DOF`` and ``Thrusters4``).
+    clock : {"virtual", "wall"}
+        ``virtual``: frames are stamped with their end of serialization on the
+        virtual clock (simulation). ``wall``: with the wall clock, relative to
+        :attr:`epoch_s` (HIL runtime, set it at the run start).
+    can_log : python-can Listener, optional
+        Every frame the controller side sends is also written there.
+    keep_history : bool
+        Keep every decoded command (tests, diagnostics).
+    """
+
+    def __init__(self, cfg: ScenarioConfig, fmu_paths: dict[str, Path], clock: str = "virtual",
+                 can_log=None, keep_history: bool = False) -> None:
+        from controllers.allocation import ThrustAllocator
+        from cosim.actuation import (
+            COMMAND_OUTPUTS, DroneCanCommandPath, EscSlave, LoggedBus, ManualControlSlave, MavlinkCommandPath,
+            VirtualClockBus, open_can, thruster_parameters, vehicle_buses, virtual_arrival,
+        )
+        from links.dronecan_bus import EscEndpoint, EscStatusMonitor
+
+        act = cfg.actuation
+        if act.mode not in ("dronecan", "mavlink"):
+            raise ConfigError(f"actuation.mode: ThrusterPlant needs 'dronecan' or 'mavlink', got {act.mode!r}")
+        if clock not in ("virtual", "wall"):
+            raise ConfigError(f"ThrusterPlant clock: 'virtual' or 'wall', got {clock!r}")
+        if "Thrusters4" not in fmu_paths:
+            raise ConfigError("actuation.mode: the thruster path needs the Thrusters4 FMU (see cosim fmu build)")
+        self.mode = act.mode
+        self.clock = clock
+        self.epoch_s = 0.0
+        self.names = [v.name for v in cfg.vehicles]
+        period = to_ns(cfg.controller.dt)
+        thruster_ns = to_ns(act.thruster_step_s)
+        if period % thruster_ns:
+            raise ConfigError(f"actuation.thruster_step_s: {act.thruster_step_s} s does not divide controller.dt = {cfg.controller.dt} s")
+        self.allocator = ThrustAllocator()
+        self.system = System(FixedStepAlgorithm(period))
+        self._buses: list = []
+        self._endpoints: list = []
+        self.slaves: dict = {}
+        self.status_monitors: dict = {}
+        self._timed: dict = {}
+        step_ns = to_ns(cfg.plant.step_s)
+        try:
+            if act.mode == "dronecan":
+                layout = vehicle_buses(act, self.names)
+                extra = {"preserve_timestamps": True} if act.bus.interface == "virtual" and clock == "virtual" else {}
+                if act.bus.interface == "virtual":
+                    extra["receive_own_messages"] = False
+                controller_buses = {}
+                for b in layout:
+                    if b.channel not in controller_buses:
+                        raw = open_can(act.bus, b.channel, extra)
+                        self._buses.append(raw)
+                        if clock == "virtual":
+                            wrapped = VirtualClockBus(raw, act.bus.bitrate, log=None if can_log is None else can_log.on_message_received)
+                        else:
+                            wrapped = LoggedBus(raw, can_log)
+                        controller_buses[b.channel] = wrapped
+                        self._timed[b.channel] = wrapped
+                self._controller_raw = {b.vehicle: controller_buses[b.channel] for b in layout}
+                self.command_path = DroneCanCommandPath(self._controller_raw, layout, self.allocator, act.priority, keep_log=keep_history)
+                arrival = virtual_arrival if clock == "virtual" else (lambda stamp: to_ns(stamp - self.epoch_s))
+                for b in layout:
+                    esc_bus = open_can(act.bus, b.channel, extra)
+                    self._buses.append(esc_bus)
+                    endpoint = EscEndpoint(esc_bus, b.esc_node_id, b.esc_indices, accept_from=b.controller_node_id,
+                                           priority=act.priority)
+                    slave = EscSlave(f"{b.vehicle}.esc", endpoint, arrival, send_status=act.esc_status)
+                    slave.keep_history = keep_history
+                    self.slaves[b.vehicle] = slave
+                    self.status_monitors[b.esc_node_id] = EscStatusMonitor()
+            else:
+                from links.mavlink_io import GCS_SYSTEM_ID, ManualControlMapping, MavlinkEndpoint
+
+                m = act.mavlink
+                mapping = ManualControlMapping(tuple(cfg.controller.tau_max))
+                gcs, ids = {}, {}
+                for k, name in enumerate(self.names):
+                    port = m.base_port + k
+                    ids[name] = k + 1
+                    vehicle_end = MavlinkEndpoint(f"udpin:{m.host}:{port}", source_system=k + 1)
+                    self._endpoints.append(vehicle_end)
+                    gcs[name] = MavlinkEndpoint(f"udpout:{m.host}:{port}", source_system=GCS_SYSTEM_ID)
+                    self._endpoints.append(gcs[name])
+                self.command_path = MavlinkCommandPath(gcs, mapping, ids)
+                for k, name in enumerate(self.names):
+                    expected = (lambda n=name: self.command_path.sent[n]) if clock == "virtual" else None
+                    slave = ManualControlSlave(f"{name}.esc", self._endpoints[2 * k], mapping, k + 1, self.allocator, expected)
+                    slave.keep_history = keep_history
+                    self.slaves[name] = slave
+            for v in cfg.vehicles:
+                n = v.name
+                self.system.add_instance(f"{n}.esc", self.slaves[n], thruster_ns)
+                self.system.add_fmu(f"{n}.thrusters", fmu_paths["Thrusters4"], thruster_ns,
+                                    thruster_parameters(time_constant_s=act.thruster_time_constant_s))
+                self.system.add_fmu(f"{n}.vehicle", fmu_paths["Vehicle3DOF"], step_ns, vehicle_fmu_parameters(cfg, v.x0))
+                self.system.connect_by_name(f"{n}.esc", f"{n}.thrusters", COMMAND_OUTPUTS)
+                self.system.connect_by_name(f"{n}.thrusters", f"{n}.vehicle", INPUT_NAMES)
+            self.system.setup(0)
+            self._state = self.system.output_reader([f"{n}.vehicle.{s}" for n in self.names for s in STATE_NAMES])
+            self._cmd_inputs = self.system.output_reader([f"{n}.thrusters.{c}" for n in self.names for c in COMMAND_OUTPUTS])
+            current = cfg.plant.vehicle.current_ne
+            if any(current):
+                self.system.set_inputs({f"{n}.vehicle.current_{c}": val for n in self.names for c, val in zip("NE", current)})
+        except Exception:
+            self.close()
+            raise
+
+    def states(self) -> dict[str, np.ndarray]:
+        x = self._state.read().reshape(len(self.names), len(STATE_NAMES))
+        return {n: x[k].copy() for k, n in enumerate(self.names)}
+
+    def thruster_inputs(self) -> dict[str, np.ndarray]:
+        """The ``cmd1..cmd4`` inputs the Thrusters4 FMUs hold now."""
+        x = self._cmd_inputs.read().reshape(len(self.names), 4)
+        return {n: x[k].copy() for k, n in enumerate(self.names)}
+
+    def apply(self, taus: dict[str, np.ndarray]) -> dict:
+        """Allocate and send the commands for ``taus``; they reach the plant only as decoded frames."""
+        for bus in self._timed.values():
+            if hasattr(bus, "now_ns"):
+                bus.now_ns = self.system.time_ns
+        self._drain_status()
+        return self.command_path.send(taus)
+
+    def send_zero(self) -> None:
+        """Zero-thrust RawCommand (or MANUAL_CONTROL neutral) for every vehicle."""
+        for bus in self._timed.values():
+            if hasattr(bus, "now_ns"):
+                bus.now_ns = self.system.time_ns
+        self.command_path.send_zero()
+
+    def _drain_status(self) -> None:
+        if self.mode != "dronecan":
+            return
+        for bus in self._timed.values():
+            raw = getattr(bus, "bus", bus)
+            while (message := raw.recv(timeout=0.0)) is not None:
+                monitor = self.status_monitors.get(message.arbitration_id & 0x7F)
+                if monitor is not None:
+                    monitor.handle_message(message)
+
+    def advance_to(self, t_ns: int) -> None:
+        self.system.step_until(t_ns)
+
+    def metrics(self) -> dict:
+        """Counters of the command path, merged into metrics.json."""
+        out = {"actuation_mode": self.mode, "frames_sent": 0, "commands_sent": self.command_path.transfers_sent}
+        if self.mode == "dronecan":
+            frames = bits = 0
+            for bus in self._timed.values():
+                frames += getattr(bus, "frames", getattr(bus, "frames_sent", 0))
+                bits += getattr(bus, "bits", 0)
+            out["frames_sent"] = frames
+            if bits:
+                out["bus_bits_sent"] = bits
+            out["esc_commands_decoded"] = sum(s.decoded for s in self.slaves.values())
+            out["esc_status_received"] = sum(m.counters.transfers for m in self.status_monitors.values())
+            out["esc_frames_dropped"] = sum(
+                s.endpoint.counters.malformed_frames + s.endpoint.counters.bad_transfers + s.endpoint.counters.orphan_frames
+                for s in self.slaves.values()
+            )
+            out["esc_status_sent"] = sum(s.status_sent for s in self.slaves.values())
+        else:
+            out["frames_sent"] = self.command_path.transfers_sent
+            out["manual_control_decoded"] = sum(s.received for s in self.slaves.values())
+        return out
+
+    def close(self) -> None:
+        try:
+            self.system.close()
+        finally:
+            for bus in self._buses:
+                try:
+                    bus.shutdown()
+                except Exception:  # noqa: BLE001 - shutdown must not mask the original error
+                    pass
+            self._buses = []
+            for endpoint in self._endpoints:
+                endpoint.close()
+            self._endpoints = []
+
+    def __enter__(self) -> ThrusterPlant:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def make_plant(cfg: ScenarioConfig, fmu_paths: dict[str, Path], **kwargs):
+    """The plant a config asks for: :class:`FmuPlant` (``direct``) or :class:`ThrusterPlant`."""
+    if cfg.actuation.mode == "direct":
+        return FmuPlant(cfg, fmu_paths)
+    return ThrusterPlant(cfg, fmu_paths, **kwargs)

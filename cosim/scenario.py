@@ -26,7 +26,7 @@ from cosim.clock import to_ns, to_s
 from cosim.config import ScenarioConfig
 from cosim.errors import CosimError
 from cosim.negotiation import InProcessTransport, NetworkTransport, Transport, node_ids
-from cosim.plant import FmuPlant
+from cosim.plant import FmuPlant, make_plant
 from cosim.results import columns_to_table, write_json_atomic, write_parquet_atomic
 
 
@@ -236,7 +236,7 @@ def run_scenario(cfg: ScenarioConfig, out_dir: Path, fmu_paths: dict, progress=N
     from cosim.report import run_figures
 
     out_dir = Path(out_dir)
-    with FmuPlant(cfg, fmu_paths) as plant:
+    with make_plant(cfg, fmu_paths) as plant:
         loop = ClosedLoop(cfg, plant)
         wall_start = time.perf_counter()
         record = loop.run(progress)
@@ -249,6 +249,8 @@ def run_scenario(cfg: ScenarioConfig, out_dir: Path, fmu_paths: dict, progress=N
             compute_metrics(ts, loop.problem, m.dock_radius_m, m.dock_speed_mps, m.dock_hold_s, record.solve_times_s, record.step_times_s)
         )
     metrics.update(loop.counters())
+    if hasattr(plant, "metrics"):
+        metrics.update(plant.metrics())  # thruster path: frames_sent, decoded commands, ...
     metrics.update(loop.transport.communication_metrics(max(record.rows, 1) * cfg.controller.dt))
     metrics["wall_time_s"] = wall
     metrics["config"] = cfg.model_dump(mode="json")
