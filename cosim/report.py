@@ -25,6 +25,7 @@ from cosim.negotiation import node_ids  # noqa: E402
 COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:gray")
 CONE_EVERY_S = 5.0
 CONE_LENGTH_M = 1.0
+MIN_CONE_SPACING_M = 0.2
 
 
 def _save(fig, path: Path) -> None:
@@ -43,8 +44,12 @@ def plot_trajectories(ts: dict, problem: DockingProblem, path: Path) -> None:
         p = pose(ts, name)
         ax.plot(p[:, 1], p[:, 0], color=color, label=name)  # x = East, y = North
         ax.plot(p[0, 1], p[0, 0], "o", color=color)
+        drawn = [marks[0]] if len(marks) else []
+        for m in marks[1:]:  # skip marks where the vehicle has hardly moved (after docking)
+            if np.linalg.norm(p[m, :2] - p[drawn[-1], :2]) > MIN_CONE_SPACING_M:
+                drawn.append(m)
         for cam in (c for c in problem.cameras if c.vehicle == name):
-            for m in marks:
+            for m in drawn:
                 xi = p[m, 2] + cam.phi_rad
                 for edge in (xi - cam.alpha_rad, xi + cam.alpha_rad):
                     ax.plot([p[m, 1], p[m, 1] + CONE_LENGTH_M * np.sin(edge)], [p[m, 0], p[m, 0] + CONE_LENGTH_M * np.cos(edge)],
