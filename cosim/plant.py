@@ -115,10 +115,17 @@ class ThrusterPlant:
         Every frame the controller side sends is also written there.
     keep_history : bool
         Keep every decoded command (tests, diagnostics).
+    controller_side : bool
+        False for the ESC emulator: only the ESC side is built (no command
+        path), and a decoded command acts from the first thruster step after it
+        was read (real time).
+    master_step_ns : int, optional
+        Master step (default the control period); the emulator uses a few ms.
     """
 
     def __init__(self, cfg: ScenarioConfig, fmu_paths: dict[str, Path], clock: str = "virtual",
-                 can_log=None, keep_history: bool = False) -> None:
+                 can_log=None, keep_history: bool = False, controller_side: bool = True,
+                 master_step_ns: int | None = None) -> None:
         from controllers.allocation import ThrustAllocator
         from cosim.actuation import (
             COMMAND_OUTPUTS, DroneCanCommandPath, EscSlave, LoggedBus, ManualControlSlave, MavlinkCommandPath,
@@ -142,7 +149,13 @@ class ThrusterPlant:
         if period % thruster_ns:
             raise ConfigError(f"actuation.thruster_step_s: {act.thruster_step_s} s does not divide controller.dt = {cfg.controller.dt} s")
         self.allocator = ThrustAllocator()
-        self.system = System(FixedStepAlgorithm(period))
+        self.controller_side = controller_side
+        self.command_path = None
+        self._controller_raw = {}
+        master = period if master_step_ns is None else int(master_step_ns)
+        if master % thruster_ns:
+            raise ConfigError(f"actuation.thruster_step_s: {act.thruster_step_s} s does not divide the master step {master / 1e9} s")
+        self.system = System(FixedStepAlgorithm(master))
         self._buses: list = []
         self._endpoints: list = []
         self.slaves: dict = {}
@@ -157,7 +170,7 @@ class ThrusterPlant:
                     extra["receive_own_messages"] = False
                 controller_buses = {}
                 for b in layout:
-                    if b.channel not in controller_buses:
+                    if controller_side and b.channel not in controller_buses:
                         raw = open_can(act.bus, b.channel, extra)
                         self._buses.append(raw)
                         if clock == "virtual":
@@ -166,9 +179,13 @@ class ThrusterPlant:
                             wrapped = LoggedBus(raw, can_log)
                         controller_buses[b.channel] = wrapped
                         self._timed[b.channel] = wrapped
-                self._controller_raw = {b.vehicle: controller_buses[b.channel] for b in layout}
-                self.command_path = DroneCanCommandPath(self._controller_raw, layout, self.allocator, act.priority, keep_log=keep_history)
-                arrival = virtual_arrival if clock == "virtual" else (lambda stamp: to_ns(stamp - self.epoch_s))
+                if controller_side:
+                    self._controller_raw = {b.vehicle: controller_buses[b.channel] for b in layout}
+                    self.command_path = DroneCanCommandPath(self._controller_raw, layout, self.allocator, act.priority,
+                                                            keep_log=keep_history)
+                    arrival = virtual_arrival if clock == "virtual" else (lambda stamp: to_ns(stamp - self.epoch_s))
+                else:
+                    arrival = None
                 for b in layout:
                     esc_bus = open_can(act.bus, b.channel, extra)
                     self._buses.append(esc_bus)
@@ -179,6 +196,8 @@ class ThrusterPlant:
                     self.slaves[b.vehicle] = slave
                     self.status_monitors[b.esc_node_id] = EscStatusMonitor()
             else:
+                if not controller_side:
+                    raise ConfigError("actuation.mode: the ESC emulator needs 'dronecan'")
                 from links.mavlink_io import GCS_SYSTEM_ID, ManualControlMapping, MavlinkEndpoint
 
                 m = act.mavlink
@@ -229,6 +248,8 @@ class ThrusterPlant:
         for bus in self._timed.values():
             if hasattr(bus, "now_ns"):
                 bus.now_ns = self.system.time_ns
+        if self.command_path is None:
+            raise ConfigError("ThrusterPlant: built without a controller side (controller_side=False)")
         self._drain_status()
         return self.command_path.send(taus)
 
@@ -237,7 +258,8 @@ class ThrusterPlant:
         for bus in self._timed.values():
             if hasattr(bus, "now_ns"):
                 bus.now_ns = self.system.time_ns
-        self.command_path.send_zero()
+        if self.command_path is not None:
+            self.command_path.send_zero()
 
     def _drain_status(self) -> None:
         if self.mode != "dronecan":
@@ -254,7 +276,8 @@ class ThrusterPlant:
 
     def metrics(self) -> dict:
         """Counters of the command path, merged into metrics.json."""
-        out = {"actuation_mode": self.mode, "frames_sent": 0, "commands_sent": self.command_path.transfers_sent}
+        sent = self.command_path.transfers_sent if self.command_path is not None else 0
+        out = {"actuation_mode": self.mode, "frames_sent": 0, "commands_sent": sent}
         if self.mode == "dronecan":
             frames = bits = 0
             for bus in self._timed.values():

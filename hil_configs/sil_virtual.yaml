@@ -1,0 +1,27 @@
+# In-process software-in-the-loop: the controller paced to the wall clock,
+# RawCommand frames on a python-can `virtual` bus, the ESC endpoints and the
+# Thrusters4 + Vehicle3DOF FMUs in this process. A frame's arrival is its wall
+# time since the run start, so the controller's computation time acts on the plant.
+#   cosim hil hil_configs/sil_virtual.yaml --duration 10
+scenario: docking
+overrides:
+  # IPOPT DMPC (30 solves a step) takes ~100 ms > 50 ms here; the centralized MPC
+  # with N = 10 meets the deadline (step p50 ~23 ms, p99 ~39 ms measured on 2 shared cores;
+  # N = 30 has p50 ~27 ms but its first seconds take 45-100 ms a step).
+  - controller.mode=centralized
+  - controller.N=10
+duration_s: 30
+actuation:
+  mode: dronecan
+  bus: {interface: virtual, bitrate: 1000000}
+  controller_node_id: 10
+  esc_node_id: 20
+  esc_indices: [0, 1, 2, 3]
+  esc_status: true
+  thruster_step_s: 0.001
+telemetry:
+  connection: udpout:127.0.0.1:14550
+  rate_hz: 10
+runtime:
+  max_consecutive_misses: 5
+  can_log: asc
