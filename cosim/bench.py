@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import typer
 
+from cosim.bench_campaign import bench_campaign_command
 from cosim.bench_master import bench_master_command
 
 bench_app = typer.Typer(invoke_without_command=True, help="Benchmarks (ratios measured side by side).")
@@ -18,3 +19,4 @@ def bench_callback(context: typer.Context) -> None:
 
 
 bench_app.command("master")(bench_master_command)
+bench_app.command("campaign")(bench_campaign_command)
