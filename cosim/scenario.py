@@ -181,6 +181,9 @@ class ClosedLoop:
             except CosimError as exc:
                 rec.error = f"t={to_s(t_ns):.3f} s: {exc}"
                 break
+            except KeyboardInterrupt:
+                rec.error = f"t={to_s(t_ns):.3f} s: interrupted"
+                break
             if progress is not None:
                 progress(step + 1, self.steps)
         return rec

@@ -38,7 +38,11 @@ class IpoptSolver:
         if lam_g0 is not None:
             args["lam_g0"] = lam_g0
         start = time.perf_counter()
-        sol = self._solver(**args)
+        try:
+            sol = self._solver(**args)
+        except RuntimeError as exc:  # CasADi raises on NaN in the evaluation, not a status
+            return NlpResult(np.asarray(w0, dtype=float), np.zeros(self.nlp.g.shape[0]), float("nan"), False,
+                             f"error: {exc}", 0, time.perf_counter() - start)
         elapsed = time.perf_counter() - start
         stats = self._solver.stats()
         return NlpResult(
