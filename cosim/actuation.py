@@ -395,7 +395,8 @@ class ManualControlSlave(_CommandSlave):
         deadline = time.monotonic() + 1.0
         while True:
             need_more = self._expected is not None and self.received < self._expected()
-            timeout = max(0.0, deadline - time.monotonic()) if need_more else 0.0
+            # timeout 0 would never read (pymavlink recv_match returns at once): poll for 1 ms
+            timeout = max(0.001, deadline - time.monotonic()) if need_more else 0.001
             sample = self.endpoint.recv_manual_control(self.mapping, timeout_s=timeout, target_system=self.system_id)
             if sample is None:
                 if need_more:

@@ -66,6 +66,7 @@ from cosim.errors import BusError, ConfigError, CosimError
 from cosim.hil_config import HilConfig
 from cosim.results import columns_to_table, write_json_atomic, write_parquet_atomic
 
+MIN_POLL_S = 0.001
 EXIT_OK = 0
 EXIT_WATCHDOG = 3
 EXIT_SIGNAL = 130
@@ -144,12 +145,14 @@ class _StateReceiver:
         self.received = 0
 
     def poll(self, timeout_s: float = 0.0) -> None:
-        wait = timeout_s
+        # MavlinkEndpoint.recv(timeout_s=0) never reads (pymavlink's recv_match
+        # returns at once for timeout=0), so a non-blocking poll uses 1 ms.
+        wait = max(timeout_s, MIN_POLL_S)
         while True:
             message = self.endpoint.recv(["LOCAL_POSITION_NED", "ATTITUDE"], timeout_s=wait)
             if message is None:
                 return
-            wait = 0.0
+            wait = MIN_POLL_S
             system = message.get_srcSystem()
             (self._pos if message.get_type() == "LOCAL_POSITION_NED" else self._att)[system] = message
             self.last_rx = time.monotonic()

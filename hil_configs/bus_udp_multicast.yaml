@@ -5,8 +5,12 @@
 #   cosim hil hil_configs/bus_udp_multicast.yaml --duration 10
 scenario: docking
 overrides:
-  - controller.mode=centralized   # meets the 50 ms deadline with IPOPT (see docs/hil.md)
-  - controller.N=10
+  # The controller shares 2 cores with the emulator process (and, on a CI box, with
+  # whatever else runs): centralized IPOPT with N = 5 has step p50 ~8 ms, p99 ~17 ms
+  # here, a wide margin under 50 ms. It does not dock within 60 s (final distance
+  # ~2 m); use N = 10 (p99 ~40 ms, docks to ~0.3 m) on an idle machine. See docs/hil.md.
+  - controller.mode=centralized
+  - controller.N=5
 duration_s: 10
 actuation:
   mode: dronecan
