@@ -277,6 +277,7 @@ def campaign_from_dict(data: dict, source: str = "<campaign>", directory: Path |
             continue
         seen[run_id] = index
         cases.append(Case(index, run_id, values_k, overrides_k, cfg.model_dump(mode="json")))
+    _check_backends(cases, spec, problems)
     if problems:
         lines = [f"{source}: {len(problems)} problem(s) in the campaign's cases (nothing was run):"]
         for message, where in itertools.islice(problems.items(), 20):
@@ -286,6 +287,23 @@ def campaign_from_dict(data: dict, source: str = "<campaign>", directory: Path |
             lines.append(f"  ... and {len(problems) - 20} more")
         raise ConfigError("\n".join(lines))
     return Campaign(spec, source, str(base), axes, tuple(cases))
+
+
+def _check_backends(cases: list[Case], spec: CampaignSpec, problems: dict[str, list[int]]) -> None:
+    """``controller.backend`` is a free string in the scenario model: check it against the registry now."""
+    from controllers.backends import BACKENDS
+
+    for case in cases:
+        backend = case.config["controller"]["backend"]
+        if backend in BACKENDS:
+            continue
+        if "controller.backend" in case.overrides:
+            where = f"sweep axis controller.backend = {backend}"
+        elif "controller.backend" in spec.set:
+            where = f"set.controller.backend = {backend}"
+        else:
+            where = f"base scenario controller.backend = {backend}"
+        problems.setdefault(f"{where}: unknown solver backend; known: {', '.join(sorted(BACKENDS))}", []).append(case.index)
 
 
 def _expand(spec: CampaignSpec) -> tuple[list[tuple[dict, dict, str]], dict[str, list[Any]]]:

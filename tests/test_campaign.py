@@ -71,6 +71,7 @@ def test_grid_list_and_cases_expand_with_run_ids_of_the_resolved_config():
         ({"axes": {"network.preset": ["ideal", "no_such_modem"]}}, ["network.preset = no_such_modem", "no_such_modem"]),
         ({"mode": "list", "axes": {"controller.L": [1, 2], "seed": [0]}}, ["same length"]),
         ({"axes": {"seed": [0, 0]}}, ["same config", "case 0"]),
+        ({"axes": {"controller.backend": ["ipopt", "nope"]}}, ["sweep axis controller.backend = nope", "unknown solver backend"]),
     ],
 )
 def test_validation_names_the_bad_axis_and_value_before_anything_runs(tmp_path, sweep, expected):
