@@ -132,39 +132,62 @@ def _percentile(values, q) -> float | None:
 
 
 class _StateReceiver:
-    """Vehicle states from MAVLink LOCAL_POSITION_NED + ATTITUDE (system id k + 1 = vehicle k)."""
+    """Vehicle states from MAVLink LOCAL_POSITION_NED + ATTITUDE (system id k + 1 = vehicle k).
+
+    A background thread blocks on the socket (releasing the GIL) and keeps the
+    newest message of each kind, so a control step only takes a snapshot and
+    never waits on the socket.
+    """
 
     def __init__(self, connection: str, names: list[str], tlog_path: Path) -> None:
+        import threading
+
         from links.mavlink_io import MavlinkEndpoint
 
         self.names = names
         self.endpoint = MavlinkEndpoint(connection, source_system=250, tlog_path=tlog_path)
         self._pos: dict[int, object] = {}
         self._att: dict[int, object] = {}
-        self.last_rx = None
+        self.last_rx: float | None = None
         self.received = 0
+        self.error: str | None = None
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="mavlink-state", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                message = self.endpoint.recv(["LOCAL_POSITION_NED", "ATTITUDE"], timeout_s=0.05)
+            except BusError as exc:
+                self.error = str(exc)
+                return
+            if message is None:
+                continue
+            system = message.get_srcSystem()
+            with self._lock:
+                (self._pos if message.get_type() == "LOCAL_POSITION_NED" else self._att)[system] = message
+                self.last_rx = time.monotonic()
+                self.received += 1
 
     def poll(self, timeout_s: float = 0.0) -> None:
-        # MavlinkEndpoint.recv(timeout_s=0) never reads (pymavlink's recv_match
-        # returns at once for timeout=0), so a non-blocking poll uses 1 ms.
-        wait = max(timeout_s, MIN_POLL_S)
-        while True:
-            message = self.endpoint.recv(["LOCAL_POSITION_NED", "ATTITUDE"], timeout_s=wait)
-            if message is None:
-                return
-            wait = MIN_POLL_S
-            system = message.get_srcSystem()
-            (self._pos if message.get_type() == "LOCAL_POSITION_NED" else self._att)[system] = message
-            self.last_rx = time.monotonic()
-            self.received += 1
+        """Wait up to ``timeout_s`` (the thread does the receiving)."""
+        if timeout_s > 0:
+            time.sleep(timeout_s)
+        if self.error is not None:
+            raise BusError(f"vehicle state link: {self.error}")
 
     def complete(self) -> bool:
-        return all(k + 1 in self._pos and k + 1 in self._att for k in range(len(self.names)))
+        with self._lock:
+            return all(k + 1 in self._pos and k + 1 in self._att for k in range(len(self.names)))
 
     def states(self) -> dict[str, np.ndarray]:
+        with self._lock:
+            pos, att = dict(self._pos), dict(self._att)
         out = {}
         for k, name in enumerate(self.names):
-            p, a = self._pos[k + 1], self._att[k + 1]
+            p, a = pos[k + 1], att[k + 1]
             psi = float(a.yaw)
             c, s = math.cos(psi), math.sin(psi)
             u = c * p.vx + s * p.vy
@@ -173,7 +196,29 @@ class _StateReceiver:
         return out
 
     def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=1.0)
         self.endpoint.close()
+
+
+def set_priority(nice: int | None, log, realtime: int | None = None) -> None:
+    """Ask for the CPU first, as a real-time runtime does; warn (and go on) if not permitted.
+
+    ``realtime``: SCHED_FIFO priority 1..99 (Linux; the kernel's RT throttling
+    still leaves 5 % of each second to other tasks). ``nice``: the CFS nice value.
+    """
+    if realtime is not None:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(realtime))
+            log(f"process priority: SCHED_FIFO {realtime}")
+        except (AttributeError, PermissionError, OSError) as exc:
+            log(f"process priority: cannot set SCHED_FIFO {realtime} ({exc}); running at the default priority")
+    if nice is not None:
+        try:
+            os.setpriority(os.PRIO_PROCESS, 0, nice)
+            log(f"process priority: nice {nice}")
+        except (PermissionError, OSError) as exc:
+            log(f"process priority: cannot set nice {nice} ({exc}); running at the default priority")
 
 
 def emulator_command(hil: HilConfig, scenario_json: Path) -> list[str]:
@@ -187,6 +232,10 @@ def emulator_command(hil: HilConfig, scenario_json: Path) -> list[str]:
         cmd += ["--option", f"{key}={yaml.safe_dump(value, default_flow_style=True).strip().removesuffix('...').strip()}"]
     if hil.actuation.esc_status:
         cmd.append("--status")
+    if hil.runtime.nice is not None:
+        cmd += ["--nice", str(hil.runtime.nice)]
+    if hil.runtime.realtime_priority is not None:
+        cmd += ["--realtime-priority", str(hil.runtime.realtime_priority)]
     return cmd
 
 
@@ -337,6 +386,7 @@ class HilRun:
         loop = None
         try:
             try:
+                set_priority(hil.runtime.nice, self.events, hil.runtime.realtime_priority)
                 self._open()
                 loop = ClosedLoop(cfg, self.plant)
                 if hil.emulator.spawn:

@@ -69,6 +69,8 @@ def esc_emulator_command(
     state_rate: float = typer.Option(100.0, "--state-rate", help="LOCAL_POSITION_NED + ATTITUDE rate [Hz]."),
     status: bool = typer.Option(False, "--status", help="Answer RawCommand with esc.Status."),
     duration: Optional[float] = typer.Option(None, "--duration", help="Stop after this many seconds (default: until SIGTERM)."),
+    nice: Optional[int] = typer.Option(None, "--nice", help="Nice value of this process (negative needs CAP_SYS_NICE)."),
+    realtime_priority: Optional[int] = typer.Option(None, "--realtime-priority", help="SCHED_FIFO priority 1..99 (needs CAP_SYS_NICE)."),
 ) -> None:
     """Act as the ESCs plus plant on a CAN bus, in a separate process."""
     import yaml
@@ -80,6 +82,9 @@ def esc_emulator_command(
     from cosim.plant import locate_fmus
 
     should_stop = install_stop_handlers()
+    from cosim.hil import set_priority
+
+    set_priority(nice, lambda text: console.print(f"esc-emulator: {escape(text)}", highlight=False), realtime_priority)
     try:
         options = {}
         for item in option:

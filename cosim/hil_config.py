@@ -168,6 +168,14 @@ class RuntimeConfig(_Strict):
     max_consecutive_misses: int = Field(5, ge=1, description="Watchdog: this many consecutive deadline misses stop the run.")
     state_timeout_s: float = Field(0.5, gt=0, description="Watchdog: no vehicle state for this long stops the run.")
     can_log: Literal["asc", "blf"] = "asc"
+    nice: int | None = Field(
+        None, ge=-20, le=19,
+        description="Nice value for the controller and the emulator child (negative needs CAP_SYS_NICE; else a warning).",
+    )
+    realtime_priority: int | None = Field(
+        None, ge=1, le=99,
+        description="SCHED_FIFO priority for the controller and the emulator child (Linux; needs CAP_SYS_NICE; else a warning).",
+    )
     required_on_time_fraction: float = Field(0.99, ge=0, le=1, description="Documented bench criterion (reported).")
 
 

@@ -30,6 +30,11 @@ emulator:
   step_s: 0.005
   state_rate_hz: 100
 runtime:
+  # A HIL runtime asks for the CPU first: SCHED_FIFO priority 10 for the controller and
+  # the emulator child (needs root / CAP_SYS_NICE; otherwise a warning in hil.log and the
+  # default priority). Without it, on 2 cores shared with compilers and other runs
+  # (load average 7), IPOPT steps stretched to 60-80 ms and the bench missed 1.5-2.5 %.
+  realtime_priority: 10
   max_consecutive_misses: 5
   state_timeout_s: 0.5
   can_log: asc

@@ -23,5 +23,6 @@ telemetry:
   connection: udpout:127.0.0.1:14550
   rate_hz: 10
 runtime:
+  realtime_priority: 10      # SCHED_FIFO if permitted (see bus_udp_multicast.yaml), else a warning
   max_consecutive_misses: 5
   can_log: asc

@@ -1,0 +1,209 @@
+"""HIL runtime: the udp_multicast bench with the emulator as a child process, watchdog, logs, bad input.
+
+The bench test runs the product's own acceptance criterion (>= 99% of control
+steps on time, ``runtime.required_on_time_fraction``) on the deadline
+statistics the runtime records in metrics.json; it is the only timing
+assertion here. The controller of ``bus_udp_multicast.yaml`` (centralized, N = 5)
+has step p99 ~17 ms against the 50 ms period on this 2-core machine.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+import uuid
+from pathlib import Path
+
+import can
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+import yaml
+from dronecan.transport import Frame, Transfer
+
+from cosim.errors import BusError, ConfigError
+from cosim.hil import load_hil_config, run_hil
+from links.dronecan_bus import RAW_COMMAND_DTID
+
+REPO = Path(__file__).resolve().parents[1]
+CONFIGS = REPO / "hil_configs"
+
+
+def free_port() -> int:
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def bench_config(tmp_path: Path, **runtime) -> Path:
+    """bus_udp_multicast.yaml on a private multicast port and state port."""
+    data = yaml.safe_load((CONFIGS / "bus_udp_multicast.yaml").read_text())
+    data["actuation"]["bus"]["options"] = {"port": 40000 + uuid.uuid4().int % 20000}
+    data["emulator"]["state_port"] = free_port()
+    data["runtime"].update(runtime)
+    path = tmp_path / "bench.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def cosim(*args: str, **kw) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "cosim.cli", *args], cwd=REPO, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, **kw)
+
+
+def raw_commands_from_log(path: Path) -> dict[int, list[list[int]]]:
+    """Every RawCommand the controller sent, decoded from the .asc log by dronecan's own parser."""
+    out: dict[int, list[list[int]]] = {}
+    for m in can.ASCReader(str(path)):
+        if m.is_rx or (m.arbitration_id >> 8) & 0xFFFF != RAW_COMMAND_DTID:
+            continue
+        transfer = Transfer()
+        transfer.from_frames([Frame(message_id=m.arbitration_id, data=bytes(m.data))])
+        out.setdefault(transfer.source_node_id, []).append(list(transfer.payload.cmd))
+    return out
+
+
+def test_bench_udp_multicast_with_emulator_child(tmp_path):
+    out = tmp_path / "bench"
+    proc = cosim("hil", str(bench_config(tmp_path)), "--duration", "10", "--out", str(out))
+    text, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 0, text
+    metrics = json.loads((out / "metrics.json").read_text())
+    for key in ("deadline_misses", "period_jitter_ms_p99", "frames_sent"):
+        assert key in metrics
+    assert metrics["steps"] == 200 and metrics["stop_reason"].startswith("completed")
+    assert metrics["on_time_fraction"] >= metrics["required_on_time_fraction"] == 0.99, metrics["deadline_misses"]
+    assert metrics["emulator_exit_code"] == 0 and metrics["zero_command_sent"]
+    assert metrics["frames_sent"] == 2 * 200 + 2  # one frame per vehicle and step, plus the final zero command
+    # Independent decoder against what the allocator commanded, after quantization.
+    ts = pq.read_table(out / "timeseries.parquet").to_pydict()
+    sent = raw_commands_from_log(out / "can.asc")
+    for node, vehicle in ((10, "v1"), (11, "v2")):
+        commanded = np.column_stack([ts[f"{vehicle}.cmd{j}"] for j in range(1, 5)])
+        expected = np.clip(np.rint(commanded * 8191), -8192, 8191).astype(int).tolist()
+        assert sent[node][:-1] == expected
+        assert sent[node][-1] == [0, 0, 0, 0]
+    # The emulator (another process) decoded all of them and the vehicles moved under them.
+    assert "402 RawCommands decoded" in (out / "esc_emulator.log").read_text()
+    assert ts["v1.N"][-1] != ts["v1.N"][0]
+    assert (out / "vehicle_state.tlog").stat().st_size > 0
+
+
+def test_killed_emulator_fires_the_watchdog(tmp_path):
+    out = tmp_path / "kill"
+    proc = cosim("hil", str(bench_config(tmp_path)), "--duration", "60", "--out", str(out))
+    log = out / "hil.log"
+    deadline = time.monotonic() + 60
+    pid = None
+    while time.monotonic() < deadline:
+        text = log.read_text() if log.exists() else ""
+        if "running" in text:
+            pid = int(text.split("spawned esc-emulator pid ")[1].split(":")[0])
+            break
+        time.sleep(0.2)
+    assert pid is not None, "the run never started"
+    time.sleep(1.5)
+    os.kill(pid, signal.SIGKILL)  # a real signal to the real child process
+    text, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 3, text
+    assert "WATCHDOG" in text and "esc-emulator" in text and "logs intact" in text
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["watchdog_fired"] and metrics["zero_command_sent"]
+    assert "killed by SIGKILL" in metrics["stop_reason"] or "no vehicle state" in metrics["stop_reason"]
+    assert metrics["emulator_exit_code"] == -signal.SIGKILL
+    assert 20 < metrics["steps"] < 1200
+    sent = raw_commands_from_log(out / "can.asc")
+    assert sent[10][-1] == [0, 0, 0, 0] and sent[11][-1] == [0, 0, 0, 0]
+    assert len(sent[10]) == metrics["steps"] + 1
+    assert pq.read_table(out / "timeseries.parquet").num_rows == metrics["steps"]
+    assert "WATCHDOG" in log.read_text()
+
+
+def test_sil_virtual_sigint_stops_with_zero_and_telemetry(tmp_path):
+    """In-process virtual bus; telemetry read back by a pymavlink client; SIGINT -> zero command, exit 130."""
+    from links.mavlink_io import MAVLINK, MavlinkEndpoint
+
+    port = free_port()
+    data = yaml.safe_load((CONFIGS / "sil_virtual.yaml").read_text())
+    data["telemetry"]["connection"] = f"udpout:127.0.0.1:{port}"
+    config = tmp_path / "sil.yaml"
+    config.write_text(yaml.safe_dump(data))
+    out = tmp_path / "sil"
+    with MavlinkEndpoint(f"udpin:127.0.0.1:{port}", source_system=254) as gcs:
+        proc = cosim("hil", str(config), "--duration", "30", "--out", str(out))
+        seen: dict[tuple[int, str], object] = {}
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and len(seen) < 6:
+            message = gcs.recv(["HEARTBEAT", "LOCAL_POSITION_NED", "ATTITUDE"], timeout_s=0.5)
+            if message is not None:
+                seen[(message.get_srcSystem(), message.get_type())] = message
+        time.sleep(1.0)
+        proc.send_signal(signal.SIGINT)
+        text, _ = proc.communicate(timeout=60)
+    assert {s for s, _ in seen} == {1, 2} and len(seen) == 6, seen.keys()
+    assert seen[(1, "HEARTBEAT")].type == MAVLINK.MAV_TYPE_SUBMARINE
+    assert abs(seen[(1, "LOCAL_POSITION_NED")].x - 4.0) < 0.5 and abs(seen[(2, "LOCAL_POSITION_NED")].y + 2.0) < 0.5
+    assert proc.returncode == 130, text
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["stop_reason"] == "received SIGINT" and metrics["zero_command_sent"]
+    assert metrics["esc_status_received"] > 0  # esc.Status came back on the bus
+    sent = raw_commands_from_log(out / "can.asc")
+    assert sent[10][-1] == [0, 0, 0, 0] and len(sent[10]) == metrics["steps"] + 1
+    from pymavlink import mavutil
+
+    tlog = mavutil.mavlink_connection(str(out / "telemetry.tlog"))
+    assert tlog.recv_match(type="LOCAL_POSITION_NED") is not None
+
+
+# ----------------------------------------------------------------- bad input
+def test_shipped_hil_configs_validate():
+    for name in ("sil_virtual", "bus_udp_multicast", "socketcan_can0"):
+        hil, cfg = load_hil_config(CONFIGS / f"{name}.yaml")
+        assert cfg.actuation.mode == "dronecan" and cfg.controller.mode == "centralized"
+    hil, cfg = load_hil_config(CONFIGS / "socketcan_can0.yaml")
+    assert (cfg.actuation.bus.interface, cfg.actuation.bus.channel, cfg.actuation.bus.bitrate) == ("socketcan", "can0", 1_000_000)
+
+
+def test_socketcan_can0_fails_clearly_before_any_command(tmp_path, built_fmus):
+    hil, cfg = load_hil_config(CONFIGS / "socketcan_can0.yaml", duration_s=1.0)
+    paths = {model: versions[cfg.plant.fmi_version] for model, versions in built_fmus.items()}
+    with pytest.raises(BusError, match="can0"):
+        run_hil(hil, cfg, tmp_path / "can0", paths)
+    assert not (tmp_path / "can0" / "metrics.json").exists()
+    assert "could not start" in (tmp_path / "can0" / "hil.log").read_text()
+
+
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (lambda d: d["actuation"]["bus"].update(interface="nosuchcan"), "actuation.bus.interface"),
+        (lambda d: d["actuation"]["bus"].pop("channel"), "needs a channel"),
+        (lambda d: d["actuation"].update(esc_indices=[0, 1, 2]), "actuation.esc_indices"),
+        (lambda d: d.update(telemetry={"connection": "udpout:no-such-host.invalid:14550"}), "telemetry.connection"),
+        (lambda d: d.update(telemetry={"connection": "serial:/dev/ttyX"}), "telemetry.connection"),
+        (lambda d: d["actuation"].update(mode="direct"), "actuation.mode"),
+        (lambda d: d["emulator"].update(spawn=True) or d["actuation"]["bus"].update(interface="virtual"), "emulator.spawn"),
+    ],
+)
+def test_bad_hil_config_is_rejected_with_the_field(tmp_path, edit, message):
+    data = yaml.safe_load((CONFIGS / "bus_udp_multicast.yaml").read_text())
+    edit(data)
+    path = tmp_path / "bad.yaml"
+    path.write_text(yaml.safe_dump(data))
+    with pytest.raises(ConfigError, match=message.replace(".", r"\.")):
+        load_hil_config(path)
+
+
+def test_cli_reports_bad_config_without_running(tmp_path):
+    path = tmp_path / "bad.yaml"
+    path.write_text("scenario: docking\nactuation: {mode: dronecan, bus: {interface: nosuchcan}}\n")
+    proc = cosim("hil", str(path), "--out", str(tmp_path / "out"))
+    text, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 2 and "nosuchcan" in text
+    assert not (tmp_path / "out").exists()
