@@ -37,6 +37,7 @@ to the run start), so the controller's real computation time acts on the plant.
 from __future__ import annotations
 
 import itertools
+import select
 import time
 import uuid
 from collections import deque
@@ -391,10 +392,20 @@ class ManualControlSlave(_CommandSlave):
         self.received = 0
         self.decoded_taus: list[np.ndarray] = []
 
+    def _readable(self) -> bool:
+        """Whether a datagram is waiting (a zero-timeout select on the endpoint's socket)."""
+        connection = getattr(self.endpoint, "_connection", None)
+        fd = getattr(connection, "fd", None)
+        if fd is None:
+            return True
+        return bool(select.select([fd], [], [], 0)[0])
+
     def _poll(self) -> None:
         deadline = time.monotonic() + 1.0
         while True:
             need_more = self._expected is not None and self.received < self._expected()
+            if not need_more and not self._readable():
+                return
             # timeout 0 would never read (pymavlink recv_match returns at once): poll for 1 ms
             timeout = max(0.001, deadline - time.monotonic()) if need_more else 0.001
             sample = self.endpoint.recv_manual_control(self.mapping, timeout_s=timeout, target_system=self.system_id)

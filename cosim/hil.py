@@ -593,6 +593,9 @@ class HilRun:
                           ("state_tlog", "vehicle_state.tlog"), ("emulator_log", "esc_emulator.log")):
             if (self.out_dir / name).exists():
                 logs[key] = name
+        commands = sorted(p.name for p in self.out_dir.glob("commands_*.tlog"))
+        if commands:
+            logs["command_tlogs"] = commands
         metrics["logs"] = logs
         metrics["config"] = cfg.model_dump(mode="json")
         if rows:

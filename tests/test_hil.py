@@ -207,3 +207,31 @@ def test_cli_reports_bad_config_without_running(tmp_path):
     text, _ = proc.communicate(timeout=60)
     assert proc.returncode == 2 and "nosuchcan" in text
     assert not (tmp_path / "out").exists()
+
+
+def test_hil_mavlink_manual_control_path(tmp_path, built_fmus):
+    """ArduSub path in real time: MANUAL_CONTROL out (logged as .tlog), decoded on the plant side, neutral at the end."""
+    from pymavlink import mavutil
+
+    base = free_port()
+    config = tmp_path / "mav.yaml"
+    config.write_text(yaml.safe_dump({
+        "scenario": "docking", "overrides": ["controller.mode=centralized", "controller.N=5"], "duration_s": 1.5,
+        "actuation": {"mode": "mavlink", "mavlink": {"base_port": base}}, "runtime": {"realtime_priority": 10},
+    }))
+    hil, cfg = load_hil_config(config)
+    paths = {model: versions[cfg.plant.fmi_version] for model, versions in built_fmus.items()}
+    if free_port() in (base, base + 1):  # pragma: no cover - port reuse race
+        pytest.skip("port race")
+    metrics = run_hil(hil, cfg, tmp_path / "mav", paths)
+    assert metrics["steps"] == 30 and metrics["zero_command_sent"]
+    assert metrics["manual_control_decoded"] >= 2 * 29  # every command but the final neutral reached the plant
+    ts = pq.read_table(tmp_path / "mav" / "timeseries.parquet").to_pydict()
+    log = mavutil.mavlink_connection(str(tmp_path / "mav" / metrics["logs"]["command_tlogs"][0]))
+    sent = []
+    while (m := log.recv_match(type="MANUAL_CONTROL")) is not None:
+        sent.append(m)
+    assert len(sent) == 31 and all(m.z == 500 for m in sent)
+    assert (sent[-1].x, sent[-1].y, sent[-1].r) == (0, 0, 0)
+    expected_x = np.rint(np.clip(np.array(ts["v1.tau_X"]) / 5.0, -1, 1) * 1000).astype(int).tolist()
+    assert [m.x for m in sent[:-1]] == expected_x
