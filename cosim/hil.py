@@ -297,7 +297,10 @@ class HilRun:
             channels = {b.channel for b in layout}
             if len(channels) != 1:
                 raise ConfigError("actuation.vehicles.*.channel: a remote plant needs one shared bus in this runtime")
+            from links.dronecan_bus import EscStatusMonitor
+
             self.can_bus = LoggedBus(open_can(act.bus, layout[0].channel), self.can_writer)
+            self.status_monitor = EscStatusMonitor()
             self.command_path = DroneCanCommandPath({b.vehicle: self.can_bus for b in layout}, layout, priority=act.priority)
             self.remote = _StateReceiver(f"udpin:127.0.0.1:{hil.emulator.state_port}", names, out / "vehicle_state.tlog")
 
@@ -443,6 +446,8 @@ class HilRun:
                     step_wall = time.perf_counter() - start
                     sent = self.plant.apply(taus) if self.plant is not None else self.command_path.send(taus)
                     sent_at = time.monotonic()
+                    if self.can_bus is not None:
+                        self._drain_can()
                     if hasattr(self.command_path, "heartbeat") and k % max(1, int(round(1.0 / period_s))) == 0:
                         self.command_path.heartbeat()
                 except BusError as exc:
@@ -498,6 +503,28 @@ class HilRun:
             for sig, handler in previous_signals.items():
                 signal.signal(sig, handler)
         return self._finish(loop, columns, step_times, solve_times, send_times, latencies, misses, steps, error, child_code)
+
+    def _drain_can(self) -> None:
+        """Read what came back on the bus: esc.Status into the monitor, and into the CAN log.
+
+        Our own frames (``udp_multicast`` loops them back) are not logged twice.
+        """
+        own = {b.controller_node_id for b in self.command_path.layout.values()}
+        raw = self.can_bus.bus
+        while True:
+            try:
+                message = raw.recv(timeout=0.0)
+            except (OSError, Exception) as exc:  # noqa: BLE001 - python-can raises CanError subclasses
+                raise BusError(f"CAN receive failed: {exc}") from exc
+            if message is None:
+                return
+            if message.is_extended_id and message.arbitration_id & 0x7F in own:
+                continue
+            self.can_bus.frames_received += 1
+            message.is_rx = True
+            if self.can_writer is not None:
+                self.can_writer.on_message_received(message)
+            self.status_monitor.handle_message(message)
 
     def _warm_up(self, loop) -> None:
         """One control computation on the initial state before the clock starts (nothing is sent).
@@ -576,6 +603,7 @@ class HilRun:
             metrics["frames_received"] = getattr(self, "frames_received", 0)
             metrics["commands_sent"] = self.command_path.transfers_sent
             metrics["state_messages_received"] = getattr(self, "remote_received", 0)
+            metrics["esc_status_received"] = self.status_monitor.counters.transfers
         if self.child is not None:
             metrics["emulator_exit_code"] = child_code
         if rows and loop is not None:

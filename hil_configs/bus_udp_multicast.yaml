@@ -22,7 +22,7 @@ actuation:
   controller_node_id: 10
   esc_node_id: 20
   esc_indices: [0, 1, 2, 3]
-  esc_status: false
+  esc_status: true          # the emulator answers each RawCommand with esc.Status per ESC
   thruster_step_s: 0.001
 emulator:
   spawn: true

@@ -93,6 +93,9 @@ def test_bench_udp_multicast_with_emulator_child(tmp_path):
     assert "402 RawCommands decoded" in (out / "esc_emulator.log").read_text()
     assert ts["v1.N"][-1] != ts["v1.N"][0]
     assert (out / "vehicle_state.tlog").stat().st_size > 0
+    # esc.Status came back from the emulator's ESC nodes and is in the log as received frames.
+    assert metrics["esc_status_received"] > 100
+    assert any(m.is_rx and m.arbitration_id & 0x7F == 20 for m in can.ASCReader(str(out / "can.asc")))
 
 
 def test_killed_emulator_fires_the_watchdog(tmp_path):
@@ -177,6 +180,18 @@ def test_socketcan_can0_fails_clearly_before_any_command(tmp_path, built_fmus):
         run_hil(hil, cfg, tmp_path / "can0", paths)
     assert not (tmp_path / "can0" / "metrics.json").exists()
     assert "could not start" in (tmp_path / "can0" / "hil.log").read_text()
+
+
+def test_unreachable_mavlink_endpoint_fails_before_any_command(tmp_path, built_fmus):
+    data = yaml.safe_load((CONFIGS / "sil_virtual.yaml").read_text())
+    data["telemetry"] = {"connection": f"tcp:127.0.0.1:{free_port()}"}  # nobody listens
+    config = tmp_path / "tcp.yaml"
+    config.write_text(yaml.safe_dump(data))
+    hil, cfg = load_hil_config(config, duration_s=1.0)
+    paths = {model: versions[cfg.plant.fmi_version] for model, versions in built_fmus.items()}
+    with pytest.raises(BusError, match="tcp:127.0.0.1"):
+        run_hil(hil, cfg, tmp_path / "out", paths)
+    assert list(can.ASCReader(str(tmp_path / "out" / "can.asc"))) == []  # nothing was sent
 
 
 @pytest.mark.parametrize(
