@@ -676,6 +676,10 @@ def run_campaign(
             write_runs_table(out_dir, rows)
             if own_executor:
                 executor.close()
+            try:
+                (out_dir / "runs" / ".staging").rmdir()
+            except OSError:
+                pass
     result.wall_s = time.perf_counter() - start
     report_done = progress
     if report_done is not None:

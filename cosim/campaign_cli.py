@@ -59,8 +59,7 @@ def campaign_command(
             from cosim.executors import make_executor
 
             executor = make_executor(jobs, dask_local, scheduler)
-            link = getattr(executor, "dashboard_link", None)
-            console.print(f"Dask: {executor.workers} worker thread(s)" + (f", dashboard {link}" if link else ""), highlight=False)
+            console.print(f"Dask: {executor.workers} worker thread(s)", highlight=False)
         else:
             from cosim.executors import LocalExecutor, default_jobs
 
