@@ -45,7 +45,6 @@ import copy
 import fcntl
 import itertools
 import json
-import math
 import os
 import shutil
 import tempfile
@@ -80,6 +79,7 @@ TIMING_COLUMNS = frozenset(
 )
 #: Row columns that are not metrics.
 ID_COLUMNS = ("case", "run_id", "status", "error")
+STRING_COLUMNS = frozenset({"run_id", "status", "error", "scenario"})
 
 
 # -- the campaign file ---------------------------------------------------------------
@@ -434,7 +434,9 @@ def rows_to_table(rows: list[dict[str, Any]]) -> pa.Table:
     for name in names:
         values = [row.get(name) for row in rows]
         present = [v for v in values if v is not None]
-        if present and all(isinstance(v, bool) for v in present):
+        if not present and name not in STRING_COLUMNS:  # e.g. t_dock_s when nothing docked
+            columns[name] = pa.array(values, pa.float64())
+        elif present and all(isinstance(v, bool) for v in present):
             columns[name] = pa.array(values, pa.bool_())
         elif present and all(isinstance(v, int) and not isinstance(v, bool) for v in present):
             columns[name] = pa.array(values, pa.int64())
@@ -600,8 +602,11 @@ def run_campaign(
         todo: deque[Case] = deque()
         for case in campaign.cases:
             if is_finished(out_dir, case.run_id):
-                metrics = json.loads((run_dir(out_dir, case.run_id) / "metrics.json").read_text())
-                if retry_failed and metrics.get("status") != "ok":
+                try:
+                    metrics = json.loads((run_dir(out_dir, case.run_id) / "metrics.json").read_text())
+                except (OSError, json.JSONDecodeError):  # not written by this module: run it again
+                    metrics = None
+                if metrics is None or (retry_failed and metrics.get("status") != "ok"):
                     shutil.rmtree(run_dir(out_dir, case.run_id))
                     todo.append(case)
                     continue
@@ -613,6 +618,8 @@ def run_campaign(
         write_runs_table(out_dir, rows)
         if not todo:
             result.wall_s = time.perf_counter() - start
+            if progress is not None:
+                progress(result.finished, result.failed, result.total, 0)
             return result
 
         _prebuild_fmus({c.config["plant"]["fmi_version"] for c in todo})
