@@ -119,33 +119,52 @@ LINES = (
 )
 
 
-def _lines(path: Path, df, line: str, hue: str | None, axes: dict) -> None:
+def _lines(path: Path, df, line: str, hue: str | None, group: str | None, axes: dict) -> None:
+    """Four panels against ``line``, one line per ``hue`` value.
+
+    ``line`` is a swept axis (one point per value), or a measured column such as
+    ``mean_delivery_latency_ms``: then one point per value of ``group`` (e.g. the
+    modem preset) at the median of the measured column.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    numeric = line not in axes and np.issubdtype(df[line].dtype, np.number)
+    measured = line not in axes and np.issubdtype(df[line].dtype, np.number)
     fig, axs = plt.subplots(2, 2, figsize=(10, 6.5), dpi=110)
     hues = _order(df, hue, axes) if hue else [None]
     for ax, (_, column, how, title) in zip(axs.flat, LINES):
         for hv in hues:
             sel = df if hv is None else df[df[hue] == hv]
-            if column == "t_dock_s":
-                sel = sel[sel["success"] > 0]
-            if numeric:  # a measured column: one point per run, sorted
-                sel = sel.dropna(subset=[line, column]).sort_values(line)
-                ax.plot(sel[line], sel[column], marker="o", linestyle="-", alpha=0.8, label=str(hv) if hv is not None else None)
+            label = str(hv) if hv is not None else None
+            if measured:
+                groups = _order(sel, group, axes) if group else [None]
+                points = []
+                for gv in groups:
+                    g = sel if gv is None else sel[sel[group] == gv]
+                    xs = g[line].dropna()
+                    values = (g.loc[g["success"] > 0, column] if column == "t_dock_s" else g[column]).dropna()
+                    if len(xs):
+                        points.append((float(xs.median()), getattr(values, how)() if len(values) else np.nan, gv))
+                points.sort(key=lambda p: p[0])
+                ax.plot([p[0] for p in points], [p[1] for p in points], marker="o", label=label)
+                if hv == hues[0] and group:
+                    for px, py, gv in points:
+                        if not np.isnan(py):
+                            ax.annotate(str(gv), (px, py), fontsize=7, alpha=0.7, xytext=(3, 3), textcoords="offset points")
+                ax.set_xscale("symlog", linthresh=1.0)
             else:
                 xs = _order(df, line, axes)
                 ys = []
                 for xv in xs:
-                    values = sel.loc[sel[line] == xv, column].dropna()
+                    g = sel[sel[line] == xv]
+                    values = (g.loc[g["success"] > 0, column] if column == "t_dock_s" else g[column]).dropna()
                     ys.append(getattr(values, how)() if len(values) else np.nan)
-                ax.plot(range(len(xs)), ys, marker="o", label=str(hv) if hv is not None else None)
+                ax.plot(range(len(xs)), ys, marker="o", label=label)
                 ax.set_xticks(range(len(xs)), [str(v) for v in xs], rotation=20, ha="right")
         ax.set_title(title, fontsize=10)
-        ax.set_xlabel(line)
+        ax.set_xlabel(line + (f" (median per {group})" if measured and group else ""))
         ax.grid(True, alpha=0.3)
     if hue:
         axs.flat[0].legend(title=hue, fontsize=8)
@@ -192,10 +211,13 @@ def write_report(directory: Path, x: str | None = None, y: str | None = None, li
         path = fig_dir / f"heatmap_{stem}.png"
         _heatmap(path, data, xs, ys, x, y, title, cmap, (0.0, 1.0) if stem == "success" else None)
         figures.append((title, path.name))
-    hue = x if line != x else y
+    measured = line not in axes
+    hue = (y if measured else (x if line != x else y))
+    group = x if measured else None
     lines_path = fig_dir / "lines.png"
-    _lines(lines_path, df, line, hue, axes)
-    figures.append((f"against {line}" + (f", one line per {hue}" if hue else ""), lines_path.name))
+    _lines(lines_path, df, line, hue, group, axes)
+    figures.append((f"against {line}" + (f" (a point per {group})" if group else "") + (f", one line per {hue}" if hue else ""),
+                    lines_path.name))
 
     n = len(df)
     ok = int((df["status"] == "ok").sum())
