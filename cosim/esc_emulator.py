@@ -24,7 +24,6 @@ name or path, ``--set`` overrides). SIGTERM / SIGINT end it cleanly (exit 0).
 
 from __future__ import annotations
 
-import math
 import signal
 import sys
 import time
@@ -124,7 +123,3 @@ def install_stop_handlers() -> Callable[[], bool]:
     signal.signal(signal.SIGTERM, handler)
     signal.signal(signal.SIGINT, handler)
     return lambda: stop["flag"]
-
-
-def _finite(x: float) -> bool:
-    return math.isfinite(x)

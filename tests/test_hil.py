@@ -250,3 +250,9 @@ def test_hil_mavlink_manual_control_path(tmp_path, built_fmus):
     assert (sent[-1].x, sent[-1].y, sent[-1].r) == (0, 0, 0)
     expected_x = np.rint(np.clip(np.array(ts["v1.tau_X"]) / 5.0, -1, 1) * 1000).astype(int).tolist()
     assert [m.x for m in sent[:-1]] == expected_x
+
+
+def test_esc_emulator_rejects_unknown_interface(tmp_path):
+    proc = cosim("esc-emulator", "--interface", "nosuchcan", "--channel", "x", "--duration", "1")
+    text, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 2 and "nosuchcan" in text and "interface" in text
