@@ -180,9 +180,9 @@ def killed_and_resumed(tmp_path_factory, built_fmus):
         except psutil.NoSuchProcess:
             break
         time.sleep(0.02)
-    before = _finished(out)
     os.kill(parent.pid, signal.SIGKILL)
     parent.wait(timeout=10)
+    before = _finished(out)
     gone, alive = psutil.wait_procs(workers, timeout=10)
     time.sleep(0.3)  # nothing can land after the parent is gone: only it writes the folder
     at_kill = _finished(out)
