@@ -256,3 +256,28 @@ def test_esc_emulator_rejects_unknown_interface(tmp_path):
     proc = cosim("esc-emulator", "--interface", "nosuchcan", "--channel", "x", "--duration", "1")
     text, _ = proc.communicate(timeout=60)
     assert proc.returncode == 2 and "nosuchcan" in text and "interface" in text
+
+
+def test_bus_error_mid_run_fires_the_watchdog(tmp_path, built_fmus, monkeypatch):
+    from links import dronecan_bus
+
+    original = dronecan_bus.RawCommandSender._send_cmd
+    calls = {"n": 0}
+
+    def flaky(self, cmd):
+        calls["n"] += 1
+        if calls["n"] == 21:  # step 10, v1: the bus refuses a frame once (e.g. bus-off); the zero command gets through
+            raise BusError("RawCommand send failed on virtual: bus-off")
+        return original(self, cmd)
+
+    monkeypatch.setattr(dronecan_bus.RawCommandSender, "_send_cmd", flaky)
+    hil, cfg = load_hil_config(CONFIGS / "sil_virtual.yaml", duration_s=5.0)
+    cfg = cfg.model_copy(update={"controller": cfg.controller.model_copy(update={"N": 5})})
+    hil = hil.model_copy(update={"telemetry": None})
+    paths = {model: versions[cfg.plant.fmi_version] for model, versions in built_fmus.items()}
+    metrics = run_hil(hil, cfg, tmp_path / "buserr", paths)
+    assert metrics["watchdog_fired"] and metrics["stop_reason"].startswith("bus error at t = 0.50 s")
+    assert "bus-off" in metrics["stop_reason"] and metrics["steps"] == 10
+    log = (tmp_path / "buserr" / "hil.log").read_text()
+    assert "WATCHDOG: bus error" in log
+    assert metrics["zero_command_sent"] and "zero-thrust RawCommand sent" in log
