@@ -31,6 +31,13 @@ from controllers.ocp import local_problem, shift_knots
 from controllers.problem import Camera, DockingProblem
 
 
+def _normals(heading: np.ndarray, phi: float, alpha: float) -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
+    """Components of the cone normals (13), as :func:`controllers.los.cone_normals` computes them."""
+    xi = heading + phi
+    a, b = xi + alpha, xi - alpha
+    return (-np.sin(a), np.cos(a)), (np.sin(b), -np.cos(b))
+
+
 @dataclass(frozen=True)
 class NegotiationMessage:
     """What Algorithm 1 line 3 communicates: the pose trajectory and the consensus sequence.
@@ -110,6 +117,12 @@ class DmpcAgent:
         self._X = np.tile(x0, (N, 1))
         self._Theta = np.tile(x0[:3], (N, 1))
         self._lam_g = None
+        # Hot-path constants: parameter / decision slices and camera geometry.
+        pl, wl = self.nlp.param_layout, self.nlp.layout
+        self._np = self.nlp.p.shape[0]
+        self._nw = self.nlp.w.shape[0]
+        self._p_sl = (pl["x0"][0], pl["c_pos"][0], pl["c_theta"][0])
+        self._w_sl = (wl["U"][0], wl["X"][0], wl["Theta"][0])
 
     # -- Algorithm 1 ---------------------------------------------------------
 
@@ -134,8 +147,17 @@ class DmpcAgent:
         a fallback, and still sends (its neighbours then see the old plan).
         """
         self._round = round_index
-        p = self.nlp.pack({"x0": self._x0, "c_pos": self._position_cost(), "c_theta": self._theta_cost()}, params=True)
-        w0 = self.nlp.pack({"U": self._U, "X": self._X, "Theta": self._Theta})
+        # Same vectors as nlp.pack({...}) builds, without the per-call dict walk.
+        sx0, scp, sct = self._p_sl
+        p = np.empty(self._np)
+        p[sx0] = self._x0
+        p[scp] = self._position_cost().ravel()
+        p[sct] = self._theta_cost().ravel()
+        su, sx, st = self._w_sl
+        w0 = np.empty(self._nw)
+        w0[su] = self._U.ravel()
+        w0[sx] = self._X.ravel()
+        w0[st] = self._Theta.ravel()
         result = self.solver.solve(p, w0, self._lam_g)
         c = self.counters
         c.solves += 1
@@ -143,9 +165,10 @@ class DmpcAgent:
         c.iterations.append(result.iterations)
         c.last_status = result.status
         if result.success and np.all(np.isfinite(result.w)):
-            self._U = self.nlp.unpack(result.w, "U")
-            self._X = self.nlp.unpack(result.w, "X")
-            self._Theta = self.nlp.unpack(result.w, "Theta")
+            w = np.asarray(result.w)
+            self._U = w[su].reshape(self._U.shape)
+            self._X = w[sx].reshape(self._X.shape)
+            self._Theta = w[st].reshape(self._Theta.shape)
             self._lam_g = result.lam_g
         else:
             c.fallbacks += 1
@@ -183,9 +206,13 @@ class DmpcAgent:
                 continue
             other_eta = neighbour_data[other][0]
             observer, target = (own_eta, other_eta) if cam.vehicle == self.name else (other_eta, own_eta)
-            self.lam[cam.name] = update_los_dual(
-                self.lam[cam.name], self.mpc.kappa, observer[:, 2], observer[:, :2], target[:, :2], cam.phi_rad, cam.alpha_rad
-            )
+            # update_los_dual, inlined: max(0, lambda + kappa * A (p_target - p_observer))
+            n_plus, n_minus = _normals(observer[:, 2], cam.phi_rad, cam.alpha_rad)
+            e = target[:, :2] - observer[:, :2]
+            violation = np.empty((e.shape[0], 2))
+            violation[:, 0] = n_plus[0] * e[:, 0] + n_plus[1] * e[:, 1]
+            violation[:, 1] = n_minus[0] * e[:, 0] + n_minus[1] * e[:, 1]
+            self.lam[cam.name] = np.maximum(0.0, self.lam[cam.name] + self.mpc.kappa * violation)
         for edge in self.edges:
             i, j = edge
             other = j if i == self.name else i
@@ -216,7 +243,11 @@ class DmpcAgent:
                     continue
                 headings = msg.aligned(self._step)[0][:, 2]
                 sign = 1.0
-            c_pos += sign * los_linear_cost(self.lam[cam.name], headings, cam.phi_rad, cam.alpha_rad)
+            # los_linear_cost, inlined: lambda^T A per knot
+            lam = self.lam[cam.name]
+            n_plus, n_minus = _normals(headings, cam.phi_rad, cam.alpha_rad)
+            c_pos[:, 0] += sign * (lam[:, 0] * n_plus[0] + lam[:, 1] * n_minus[0])
+            c_pos[:, 1] += sign * (lam[:, 0] * n_plus[1] + lam[:, 1] * n_minus[1])
         return c_pos
 
     def _theta_cost(self) -> np.ndarray:

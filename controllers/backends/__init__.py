@@ -10,10 +10,11 @@ from __future__ import annotations
 
 from controllers.backends.base import NlpResult, NlpSolver
 from controllers.backends.ipopt import IpoptSolver
+from controllers.backends.newton_kkt import NewtonKktSolver
 from controllers.ocp import Nlp
 from cosim.errors import ConfigError
 
-BACKENDS = {"ipopt": IpoptSolver}
+BACKENDS = {"ipopt": IpoptSolver, "newton_kkt": NewtonKktSolver, "fast": NewtonKktSolver}
 
 
 def make_solver(nlp: Nlp, backend: str) -> NlpSolver:

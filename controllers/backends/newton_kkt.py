@@ -1,0 +1,640 @@
+"""A fast exact backend: active-set (semismooth) Newton on the KKT system, code-generated.
+
+Why it is fast and exact
+------------------------
+Between negotiation rounds the local problem changes only in its *linear*
+cost terms (the duals) and its warm start, so the previous primal-dual point
+is almost the new one and the active set almost never changes. This backend
+runs Newton's method on the full KKT conditions of the NLP (exact Lagrangian
+Hessian, so quadratic convergence to the same local optimum as IPOPT), with the
+active set of the inequalities predicted by the primal-dual active-set rule
+``active <=> lambda + c * (g - bound) > 0`` and re-predicted every iteration
+(a semismooth Newton method for the complementarity conditions). It stops when
+the KKT residuals are at the tolerance *and* the active set is consistent
+(active: right-signed multiplier; inactive: feasible), so the returned point
+satisfies the same KKT conditions IPOPT's does. One Newton iteration is a
+single call of a CasADi function, code-generated to C and compiled with gcc:
+KKT matrix assembly, a sparse direct solve, the update and the residuals at
+the new point.
+
+Exact reduction: the consensus sequence Theta enters only
+``P (eta - Theta)^2 + c_theta Theta`` and is unconstrained, so its stationarity
+is solved in closed form, ``Theta = eta - c_theta / (2 P)``; the reduced
+problem has the same multipliers for the remaining constraints.
+
+Safety net: if the Newton iteration does not reach the tolerance within
+``max_iter`` iterations (or produces non-finite numbers) the solve is handed to
+IPOPT from the same warm start and counted in ``fallbacks``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from controllers.backends.base import NlpResult
+from controllers.ocp import Nlp
+
+# -O1: the generated straight-line code compiles ~20x faster than at -O2/-O3 and runs within 15% of it.
+CFLAGS = os.environ.get("DOCK_COSIM_CODEGEN_CFLAGS", "-O1 -march=native")
+CACHE_DIR = Path(os.environ.get("DOCK_COSIM_CODEGEN_DIR", Path(tempfile.gettempdir()) / "dock_cosim_codegen"))
+
+
+def _compile_so(fun: ca.Function, tag: str):
+    """Code-generate ``fun`` to C and start compiling it with gcc (cached by content hash).
+
+    Returns ``(so_path, process)``; ``process`` is None when the library is cached.
+    The compiler runs in the background so that the agents of one closed loop
+    compile side by side; :class:`_CFun` waits for it at the first call.
+    """
+    import subprocess
+
+    CACHE_DIR.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory() as tmpdir:
+        cwd = os.getcwd()
+        os.chdir(tmpdir)
+        try:
+            src = fun.generate(f"{tag}.c", {"with_header": False, "verbose": False})
+            text = Path(src).read_text()
+        finally:
+            os.chdir(cwd)
+    key = hashlib.sha1((text + ca.__version__ + CFLAGS).encode()).hexdigest()[:16]
+    c_path = CACHE_DIR / f"{tag}_{key}.c"
+    so_path = CACHE_DIR / f"{tag}_{key}.so"
+    if so_path.exists():
+        return so_path, None
+    c_path.write_text(text)
+    tmp = so_path.with_suffix(f".{os.getpid()}.{id(fun)}.tmp.so")
+    cmd = ["gcc", *CFLAGS.split(), "-fPIC", "-shared", "-o", str(tmp), str(c_path), "-lm"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    proc.dock_tmp = tmp  # type: ignore[attr-defined]
+    return so_path, proc
+
+
+def _wait_compiled(so_path: Path, proc) -> Path:
+    if proc is None:
+        return so_path
+    log, _ = proc.communicate()
+    if proc.returncode != 0:
+        raise RuntimeError(f"newton_kkt: gcc failed for {so_path.name}: {log.decode(errors='replace')[-2000:]}")
+    os.replace(proc.dock_tmp, so_path)
+    return so_path
+
+
+class _CFun:
+    """Call a generated single-input, single-output CasADi C function through ctypes.
+
+    Preallocated buffers: one call costs a few microseconds of Python.
+    """
+
+    def __init__(self, compiled, name: str, n_in: int, n_out: int) -> None:
+        self._compiled = compiled
+        self._name = name
+        self.inp = np.zeros(n_in)
+        self.out = np.zeros(n_out)
+        self._f = None
+
+    def _load(self) -> None:
+        import ctypes
+
+        so_path = _wait_compiled(*self._compiled)
+        name = self._name
+        self._lib = ctypes.CDLL(str(so_path))
+        f = getattr(self._lib, name)
+        work = getattr(self._lib, f"{name}_work")
+        ci = ctypes.c_longlong
+        sz = [ci(0) for _ in range(4)]
+        work.argtypes = [ctypes.POINTER(ci)] * 4
+        work(*[ctypes.byref(x) for x in sz])
+        sz_arg, sz_res, sz_iw, sz_w = (max(1, x.value) for x in sz)
+        self._iw = (ci * sz_iw)()
+        self._w = (ctypes.c_double * sz_w)()
+        dp = ctypes.POINTER(ctypes.c_double)
+        self._arg = (dp * sz_arg)()
+        self._res = (dp * sz_res)()
+        self._arg[0] = self.inp.ctypes.data_as(dp)
+        self._res[0] = self.out.ctypes.data_as(dp)
+        f.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int]
+        f.restype = ctypes.c_int
+        self._f = f
+        self._args = (ctypes.addressof(self._arg), ctypes.addressof(self._res), ctypes.addressof(self._iw), ctypes.addressof(self._w), 0)
+
+    def __call__(self) -> np.ndarray:
+        if self._f is None:
+            self._load()
+        if self._f(*self._args) != 0:
+            raise RuntimeError("generated function failed")
+        return self.out
+
+
+class NewtonKktSolver:
+    """Code-generated active-set Newton-KKT backend (see the module docstring).
+
+    Parameters
+    ----------
+    nlp : Nlp
+        A local problem of :func:`controllers.ocp.local_problem` (blocks U, X, Theta).
+    tol : float
+        Tolerance on the stationarity, feasibility and complementarity residuals.
+    max_iter : int
+        Newton iterations before falling back to IPOPT.
+    linsol : str
+        CasADi linear solver for the KKT system (``"qr"`` or ``"ldl"``).
+    """
+
+    def __init__(self, nlp: Nlp, tol: float = 1e-9, max_iter: int = 20, linsol: str = "qr", compile: bool = True) -> None:
+        self.nlp = nlp
+        self.tol = tol
+        self.max_iter = max_iter
+        self.fallbacks = 0
+        self.debug = False
+        self._c = 1.0  # weight of the primal-dual active-set rule lambda + c * (g - bound)
+        self._fallback = None
+        lay = nlp.layout
+        su, (N, nu) = lay["U"]
+        sx, (_, nx) = lay["X"]
+        st, _ = lay["Theta"]
+        th = np.arange(nlp.w.shape[0])[st]
+        if np.any(np.isfinite(nlp.lbw[th])) or np.any(np.isfinite(nlp.ubw[th])):
+            raise ValueError("newton_kkt: Theta must be unbounded")
+        self.N = N
+        # Reduced variables y, stage-wise: u_0, x_1, u_1, x_2, ... (indices into w).
+        iu = np.arange(nlp.w.shape[0])[su].reshape(N, nu)
+        ix = np.arange(nlp.w.shape[0])[sx].reshape(N, nx)
+        self.ymap = np.concatenate([np.concatenate([iu[k], ix[k]]) for k in range(N)])
+        self.ny = ny = self.ymap.size
+        ng = nlp.g.shape[0]
+        self.ng = ng
+        y = ca.SX.sym("y", ny)
+        p = nlp.p
+        # Theta in closed form from its own stationarity.
+        P = np.asarray(_pose_weight(nlp), dtype=float)
+        sct, _ = nlp.param_layout["c_theta"]
+        c_theta = ca.reshape(p[sct], 3, N)  # columns = knots (blocks are row-major)
+        eta = ca.reshape(ca.vertcat(*[y[self.ymap.tolist().index(i)] for i in ix[:, :3].ravel()]), 3, N)
+        theta = eta - c_theta / (2 * ca.DM(P))
+        w = ca.SX.zeros(nlp.w.shape[0])
+        for j, i in enumerate(self.ymap):
+            w[int(i)] = y[j]
+        for j, i in enumerate(th):
+            w[int(i)] = ca.vec(theta)[j]
+        self._w_of = ca.Function("w_of", [y, p], [w])
+        f = ca.substitute(nlp.f, nlp.w, w)
+        g = ca.substitute(nlp.g, nlp.w, w)
+        # Bounded reduced variables.
+        lby, uby = nlp.lbw[self.ymap], nlp.ubw[self.ymap]
+        self.ib = np.flatnonzero(np.isfinite(lby) | np.isfinite(uby))
+        self.lby, self.uby = lby[self.ib], uby[self.ib]
+        nb = self.ib.size
+        self.nb = nb
+        self.lbg, self.ubg = nlp.lbg.copy(), nlp.ubg.copy()
+        self.eq = self.lbg == self.ubg
+        lam_g = ca.SX.sym("lam_g", ng)
+        lam_x = ca.SX.sym("lam_x", nb)
+        a_g = ca.SX.sym("a_g", ng)  # 1: row enforced as equality at target t_g
+        t_g = ca.SX.sym("t_g", ng)
+        a_x = ca.SX.sym("a_x", nb)
+        t_x = ca.SX.sym("t_x", nb)
+        E = ca.DM(ca.Sparsity.triplet(nb, ny, list(range(nb)), [int(i) for i in self.ib]), 1.0)
+        J = ca.jacobian(g, y)
+        lag = f + ca.dot(lam_g, g)
+        H = ca.hessian(lag, y)[0]
+        grad_f = ca.gradient(f, y)
+        self._np = p.shape[0]
+        nuN = N * nu
+        # Input positions in y, and which inputs are bounded (the fast path needs all bounds on U).
+        iu_y = [list(range((nu + nx) * k, (nu + nx) * k + nu)) for k in range(N)]
+        ix_y = [list(range((nu + nx) * k + nu, (nu + nx) * (k + 1))) for k in range(N)]
+        u_pos = np.concatenate(iu_y)
+        self._fast = bool(np.all(np.isin(self.ib, u_pos))) and _block_structured(H, J, N, nu, nx, ng)
+        self._ib_u = np.searchsorted(u_pos, self.ib) if self._fast else None
+        self.nd = nd = nx * N  # dynamics rows come first (ocp._shooting)
+        self.obj = ~self.eq
+        self.obj[:nd] = False
+        tag = f"newton_kkt_{ny}_{ng}_{nb}"
+        if self._fast:
+            m_u, t_u = ca.SX.sym("m_u", nuN), ca.SX.sym("t_u", nuN)
+            y_u = y[u_pos.tolist()]
+            # Object rows by knot: row j constrains x_{k+1} (its Jacobian touches only that state).
+            obj_idx = np.flatnonzero(self.obj)
+            knot = _row_knots(J, N, nu, nx)
+            obj_rows = [[int(j) for j in obj_idx if knot[j] == k] for k in range(N)]
+            du, dx, lam_dyn, lam_obj, lam_u = _riccati_step(
+                N, nx, nu, m_u, t_u - y_u, a_g, t_g, H, J, g, grad_f, iu_y, ix_y, obj_rows)
+            dy = ca.vertcat(*[ca.vertcat(du[k], dx[k]) for k in range(N)])
+            y1 = y + dy
+            lam_g1 = ca.SX.zeros(ng)
+            lam_g1[:nd] = lam_dyn
+            for k in range(N):
+                for r, j in enumerate(obj_rows[k]):
+                    lam_g1[j] = lam_obj[k][r]
+            g1 = ca.substitute(g, y, y1)
+            Eu = ca.DM(ca.Sparsity.triplet(nuN, ny, list(range(nuN)), u_pos.tolist()), 1.0)
+            stat1 = ca.substitute(grad_f + J.T @ lam_g1, y, y1) + Eu.T @ lam_u
+            f1 = ca.substitute(f, y, y1)
+            # KKT error at the new point and the next active-set prediction, in the same C call.
+            err, nxt = self._kkt_error_and_masks(y1[u_pos.tolist()], lam_g1, lam_u, g1, stat1, u_pos)
+            inp = ca.vertcat(y, lam_g, p, m_u, t_u, a_g, t_g)
+            out = ca.vertcat(y1, lam_g1, lam_u, g1, f1, err, nxt)
+            fast_fun = ca.Function("newton_riccati", [inp], [out])
+            self._nuN = nuN
+            o = np.cumsum([0, ny, ng, nuN, ng, 1, 1])
+            self._o_y, self._o_lg, self._o_lu, self._o_g, self._o_f, self._o_err = (slice(o[i], o[i + 1]) for i in range(6))
+            self._o_next = slice(o[6], None)
+            self._i_masks = slice(ny + ng + self._np, None)
+            lbu, ubu = nlp.lbw[self.ymap][u_pos], nlp.ubw[self.ymap][u_pos]
+            self._lbu, self._ubu = lbu, ubu
+            self._u_pos = u_pos
+            self._lam_u = np.zeros(nuN)
+            if compile:
+                self._fast_fn = _CFun(_compile_so(fast_fun, tag + "_riccati"), "newton_riccati", inp.shape[0], out.shape[0])
+            else:
+                self._fast_fn = _VmFun(fast_fun, inp.shape[0])
+        # General path: the full KKT system (all inequalities), sparse QR.
+        Ag, Ax = ca.diag(a_g), ca.diag(a_x)
+        K = ca.blockcat([
+            [H, J.T @ Ag, E.T @ Ax],
+            [Ag @ J, -ca.diag(1 - a_g), ca.SX(ng, nb)],
+            [Ax @ E, ca.SX(nb, ng), -ca.diag(1 - a_x)],
+        ])
+        rhs = ca.vertcat(-grad_f, a_g * (t_g - g), a_x * (t_x - E @ y))
+        order = _interleave(N, ny, nb, self.ib, J)
+        kkt = ca.Function("kkt", [y, lam_g, lam_x, p, a_g, t_g, a_x, t_x], [K[order, order], rhs[order]])
+        ys, lgs, lxs = ca.SX.sym("ys", ny), ca.SX.sym("lgs", ng), ca.SX.sym("lxs", nb)
+        stat = ca.substitute(grad_f + J.T @ lam_g, ca.vertcat(y, lam_g), ca.vertcat(ys, lgs)) + E.T @ lxs
+        resid = ca.Function("resid", [ys, lgs, lxs, p], [ca.substitute(g, y, ys), stat, ca.substitute(f, y, ys)])
+        nin = ny + ng + nb + self._np + 2 * ng + 2 * nb
+        IN = ca.MX.sym("in", nin)
+        parts = ca.vertsplit(IN, np.cumsum([0, ny, ng, nb, self._np, ng, ng, nb, nb]).tolist())
+        Y, LG, LX, Pm, AG, TG, AX, TX = parts
+        Km, rm = kkt(Y, LG, LX, Pm, AG, TG, AX, TX)
+        sol = ca.solve(Km, rm, linsol)[np.argsort(order).tolist()]
+        y1m, lg1m, lx1m = sol[:ny], sol[ny:ny + ng], sol[ny + ng:]
+        y1m = Y + y1m
+        g1m, s1m, f1m = resid(y1m, lg1m, lx1m, Pm)
+        gen = ca.Function("newton_qr", [IN], [ca.vertcat(y1m, lg1m, lx1m, g1m, s1m, f1m)])
+        self._gen_fn = gen if (self._fast or not compile) else ca.external("newton_qr", str(_wait_compiled(*_compile_so(gen, tag + "_qr"))))
+        self._P2 = 2.0 * np.tile(P, N)
+        self._sct = sct
+        self._ix_eta = np.flatnonzero(np.isin(self.ymap, ix[:, :3].ravel()))
+        self._th = th
+        self._lam_x = np.zeros(nb)
+        self._c = 1.0
+        self.stats = {"fast_iters": 0, "general_iters": 0}
+
+    def _kkt_error_and_masks(self, yu, lam_g, lam_u, g, stat, u_pos):
+        """Symbolic KKT error (max of scaled stationarity, infeasibility, complementarity) and next masks."""
+        ng, c = self.ng, self._c
+        lbu, ubu = self.nlp.lbw[self.ymap][u_pos], self.nlp.ubw[self.ymap][u_pos]
+        s_d = ca.fmax(1.0, ca.sum1(ca.fabs(lam_g)) / max(ng, 1) / 100.0)
+        terms = [ca.mmax(ca.fabs(stat)) / s_d]
+        a_next, t_next = [], []
+        for j in range(ng):
+            lb, ub, gj, lj = self.lbg[j], self.ubg[j], g[j], lam_g[j]
+            if self.eq[j]:
+                terms.append(ca.fabs(gj - lb))
+                a_next.append(ca.SX(1.0))
+                t_next.append(ca.SX(lb))
+                continue
+            up = lj + c * (gj - ub) > 0 if np.isfinite(ub) else ca.SX(0)
+            lo = lj + c * (gj - lb) < 0 if np.isfinite(lb) else ca.SX(0)
+            a_next.append(ca.logic_or(up, lo))
+            t_next.append(ca.if_else(up, ub if np.isfinite(ub) else 0.0, lb if np.isfinite(lb) else 0.0))
+            terms += _side_errors(gj, lj, lb, ub)
+        m_next, tu_next = [], []
+        for i in range(yu.shape[0]):
+            lb, ub, ui, li = lbu[i], ubu[i], yu[i], lam_u[i]
+            up = li + c * (ui - ub) > 0 if np.isfinite(ub) else ca.SX(0)
+            lo = li + c * (ui - lb) < 0 if np.isfinite(lb) else ca.SX(0)
+            m_next.append(1 - ca.logic_or(up, lo))
+            tu_next.append(ca.if_else(up, ub if np.isfinite(ub) else 0.0, lb if np.isfinite(lb) else 0.0))
+            terms += _side_errors(ui, li, lb, ub)
+        err = terms[0]
+        for t in terms[1:]:
+            err = ca.fmax(err, t)
+        return err, ca.vertcat(*m_next, *tu_next, *a_next, *t_next)
+
+    # -- active set ------------------------------------------------------------
+
+    def _active(self, y: np.ndarray, g: np.ndarray, lam_g: np.ndarray, lam_x: np.ndarray):
+        c = self._c
+        up = lam_g + c * (g - self.ubg) > 0
+        lo = lam_g + c * (g - self.lbg) < 0
+        a_g = (self.eq | up | lo).astype(float)
+        t_g = np.where(self.eq, self.lbg, np.where(up, self.ubg, np.where(lo, self.lbg, 0.0)))
+        yb = y[self.ib]
+        upx = lam_x + c * (yb - self.uby) > 0
+        lox = lam_x + c * (yb - self.lby) < 0
+        a_x = (upx | lox).astype(float)
+        t_x = np.where(upx, self.uby, np.where(lox, self.lby, 0.0))
+        return a_g, t_g, a_x, t_x
+
+    def _converged(self, y, g, stat, lam_g, lam_x, a_g, a_x) -> bool:
+        """KKT within tol: stationarity, feasibility, multiplier signs, complementarity."""
+        tol = self.tol
+        # Scaled like IPOPT's dual infeasibility: s_d = max(1, mean |lambda| / 100).
+        s_d = max(1.0, float(np.mean(np.abs(lam_g))) / 100.0) if lam_g.size else 1.0
+        if np.max(np.abs(stat), initial=0.0) > tol * s_d:
+            return False
+        viol = np.maximum(np.maximum(self.lbg - g, g - self.ubg), 0.0)
+        if np.max(viol, initial=0.0) > tol:
+            return False
+        yb = y[self.ib]
+        if np.max(np.maximum(np.maximum(self.lby - yb, yb - self.uby), 0.0), initial=0.0) > tol:
+            return False
+        ineq = ~self.eq
+        # Sign: lam >= 0 only at an (active) upper bound, <= 0 only at a lower bound.
+        slack_up = np.where(np.isfinite(self.ubg), self.ubg - g, np.inf)
+        slack_lo = np.where(np.isfinite(self.lbg), g - self.lbg, np.inf)
+        bad_g = ineq & (((lam_g > tol) & (slack_up > tol)) | ((lam_g < -tol) & (slack_lo > tol)))
+        sx_up = self.uby - yb
+        sx_lo = yb - self.lby
+        bad_x = ((lam_x > tol) & (sx_up > tol)) | ((lam_x < -tol) & (sx_lo > tol))
+        return not (np.any(bad_g) or np.any(bad_x))
+
+    # -- NlpSolver -------------------------------------------------------------
+
+    def _w_of_y(self, y: np.ndarray, p: np.ndarray) -> np.ndarray:
+        w = np.empty(self.nlp.w.shape[0])
+        w[self.ymap] = y
+        w[self._th] = y[self._ix_eta] - p[self._sct] / self._P2
+        return w
+
+    def solve(self, p: np.ndarray, w0: np.ndarray, lam_g0: np.ndarray | None = None) -> NlpResult:
+        start = time.perf_counter()
+        ny, ng, nb = self.ny, self.ng, self.nb
+        y = np.asarray(w0, dtype=float)[self.ymap]
+        p = np.asarray(p, dtype=float)
+        if lam_g0 is None:
+            lam_g = np.zeros(ng)
+            lam_x = np.zeros(nb)
+        else:
+            lam_g = np.asarray(lam_g0, dtype=float).copy()
+            lam_x = self._lam_x.copy()
+        if self._fast:
+            return self._solve_fast(y, lam_g, p, w0, lam_g0, start)
+        # First active-set guess from the warm start alone: nonzero multipliers, bounds reached.
+        # (an interior-point warm start has tiny multipliers on inactive rows: threshold them)
+        thr = 1e-6 * max(1.0, float(np.max(np.abs(lam_g), initial=0.0)))
+        g = np.where(lam_g > thr, self.ubg, np.where(lam_g < -thr, self.lbg, 0.0))
+        g = np.where(np.isfinite(g), g, 0.0)
+        a_g, t_g, a_x, t_x = self._active(y, g, np.where(np.abs(lam_g) > thr, lam_g, 0.0), lam_x)
+        ok = False
+        it = 0
+        for it in range(1, self.max_iter + 1):
+            self.stats["general_iters"] += 1
+            out = np.asarray(self._gen_fn(np.concatenate([y, lam_g, lam_x, p, a_g, t_g, a_x, t_x]))).ravel()
+            o = np.cumsum([0, ny, ng, nb, ng, ny, 1])
+            y, lam_g, lam_x, g, stat, fval = (out[o[i]:o[i + 1]].copy() for i in range(6))
+            if not (np.all(np.isfinite(y)) and np.all(np.isfinite(lam_g))):
+                break
+            if self.debug:
+                print(f"it {it} general={general} stat {np.max(np.abs(stat)):.2e} act_g {int(a_g[self.obj].sum())} act_x {int(a_x.sum())} viol {np.max(g - self.ubg):.2e}")
+            if self._converged(y, g, stat, lam_g, lam_x, a_g, a_x):
+                ok = True
+                break
+            a_g, t_g, a_x, t_x = self._active(y, g, lam_g, lam_x)
+        if ok:
+            self._lam_x = lam_x
+            return NlpResult(w=self._w_of_y(y, p), lam_g=lam_g, objective=float(fval[0]), success=True,
+                             status="Solve_Succeeded", iterations=it, solve_time_s=time.perf_counter() - start)
+        return self._ipopt(p, w0, lam_g0, start, it)
+
+    def _solve_fast(self, y, lam_g, p, w0, lam_g0, start) -> NlpResult:
+        """The Riccati path: one C call per Newton iteration, masks and KKT error computed in C."""
+        fn = self._fast_fn
+        inp, out = fn.inp, fn.out
+        ny, ng, nuN = self.ny, self.ng, self._nuN
+        lam_u = self._lam_u if lam_g0 is not None else np.zeros(nuN)
+        yu = y[self._u_pos]
+        c = self._c
+        upx = lam_u + c * (yu - self._ubu) > 0
+        lox = lam_u + c * (yu - self._lbu) < 0
+        thr = 1e-6 * max(1.0, float(np.max(np.abs(lam_g), initial=0.0)))
+        up = (lam_g > thr) & ~self.eq
+        lo = (lam_g < -thr) & ~self.eq
+        inp[:ny] = y
+        inp[ny:ny + ng] = lam_g
+        o = ny + ng
+        inp[o:o + self._np] = p
+        o += self._np
+        inp[o:o + nuN] = ~(upx | lox)
+        inp[o + nuN:o + 2 * nuN] = np.where(upx, self._ubu, np.where(lox, self._lbu, 0.0))
+        o += 2 * nuN
+        inp[o:o + ng] = self.eq | up | lo
+        inp[o + ng:] = np.where(self.eq, self.lbg, np.where(up, self.ubg, np.where(lo, self.lbg, 0.0)))
+        tol = self.tol
+        o_y_lg = slice(0, ny + ng)
+        ok = False
+        it = 0
+        for it in range(1, self.max_iter + 1):
+            fn()
+            err = out[self._o_err][0]
+            if err <= tol:
+                # (C fmax ignores NaN: check the iterate itself before accepting)
+                ok = bool(np.isfinite(out[o_y_lg]).all())
+                break
+            if not np.isfinite(err):
+                break
+            inp[o_y_lg] = out[o_y_lg]
+            inp[self._i_masks] = out[self._o_next]
+        self.stats["fast_iters"] += it
+        if ok:
+            y = out[self._o_y]
+            self._lam_u = out[self._o_lu].copy()
+            return NlpResult(w=self._w_of_y(y, p), lam_g=out[self._o_lg].copy(), objective=float(out[self._o_f][0]),
+                             success=True, status="Solve_Succeeded", iterations=it, solve_time_s=time.perf_counter() - start)
+        return self._ipopt(p, w0, lam_g0, start, it)
+
+    def _ipopt(self, p, w0, lam_g0, start, it) -> NlpResult:
+        from controllers.backends.ipopt import IpoptSolver
+
+        self.fallbacks += 1
+        if self._fallback is None:
+            self._fallback = IpoptSolver(self.nlp)
+        res = self._fallback.solve(p, w0, lam_g0)
+        self._lam_x = np.zeros(self.nb)
+        res.status = f"fallback_ipopt:{res.status}"
+        res.iterations += it
+        res.solve_time_s = time.perf_counter() - start
+        return res
+
+
+def _pose_weight(nlp: Nlp) -> np.ndarray:
+    """P of (21), read back from the objective: d^2 f / d Theta^2 / 2 at the first knot."""
+    st, _ = nlp.layout["Theta"]
+    th = nlp.w[st][:3]
+    H = ca.Function("h", [nlp.w, nlp.p], [ca.diag(ca.hessian(nlp.f, th)[0])])
+    return np.asarray(H(np.zeros(nlp.w.shape[0]), np.zeros(nlp.p.shape[0]))).ravel() / 2.0
+
+
+def _interleave(N: int, ny: int, nb: int, ib: np.ndarray, J: ca.SX) -> list[int]:
+    """Order of the KKT unknowns [dy, lam_g, lam_x] that groups them by knot (keeps K banded)."""
+    knot_y = np.repeat(np.arange(N), ny // N)
+    sp = J.sparsity()
+    rows, cols = sp.get_triplet()
+    g_knot = np.zeros(J.shape[0], dtype=int)
+    np.maximum.at(g_knot, np.asarray(rows, dtype=int), knot_y[np.asarray(cols, dtype=int)])
+    key = np.concatenate([knot_y * 10 + 0, g_knot * 10 + 5, knot_y[ib] * 10 + 1])
+    return np.argsort(key, kind="stable").tolist()
+
+
+def _riccati_step(N, nx, nu, m_u, delta_u, a_g, t_g, H, J, g, grad_f, iu_y, ix_y, obj_rows):
+    """One Newton step on the KKT system by a Riccati sweep, with the current active set.
+
+    ``m_u`` (N*nu) is 1 for a free input and 0 for one fixed by an active bound
+    (its step is ``delta_u``). Row ``j`` of ``obj_rows[k]`` is an inequality on
+    the state x_{k+1}; with ``a_g[j] = 1`` it is enforced as the equality
+    ``g_j + C dx = t_g[j]`` (linearized), else its multiplier is 0. A state
+    constraint on x_{k+1} is a mixed constraint on (x_k, u_k) through the
+    dynamics, so it is eliminated in stage k together with the input (a 3x3
+    Schur complement). Returns per stage the input and state steps, the new
+    dynamics and object multipliers, and the bound multipliers.
+    """
+    A, B, d, C, Hxx, Huu, Hux, hx, hu = [], [], [], [], [], [], [], [], []
+    for k in range(N):
+        rows = list(range(nx * k, nx * k + nx))
+        B.append(J[rows, iu_y[k]])
+        A.append(J[rows, ix_y[k - 1]] if k > 0 else None)
+        d.append(g[rows])
+        Huu.append(H[iu_y[k], iu_y[k]])
+        hu.append(grad_f[iu_y[k]])
+        Hux.append(H[iu_y[k], ix_y[k - 1]] if k > 0 else None)
+        Hxx.append(H[ix_y[k], ix_y[k]])
+        hx.append(grad_f[ix_y[k]])
+        C.append(J[obj_rows[k], ix_y[k]] if obj_rows[k] else None)
+    Pv, pv = Hxx[N - 1], hx[N - 1]
+    K_, k_, Nx_, n0_, Ps, ps, deltas, Dm = ([None] * N for _ in range(8))
+    Ps[N - 1], ps[N - 1] = Pv, pv
+    for k in range(N - 1, -1, -1):
+        mk = m_u[nu * k: nu * k + nu]
+        D = ca.diag(mk)
+        delta = (1 - mk) * delta_u[nu * k: nu * k + nu]
+        Dm[k], deltas[k] = D, delta
+        Bk = B[k]
+        PB = Pv @ Bk
+        s_ = Pv @ d[k] + pv
+        Quu = Huu[k] + Bk.T @ PB
+        qu = hu[k] + Bk.T @ s_
+        Qvv = D @ Quu @ D + ca.diag(1 - mk)
+        qv = D @ (qu + Quu @ delta)
+        Qinv = ca.inv(Qvv)
+        if k > 0:
+            Ak = A[k]
+            Qux = Hux[k] + PB.T @ Ak
+            Qvx = D @ Qux
+        if C[k] is not None:
+            rows = obj_rows[k]
+            ak = a_g[rows]
+            Am = ca.diag(ak)
+            CB = C[k] @ Bk
+            Gm = Am @ CB @ D
+            em = ak * (g[rows] - t_g[rows] + C[k] @ (d[k] + Bk @ delta))
+            GQ = Gm @ Qinv
+            S = GQ @ Gm.T + ca.diag(1 - ak)
+            Sinv = ca.inv(S)
+            n0_[k] = Sinv @ (em - GQ @ qv)
+            k_[k] = -Qinv @ (qv + Gm.T @ n0_[k])
+            if k > 0:
+                Gxm = Am @ C[k] @ Ak
+                Nx_[k] = Sinv @ (Gxm - GQ @ Qvx)
+                K_[k] = -Qinv @ (Qvx + Gm.T @ Nx_[k])
+        else:
+            k_[k] = -Qinv @ qv
+            if k > 0:
+                K_[k] = -Qinv @ Qvx
+        if k > 0:
+            Qxx = Hxx[k - 1] + Ak.T @ Pv @ Ak
+            qx = hx[k - 1] + Ak.T @ s_ + Qux.T @ delta
+            Pv = Qxx + Qvx.T @ K_[k]
+            pv = qx + Qvx.T @ k_[k]
+            if C[k] is not None:
+                Pv = Pv + Gxm.T @ Nx_[k]
+                pv = pv + Gxm.T @ n0_[k]
+            Pv = (Pv + Pv.T) / 2
+            Ps[k - 1], ps[k - 1] = Pv, pv
+    dx = ca.SX.zeros(nx)
+    du_all, dx_all, lam_dyn, lam_obj, lam_u = [], [], [], [], []
+    for k in range(N):
+        v = k_[k] if k == 0 else K_[k] @ dx + k_[k]
+        du = Dm[k] @ v + deltas[k]
+        dx_prev = dx
+        dx = (A[k] @ dx_prev if k > 0 else 0) + B[k] @ du + d[k]
+        lam = Ps[k] @ dx + ps[k]
+        if C[k] is not None:
+            nu_k = n0_[k] if k == 0 else Nx_[k] @ dx_prev + n0_[k]
+            lam = lam + C[k].T @ nu_k
+            lam_obj.append(nu_k)
+        lu = -(hu[k] + Huu[k] @ du + (Hux[k] @ dx_prev if k > 0 else 0) + B[k].T @ lam)
+        du_all.append(du)
+        dx_all.append(dx)
+        lam_dyn.append(lam)
+        lam_u.append((1 - m_u[nu * k: nu * k + nu]) * lu)
+    return du_all, dx_all, ca.vertcat(*lam_dyn), lam_obj, ca.vertcat(*lam_u)
+
+
+def _side_errors(v, lam, lb: float, ub: float) -> list:
+    """Infeasibility and complementarity of ``lb <= v <= ub`` with multiplier ``lam`` (>= 0 at ub)."""
+    out = []
+    if np.isfinite(ub):
+        out += [ca.fmax(v - ub, 0), ca.fmin(ca.fmax(lam, 0), ca.fmax(ub - v, 0))]
+    else:
+        out.append(ca.fmax(lam, 0))
+    if np.isfinite(lb):
+        out += [ca.fmax(lb - v, 0), ca.fmin(ca.fmax(-lam, 0), ca.fmax(v - lb, 0))]
+    else:
+        out.append(ca.fmax(-lam, 0))
+    return out
+
+
+class _VmFun:
+    """Same calling convention as :class:`_CFun`, evaluated by CasADi's virtual machine (no compiler)."""
+
+    def __init__(self, fun: ca.Function, n_in: int) -> None:
+        self._fun = fun
+        self.inp = np.zeros(n_in)
+        self.out = np.zeros(fun.size1_out(0))
+
+    def __call__(self) -> np.ndarray:
+        self.out[:] = np.asarray(self._fun(self.inp)).ravel()
+        return self.out
+
+
+def _row_knots(J: ca.SX, N: int, nu: int, nx: int) -> np.ndarray:
+    """Stage of each constraint row: the largest knot of the variables it touches (u_k -> k, x_{k+1} -> k)."""
+    knot_y = np.repeat(np.arange(N), nu + nx)
+    rows, cols = J.sparsity().get_triplet()
+    out = np.zeros(J.shape[0], dtype=int)
+    np.maximum.at(out, np.asarray(rows, dtype=int), knot_y[np.asarray(cols, dtype=int)])
+    return out
+
+
+def _block_structured(H: ca.SX, J: ca.SX, N: int, nu: int, nx: int, ng: int) -> bool:
+    """Whether the Lagrangian Hessian couples only (x_k, u_k) and dynamics rows are x+ = F(x, u)."""
+    ns = nu + nx
+    rows, cols = H.sparsity().get_triplet()
+    for r, c in zip(rows, cols):
+        # stage of an entry: u_k -> k, x_{k+1} -> k+1 (as a state it pairs with u_{k+1})
+        sr = r // ns + (1 if r % ns >= nu else 0)
+        sc = c // ns + (1 if c % ns >= nu else 0)
+        if sr != sc:
+            return False
+    if ng < nx * N:
+        return False
+    # Rows after the dynamics may touch only the states of one knot.
+    rows, cols = J.sparsity().get_triplet()
+    stage_of = {}
+    for r, c in zip(rows, cols):
+        if r < nx * N:
+            continue
+        if c % ns < nu:
+            return False
+        if stage_of.setdefault(r, c // ns) != c // ns:
+            return False
+    return True
