@@ -186,7 +186,8 @@ class Campaign:
             "source": self.source,
             "base": self.base_path,
             "spec": self.spec.model_dump(mode="json"),
-            "axes": {path: list(labels) for path, labels in self.axes.items()},
+            # a list, not a mapping: the file is written with sorted keys and axis order matters
+            "axes": [{"path": path, "values": list(labels)} for path, labels in self.axes.items()],
             "cases": [{"case": c.index, "run_id": c.run_id, "values": c.values} for c in self.cases],
         }
 
@@ -725,10 +726,15 @@ def read_runs(out_dir: Path):
 
 
 def read_manifest(out_dir: Path) -> dict:
+    """``campaign.json`` of a campaign folder; ``axes`` as an ordered {path: values} mapping."""
     path = Path(out_dir) / MANIFEST
     if not path.is_file():
         raise ConfigError(f"{out_dir}: no {MANIFEST}; not a campaign folder")
-    return json.loads(path.read_text())
+    manifest = json.loads(path.read_text())
+    axes = manifest.get("axes", [])
+    if isinstance(axes, list):
+        manifest["axes"] = {a["path"]: a["values"] for a in axes}
+    return manifest
 
 
 def comparable(df, drop: frozenset[str] = TIMING_COLUMNS):
