@@ -148,12 +148,16 @@ class NewtonKktSolver:
         CasADi linear solver for the KKT system (``"qr"`` or ``"ldl"``).
     """
 
-    def __init__(self, nlp: Nlp, tol: float = 1e-9, max_iter: int = 20, linsol: str = "qr", compile: bool = True) -> None:
+    def __init__(self, nlp: Nlp, tol: float = 1e-9, max_iter: int = 20, linsol: str = "qr", compile: bool = True,
+                 loop: bool = True) -> None:
         self.nlp = nlp
         self.tol = tol
         self.max_iter = max_iter
         self.fallbacks = 0
         self.debug = False
+        self._nw = int(nlp.w.shape[0])
+        self._last_lam_g = None
+        self._last_masks = None
         self._c = 1.0  # weight of the primal-dual active-set rule lambda + c * (g - bound)
         self._fallback = None
         lay = nlp.layout
@@ -225,24 +229,28 @@ class NewtonKktSolver:
             obj_idx = np.flatnonzero(self.obj)
             knot = _row_knots(J, N, nu, nx)
             obj_rows = [[int(j) for j in obj_idx if knot[j] == k] for k in range(N)]
-            du, dx, lam_dyn, lam_obj, lam_u = _riccati_step(
-                N, nx, nu, m_u, t_u - y_u, a_g, t_g, H, J, g, grad_f, iu_y, ix_y, obj_rows)
-            dy = ca.vertcat(*[ca.vertcat(du[k], dx[k]) for k in range(N)])
-            y1 = y + dy
-            lam_g1 = ca.SX.zeros(ng)
-            lam_g1[:nd] = lam_dyn
-            for k in range(N):
-                for r, j in enumerate(obj_rows[k]):
-                    lam_g1[j] = lam_obj[k][r]
-            g1 = ca.substitute(g, y, y1)
-            Eu = ca.DM(ca.Sparsity.triplet(nuN, ny, list(range(nuN)), u_pos.tolist()), 1.0)
-            stat1 = ca.substitute(grad_f + J.T @ lam_g1, y, y1) + Eu.T @ lam_u
-            f1 = ca.substitute(f, y, y1)
-            # KKT error at the new point and the next active-set prediction, in the same C call.
-            err, nxt = self._kkt_error_and_masks(y1[u_pos.tolist()], lam_g1, lam_u, g1, stat1, u_pos)
-            inp = ca.vertcat(y, lam_g, p, m_u, t_u, a_g, t_g)
-            out = ca.vertcat(y1, lam_g1, lam_u, g1, f1, err, nxt)
-            fast_fun = ca.Function("newton_riccati", [inp], [out])
+            if loop:
+                fast_fun = _looped_step(N, nx, nu, ny, ng, nd, u_pos, obj_rows, y, lam_g, p, m_u, t_u, a_g, t_g,
+                                        H, J, g, grad_f, f, iu_y, ix_y, self._kkt_error_and_masks)
+            else:
+                du, dx, lam_dyn, lam_obj, lam_u = _riccati_step(
+                    N, nx, nu, m_u, t_u - y_u, a_g, t_g, H, J, g, grad_f, iu_y, ix_y, obj_rows)
+                dy = ca.vertcat(*[ca.vertcat(du[k], dx[k]) for k in range(N)])
+                y1 = y + dy
+                lam_g1 = ca.SX.zeros(ng)
+                lam_g1[:nd] = lam_dyn
+                for k in range(N):
+                    for r, j in enumerate(obj_rows[k]):
+                        lam_g1[j] = lam_obj[k][r]
+                g1 = ca.substitute(g, y, y1)
+                Eu = ca.DM(ca.Sparsity.triplet(nuN, ny, list(range(nuN)), u_pos.tolist()), 1.0)
+                stat1 = ca.substitute(grad_f + J.T @ lam_g1, y, y1) + Eu.T @ lam_u
+                f1 = ca.substitute(f, y, y1)
+                err, nxt = self._kkt_error_and_masks(y1[u_pos.tolist()], lam_g1, lam_u, g1, stat1, u_pos)
+                inp = ca.vertcat(y, lam_g, p, m_u, t_u, a_g, t_g)
+                out = ca.vertcat(y1, lam_g1, lam_u, g1, f1, err, nxt)
+                fast_fun = ca.Function("newton_riccati", [inp], [out])
+            n_in, n_out = fast_fun.size1_in(0), fast_fun.size1_out(0)
             self._nuN = nuN
             o = np.cumsum([0, ny, ng, nuN, ng, 1, 1])
             self._o_y, self._o_lg, self._o_lu, self._o_g, self._o_f, self._o_err = (slice(o[i], o[i + 1]) for i in range(6))
@@ -253,9 +261,9 @@ class NewtonKktSolver:
             self._u_pos = u_pos
             self._lam_u = np.zeros(nuN)
             if compile:
-                self._fast_fn = _CFun(_compile_so(fast_fun, tag + "_riccati"), "newton_riccati", inp.shape[0], out.shape[0])
+                self._fast_fn = _CFun(_compile_so(fast_fun, tag + ("_loop" if loop else "_riccati")), "newton_riccati", n_in, n_out)
             else:
-                self._fast_fn = _VmFun(fast_fun, inp.shape[0])
+                self._fast_fn = _VmFun(fast_fun, n_in)
         # General path: the full KKT system (all inequalities), sparse QR.
         Ag, Ax = ca.diag(a_g), ca.diag(a_x)
         K = ca.blockcat([
@@ -361,7 +369,7 @@ class NewtonKktSolver:
     # -- NlpSolver -------------------------------------------------------------
 
     def _w_of_y(self, y: np.ndarray, p: np.ndarray) -> np.ndarray:
-        w = np.empty(self.nlp.w.shape[0])
+        w = np.empty(self._nw)
         w[self.ymap] = y
         w[self._th] = y[self._ix_eta] - p[self._sct] / self._P2
         return w
@@ -371,14 +379,14 @@ class NewtonKktSolver:
         ny, ng, nb = self.ny, self.ng, self.nb
         y = np.asarray(w0, dtype=float)[self.ymap]
         p = np.asarray(p, dtype=float)
+        if self._fast:
+            return self._solve_fast(y, lam_g0, p, w0, start)
         if lam_g0 is None:
             lam_g = np.zeros(ng)
             lam_x = np.zeros(nb)
         else:
             lam_g = np.asarray(lam_g0, dtype=float).copy()
             lam_x = self._lam_x.copy()
-        if self._fast:
-            return self._solve_fast(y, lam_g, p, w0, lam_g0, start)
         # First active-set guess from the warm start alone: nonzero multipliers, bounds reached.
         # (an interior-point warm start has tiny multipliers on inactive rows: threshold them)
         thr = 1e-6 * max(1.0, float(np.max(np.abs(lam_g), initial=0.0)))
@@ -406,29 +414,20 @@ class NewtonKktSolver:
                              status="Solve_Succeeded", iterations=it, solve_time_s=time.perf_counter() - start)
         return self._ipopt(p, w0, lam_g0, start, it)
 
-    def _solve_fast(self, y, lam_g, p, w0, lam_g0, start) -> NlpResult:
+    def _solve_fast(self, y, lam_g0, p, w0, start) -> NlpResult:
         """The Riccati path: one C call per Newton iteration, masks and KKT error computed in C."""
         fn = self._fast_fn
         inp, out = fn.inp, fn.out
-        ny, ng, nuN = self.ny, self.ng, self._nuN
-        lam_u = self._lam_u if lam_g0 is not None else np.zeros(nuN)
-        yu = y[self._u_pos]
-        c = self._c
-        upx = lam_u + c * (yu - self._ubu) > 0
-        lox = lam_u + c * (yu - self._lbu) < 0
-        thr = 1e-6 * max(1.0, float(np.max(np.abs(lam_g), initial=0.0)))
-        up = (lam_g > thr) & ~self.eq
-        lo = (lam_g < -thr) & ~self.eq
+        ny, ng = self.ny, self.ng
         inp[:ny] = y
-        inp[ny:ny + ng] = lam_g
-        o = ny + ng
-        inp[o:o + self._np] = p
-        o += self._np
-        inp[o:o + nuN] = ~(upx | lox)
-        inp[o + nuN:o + 2 * nuN] = np.where(upx, self._ubu, np.where(lox, self._lbu, 0.0))
-        o += 2 * nuN
-        inp[o:o + ng] = self.eq | up | lo
-        inp[o + ng:] = np.where(self.eq, self.lbg, np.where(up, self.ubg, np.where(lo, self.lbg, 0.0)))
+        inp[ny + ng:ny + ng + self._np] = p
+        if lam_g0 is not None and lam_g0 is self._last_lam_g:
+            # Warm start from our own last solution: its multipliers and the active set
+            # predicted at it (by the C function) are the best first guess.
+            inp[ny:ny + ng] = lam_g0
+            inp[self._i_masks] = self._last_masks
+        else:
+            self._initial_masks(y, lam_g0, inp)
         tol = self.tol
         o_y_lg = slice(0, ny + ng)
         ok = False
@@ -448,9 +447,33 @@ class NewtonKktSolver:
         if ok:
             y = out[self._o_y]
             self._lam_u = out[self._o_lu].copy()
-            return NlpResult(w=self._w_of_y(y, p), lam_g=out[self._o_lg].copy(), objective=float(out[self._o_f][0]),
+            self._last_masks = out[self._o_next].copy()
+            self._last_lam_g = lam_g = out[self._o_lg].copy()
+            return NlpResult(w=self._w_of_y(y, p), lam_g=lam_g, objective=float(out[self._o_f][0]),
                              success=True, status="Solve_Succeeded", iterations=it, solve_time_s=time.perf_counter() - start)
+        self._last_lam_g = None
         return self._ipopt(p, w0, lam_g0, start, it)
+
+    def _initial_masks(self, y, lam_g0, inp) -> None:
+        """Active-set guess from a foreign (or no) warm start: nonzero multipliers, reached bounds."""
+        ny, ng, nuN = self.ny, self.ng, self._nuN
+        lam_g = np.zeros(ng) if lam_g0 is None else np.asarray(lam_g0, dtype=float)
+        lam_u = self._lam_u if lam_g0 is not None else np.zeros(nuN)
+        yu = y[self._u_pos]
+        c = self._c
+        upx = lam_u + c * (yu - self._ubu) > 0
+        lox = lam_u + c * (yu - self._lbu) < 0
+        # (an interior-point warm start has tiny multipliers on inactive rows: threshold them)
+        thr = 1e-6 * max(1.0, float(np.max(np.abs(lam_g), initial=0.0)))
+        up = (lam_g > thr) & ~self.eq
+        lo = (lam_g < -thr) & ~self.eq
+        inp[ny:ny + ng] = lam_g
+        o = ny + ng + self._np
+        inp[o:o + nuN] = ~(upx | lox)
+        inp[o + nuN:o + 2 * nuN] = np.where(upx, self._ubu, np.where(lox, self._lbu, 0.0))
+        o += 2 * nuN
+        inp[o:o + ng] = self.eq | up | lo
+        inp[o + ng:] = np.where(self.eq, self.lbg, np.where(up, self.ubg, np.where(lo, self.lbg, 0.0)))
 
     def _ipopt(self, p, w0, lam_g0, start, it) -> NlpResult:
         from controllers.backends.ipopt import IpoptSolver
@@ -460,6 +483,8 @@ class NewtonKktSolver:
             self._fallback = IpoptSolver(self.nlp)
         res = self._fallback.solve(p, w0, lam_g0)
         self._lam_x = np.zeros(self.nb)
+        if self._fast:
+            self._lam_u = np.zeros(self._nuN)
         res.status = f"fallback_ipopt:{res.status}"
         res.iterations += it
         res.solve_time_s = time.perf_counter() - start
@@ -483,6 +508,147 @@ def _interleave(N: int, ny: int, nb: int, ib: np.ndarray, J: ca.SX) -> list[int]
     np.maximum.at(g_knot, np.asarray(rows, dtype=int), knot_y[np.asarray(cols, dtype=int)])
     key = np.concatenate([knot_y * 10 + 0, g_knot * 10 + 5, knot_y[ib] * 10 + 1])
     return np.argsort(key, kind="stable").tolist()
+
+
+def _looped_step(N, nx, nu, ny, ng, nd, u_pos, obj_rows, y, lam_g, p, m_u, t_u, a_g, t_g,
+                 H, J, g, grad_f, f, iu_y, ix_y, kkt_error_and_masks) -> ca.Function:
+    """The Newton step of :func:`_riccati_step` with the sweeps as loops over one stage function.
+
+    Derivatives (H, J, g, grad f) are one straight-line SX function that lays
+    out per-stage blocks as columns; the backward and forward Riccati sweeps
+    are ``mapaccum`` loops over a single stage function each; the residuals at
+    the new point are straight-line SX again. The generated C is a fraction
+    of the size of the unrolled sweep (instruction cache, compile time).
+    """
+    mo = max((len(r) for r in obj_rows), default=0)
+    Z = lambda r, c: ca.SX.zeros(r, c)  # noqa: E731
+    cols, masks = [], []
+    for k in range(N):
+        rows = list(range(nx * k, nx * k + nx))
+        A = J[rows, ix_y[k - 1]] if k > 0 else Z(nx, nx)
+        B = J[rows, iu_y[k]]
+        Hxx = H[ix_y[k - 1], ix_y[k - 1]] if k > 0 else Z(nx, nx)
+        hx = grad_f[ix_y[k - 1]] if k > 0 else Z(nx, 1)
+        Hux = H[iu_y[k], ix_y[k - 1]] if k > 0 else Z(nu, nx)
+        blocks = [A, B, g[rows], Hxx, hx, H[iu_y[k], iu_y[k]], Hux, grad_f[iu_y[k]]]
+        mk = []
+        if mo:
+            r = obj_rows[k]
+            C = ca.vertcat(J[r, ix_y[k]], Z(mo - len(r), nx)) if r else Z(mo, nx)
+            gk = ca.vertcat(g[r], Z(mo - len(r), 1)) if r else Z(mo, 1)
+            ak = ca.vertcat(a_g[r], Z(mo - len(r), 1)) if r else Z(mo, 1)
+            tk = ca.vertcat(t_g[r], Z(mo - len(r), 1)) if r else Z(mo, 1)
+            blocks += [C, gk]
+            mk = [ak, tk]
+        cols.append(ca.vertcat(*[ca.vec(b) for b in blocks]))
+        uk = m_u[nu * k: nu * k + nu]
+        masks.append(ca.vertcat(uk, (1 - uk) * (t_u[nu * k: nu * k + nu] - y[iu_y[k]]), *mk))
+    VN = ca.vertcat(ca.vec(H[ix_y[N - 1], ix_y[N - 1]]), grad_f[ix_y[N - 1]])
+    derivs = ca.Function("derivs", [y, lam_g, p, m_u, t_u, a_g, t_g], [ca.horzcat(*cols), ca.horzcat(*masks), VN])
+    LS = cols[0].shape[0]
+    LM = masks[0].shape[0]
+    nV = nx * nx + nx
+
+    def unpack(S):
+        out, o = [], 0
+        shapes = [(nx, nx), (nx, nu), (nx, 1), (nx, nx), (nx, 1), (nu, nu), (nu, nx), (nu, 1)] + ([(mo, nx), (mo, 1)] if mo else [])
+        for r, c in shapes:
+            out.append(ca.reshape(S[o:o + r * c], r, c))
+            o += r * c
+        return out
+
+    # Backward stage: V_{k+1} -> V_k and the stage's gains.
+    V, S, M = ca.SX.sym("V", nV), ca.SX.sym("S", LS), ca.SX.sym("M", LM)
+    A, B, d, Hxx, hx, Huu, Hux, hu, *obj = unpack(S)
+    Pv, pv = ca.reshape(V[:nx * nx], nx, nx), V[nx * nx:]
+    mk, delta = M[:nu], M[nu:2 * nu]
+    D = ca.diag(mk)
+    PB = Pv @ B
+    s_ = Pv @ d + pv
+    Quu = Huu + B.T @ PB
+    qu = hu + B.T @ s_
+    Qinv = ca.inv(D @ Quu @ D + ca.diag(1 - mk))
+    qv = D @ (qu + Quu @ delta)
+    Qux = Hux + PB.T @ A
+    Qvx = D @ Qux
+    if mo:
+        C, gk = obj
+        ak, tk = M[2 * nu:2 * nu + mo], M[2 * nu + mo:]
+        Am = ca.diag(ak)
+        Gm = Am @ (C @ B) @ D
+        em = ak * (gk - tk + C @ (d + B @ delta))
+        GQ = Gm @ Qinv
+        Sinv = ca.inv(GQ @ Gm.T + ca.diag(1 - ak))
+        n0 = Sinv @ (em - GQ @ qv)
+        Gxm = Am @ C @ A
+        Nx = Sinv @ (Gxm - GQ @ Qvx)
+        kf = -Qinv @ (qv + Gm.T @ n0)
+        K = -Qinv @ (Qvx + Gm.T @ Nx)
+    else:
+        kf = -Qinv @ qv
+        K = -Qinv @ Qvx
+    Pn = Hxx + A.T @ Pv @ A + Qvx.T @ K
+    pn = hx + A.T @ s_ + Qux.T @ delta + Qvx.T @ kf
+    gains = [ca.vec(K), kf]
+    if mo:
+        Pn = Pn + Gxm.T @ Nx
+        pn = pn + Gxm.T @ n0
+        gains += [ca.vec(Nx), n0]
+    Pn = (Pn + Pn.T) / 2
+    bwd = ca.Function("riccati_bwd", [V, S, M], [ca.vertcat(ca.vec(Pn), pn), ca.vertcat(*gains), V])
+    LG = sum(x.shape[0] for x in gains)
+    # Forward stage: dx_k -> dx_{k+1}, steps and multipliers.
+    dx, G, Vn = ca.SX.sym("dx", nx), ca.SX.sym("G", LG), ca.SX.sym("Vn", nV)
+    A, B, d, Hxx, hx, Huu, Hux, hu, *obj = unpack(S)
+    mk, delta = M[:nu], M[nu:2 * nu]
+    K = ca.reshape(G[:nu * nx], nu, nx)
+    kf = G[nu * nx:nu * nx + nu]
+    v = K @ dx + kf
+    du = ca.diag(mk) @ v + delta
+    dx1 = A @ dx + B @ du + d
+    lam = ca.reshape(Vn[:nx * nx], nx, nx) @ dx1 + Vn[nx * nx:]
+    outs = [du, dx1]
+    if mo:
+        C, gk = obj
+        o = nu * nx + nu
+        Nx = ca.reshape(G[o:o + mo * nx], mo, nx)
+        nu_k = Nx @ dx + G[o + mo * nx:]
+        lam = lam + C.T @ nu_k
+    lu = (1 - mk) * -(hu + Huu @ du + Hux @ dx + B.T @ lam)
+    outs += [lam] + ([nu_k] if mo else []) + [lu]
+    fwd = ca.Function("riccati_fwd", [dx, S, M, G, Vn], [dx1, ca.vertcat(*outs)])
+    # Compose in MX.
+    Y, LGm, Pm = ca.MX.sym("y", ny), ca.MX.sym("lam_g", ng), ca.MX.sym("p", p.shape[0])
+    MU, TU, AG, TG = ca.MX.sym("m_u", N * nu), ca.MX.sym("t_u", N * nu), ca.MX.sym("a_g", ng), ca.MX.sym("t_g", ng)
+    SD, MD, VNm = derivs(Y, LGm, Pm, MU, TU, AG, TG)
+    rev = list(range(N - 1, -1, -1))
+    _, Gr, Vr = bwd.mapaccum("riccati_bwd_loop", N)(VNm, SD[:, rev], MD[:, rev])
+    Gs, Vs = Gr[:, rev], Vr[:, rev]
+    _, O = fwd.mapaccum("riccati_fwd_loop", N)(ca.MX.zeros(nx), SD, MD, Gs, Vs)
+    dy = ca.vec(O[:nu + nx, :])
+    lam_dyn = ca.vec(O[nu + nx:nu + 2 * nx, :])
+    lam_obj = ca.vec(O[nu + 2 * nx:nu + 2 * nx + mo, :]) if mo else ca.MX(0, 1)
+    lam_u = ca.vec(O[nu + 2 * nx + mo:, :])
+    # lam_g in the Nlp's row order: dynamics rows, then object rows gathered from (row-in-stage, stage).
+    gather = np.zeros(ng, dtype=int)
+    gather[:nd] = np.arange(nd)
+    for k in range(N):
+        for r, j in enumerate(obj_rows[k]):
+            gather[j] = nd + k * mo + r
+    lam_g1 = ca.vertcat(lam_dyn, lam_obj)[gather.tolist()]
+    y1 = Y + dy
+    # Residuals, KKT error and next masks at the new point (straight-line SX).
+    ys, lgs, lus = ca.SX.sym("ys", ny), ca.SX.sym("lgs", ng), ca.SX.sym("lus", N * nu)
+    Eu = ca.DM(ca.Sparsity.triplet(N * nu, ny, list(range(N * nu)), u_pos.tolist()), 1.0)
+    g1 = ca.substitute(g, y, ys)
+    stat1 = ca.substitute(grad_f + J.T @ lam_g, ca.vertcat(y, lam_g), ca.vertcat(ys, lgs)) + Eu.T @ lus
+    f1 = ca.substitute(f, y, ys)
+    err, nxt = kkt_error_and_masks(ys[u_pos.tolist()], lgs, lus, g1, stat1, u_pos)
+    resid = ca.Function("resid", [ys, lgs, lus, p], [g1, f1, err, nxt])
+    g1m, f1m, errm, nxtm = resid(y1, lam_g1, lam_u, Pm)
+    IN = ca.vertcat(Y, LGm, Pm, MU, TU, AG, TG)
+    OUT = ca.vertcat(y1, lam_g1, lam_u, g1m, f1m, errm, nxtm)
+    return ca.Function("newton_riccati", [IN], [OUT])
 
 
 def _riccati_step(N, nx, nu, m_u, delta_u, a_g, t_g, H, J, g, grad_f, iu_y, ix_y, obj_rows):

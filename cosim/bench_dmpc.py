@@ -1,0 +1,276 @@
+"""``cosim bench`` (DMPC): the fast backend against IPOPT, side by side, on the same closed loop.
+
+For each scenario the same closed loop (:class:`~cosim.scenario.ClosedLoop`
+over the FMU plant) runs once per backend, interleaved (fast, ipopt, fast, ...)
+in one process, and the per-control-step wall time (all agents, all rounds) is
+compared: ``speedup`` is ipopt's median step time over the fast backend's,
+measured in the same run. Agreement is checked on the trajectories
+(``max_traj_diff_m``: max over time and vehicles of the position difference)
+and on the closed-loop cost (17) (``cost_rel_diff``).
+
+A scaling table follows: n = 2, 4, 8, 16 vehicles on a line and on a ring,
+no objects, consensus only (optionally with LOS cameras along the line), a few
+control steps each with the fast backend; per-step time, its ratio to n = 2
+and the slope of log(step) against log(n).
+
+Solver construction (including the one-off C compilation of the fast backend,
+cached on disk) happens before the first step and is not timed.
+"""
+
+from __future__ import annotations
+
+import json as _json
+import math
+import time
+from pathlib import Path
+from typing import Callable, Optional
+
+import numpy as np
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from cosim.config import load_scenario, read_yaml, resolve_scenario_path, validate_scenario
+
+FAST = "fast"
+REFERENCE = "ipopt"
+
+
+def _run_loop(cfg, fmus: dict) -> dict:
+    """One closed loop; its step times, trajectories, metrics and counters."""
+    from cosim.metrics import compute_metrics
+    from cosim.plant import FmuPlant
+    from cosim.scenario import ClosedLoop
+
+    with FmuPlant(cfg, fmus) as plant:
+        t0 = time.perf_counter()
+        loop = ClosedLoop(cfg, plant)
+        setup_s = time.perf_counter() - t0
+        record = loop.run()
+    ts = record.arrays()
+    m = cfg.metrics
+    metrics = compute_metrics(ts, loop.problem, m.dock_radius_m, m.dock_speed_mps, m.dock_hold_s,
+                              record.solve_times_s, record.step_times_s) if record.rows else {}
+    names = loop.problem.names
+    pos = np.stack([np.stack([ts[f"{n}.N"], ts[f"{n}.E"]], axis=1) for n in names], axis=1) if record.rows else np.zeros((0, len(names), 2))
+    fallbacks = sum(getattr(a.solver, "fallbacks", 0) for a in loop.agents.values())
+    return {
+        "step_s": np.asarray(record.step_times_s),
+        "solve_s": np.asarray(record.solve_times_s),
+        "positions": pos,
+        "metrics": metrics,
+        "counters": loop.counters(),
+        "backend_fallbacks": fallbacks,
+        "setup_s": setup_s,
+        "error": record.error,
+    }
+
+
+def _pctl(values: np.ndarray, q: float) -> float | None:
+    return float(np.percentile(values, q)) if values.size else None
+
+
+def bench_scenario(name: str, duration_s: float, backends: tuple[str, ...], fmus: dict | None = None,
+                   fast_repeats: int = 2, log: Callable[[str], None] | None = None) -> dict:
+    """One scenario, every backend on the same closed loop, interleaved; figures per backend."""
+    from cosim.plant import locate_fmus
+
+    ref, others = backends[0], backends[1:]
+    cfgs = {b: load_scenario(name, [f"controller.backend={b}"], duration_s=duration_s) for b in backends}
+    fmus = fmus or locate_fmus(cfgs[ref].plant.fmi_version)
+    # Interleave: other, ref, other, ... (the reference once: it is the slow one).
+    order: list[str] = []
+    for r in range(max(1, fast_repeats)):
+        order += list(others)
+        if r == 0:
+            order.append(ref)
+    runs: dict[str, list[dict]] = {b: [] for b in backends}
+    for b in order:
+        t0 = time.perf_counter()
+        runs[b].append(_run_loop(cfgs[b], fmus))
+        if log:
+            r = runs[b][-1]
+            log(f"{name}: {b} run {len(runs[b])}: {len(r['step_s'])} steps, step p50 {1e3 * np.median(r['step_s']):.3f} ms, "
+                f"{time.perf_counter() - t0:.1f} s wall (setup {r['setup_s']:.1f} s)")
+    out: dict = {"duration_s": duration_s, "runs": {b: len(v) for b, v in runs.items()}, "backends": {}}
+    ref_run = runs[ref][0]
+    ref_p50 = float(np.median(np.concatenate([r["step_s"] for r in runs[ref]])))
+    ref_cost = ref_run["metrics"].get("closed_loop_cost")
+    for b in backends:
+        steps = np.concatenate([r["step_s"] for r in runs[b]]) * 1e3
+        solves = np.concatenate([r["solve_s"] for r in runs[b]]) * 1e3
+        first = runs[b][0]
+        n = min(len(first["positions"]), len(ref_run["positions"]))
+        diff = np.linalg.norm(first["positions"][:n] - ref_run["positions"][:n], axis=2)
+        cost = first["metrics"].get("closed_loop_cost")
+        # repeat-to-repeat agreement of the same backend (determinism check)
+        rep = [float(np.max(np.linalg.norm(r["positions"] - first["positions"], axis=2), initial=0.0))
+               for r in runs[b][1:] if r["positions"].shape == first["positions"].shape]
+        p50 = float(np.median(steps)) / 1e3
+        out["backends"][b] = {
+            "step_ms_p50": _pctl(steps, 50),
+            "step_ms_p99": _pctl(steps, 99),
+            "step_ms_p50_per_run": [float(np.median(r["step_s"]) * 1e3) for r in runs[b]],
+            "solve_ms_p50": _pctl(solves, 50),
+            "speedup": ref_p50 / p50 if p50 > 0 else None,
+            "realtime_factor": first["metrics"].get("realtime_factor"),
+            "closed_loop_cost": cost,
+            "cost_rel_diff": abs(cost - ref_cost) / abs(ref_cost) if (cost is not None and ref_cost) else None,
+            "max_traj_diff_m": float(diff.max(initial=0.0)),
+            "repeat_traj_diff_m": max(rep, default=None),
+            "steps": int(len(first["step_s"])),
+            "solver_fallbacks": first["counters"]["solver_fallbacks"],
+            "backend_ipopt_fallbacks": first["backend_fallbacks"],
+            "setup_s": first["setup_s"],
+            "error": first["error"],
+        }
+    return out
+
+
+def _scaling_config(n: int, topology: str, cameras: bool, base: str = "docking"):
+    """n vehicles 3 m apart along North, all heading North, consensus on a line or ring, no objects."""
+    data = read_yaml(resolve_scenario_path(base))
+    names = [f"v{i + 1}" for i in range(n)]
+    vehicles = []
+    for i, name in enumerate(names):
+        cams = []
+        if cameras and i + 1 < n:  # a forward camera on the vehicle behind, looking at the next one
+            cams.append({"name": "F", "phi_deg": 0.0, "alpha_deg": 25.0, "target": names[i + 1]})
+        vehicles.append({"name": name, "x0": [3.0 * i, 0.5 * (i % 2), 0.0, 0.0, 0.0, 0.0], "cameras": cams})
+    edges = [[names[i], names[i + 1]] for i in range(n - 1)]
+    if topology == "ring" and n > 2:
+        edges.append([names[-1], names[0]])
+    data.update(name=f"scaling_{topology}_{n}", vehicles=vehicles, objects=[], graph={"edges": edges})
+    return data
+
+
+def bench_scaling(ns=(2, 4, 8, 16), topologies=("line", "ring"), steps: int = 6, cameras: bool = True,
+                  backend: str = FAST, log: Callable[[str], None] | None = None) -> dict:
+    """Per-step time of the fast backend against the number of vehicles."""
+    from cosim.plant import locate_fmus
+
+    fmus = None
+    out: dict = {}
+    for topo in topologies:
+        rows = []
+        for n in ns:
+            data = _scaling_config(n, topo, cameras and topo == "line")
+            data["controller"] = dict(data["controller"], backend=backend)
+            data["duration_s"] = steps * float(data["controller"]["dt"])
+            cfg = validate_scenario(data, f"<scaling {topo} n={n}>")
+            fmus = fmus or locate_fmus(cfg.plant.fmi_version)
+            r = _run_loop(cfg, fmus)
+            st = r["step_s"][1:] if len(r["step_s"]) > 1 else r["step_s"]  # the first step is the cold start
+            rows.append({"n": n, "step_ms_p50": float(np.median(st) * 1e3), "step_ms_per_agent": float(np.median(st) * 1e3 / n),
+                         "solve_ms_p50": float(np.median(r["solve_s"]) * 1e3), "fallbacks": r["counters"]["solver_fallbacks"],
+                         "backend_ipopt_fallbacks": r["backend_fallbacks"]})
+            if log:
+                log(f"scaling {topo} n={n}: step p50 {rows[-1]['step_ms_p50']:.3f} ms")
+        base = rows[0]["step_ms_p50"]
+        for row in rows:
+            row["ratio_to_n2"] = row["step_ms_p50"] / base
+        x = np.log([r["n"] for r in rows])
+        y = np.log([r["step_ms_p50"] for r in rows])
+        slope = float(np.polyfit(x, y, 1)[0]) if len(rows) > 1 else None
+        out[topo] = {"rows": rows, "loglog_slope": slope, "cameras": bool(cameras and topo == "line")}
+    return out
+
+
+def bench_dmpc(scenarios=("paper_table1", "docking"), duration_s: float = 20.0, backends=(REFERENCE, FAST),
+               fast_repeats: int = 2, scaling_ns=(2, 4, 8, 16), scaling_steps: int = 6, scaling: bool = True,
+               log: Callable[[str], None] | None = None) -> dict:
+    """The DMPC benchmark: per scenario and backend, step times, speedup and agreement; then scaling.
+
+    Returns ``{"scenarios": {name: {"backends": {backend: {...}}}}, "scaling": {...}, "summary": {...}}``;
+    ``summary`` holds, per scenario, the fast backend's ``speedup``, both ``step_ms_p50``,
+    ``max_traj_diff_m`` and ``cost_rel_diff``.
+    """
+    from cosim.plant import locate_fmus
+
+    t0 = time.perf_counter()
+    backends = tuple(backends)
+    result: dict = {"backends": list(backends), "duration_s": duration_s, "scenarios": {}}
+    fmus = None
+    for name in scenarios:
+        if fmus is None:
+            fmus = locate_fmus(load_scenario(name).plant.fmi_version)
+        result["scenarios"][name] = bench_scenario(name, duration_s, backends, fmus, fast_repeats, log)
+    if scaling:
+        result["scaling"] = bench_scaling(scaling_ns, steps=scaling_steps, backend=backends[-1], log=log)
+    fast = backends[-1]
+    result["summary"] = {
+        name: {
+            "speedup": s["backends"][fast]["speedup"],
+            "step_ms_p50": {b: s["backends"][b]["step_ms_p50"] for b in backends},
+            "step_ms_p99": {b: s["backends"][b]["step_ms_p99"] for b in backends},
+            "max_traj_diff_m": s["backends"][fast]["max_traj_diff_m"],
+            "cost_rel_diff": s["backends"][fast]["cost_rel_diff"],
+            "realtime_factor": {b: s["backends"][b]["realtime_factor"] for b in backends},
+        }
+        for name, s in result["scenarios"].items()
+    }
+    # flat copies of the headline keys (first scenario), for quick greps of the JSON
+    if result["summary"]:
+        first = next(iter(result["summary"].values()))
+        result.update({k: first[k] for k in ("speedup", "step_ms_p50", "max_traj_diff_m", "cost_rel_diff")})
+    result["wall_s"] = time.perf_counter() - t0
+    return result
+
+
+def _fmt(v, spec: str = ".4g") -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        return format(v, spec)
+    return str(v)
+
+
+def bench_dmpc_command(
+    json: Optional[Path] = typer.Option(None, "--json", help="Write the results as JSON to this file."),
+    duration: float = typer.Option(20.0, "--duration", help="Simulated seconds per closed loop."),
+    quick: bool = typer.Option(False, "--quick", help="Short runs (3 s simulated, one fast repeat, n <= 8)."),
+) -> None:
+    """DMPC speed: the fast backend vs IPOPT on paper_table1 and docking, plus scaling in n."""
+    console = Console()
+    kwargs = dict(duration_s=duration)
+    if quick:
+        kwargs.update(duration_s=min(duration, 3.0), fast_repeats=1, scaling_ns=(2, 4, 8), scaling_steps=4)
+    res = bench_dmpc(log=lambda s: console.print(f"[dim]{s}[/dim]", highlight=False), **kwargs)
+    table = Table(title=f"DMPC per control step (2 agents x L rounds), {res['duration_s']:g} s simulated, FMU plant")
+    for col in ("scenario", "backend", "step p50 [ms]", "step p99 [ms]", "solve p50 [ms]", "speedup", "realtime x",
+                "max traj diff [m]", "cost rel diff", "ipopt fallbacks"):
+        table.add_column(col, justify="right" if col not in ("scenario", "backend") else "left")
+    for name, s in res["scenarios"].items():
+        for b, r in s["backends"].items():
+            table.add_row(name, b, _fmt(r["step_ms_p50"]), _fmt(r["step_ms_p99"]), _fmt(r["solve_ms_p50"]), _fmt(r["speedup"], ".3g"),
+                          _fmt(r["realtime_factor"], ".3g"), _fmt(r["max_traj_diff_m"], ".2e"), _fmt(r["cost_rel_diff"], ".2e"),
+                          _fmt(r["backend_ipopt_fallbacks"]))
+    console.print(table)
+    if "scaling" in res:
+        st = Table(title="Scaling in n (fast backend, no objects, consensus; LOS cameras on the line)")
+        for col in ("topology", "n", "step p50 [ms]", "per agent [ms]", "step(n)/step(2)"):
+            st.add_column(col, justify="right")
+        for topo, s in res["scaling"].items():
+            for row in s["rows"]:
+                st.add_row(topo, str(row["n"]), _fmt(row["step_ms_p50"]), _fmt(row["step_ms_per_agent"]), _fmt(row["ratio_to_n2"], ".3g"))
+            st.add_row(topo, "slope", _fmt(s["loglog_slope"], ".3g"), "", "(log-log fit)")
+        console.print(st)
+    console.print(f"bench wall time {res['wall_s']:.1f} s")
+    if json is not None:
+        json.parent.mkdir(parents=True, exist_ok=True)
+        json.write_text(_json.dumps(res, indent=2, default=_json_default))
+        console.print(f"wrote {json}")
+
+
+def _json_default(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    raise TypeError(type(o).__name__)
+
+
+if __name__ == "__main__":
+    app = typer.Typer(add_completion=False)
+    app.command()(bench_dmpc_command)
+    app()
