@@ -15,6 +15,7 @@ while a thread samples this (the parent) process's RSS; prints the peak (goal
 
 from __future__ import annotations
 
+import os
 import shutil
 import statistics
 import tempfile
@@ -53,9 +54,9 @@ def bench_campaign_spec(runs: int, duration: float, N: int = 10, L: int = 3) -> 
     }
 
 
-def _timed_side(campaign, jobs: int, root: Path, tag: str) -> tuple[float, float, int]:
-    """(pool start-up s, campaign wall s, failed runs) for one side."""
-    from cosim.campaign import run_campaign
+def _timed_side(campaign, jobs: int, root: Path, tag: str) -> tuple[float, float, int, float]:
+    """(pool start-up s, campaign wall s, failed runs, median run wall s) for one side."""
+    from cosim.campaign import read_runs, run_campaign
     from cosim.executors import LocalExecutor
 
     out = root / tag
@@ -69,10 +70,11 @@ def _timed_side(campaign, jobs: int, root: Path, tag: str) -> tuple[float, float
         t0 = time.perf_counter()
         result = run_campaign(campaign, out, executor)
         wall = time.perf_counter() - t0
+        run_wall = float(read_runs(out)["run_wall_s"].median())
     finally:
         executor.close()
         shutil.rmtree(out, ignore_errors=True)
-    return startup, wall, result.failed
+    return startup, wall, result.failed, run_wall
 
 
 def _memory(runs: int, jobs: int, root: Path) -> dict:
@@ -134,21 +136,29 @@ def bench_campaign_command(
                 for rep in range(repeats):
                     order = (1, 2) if rep % 2 == 0 else (2, 1)
                     for jobs in order:
+                        load = os.getloadavg()[0]
                         side = _timed_side(campaign, jobs, root, f"j{jobs}-{rep}")
                         results[jobs].append(side)
-                        console.print(f"  -j {jobs}: {runs} runs in {side[1]:.1f} s (pool start-up {side[0]:.1f} s, {side[2]} failed)", highlight=False)
+                        console.print(f"  -j {jobs}: {runs} runs in {side[1]:.1f} s (one run {side[3]:.2f} s median, pool start-up "
+                                      f"{side[0]:.1f} s, {side[2]} failed; load average before: {load:.1f} on {os.cpu_count()} CPUs)",
+                                      highlight=False)
                 table = Table(title=f"campaign throughput: {runs} runs x {duration:g} s simulated (docking, N=10, L=3)")
-                for col in ("executor", "pool start-up [s]", "campaign wall [s]", "runs / min"):
+                for col in ("executor", "pool start-up [s]", "one run [s]", "campaign wall [s]", "runs / min"):
                     table.add_column(col, justify="right")
                 rate = {}
                 for jobs in (1, 2):
                     wall = statistics.median(r[1] for r in results[jobs])
                     rate[jobs] = runs / wall * 60
-                    table.add_row(f"-j {jobs}", f"{statistics.median(r[0] for r in results[jobs]):.2f}", f"{wall:.2f}", f"{rate[jobs]:.1f}")
+                    table.add_row(f"-j {jobs}", f"{statistics.median(r[0] for r in results[jobs]):.2f}",
+                                  f"{statistics.median(r[3] for r in results[jobs]):.2f}", f"{wall:.2f}", f"{rate[jobs]:.1f}")
                 console.print(table)
                 ratio = rate[2] / rate[1]
                 verdict = "meets" if ratio >= 1.7 else "BELOW"
                 console.print(f"ratio (-j 2 / -j 1 runs per minute): [bold]{ratio:.2f}x[/bold] ({verdict} the 1.7x goal)", highlight=False)
+                slowdown = statistics.median(r[3] for r in results[2]) / statistics.median(r[3] for r in results[1])
+                console.print(f"one run takes {slowdown:.2f}x as long with -j 2 as with -j 1: near 1 means the cores were free and the "
+                              "ratio is the executor's; near 2 means the two workers shared one core's worth of CPU "
+                              "(other load on the machine), and no executor can do better", highlight=False)
             if memory_runs:
                 m = _memory(memory_runs, 2, root)
                 verdict = "under" if m["peak_mb"] < 500 else "OVER"

@@ -6,12 +6,9 @@
 #   cosim campaign comms_degradation --out results/comms -j 2
 #   cosim report results/comms
 #
-# Sized for the fast solver backend (minutes on two cores): run it with
-#   --set controller.backend=fast
-# once that backend is registered (controllers/backends BACKENDS). With the
-# reference `ipopt` backend (the default below) a 40 s run takes minutes, the
-# campaign about an hour or more on two cores. A shorter look, nothing docks yet
-# but distances, bearings and stale rounds already tell: --set duration_s=10
+# Sized for the fast solver backend (`controller.backend: fast`): about 25 s a
+# run, 10-15 minutes on two cores. With the reference `ipopt` backend
+# (--set controller.backend=ipopt) a 40 s run takes several minutes: hours.
 name: comms_degradation
 description: >
   Modem preset (ideal -> optical BlueComm 200 -> acoustic 0.5 Mbit/s at 60 m -> acoustic EvoLogics S2C R)
@@ -20,7 +17,7 @@ description: >
 base: docking
 set:
   duration_s: 40
-  controller.backend: ipopt   # switch to the fast backend once it is registered: --set controller.backend=fast
+  controller.backend: fast
   network.encoding: paper
 figures: false            # per-run PNGs off: 40 runs; the report draws the campaign figures
 sweep:
