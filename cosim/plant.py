@@ -138,6 +138,11 @@ class ThrusterPlant:
             raise ConfigError(f"actuation.mode: ThrusterPlant needs 'dronecan' or 'mavlink', got {act.mode!r}")
         if clock not in ("virtual", "wall"):
             raise ConfigError(f"ThrusterPlant clock: 'virtual' or 'wall', got {clock!r}")
+        if act.mode == "dronecan" and clock == "virtual" and act.bus.interface != "virtual":
+            raise ConfigError(
+                f"actuation.bus.interface: a simulated run on the virtual clock needs the 'virtual' interface "
+                f"(frame times are modelled), got {act.bus.interface!r}; run real buses with `cosim hil`"
+            )
         if "Thrusters4" not in fmu_paths:
             raise ConfigError("actuation.mode: the thruster path needs the Thrusters4 FMU (see cosim fmu build)")
         self.mode = act.mode

@@ -169,6 +169,8 @@ def test_bad_layout_fails_before_any_frame(built_fmus):
         ThrusterPlant(load_scenario("docking", ["actuation.mode=dronecan", "actuation.thruster_step_s=0.003"]), paths)
     with pytest.raises(ConfigError, match="esc_node_id"):
         ThrusterPlant(load_scenario("docking", ["actuation.mode=dronecan", "actuation.esc_node_id=11"]), paths)
+    with pytest.raises(ConfigError, match="actuation.bus.interface"):
+        ThrusterPlant(load_scenario("docking", ["actuation.mode=dronecan", "actuation.bus={interface: udp_multicast, channel: 239.1.1.1}"]), paths)
     with pytest.raises(ConfigError, match="actuation.vehicles"):
         vehicle_buses(load_scenario("docking", ["actuation.mode=dronecan", "actuation.vehicles={v9: {channel: x}}"]).actuation, ["v1", "v2"])
 
