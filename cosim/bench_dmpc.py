@@ -45,6 +45,8 @@ def _run_loop(cfg, fmus: dict) -> dict:
     with FmuPlant(cfg, fmus) as plant:
         t0 = time.perf_counter()
         loop = ClosedLoop(cfg, plant)
+        for agent in loop.agents.values():  # finish any one-off compilation before the clock starts
+            getattr(agent.solver, "ready", lambda: None)()
         setup_s = time.perf_counter() - t0
         record = loop.run()
     ts = record.arrays()

@@ -368,6 +368,12 @@ class NewtonKktSolver:
 
     # -- NlpSolver -------------------------------------------------------------
 
+    def ready(self) -> None:
+        """Wait for the background compilation and load the library (else done at the first solve)."""
+        fn = getattr(self, "_fast_fn", None)
+        if isinstance(fn, _CFun) and fn._f is None:
+            fn._load()
+
     def _w_of_y(self, y: np.ndarray, p: np.ndarray) -> np.ndarray:
         w = np.empty(self._nw)
         w[self.ymap] = y
@@ -458,11 +464,11 @@ class NewtonKktSolver:
         """Active-set guess from a foreign (or no) warm start: nonzero multipliers, reached bounds."""
         ny, ng, nuN = self.ny, self.ng, self._nuN
         lam_g = np.zeros(ng) if lam_g0 is None else np.asarray(lam_g0, dtype=float)
-        lam_u = self._lam_u if lam_g0 is not None else np.zeros(nuN)
+        # Bound multipliers are not part of a foreign warm start: guess the bound activity from y.
         yu = y[self._u_pos]
-        c = self._c
-        upx = lam_u + c * (yu - self._ubu) > 0
-        lox = lam_u + c * (yu - self._lbu) < 0
+        near = 1e-6 * np.maximum(1.0, np.abs(self._ubu))  # an interior-point solution stops just inside
+        upx = yu >= self._ubu - near
+        lox = yu <= self._lbu + near
         # (an interior-point warm start has tiny multipliers on inactive rows: threshold them)
         thr = 1e-6 * max(1.0, float(np.max(np.abs(lam_g), initial=0.0)))
         up = (lam_g > thr) & ~self.eq

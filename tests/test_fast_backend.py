@@ -1,0 +1,142 @@
+"""The fast DMPC backend (``newton_kkt``, alias ``fast``) against the IPOPT reference.
+
+* the same KKT conditions at the returned point (stationarity of the Lagrangian
+  from CasADi derivatives, primal feasibility, complementarity, multiplier signs);
+* the same first control move on random duals and warm starts, for v1 (with the
+  hard object constraints, also when they are active) and v2;
+* the same short closed loop on the FMU plant, to 1 cm.
+
+No timing assertions: speed is what ``cosim.bench_dmpc`` measures.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from controllers.backends import BACKENDS, make_solver
+from controllers.backends.newton_kkt import NewtonKktSolver
+from controllers.ocp import local_problem
+from cosim.config import load_scenario
+from cosim.scenario import build_problem
+
+FAST = "fast"
+
+
+@pytest.fixture(scope="module")
+def problem():
+    return build_problem(load_scenario("docking", [], duration_s=2))
+
+
+@pytest.fixture(scope="module")
+def solvers(problem):
+    out = {}
+    for name in ("v1", "v2"):
+        nlp = local_problem(problem, name)
+        out[name] = (nlp, make_solver(nlp, "ipopt"), make_solver(nlp, FAST))
+    return out
+
+
+def kkt_residuals(nlp, w: np.ndarray, lam_g: np.ndarray, p: np.ndarray) -> dict[str, float]:
+    """KKT residuals of ``min f s.t. lbg <= g <= ubg, lbw <= w <= ubw`` at (w, lam_g).
+
+    The bound multipliers are the ones stationarity implies,
+    ``lam_x = -(grad f + J^T lam_g)``; they must vanish off the bounds and have
+    the sign of the bound they sit on. Multipliers of g: >= 0 at an upper
+    bound, <= 0 at a lower bound, 0 where the row is strictly inside.
+    """
+    fun = ca.Function("kkt", [nlp.w, nlp.p], [nlp.g, ca.gradient(nlp.f, nlp.w), ca.jacobian(nlp.g, nlp.w)])
+    g, grad, J = (np.asarray(v) for v in fun(w, p))
+    g, grad = g.ravel(), grad.ravel()
+    lam_x = -(grad + J.T @ lam_g)
+    eq = nlp.lbg == nlp.ubg
+    slack_up_w = np.where(np.isfinite(nlp.ubw), nlp.ubw - w, np.inf)
+    slack_lo_w = np.where(np.isfinite(nlp.lbw), w - nlp.lbw, np.inf)
+    slack_up_g = np.where(np.isfinite(nlp.ubg), nlp.ubg - g, np.inf)
+    slack_lo_g = np.where(np.isfinite(nlp.lbg), g - nlp.lbg, np.inf)
+    scale = max(1.0, float(np.mean(np.abs(lam_g))) / 100.0)
+    return {
+        # stationarity: lam_x only where a bound is (nearly) reached, with its sign
+        "stationarity": float(np.max(np.maximum(np.minimum(np.maximum(lam_x, 0), slack_up_w),
+                                                np.minimum(np.maximum(-lam_x, 0), slack_lo_w)))) / scale,
+        "primal_g": float(np.max(np.maximum(np.maximum(nlp.lbg - g, g - nlp.ubg), 0.0))),
+        "primal_w": float(np.max(np.maximum(np.maximum(nlp.lbw - w, w - nlp.ubw), 0.0))),
+        # |lambda * slack| on each side (an interior point leaves ~mu there, an active-set method 0)
+        "complementarity": float(np.max(np.where(eq, 0.0, np.maximum(np.where(np.isfinite(slack_up_g), np.maximum(lam_g, 0) * slack_up_g, 0.0),
+                                                                       np.where(np.isfinite(slack_lo_g), np.maximum(-lam_g, 0) * slack_lo_g, 0.0))), initial=0.0)),
+        "dual_sign": float(np.max(np.where(eq, 0.0, np.maximum(np.where(np.isfinite(nlp.ubg), 0.0, np.maximum(lam_g, 0)),
+                                                                 np.where(np.isfinite(nlp.lbg), 0.0, np.maximum(-lam_g, 0)))), initial=0.0)),
+    }
+
+
+def random_case(nlp, problem, name: str, rng: np.random.Generator, push: float = 0.0, push_psi: float = 0.0):
+    N = problem.mpc.N
+    x0 = problem.initial_state(name) + np.concatenate([rng.normal(0, 0.05, 3), rng.normal(0, 0.02, 3)])
+    c_pos = rng.normal(0, 20, (N, 2))
+    c_pos[:, 0] += push
+    c_theta = rng.normal(0, 20, (N, 3))
+    c_theta[:, 2] += push_psi  # a price on the heading turns v1 until its camera cone on O_A binds
+    p = nlp.pack({"x0": x0, "c_pos": c_pos, "c_theta": c_theta}, params=True)
+    w0 = nlp.pack({"U": np.zeros((N, 3)), "X": np.tile(x0, (N, 1)), "Theta": np.tile(x0[:3], (N, 1))})
+    return p, w0
+
+
+def test_fast_alias_is_registered():
+    assert BACKENDS[FAST] is NewtonKktSolver
+    assert "newton_kkt" in BACKENDS
+
+
+@pytest.mark.parametrize("name, push, push_psi, seed", [
+    ("v1", 0.0, 0.0, 1), ("v1", -60.0, 0.0, 0), ("v1", 0.0, 40.0, 5), ("v1", 0.0, 20.0, 6), ("v2", 0.0, 0.0, 3), ("v2", 30.0, 20.0, 4),
+])
+def test_same_kkt_point_and_first_move_as_ipopt(solvers, problem, name, push, push_psi, seed):
+    nlp, ipopt, fast = solvers[name]
+    rng = np.random.default_rng(seed)
+    active_obj = 0
+    for _ in range(3):
+        p_prev, w0 = random_case(nlp, problem, name, rng, push, push_psi)
+        prev = ipopt.solve(p_prev, w0, None)
+        # The next negotiation round: the duals move a little, the warm start is the previous solution.
+        p = p_prev.copy()
+        p[6:] += rng.normal(0, 2.0, p.size - 6)
+        ref = ipopt.solve(p, prev.w, prev.lam_g)
+        assert prev.success and ref.success
+        active_obj += int(np.sum(np.abs(ref.lam_g[6 * problem.mpc.N:]) > 1e-6))
+        res = fast.solve(p, prev.w, prev.lam_g)
+        assert res.success and res.status == "Solve_Succeeded", res.status  # the Newton path, not the IPOPT fallback
+        for label, r in (("ipopt", ref), ("fast", res)):
+            kkt = kkt_residuals(nlp, r.w, r.lam_g, p)
+            assert kkt["stationarity"] < 1e-6, (label, kkt)
+            assert kkt["primal_g"] < 1e-7 and kkt["primal_w"] < 1e-7, (label, kkt)
+            assert kkt["complementarity"] < 1e-8 and kkt["dual_sign"] < 1e-9, (label, kkt)
+        u0_ref, u0 = nlp.unpack(ref.w, "U")[0], nlp.unpack(res.w, "U")[0]
+        np.testing.assert_allclose(u0, u0_ref, atol=1e-6, rtol=0)
+        np.testing.assert_allclose(res.w, ref.w, atol=1e-5, rtol=0)
+        np.testing.assert_allclose(res.objective, ref.objective, rtol=1e-8, atol=1e-8)
+        # Its own solution as the next warm start (the round-to-round case) converges at once.
+        again = fast.solve(p, res.w, res.lam_g)
+        assert again.status == "Solve_Succeeded" and again.iterations <= 2
+        np.testing.assert_allclose(again.w, res.w, atol=1e-9, rtol=0)
+    if name == "v1" and push_psi:
+        assert active_obj > 0, "the pushed v1 cases must make the object constraints active"
+
+
+def test_short_closed_loop_matches_ipopt(built_fmus):
+    from cosim.plant import FmuPlant
+    from cosim.scenario import ClosedLoop
+
+    fmus = {model: versions["2.0"] for model, versions in built_fmus.items()}
+    runs = {}
+    for backend in ("ipopt", FAST):
+        cfg = load_scenario("docking", [f"controller.backend={backend}"], duration_s=2)
+        with FmuPlant(cfg, fmus) as plant:
+            loop = ClosedLoop(cfg, plant)
+            record = loop.run()
+        assert record.error is None
+        assert loop.counters()["solver_fallbacks"] == 0
+        ts = record.arrays()
+        runs[backend] = np.stack([np.stack([ts[f"{n}.N"], ts[f"{n}.E"]], axis=1) for n in loop.problem.names], axis=1)
+    diff = np.linalg.norm(runs[FAST] - runs["ipopt"], axis=2)
+    assert runs[FAST].shape == runs["ipopt"].shape and runs[FAST].shape[0] == 40
+    assert diff.max() < 0.01, diff.max()
