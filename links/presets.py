@@ -22,6 +22,10 @@ from links.model import LinkParams, parse_link_params
 
 ACOUSTIC_SPEED_MPS = 1500.0
 OPTICAL_SPEED_MPS = 2.25e8  # c / 1.33 (refractive index of sea water)
+#: Messages a modem driver holds before it drops new ones (tail drop). An
+#: assumption, not a datasheet figure: the negotiation offers 300 messages/s,
+#: which no acoustic modem drains, and a real driver's queue is finite.
+DRIVER_QUEUE_MESSAGES = 4
 
 
 def _ideal() -> LinkParams:
@@ -58,13 +62,14 @@ def _acoustic_evologics_s2c_r() -> LinkParams:
         frame_overhead_bytes=16,
         half_duplex=True,
         turnaround_ms=10.0,
+        queue_limit_messages=DRIVER_QUEUE_MESSAGES,
         loss={"kind": "range_dependent", "range_50_m": 3500.0, "width_m": 200.0},
         source=(
             "EvoLogics S2C R 18/34 datasheet: up to 13.9 kbit/s, 3500 m range class "
             "(logistic PER edge at 3500 m, width 200 m), half-duplex, acoustic 1500 m/s. "
             "Assumptions (device-class figures, not from the datasheet): 50 ms modem "
             "processing latency, 1024-byte burst packets with 16 bytes framing each, "
-            "10 ms transmit-to-receive turnaround."
+            "10 ms transmit-to-receive turnaround, a driver queue of 4 messages."
         ),
     )
 
@@ -78,13 +83,15 @@ def _acoustic_whoi_micromodem() -> LinkParams:
         frame_overhead_bytes=8,
         half_duplex=True,
         turnaround_ms=100.0,
+        queue_limit_messages=DRIVER_QUEUE_MESSAGES,
         loss={"kind": "range_dependent", "range_50_m": 3000.0, "width_m": 300.0},
         source=(
             "WHOI Micro-Modem: PSK rates 80-5400 bit/s; default here is the fastest PSK "
             "rate, 5400 bit/s, with 256-byte frames (override bitrate_bps for slower "
             "rates, e.g. 80 for FSK). Half-duplex, acoustic 1500 m/s. Assumptions: "
             "500 ms per-packet latency (preamble/probe and decoding), 8 bytes framing per "
-            "frame, 100 ms turnaround, logistic PER edge at 3000 m (width 300 m)."
+            "frame, 100 ms turnaround, logistic PER edge at 3000 m (width 300 m), "
+            "a driver queue of 4 messages."
         ),
     )
 
@@ -93,10 +100,12 @@ def _acoustic_paper_60m() -> LinkParams:
     return LinkParams(
         bitrate_bps=0.5e6,
         propagation_speed_mps=ACOUSTIC_SPEED_MPS,
+        queue_limit_messages=DRIVER_QUEUE_MESSAGES,
         source=(
             "Nielsen, Johansen, Blanke (ECC 2018), citing Stojanovic & Beaujean (2016): "
             "acoustic bandwidth up to 0.5 Mbit/s at 60 m. Acoustic 1500 m/s; no loss, "
-            "no latency, full duplex, no MTU, so only bandwidth and propagation act."
+            "no latency, full duplex, no MTU, so only bandwidth and propagation act "
+            "(and a driver queue of 4 messages)."
         ),
     )
 
