@@ -107,7 +107,10 @@ class MavlinkActuation(_Strict):
     """``actuation.mode: mavlink``: MANUAL_CONTROL per vehicle over a loopback UDP pair."""
 
     host: str = "127.0.0.1"
-    base_port: int = Field(14600, ge=1024, le=65000, description="Vehicle k listens on base_port + k.")
+    base_port: int | None = Field(
+        None, ge=1024, le=65000,
+        description="Vehicle k listens on base_port + k; default: free ports picked at start (parallel runs do not collide).",
+    )
     gcs_heartbeat_hz: float = Field(1.0, gt=0)
 
 

@@ -208,8 +208,9 @@ class ThrusterPlant:
                 m = act.mavlink
                 mapping = ManualControlMapping(tuple(cfg.controller.tau_max))
                 gcs, ids = {}, {}
+                ports = [m.base_port + k for k in range(len(self.names))] if m.base_port is not None else free_udp_ports(m.host, len(self.names))
                 for k, name in enumerate(self.names):
-                    port = m.base_port + k
+                    port = ports[k]
                     ids[name] = k + 1
                     vehicle_end = MavlinkEndpoint(f"udpin:{m.host}:{port}", source_system=k + 1)
                     self._endpoints.append(vehicle_end)
@@ -322,6 +323,23 @@ class ThrusterPlant:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def free_udp_ports(host: str, count: int) -> list[int]:
+    """``count`` UDP ports free on ``host`` right now (bound to port 0, then released)."""
+    import socket
+
+    sockets, ports = [], []
+    try:
+        for _ in range(count):
+            sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            sock.bind((host, 0))
+            sockets.append(sock)
+            ports.append(sock.getsockname()[1])
+    finally:
+        for sock in sockets:
+            sock.close()
+    return ports
 
 
 def make_plant(cfg: ScenarioConfig, fmu_paths: dict[str, Path], **kwargs):
