@@ -233,7 +233,7 @@ def bench_dmpc_command(
     quick: bool = typer.Option(False, "--quick", help="Short runs (3 s simulated, one fast repeat, n <= 8)."),
 ) -> None:
     """DMPC speed: the fast backend vs IPOPT on paper_table1 and docking, plus scaling in n."""
-    console = Console()
+    console = Console(width=max(Console().width, 150))
     kwargs = dict(duration_s=duration)
     if quick:
         kwargs.update(duration_s=min(duration, 3.0), fast_repeats=1, scaling_ns=(2, 4, 8), scaling_steps=4)

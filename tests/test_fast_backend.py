@@ -51,10 +51,11 @@ def kkt_residuals(nlp, w: np.ndarray, lam_g: np.ndarray, p: np.ndarray) -> dict[
     g, grad = g.ravel(), grad.ravel()
     lam_x = -(grad + J.T @ lam_g)
     eq = nlp.lbg == nlp.ubg
+    big = 1e300  # finite stand-in for "no bound" so that 0 * slack stays 0
     slack_up_w = np.where(np.isfinite(nlp.ubw), nlp.ubw - w, np.inf)
     slack_lo_w = np.where(np.isfinite(nlp.lbw), w - nlp.lbw, np.inf)
-    slack_up_g = np.where(np.isfinite(nlp.ubg), nlp.ubg - g, np.inf)
-    slack_lo_g = np.where(np.isfinite(nlp.lbg), g - nlp.lbg, np.inf)
+    slack_up_g = np.where(np.isfinite(nlp.ubg), nlp.ubg - g, big)
+    slack_lo_g = np.where(np.isfinite(nlp.lbg), g - nlp.lbg, big)
     scale = max(1.0, float(np.mean(np.abs(lam_g))) / 100.0)
     return {
         # stationarity: lam_x only where a bound is (nearly) reached, with its sign
@@ -63,8 +64,8 @@ def kkt_residuals(nlp, w: np.ndarray, lam_g: np.ndarray, p: np.ndarray) -> dict[
         "primal_g": float(np.max(np.maximum(np.maximum(nlp.lbg - g, g - nlp.ubg), 0.0))),
         "primal_w": float(np.max(np.maximum(np.maximum(nlp.lbw - w, w - nlp.ubw), 0.0))),
         # |lambda * slack| on each side (an interior point leaves ~mu there, an active-set method 0)
-        "complementarity": float(np.max(np.where(eq, 0.0, np.maximum(np.where(np.isfinite(slack_up_g), np.maximum(lam_g, 0) * slack_up_g, 0.0),
-                                                                       np.where(np.isfinite(slack_lo_g), np.maximum(-lam_g, 0) * slack_lo_g, 0.0))), initial=0.0)),
+        "complementarity": float(np.max(np.where(eq, 0.0, np.maximum(np.where(np.isfinite(nlp.ubg), np.maximum(lam_g, 0) * slack_up_g, 0.0),
+                                                                       np.where(np.isfinite(nlp.lbg), np.maximum(-lam_g, 0) * slack_lo_g, 0.0))), initial=0.0)),
         "dual_sign": float(np.max(np.where(eq, 0.0, np.maximum(np.where(np.isfinite(nlp.ubg), 0.0, np.maximum(lam_g, 0)),
                                                                  np.where(np.isfinite(nlp.lbg), 0.0, np.maximum(-lam_g, 0)))), initial=0.0)),
     }

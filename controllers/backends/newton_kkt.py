@@ -12,10 +12,19 @@ active set of the inequalities predicted by the primal-dual active-set rule
 (a semismooth Newton method for the complementarity conditions). It stops when
 the KKT residuals are at the tolerance *and* the active set is consistent
 (active: right-signed multiplier; inactive: feasible), so the returned point
-satisfies the same KKT conditions IPOPT's does. One Newton iteration is a
-single call of a CasADi function, code-generated to C and compiled with gcc:
-KKT matrix assembly, a sparse direct solve, the update and the residuals at
-the new point.
+satisfies the same KKT conditions IPOPT's does (stopping test: max of the
+scaled stationarity, infeasibility and complementarity <= ``tol`` = 1e-9).
+
+One Newton iteration is a single call (ctypes, preallocated buffers) of a
+CasADi function code-generated to C and compiled with gcc (cached on disk by
+content hash under ``$TMPDIR/dock_cosim_codegen``): exact Hessian and
+Jacobian, a Riccati sweep over the horizon that eliminates, stage by stage,
+the inputs fixed at a bound and the active state constraints of the next knot
+(a state constraint on x_{k+1} is a mixed constraint on (x_k, u_k) through the
+dynamics: a 3x3 Schur complement), the update, the KKT error and the next
+active-set prediction at the new point. The sweeps are ``mapaccum`` loops over
+one stage function, which keeps the generated code small. Problems without
+this stage structure use the full KKT system with CasADi's sparse QR instead.
 
 Exact reduction: the consensus sequence Theta enters only
 ``P (eta - Theta)^2 + c_theta Theta`` and is unconstrained, so its stationarity
