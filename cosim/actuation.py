@@ -340,6 +340,8 @@ class EscSlave(_CommandSlave):
         self._seen = None
         self.status_sent = 0
         self.decoded = 0
+        self.last_decoded_monotonic: float | None = None
+        self.timed_out = False
         self.raw_history: list[tuple[int, tuple[int, ...]]] = []
 
     def _poll(self) -> None:
@@ -356,11 +358,31 @@ class EscSlave(_CommandSlave):
                 continue
             at = self._arrival_ns(message.timestamp) if self._arrival_ns is not None else -1
             self.decoded += 1
+            self.last_decoded_monotonic = time.monotonic()
             self._pending.append((at, sample.commands.copy()))
             if self.keep_history:
                 self.raw_history.append((at, tuple(sample.raw)))
             if self.send_status:
                 self.status_sent += self.endpoint.send_status(sample.commands)
+
+
+    def expire(self, timeout_s: float) -> bool:
+        """ESC command timeout (real time): no RawCommand for ``timeout_s`` -> zero thrust until the next one.
+
+        Returns True when it has just timed out.
+        """
+        last = self.last_decoded_monotonic
+        if last is None:
+            return False
+        if time.monotonic() - last <= timeout_s:
+            self.timed_out = False
+            return False
+        if self.timed_out:
+            return False
+        self.timed_out = True
+        self._pending.clear()
+        self.current = np.zeros(THRUSTER_COUNT)
+        return True
 
 
 class ManualControlSlave(_CommandSlave):

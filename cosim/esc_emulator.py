@@ -8,7 +8,9 @@ the vehicles' ESCs: per vehicle an :class:`~links.dronecan_bus.EscEndpoint`
 ``Vehicle3DOF`` FMUs, stepped against the wall clock (``--step``, 5 ms by
 default; the thruster FMU keeps ``actuation.thruster_step_s``). A command acts
 from the first thruster step after the emulator read it. With ``--status`` each
-RawCommand is answered with ``esc.Status`` (one per ESC).
+RawCommand is answered with ``esc.Status`` (one per ESC). Like a real ESC, a
+vehicle whose RawCommands stop for ``--command-timeout`` (0.5 s) gets zero
+thrust until the next one. The emulator stops when its parent process exits.
 
 The vehicle state goes back as a real vehicle's navigation would report it:
 MAVLink ``LOCAL_POSITION_NED`` (x = N, y = E, NED velocity) and ``ATTITUDE``
@@ -24,6 +26,7 @@ name or path, ``--set`` overrides). SIGTERM / SIGINT end it cleanly (exit 0).
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
 import time
@@ -53,6 +56,7 @@ def run_emulator(
     state_rate_hz: float = 100.0,
     duration_s: float | None = None,
     should_stop: Callable[[], bool] = lambda: False,
+    command_timeout_s: float | None = 0.5,
     log: Callable[[str], None] = lambda text: print(text, file=sys.stderr, flush=True),
 ) -> dict:
     """Run the emulator until ``should_stop()`` or ``duration_s``; return counters.
@@ -78,6 +82,8 @@ def run_emulator(
     steps = 0
     late_steps = 0
     states_sent = 0
+    parent = os.getppid()
+    timeouts = 0
     try:
         log(f"{READY_LINE} (bus {bus.interface}:{bus.channel}, vehicles {', '.join(names)}, state -> {state_out})")
         start = time.monotonic()
@@ -97,6 +103,14 @@ def run_emulator(
                 for k in range(len(names)):
                     endpoint.send_heartbeat(armed=True, source_system=k + 1)
                 next_heartbeat_ns += 1_000_000_000
+            if command_timeout_s is not None:
+                for name, slave in plant.slaves.items():
+                    if slave.expire(command_timeout_s):
+                        timeouts += 1
+                        log(f"esc-emulator: {name}: no RawCommand for {command_timeout_s} s, thrust set to zero")
+            if steps % 200 == 0 and os.getppid() != parent:
+                log("esc-emulator: parent process exited; stopping")
+                break
             steps += 1
             wait = start + steps * step_s - time.monotonic()
             if wait > 0:
@@ -105,7 +119,8 @@ def run_emulator(
                 late_steps += 1
             plant.advance_to(steps * step_ns)
         metrics = plant.metrics()
-        metrics.update({"emulator_steps": steps, "emulator_late_steps": late_steps, "state_messages_sent": states_sent})
+        metrics.update({"emulator_steps": steps, "emulator_late_steps": late_steps, "state_messages_sent": states_sent,
+                        "command_timeouts": timeouts})
         log(f"esc-emulator: stopped after {steps * step_s:.2f} s, {metrics.get('esc_commands_decoded', 0)} RawCommands decoded")
         return metrics
     finally:

@@ -71,6 +71,7 @@ def esc_emulator_command(
     duration: Optional[float] = typer.Option(None, "--duration", help="Stop after this many seconds (default: until SIGTERM)."),
     nice: Optional[int] = typer.Option(None, "--nice", help="Nice value of this process (negative needs CAP_SYS_NICE)."),
     realtime_priority: Optional[int] = typer.Option(None, "--realtime-priority", help="SCHED_FIFO priority 1..99 (needs CAP_SYS_NICE)."),
+    command_timeout: float = typer.Option(0.5, "--command-timeout", help="ESC failsafe: zero thrust after this long without RawCommand [s]."),
 ) -> None:
     """Act as the ESCs plus plant on a CAN bus, in a separate process."""
     import yaml
@@ -103,7 +104,7 @@ def esc_emulator_command(
 
             raise CosimError(format_validation_error(exc, "esc-emulator")) from None
         fmus = locate_fmus(cfg.plant.fmi_version)
-        run_emulator(cfg, fmus, bus, state_out, step, state_rate, duration, should_stop)
+        run_emulator(cfg, fmus, bus, state_out, step, state_rate, duration, should_stop, command_timeout)
     except CosimError as exc:
         console.print(f"[red]error:[/red] {escape(str(exc))}", highlight=False)
         raise typer.Exit(2) from None

@@ -180,3 +180,28 @@ def test_opening_a_missing_socketcan_bus_names_it():
 
     with pytest.raises(BusError, match="can0"):
         open_can(BusSection(interface="socketcan", channel="can0"), "can0")
+
+
+def test_esc_slave_decodes_and_times_out_like_an_esc():
+    """Real-time ESC side: a RawCommand acts at the next step; silence for the timeout -> zero thrust."""
+    import time
+
+    from cosim.actuation import EscSlave
+    from links.dronecan_bus import EscEndpoint, RawCommandSender
+
+    channel = f"test-esc-{uuid.uuid4().hex}"
+    tx = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
+    rx = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
+    try:
+        slave = EscSlave("v1.esc", EscEndpoint(rx, 20, accept_from=10))
+        RawCommandSender(tx, 11).send([1.0, 1.0, 1.0, 1.0])  # another vehicle's controller: ignored
+        RawCommandSender(tx, 10).send([0.5, -0.25, 1.5, -2.0])
+        slave.do_step(0, 1_000_000)
+        np.testing.assert_array_equal(slave.current, quantize([0.5, -0.25, 1.0, -1.0]))
+        assert slave.decoded == 1 and not slave.expire(0.05)
+        time.sleep(0.08)
+        assert slave.expire(0.05) and not slave.expire(0.05)
+        np.testing.assert_array_equal(slave.current, np.zeros(4))
+    finally:
+        tx.shutdown()
+        rx.shutdown()
