@@ -5,12 +5,11 @@
 #   cosim hil hil_configs/bus_udp_multicast.yaml --duration 10
 scenario: docking
 overrides:
-  # The controller shares 2 cores with the emulator process (and, on a CI box, with
-  # whatever else runs): centralized IPOPT with N = 5 has step p50 ~8 ms, p99 ~17 ms
-  # here, a wide margin under 50 ms. It does not dock within 60 s (final distance
-  # ~2 m); use N = 10 (p99 ~40 ms, docks to ~0.3 m) on an idle machine. See docs/hil.md.
-  - controller.mode=centralized
-  - controller.N=5
+  # The paper's distributed MPC (N = 30, L = 15 rounds, 30 solves a step) on the
+  # code-generated Newton-KKT backend: step p50 ~9 ms, p99 ~14 ms against the
+  # 50 ms period here (IPOPT takes 100-450 ms a step). Without that backend, use
+  # [controller.mode=centralized, controller.N=10] (IPOPT, p99 ~40 ms; see docs/hil.md).
+  - controller.backend=fast
 duration_s: 10
 actuation:
   mode: dronecan

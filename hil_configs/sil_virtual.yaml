@@ -5,11 +5,11 @@
 #   cosim hil hil_configs/sil_virtual.yaml --duration 10
 scenario: docking
 overrides:
-  # IPOPT DMPC (30 solves a step) takes ~100 ms > 50 ms here; the centralized MPC
-  # with N = 10 meets the deadline (step p50 ~23 ms, p99 ~39 ms measured on 2 shared cores;
-  # N = 30 has p50 ~27 ms but its first seconds take 45-100 ms a step).
-  - controller.mode=centralized
-  - controller.N=10
+  # The paper's distributed MPC (N = 30, L = 15 rounds, 30 solves a step) on the
+  # code-generated Newton-KKT backend: step p50 ~9 ms, p99 ~14 ms against the
+  # 50 ms period here (IPOPT takes 100-450 ms a step). Without that backend, use
+  # [controller.mode=centralized, controller.N=10] (IPOPT, p99 ~40 ms; see docs/hil.md).
+  - controller.backend=fast
 duration_s: 30
 actuation:
   mode: dronecan

@@ -3,8 +3,9 @@
 The bench test runs the product's own acceptance criterion (>= 99% of control
 steps on time, ``runtime.required_on_time_fraction``) on the deadline
 statistics the runtime records in metrics.json; it is the only timing
-assertion here. The controller of ``bus_udp_multicast.yaml`` (centralized, N = 5)
-has step p99 ~17 ms against the 50 ms period on this 2-core machine.
+assertion here. The controller of ``bus_udp_multicast.yaml`` (the distributed MPC
+on the ``fast`` backend) has step p99 ~14 ms against the 50 ms period on this
+2-core machine, with ``runtime.realtime_priority`` granted.
 """
 
 from __future__ import annotations
@@ -168,7 +169,7 @@ def test_sil_virtual_sigint_stops_with_zero_and_telemetry(tmp_path):
 def test_shipped_hil_configs_validate():
     for name in ("sil_virtual", "bus_udp_multicast", "socketcan_can0"):
         hil, cfg = load_hil_config(CONFIGS / f"{name}.yaml")
-        assert cfg.actuation.mode == "dronecan" and cfg.controller.mode == "centralized"
+        assert cfg.actuation.mode == "dronecan" and cfg.controller.backend == "fast"
     hil, cfg = load_hil_config(CONFIGS / "socketcan_can0.yaml")
     assert (cfg.actuation.bus.interface, cfg.actuation.bus.channel, cfg.actuation.bus.bitrate) == ("socketcan", "can0", 1_000_000)
 
@@ -272,7 +273,6 @@ def test_bus_error_mid_run_fires_the_watchdog(tmp_path, built_fmus, monkeypatch)
 
     monkeypatch.setattr(dronecan_bus.RawCommandSender, "_send_cmd", flaky)
     hil, cfg = load_hil_config(CONFIGS / "sil_virtual.yaml", duration_s=5.0)
-    cfg = cfg.model_copy(update={"controller": cfg.controller.model_copy(update={"N": 5})})
     hil = hil.model_copy(update={"telemetry": None})
     paths = {model: versions[cfg.plant.fmi_version] for model, versions in built_fmus.items()}
     metrics = run_hil(hil, cfg, tmp_path / "buserr", paths)
