@@ -227,8 +227,11 @@ def write_report(directory: Path, x: str | None = None, y: str | None = None, li
     lines = [f"# Campaign report: {manifest.get('name', directory.name)}", ""]
     if manifest.get("description"):
         lines += [manifest["description"], ""]
+    source = str(manifest.get("source", "?"))
+    if "cosim/campaigns/" in source:  # a shipped campaign: the path inside the project
+        source = "cosim/campaigns/" + source.rsplit("cosim/campaigns/", 1)[1]
     lines += [
-        f"- base scenario: `{Path(manifest.get('base', '?')).name}`; campaign file: `{manifest.get('source', '?')}`",
+        f"- base scenario: `{Path(manifest.get('base', '?')).name}`; campaign file: `{source}`",
         f"- runs: {n} of {expected} finished; {ok} ok, {failed} failed; docked: {docked} ({docked / n:.0%})",
         "- swept axes: " + ", ".join(f"`{a}` ({len(v)} values)" for a, v in axes.items()),
         f"- heatmaps over `{x}`" + (f" x `{y}`" if y else "") + "; each cell aggregates the runs of every other axis",
