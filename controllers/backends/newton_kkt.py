@@ -78,7 +78,9 @@ def _compile_so(fun: ca.Function, tag: str):
     so_path = CACHE_DIR / f"{tag}_{key}.so"
     if so_path.exists():
         return so_path, None
-    c_path.write_text(text)
+    c_tmp = c_path.with_suffix(f".{os.getpid()}.{id(fun)}.tmp.c")
+    c_tmp.write_text(text)
+    os.replace(c_tmp, c_path)  # atomic: another process may be compiling the same source
     tmp = so_path.with_suffix(f".{os.getpid()}.{id(fun)}.tmp.so")
     cmd = ["gcc", *CFLAGS.split(), "-fPIC", "-shared", "-o", str(tmp), str(c_path), "-lm"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
