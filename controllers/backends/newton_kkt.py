@@ -450,7 +450,10 @@ class NewtonKktSolver:
         ok = False
         it = 0
         for it in range(1, self.max_iter + 1):
-            fn()
+            try:
+                fn()
+            except RuntimeError:  # a failed evaluation is handed to IPOPT like a non-convergence
+                break
             err = out[self._o_err][0]
             if err <= tol:
                 # (C fmax ignores NaN: check the iterate itself before accepting)
