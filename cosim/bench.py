@@ -1,22 +1,36 @@
-"""``cosim bench``: benchmarks that print ratios measured side by side in one run."""
+"""``cosim bench``: benchmarks that print ratios measured side by side in one run.
+
+``cosim bench [--json FILE]`` alone is the DMPC benchmark (fast backend against
+the IPOPT reference, plus scaling in the number of vehicles); the subcommands
+are the other benchmarks.
+"""
 
 from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
 
 import typer
 
 from cosim.bench_campaign import bench_campaign_command
+from cosim.bench_dmpc import bench_dmpc_command
 from cosim.bench_master import bench_master_command
 
 bench_app = typer.Typer(invoke_without_command=True, help="Benchmarks (ratios measured side by side).")
 
 
 @bench_app.callback()
-def bench_callback(context: typer.Context) -> None:
-    """Benchmarks; run one of the commands below."""
+def bench_callback(
+    context: typer.Context,
+    json: Optional[Path] = typer.Option(None, "--json", help="Write the DMPC results as JSON to this file."),
+    duration: float = typer.Option(20.0, "--duration", help="Simulated seconds per closed loop."),
+    quick: bool = typer.Option(False, "--quick", help="Short runs (3 s simulated, n <= 8)."),
+) -> None:
+    """Without a subcommand: the DMPC benchmark (same as ``cosim bench dmpc``)."""
     if context.invoked_subcommand is None:
-        typer.echo(context.get_help())
-        raise typer.Exit()
+        bench_dmpc_command(json=json, duration=duration, quick=quick)
 
 
+bench_app.command("dmpc")(bench_dmpc_command)
 bench_app.command("master")(bench_master_command)
 bench_app.command("campaign")(bench_campaign_command)
