@@ -260,6 +260,7 @@ class HilRun:
         self.command_path = None
         self.can_writer = None
         self.can_bus = None
+        self.can_buses: dict = {}
         self.telemetry = []
         self.telemetry_endpoint = None
 
@@ -293,15 +294,17 @@ class HilRun:
                     if endpoint.tlog is None:
                         endpoint.tlog = TlogWriter(out / f"commands_{endpoint.address.port}.tlog")
         else:
-            layout = vehicle_buses(act, names)
-            channels = {b.channel for b in layout}
-            if len(channels) != 1:
-                raise ConfigError("actuation.vehicles.*.channel: a remote plant needs one shared bus in this runtime")
             from links.dronecan_bus import EscStatusMonitor
 
-            self.can_bus = LoggedBus(open_can(act.bus, layout[0].channel), self.can_writer)
+            layout = vehicle_buses(act, names)
+            self.can_buses = {}
+            for b in layout:  # one bus per distinct channel (a shared one, or one per vehicle)
+                if b.channel not in self.can_buses:
+                    self.can_buses[b.channel] = LoggedBus(open_can(act.bus, b.channel), self.can_writer)
+            self.can_bus = next(iter(self.can_buses.values()))
             self.status_monitor = EscStatusMonitor()
-            self.command_path = DroneCanCommandPath({b.vehicle: self.can_bus for b in layout}, layout, priority=act.priority)
+            self.command_path = DroneCanCommandPath({b.vehicle: self.can_buses[b.channel] for b in layout}, layout,
+                                                    priority=act.priority)
             self.remote = _StateReceiver(f"udpin:127.0.0.1:{hil.emulator.state_port}", names, out / "vehicle_state.tlog")
 
     def _spawn(self) -> None:
@@ -510,21 +513,21 @@ class HilRun:
         Our own frames (``udp_multicast`` loops them back) are not logged twice.
         """
         own = {b.controller_node_id for b in self.command_path.layout.values()}
-        raw = self.can_bus.bus
-        while True:
-            try:
-                message = raw.recv(timeout=0.0)
-            except (OSError, Exception) as exc:  # noqa: BLE001 - python-can raises CanError subclasses
-                raise BusError(f"CAN receive failed: {exc}") from exc
-            if message is None:
-                return
-            if message.is_extended_id and message.arbitration_id & 0x7F in own:
-                continue
-            self.can_bus.frames_received += 1
-            message.is_rx = True
-            if self.can_writer is not None:
-                self.can_writer.on_message_received(message)
-            self.status_monitor.handle_message(message)
+        for logged in self.can_buses.values():
+            while True:
+                try:
+                    message = logged.bus.recv(timeout=0.0)
+                except (OSError, Exception) as exc:  # noqa: BLE001 - python-can raises CanError subclasses
+                    raise BusError(f"CAN receive failed on {logged.channel_info}: {exc}") from exc
+                if message is None:
+                    break
+                if message.is_extended_id and message.arbitration_id & 0x7F in own:
+                    continue
+                logged.frames_received += 1
+                message.is_rx = True
+                if self.can_writer is not None:
+                    self.can_writer.on_message_received(message)
+                self.status_monitor.handle_message(message)
 
     def _warm_up(self, loop) -> None:
         """One control computation on the initial state before the clock starts (nothing is sent).
@@ -557,10 +560,11 @@ class HilRun:
         if self.plant is not None:
             self.metrics_from_plant = self.plant.metrics()
             self.plant.close()
-        if self.can_bus is not None:
-            self.frames_sent = self.can_bus.frames_sent
-            self.frames_received = self.can_bus.frames_received
-            self.can_bus.shutdown()
+        if self.can_buses:
+            self.frames_sent = sum(b.frames_sent for b in self.can_buses.values())
+            self.frames_received = sum(b.frames_received for b in self.can_buses.values())
+            for logged in self.can_buses.values():
+                logged.shutdown()
         if self.remote is not None:
             self.remote_received = self.remote.received
             self.remote.close()
