@@ -19,6 +19,7 @@ from controllers.backends import BACKENDS, make_solver
 from controllers.backends.newton_kkt import NewtonKktSolver
 from controllers.ocp import local_problem
 from cosim.config import load_scenario
+from cosim.errors import ConfigError
 from cosim.scenario import build_problem
 
 FAST = "fast"
@@ -83,9 +84,17 @@ def random_case(nlp, problem, name: str, rng: np.random.Generator, push: float =
     return p, w0
 
 
-def test_fast_alias_is_registered():
-    assert BACKENDS[FAST] is NewtonKktSolver
+def test_fast_alias_picks_newton_kkt_for_local_problems_and_ipopt_for_the_centralized_one():
+    from controllers.backends.ipopt import IpoptSolver
+    from controllers.ocp import centralized_problem
+
+    cfg = load_scenario("docking")  # the shapes the other tests compile (cached)
+    problem = build_problem(cfg)
+    assert isinstance(make_solver(local_problem(problem, "v2"), FAST), NewtonKktSolver)
+    assert isinstance(make_solver(centralized_problem(problem), FAST), IpoptSolver)
     assert "newton_kkt" in BACKENDS
+    with pytest.raises(ConfigError, match="controller.backend: newton_kkt"):
+        make_solver(centralized_problem(problem), "newton_kkt")
 
 
 @pytest.mark.parametrize("name, push, push_psi, seed", [

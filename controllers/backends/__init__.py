@@ -14,15 +14,23 @@ from controllers.backends.newton_kkt import NewtonKktSolver
 from controllers.ocp import Nlp
 from cosim.errors import ConfigError
 
-BACKENDS = {"ipopt": IpoptSolver, "newton_kkt": NewtonKktSolver, "fast": NewtonKktSolver}
+BACKENDS = {"ipopt": IpoptSolver, "newton_kkt": NewtonKktSolver}
+FAST = "fast"  # the fastest backend that handles the problem: newton_kkt for (25), else ipopt
 
 
 def make_solver(nlp: Nlp, backend: str) -> NlpSolver:
-    """A solver for ``nlp`` from the backend registry; unknown names list the known ones."""
+    """A solver for ``nlp`` from the backend registry; unknown names list the known ones.
+
+    ``fast`` picks ``newton_kkt`` for an agent's local problem (25) and
+    ``ipopt`` for the centralized problem (18), which newton_kkt does not handle.
+    """
+    if backend == FAST:
+        backend = "newton_kkt" if NewtonKktSolver.handles(nlp) else "ipopt"
     try:
         cls = BACKENDS[backend]
     except KeyError:
-        raise ConfigError(f"controller.backend: unknown backend {backend!r}; known: {', '.join(sorted(BACKENDS))}") from None
+        known = ", ".join(sorted([*BACKENDS, FAST]))
+        raise ConfigError(f"controller.backend: unknown backend {backend!r}; known: {known}") from None
     return cls(nlp)
 
 

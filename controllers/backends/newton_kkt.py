@@ -49,6 +49,7 @@ import numpy as np
 
 from controllers.backends.base import NlpResult
 from controllers.ocp import Nlp
+from cosim.errors import ConfigError
 
 # -O1: the generated straight-line code compiles ~20x faster than at -O2/-O3 and runs within 15% of it.
 CFLAGS = os.environ.get("DOCK_COSIM_CODEGEN_CFLAGS", "-O1 -march=native")
@@ -159,6 +160,11 @@ class NewtonKktSolver:
         CasADi linear solver for the KKT system (``"qr"`` or ``"ldl"``).
     """
 
+    @staticmethod
+    def handles(nlp: Nlp) -> bool:
+        """Whether ``nlp`` is an agent's local problem (blocks U, X, Theta)."""
+        return {"U", "X", "Theta"} <= nlp.layout.keys()
+
     def __init__(self, nlp: Nlp, tol: float = 1e-9, max_iter: int = 20, linsol: str = "qr", compile: bool = True,
                  loop: bool = True) -> None:
         self.nlp = nlp
@@ -172,6 +178,11 @@ class NewtonKktSolver:
         self._c = 1.0  # weight of the primal-dual active-set rule lambda + c * (g - bound)
         self._fallback = None
         lay = nlp.layout
+        if not self.handles(nlp):
+            raise ConfigError(
+                "controller.backend: newton_kkt (fast) solves the distributed local problem (25) only; "
+                "use backend ipopt with controller.mode centralized"
+            )
         su, (N, nu) = lay["U"]
         sx, (_, nx) = lay["X"]
         st, _ = lay["Theta"]
