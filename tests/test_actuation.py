@@ -17,7 +17,7 @@ from cosim.scenario import ClosedLoop
 from links.dronecan_bus import INT14_MAX, RAW_COMMAND_DTID
 
 # A cheap controller keeps these runs short; the physics is the same.
-FAST = ["controller.mode=centralized", "controller.N=10"]
+FAST = ["controller.mode=centralized", "controller.backend=ipopt", "controller.N=10"]
 
 
 def fmus(built_fmus, version="2.0"):

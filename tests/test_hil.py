@@ -232,7 +232,7 @@ def test_hil_mavlink_manual_control_path(tmp_path, built_fmus):
     base = free_port()
     config = tmp_path / "mav.yaml"
     config.write_text(yaml.safe_dump({
-        "scenario": "docking", "overrides": ["controller.mode=centralized", "controller.N=5"], "duration_s": 1.5,
+        "scenario": "docking", "overrides": ["controller.mode=centralized", "controller.backend=ipopt", "controller.N=5"], "duration_s": 1.5,
         "actuation": {"mode": "mavlink", "mavlink": {"base_port": base}}, "runtime": {"realtime_priority": 10},
     }))
     hil, cfg = load_hil_config(config)
