@@ -440,12 +440,7 @@ class HilRun:
                         states = self.plant.states()
                     n_solves = [len(c.solve_times_s) for c in solvers]
                     start = time.perf_counter()
-                    if loop.central is not None:
-                        taus = loop.central.control(k, states)
-                    else:
-                        if hasattr(loop.transport, "update_positions"):
-                            loop.transport.update_positions(states)
-                        taus = loop._negotiate(k, t_ns, states)
+                    taus = loop.control(k, t_ns, states)
                     step_wall = time.perf_counter() - start
                     sent = self.plant.apply(taus) if self.plant is not None else self.command_path.send(taus)
                     sent_at = time.monotonic()
@@ -537,10 +532,7 @@ class HilRun:
         """
         states = self.remote.states() if self.remote is not None else self.plant.states()
         start = time.perf_counter()
-        if loop.central is not None:
-            loop.central.control(0, states)
-        else:
-            loop._negotiate(0, 0, states)
+        loop.control(0, 0, states)
         self.events(f"warm-up control step: {1e3 * (time.perf_counter() - start):.0f} ms (not sent)")
 
     def _stop_child(self) -> int | None:

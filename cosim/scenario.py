@@ -141,6 +141,13 @@ class ClosedLoop:
             round_start = next_start
         return {n: a.control() for n, a in self.agents.items()}
 
+    def control(self, step: int, t_ns: int, states: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """The inputs of every vehicle for control step ``step`` at ``t_ns`` from the measured states."""
+        if self.central is not None:
+            self.transport.update_positions(states)
+            return self.central.control(step, states)
+        return self._negotiate(step, t_ns, states)
+
     def _row(self, t_ns: int, states: dict[str, np.ndarray], taus: dict[str, np.ndarray], step_wall: float) -> dict:
         row = {"time_s": to_s(t_ns)}
         for name in self.problem.names:
@@ -163,14 +170,9 @@ class ClosedLoop:
             t_ns = step * self.period_ns
             try:
                 states = self.plant.states()
-                if self.central is not None:
-                    self.transport.update_positions(states)
                 n_solves = [len(c.solve_times_s) for c in solvers]
                 start = time.perf_counter()
-                if self.central is not None:
-                    taus = self.central.control(step, states)
-                else:
-                    taus = self._negotiate(step, t_ns, states)
+                taus = self.control(step, t_ns, states)
                 step_wall = time.perf_counter() - start
                 for c, n0 in zip(solvers, n_solves):
                     rec.solve_times_s.extend(c.solve_times_s[n0:])
