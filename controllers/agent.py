@@ -77,6 +77,17 @@ class AgentCounters:
     iterations: list[int] = field(default_factory=list)
     last_status: str = ""
 
+    def record(self, result) -> bool:
+        """Count one solve; True if its solution is usable, False for a fallback (counted)."""
+        self.solves += 1
+        self.solve_times_s.append(result.solve_time_s)
+        self.iterations.append(result.iterations)
+        self.last_status = result.status
+        usable = bool(result.success and np.all(np.isfinite(result.w)))
+        if not usable:
+            self.fallbacks += 1
+        return usable
+
 
 class DmpcAgent:
     """Algorithm 1 for vehicle ``name`` of ``problem``.
@@ -159,19 +170,13 @@ class DmpcAgent:
         w0[sx] = self._X.ravel()
         w0[st] = self._Theta.ravel()
         result = self.solver.solve(p, w0, self._lam_g)
-        c = self.counters
-        c.solves += 1
-        c.solve_times_s.append(result.solve_time_s)
-        c.iterations.append(result.iterations)
-        c.last_status = result.status
-        if result.success and np.all(np.isfinite(result.w)):
+        if self.counters.record(result):
             w = np.asarray(result.w)
             self._U = w[su].reshape(self._U.shape)
             self._X = w[sx].reshape(self._X.shape)
             self._Theta = w[st].reshape(self._Theta.shape)
             self._lam_g = result.lam_g
         else:
-            c.fallbacks += 1
             self._lam_g = None
         return NegotiationMessage(self.name, self._step, round_index, self._X[:, :3].copy(), self._Theta.copy())
 

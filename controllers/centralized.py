@@ -49,18 +49,12 @@ class CentralizedMpc:
         blocks = {f"{n}.U": self._U[n] for n in self.problem.names}
         blocks.update({f"{n}.X": self._X[n] for n in self.problem.names})
         result = self.solver.solve(p, self.nlp.pack(blocks), self._lam_g)
-        c = self.counters
-        c.solves += 1
-        c.solve_times_s.append(result.solve_time_s)
-        c.iterations.append(result.iterations)
-        c.last_status = result.status
-        if result.success and np.all(np.isfinite(result.w)):
+        if self.counters.record(result):
             for n in self.problem.names:
                 self._U[n] = self.nlp.unpack(result.w, f"{n}.U")
                 self._X[n] = self.nlp.unpack(result.w, f"{n}.X")
             self._lam_g = result.lam_g
         else:
-            c.fallbacks += 1
             self._lam_g = None
         return {n: self._U[n][0].copy() for n in self.problem.names}
 
