@@ -36,9 +36,10 @@ from typing import Any, Literal
 import can
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from links.dronecan_bus import INTERFACES_NEEDING_CHANNEL, check_bus_fields
+
 THRUSTER_COUNT = 4
 RAW_COMMAND_MAX_ESCS = 20
-KNOWN_CHANNEL_INTERFACES = frozenset({"virtual", "udp_multicast", "socketcan", "slcan", "pcan"})
 
 
 class _Strict(BaseModel):
@@ -79,15 +80,8 @@ class BusSection(_Strict):
 
     @model_validator(mode="after")
     def _channel_present(self) -> BusSection:
-        if self.interface != "virtual" and self.interface in KNOWN_CHANNEL_INTERFACES and self.channel in (None, ""):
-            raise ValueError(
-                f"channel: interface {self.interface!r} needs a channel "
-                "(udp_multicast: a multicast group such as 239.74.163.2; socketcan: e.g. can0; "
-                "slcan: a serial port; pcan: e.g. PCAN_USBBUS1)"
-            )
-        reserved = {"interface", "channel", "bitrate"} & set(self.options)
-        if reserved:
-            raise ValueError(f"options: must not repeat {sorted(reserved)}; use the fields of the same name")
+        # A virtual bus without a channel gets a generated one (see the module docstring).
+        check_bus_fields(self.interface, self.channel, self.options, INTERFACES_NEEDING_CHANNEL - {"virtual"})
         return self
 
 

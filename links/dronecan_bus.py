@@ -72,6 +72,27 @@ INTERFACES_NEEDING_CHANNEL = frozenset({"virtual", "udp_multicast", "socketcan",
 """Interfaces this project documents; for these a missing ``channel`` is a config error."""
 
 
+def check_bus_fields(interface: str, channel, options, needing_channel=INTERFACES_NEEDING_CHANNEL) -> None:
+    """python-can bus fields that cannot work together; a ValueError says which (for validators).
+
+    Parameters
+    ----------
+    interface, channel, options
+        As given to ``can.Bus``.
+    needing_channel : set of str
+        Interfaces for which a missing channel is an error.
+    """
+    if interface in needing_channel and channel in (None, ""):
+        raise ValueError(
+            f"channel: interface {interface!r} needs a channel "
+            "(virtual: a bus name; udp_multicast: a multicast group such as 239.74.163.2; "
+            "socketcan: e.g. can0; slcan: a serial port; pcan: e.g. PCAN_USBBUS1)"
+        )
+    reserved = {"interface", "channel", "bitrate"} & set(options)
+    if reserved:
+        raise ValueError(f"options: must not repeat {sorted(reserved)}; use the fields of the same name")
+
+
 # --------------------------------------------------------------------- config
 class CanBusConfig(BaseModel):
     """Which CAN bus to use and how this node appears on it.
@@ -124,15 +145,7 @@ class CanBusConfig(BaseModel):
 
     @model_validator(mode="after")
     def _channel_present(self) -> CanBusConfig:
-        if self.interface in INTERFACES_NEEDING_CHANNEL and (self.channel is None or self.channel == ""):
-            raise ValueError(
-                f"interface {self.interface!r} needs a channel "
-                "(virtual: a bus name; udp_multicast: a multicast group such as 239.74.163.2; "
-                "socketcan: e.g. can0; slcan: a serial port; pcan: e.g. PCAN_USBBUS1)"
-            )
-        reserved = {"interface", "channel", "bitrate"} & set(self.options)
-        if reserved:
-            raise ValueError(f"options must not repeat {sorted(reserved)}; use the fields of the same name")
+        check_bus_fields(self.interface, self.channel, self.options, INTERFACES_NEEDING_CHANNEL)
         return self
 
 
