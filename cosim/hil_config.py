@@ -36,9 +36,10 @@ from typing import Any, Literal
 import can
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from controllers.thrusters import THRUSTER_COUNT
 from links.dronecan_bus import INTERFACES_NEEDING_CHANNEL, check_bus_fields
 
-THRUSTER_COUNT = 4
+
 RAW_COMMAND_MAX_ESCS = 20
 
 
