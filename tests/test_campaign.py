@@ -29,7 +29,7 @@ from cosim.config import load_scenario
 from cosim.errors import ConfigError
 
 COSIM = str(Path(sys.executable).with_name("cosim"))
-TINY = {"duration_s": 0.5, "controller.N": 5}
+TINY = {"duration_s": 0.5, "controller.N": 5, "controller.backend": "ipopt"}
 
 
 def tiny_campaign(**extra) -> dict:
@@ -53,7 +53,8 @@ def test_grid_list_and_cases_expand_with_run_ids_of_the_resolved_config():
         {"controller.L": 1, "plant.vehicle.current_ne": "still"}, {"controller.L": 1, "plant.vehicle.current_ne": "drift"},
         {"controller.L": 2, "plant.vehicle.current_ne": "still"}, {"controller.L": 2, "plant.vehicle.current_ne": "drift"},
     ]
-    expected = load_scenario("docking", ["duration_s=0.5", "controller.N=5", "controller.L=2", "plant.vehicle.current_ne=[0.1, 0]"])
+    expected = load_scenario("docking", ["duration_s=0.5", "controller.N=5", "controller.backend=ipopt", "controller.L=2",
+                                         "plant.vehicle.current_ne=[0.1, 0]"])
     assert grid.cases[3].run_id == expected.run_id()
     assert len({c.run_id for c in grid.cases}) == 4
 

@@ -16,7 +16,8 @@ from cosim.scenario import ClosedLoop, make_transport, run_scenario
 from links.codec import NegotiationEncoder
 from links.codec import NegotiationMessage as WireMessage
 
-SMALL = ["controller.N=10", "controller.L=4"]
+# Link tests, not solver tests: the reference backend, no code generation for these shapes.
+SMALL = ["controller.N=10", "controller.L=4", "controller.backend=ipopt"]
 
 
 @pytest.fixture(scope="module")

@@ -58,7 +58,7 @@ def test_plant_starts_at_the_configured_state(fmu_paths):
 
 
 def test_fmu_error_mid_run_stops_with_its_message_and_keeps_the_record(tmp_path, fmu_paths, monkeypatch):
-    cfg = load_scenario("docking", ["controller.N=5", "controller.L=2"], duration_s=1.0)
+    cfg = load_scenario("docking", ["controller.N=5", "controller.L=2", "controller.backend=ipopt"], duration_s=1.0)
     with FmuPlant(cfg, fmu_paths) as plant:
         loop = ClosedLoop(cfg, plant)
         real_control = loop.agents["v2"].control
@@ -116,7 +116,7 @@ def test_unknown_scenario_lists_the_shipped_ones():
 def test_cli_run_writes_outputs_and_bad_input_exits_2(tmp_path):
     runner = CliRunner()
     out = tmp_path / "run"
-    result = runner.invoke(app, ["run", "docking", "--duration", "0.5", "--set", "controller.N=5", "--out", str(out), "--no-figures"])
+    result = runner.invoke(app, ["run", "docking", "--duration", "0.5", "--set", "controller.N=5", "--set", "controller.backend=ipopt", "--out", str(out), "--no-figures"])
     assert result.exit_code == 0, result.output
     assert "docked" in result.output and (out / "metrics.json").is_file() and (out / "timeseries.parquet").is_file()
     bad = runner.invoke(app, ["run", "docking", "--set", "controller.N=0", "--out", str(tmp_path / "bad")])

@@ -6,6 +6,7 @@ base: docking
 set:
   duration_s: 0.5
   controller.N: 5
+  controller.backend: ipopt   # no code generation for this small shape in every worker
 figures: false          # per-run PNGs off (the report still draws the campaign figures)
 sweep:
   mode: grid

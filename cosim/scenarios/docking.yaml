@@ -1,7 +1,7 @@
 # The default scenario: Table I geometry, cameras and weights, with one change:
 # the input weight R is 0.1 instead of 10. The dual step sizes and the horizon
 # stay as in Table I. With it the gap of 5.8 m closes and the vehicles dock in
-# about 35 s, with both LOS cones held at their limits on the way (see README).
+# about 31 s, with both LOS cones held at their limits on the way (see README).
 name: docking
 description: Table I geometry with a cheaper input weight (R = 0.1) so the vehicles dock within 60 s.
 duration_s: 60
@@ -22,7 +22,7 @@ graph:
   edges: [[v1, v2]]
 controller:
   mode: distributed
-  backend: ipopt
+  backend: fast        # newton_kkt for the agents: the same optimum as ipopt, 14-23x faster (README); ipopt for centralized
   dt: 0.05
   N: 30
   L: 15
