@@ -6,9 +6,12 @@
 #   cosim campaign comms_degradation --out results/comms -j 2
 #   cosim report results/comms
 #
-# Sized for the fast solver backend (`controller.backend: fast`): about 25 s a
-# run, 10-15 minutes on two cores. With the reference `ipopt` backend
-# (--set controller.backend=ipopt) a 40 s run takes several minutes: hours.
+# Sized for the fast solver backend (`controller.backend: fast`). Measured here
+# with -j 2 on the shared 2-core machine under other load (load average ~5):
+# 32 minutes, runs 45-220 s each (the acoustic ones are slowest: their transmit
+# queues keep growing). On two free cores expect roughly half that. With the
+# reference `ipopt` backend (--set controller.backend=ipopt) it takes hours.
+# The report of that run: docs/campaign/report.md.
 name: comms_degradation
 description: >
   Modem preset (ideal -> optical BlueComm 200 -> acoustic 0.5 Mbit/s at 60 m -> acoustic EvoLogics S2C R)
