@@ -48,7 +48,7 @@ def bench_campaign_spec(runs: int, duration: float, N: int = 10, L: int = 3) -> 
     return {
         "name": f"bench-{runs}",
         "base": "docking",
-        "set": {"duration_s": duration, "controller.N": N, "controller.L": L},
+        "set": {"duration_s": duration, "controller.N": N, "controller.L": L, "controller.backend": "ipopt"},
         "figures": False,
         "sweep": {"mode": "grid", "axes": {"seed": list(range(runs))}},
     }
@@ -142,7 +142,7 @@ def bench_campaign_command(
                         console.print(f"  -j {jobs}: {runs} runs in {side[1]:.1f} s (one run {side[3]:.2f} s median, pool start-up "
                                       f"{side[0]:.1f} s, {side[2]} failed; load average before: {load:.1f} on {os.cpu_count()} CPUs)",
                                       highlight=False)
-                table = Table(title=f"campaign throughput: {runs} runs x {duration:g} s simulated (docking, N=10, L=3)")
+                table = Table(title=f"campaign throughput: {runs} runs x {duration:g} s simulated (docking, N=10, L=3, ipopt)")
                 for col in ("executor", "pool start-up [s]", "one run [s]", "campaign wall [s]", "runs / min"):
                     table.add_column(col, justify="right")
                 rate = {}
