@@ -117,7 +117,7 @@ def _memory(runs: int, jobs: int, root: Path) -> dict:
 
 def bench_campaign_command(
     runs: int = typer.Option(8, "--runs", help="Cases in the throughput campaign."),
-    duration: float = typer.Option(1.0, "--duration", help="Simulated seconds per run."),
+    duration: float = typer.Option(3.0, "--duration", help="Simulated seconds per run (about 1 s of work each with -j 1)."),
     repeats: int = typer.Option(1, "--repeats", help="Interleaved repetitions of (-j 1, -j 2); medians are compared."),
     memory_runs: int = typer.Option(0, "--memory-runs", help="Also run a campaign of this many one-step runs (-j 2) and report the parent's peak RSS (e.g. 1000)."),
     skip_throughput: bool = typer.Option(False, "--skip-throughput", help="Only the memory measurement."),
