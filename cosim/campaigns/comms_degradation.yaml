@@ -1,25 +1,23 @@
 # How degraded communication changes docking: modem presets from ideal through
 # optical to acoustic, x no / Bernoulli / bursty (Gilbert-Elliott) fragment loss
-# from 0 to 30 %, x seeds (each link's loss RNG). 4 x 5 x 2 = 40 runs of 40 s
-# simulated on the tuned `docking` scenario (which docks in ~35 s on an ideal link).
+# from 0 to 30 %, x seeds (each link's loss RNG). 4 x 5 x 2 = 40 runs of 60 s
+# simulated on the tuned `docking` scenario (which docks in 31.1 s on an ideal link).
 #
 #   cosim campaign comms_degradation --out results/comms -j 2
 #   cosim report results/comms
 #
-# Sized for the fast solver backend (`controller.backend: fast`). Measured here
-# with -j 2 on the shared 2-core machine under other load (load average ~5):
-# 32 minutes, runs 45-220 s each (the acoustic ones are slowest: their transmit
-# queues keep growing). On two free cores expect roughly half that. With the
-# reference `ipopt` backend (--set controller.backend=ipopt) it takes hours.
+# Sized for the fast solver backend (`controller.backend: fast`): see
+# docs/campaign.md for the measured wall time. With the reference `ipopt`
+# backend (--set controller.backend=ipopt) it takes hours.
 # The report of that run: docs/campaign/report.md.
 name: comms_degradation
 description: >
   Modem preset (ideal -> optical BlueComm 200 -> acoustic 0.5 Mbit/s at 60 m -> acoustic EvoLogics S2C R)
   x fragment loss (none, Bernoulli 10 % / 30 %, bursty Gilbert-Elliott 10 % / 30 % stationary) x 2 seeds,
-  docking scenario, 40 s simulated, paper encoding (float32 eta + theta).
+  docking scenario, 60 s simulated, paper encoding (float32 eta + theta).
 base: docking
 set:
-  duration_s: 40
+  duration_s: 60
   controller.backend: fast
   network.encoding: paper
 figures: false            # per-run PNGs off: 40 runs; the report draws the campaign figures
