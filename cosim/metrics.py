@@ -55,6 +55,14 @@ def camera_bearings(ts: dict[str, np.ndarray], problem: DockingProblem) -> dict[
     return out
 
 
+def camera_range(ts: dict[str, np.ndarray], problem: DockingProblem, cam) -> np.ndarray:
+    """Distance [m] from a camera's vehicle to what it looks at, along the record."""
+    observer = pose(ts, cam.vehicle)[:, :2]
+    obj = problem.object(cam.target)
+    target = np.asarray(obj.position) if obj else pose(ts, cam.target)[:, :2]
+    return np.linalg.norm(target - observer, axis=1)
+
+
 def stage_cost_17(ts: dict[str, np.ndarray], problem: DockingProblem) -> np.ndarray:
     """Stage cost (17) at every recorded step: Laplacian pose term + nu^T W nu + u^T R u."""
     mpc = problem.mpc
@@ -112,8 +120,12 @@ def compute_metrics(
     dt = float(np.median(np.diff(t))) if len(t) > 1 else problem.mpc.dt
     violation_deg = {}
     violation_time = {}
+    bearings = camera_bearings(ts, problem)
     for cam in problem.cameras:
-        over = np.maximum(0.0, np.abs(camera_bearings(ts, problem)[cam.name]) - cam.alpha_rad)
+        over = np.maximum(0.0, np.abs(bearings[cam.name]) - cam.alpha_rad)
+        # Within the dock radius the vehicles are in contact: the bearing between two
+        # (nearly) coincident points is meaningless and is not scored.
+        over[camera_range(ts, problem, cam) < dock_radius_m] = 0.0
         violation_deg[cam.name] = float(np.rad2deg(over.max())) if over.size else 0.0
         violation_time[cam.name] = float(np.count_nonzero(over > 0) * dt)
 
