@@ -19,7 +19,7 @@ import yaml
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from cosim.errors import ConfigError
-from cosim.hil_config import ActuationConfig
+from cosim.hil_config import ActuationConfig, TelemetryConfig
 
 
 
@@ -164,6 +164,7 @@ class ScenarioConfig(_Strict):
     plant: PlantConfig = PlantConfig()
     network: NetworkConfig = NetworkConfig()
     actuation: ActuationConfig = ActuationConfig()
+    telemetry: Optional[TelemetryConfig] = Field(None, description="MAVLink telemetry out for a ground station (off when null).")
     metrics: MetricsConfig = MetricsConfig()
 
     @field_validator("vehicles")

@@ -65,6 +65,7 @@ from cosim.config import ScenarioConfig, apply_override, format_validation_error
 from cosim.errors import BusError, ConfigError, CosimError
 from cosim.hil_config import HilConfig
 from cosim.results import columns_to_table, write_json_atomic, write_parquet_atomic
+from cosim.telemetry import TelemetryObserver
 
 MIN_POLL_S = 0.001
 EXIT_OK = 0
@@ -261,8 +262,7 @@ class HilRun:
         self.can_writer = None
         self.can_bus = None
         self.can_buses: dict = {}
-        self.telemetry = []
-        self.telemetry_endpoint = None
+        self.telemetry: TelemetryObserver | None = None
 
     # -- building everything before the first command -----------------------
     def _open(self) -> None:
@@ -277,13 +277,7 @@ class HilRun:
             self.can_writer = open_can_writer(self.can_log_path)
         local = act.mode == "mavlink" or act.bus.interface == "virtual"
         if hil.telemetry is not None:
-            from links.mavlink_io import MavlinkEndpoint, TelemetryPublisher
-
-            self.telemetry_endpoint = MavlinkEndpoint(hil.telemetry.connection, source_system=1, tlog_path=out / "telemetry.tlog")
-            self.telemetry = [
-                TelemetryPublisher(self.telemetry_endpoint, hil.telemetry.rate_hz, hil.telemetry.heartbeat_rate_hz, system_id=k + 1)
-                for k in range(len(names))
-            ]
+            self.telemetry = TelemetryObserver(hil.telemetry, names, out / "telemetry.tlog")
         if local:
             self.plant = ThrusterPlant(cfg, self.fmu_paths, clock="wall", can_log=self.can_writer)
             self.command_path = self.plant.command_path
@@ -473,11 +467,11 @@ class HilRun:
                 row["deadline_miss"] = bool(late)
                 for key, value in row.items():
                     columns.setdefault(key, []).append(value)
-                for pub, name in zip(self.telemetry, names):
-                    try:
-                        pub.update(t_ns, states[name][:3], states[name][3:])
-                    except BusError as exc:
-                        self.events(f"telemetry send failed: {exc}")
+                if self.telemetry is not None:
+                    failures = len(self.telemetry.failures)
+                    self.telemetry(t_ns, states)
+                    for failure in self.telemetry.failures[failures:]:
+                        self.events(f"telemetry send failed: {failure}")
                 if consecutive >= hil.runtime.max_consecutive_misses:
                     self._stop(f"controller missed {consecutive} consecutive deadlines of {period_s * 1e3:.0f} ms "
                                f"(runtime.max_consecutive_misses = {hil.runtime.max_consecutive_misses}) at t = {to_s(t_ns):.2f} s",
@@ -560,8 +554,8 @@ class HilRun:
         if self.remote is not None:
             self.remote_received = self.remote.received
             self.remote.close()
-        if self.telemetry_endpoint is not None:
-            self.telemetry_endpoint.close()
+        if self.telemetry is not None:
+            self.telemetry.close()
         if self.can_writer is not None:
             self.can_writer.stop()
 

@@ -28,6 +28,7 @@ from cosim.errors import CosimError
 from cosim.negotiation import InProcessTransport, NetworkTransport, Transport, node_ids
 from cosim.plant import FmuPlant, make_plant
 from cosim.results import columns_to_table, write_json_atomic, write_parquet_atomic
+from cosim.telemetry import TelemetryObserver
 
 
 def vehicle_parameters(cfg: ScenarioConfig) -> VehicleParameters:
@@ -101,6 +102,8 @@ class ClosedLoop:
         self.transport = transport or make_transport(cfg, self.problem)
         self.rounds_skipped = 0
         self.record = RunRecord()
+        #: Called after every control step with (t_ns, states), e.g. a TelemetryObserver.
+        self.observers: list = []
 
     # -- one control step ------------------------------------------------------
 
@@ -178,6 +181,8 @@ class ClosedLoop:
                     rec.solve_times_s.extend(c.solve_times_s[n0:])
                 rec.step_times_s.append(step_wall)
                 rec.append(self._row(t_ns, states, taus, step_wall))
+                for observer in self.observers:
+                    observer(t_ns, states)
                 self.plant.apply(taus)
                 self.plant.advance_to(t_ns + self.period_ns)
             except CosimError as exc:
@@ -241,11 +246,19 @@ def run_scenario(cfg: ScenarioConfig, out_dir: Path, fmu_paths: dict, progress=N
     from cosim.report import run_figures
 
     out_dir = Path(out_dir)
-    with make_plant(cfg, fmu_paths) as plant:
-        loop = ClosedLoop(cfg, plant)
-        wall_start = time.perf_counter()
-        record = loop.run(progress)
-        wall = time.perf_counter() - wall_start
+    out_dir.mkdir(parents=True, exist_ok=True)
+    telemetry = TelemetryObserver(cfg.telemetry, [v.name for v in cfg.vehicles], out_dir / "telemetry.tlog") if cfg.telemetry else None
+    try:
+        with make_plant(cfg, fmu_paths) as plant:
+            loop = ClosedLoop(cfg, plant)
+            if telemetry is not None:
+                loop.observers.append(telemetry)
+            wall_start = time.perf_counter()
+            record = loop.run(progress)
+            wall = time.perf_counter() - wall_start
+    finally:
+        if telemetry is not None:
+            telemetry.close()
     ts = record.arrays()
     metrics: dict = {"run_id": cfg.run_id(), "scenario": cfg.name, "status": "failed" if record.error else "ok", "error": record.error}
     if record.rows:
@@ -258,6 +271,8 @@ def run_scenario(cfg: ScenarioConfig, out_dir: Path, fmu_paths: dict, progress=N
         metrics.update(plant.metrics())  # thruster path: frames_sent, decoded commands, ...
     metrics.update(loop.transport.communication_metrics(max(record.rows, 1) * cfg.controller.dt))
     metrics["wall_time_s"] = wall
+    if telemetry is not None:
+        metrics["telemetry_failures"] = telemetry.failures
     metrics["config"] = cfg.model_dump(mode="json")
     if record.rows:
         write_parquet_atomic(out_dir / "timeseries.parquet", columns_to_table(record.columns))

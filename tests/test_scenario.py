@@ -125,3 +125,24 @@ def test_cli_run_writes_outputs_and_bad_input_exits_2(tmp_path):
     assert not (tmp_path / "bad").exists()  # nothing written before the config is valid
     unknown = runner.invoke(app, ["run", "nosuch"])
     assert unknown.exit_code == 2 and "docking, paper_table1" in unknown.output
+
+
+def test_telemetry_reaches_a_ground_station_on_loopback(tmp_path, fmu_paths):
+    import socket
+
+    from links.mavlink_io import MavlinkEndpoint
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    with MavlinkEndpoint(f"udpin:127.0.0.1:{port}", source_system=255) as ground_station:
+        cfg = load_scenario("docking", ["controller.N=5", "controller.L=2", "controller.backend=ipopt",
+                                        f"telemetry={{connection: 'udpout:127.0.0.1:{port}', rate_hz: 20}}"], duration_s=0.5)
+        metrics = run_scenario(cfg, tmp_path, fmu_paths, figures=False)
+        seen = {}
+        while (msg := ground_station.recv("LOCAL_POSITION_NED", timeout_s=1.0)) is not None:
+            seen.setdefault(msg.get_srcSystem(), []).append((msg.x, msg.y))
+    assert metrics["telemetry_failures"] == []
+    assert set(seen) == {1, 2}  # one system id per vehicle
+    assert seen[1][0] == pytest.approx((4.0, 3.0), abs=1e-5) and seen[2][0] == pytest.approx((1.0, -2.0), abs=1e-5)
+    assert (tmp_path / "telemetry.tlog").stat().st_size > 0
