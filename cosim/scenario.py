@@ -246,8 +246,10 @@ def run_scenario(cfg: ScenarioConfig, out_dir: Path, fmu_paths: dict, progress=N
     from cosim.report import run_figures
 
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    telemetry = TelemetryObserver(cfg.telemetry, [v.name for v in cfg.vehicles], out_dir / "telemetry.tlog") if cfg.telemetry else None
+    telemetry = None
+    if cfg.telemetry is not None:
+        out_dir.mkdir(parents=True, exist_ok=True)  # the .tlog is written as the run goes
+        telemetry = TelemetryObserver(cfg.telemetry, [v.name for v in cfg.vehicles], out_dir / "telemetry.tlog")
     try:
         with make_plant(cfg, fmu_paths) as plant:
             loop = ClosedLoop(cfg, plant)
