@@ -37,10 +37,7 @@ import can
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from controllers.thrusters import THRUSTER_COUNT
-from links.dronecan_bus import INTERFACES_NEEDING_CHANNEL, check_bus_fields
-
-
-RAW_COMMAND_MAX_ESCS = 20
+from links.dronecan_bus import INTERFACES_NEEDING_CHANNEL, check_bus_fields, check_esc_indices
 
 
 class _Strict(BaseModel):
@@ -48,16 +45,7 @@ class _Strict(BaseModel):
 
 
 def _check_esc_indices(value: list[int]) -> list[int]:
-    if len(value) != THRUSTER_COUNT:
-        raise ValueError(
-            f"expected {THRUSTER_COUNT} ESC indices (one per thruster of the geometry, "
-            f"controllers/thrusters.py), got {len(value)}: {value}"
-        )
-    if len(set(value)) != len(value):
-        raise ValueError(f"ESC indices must be distinct, got {value}")
-    bad = [i for i in value if not 0 <= i < RAW_COMMAND_MAX_ESCS]
-    if bad:
-        raise ValueError(f"ESC indices must be in 0..{RAW_COMMAND_MAX_ESCS - 1} (RawCommand array length), got {bad}")
+    check_esc_indices(value, THRUSTER_COUNT)
     return value
 
 

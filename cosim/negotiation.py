@@ -85,6 +85,24 @@ class InProcessTransport:
         return None
 
 
+class VehiclePositions:
+    """Live vehicle positions by network node id: the network's ``position_of``.
+
+    Refreshed once per control step from the measured states and held over
+    the period (a vehicle moves millimetres in 50 ms).
+    """
+
+    def __init__(self, node_ids: dict[str, int]) -> None:
+        self._name_of = {i: n for n, i in node_ids.items()}
+        self._positions: dict[str, tuple[float, float]] = {}
+
+    def update(self, states: dict[str, np.ndarray]) -> None:
+        self._positions = {n: (float(x[0]), float(x[1])) for n, x in states.items()}
+
+    def __call__(self, node: int, t_ns: int) -> tuple[float, float]:
+        return self._positions[self._name_of[node]]
+
+
 class NetworkTransport:
     """Negotiation over the emulated modem network, as signed MAVLink 2 frames.
 
@@ -105,12 +123,13 @@ class NetworkTransport:
         Vehicle name -> neighbour names: who a message is addressed to.
     encoding, key : str
         Payload encoding and signing key of the scenario.
-    positions : dict
-        Vehicle name -> (N, E), refreshed by :meth:`update_positions`; the
-        network reads ranges from it at send time.
+    positions : VehiclePositions
+        The ``position_of`` the network was built with; :meth:`update_positions`
+        refreshes it, and the network reads ranges from it at send time.
     """
 
-    def __init__(self, network, node_ids: dict[str, int], neighbours: dict[str, tuple[str, ...]], encoding: str, key: str) -> None:
+    def __init__(self, network, node_ids: dict[str, int], neighbours: dict[str, tuple[str, ...]], encoding: str, key: str,
+                 positions: VehiclePositions) -> None:
         from links.codec import NegotiationDecoder, NegotiationEncoder
 
         self.network = network
@@ -119,18 +138,14 @@ class NetworkTransport:
         self.neighbours = neighbours
         self.encoders = {n: NegotiationEncoder(i, key, encoding=encoding) for n, i in node_ids.items()}
         self.decoders = {n: NegotiationDecoder(key) for n in node_ids}
-        self.positions: dict[str, tuple[float, float]] = {}
+        self.positions = positions
         self.payload_bits_sent = dict.fromkeys(node_ids, 0)
-        self.messages_sent = 0
         self.rejected_events: list[dict] = []
         self.latencies_ns: list[int] = []
 
-    def position_of(self, node: int, t_ns: int):
-        return self.positions[self.names[node]]
-
     def update_positions(self, states: dict[str, np.ndarray]) -> None:
         """Vehicle positions for ranges (held over the control period)."""
-        self.positions = {n: (float(x[0]), float(x[1])) for n, x in states.items()}
+        self.positions.update(states)
 
     def send(self, t_ns: int, message: NegotiationMessage) -> None:
         from links.codec import NegotiationMessage as WireMessage
@@ -143,7 +158,6 @@ class NetworkTransport:
             default=None,
         )
         encoded = self.encoders[src].encode(wire, t_ns, max_frame_bytes=capacity)
-        self.messages_sent += 1
         self.payload_bits_sent[src] += encoded.payload_bits * len(receivers)
         self.network.offer(t_ns, self.node_ids[src], tuple(receivers), list(encoded.frames), encoded.message_id)
 

@@ -25,7 +25,7 @@ from controllers.problem import Camera, DockingProblem, FixedObject, MpcSettings
 from cosim.clock import to_ns, to_s
 from cosim.config import ScenarioConfig
 from cosim.errors import CosimError
-from cosim.negotiation import InProcessTransport, NetworkTransport, Transport, node_ids
+from cosim.negotiation import InProcessTransport, NetworkTransport, Transport, VehiclePositions, node_ids
 from cosim.plant import FmuPlant, make_plant
 from cosim.results import columns_to_table, write_json_atomic, write_parquet_atomic
 from cosim.telemetry import TelemetryObserver
@@ -219,22 +219,16 @@ def make_transport(cfg: ScenarioConfig, problem: DockingProblem) -> Transport:
         return InProcessTransport(neighbours, payload_bits_per_message=bits)
     ids = node_ids(problem.names)
     base = resolve_link(net.preset, net.link_overrides(), path="network")
-    transport_holder: list[NetworkTransport] = []
-
-    def position_of(node: int, t_ns: int):
-        return transport_holder[0].position_of(node, t_ns)
-
+    positions = VehiclePositions(ids)
     if net.topology == "shared_medium":
-        network = Network(medium=SharedMedium(base, tuple(ids.values())), seed=cfg.seed, position_of=position_of)
+        network = Network(medium=SharedMedium(base, tuple(ids.values())), seed=cfg.seed, position_of=positions)
     else:
         links = {}
         for i, j in problem.edges:
             for src, dst in ((i, j), (j, i)):
                 links[(ids[src], ids[dst])] = resolve_link(base, net.edges.get(f"{src}->{dst}"), path=f"network.edges.{src}->{dst}")
-        network = Network(links, seed=cfg.seed, position_of=position_of)
-    transport = NetworkTransport(network, ids, neighbours, net.encoding, net.key)
-    transport_holder.append(transport)
-    return transport
+        network = Network(links, seed=cfg.seed, position_of=positions)
+    return NetworkTransport(network, ids, neighbours, net.encoding, net.key, positions)
 
 
 def run_scenario(cfg: ScenarioConfig, out_dir: Path, fmu_paths: dict, progress=None, figures: bool = True) -> dict:
