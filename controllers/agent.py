@@ -115,6 +115,8 @@ class DmpcAgent:
             c for c in problem.inter_vehicle_cameras() if name in (c.vehicle, c.target) and
             (c.vehicle in self.neighbours or c.target in self.neighbours)
         )
+        #: The dual terms (c_pos, c_theta) of the next solve; None when they must be recomputed.
+        self._dual_cost = None
         self.lam = {c.name: np.zeros((N, 2)) for c in self.cameras}
         self.edges = tuple(e for e in problem.edges if name in e)
         self.mu = {e: np.zeros((N, 3)) for e in self.edges}
@@ -134,6 +136,33 @@ class DmpcAgent:
         self._nw = self.nlp.w.shape[0]
         self._p_sl = (pl["x0"][0], pl["c_pos"][0], pl["c_theta"][0])
         self._w_sl = (wl["U"][0], wl["X"][0], wl["Theta"][0])
+        #: The parameter vector of the local problem (x0 set per step, dual terms per round).
+        self._p = np.zeros(self._np)
+        self._p[self._p_sl[0]] = x0
+        #: The warm start: the last solution itself, or None when U, X, Theta were shifted.
+        self._w0 = None
+
+    # -- duals ---------------------------------------------------------------
+
+    @property
+    def lam(self) -> dict[str, np.ndarray]:
+        """LOS duals per camera on my edges, shape (N, 2) each (n+ row, n- row per knot)."""
+        return self._lam
+
+    @lam.setter
+    def lam(self, value: dict[str, np.ndarray]) -> None:
+        self._lam = value
+        self._dual_cost = None  # the next solve recomputes its linear cost terms
+
+    @property
+    def mu(self) -> dict[tuple[str, str], np.ndarray]:
+        """Consensus duals per edge, shape (N, 3) each."""
+        return self._mu
+
+    @mu.setter
+    def mu(self, value: dict[tuple[str, str], np.ndarray]) -> None:
+        self._mu = value
+        self._dual_cost = None
 
     # -- Algorithm 1 ---------------------------------------------------------
 
@@ -143,7 +172,10 @@ class DmpcAgent:
         self._step = step
         self._round = -1
         self._x0 = np.asarray(x_measured, dtype=float).copy()
+        self._p[self._p_sl[0]] = self._x0
+        self._dual_cost = None
         if shift > 0:
+            self._w0 = None
             self._U = shift_knots(self._U, shift)
             self._X = shift_knots(self._X, shift)
             self._Theta = shift_knots(self._Theta, shift)
@@ -159,25 +191,30 @@ class DmpcAgent:
         """
         self._round = round_index
         # Same vectors as nlp.pack({...}) builds, without the per-call dict walk.
-        sx0, scp, sct = self._p_sl
-        p = np.empty(self._np)
-        p[sx0] = self._x0
-        p[scp] = self._position_cost().ravel()
-        p[sct] = self._theta_cost().ravel()
+        _, scp, sct = self._p_sl
+        p = self._p
+        if self._dual_cost is None:  # first round of a step: warm start shifted, messages realigned
+            self._dual_cost = (self._position_cost(), self._theta_cost())
+        c_pos, c_theta = self._dual_cost
+        p[scp] = c_pos.ravel()
+        p[sct] = c_theta.ravel()
         su, sx, st = self._w_sl
-        w0 = np.empty(self._nw)
-        w0[su] = self._U.ravel()
-        w0[sx] = self._X.ravel()
-        w0[st] = self._Theta.ravel()
-        result = self.solver.solve(p, w0, self._lam_g)
+        w0 = self._w0
+        if w0 is None:
+            w0 = np.empty(self._nw)
+            w0[su] = self._U.ravel()
+            w0[sx] = self._X.ravel()
+            w0[st] = self._Theta.ravel()
+        result = self.solver.solve(p, w0, self._lam_g, intermediate=round_index < self.mpc.L - 1)
         if self.counters.record(result):
-            w = np.asarray(result.w)
+            w = self._w0 = np.asarray(result.w)
             self._U = w[su].reshape(self._U.shape)
             self._X = w[sx].reshape(self._X.shape)
             self._Theta = w[st].reshape(self._Theta.shape)
             self._lam_g = result.lam_g
         else:
             self._lam_g = None
+            self._w0 = None
         return NegotiationMessage(self.name, self._step, round_index, self._X[:, :3].copy(), self._Theta.copy())
 
     def receive(self, message: NegotiationMessage) -> None:
@@ -187,12 +224,15 @@ class DmpcAgent:
         held = self.inbox.get(message.sender)
         if held is None or (message.step, message.round) > (held.step, held.round):
             self.inbox[message.sender] = message
+            self._dual_cost = None
 
     def update_duals(self) -> int:
         """Dual steps (27) and (28) from the own solution and the newest neighbour data.
 
         Returns the number of neighbours whose data was stale (not from this
-        step and round); a neighbour never heard from is skipped.
+        step and round); a neighbour never heard from is skipped. The linear
+        cost terms of the next round's problem are computed on the way (they
+        use the same cone normals).
         """
         stale = 0
         neighbour_data = {}
@@ -204,20 +244,7 @@ class DmpcAgent:
             if (msg.step, msg.round) != (self._step, self._round):
                 stale += 1
             neighbour_data[j] = msg.aligned(self._step)
-        own_eta = self._X[:, :3]
-        for cam in self.cameras:
-            other = cam.target if cam.vehicle == self.name else cam.vehicle
-            if other not in neighbour_data:
-                continue
-            other_eta = neighbour_data[other][0]
-            observer, target = (own_eta, other_eta) if cam.vehicle == self.name else (other_eta, own_eta)
-            # update_los_dual, inlined: max(0, lambda + kappa * A (p_target - p_observer))
-            n_plus, n_minus = _normals(observer[:, 2], cam.phi_rad, cam.alpha_rad)
-            e = target[:, :2] - observer[:, :2]
-            violation = np.empty((e.shape[0], 2))
-            violation[:, 0] = n_plus[0] * e[:, 0] + n_plus[1] * e[:, 1]
-            violation[:, 1] = n_minus[0] * e[:, 0] + n_minus[1] * e[:, 1]
-            self.lam[cam.name] = np.maximum(0.0, self.lam[cam.name] + self.mpc.kappa * violation)
+        c_pos = self._los_terms(neighbour_data, update=True)
         for edge in self.edges:
             i, j = edge
             other = j if i == self.name else i
@@ -225,7 +252,8 @@ class DmpcAgent:
                 continue
             other_theta = neighbour_data[other][1]
             theta_i, theta_j = (self._Theta, other_theta) if i == self.name else (other_theta, self._Theta)
-            self.mu[edge] = update_consensus_dual(self.mu[edge], self.mpc.gamma, theta_i, theta_j)
+            self._mu[edge] = update_consensus_dual(self._mu[edge], self.mpc.gamma, theta_i, theta_j)
+        self._dual_cost = (c_pos, self._theta_cost())
         self.counters.stale_rounds += stale
         return stale
 
@@ -237,20 +265,38 @@ class DmpcAgent:
 
     def _position_cost(self) -> np.ndarray:
         """Sum over cameras on my edges of +lambda^T A (I am the target) or -lambda^T A (I observe)."""
+        data = {j: m.aligned(self._step) for j, m in self.inbox.items()}
+        return self._los_terms(data, update=False)
+
+    def _los_terms(self, neighbour_data: dict, update: bool) -> np.ndarray:
+        """The position cost of (24) per knot; with ``update``, LOS dual step (27) first.
+
+        ``neighbour_data`` maps a neighbour to its (eta, theta) aligned to this
+        step. A camera whose observer is a neighbour not heard from adds nothing;
+        a camera I carry adds its current lambda even without news of the target.
+        """
         c_pos = np.zeros((self.mpc.N, 2))
+        own_eta = self._X[:, :3]
         for cam in self.cameras:
-            if cam.vehicle == self.name:
-                headings = self._X[:, 2]
-                sign = -1.0
+            observing = cam.vehicle == self.name
+            other = neighbour_data.get(cam.target if observing else cam.vehicle)
+            if observing:
+                observer, target = own_eta, (None if other is None else other[0])
+            elif other is None:
+                continue
             else:
-                msg = self.inbox.get(cam.vehicle)
-                if msg is None:
-                    continue
-                headings = msg.aligned(self._step)[0][:, 2]
-                sign = 1.0
-            # los_linear_cost, inlined: lambda^T A per knot
+                observer, target = other[0], own_eta
+            n_plus, n_minus = _normals(observer[:, 2], cam.phi_rad, cam.alpha_rad)
             lam = self.lam[cam.name]
-            n_plus, n_minus = _normals(headings, cam.phi_rad, cam.alpha_rad)
+            if update and target is not None:
+                # update_los_dual, inlined: max(0, lambda + kappa * A (p_target - p_observer))
+                e = target[:, :2] - observer[:, :2]
+                violation = np.empty((e.shape[0], 2))
+                violation[:, 0] = n_plus[0] * e[:, 0] + n_plus[1] * e[:, 1]
+                violation[:, 1] = n_minus[0] * e[:, 0] + n_minus[1] * e[:, 1]
+                lam = self._lam[cam.name] = np.maximum(0.0, lam + self.mpc.kappa * violation)
+            # los_linear_cost, inlined: lambda^T A per knot
+            sign = -1.0 if observing else 1.0
             c_pos[:, 0] += sign * (lam[:, 0] * n_plus[0] + lam[:, 1] * n_minus[0])
             c_pos[:, 1] += sign * (lam[:, 0] * n_plus[1] + lam[:, 1] * n_minus[1])
         return c_pos

@@ -1,10 +1,14 @@
 """``cosim bench`` (DMPC): the fast backend against IPOPT, side by side, on the same closed loop.
 
 For each scenario the same closed loop (:class:`~cosim.scenario.ClosedLoop`
-over the FMU plant) runs once per backend, interleaved (fast, ipopt, fast, ...)
-in one process, and the per-control-step wall time (all agents, all rounds) is
-compared: ``speedup`` is ipopt's median step time over the fast backend's,
-measured in the same run. Agreement is checked on the trajectories
+over the FMU plant) runs once per backend, interleaved (newton_kkt, fast,
+ipopt, newton_kkt, fast) in one process, and the per-control-step wall time
+(all agents, all rounds) is compared: ``speedup`` is ipopt's median step time
+over the backend's, measured in the same run. ``fast`` is ``newton_rti`` (one
+Newton step in the rounds before the last); ``newton_kkt``, every round to
+tolerance, is shown beside it. Each backend's step is split into its solver
+calls (``solves_per_step``, ``solve_ms_p50``) and everything else per solve
+(``overhead_us_per_solve``: the agent's dual algebra, messages, the link). Agreement is checked on the trajectories
 (``max_traj_diff_m``: max over time and vehicles of the position difference)
 and on the closed-loop cost (17) (``cost_rel_diff``).
 
@@ -33,6 +37,7 @@ from rich.table import Table
 from cosim.config import load_scenario, read_yaml, resolve_scenario_path, validate_scenario
 
 FAST = "fast"
+EXACT = "newton_kkt"  # the fast backend's exact variant (every round to tol), for comparison
 REFERENCE = "ipopt"
 
 
@@ -109,11 +114,16 @@ def bench_scenario(name: str, duration_s: float, backends: tuple[str, ...], fmus
         rep = [float(np.max(np.linalg.norm(r["positions"] - first["positions"], axis=2), initial=0.0))
                for r in runs[b][1:] if r["positions"].shape == first["positions"].shape]
         p50 = float(np.median(steps)) / 1e3
+        # Where a step's time goes: solver calls vs. everything else (agent algebra, messages, link).
+        n_solves = solves.size
+        overhead_us = (steps.sum() - solves.sum()) * 1e3 / n_solves if n_solves else None
         out["backends"][b] = {
             "step_ms_p50": _pctl(steps, 50),
             "step_ms_p99": _pctl(steps, 99),
             "step_ms_p50_per_run": [float(np.median(r["step_s"]) * 1e3) for r in runs[b]],
             "solve_ms_p50": _pctl(solves, 50),
+            "solves_per_step": n_solves / steps.size if steps.size else None,
+            "overhead_us_per_solve": overhead_us,
             "speedup": ref_p50 / p50 if p50 > 0 else None,
             "realtime_factor": first["metrics"].get("realtime_factor"),
             "closed_loop_cost": cost,
@@ -178,7 +188,7 @@ def bench_scaling(ns=(2, 4, 8, 16), topologies=("line", "ring"), steps: int = 6,
     return out
 
 
-def bench_dmpc(scenarios=("paper_table1", "docking"), duration_s: float = 20.0, backends=(REFERENCE, FAST),
+def bench_dmpc(scenarios=("paper_table1", "docking"), duration_s: float = 20.0, backends=(REFERENCE, EXACT, FAST),
                fast_repeats: int = 2, scaling_ns=(2, 4, 8, 16), scaling_steps: int = 6, scaling: bool = True,
                log: Callable[[str], None] | None = None) -> dict:
     """The DMPC benchmark: per scenario and backend, step times, speedup and agreement; then scaling.
@@ -238,16 +248,25 @@ def bench_dmpc_command(
     if quick:
         kwargs.update(duration_s=min(duration, 3.0), fast_repeats=1, scaling_ns=(2, 4, 8), scaling_steps=4)
     res = bench_dmpc(log=lambda s: console.print(f"[dim]{s}[/dim]", highlight=False), **kwargs)
-    table = Table(title=f"DMPC per control step (2 agents x L rounds), {res['duration_s']:g} s simulated, FMU plant")
-    for col in ("scenario", "backend", "step p50 [ms]", "step p99 [ms]", "solve p50 [ms]", "speedup", "realtime x",
-                "max traj diff [m]", "cost rel diff", "ipopt fallbacks"):
+    table = Table(title=f"DMPC per control step (2 agents x L rounds), {res['duration_s']:g} s simulated, FMU plant; "
+                        f"fast = newton_rti, newton_kkt = every round to tol")
+    for col in ("scenario", "backend", "step p50 [ms]", "step p99 [ms]", "speedup", "realtime x", "max traj diff [m]",
+                "cost rel diff", "solves/step", "solve p50 [us]", "other/solve [us]", "ipopt fallbacks"):
         table.add_column(col, justify="right" if col not in ("scenario", "backend") else "left")
     for name, s in res["scenarios"].items():
         for b, r in s["backends"].items():
-            table.add_row(name, b, _fmt(r["step_ms_p50"]), _fmt(r["step_ms_p99"]), _fmt(r["solve_ms_p50"]), _fmt(r["speedup"], ".3g"),
+            solve_us = None if r["solve_ms_p50"] is None else r["solve_ms_p50"] * 1e3
+            table.add_row(name, b, _fmt(r["step_ms_p50"]), _fmt(r["step_ms_p99"]), _fmt(r["speedup"], ".3g"),
                           _fmt(r["realtime_factor"], ".3g"), _fmt(r["max_traj_diff_m"], ".2e"), _fmt(r["cost_rel_diff"], ".2e"),
+                          _fmt(r["solves_per_step"], ".3g"), _fmt(solve_us, ".4g"), _fmt(r["overhead_us_per_solve"], ".3g"),
                           _fmt(r["backend_ipopt_fallbacks"]))
     console.print(table)
+    for name, s in res["scenarios"].items():
+        ref = s["backends"][REFERENCE]["step_ms_p50"]
+        solves = s["backends"][REFERENCE]["solves_per_step"]
+        if ref and solves:
+            console.print(f"{name}: 100x the reference is a step of {ref / 100:.3g} ms, "
+                          f"{ref / 100 / solves * 1e3:.3g} us per agent and round, all included")
     if "scaling" in res:
         st = Table(title="Scaling in n (fast backend, no objects, consensus; LOS cameras on the line)")
         for col in ("topology", "n", "step p50 [ms]", "per agent [ms]", "step(n)/step(2)"):

@@ -1,4 +1,4 @@
-"""The fast DMPC backend (``newton_kkt``, alias ``fast``) against the IPOPT reference.
+"""The fast DMPC backends (``newton_kkt``; ``newton_rti``, alias ``fast``) against the IPOPT reference.
 
 * the same KKT conditions at the returned point (stationarity of the Lagrangian
   from CasADi derivatives, primal feasibility, complementarity, multiplier signs);
@@ -84,7 +84,7 @@ def random_case(nlp, problem, name: str, rng: np.random.Generator, push: float =
     return p, w0
 
 
-def test_fast_alias_picks_newton_kkt_for_local_problems_and_ipopt_for_the_centralized_one():
+def test_fast_alias_picks_newton_rti_for_local_problems_and_ipopt_for_the_centralized_one():
     from controllers.backends.ipopt import IpoptSolver
     from controllers.ocp import centralized_problem
 
@@ -92,7 +92,8 @@ def test_fast_alias_picks_newton_kkt_for_local_problems_and_ipopt_for_the_centra
     problem = build_problem(cfg)
     assert isinstance(make_solver(local_problem(problem, "v2"), FAST), NewtonKktSolver)
     assert isinstance(make_solver(centralized_problem(problem), FAST), IpoptSolver)
-    assert "newton_kkt" in BACKENDS
+    assert {"newton_kkt", "newton_rti"} <= BACKENDS.keys()
+    assert make_solver(local_problem(problem, "v2"), FAST).rti and not make_solver(local_problem(problem, "v2"), "newton_kkt").rti
     with pytest.raises(ConfigError, match="controller.backend: newton_kkt"):
         make_solver(centralized_problem(problem), "newton_kkt")
 
@@ -150,3 +151,33 @@ def test_short_closed_loop_matches_ipopt(built_fmus):
     diff = np.linalg.norm(runs[FAST] - runs["ipopt"], axis=2)
     assert runs[FAST].shape == runs["ipopt"].shape and runs[FAST].shape[0] == 40
     assert diff.max() < 0.01, diff.max()
+
+
+def test_real_time_iteration_takes_one_newton_step_in_intermediate_rounds(solvers, problem):
+    """``newton_rti`` (the ``fast`` alias): one step per intermediate round, exact final rounds and cold starts."""
+    nlp, ipopt, fast = solvers["v1"]
+    assert fast.rti
+    rng = np.random.default_rng(11)
+    p_prev, w0 = random_case(nlp, problem, "v1", rng)
+    cold = fast.solve(p_prev, w0, None, intermediate=True)  # a cold start is never left inexact
+    assert cold.status == "Solve_Succeeded" and cold.kkt_error <= fast.tol
+    p = p_prev.copy()
+    p[6:] += rng.normal(0, 0.2, p.size - 6)  # a round's dual step is small; a large one trips rti_max_error
+    exact = ipopt.solve(p, cold.w, cold.lam_g)
+    step = fast.solve(p, cold.w, cold.lam_g, intermediate=True)
+    assert step.iterations == 1 and step.success
+    assert step.status in ("Real_Time_Iteration", "Solve_Succeeded")
+    assert step.kkt_error <= fast.rti_max_error
+    # One Newton step from the previous round's point lands next to the new optimum...
+    np.testing.assert_allclose(step.w, exact.w, atol=1e-3, rtol=0)
+    # ...and the final round, warm-started there, converges to it.
+    final = fast.solve(p, step.w, step.lam_g)
+    assert final.status == "Solve_Succeeded" and final.kkt_error <= fast.tol
+    np.testing.assert_allclose(final.w, exact.w, atol=1e-5, rtol=0)
+    kkt = kkt_residuals(nlp, final.w, final.lam_g, p)
+    assert kkt["stationarity"] < 1e-6 and kkt["primal_g"] < 1e-7, kkt
+    # A large change of the duals leaves the one step too far off: it iterates on to tol.
+    p_far = p.copy()
+    p_far[6:] += rng.normal(0, 20.0, p.size - 6)
+    far = fast.solve(p_far, final.w, final.lam_g, intermediate=True)
+    assert far.iterations > 1 and far.status == "Solve_Succeeded"

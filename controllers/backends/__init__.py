@@ -8,24 +8,31 @@ touching them. ``ipopt`` is the reference (as in the paper).
 
 from __future__ import annotations
 
+from functools import partial
+
 from controllers.backends.base import NlpResult, NlpSolver
 from controllers.backends.ipopt import IpoptSolver
 from controllers.backends.newton_kkt import NewtonKktSolver
 from controllers.ocp import Nlp
 from cosim.errors import ConfigError
 
-BACKENDS = {"ipopt": IpoptSolver, "newton_kkt": NewtonKktSolver}
-FAST = "fast"  # the fastest backend that handles the problem: newton_kkt for (25), else ipopt
+BACKENDS = {
+    "ipopt": IpoptSolver,
+    "newton_kkt": NewtonKktSolver,
+    # newton_kkt with one Newton step per intermediate negotiation round (acados' SQP_RTI idea)
+    "newton_rti": partial(NewtonKktSolver, rti=True),
+}
+FAST = "fast"  # the fastest backend that handles the problem: newton_rti for (25), else ipopt
 
 
 def make_solver(nlp: Nlp, backend: str) -> NlpSolver:
     """A solver for ``nlp`` from the backend registry; unknown names list the known ones.
 
-    ``fast`` picks ``newton_kkt`` for an agent's local problem (25) and
+    ``fast`` picks ``newton_rti`` for an agent's local problem (25) and
     ``ipopt`` for the centralized problem (18), which newton_kkt does not handle.
     """
     if backend == FAST:
-        backend = "newton_kkt" if NewtonKktSolver.handles(nlp) else "ipopt"
+        backend = "newton_rti" if NewtonKktSolver.handles(nlp) else "ipopt"
     try:
         cls = BACKENDS[backend]
     except KeyError:

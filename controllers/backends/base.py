@@ -28,6 +28,9 @@ class NlpResult:
         Iterations taken.
     solve_time_s : float
         Wall time of the solve call.
+    kkt_error : float or None
+        KKT error of ``w`` where the backend measures it (an inexact
+        real-time iteration reports it instead of converging).
     """
 
     w: np.ndarray
@@ -37,9 +40,19 @@ class NlpResult:
     status: str
     iterations: int
     solve_time_s: float
+    kkt_error: float | None = None
 
 
 class NlpSolver(Protocol):
     """Solve a parametric NLP from a warm start."""
 
-    def solve(self, p: np.ndarray, w0: np.ndarray, lam_g0: np.ndarray | None = None) -> NlpResult: ...
+    def solve(self, p: np.ndarray, w0: np.ndarray, lam_g0: np.ndarray | None = None,
+              intermediate: bool = False) -> NlpResult:
+        """Solve from the warm start ``(w0, lam_g0)``.
+
+        ``intermediate`` says the result only seeds another solve of a nearby
+        problem (a negotiation round before the last of a control step). A
+        real-time-iteration backend may then return an inexact iterate; the
+        reference backend ignores it and always converges.
+        """
+        ...

@@ -33,7 +33,9 @@ class IpoptSolver:
         opts.update(options or {})
         self._solver = ca.nlpsol("local_ipopt", "ipopt", {"x": nlp.w, "p": nlp.p, "f": nlp.f, "g": nlp.g}, opts)
 
-    def solve(self, p: np.ndarray, w0: np.ndarray, lam_g0: np.ndarray | None = None) -> NlpResult:
+    def solve(self, p: np.ndarray, w0: np.ndarray, lam_g0: np.ndarray | None = None,
+              intermediate: bool = False) -> NlpResult:
+        """Solve to convergence (``intermediate`` is ignored: the reference is always exact)."""
         args = dict(x0=w0, p=p, lbx=self.nlp.lbw, ubx=self.nlp.ubw, lbg=self.nlp.lbg, ubg=self.nlp.ubg)
         if lam_g0 is not None:
             args["lam_g0"] = lam_g0

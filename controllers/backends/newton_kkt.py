@@ -31,6 +31,16 @@ Exact reduction: the consensus sequence Theta enters only
 is solved in closed form, ``Theta = eta - c_theta / (2 P)``; the reduced
 problem has the same multipliers for the remaining constraints.
 
+Real-time iteration (``newton_rti``, what ``fast`` picks): in the negotiation
+rounds before the last of a control step the problem of round r + 1 differs
+from round r's only by the dual step, so one Newton step from round r's
+primal-dual point already lands within ~1e-9 of the new optimum in most rounds
+(the KKT error is returned in ``NlpResult.kkt_error``). Those rounds take that
+one step, as acados' ``SQP_RTI`` does once per sampling instant; the last round
+of every step, any cold start and any step that leaves the KKT error above
+``rti_max_error`` iterate to ``tol``, so the input applied to the vehicle is the
+converged optimum for the final duals.
+
 Safety net: if the Newton iteration does not reach the tolerance within
 ``max_iter`` iterations (or produces non-finite numbers) the solve is handed to
 IPOPT from the same warm start and counted in ``fallbacks``.
@@ -51,8 +61,8 @@ from controllers.backends.base import NlpResult
 from controllers.ocp import Nlp
 from cosim.errors import ConfigError
 
-# -O1: the generated straight-line code compiles ~20x faster than at -O2/-O3 and runs within 15% of it.
-CFLAGS = os.environ.get("DOCK_COSIM_CODEGEN_CFLAGS", "-O1 -march=native")
+# -O2: about 9 s of gcc for the looped Newton step (-O1: 7 s) and ~20 % faster calls between Python work.
+CFLAGS = os.environ.get("DOCK_COSIM_CODEGEN_CFLAGS", "-O2 -march=native")
 CACHE_DIR = Path(os.environ.get("DOCK_COSIM_CODEGEN_DIR", Path(tempfile.gettempdir()) / "dock_cosim_codegen"))
 
 
@@ -156,6 +166,14 @@ class NewtonKktSolver:
         Tolerance on the stationarity, feasibility and complementarity residuals.
     max_iter : int
         Newton iterations before falling back to IPOPT.
+    rti : bool
+        Real-time iteration for intermediate solves (``solve(..., intermediate=True)``,
+        the negotiation rounds before the last): one Newton step from the
+        previous solution, returned with its KKT error, like acados'
+        ``SQP_RTI``. Final solves, cold starts and a step that leaves the KKT
+        error above ``rti_max_error`` iterate to ``tol`` as usual.
+    rti_max_error : float
+        KKT error above which an intermediate step keeps iterating.
     linsol : str
         CasADi linear solver for the KKT system (``"qr"`` or ``"ldl"``).
     """
@@ -166,10 +184,12 @@ class NewtonKktSolver:
         return {"U", "X", "Theta"} <= nlp.layout.keys()
 
     def __init__(self, nlp: Nlp, tol: float = 1e-9, max_iter: int = 20, linsol: str = "qr", compile: bool = True,
-                 loop: bool = True) -> None:
+                 loop: bool = True, rti: bool = False, rti_max_error: float = 1e-3) -> None:
         self.nlp = nlp
         self.tol = tol
         self.max_iter = max_iter
+        self.rti = rti
+        self.rti_max_error = rti_max_error
         self.fallbacks = 0
         self.debug = False
         self._nw = int(nlp.w.shape[0])
@@ -402,13 +422,14 @@ class NewtonKktSolver:
         w[self._th] = y[self._ix_eta] - p[self._sct] / self._P2
         return w
 
-    def solve(self, p: np.ndarray, w0: np.ndarray, lam_g0: np.ndarray | None = None) -> NlpResult:
+    def solve(self, p: np.ndarray, w0: np.ndarray, lam_g0: np.ndarray | None = None,
+              intermediate: bool = False) -> NlpResult:
         start = time.perf_counter()
         ny, ng, nb = self.ny, self.ng, self.nb
-        y = np.asarray(w0, dtype=float)[self.ymap]
         p = np.asarray(p, dtype=float)
         if self._fast:
-            return self._solve_fast(y, lam_g0, p, w0, start)
+            return self._solve_fast(lam_g0, p, w0, start, intermediate and self.rti)
+        y = np.asarray(w0, dtype=float)[self.ymap]
         if lam_g0 is None:
             lam_g = np.zeros(ng)
             lam_x = np.zeros(nb)
@@ -442,36 +463,46 @@ class NewtonKktSolver:
                              status="Solve_Succeeded", iterations=it, solve_time_s=time.perf_counter() - start)
         return self._ipopt(p, w0, lam_g0, start, it)
 
-    def _solve_fast(self, y, lam_g0, p, w0, start) -> NlpResult:
-        """The Riccati path: one C call per Newton iteration, masks and KKT error computed in C."""
+    def _solve_fast(self, lam_g0, p, w0, start, one_step: bool = False) -> NlpResult:
+        """The Riccati path: one C call per Newton iteration, masks and KKT error computed in C.
+
+        ``one_step``: real-time iteration (see ``rti``), when warm-started from our own solution.
+        """
         fn = self._fast_fn
         inp, out = fn.inp, fn.out
         ny, ng = self.ny, self.ng
-        inp[:ny] = y
+        y = inp[:ny]
+        np.take(np.asarray(w0, dtype=float), self.ymap, out=y)
         inp[ny + ng:ny + ng + self._np] = p
-        if lam_g0 is not None and lam_g0 is self._last_lam_g:
+        own = lam_g0 is not None and lam_g0 is self._last_lam_g
+        if own:
             # Warm start from our own last solution: its multipliers and the active set
             # predicted at it (by the C function) are the best first guess.
             inp[ny:ny + ng] = lam_g0
             inp[self._i_masks] = self._last_masks
         else:
             self._initial_masks(y, lam_g0, inp)
+        # (a cold start is never left inexact: it may be far from any optimum)
+        accept = self.rti_max_error if (one_step and own) else self.tol
         tol = self.tol
         o_y_lg = slice(0, ny + ng)
         ok = False
         it = 0
+        err = float("nan")
+        i_err = self._o_err.start
         for it in range(1, self.max_iter + 1):
             try:
                 fn()
             except RuntimeError:  # a failed evaluation is handed to IPOPT like a non-convergence
                 break
-            err = out[self._o_err][0]
-            if err <= tol:
+            err = out[i_err]
+            if err <= accept:
                 # (C fmax ignores NaN: check the iterate itself before accepting)
                 ok = bool(np.isfinite(out[o_y_lg]).all())
                 break
             if not np.isfinite(err):
                 break
+            accept = tol  # a real-time step that was not good enough converges fully
             inp[o_y_lg] = out[o_y_lg]
             inp[self._i_masks] = out[self._o_next]
         self.stats["fast_iters"] += it
@@ -480,8 +511,10 @@ class NewtonKktSolver:
             self._lam_u = out[self._o_lu].copy()
             self._last_masks = out[self._o_next].copy()
             self._last_lam_g = lam_g = out[self._o_lg].copy()
-            return NlpResult(w=self._w_of_y(y, p), lam_g=lam_g, objective=float(out[self._o_f][0]),
-                             success=True, status="Solve_Succeeded", iterations=it, solve_time_s=time.perf_counter() - start)
+            status = "Solve_Succeeded" if err <= tol else "Real_Time_Iteration"
+            return NlpResult(w=self._w_of_y(y, p), lam_g=lam_g, objective=float(out[self._o_f.start]),
+                             success=True, status=status, iterations=it, solve_time_s=time.perf_counter() - start,
+                             kkt_error=float(err))
         self._last_lam_g = None
         return self._ipopt(p, w0, lam_g0, start, it)
 
