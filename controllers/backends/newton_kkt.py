@@ -17,7 +17,8 @@ scaled stationarity, infeasibility and complementarity <= ``tol`` = 1e-9).
 
 One Newton iteration is a single call (ctypes, preallocated buffers) of a
 CasADi function code-generated to C and compiled with gcc (cached on disk by
-content hash under ``$TMPDIR/dock_cosim_codegen``): exact Hessian and
+content hash under ``$TMPDIR/dock_cosim_codegen``), built from stage functions
+looped over the horizon as acados builds its solvers: exact Hessian and
 Jacobian, a Riccati sweep over the horizon that eliminates, stage by stage,
 the inputs fixed at a bound and the active state constraints of the next knot
 (a state constraint on x_{k+1} is a mixed constraint on (x_k, u_k) through the
@@ -273,7 +274,7 @@ class NewtonKktSolver:
             obj_rows = [[int(j) for j in obj_idx if knot[j] == k] for k in range(N)]
             if loop:
                 fast_fun = _looped_step(N, nx, nu, ny, ng, nd, u_pos, obj_rows, y, lam_g, p, m_u, t_u, a_g, t_g,
-                                        H, J, g, grad_f, f, iu_y, ix_y, self._kkt_error_and_masks)
+                                        H, J, g, grad_f, f, iu_y, ix_y, self._kkt_terms)
             else:
                 du, dx, lam_dyn, lam_obj, lam_u = _riccati_step(
                     N, nx, nu, m_u, t_u - y_u, a_g, t_g, H, J, g, grad_f, iu_y, ix_y, obj_rows)
@@ -340,15 +341,27 @@ class NewtonKktSolver:
 
     def _kkt_error_and_masks(self, yu, lam_g, lam_u, g, stat, u_pos):
         """Symbolic KKT error (max of scaled stationarity, infeasibility, complementarity) and next masks."""
-        ng, c = self.ng, self._c
+        row_err, a_next, t_next, in_err, m_next, tu_next = self._kkt_terms(yu, lam_g, lam_u, g, u_pos)
+        err = ca.mmax(ca.fabs(stat)) / _dual_scale(lam_g, self.ng)
+        for t in row_err + in_err:
+            err = ca.fmax(err, t)
+        return err, ca.vertcat(*m_next, *tu_next, *a_next, *t_next)
+
+    def _kkt_terms(self, yu, lam_g, lam_u, g, u_pos):
+        """Per row of g and per input: infeasibility + complementarity error and the next active-set masks.
+
+        Returns ``(row_err, a_next, t_next, in_err, m_next, tu_next)``, lists of
+        scalars: a row is predicted active (``a_next`` 1, target ``t_next``) by
+        the primal-dual rule ``lambda + c (g - bound)`` beyond the bound; an input
+        is free (``m_next`` 1) unless the rule fixes it at ``tu_next``.
+        """
+        c = self._c
         lbu, ubu = self.nlp.lbw[self.ymap][u_pos], self.nlp.ubw[self.ymap][u_pos]
-        s_d = ca.fmax(1.0, ca.sum1(ca.fabs(lam_g)) / max(ng, 1) / 100.0)
-        terms = [ca.mmax(ca.fabs(stat)) / s_d]
-        a_next, t_next = [], []
-        for j in range(ng):
+        row_err, a_next, t_next = [], [], []
+        for j in range(self.ng):
             lb, ub, gj, lj = self.lbg[j], self.ubg[j], g[j], lam_g[j]
             if self.eq[j]:
-                terms.append(ca.fabs(gj - lb))
+                row_err.append(ca.fabs(gj - lb))
                 a_next.append(ca.SX(1.0))
                 t_next.append(ca.SX(lb))
                 continue
@@ -356,19 +369,16 @@ class NewtonKktSolver:
             lo = lj + c * (gj - lb) < 0 if np.isfinite(lb) else ca.SX(0)
             a_next.append(ca.logic_or(up, lo))
             t_next.append(ca.if_else(up, ub if np.isfinite(ub) else 0.0, lb if np.isfinite(lb) else 0.0))
-            terms += _side_errors(gj, lj, lb, ub)
-        m_next, tu_next = [], []
+            row_err.append(_fmax_all(_side_errors(gj, lj, lb, ub)))
+        in_err, m_next, tu_next = [], [], []
         for i in range(yu.shape[0]):
             lb, ub, ui, li = lbu[i], ubu[i], yu[i], lam_u[i]
             up = li + c * (ui - ub) > 0 if np.isfinite(ub) else ca.SX(0)
             lo = li + c * (ui - lb) < 0 if np.isfinite(lb) else ca.SX(0)
             m_next.append(1 - ca.logic_or(up, lo))
             tu_next.append(ca.if_else(up, ub if np.isfinite(ub) else 0.0, lb if np.isfinite(lb) else 0.0))
-            terms += _side_errors(ui, li, lb, ub)
-        err = terms[0]
-        for t in terms[1:]:
-            err = ca.fmax(err, t)
-        return err, ca.vertcat(*m_next, *tu_next, *a_next, *t_next)
+            in_err.append(_fmax_all(_side_errors(ui, li, lb, ub)))
+        return row_err, a_next, t_next, in_err, m_next, tu_next
 
     # -- active set ------------------------------------------------------------
 
@@ -575,14 +585,16 @@ def _interleave(N: int, ny: int, nb: int, ib: np.ndarray, J: ca.SX) -> list[int]
 
 
 def _looped_step(N, nx, nu, ny, ng, nd, u_pos, obj_rows, y, lam_g, p, m_u, t_u, a_g, t_g,
-                 H, J, g, grad_f, f, iu_y, ix_y, kkt_error_and_masks) -> ca.Function:
-    """The Newton step of :func:`_riccati_step` with the sweeps as loops over one stage function.
+                 H, J, g, grad_f, f, iu_y, ix_y, kkt_terms) -> ca.Function:
+    """The Newton step of :func:`_riccati_step` with every horizon-long part a loop over one stage.
 
-    Derivatives (H, J, g, grad f) are one straight-line SX function that lays
-    out per-stage blocks as columns; the backward and forward Riccati sweeps
-    are ``mapaccum`` loops over a single stage function each; the residuals at
-    the new point are straight-line SX again. The generated C is a fraction
-    of the size of the unrolled sweep (instruction cache, compile time).
+    The derivatives (H, J, g, grad f as per-stage blocks) and the residuals,
+    KKT error and masks at the new point are stage functions ``map``-ped over
+    the knots (:func:`_stagewise`, which checks that each stage really is the
+    reference stage's function); the backward and forward Riccati sweeps are
+    ``mapaccum`` loops. The generated C is a few stages long instead of the
+    whole horizon: a fifth of the code of the straight-line version, which
+    keeps it in the caches between calls from Python and halves gcc's time.
     """
     mo = max((len(r) for r in obj_rows), default=0)
     Z = lambda r, c: ca.SX.zeros(r, c)  # noqa: E731
@@ -608,7 +620,6 @@ def _looped_step(N, nx, nu, ny, ng, nd, u_pos, obj_rows, y, lam_g, p, m_u, t_u, 
         uk = m_u[nu * k: nu * k + nu]
         masks.append(ca.vertcat(uk, (1 - uk) * (t_u[nu * k: nu * k + nu] - y[iu_y[k]]), *mk))
     VN = ca.vertcat(ca.vec(H[ix_y[N - 1], ix_y[N - 1]]), grad_f[ix_y[N - 1]])
-    derivs = ca.Function("derivs", [y, lam_g, p, m_u, t_u, a_g, t_g], [ca.horzcat(*cols), ca.horzcat(*masks), VN])
     LS = cols[0].shape[0]
     LM = masks[0].shape[0]
     nV = nx * nx + nx
@@ -684,7 +695,11 @@ def _looped_step(N, nx, nu, ny, ng, nd, u_pos, obj_rows, y, lam_g, p, m_u, t_u, 
     # Compose in MX.
     Y, LGm, Pm = ca.MX.sym("y", ny), ca.MX.sym("lam_g", ng), ca.MX.sym("p", p.shape[0])
     MU, TU, AG, TG = ca.MX.sym("m_u", N * nu), ca.MX.sym("t_u", N * nu), ca.MX.sym("a_g", ng), ca.MX.sym("t_g", ng)
-    SD, MD, VNm = derivs(Y, LGm, Pm, MU, TU, AG, TG)
+    per_stage, n_mapped_d = _stagewise("derivs", [ca.vertcat(cols[k], masks[k]) for k in range(N)],
+                                       [y, lam_g, p, m_u, t_u, a_g, t_g], [Y, LGm, Pm, MU, TU, AG, TG])
+    SDM = ca.reshape(per_stage, LS + LM, N)
+    SD, MD = SDM[:LS, :], SDM[LS:, :]
+    VNm = ca.Function("derivs_terminal", [y, lam_g, p], [VN])(Y, LGm, Pm)
     rev = list(range(N - 1, -1, -1))
     _, Gr, Vr = bwd.mapaccum("riccati_bwd_loop", N)(VNm, SD[:, rev], MD[:, rev])
     Gs, Vs = Gr[:, rev], Vr[:, rev]
@@ -701,15 +716,31 @@ def _looped_step(N, nx, nu, ny, ng, nd, u_pos, obj_rows, y, lam_g, p, m_u, t_u, 
             gather[j] = nd + k * mo + r
     lam_g1 = ca.vertcat(lam_dyn, lam_obj)[gather.tolist()]
     y1 = Y + dy
-    # Residuals, KKT error and next masks at the new point (straight-line SX).
+    # Residuals, KKT error and next masks at the new point, stage by stage: rows of g, the
+    # stationarity of the stage's variables, its error terms and masks.
     ys, lgs, lus = ca.SX.sym("ys", ny), ca.SX.sym("lgs", ng), ca.SX.sym("lus", N * nu)
     Eu = ca.DM(ca.Sparsity.triplet(N * nu, ny, list(range(N * nu)), u_pos.tolist()), 1.0)
     g1 = ca.substitute(g, y, ys)
     stat1 = ca.substitute(grad_f + J.T @ lam_g, ca.vertcat(y, lam_g), ca.vertcat(ys, lgs)) + Eu.T @ lus
     f1 = ca.substitute(f, y, ys)
-    err, nxt = kkt_error_and_masks(ys[u_pos.tolist()], lgs, lus, g1, stat1, u_pos)
-    resid = ca.Function("resid", [ys, lgs, lus, p], [g1, f1, err, nxt])
-    g1m, f1m, errm, nxtm = resid(y1, lam_g1, lam_u, Pm)
+    row_err, a_next, t_next, in_err, m_next, tu_next = kkt_terms(ys[u_pos.tolist()], lgs, lus, g1, u_pos)
+    stage_exprs, dest = [], []  # dest: (output, index) of each entry of a stage's column
+    for k in range(N):
+        rows = list(range(nx * k, nx * k + nx)) + list(obj_rows[k])
+        ins = list(range(nu * k, nu * k + nu))
+        var = iu_y[k] + ix_y[k]
+        stage_exprs.append(ca.vertcat(
+            g1[rows], ca.mmax(ca.fabs(stat1[var])), _fmax_all([row_err[j] for j in rows] + [in_err[i] for i in ins]),
+            *[a_next[j] for j in rows], *[t_next[j] for j in rows], *[m_next[i] for i in ins], *[tu_next[i] for i in ins]))
+        dest += ([("g", j) for j in rows] + [("stat", k), ("err", k)] + [("a", j) for j in rows] + [("t", j) for j in rows]
+                 + [("m", i) for i in ins] + [("tu", i) for i in ins])
+    flat, n_mapped_r = _stagewise("resid", stage_exprs, [ys, lgs, lus, p], [y1, lam_g1, lam_u, Pm])
+    at = {d: i for i, d in enumerate(dest)}
+    g1m = flat[[at[("g", j)] for j in range(ng)]]
+    errm = ca.fmax(ca.mmax(flat[[at[("stat", k)] for k in range(N)]]) / _dual_scale(lam_g1, ng),
+                   ca.mmax(flat[[at[("err", k)] for k in range(N)]]))
+    nxtm = flat[[at[(key, i)] for key, n in (("m", N * nu), ("tu", N * nu), ("a", ng), ("t", ng)) for i in range(n)]]
+    f1m = ca.Function("objective", [ys, p], [f1])(y1, Pm)
     IN = ca.vertcat(Y, LGm, Pm, MU, TU, AG, TG)
     OUT = ca.vertcat(y1, lam_g1, lam_u, g1m, f1m, errm, nxtm)
     return ca.Function("newton_riccati", [IN], [OUT])
@@ -807,6 +838,83 @@ def _riccati_step(N, nx, nu, m_u, delta_u, a_g, t_g, H, J, g, grad_f, iu_y, ix_y
         lam_dyn.append(lam)
         lam_u.append((1 - m_u[nu * k: nu * k + nu]) * lu)
     return du_all, dx_all, ca.vertcat(*lam_dyn), lam_obj, ca.vertcat(*lam_u)
+
+
+def _dual_scale(lam_g, ng: int):
+    """IPOPT's scaling of the dual infeasibility: s_d = max(1, mean |lambda| / 100)."""
+    return ca.fmax(1.0, ca.sum1(ca.fabs(lam_g)) / max(ng, 1) / 100.0)
+
+
+def _fmax_all(terms: list):
+    out = terms[0]
+    for t in terms[1:]:
+        out = ca.fmax(out, t)
+    return out
+
+
+def _stagewise(name: str, exprs: list, groups: list, args: list):
+    """``vertcat(*exprs)`` evaluated at ``args``, with one stage function mapped over the horizon.
+
+    ``exprs[k]`` is stage k's part of a horizon-long SX computation, in the
+    symbols of ``groups`` (SX vectors; ``args`` are the MX values to
+    substitute, group by group). Stages whose expression has the structure
+    of a reference stage -- the same size and the same number of symbols from
+    each group, taken in index order, and the same numbers at a random point --
+    become one SX function evaluated by a ``map`` loop (acados generates its
+    stage functions this way); the others stay straight-line. The generated C
+    is then about one stage long instead of N, which keeps it in the
+    instruction cache between Python calls and compiles in a fraction of the time.
+    """
+    where = {}
+    for gi, grp in enumerate(groups):
+        for i in range(grp.numel()):
+            where[grp[i].element_hash()] = (gi, i)
+
+    def symbols_of(e):
+        idx = [[] for _ in groups]
+        for sym in ca.symvar(e):
+            gi, i = where[sym.element_hash()]
+            idx[gi].append(i)
+        return [sorted(v) for v in idx]
+
+    n = len(exprs)
+    idx = [symbols_of(e) for e in exprs]
+    ref = n // 2
+    sig = [(exprs[k].shape[0], tuple(len(v) for v in idx[k])) for k in range(n)]
+    cands = [k for k in range(n) if sig[k] == sig[ref]]
+    stage = ca.Function(f"{name}_stage", [ca.vertcat(*[grp[i] for i in idx[ref][gi]]) if idx[ref][gi] else ca.SX(0, 1)
+                                          for gi, grp in enumerate(groups)], [exprs[ref]])
+    # The same numbers as the straight-line expressions at a random point, or straight-line it stays.
+    rng = np.random.default_rng(0)
+    vals = [rng.uniform(-1.0, 1.0, grp.numel()) for grp in groups]
+    whole = np.asarray(ca.Function(f"{name}_check", groups, [ca.vertcat(*exprs)])(*vals)).ravel()
+    offsets = np.cumsum([0] + [exprs[k].shape[0] for k in range(n)])
+    mapped = []
+    for k in cands:
+        got = np.asarray(stage(*[vals[gi][idx[k][gi]] for gi in range(len(groups))])).ravel()
+        want = whole[offsets[k]:offsets[k + 1]]
+        if np.allclose(got, want, rtol=1e-12, atol=1e-12):
+            mapped.append(k)
+    rest = [k for k in range(n) if k not in mapped]
+    parts, order = [], []
+    if mapped:
+        ins = []
+        for gi, a in enumerate(args):
+            m = len(idx[ref][gi])
+            flat = [i for k in mapped for i in idx[k][gi]]
+            ins.append(ca.reshape(a[flat], m, len(mapped)) if m else ca.MX(0, len(mapped)))
+        parts.append(ca.vec(stage.map(len(mapped))(*ins)))
+        order += mapped
+    if rest:
+        parts.append(ca.Function(f"{name}_rest", groups, [ca.vertcat(*[exprs[k] for k in rest])])(*args))
+        order += rest
+    flat = ca.vertcat(*parts)
+    # positions in `flat` of stage k's entries, in stage order
+    pos, o = {}, 0
+    for k in order:
+        pos[k] = list(range(o, o + exprs[k].shape[0]))
+        o += exprs[k].shape[0]
+    return flat[[i for k in range(n) for i in pos[k]]], len(mapped)
 
 
 def _side_errors(v, lam, lb: float, ub: float) -> list:
