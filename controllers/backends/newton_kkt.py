@@ -53,6 +53,7 @@ import hashlib
 import os
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import casadi as ca
@@ -62,12 +63,25 @@ from controllers.backends.base import NlpResult
 from controllers.ocp import Nlp
 from cosim.errors import ConfigError
 
-# -O2: about 9 s of gcc for the looped Newton step (-O1: 7 s) and ~20 % faster calls between Python work.
-CFLAGS = os.environ.get("DOCK_COSIM_CODEGEN_CFLAGS", "-O2 -march=native")
-CACHE_DIR = Path(os.environ.get("DOCK_COSIM_CODEGEN_DIR", Path(tempfile.gettempdir()) / "dock_cosim_codegen"))
+@dataclass(frozen=True)
+class Codegen:
+    """Where generated C is cached and how gcc compiles it.
+
+    Parameters
+    ----------
+    cache_dir : Path
+        Cache of generated sources and shared libraries, keyed by a hash of the
+        source, the CasADi version and the flags (shared by processes: writes are atomic).
+    cflags : tuple of str
+        gcc flags. -O2: the looped Newton step compiles in ~1.5 s and runs ~20 %
+        faster between Python calls than at -O1.
+    """
+
+    cache_dir: Path = Path(tempfile.gettempdir()) / "dock_cosim_codegen"
+    cflags: tuple[str, ...] = ("-O2", "-march=native")
 
 
-def _compile_so(fun: ca.Function, tag: str):
+def _compile_so(fun: ca.Function, tag: str, codegen: Codegen):
     """Code-generate ``fun`` to C and start compiling it with gcc (cached by content hash).
 
     Returns ``(so_path, process)``; ``process`` is None when the library is cached.
@@ -76,25 +90,21 @@ def _compile_so(fun: ca.Function, tag: str):
     """
     import subprocess
 
-    CACHE_DIR.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory() as tmpdir:
-        cwd = os.getcwd()
-        os.chdir(tmpdir)
-        try:
-            src = fun.generate(f"{tag}.c", {"with_header": False, "verbose": False})
-            text = Path(src).read_text()
-        finally:
-            os.chdir(cwd)
-    key = hashlib.sha1((text + ca.__version__ + CFLAGS).encode()).hexdigest()[:16]
-    c_path = CACHE_DIR / f"{tag}_{key}.c"
-    so_path = CACHE_DIR / f"{tag}_{key}.so"
+    cache = Path(codegen.cache_dir)
+    cache.mkdir(parents=True, exist_ok=True)
+    generator = ca.CodeGenerator(f"{tag}.c", {"with_header": False, "verbose": False})
+    generator.add(fun)
+    text = generator.dump()
+    key = hashlib.sha1((text + ca.__version__ + " ".join(codegen.cflags)).encode()).hexdigest()[:16]
+    c_path = cache / f"{tag}_{key}.c"
+    so_path = cache / f"{tag}_{key}.so"
     if so_path.exists():
         return so_path, None
     c_tmp = c_path.with_suffix(f".{os.getpid()}.{id(fun)}.tmp.c")
     c_tmp.write_text(text)
     os.replace(c_tmp, c_path)  # atomic: another process may be compiling the same source
     tmp = so_path.with_suffix(f".{os.getpid()}.{id(fun)}.tmp.so")
-    cmd = ["gcc", *CFLAGS.split(), "-fPIC", "-shared", "-o", str(tmp), str(c_path), "-lm"]
+    cmd = ["gcc", *codegen.cflags, "-fPIC", "-shared", "-o", str(tmp), str(c_path), "-lm"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     proc.dock_tmp = tmp  # type: ignore[attr-defined]
     return so_path, proc
@@ -175,6 +185,8 @@ class NewtonKktSolver:
         error above ``rti_max_error`` iterate to ``tol`` as usual.
     rti_max_error : float
         KKT error above which an intermediate step keeps iterating.
+    codegen : Codegen
+        Cache directory and gcc flags of the generated code.
     linsol : str
         CasADi linear solver for the KKT system (``"qr"`` or ``"ldl"``).
     """
@@ -185,7 +197,7 @@ class NewtonKktSolver:
         return {"U", "X", "Theta"} <= nlp.layout.keys()
 
     def __init__(self, nlp: Nlp, tol: float = 1e-9, max_iter: int = 20, linsol: str = "qr", compile: bool = True,
-                 loop: bool = True, rti: bool = False, rti_max_error: float = 1e-3) -> None:
+                 loop: bool = True, rti: bool = False, rti_max_error: float = 1e-3, codegen: Codegen = Codegen()) -> None:
         self.nlp = nlp
         self.tol = tol
         self.max_iter = max_iter
@@ -304,7 +316,8 @@ class NewtonKktSolver:
             self._u_pos = u_pos
             self._lam_u = np.zeros(nuN)
             if compile:
-                self._fast_fn = _CFun(_compile_so(fast_fun, tag + ("_loop" if loop else "_riccati")), "newton_riccati", n_in, n_out)
+                self._fast_fn = _CFun(_compile_so(fast_fun, tag + ("_loop" if loop else "_riccati"), codegen),
+                                      "newton_riccati", n_in, n_out)
             else:
                 self._fast_fn = _VmFun(fast_fun, n_in)
         # General path: the full KKT system (all inequalities), sparse QR.
@@ -330,7 +343,7 @@ class NewtonKktSolver:
         y1m = Y + y1m
         g1m, s1m, f1m = resid(y1m, lg1m, lx1m, Pm)
         gen = ca.Function("newton_qr", [IN], [ca.vertcat(y1m, lg1m, lx1m, g1m, s1m, f1m)])
-        self._gen_fn = gen if (self._fast or not compile) else ca.external("newton_qr", str(_wait_compiled(*_compile_so(gen, tag + "_qr"))))
+        self._gen_fn = gen if (self._fast or not compile) else ca.external("newton_qr", str(_wait_compiled(*_compile_so(gen, tag + "_qr", codegen))))
         self._P2 = 2.0 * np.tile(P, N)
         self._sct = sct
         self._ix_eta = np.flatnonzero(np.isin(self.ymap, ix[:, :3].ravel()))
