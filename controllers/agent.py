@@ -25,17 +25,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from controllers.backends import make_solver
-from controllers.duals import los_linear_cost, update_consensus_dual, update_los_dual
+from controllers.dual_round import DualRound
 from controllers.model import NU
 from controllers.ocp import local_problem, shift_knots
 from controllers.problem import Camera, DockingProblem
-
-
-def _normals(heading: np.ndarray, phi: float, alpha: float) -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
-    """Components of the cone normals (13), as :func:`controllers.los.cone_normals` computes them."""
-    xi = heading + phi
-    a, b = xi + alpha, xi - alpha
-    return (-np.sin(a), np.cos(a)), (np.sin(b), -np.cos(b))
 
 
 @dataclass(frozen=True)
@@ -115,11 +108,11 @@ class DmpcAgent:
             c for c in problem.inter_vehicle_cameras() if name in (c.vehicle, c.target) and
             (c.vehicle in self.neighbours or c.target in self.neighbours)
         )
+        self.edges = tuple(e for e in problem.edges if name in e)
+        # Updates (27), (28) and the next cost terms, compiled; it holds the duals (zero to start).
+        self._duals = DualRound(name, N, self.mpc.kappa, self.mpc.gamma, self.neighbours, self.cameras, self.edges)
         #: The dual terms (c_pos, c_theta) of the next solve; None when they must be recomputed.
         self._dual_cost = None
-        self.lam = {c.name: np.zeros((N, 2)) for c in self.cameras}
-        self.edges = tuple(e for e in problem.edges if name in e)
-        self.mu = {e: np.zeros((N, 3)) for e in self.edges}
         self.inbox: dict[str, NegotiationMessage] = {}
         self.counters = AgentCounters()
         x0 = problem.initial_state(name)
@@ -146,22 +139,22 @@ class DmpcAgent:
 
     @property
     def lam(self) -> dict[str, np.ndarray]:
-        """LOS duals per camera on my edges, shape (N, 2) each (n+ row, n- row per knot)."""
-        return self._lam
+        """LOS duals per camera on my edges, shape (N, 2) each (n+ row, n- row per knot); live views."""
+        return self._duals.lam
 
     @lam.setter
     def lam(self, value: dict[str, np.ndarray]) -> None:
-        self._lam = value
+        _assign(self._duals.lam, value, f"{self.name}: lambda of camera")
         self._dual_cost = None  # the next solve recomputes its linear cost terms
 
     @property
     def mu(self) -> dict[tuple[str, str], np.ndarray]:
-        """Consensus duals per edge, shape (N, 3) each."""
-        return self._mu
+        """Consensus duals per edge, shape (N, 3) each; live views."""
+        return self._duals.mu
 
     @mu.setter
     def mu(self, value: dict[tuple[str, str], np.ndarray]) -> None:
-        self._mu = value
+        _assign(self._duals.mu, value, f"{self.name}: mu of edge")
         self._dual_cost = None
 
     # -- Algorithm 1 ---------------------------------------------------------
@@ -194,7 +187,8 @@ class DmpcAgent:
         _, scp, sct = self._p_sl
         p = self._p
         if self._dual_cost is None:  # first round of a step: warm start shifted, messages realigned
-            self._dual_cost = (self._position_cost(), self._theta_cost())
+            self._load_round_data()
+            self._dual_cost = self._duals(update=False)
         c_pos, c_theta = self._dual_cost
         p[scp] = c_pos.ravel()
         p[sct] = c_theta.ravel()
@@ -231,82 +225,34 @@ class DmpcAgent:
 
         Returns the number of neighbours whose data was stale (not from this
         step and round); a neighbour never heard from is skipped. The linear
-        cost terms of the next round's problem are computed on the way (they
-        use the same cone normals).
+        cost terms of the next round's problem are computed in the same call.
         """
+        stale = self._load_round_data()
+        self._dual_cost = self._duals(update=True)
+        self.counters.stale_rounds += stale
+        return stale
+
+    def _load_round_data(self) -> int:
+        """Copy the own plan and each neighbour's newest one (aligned to this step) into the dual round."""
+        d = self._duals
         stale = 0
-        neighbour_data = {}
         for j in self.neighbours:
             msg = self.inbox.get(j)
             if msg is None:
+                d.heard[j][0] = 0.0
                 stale += 1
                 continue
             if (msg.step, msg.round) != (self._step, self._round):
                 stale += 1
-            neighbour_data[j] = msg.aligned(self._step)
-        c_pos = self._los_terms(neighbour_data, update=True)
-        for edge in self.edges:
-            i, j = edge
-            other = j if i == self.name else i
-            if other not in neighbour_data:
-                continue
-            other_theta = neighbour_data[other][1]
-            theta_i, theta_j = (self._Theta, other_theta) if i == self.name else (other_theta, self._Theta)
-            self._mu[edge] = update_consensus_dual(self._mu[edge], self.mpc.gamma, theta_i, theta_j)
-        self._dual_cost = (c_pos, self._theta_cost())
-        self.counters.stale_rounds += stale
+            d.neighbour_eta[j][...], d.neighbour_theta[j][...] = msg.aligned(self._step)
+            d.heard[j][0] = 1.0
+        d.own_eta[...] = self._X[:, :3]
+        d.own_theta[...] = self._Theta
         return stale
 
     def control(self) -> np.ndarray:
         """Line 7: the first input of the last solution."""
         return self._U[0].copy()
-
-    # -- dual terms of (24) --------------------------------------------------
-
-    def _position_cost(self) -> np.ndarray:
-        """Sum over cameras on my edges of +lambda^T A (I am the target) or -lambda^T A (I observe)."""
-        data = {j: m.aligned(self._step) for j, m in self.inbox.items()}
-        return self._los_terms(data, update=False)
-
-    def _los_terms(self, neighbour_data: dict, update: bool) -> np.ndarray:
-        """The position cost of (24) per knot; with ``update``, LOS dual step (27) first.
-
-        ``neighbour_data`` maps a neighbour to its (eta, theta) aligned to this
-        step. A camera whose observer is a neighbour not heard from adds nothing;
-        a camera I carry adds its current lambda even without news of the target.
-        """
-        c_pos = np.zeros((self.mpc.N, 2))
-        own_eta = self._X[:, :3]
-        for cam in self.cameras:
-            observing = cam.vehicle == self.name
-            other = neighbour_data.get(cam.target if observing else cam.vehicle)
-            if observing:
-                observer, target = own_eta, (None if other is None else other[0])
-            elif other is None:
-                continue
-            else:
-                observer, target = other[0], own_eta
-            n_plus, n_minus = _normals(observer[:, 2], cam.phi_rad, cam.alpha_rad)
-            lam = self.lam[cam.name]
-            if update and target is not None:
-                # update_los_dual, inlined: max(0, lambda + kappa * A (p_target - p_observer))
-                e = target[:, :2] - observer[:, :2]
-                violation = np.empty((e.shape[0], 2))
-                violation[:, 0] = n_plus[0] * e[:, 0] + n_plus[1] * e[:, 1]
-                violation[:, 1] = n_minus[0] * e[:, 0] + n_minus[1] * e[:, 1]
-                lam = self._lam[cam.name] = np.maximum(0.0, lam + self.mpc.kappa * violation)
-            # los_linear_cost, inlined: lambda^T A per knot
-            sign = -1.0 if observing else 1.0
-            c_pos[:, 0] += sign * (lam[:, 0] * n_plus[0] + lam[:, 1] * n_minus[0])
-            c_pos[:, 1] += sign * (lam[:, 0] * n_plus[1] + lam[:, 1] * n_minus[1])
-        return c_pos
-
-    def _theta_cost(self) -> np.ndarray:
-        """Sum of mu over edges where I am the predecessor, minus where I am the successor."""
-        c_theta = np.zeros((self.mpc.N, 3))
-        for (i, j), mu in self.mu.items():
-            c_theta += mu if i == self.name else -mu
-        return c_theta
 
     # -- read-only views for recorders ----------------------------------------
 
@@ -325,3 +271,10 @@ class DmpcAgent:
         out.update({f"mu[{i}-{j}]": float(np.max(np.abs(v))) for (i, j), v in self.mu.items()})
         return out
 
+
+def _assign(views: dict, values: dict, what: str) -> None:
+    """Copy ``values`` into the live dual ``views``; a key the agent does not hold is an error."""
+    for key, value in values.items():
+        if key not in views:
+            raise KeyError(f"{what} {key!r}: not on this agent (it has {sorted(views)})")
+        views[key][...] = value

@@ -10,18 +10,25 @@ from __future__ import annotations
 
 import numpy as np
 
-from controllers.los import constraint_matrices
+import casadi as ca
+
+from controllers.los import cone_normals
+
+# Every function here takes ``xp=numpy`` (arrays, the reference used by tests and
+# reports) or ``xp=casadi`` (SX matrices, compiled into the agent's per-round
+# function): one statement of the dual algebra for both.
 
 
 def update_los_dual(
-    lam: np.ndarray,
+    lam,
     kappa: float,
-    observer_headings: np.ndarray,
-    observer_positions: np.ndarray,
-    target_positions: np.ndarray,
+    observer_headings,
+    observer_positions,
+    target_positions,
     phi: float,
     alpha: float,
-) -> np.ndarray:
+    xp=np,
+):
     """Projected subgradient step (27) for the LOS dual of one camera.
 
     ``lambda <- max(0, lambda + kappa * A (p_target - p_observer))``, knot by
@@ -41,26 +48,43 @@ def update_los_dual(
         Positions along the latest trajectories.
     phi, alpha : float
         Camera mount angle and half-angle [rad].
+    xp : module
+        ``numpy`` or ``casadi``.
 
     Returns
     -------
     array, shape (K, 2)
         The new multipliers.
     """
-    A = constraint_matrices(observer_headings, phi, alpha)
-    violation = np.einsum("kab,kb->ka", A, target_positions - observer_positions)
-    return np.maximum(0.0, lam + kappa * violation)
+    (pn, pe), (mn, me) = _normal_components(observer_headings, phi, alpha, xp)
+    e_n = target_positions[:, 0] - observer_positions[:, 0]
+    e_e = target_positions[:, 1] - observer_positions[:, 1]
+    violation = _columns([pn * e_n + pe * e_e, mn * e_n + me * e_e], xp)
+    step = lam + kappa * violation
+    return np.maximum(0.0, step) if xp is np else ca.fmax(0.0, step)
 
 
-def update_consensus_dual(mu: np.ndarray, gamma: float, theta_from: np.ndarray, theta_to: np.ndarray) -> np.ndarray:
+def update_consensus_dual(mu, gamma: float, theta_from, theta_to):
     """Subgradient step (28) for edge (from -> to): ``mu <- mu + gamma (theta_from - theta_to)``."""
     return mu + gamma * (theta_from - theta_to)
 
 
-def los_linear_cost(lam: np.ndarray, observer_headings: np.ndarray, phi: float, alpha: float) -> np.ndarray:
+def los_linear_cost(lam, observer_headings, phi: float, alpha: float, xp=np):
     """Per-knot coefficient ``lambda^T A`` (shape (K, 2)) of the LOS dual term in (24).
 
     The target vehicle adds ``+lambda^T A p`` to its cost, the observer ``-lambda^T A p``.
     """
-    A = constraint_matrices(observer_headings, phi, alpha)
-    return np.einsum("ka,kab->kb", lam, A)
+    (pn, pe), (mn, me) = _normal_components(observer_headings, phi, alpha, xp)
+    return _columns([lam[:, 0] * pn + lam[:, 1] * mn, lam[:, 0] * pe + lam[:, 1] * me], xp)
+
+
+def _normal_components(headings, phi: float, alpha: float, xp):
+    """((n+_N, n+_E), (n-_N, n-_E)) per knot, from :func:`controllers.los.cone_normals`."""
+    n_plus, n_minus = cone_normals(headings, phi, alpha, xp=xp)
+    if xp is np:
+        return (n_plus[..., 0], n_plus[..., 1]), (n_minus[..., 0], n_minus[..., 1])
+    return n_plus, n_minus
+
+
+def _columns(columns: list, xp):
+    return np.stack(columns, axis=-1) if xp is np else ca.horzcat(*columns)

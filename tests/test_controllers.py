@@ -103,13 +103,14 @@ def test_consensus_mismatch_moves_mu_and_pulls_theta():
     np.testing.assert_allclose(new[:, 1:], 0.0)
     # A positive price on theta_i (predecessor's cost gets +mu^T theta_i) lowers theta_i.
     p = paper_problem(N=5)
-    free = DockingProblem(vehicles=p.vehicles[:1], edges=(), mpc=p.mpc)
-    agent = DmpcAgent(free, "v1")
-    agent.begin_step(0, free.initial_state("v1"))
+    agent = DmpcAgent(p, "v1")  # v1 -> v2 is an edge; with v2 unheard only the price acts
+    agent.begin_step(0, p.initial_state("v1"))
     base = agent.solve_round(0).theta
     agent.mu = {("v1", "v2"): np.tile([5.0, 0.0, 0.0], (5, 1))}
     priced = agent.solve_round(1).theta
     assert np.all(priced[:, 0] < base[:, 0] - 0.1)
+    with pytest.raises(KeyError, match="mu of edge .*not on this agent"):
+        agent.mu = {("v2", "v3"): np.zeros((5, 3))}
 
 
 def test_los_dual_term_sign_pushes_observer_and_target_apart_from_violation():

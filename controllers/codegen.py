@@ -1,0 +1,137 @@
+"""CasADi functions compiled to C with gcc and called through ctypes.
+
+Shared by the code-generated solver backend and the agents' per-round dual
+algebra: :func:`compile_function` generates C for a CasADi ``Function`` and
+starts gcc in the background (cached on disk by content hash),
+:class:`CFunction` calls the single-input, single-output result with
+preallocated buffers (a few microseconds of Python per call), and
+:class:`VmFunction` evaluates the same function in CasADi's virtual machine
+with the same calling convention, where no compiler is wanted.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Codegen:
+    """Where generated C is cached and how gcc compiles it.
+
+    Parameters
+    ----------
+    cache_dir : Path
+        Cache of generated sources and shared libraries, keyed by a hash of the
+        source, the CasADi version and the flags (shared by processes: writes are atomic).
+    cflags : tuple of str
+        gcc flags. -O2: the looped Newton step compiles in ~1.5 s and runs ~20 %
+        faster between Python calls than at -O1.
+    """
+
+    cache_dir: Path = Path(tempfile.gettempdir()) / "dock_cosim_codegen"
+    cflags: tuple[str, ...] = ("-O2", "-march=native")
+
+
+def compile_function(fun: ca.Function, tag: str, codegen: Codegen):
+    """Code-generate ``fun`` to C and start compiling it with gcc (cached by content hash).
+
+    Returns ``(so_path, process)``; ``process`` is None when the library is cached.
+    The compiler runs in the background so that the agents of one closed loop
+    compile side by side; :class:`CFunction` waits for it at the first call.
+    """
+    import subprocess
+
+    cache = Path(codegen.cache_dir)
+    cache.mkdir(parents=True, exist_ok=True)
+    generator = ca.CodeGenerator(f"{tag}.c", {"with_header": False, "verbose": False})
+    generator.add(fun)
+    text = generator.dump()
+    key = hashlib.sha1((text + ca.__version__ + " ".join(codegen.cflags)).encode()).hexdigest()[:16]
+    c_path = cache / f"{tag}_{key}.c"
+    so_path = cache / f"{tag}_{key}.so"
+    if so_path.exists():
+        return so_path, None
+    c_tmp = c_path.with_suffix(f".{os.getpid()}.{id(fun)}.tmp.c")
+    c_tmp.write_text(text)
+    os.replace(c_tmp, c_path)  # atomic: another process may be compiling the same source
+    tmp = so_path.with_suffix(f".{os.getpid()}.{id(fun)}.tmp.so")
+    cmd = ["gcc", *codegen.cflags, "-fPIC", "-shared", "-o", str(tmp), str(c_path), "-lm"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    proc.dock_tmp = tmp  # type: ignore[attr-defined]
+    return so_path, proc
+
+
+def wait_compiled(so_path: Path, proc) -> Path:
+    if proc is None:
+        return so_path
+    log, _ = proc.communicate()
+    if proc.returncode != 0:
+        raise RuntimeError(f"newton_kkt: gcc failed for {so_path.name}: {log.decode(errors='replace')[-2000:]}")
+    os.replace(proc.dock_tmp, so_path)
+    return so_path
+
+
+class CFunction:
+    """Call a generated single-input, single-output CasADi C function through ctypes.
+
+    Preallocated buffers: one call costs a few microseconds of Python.
+    """
+
+    def __init__(self, compiled, name: str, n_in: int, n_out: int) -> None:
+        self._compiled = compiled
+        self._name = name
+        self.inp = np.zeros(n_in)
+        self.out = np.zeros(n_out)
+        self._f = None
+
+    def _load(self) -> None:
+        import ctypes
+
+        so_path = wait_compiled(*self._compiled)
+        name = self._name
+        self._lib = ctypes.CDLL(str(so_path))
+        f = getattr(self._lib, name)
+        work = getattr(self._lib, f"{name}_work")
+        ci = ctypes.c_longlong
+        sz = [ci(0) for _ in range(4)]
+        work.argtypes = [ctypes.POINTER(ci)] * 4
+        work(*[ctypes.byref(x) for x in sz])
+        sz_arg, sz_res, sz_iw, sz_w = (max(1, x.value) for x in sz)
+        self._iw = (ci * sz_iw)()
+        self._w = (ctypes.c_double * sz_w)()
+        dp = ctypes.POINTER(ctypes.c_double)
+        self._arg = (dp * sz_arg)()
+        self._res = (dp * sz_res)()
+        self._arg[0] = self.inp.ctypes.data_as(dp)
+        self._res[0] = self.out.ctypes.data_as(dp)
+        f.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int]
+        f.restype = ctypes.c_int
+        self._f = f
+        self._args = (ctypes.addressof(self._arg), ctypes.addressof(self._res), ctypes.addressof(self._iw), ctypes.addressof(self._w), 0)
+
+    def __call__(self) -> np.ndarray:
+        if self._f is None:
+            self._load()
+        if self._f(*self._args) != 0:
+            raise RuntimeError("generated function failed")
+        return self.out
+
+
+class VmFunction:
+    """Same calling convention as :class:`CFunction`, evaluated by CasADi's virtual machine (no compiler)."""
+
+    def __init__(self, fun: ca.Function, n_in: int) -> None:
+        self._fun = fun
+        self.inp = np.zeros(n_in)
+        self.out = np.zeros(fun.size1_out(0))
+
+    def __call__(self) -> np.ndarray:
+        self.out[:] = np.asarray(self._fun(self.inp)).ravel()
+        return self.out

@@ -1,0 +1,142 @@
+"""One agent's per-round dual algebra, compiled: steps (27) and (28), then the cost terms of (24).
+
+What an agent computes between two solves is small — a few sines, products
+and maxima per knot — but in numpy it is some forty array operations of about
+a microsecond each, as long as the Newton step itself. :class:`DualRound`
+states it once with the functions of :mod:`controllers.duals` (the same ones
+the numpy reference uses, with ``xp=casadi``), generates C for it and calls it
+through :mod:`controllers.codegen`: one call per round.
+
+The agent fills the input views (its own latest trajectory, each neighbour's
+newest one with a ``heard`` flag, the current duals) and gets the next
+problem's linear cost terms back; the duals are updated in place.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from controllers.codegen import CFunction, Codegen, compile_function
+from controllers.duals import los_linear_cost, update_consensus_dual, update_los_dual
+from controllers.problem import Camera
+
+
+class _Layout:
+    """Named row-major (rows, cols) blocks of one flat vector, and their SX symbols."""
+
+    def __init__(self) -> None:
+        self.slices: dict = {}
+        self.shapes: dict = {}
+        self.parts: list[ca.SX] = []
+        self.size = 0
+
+    def symbol(self, key, rows: int, cols: int, name: str) -> ca.SX:
+        sym = ca.SX.sym(name, cols, rows)  # vec() of the transpose is the row-major layout of numpy
+        self.add(key, sym.T)
+        return sym.T
+
+    def add(self, key, expr: ca.SX) -> None:
+        rows, cols = expr.shape
+        self.slices[key] = slice(self.size, self.size + rows * cols)
+        self.shapes[key] = (rows, cols)
+        self.parts.append(ca.vec(expr.T))
+        self.size += rows * cols
+
+    def view(self, buffer: np.ndarray, key) -> np.ndarray:
+        return buffer[self.slices[key]].reshape(self.shapes[key])
+
+
+class DualRound:
+    """The dual updates and next cost terms of agent ``name``, as one compiled function.
+
+    Parameters
+    ----------
+    name : str
+        The agent's vehicle.
+    N : int
+        Horizon (knots 1..N).
+    kappa, gamma : float
+        Step sizes of (27) and (28).
+    neighbours : tuple of str
+        The agent's neighbours in the graph.
+    cameras : tuple of Camera
+        Cameras on the agent's edges (it observes with them, or is their target).
+    edges : tuple of (str, str)
+        The agent's edges, (predecessor, successor).
+    codegen : Codegen
+        Where the generated C is cached.
+
+    Attributes
+    ----------
+    own_eta, own_theta : ndarray (N, 3)
+        Input views: the agent's latest pose trajectory and consensus sequence.
+    neighbour_eta, neighbour_theta : dict of ndarray (N, 3)
+        Input views: each neighbour's newest data, aligned to the current step.
+    heard : dict of ndarray (1,)
+        Input views: 1.0 if the neighbour's data above is valid, else 0.0.
+    lam, mu : dict of ndarray
+        The duals per camera (N, 2) and per edge (N, 3); updated in place.
+    """
+
+    def __init__(self, name: str, N: int, kappa: float, gamma: float, neighbours: tuple[str, ...],
+                 cameras: tuple[Camera, ...], edges: tuple[tuple[str, str], ...], codegen: Codegen = Codegen()) -> None:
+        ins, outs = _Layout(), _Layout()
+        own_eta = ins.symbol("own_eta", N, 3, "eta")
+        own_theta = ins.symbol("own_theta", N, 3, "theta")
+        data = {}
+        for j in neighbours:
+            data[j] = (ins.symbol(("eta", j), N, 3, f"eta_{j}"), ins.symbol(("theta", j), N, 3, f"theta_{j}"),
+                       ins.symbol(("heard", j), 1, 1, f"heard_{j}"))
+        lam = {c.name: ins.symbol(("lam", c.name), N, 2, f"lam_{c.name}") for c in cameras}
+        mu = {e: ins.symbol(("mu", e), N, 3, f"mu_{e[0]}_{e[1]}") for e in edges}
+        update = ins.symbol("update", 1, 1, "update")
+        c_pos = ca.SX.zeros(N, 2)
+        for cam in cameras:
+            observing = cam.vehicle == name
+            eta_j, _, heard = data[cam.target if observing else cam.vehicle]
+            observer, target = (own_eta, eta_j) if observing else (eta_j, own_eta)
+            stepped = update_los_dual(lam[cam.name], kappa, observer[:, 2], observer[:, :2], target[:, :2],
+                                      cam.phi_rad, cam.alpha_rad, xp=ca)
+            new = ca.if_else(heard * update, stepped, lam[cam.name])
+            outs.add(("lam", cam.name), new)
+            cost = los_linear_cost(new, observer[:, 2], cam.phi_rad, cam.alpha_rad, xp=ca)
+            # I observe: -lambda^T A, with or without news of the target. I am the
+            # target: +lambda^T A along the observer's trajectory, if I have heard it.
+            c_pos += -cost if observing else ca.if_else(heard, cost, ca.SX.zeros(N, 2))
+        c_theta = ca.SX.zeros(N, 3)
+        for edge in edges:
+            i, j = edge
+            theta_j, heard = data[j if i == name else i][1:]
+            theta_from, theta_to = (own_theta, theta_j) if i == name else (theta_j, own_theta)
+            new = ca.if_else(heard * update, update_consensus_dual(mu[edge], gamma, theta_from, theta_to), mu[edge])
+            outs.add(("mu", edge), new)
+            c_theta += new if i == name else -new
+        outs.add("c_pos", c_pos)
+        outs.add("c_theta", c_theta)
+        fun = ca.Function("dual_round", [ca.vertcat(*ins.parts)], [ca.vertcat(*outs.parts)])
+        tag = f"dual_round_{N}_{len(neighbours)}_{len(cameras)}_{len(edges)}"
+        self._fn = CFunction(compile_function(fun, tag, codegen), "dual_round", ins.size, outs.size)
+        inp, out = self._fn.inp, self._fn.out
+        self.own_eta = ins.view(inp, "own_eta")
+        self.own_theta = ins.view(inp, "own_theta")
+        self.neighbour_eta = {j: ins.view(inp, ("eta", j)) for j in neighbours}
+        self.neighbour_theta = {j: ins.view(inp, ("theta", j)) for j in neighbours}
+        self.heard = {j: ins.view(inp, ("heard", j)).reshape(1) for j in neighbours}
+        self.lam = {c.name: ins.view(inp, ("lam", c.name)) for c in cameras}
+        self.mu = {e: ins.view(inp, ("mu", e)) for e in edges}
+        self._update = ins.view(inp, "update").reshape(1)
+        # The duals are laid out alike in both vectors: one copy writes them back.
+        keys = [("lam", c.name) for c in cameras] + [("mu", e) for e in edges]
+        self._duals_in = slice(ins.slices[keys[0]].start, ins.slices[keys[-1]].stop) if keys else slice(0, 0)
+        self._duals_out = slice(outs.slices[keys[0]].start, outs.slices[keys[-1]].stop) if keys else slice(0, 0)
+        self._c_pos = outs.view(out, "c_pos")
+        self._c_theta = outs.view(out, "c_theta")
+
+    def __call__(self, update: bool) -> tuple[np.ndarray, np.ndarray]:
+        """Run the round: with ``update``, dual steps first; returns (c_pos, c_theta), valid until the next call."""
+        self._update[0] = 1.0 if update else 0.0
+        out = self._fn()
+        if update:
+            self._fn.inp[self._duals_in] = out[self._duals_out]
+        return self._c_pos, self._c_theta
