@@ -51,6 +51,11 @@ def compile_function(fun: ca.Function, tag: str, codegen: Codegen):
     cache = Path(codegen.cache_dir)
     cache.mkdir(parents=True, exist_ok=True)
     generator = ca.CodeGenerator(f"{tag}.c", {"with_header": False, "verbose": False})
+    # CFunction's buffers are plain arrays: a sparse argument would be read compressed.
+    sparse = [fun.name_in(i) for i in range(fun.n_in()) if not fun.sparsity_in(i).is_dense()]
+    sparse += [fun.name_out(i) for i in range(fun.n_out()) if not fun.sparsity_out(i).is_dense()]
+    if sparse:
+        raise ValueError(f"codegen: {fun.name()} has sparse arguments {sparse}; densify them")
     generator.add(fun)
     text = generator.dump()
     key = hashlib.sha1((text + ca.__version__ + " ".join(codegen.cflags)).encode()).hexdigest()[:16]
@@ -69,19 +74,24 @@ def compile_function(fun: ca.Function, tag: str, codegen: Codegen):
 
 
 def wait_compiled(so_path: Path, proc) -> Path:
-    if proc is None:
+    """Wait for the gcc run of :func:`compile_function` (if any) and install its library.
+
+    Idempotent: several :class:`CFunction` objects may share one library.
+    """
+    if proc is None or getattr(proc, "dock_done", False):
         return so_path
     log, _ = proc.communicate()
     if proc.returncode != 0:
-        raise RuntimeError(f"newton_kkt: gcc failed for {so_path.name}: {log.decode(errors='replace')[-2000:]}")
+        raise RuntimeError(f"codegen: gcc failed for {so_path.name}: {log.decode(errors='replace')[-2000:]}")
     os.replace(proc.dock_tmp, so_path)
+    proc.dock_done = True
     return so_path
 
 
 class CFunction:
     """Call a generated single-input, single-output CasADi C function through ctypes.
 
-    Preallocated buffers: one call costs a few microseconds of Python.
+    Preallocated buffers ``inp`` and ``out``: one call costs a few microseconds of Python.
     """
 
     def __init__(self, compiled, name: str, n_in: int, n_out: int) -> None:

@@ -77,3 +77,24 @@ def test_compiled_dual_round_equals_the_numpy_reference(name, heard, update):
     if update and heard:  # the step really moved something
         assert any(not np.array_equal(rounds.lam[k], lam[k]) for k in lam)
         assert any(not np.array_equal(rounds.mu[k], mu[k]) for k in mu)
+
+
+def test_agent_without_cameras_gets_its_consensus_price():
+    """No camera on an agent's edges: c_pos is identically zero and c_theta must still come through."""
+    problem = build_problem(load_scenario("docking"))
+    mpc, N = problem.mpc, problem.mpc.N
+    edges = (("v1", "v2"),)
+    rounds = DualRound("v1", N, mpc.kappa, mpc.gamma, ("v2",), (), edges)
+    rng = np.random.default_rng(3)
+    own = (rng.normal(0, 2, (N, 3)), rng.normal(0, 2, (N, 3)))
+    data = {"v2": (rng.normal(0, 2, (N, 3)), rng.normal(0, 2, (N, 3)))}
+    mu = {edges[0]: rng.normal(0, 1, (N, 3))}
+    rounds.own_eta[...], rounds.own_theta[...] = own
+    rounds.neighbour_eta["v2"][...], rounds.neighbour_theta["v2"][...] = data["v2"]
+    rounds.heard["v2"][0] = 1.0
+    rounds.mu[edges[0]][...] = mu[edges[0]]
+    c_pos, c_theta = rounds(update=True)
+    _, want_mu, _, want_c_theta = reference("v1", problem, (), edges, own, data, {}, mu, True)
+    np.testing.assert_array_equal(c_pos, 0.0)
+    np.testing.assert_allclose(rounds.mu[edges[0]], want_mu[edges[0]], rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(c_theta, want_c_theta, rtol=1e-13, atol=1e-13)
