@@ -76,7 +76,7 @@ class AgentCounters:
         self.solve_times_s.append(result.solve_time_s)
         self.iterations.append(result.iterations)
         self.last_status = result.status
-        usable = bool(result.success and np.all(np.isfinite(result.w)))
+        usable = bool(result.success and np.isfinite(result.w).all())
         if not usable:
             self.fallbacks += 1
         return usable
@@ -123,7 +123,7 @@ class DmpcAgent:
         self._X = np.tile(x0, (N, 1))
         self._Theta = np.tile(x0[:3], (N, 1))
         self._lam_g = None
-        # Hot-path constants: parameter / decision slices and camera geometry.
+        # Hot-path constants: parameter and decision slices.
         pl, wl = self.nlp.param_layout, self.nlp.layout
         self._np = self.nlp.p.shape[0]
         self._nw = self.nlp.w.shape[0]

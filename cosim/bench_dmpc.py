@@ -1,10 +1,12 @@
 """``cosim bench`` (DMPC): the fast backend against IPOPT, side by side, on the same closed loop.
 
 For each scenario the same closed loop (:class:`~cosim.scenario.ClosedLoop`
-over the FMU plant) runs once per backend, interleaved (newton_kkt, fast,
-ipopt, newton_kkt, fast) in one process, and the per-control-step wall time
-(all agents, all rounds) is compared: ``speedup`` is ipopt's median step time
-over the backend's, measured in the same run. ``fast`` is ``newton_rti`` (one
+over the FMU plant) runs per backend, interleaved in one process (newton_kkt,
+fast, ipopt, then newton_kkt and fast twice more), and the per-control-step
+wall time (all agents, all rounds) is compared: a backend's ``step_ms_p50`` is
+the median over its runs of each run's median step (so that one run that
+shared the machine with another job does not decide), and ``speedup`` is
+ipopt's over the backend's, measured in the same process. ``fast`` is ``newton_rti`` (one
 Newton step in the rounds before the last); ``newton_kkt``, every round to
 tolerance, is shown beside it. Each backend's step is split into its solver
 calls (``solves_per_step``, ``solve_ms_p50``) and everything else per solve
@@ -78,7 +80,7 @@ def _pctl(values: np.ndarray, q: float) -> float | None:
 
 
 def bench_scenario(name: str, duration_s: float, backends: tuple[str, ...], fmus: dict | None = None,
-                   fast_repeats: int = 2, log: Callable[[str], None] | None = None) -> dict:
+                   fast_repeats: int = 3, log: Callable[[str], None] | None = None) -> dict:
     """One scenario, every backend on the same closed loop, interleaved; figures per backend."""
     from cosim.plant import locate_fmus
 
@@ -101,7 +103,10 @@ def bench_scenario(name: str, duration_s: float, backends: tuple[str, ...], fmus
                 f"{time.perf_counter() - t0:.1f} s wall (setup {r['setup_s']:.1f} s)")
     out: dict = {"duration_s": duration_s, "runs": {b: len(v) for b, v in runs.items()}, "backends": {}}
     ref_run = runs[ref][0]
-    ref_p50 = float(np.median(np.concatenate([r["step_s"] for r in runs[ref]])))
+    # A run's median step; a backend's figure is the median over its runs (robust to a run that
+    # shared the machine with another job).
+    run_p50 = {b: [float(np.median(r["step_s"])) for r in runs[b]] for b in backends}
+    ref_p50 = float(np.median(run_p50[ref]))
     ref_cost = ref_run["metrics"].get("closed_loop_cost")
     for b in backends:
         steps = np.concatenate([r["step_s"] for r in runs[b]]) * 1e3
@@ -113,14 +118,14 @@ def bench_scenario(name: str, duration_s: float, backends: tuple[str, ...], fmus
         # repeat-to-repeat agreement of the same backend (determinism check)
         rep = [float(np.max(np.linalg.norm(r["positions"] - first["positions"], axis=2), initial=0.0))
                for r in runs[b][1:] if r["positions"].shape == first["positions"].shape]
-        p50 = float(np.median(steps)) / 1e3
+        p50 = float(np.median(run_p50[b]))
         # Where a step's time goes: solver calls vs. everything else (agent algebra, messages, link).
         n_solves = solves.size
         overhead_us = (steps.sum() - solves.sum()) * 1e3 / n_solves if n_solves else None
         out["backends"][b] = {
-            "step_ms_p50": _pctl(steps, 50),
+            "step_ms_p50": p50 * 1e3,
             "step_ms_p99": _pctl(steps, 99),
-            "step_ms_p50_per_run": [float(np.median(r["step_s"]) * 1e3) for r in runs[b]],
+            "step_ms_p50_per_run": [v * 1e3 for v in run_p50[b]],
             "solve_ms_p50": _pctl(solves, 50),
             "solves_per_step": n_solves / steps.size if steps.size else None,
             "overhead_us_per_solve": overhead_us,
@@ -184,12 +189,17 @@ def bench_scaling(ns=(2, 4, 8, 16), topologies=("line", "ring"), steps: int = 6,
         x = np.log([r["n"] for r in rows])
         y = np.log([r["step_ms_p50"] for r in rows])
         slope = float(np.polyfit(x, y, 1)[0]) if len(rows) > 1 else None
-        out[topo] = {"rows": rows, "loglog_slope": slope, "cameras": bool(cameras and topo == "line")}
+        # From n = 4 on every graph has inner vehicles (two neighbours on a line): the
+        # growth with n alone, without the step from "all vehicles are end vehicles".
+        inner = [i for i, r in enumerate(rows) if r["n"] >= 4]
+        slope4 = float(np.polyfit(x[inner], y[inner], 1)[0]) if len(inner) > 1 else None
+        out[topo] = {"rows": rows, "loglog_slope": slope, "loglog_slope_from_n4": slope4,
+                     "cameras": bool(cameras and topo == "line")}
     return out
 
 
 def bench_dmpc(scenarios=("paper_table1", "docking"), duration_s: float = 20.0, backends=(REFERENCE, EXACT, FAST),
-               fast_repeats: int = 2, scaling_ns=(2, 4, 8, 16), scaling_steps: int = 6, scaling: bool = True,
+               fast_repeats: int = 3, scaling_ns=(2, 4, 8, 16), scaling_steps: int = 6, scaling: bool = True,
                log: Callable[[str], None] | None = None) -> dict:
     """The DMPC benchmark: per scenario and backend, step times, speedup and agreement; then scaling.
 
@@ -275,6 +285,7 @@ def bench_dmpc_command(
             for row in s["rows"]:
                 st.add_row(topo, str(row["n"]), _fmt(row["step_ms_p50"]), _fmt(row["step_ms_per_agent"]), _fmt(row["ratio_to_n2"], ".3g"))
             st.add_row(topo, "slope", _fmt(s["loglog_slope"], ".3g"), "", "(log-log fit)")
+            st.add_row(topo, "slope n>=4", _fmt(s["loglog_slope_from_n4"], ".3g"), "", "(log-log fit)")
         console.print(st)
     console.print(f"bench wall time {res['wall_s']:.1f} s")
     if json is not None:

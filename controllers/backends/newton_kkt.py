@@ -204,10 +204,10 @@ class NewtonKktSolver:
             self._o_y, self._o_lg, self._o_lu, self._o_g, self._o_f, self._o_err = (slice(o[i], o[i + 1]) for i in range(6))
             self._o_next = slice(o[6], None)
             self._i_masks = slice(ny + ng + self._np, None)
+            self._i_lg, self._i_p = slice(ny, ny + ng), slice(ny + ng, ny + ng + self._np)
             lbu, ubu = nlp.lbw[self.ymap][u_pos], nlp.ubw[self.ymap][u_pos]
             self._lbu, self._ubu = lbu, ubu
             self._u_pos = u_pos
-            self._lam_u = np.zeros(nuN)
             if compile:
                 self._fast_fn = CFunction(compile_function(fast_fun, tag + ("_loop" if loop else "_riccati"), codegen),
                                       "newton_riccati", n_in, n_out)
@@ -389,12 +389,12 @@ class NewtonKktSolver:
         ny, ng = self.ny, self.ng
         y = inp[:ny]
         np.take(np.asarray(w0, dtype=float), self.ymap, out=y)
-        inp[ny + ng:ny + ng + self._np] = p
+        inp[self._i_p] = p
         own = lam_g0 is not None and lam_g0 is self._last_lam_g
         if own:
             # Warm start from our own last solution: its multipliers and the active set
             # predicted at it (by the C function) are the best first guess.
-            inp[ny:ny + ng] = lam_g0
+            inp[self._i_lg] = lam_g0
             inp[self._i_masks] = self._last_masks
         else:
             self._initial_masks(y, lam_g0, inp)
@@ -424,7 +424,6 @@ class NewtonKktSolver:
         self.stats["fast_iters"] += it
         if ok:
             y = out[self._o_y]
-            self._lam_u = out[self._o_lu].copy()
             self._last_masks = out[self._o_next].copy()
             self._last_lam_g = lam_g = out[self._o_lg].copy()
             status = "Solve_Succeeded" if err <= tol else "Real_Time_Iteration"
@@ -463,8 +462,6 @@ class NewtonKktSolver:
             self._fallback = IpoptSolver(self.nlp)
         res = self._fallback.solve(p, w0, lam_g0)
         self._lam_x = np.zeros(self.nb)
-        if self._fast:
-            self._lam_u = np.zeros(self._nuN)
         res.status = f"fallback_ipopt:{res.status}"
         res.iterations += it
         res.solve_time_s = time.perf_counter() - start

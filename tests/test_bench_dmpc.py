@@ -1,0 +1,36 @@
+"""``cosim bench`` (DMPC) on a tiny configuration: the figures it promises are there and consistent.
+
+No timing assertions (the machine is shared): only that the ratios are
+computed from the runs, and that the agreement figures are those of the same
+closed loop.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from cosim.bench_dmpc import FAST, REFERENCE, _json_default, bench_dmpc
+
+
+def test_bench_reports_speedup_agreement_and_scaling(built_fmus):
+    res = bench_dmpc(scenarios=("docking",), duration_s=0.3, backends=(REFERENCE, FAST), fast_repeats=2,
+                     scaling_ns=(2, 3), scaling_steps=2)
+    s = res["scenarios"]["docking"]
+    assert s["runs"] == {REFERENCE: 1, FAST: 2}
+    ref, fast = s["backends"][REFERENCE], s["backends"][FAST]
+    assert ref["speedup"] == 1.0 and ref["max_traj_diff_m"] == 0.0
+    # the speedup is the ratio of the two medians of run medians, nothing else
+    assert fast["speedup"] == ref["step_ms_p50"] / fast["step_ms_p50"]
+    assert fast["step_ms_p50"] == float(np.median(fast["step_ms_p50_per_run"]))
+    assert fast["steps"] == 6 and fast["solves_per_step"] == 30  # 2 agents x 15 rounds
+    assert fast["max_traj_diff_m"] < 1e-4 and fast["cost_rel_diff"] < 1e-4
+    assert fast["repeat_traj_diff_m"] == 0.0  # the same backend twice: the same closed loop
+    assert fast["backend_ipopt_fallbacks"] == 0 and fast["error"] is None
+    for key in ("speedup", "step_ms_p50", "max_traj_diff_m", "cost_rel_diff"):
+        assert key in res and key in res["summary"]["docking"]
+    line = res["scaling"]["line"]
+    assert [r["n"] for r in line["rows"]] == [2, 3] and line["rows"][0]["ratio_to_n2"] == 1.0
+    assert np.isfinite(line["loglog_slope"])
+    json.loads(json.dumps(res, default=_json_default))  # what --json writes
