@@ -15,6 +15,7 @@ import typer
 from cosim.bench_campaign import bench_campaign_command
 from cosim.bench_dmpc import bench_dmpc_command
 from cosim.bench_master import bench_master_command
+from cosim.bench_network import bench_network_command
 
 bench_app = typer.Typer(invoke_without_command=True, help="Benchmarks (ratios measured side by side).")
 
@@ -34,3 +35,4 @@ def bench_callback(
 bench_app.command("dmpc")(bench_dmpc_command)
 bench_app.command("master")(bench_master_command)
 bench_app.command("campaign")(bench_campaign_command)
+bench_app.command("network")(bench_network_command)

@@ -62,6 +62,7 @@ draws once (none: no draw).
 
 from __future__ import annotations
 
+import bisect
 import heapq
 import math
 from collections import deque
@@ -252,6 +253,44 @@ class _Transmitter:
     unfinished: deque = field(default_factory=deque)
 
 
+class _BusyIntervals:
+    """One node's busy intervals ``(start, end, tag)``, sorted by start, with overlap queries.
+
+    A query looks only at the intervals that can overlap it: those starting
+    after ``start - longest`` (the longest interval held) and not after its
+    end, found by bisection. Pruning drops a prefix. So an overloaded link
+    with an unbounded queue, which keeps thousands of future transmissions
+    scheduled, costs O(log n + k) per fragment instead of O(n).
+    """
+
+    def __init__(self) -> None:
+        self._starts: list[int] = []
+        self._items: list[tuple[int, int, int]] = []
+        self._longest = 0
+
+    def add(self, start: int, end: int, tag: int = -1) -> None:
+        i = bisect.bisect_right(self._starts, start)
+        self._starts.insert(i, start)
+        self._items.insert(i, (start, end, tag))
+        self._longest = max(self._longest, end - start)
+
+    def candidates(self, start: int, end: int) -> list[tuple[int, int, int]]:
+        """Every interval that may overlap ``[start, end]`` (a superset: callers test overlap)."""
+        lo = bisect.bisect_left(self._starts, start - self._longest)
+        hi = bisect.bisect_right(self._starts, max(start, end))
+        return self._items[lo:hi]
+
+    def prune(self, horizon: int) -> None:
+        """Forget intervals that end by ``horizon`` (at least all that start ``longest`` before it)."""
+        cut = bisect.bisect_left(self._starts, horizon - self._longest)
+        if cut:
+            del self._starts[:cut]
+            del self._items[:cut]
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+
 def _check_node_id(node: object) -> None:
     if isinstance(node, bool) or not isinstance(node, (int, np.integer)) or node < 0:
         raise LinkError(f"node ids must be non-negative integers, got {node!r}")
@@ -337,8 +376,12 @@ class Network:
         self._pairs: dict[tuple[NodeId, NodeId], _PairState] = {}
         self._transmitters: dict[object, _Transmitter] = {}
         self._pending: list[tuple[int, int, _InFlight]] = []
-        self._deaf: dict[NodeId, list[tuple[int, int]]] = {}
-        self._arrivals: dict[NodeId, list[tuple[int, int, int]]] = {}
+        # Busy intervals per node: transmitting (half-duplex) and frames on the air arriving (medium).
+        self._deaf: dict[NodeId, _BusyIntervals] = {}
+        self._arrivals: dict[NodeId, _BusyIntervals] = {}
+        # Earliest reception start among pending messages: a heap with lazy deletion.
+        self._rx_starts: list[tuple[int, int]] = []
+        self._pending_orders: set[int] = set()
         self._events: list[tuple] = []
         self._order = 0
         self._transmission_ids = 0
@@ -635,14 +678,15 @@ class Network:
                       message_id, kind, index, count, len(pieces[index]), size)
         if params.half_duplex:
             turnaround = _ms_to_ns(params.turnaround_ms)
-            self._deaf.setdefault(src, []).append((schedule[0][0], schedule[-1][1] + turnaround))
+            self._deaf.setdefault(src, _BusyIntervals()).add(schedule[0][0], schedule[-1][1] + turnaround)
         if self._medium is not None:
             for node in self._medium.nodes:
                 if node == src:
                     continue
                 delay = propagation_ns(self._range_m(src, node, t_ns), params.propagation_speed_mps)
-                arrivals = self._arrivals.setdefault(node, [])
-                arrivals.extend((tx_start + delay, tx_end + delay, tid) for tx_start, tx_end, tid in schedule)
+                arrivals = self._arrivals.setdefault(node, _BusyIntervals())
+                for tx_start, tx_end, tid in schedule:
+                    arrivals.add(tx_start + delay, tx_end + delay, tid)
 
         for node in destinations:
             self._schedule_reception(t_ns, src, node, params, pieces, wire_sizes, schedule, message_id, kind)
@@ -694,6 +738,8 @@ class Network:
             fragments=fragments,
         )
         heapq.heappush(self._pending, (delivery, self._order, message))
+        heapq.heappush(self._rx_starts, (fragments[0].rx_start_ns, self._order))
+        self._pending_orders.add(self._order)
         self._order += 1
 
     @staticmethod
@@ -761,7 +807,8 @@ class Network:
         self._watermark_ns = t_ns
         delivered = []
         while self._pending and self._pending[0][0] <= t_ns:
-            _, _, message = heapq.heappop(self._pending)
+            _, order, message = heapq.heappop(self._pending)
+            self._pending_orders.discard(order)
             delivery = self._resolve(message)
             if delivery is not None:
                 delivered.append(delivery)
@@ -772,12 +819,12 @@ class Network:
         if fragment.randomly_lost:
             return "loss"
         start, end = fragment.rx_start_ns, fragment.rx_end_ns
-        if message.params.half_duplex:
-            for deaf_start, deaf_end in self._deaf.get(message.dst, ()):
+        if message.params.half_duplex and message.dst in self._deaf:
+            for deaf_start, deaf_end, _ in self._deaf[message.dst].candidates(start, end):
                 if deaf_start < end and start < deaf_end or deaf_start <= start < deaf_end:
                     return "half_duplex"
-        if self._medium is not None:
-            for other_start, other_end, tid in self._arrivals.get(message.dst, ()):
+        if self._medium is not None and message.dst in self._arrivals:
+            for other_start, other_end, tid in self._arrivals[message.dst].candidates(start, end):
                 if tid != fragment.transmission_id and other_start < end and start < other_end:
                     return "collision"
         return None
@@ -821,10 +868,10 @@ class Network:
 
     def _prune(self) -> None:
         """Forget busy intervals that can no longer overlap a pending or future reception."""
-        horizon = self._watermark_ns
-        for _, _, message in self._pending:
-            horizon = min(horizon, message.fragments[0].rx_start_ns)
-        for node, intervals in self._deaf.items():
-            self._deaf[node] = [interval for interval in intervals if interval[1] > horizon]
-        for node, arrivals in self._arrivals.items():
-            self._arrivals[node] = [arrival for arrival in arrivals if arrival[1] > horizon]
+        while self._rx_starts and self._rx_starts[0][1] not in self._pending_orders:
+            heapq.heappop(self._rx_starts)  # that message was resolved
+        horizon = min(self._watermark_ns, self._rx_starts[0][0]) if self._rx_starts else self._watermark_ns
+        for intervals in self._deaf.values():
+            intervals.prune(horizon)
+        for intervals in self._arrivals.values():
+            intervals.prune(horizon)

@@ -356,3 +356,37 @@ def test_network_from_preset_with_overrides():
     assert shared.medium is not None and shared.medium.params.half_duplex
     with pytest.raises(ConfigError, match=r"^network\.bitrate_bps"):
         Network.from_preset("ideal", [0, 1], overrides={"bitrate_bps": -5})
+
+
+def test_busy_intervals_find_every_overlap_a_scan_finds():
+    """The sorted busy-interval index against a brute-force scan, with pruning, on random intervals."""
+    from links.network import _BusyIntervals
+
+    rng = np.random.default_rng(5)
+    index, brute = _BusyIntervals(), []
+    for step in range(400):
+        start = int(rng.integers(0, 100_000))
+        end = start + int(rng.integers(0, 3_000))
+        index.add(start, end, step)
+        brute.append((start, end, step))
+        q_start = int(rng.integers(0, 100_000))
+        q_end = q_start + int(rng.integers(0, 2_000))
+        hits = {t for s, e, t in index.candidates(q_start, q_end) if s < q_end and q_start < e or s <= q_start < e}
+        want = {t for s, e, t in brute if s < q_end and q_start < e or s <= q_start < e}
+        assert hits == want, (q_start, q_end)
+        if step % 50 == 49:  # forget what ends by a horizon, as the network does
+            horizon = int(rng.integers(0, 60_000))
+            index.prune(horizon)
+            kept = {t for _, _, t in index.candidates(-10**9, 10**9)}
+            assert {t for _, e, t in brute if e > horizon} <= kept  # it may keep a few more, never fewer
+            brute = [iv for iv in brute if iv[2] in kept]
+
+
+def test_bench_network_stream_piles_up_an_overload_without_a_queue_limit():
+    """The stream of ``cosim bench network``: its figures are there (no timing assertion)."""
+    from cosim.bench_network import stream
+
+    bounded, unbounded = stream(2.0, "preset"), stream(2.0, None)
+    assert len(bounded["wall_s_per_tenth"]) == len(unbounded["wall_s_per_tenth"]) == 10
+    assert unbounded["in_flight"] > 10 * max(1, bounded["in_flight"])  # the overload piles up without a limit
+    assert unbounded["growth_ratio"] > 0 and bounded["dropped"] > 0 and unbounded["dropped"] == 0

@@ -35,8 +35,9 @@ problem has the same multipliers for the remaining constraints.
 Real-time iteration (``newton_rti``, what ``fast`` picks): in the negotiation
 rounds before the last of a control step the problem of round r + 1 differs
 from round r's only by the dual step, so one Newton step from round r's
-primal-dual point already lands within ~1e-9 of the new optimum in most rounds
-(the KKT error is returned in ``NlpResult.kkt_error``). Those rounds take that
+primal-dual point lands next to the new optimum (median KKT error after it:
+1e-11 on ``paper_table1``, 8e-8 on ``docking``; returned in
+``NlpResult.kkt_error``). Those rounds take that
 one step, as acados' ``SQP_RTI`` does once per sampling instant; the last round
 of every step, any cold start and any step that leaves the KKT error above
 ``rti_max_error`` iterate to ``tol``, so the input applied to the vehicle is the
@@ -235,7 +236,7 @@ class NewtonKktSolver:
         y1m, lg1m, lx1m = sol[:ny], sol[ny:ny + ng], sol[ny + ng:]
         y1m = Y + y1m
         g1m, s1m, f1m = resid(y1m, lg1m, lx1m, Pm)
-        gen = ca.Function("newton_qr", [IN], [ca.vertcat(y1m, lg1m, lx1m, g1m, s1m, f1m)])
+        gen = ca.Function("newton_qr", [IN], [ca.densify(ca.vertcat(y1m, lg1m, lx1m, g1m, s1m, f1m))])
         self._gen_fn = gen if (self._fast or not compile) else ca.external("newton_qr", str(wait_compiled(*compile_function(gen, tag + "_qr", codegen))))
         self._P2 = 2.0 * np.tile(P, N)
         self._sct = sct
