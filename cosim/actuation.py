@@ -428,8 +428,8 @@ class ManualControlSlave(_CommandSlave):
             need_more = self._expected is not None and self.received < self._expected()
             if not need_more and not self._readable():
                 return
-            # timeout 0 would never read (pymavlink recv_match returns at once): poll for 1 ms
-            timeout = max(0.001, deadline - time.monotonic()) if need_more else 0.001
+            # wait for a command we know is on its way; otherwise read what is there
+            timeout = max(0.001, deadline - time.monotonic()) if need_more else 0.0
             sample = self.endpoint.recv_manual_control(self.mapping, timeout_s=timeout, target_system=self.system_id)
             if sample is None:
                 if need_more:

@@ -387,6 +387,7 @@ class MavlinkEndpoint:
     def recv(self, types: str | Sequence[str] | None = None, timeout_s: float = 0.0) -> Any | None:
         """Next message (of ``types`` if given) within ``timeout_s``, else None.
 
+        ``timeout_s = 0`` reads what has already arrived without waiting.
         ``BAD_DATA`` (unparseable bytes) is never returned.
         """
         connection = self._require_open()
@@ -395,7 +396,10 @@ class MavlinkEndpoint:
         while True:
             remaining = deadline - time.monotonic()
             try:
-                message = connection.recv_match(type=wanted, blocking=remaining > 0, timeout=max(remaining, 0.0))
+                # pymavlink's recv_match(timeout=0) returns before it reads anything; without a
+                # timeout a non-blocking recv_match reads what is waiting and then returns None.
+                message = connection.recv_match(type=wanted, blocking=remaining > 0,
+                                                timeout=remaining if remaining > 0 else None)
             except OSError as error:
                 raise BusError(f"MAVLink receive failed on {self.connection_string!r}: {error}") from error
             if message is None:

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import math
+import select
 import socket
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -261,6 +263,21 @@ def test_manual_control_over_udp_round_trip() -> None:
         # a command for another vehicle is skipped by a filtered reader
         ground_station.send_neutral(target_system=9)
         assert vehicle.recv_manual_control(mapping, timeout_s=0.3, target_system=1) is None
+
+
+def test_zero_timeout_reads_what_has_arrived_without_waiting() -> None:
+    port = free_udp_port()
+    with MavlinkEndpoint(f"udpin:{LOOPBACK}:{port}", source_system=1) as vehicle, MavlinkEndpoint(
+        f"udpout:{LOOPBACK}:{port}", source_system=255, source_component=mavlink2.MAV_COMP_ID_MISSIONPLANNER
+    ) as ground_station:
+        assert vehicle.recv("HEARTBEAT", timeout_s=0.0) is None  # nothing yet, and no wait
+        ground_station.send_heartbeat()
+        deadline = time.monotonic() + 2.0
+        while not select.select([vehicle._require_open().port], [], [], 0.05)[0]:  # the datagram is in the socket
+            assert time.monotonic() < deadline
+        message = vehicle.recv("HEARTBEAT", timeout_s=0.0)
+        assert message is not None and message.get_srcSystem() == 255
+        assert vehicle.recv("HEARTBEAT", timeout_s=0.0) is None
 
 
 def test_manual_control_over_tcp() -> None:
