@@ -20,6 +20,7 @@ the current step, and is counted as stale.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -76,7 +77,8 @@ class AgentCounters:
         self.solve_times_s.append(result.solve_time_s)
         self.iterations.append(result.iterations)
         self.last_status = result.status
-        usable = bool(result.success and np.isfinite(result.w).all())
+        # (a sum carries any NaN or inf: one reduction instead of an elementwise test and a reduction)
+        usable = bool(result.success and math.isfinite(np.asarray(result.w).sum()))
         if not usable:
             self.fallbacks += 1
         return usable

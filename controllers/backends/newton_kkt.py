@@ -50,6 +50,7 @@ IPOPT from the same warm start and counted in ``fallbacks``.
 
 from __future__ import annotations
 
+import math
 import time
 
 import casadi as ca
@@ -389,7 +390,7 @@ class NewtonKktSolver:
         inp, out = fn.inp, fn.out
         ny, ng = self.ny, self.ng
         y = inp[:ny]
-        np.take(np.asarray(w0, dtype=float), self.ymap, out=y)
+        np.asarray(w0, dtype=float).take(self.ymap, out=y)
         inp[self._i_p] = p
         own = lam_g0 is not None and lam_g0 is self._last_lam_g
         if own:
@@ -414,8 +415,9 @@ class NewtonKktSolver:
                 break
             err = out[i_err]
             if err <= accept:
-                # (C fmax ignores NaN: check the iterate itself before accepting)
-                ok = bool(np.isfinite(out[o_y_lg]).all())
+                # (C fmax ignores NaN: check the iterate itself before accepting; a sum carries any
+                # NaN or inf, and overflowing to inf only sends a finite iterate to the fallback)
+                ok = math.isfinite(out[o_y_lg].sum())
                 break
             if not np.isfinite(err):
                 break
