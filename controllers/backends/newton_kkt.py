@@ -72,6 +72,10 @@ class NewtonKktSolver:
         Tolerance on the stationarity, feasibility and complementarity residuals.
     max_iter : int
         Newton iterations before falling back to IPOPT.
+    linsol : str
+        CasADi linear solver for the KKT system of the general path (``"qr"`` or ``"ldl"``).
+    compile : bool
+        Generate C and compile it (else CasADi's virtual machine evaluates the step: slow, no gcc).
     rti : bool
         Real-time iteration for intermediate solves (``solve(..., intermediate=True)``,
         the negotiation rounds before the last): one Newton step from the
@@ -82,8 +86,6 @@ class NewtonKktSolver:
         KKT error above which an intermediate step keeps iterating.
     codegen : Codegen
         Cache directory and gcc flags of the generated code.
-    linsol : str
-        CasADi linear solver for the KKT system (``"qr"`` or ``"ldl"``).
     """
 
     @staticmethod
@@ -92,7 +94,7 @@ class NewtonKktSolver:
         return {"U", "X", "Theta"} <= nlp.layout.keys()
 
     def __init__(self, nlp: Nlp, tol: float = 1e-9, max_iter: int = 20, linsol: str = "qr", compile: bool = True,
-                 loop: bool = True, rti: bool = False, rti_max_error: float = 1e-3, codegen: Codegen = Codegen()) -> None:
+                 rti: bool = False, rti_max_error: float = 1e-3, codegen: Codegen = Codegen()) -> None:
         self.nlp = nlp
         self.tol = tol
         self.max_iter = max_iter
@@ -174,32 +176,12 @@ class NewtonKktSolver:
         tag = f"newton_kkt_{ny}_{ng}_{nb}"
         if self._fast:
             m_u, t_u = ca.SX.sym("m_u", nuN), ca.SX.sym("t_u", nuN)
-            y_u = y[u_pos.tolist()]
             # Object rows by knot: row j constrains x_{k+1} (its Jacobian touches only that state).
             obj_idx = np.flatnonzero(self.obj)
             knot = _row_knots(J, N, nu, nx)
             obj_rows = [[int(j) for j in obj_idx if knot[j] == k] for k in range(N)]
-            if loop:
-                fast_fun = _looped_step(N, nx, nu, ny, ng, nd, u_pos, obj_rows, y, lam_g, p, m_u, t_u, a_g, t_g,
-                                        H, J, g, grad_f, f, iu_y, ix_y, self._kkt_terms)
-            else:
-                du, dx, lam_dyn, lam_obj, lam_u = _riccati_step(
-                    N, nx, nu, m_u, t_u - y_u, a_g, t_g, H, J, g, grad_f, iu_y, ix_y, obj_rows)
-                dy = ca.vertcat(*[ca.vertcat(du[k], dx[k]) for k in range(N)])
-                y1 = y + dy
-                lam_g1 = ca.SX.zeros(ng)
-                lam_g1[:nd] = lam_dyn
-                for k in range(N):
-                    for r, j in enumerate(obj_rows[k]):
-                        lam_g1[j] = lam_obj[k][r]
-                g1 = ca.substitute(g, y, y1)
-                Eu = ca.DM(ca.Sparsity.triplet(nuN, ny, list(range(nuN)), u_pos.tolist()), 1.0)
-                stat1 = ca.substitute(grad_f + J.T @ lam_g1, y, y1) + Eu.T @ lam_u
-                f1 = ca.substitute(f, y, y1)
-                err, nxt = self._kkt_error_and_masks(y1[u_pos.tolist()], lam_g1, lam_u, g1, stat1, u_pos)
-                inp = ca.vertcat(y, lam_g, p, m_u, t_u, a_g, t_g)
-                out = ca.vertcat(y1, lam_g1, lam_u, g1, f1, err, nxt)
-                fast_fun = ca.Function("newton_riccati", [inp], [out])
+            fast_fun = _looped_step(N, nx, nu, ny, ng, nd, u_pos, obj_rows, y, lam_g, p, m_u, t_u, a_g, t_g,
+                                    H, J, g, grad_f, f, iu_y, ix_y, self._kkt_terms)
             n_in, n_out = fast_fun.size1_in(0), fast_fun.size1_out(0)
             self._nuN = nuN
             o = np.cumsum([0, ny, ng, nuN, ng, 1, 1])
@@ -211,8 +193,7 @@ class NewtonKktSolver:
             self._lbu, self._ubu = lbu, ubu
             self._u_pos = u_pos
             if compile:
-                self._fast_fn = CFunction(compile_function(fast_fun, tag + ("_loop" if loop else "_riccati"), codegen),
-                                      "newton_riccati", n_in, n_out)
+                self._fast_fn = CFunction(compile_function(fast_fun, tag + "_loop", codegen), "newton_riccati", n_in, n_out)
             else:
                 self._fast_fn = VmFunction(fast_fun, n_in)
         # General path: the full KKT system (all inequalities), sparse QR.
@@ -246,14 +227,6 @@ class NewtonKktSolver:
         self._lam_x = np.zeros(nb)
         self._c = 1.0
         self.stats = {"fast_iters": 0, "general_iters": 0}
-
-    def _kkt_error_and_masks(self, yu, lam_g, lam_u, g, stat, u_pos):
-        """Symbolic KKT error (max of scaled stationarity, infeasibility, complementarity) and next masks."""
-        row_err, a_next, t_next, in_err, m_next, tu_next = self._kkt_terms(yu, lam_g, lam_u, g, u_pos)
-        err = ca.mmax(ca.fabs(stat)) / _dual_scale(lam_g, self.ng)
-        for t in row_err + in_err:
-            err = ca.fmax(err, t)
-        return err, ca.vertcat(*m_next, *tu_next, *a_next, *t_next)
 
     def _kkt_terms(self, yu, lam_g, lam_u, g, u_pos):
         """Per row of g and per input: infeasibility + complementarity error and the next active-set masks.
@@ -492,15 +465,24 @@ def _interleave(N: int, ny: int, nb: int, ib: np.ndarray, J: ca.SX) -> list[int]
 
 def _looped_step(N, nx, nu, ny, ng, nd, u_pos, obj_rows, y, lam_g, p, m_u, t_u, a_g, t_g,
                  H, J, g, grad_f, f, iu_y, ix_y, kkt_terms) -> ca.Function:
-    """The Newton step of :func:`_riccati_step` with every horizon-long part a loop over one stage.
+    """One Newton step on the KKT system by a Riccati sweep, with the current active set.
 
-    The derivatives (H, J, g, grad f as per-stage blocks) and the residuals,
-    KKT error and masks at the new point are stage functions ``map``-ped over
-    the knots (:func:`_stagewise`, which checks that each stage really is the
-    reference stage's function); the backward and forward Riccati sweeps are
+    ``m_u`` is 1 for a free input and 0 for one fixed by an active bound (its
+    step is ``t_u - u``). Row j of ``obj_rows[k]`` is an inequality on the
+    state x_{k+1}; with ``a_g[j] = 1`` it is enforced as the linearized
+    equality ``g_j + C dx = t_g[j]``, else its multiplier is 0. A state
+    constraint on x_{k+1} is a mixed constraint on (x_k, u_k) through the
+    dynamics, so it is eliminated in stage k together with the input (a Schur
+    complement).
+
+    Every horizon-long part is a loop over one stage: the derivatives (H, J,
+    g, grad f as per-stage blocks) and the residuals, KKT error and masks at
+    the new point are stage functions ``map``-ped over the knots
+    (:func:`_stagewise`, which checks that each stage really is the reference
+    stage's function); the backward and forward Riccati sweeps are
     ``mapaccum`` loops. The generated C is a few stages long instead of the
     whole horizon: a fifth of the code of the straight-line version, which
-    keeps it in the caches between calls from Python and halves gcc's time.
+    keeps it in the caches between calls from Python and compiles in seconds.
     """
     mo = max((len(r) for r in obj_rows), default=0)
     Z = lambda r, c: ca.SX.zeros(r, c)  # noqa: E731
@@ -650,100 +632,6 @@ def _looped_step(N, nx, nu, ny, ng, nd, u_pos, obj_rows, y, lam_g, p, m_u, t_u, 
     IN = ca.vertcat(Y, LGm, Pm, MU, TU, AG, TG)
     OUT = ca.vertcat(y1, lam_g1, lam_u, g1m, f1m, errm, nxtm)
     return ca.Function("newton_riccati", [IN], [OUT])
-
-
-def _riccati_step(N, nx, nu, m_u, delta_u, a_g, t_g, H, J, g, grad_f, iu_y, ix_y, obj_rows):
-    """One Newton step on the KKT system by a Riccati sweep, with the current active set.
-
-    ``m_u`` (N*nu) is 1 for a free input and 0 for one fixed by an active bound
-    (its step is ``delta_u``). Row ``j`` of ``obj_rows[k]`` is an inequality on
-    the state x_{k+1}; with ``a_g[j] = 1`` it is enforced as the equality
-    ``g_j + C dx = t_g[j]`` (linearized), else its multiplier is 0. A state
-    constraint on x_{k+1} is a mixed constraint on (x_k, u_k) through the
-    dynamics, so it is eliminated in stage k together with the input (a 3x3
-    Schur complement). Returns per stage the input and state steps, the new
-    dynamics and object multipliers, and the bound multipliers.
-    """
-    A, B, d, C, Hxx, Huu, Hux, hx, hu = [], [], [], [], [], [], [], [], []
-    for k in range(N):
-        rows = list(range(nx * k, nx * k + nx))
-        B.append(J[rows, iu_y[k]])
-        A.append(J[rows, ix_y[k - 1]] if k > 0 else None)
-        d.append(g[rows])
-        Huu.append(H[iu_y[k], iu_y[k]])
-        hu.append(grad_f[iu_y[k]])
-        Hux.append(H[iu_y[k], ix_y[k - 1]] if k > 0 else None)
-        Hxx.append(H[ix_y[k], ix_y[k]])
-        hx.append(grad_f[ix_y[k]])
-        C.append(J[obj_rows[k], ix_y[k]] if obj_rows[k] else None)
-    Pv, pv = Hxx[N - 1], hx[N - 1]
-    K_, k_, Nx_, n0_, Ps, ps, deltas, Dm = ([None] * N for _ in range(8))
-    Ps[N - 1], ps[N - 1] = Pv, pv
-    for k in range(N - 1, -1, -1):
-        mk = m_u[nu * k: nu * k + nu]
-        D = ca.diag(mk)
-        delta = (1 - mk) * delta_u[nu * k: nu * k + nu]
-        Dm[k], deltas[k] = D, delta
-        Bk = B[k]
-        PB = Pv @ Bk
-        s_ = Pv @ d[k] + pv
-        Quu = Huu[k] + Bk.T @ PB
-        qu = hu[k] + Bk.T @ s_
-        Qvv = D @ Quu @ D + ca.diag(1 - mk)
-        qv = D @ (qu + Quu @ delta)
-        Qinv = ca.inv(Qvv)
-        if k > 0:
-            Ak = A[k]
-            Qux = Hux[k] + PB.T @ Ak
-            Qvx = D @ Qux
-        if C[k] is not None:
-            rows = obj_rows[k]
-            ak = a_g[rows]
-            Am = ca.diag(ak)
-            CB = C[k] @ Bk
-            Gm = Am @ CB @ D
-            em = ak * (g[rows] - t_g[rows] + C[k] @ (d[k] + Bk @ delta))
-            GQ = Gm @ Qinv
-            S = GQ @ Gm.T + ca.diag(1 - ak)
-            Sinv = ca.inv(S)
-            n0_[k] = Sinv @ (em - GQ @ qv)
-            k_[k] = -Qinv @ (qv + Gm.T @ n0_[k])
-            if k > 0:
-                Gxm = Am @ C[k] @ Ak
-                Nx_[k] = Sinv @ (Gxm - GQ @ Qvx)
-                K_[k] = -Qinv @ (Qvx + Gm.T @ Nx_[k])
-        else:
-            k_[k] = -Qinv @ qv
-            if k > 0:
-                K_[k] = -Qinv @ Qvx
-        if k > 0:
-            Qxx = Hxx[k - 1] + Ak.T @ Pv @ Ak
-            qx = hx[k - 1] + Ak.T @ s_ + Qux.T @ delta
-            Pv = Qxx + Qvx.T @ K_[k]
-            pv = qx + Qvx.T @ k_[k]
-            if C[k] is not None:
-                Pv = Pv + Gxm.T @ Nx_[k]
-                pv = pv + Gxm.T @ n0_[k]
-            Pv = (Pv + Pv.T) / 2
-            Ps[k - 1], ps[k - 1] = Pv, pv
-    dx = ca.SX.zeros(nx)
-    du_all, dx_all, lam_dyn, lam_obj, lam_u = [], [], [], [], []
-    for k in range(N):
-        v = k_[k] if k == 0 else K_[k] @ dx + k_[k]
-        du = Dm[k] @ v + deltas[k]
-        dx_prev = dx
-        dx = (A[k] @ dx_prev if k > 0 else 0) + B[k] @ du + d[k]
-        lam = Ps[k] @ dx + ps[k]
-        if C[k] is not None:
-            nu_k = n0_[k] if k == 0 else Nx_[k] @ dx_prev + n0_[k]
-            lam = lam + C[k].T @ nu_k
-            lam_obj.append(nu_k)
-        lu = -(hu[k] + Huu[k] @ du + (Hux[k] @ dx_prev if k > 0 else 0) + B[k].T @ lam)
-        du_all.append(du)
-        dx_all.append(dx)
-        lam_dyn.append(lam)
-        lam_u.append((1 - m_u[nu * k: nu * k + nu]) * lu)
-    return du_all, dx_all, ca.vertcat(*lam_dyn), lam_obj, ca.vertcat(*lam_u)
 
 
 def _dual_scale(lam_g, ng: int):
