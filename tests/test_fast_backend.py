@@ -181,3 +181,26 @@ def test_real_time_iteration_takes_one_newton_step_in_intermediate_rounds(solver
     p_far[6:] += rng.normal(0, 20.0, p.size - 6)
     far = fast.solve(p_far, final.w, final.lam_g, intermediate=True)
     assert far.iterations > 1 and far.status == "Solve_Succeeded"
+
+
+@pytest.mark.parametrize("preset", ["acoustic_paper_60m", "optical_bluecomm200"])
+def test_real_time_iteration_follows_the_exact_rounds_over_a_degraded_link(built_fmus, preset):
+    """Stale and lost messages make the duals jump between rounds: the one-step rounds must still follow."""
+    from cosim.plant import FmuPlant
+    from cosim.scenario import ClosedLoop
+
+    fmus = {model: versions["2.0"] for model, versions in built_fmus.items()}
+    runs, stale = {}, {}
+    for backend in ("newton_kkt", "newton_rti"):
+        cfg = load_scenario("docking", [f"controller.backend={backend}", f"network.preset={preset}",
+                                        "network.loss={kind: bernoulli, p: 0.2}"], duration_s=3)
+        with FmuPlant(cfg, fmus) as plant:
+            loop = ClosedLoop(cfg, plant)
+            record = loop.run()
+        assert record.error is None and loop.counters()["solver_fallbacks"] == 0
+        stale[backend] = loop.counters()["stale_rounds"]
+        ts = record.arrays()
+        runs[backend] = np.stack([np.stack([ts[f"{n}.N"], ts[f"{n}.E"]], axis=1) for n in loop.problem.names], axis=1)
+    assert stale["newton_rti"] == stale["newton_kkt"] > 0  # the same messages went missing
+    diff = np.linalg.norm(runs["newton_rti"] - runs["newton_kkt"], axis=2)
+    assert diff.max() < 1e-4, diff.max()
