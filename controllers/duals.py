@@ -12,7 +12,7 @@ import numpy as np
 
 import casadi as ca
 
-from controllers.los import cone_normals
+from controllers.los import cone_normal_components
 
 # Every function here takes ``xp=numpy`` (arrays, the reference used by tests and
 # reports) or ``xp=casadi`` (SX matrices, compiled into the agent's per-round
@@ -56,7 +56,7 @@ def update_los_dual(
     array, shape (K, 2)
         The new multipliers.
     """
-    (pn, pe), (mn, me) = _normal_components(observer_headings, phi, alpha, xp)
+    (pn, pe), (mn, me) = cone_normal_components(observer_headings, phi, alpha, xp)
     e_n = target_positions[:, 0] - observer_positions[:, 0]
     e_e = target_positions[:, 1] - observer_positions[:, 1]
     violation = _columns([pn * e_n + pe * e_e, mn * e_n + me * e_e], xp)
@@ -74,16 +74,8 @@ def los_linear_cost(lam, observer_headings, phi: float, alpha: float, xp=np):
 
     The target vehicle adds ``+lambda^T A p`` to its cost, the observer ``-lambda^T A p``.
     """
-    (pn, pe), (mn, me) = _normal_components(observer_headings, phi, alpha, xp)
+    (pn, pe), (mn, me) = cone_normal_components(observer_headings, phi, alpha, xp)
     return _columns([lam[:, 0] * pn + lam[:, 1] * mn, lam[:, 0] * pe + lam[:, 1] * me], xp)
-
-
-def _normal_components(headings, phi: float, alpha: float, xp):
-    """((n+_N, n+_E), (n-_N, n-_E)) per knot, from :func:`controllers.los.cone_normals`."""
-    n_plus, n_minus = cone_normals(headings, phi, alpha, xp=xp)
-    if xp is np:
-        return (n_plus[..., 0], n_plus[..., 1]), (n_minus[..., 0], n_minus[..., 1])
-    return n_plus, n_minus
 
 
 def _columns(columns: list, xp):

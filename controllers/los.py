@@ -10,8 +10,8 @@ from __future__ import annotations
 import numpy as np
 
 
-def cone_normals(heading, phi, alpha, xp=np):
-    """Normals ``n+`` and ``n-`` of (13) for a camera at ``xi = heading + phi``.
+def cone_normals(heading, phi, alpha):
+    """Normals ``n+`` and ``n-`` of (13) for a camera at ``xi = heading + phi``, as numpy arrays.
 
     A relative position ``e`` (target minus camera, N-E) is inside the cone
     when ``n+ . e <= 0`` and ``n- . e <= 0``.
@@ -22,20 +22,21 @@ def cone_normals(heading, phi, alpha, xp=np):
         Vehicle heading psi [rad] (array: one per knot).
     phi, alpha : float
         Camera mount angle and half-angle [rad].
-    xp : module
-        ``numpy`` or ``casadi``.
 
     Returns
     -------
-    (n_plus, n_minus) : tuple
-        Each ``(..., 2)`` for numpy, or a pair of 2-element lists for CasADi.
+    (n_plus, n_minus) : tuple of ndarray
+        Each of shape ``(..., 2)``. :func:`cone_normal_components` gives the
+        components unstacked, for CasADi expressions too.
     """
+    n_plus, n_minus = cone_normal_components(np.asarray(heading, dtype=float), phi, alpha)
+    return np.stack(n_plus, axis=-1), np.stack(n_minus, axis=-1)
+
+
+def cone_normal_components(heading, phi, alpha, xp=np):
+    """``((n+_N, n+_E), (n-_N, n-_E))`` of (13), unstacked, for numpy arrays or CasADi expressions alike."""
     xi = heading + phi
-    n_plus = (-xp.sin(xi + alpha), xp.cos(xi + alpha))
-    n_minus = (xp.sin(xi - alpha), -xp.cos(xi - alpha))
-    if xp is np:
-        return np.stack(n_plus, axis=-1), np.stack(n_minus, axis=-1)
-    return n_plus, n_minus
+    return (-xp.sin(xi + alpha), xp.cos(xi + alpha)), (xp.sin(xi - alpha), -xp.cos(xi - alpha))
 
 
 def constraint_matrices(headings: np.ndarray, phi: float, alpha: float) -> np.ndarray:
@@ -43,7 +44,7 @@ def constraint_matrices(headings: np.ndarray, phi: float, alpha: float) -> np.nd
 
     ``A[k] @ (p_j[k] - p_i[k]) <= 0`` is the LOS constraint at knot k.
     """
-    n_plus, n_minus = cone_normals(np.asarray(headings, dtype=float), phi, alpha)
+    n_plus, n_minus = cone_normals(headings, phi, alpha)
     return np.stack([n_plus, n_minus], axis=-2)
 
 

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from controllers.los import cone_normals
+from controllers.los import cone_normal_components
 from controllers.model import NU, NX, rk4_step
 from controllers.problem import DockingProblem, MpcSettings
 
@@ -153,7 +153,7 @@ def _object_constraints(b: _Builder, problem: DockingProblem, name: str, X: ca.S
     for cam in problem.object_cameras(name):
         o = np.asarray(problem.object(cam.target).position, dtype=float)
         for k in range(1, N + 1):
-            n_plus, n_minus = cone_normals(X[k, 2], cam.phi_rad, cam.alpha_rad, xp=ca)
+            n_plus, n_minus = cone_normal_components(X[k, 2], cam.phi_rad, cam.alpha_rad, xp=ca)
             e = o - X[k, 0:2].T
             b.constraint(
                 ca.vertcat(n_plus[0] * e[0] + n_plus[1] * e[1], n_minus[0] * e[0] + n_minus[1] * e[1]),
@@ -221,7 +221,7 @@ def centralized_problem(problem: DockingProblem) -> Nlp:
     for cam in problem.inter_vehicle_cameras():
         Xi, Xj = trajectories[cam.vehicle], trajectories[cam.target]
         for k in range(1, mpc.N + 1):
-            n_plus, n_minus = cone_normals(Xi[k, 2], cam.phi_rad, cam.alpha_rad, xp=ca)
+            n_plus, n_minus = cone_normal_components(Xi[k, 2], cam.phi_rad, cam.alpha_rad, xp=ca)
             e = (Xj[k, 0:2] - Xi[k, 0:2]).T
             b.constraint(
                 ca.vertcat(n_plus[0] * e[0] + n_plus[1] * e[1], n_minus[0] * e[0] + n_minus[1] * e[1]),

@@ -287,9 +287,6 @@ class _BusyIntervals:
             del self._starts[:cut]
             del self._items[:cut]
 
-    def __len__(self) -> int:
-        return len(self._items)
-
 
 def _check_node_id(node: object) -> None:
     if isinstance(node, bool) or not isinstance(node, (int, np.integer)) or node < 0:

@@ -101,7 +101,6 @@ class NewtonKktSolver:
         self.rti = rti
         self.rti_max_error = rti_max_error
         self.fallbacks = 0
-        self.debug = False
         self._nw = int(nlp.w.shape[0])
         self._last_lam_g = None
         self._last_masks = None
@@ -335,15 +334,13 @@ class NewtonKktSolver:
         a_g, t_g, a_x, t_x = self._active(y, g, np.where(np.abs(lam_g) > thr, lam_g, 0.0), lam_x)
         ok = False
         it = 0
+        o = np.cumsum([0, ny, ng, nb, ng, ny, 1])
         for it in range(1, self.max_iter + 1):
             self.stats["general_iters"] += 1
             out = np.asarray(self._gen_fn(np.concatenate([y, lam_g, lam_x, p, a_g, t_g, a_x, t_x]))).ravel()
-            o = np.cumsum([0, ny, ng, nb, ng, ny, 1])
             y, lam_g, lam_x, g, stat, fval = (out[o[i]:o[i + 1]].copy() for i in range(6))
             if not (np.all(np.isfinite(y)) and np.all(np.isfinite(lam_g))):
                 break
-            if self.debug:
-                print(f"it {it} general={general} stat {np.max(np.abs(stat)):.2e} act_g {int(a_g[self.obj].sum())} act_x {int(a_x.sum())} viol {np.max(g - self.ubg):.2e}")
             if self._converged(y, g, stat, lam_g, lam_x, a_g, a_x):
                 ok = True
                 break
