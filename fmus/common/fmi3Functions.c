@@ -174,77 +174,49 @@ fmi3Status fmi3Reset(fmi3Instance instance) {
     return fmi3OK;
 }
 
-fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
-                          fmi3Float64 values[], size_t nValues) {
-    size_t i;
-    if (!instance) {
-        return fmi3Error;
+/* The variable types this FMU has: one value-reference loop each way, per type. */
+#define VARIABLES_GET(NAME, TYPE, GETTER)                                                                     \
+    fmi3Status NAME(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences, \
+                    TYPE values[], size_t nValues) {                                                          \
+        size_t i;                                                                                             \
+        if (!instance) {                                                                                      \
+            return fmi3Error;                                                                                 \
+        }                                                                                                     \
+        if (nValues != nValueReferences) {                                                                    \
+            logMessage(COMP(instance), Error, "logStatusError", #NAME ": nValues must equal nValueReferences."); \
+            return fmi3Error;                                                                                 \
+        }                                                                                                     \
+        for (i = 0; i < nValueReferences; i++) {                                                              \
+            if (GETTER(COMP(instance), valueReferences[i], &values[i]) >= Error) {                            \
+                return fmi3Error;                                                                             \
+            }                                                                                                 \
+        }                                                                                                     \
+        return fmi3OK;                                                                                        \
     }
-    if (nValues != nValueReferences) {
-        logMessage(COMP(instance), Error, "logStatusError", "fmi3GetFloat64: nValues must equal nValueReferences.");
-        return fmi3Error;
-    }
-    for (i = 0; i < nValueReferences; i++) {
-        if (getFloat64Value(COMP(instance), valueReferences[i], &values[i]) >= Error) {
-            return fmi3Error;
-        }
-    }
-    return fmi3OK;
-}
 
-fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
-                          const fmi3Float64 values[], size_t nValues) {
-    size_t i;
-    if (!instance) {
-        return fmi3Error;
+#define VARIABLES_SET(NAME, TYPE, SETTER)                                                                     \
+    fmi3Status NAME(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences, \
+                    const TYPE values[], size_t nValues) {                                                    \
+        size_t i;                                                                                             \
+        if (!instance) {                                                                                      \
+            return fmi3Error;                                                                                 \
+        }                                                                                                     \
+        if (nValues != nValueReferences) {                                                                    \
+            logMessage(COMP(instance), Error, "logStatusError", #NAME ": nValues must equal nValueReferences."); \
+            return fmi3Error;                                                                                 \
+        }                                                                                                     \
+        for (i = 0; i < nValueReferences; i++) {                                                              \
+            if (SETTER(COMP(instance), valueReferences[i], values[i]) >= Error) {                             \
+                return fmi3Error;                                                                             \
+            }                                                                                                 \
+        }                                                                                                     \
+        return fmi3OK;                                                                                        \
     }
-    if (nValues != nValueReferences) {
-        logMessage(COMP(instance), Error, "logStatusError", "fmi3SetFloat64: nValues must equal nValueReferences.");
-        return fmi3Error;
-    }
-    for (i = 0; i < nValueReferences; i++) {
-        if (setFloat64Value(COMP(instance), valueReferences[i], values[i]) >= Error) {
-            return fmi3Error;
-        }
-    }
-    return fmi3OK;
-}
 
-fmi3Status fmi3GetInt32(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
-                        fmi3Int32 values[], size_t nValues) {
-    size_t i;
-    if (!instance) {
-        return fmi3Error;
-    }
-    if (nValues != nValueReferences) {
-        logMessage(COMP(instance), Error, "logStatusError", "fmi3GetInt32: nValues must equal nValueReferences.");
-        return fmi3Error;
-    }
-    for (i = 0; i < nValueReferences; i++) {
-        if (getInt32Value(COMP(instance), valueReferences[i], &values[i]) >= Error) {
-            return fmi3Error;
-        }
-    }
-    return fmi3OK;
-}
-
-fmi3Status fmi3SetInt32(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
-                        const fmi3Int32 values[], size_t nValues) {
-    size_t i;
-    if (!instance) {
-        return fmi3Error;
-    }
-    if (nValues != nValueReferences) {
-        logMessage(COMP(instance), Error, "logStatusError", "fmi3SetInt32: nValues must equal nValueReferences.");
-        return fmi3Error;
-    }
-    for (i = 0; i < nValueReferences; i++) {
-        if (setInt32Value(COMP(instance), valueReferences[i], values[i]) >= Error) {
-            return fmi3Error;
-        }
-    }
-    return fmi3OK;
-}
+VARIABLES_GET(fmi3GetFloat64, fmi3Float64, getFloat64Value)
+VARIABLES_SET(fmi3SetFloat64, fmi3Float64, setFloat64Value)
+VARIABLES_GET(fmi3GetInt32, fmi3Int32, getInt32Value)
+VARIABLES_SET(fmi3SetInt32, fmi3Int32, setInt32Value)
 
 /* Variable types this FMU does not have: only empty calls succeed. */
 #define NO_VARIABLES_GET(NAME, TYPE)                                                                          \
