@@ -235,3 +235,32 @@ def test_default_thrusters_reach_every_corner_of_the_tau_box(built_fmus):
                 t_ns += to_ns(0.01)
                 np.testing.assert_allclose(thrusters.get_real(tau), corner, atol=1e-9)
     thrusters.close()
+
+
+def test_fmi3_get_rejects_a_value_count_that_does_not_match_the_references(built_fmus):
+    """The typed fmi3Get* loops check nValues against nValueReferences and say which call failed."""
+    import shutil
+
+    from fmpy import extract
+    from fmpy.fmi1 import FMICallException
+    from fmpy.fmi3 import FMU3Slave
+
+    path = built_fmus["Vehicle3DOF"]["3.0"]
+    md = read_model_description(path)
+    unzipped = extract(path)
+    messages = []
+    slave = FMU3Slave(guid=md.guid, unzipDirectory=unzipped, modelIdentifier=md.coSimulation.modelIdentifier,
+                      instanceName="check")
+    try:
+        slave.instantiate(loggingOn=True, logMessage=lambda *args: messages.append(args[-1].decode()))
+        slave.enterInitializationMode()
+        slave.exitInitializationMode()
+        reals = [v.valueReference for v in md.modelVariables if v.type == "Float64"][:2]
+        assert len(slave.getFloat64(reals)) == 2
+        with pytest.raises(FMICallException):
+            slave.getFloat64(reals, nValues=1)
+        assert any("fmi3GetFloat64: nValues must equal nValueReferences" in m for m in messages)
+        slave.terminate()
+        slave.freeInstance()
+    finally:
+        shutil.rmtree(unzipped, ignore_errors=True)
