@@ -45,7 +45,7 @@ REFERENCE = "ipopt"
 
 def _run_loop(cfg, fmus: dict) -> dict:
     """One closed loop; its step times, trajectories, metrics and counters."""
-    from cosim.metrics import compute_metrics
+    from cosim.metrics import compute_metrics, positions
     from cosim.plant import FmuPlant
     from cosim.scenario import ClosedLoop
 
@@ -61,7 +61,7 @@ def _run_loop(cfg, fmus: dict) -> dict:
     metrics = compute_metrics(ts, loop.problem, m.dock_radius_m, m.dock_speed_mps, m.dock_hold_s,
                               record.solve_times_s, record.step_times_s) if record.rows else {}
     names = loop.problem.names
-    pos = np.stack([np.stack([ts[f"{n}.N"], ts[f"{n}.E"]], axis=1) for n in names], axis=1) if record.rows else np.zeros((0, len(names), 2))
+    pos = positions(ts, names) if record.rows else np.zeros((0, len(names), 2))
     fallbacks = sum(getattr(a.solver, "fallbacks", 0) for a in loop.agents.values())
     return {
         "step_s": np.asarray(record.step_times_s),

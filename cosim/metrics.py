@@ -19,6 +19,11 @@ def pose(ts: dict[str, np.ndarray], name: str) -> np.ndarray:
     return np.stack([ts[f"{name}.N"], ts[f"{name}.E"], ts[f"{name}.psi"]], axis=1)
 
 
+def positions(ts: dict[str, np.ndarray], names) -> np.ndarray:
+    """(T, len(names), 2) N, E of every vehicle in ``names``, for comparing trajectories."""
+    return np.stack([pose(ts, n)[:, :2] for n in names], axis=1)
+
+
 def ned_velocity(ts: dict[str, np.ndarray], name: str) -> np.ndarray:
     """(T, 2) velocity in the N-E frame, J(psi) applied to (u, v)."""
     psi, u, v = ts[f"{name}.psi"], ts[f"{name}.u"], ts[f"{name}.v"]

@@ -20,6 +20,7 @@ from controllers.backends.newton_kkt import NewtonKktSolver
 from controllers.ocp import local_problem
 from cosim.config import load_scenario
 from cosim.errors import ConfigError
+from cosim.metrics import positions
 from cosim.scenario import build_problem
 
 FAST = "fast"
@@ -133,21 +134,26 @@ def test_same_kkt_point_and_first_move_as_ipopt(solvers, problem, name, push, pu
         assert active_obj > 0, "the pushed v1 cases must make the object constraints active"
 
 
-def test_short_closed_loop_matches_ipopt(built_fmus):
+def run_closed_loop(built_fmus, backend: str, duration_s: float, overrides=()) -> tuple[np.ndarray, dict]:
+    """`docking` on the FMI 2.0 plant: the vehicles' positions (T, n, 2) and the loop's counters.
+
+    The run must end without an FMU error and without a solver fallback.
+    """
     from cosim.plant import FmuPlant
     from cosim.scenario import ClosedLoop
 
     fmus = {model: versions["2.0"] for model, versions in built_fmus.items()}
-    runs = {}
-    for backend in ("ipopt", FAST):
-        cfg = load_scenario("docking", [f"controller.backend={backend}"], duration_s=2)
-        with FmuPlant(cfg, fmus) as plant:
-            loop = ClosedLoop(cfg, plant)
-            record = loop.run()
-        assert record.error is None
-        assert loop.counters()["solver_fallbacks"] == 0
-        ts = record.arrays()
-        runs[backend] = np.stack([np.stack([ts[f"{n}.N"], ts[f"{n}.E"]], axis=1) for n in loop.problem.names], axis=1)
+    cfg = load_scenario("docking", [f"controller.backend={backend}", *overrides], duration_s=duration_s)
+    with FmuPlant(cfg, fmus) as plant:
+        loop = ClosedLoop(cfg, plant)
+        record = loop.run()
+    assert record.error is None
+    assert loop.counters()["solver_fallbacks"] == 0
+    return positions(record.arrays(), loop.problem.names), loop.counters()
+
+
+def test_short_closed_loop_matches_ipopt(built_fmus):
+    runs = {backend: run_closed_loop(built_fmus, backend, 2)[0] for backend in ("ipopt", FAST)}
     diff = np.linalg.norm(runs[FAST] - runs["ipopt"], axis=2)
     assert runs[FAST].shape == runs["ipopt"].shape and runs[FAST].shape[0] == 40
     assert diff.max() < 0.01, diff.max()
@@ -186,21 +192,11 @@ def test_real_time_iteration_takes_one_newton_step_in_intermediate_rounds(solver
 @pytest.mark.parametrize("preset", ["acoustic_paper_60m", "optical_bluecomm200"])
 def test_real_time_iteration_follows_the_exact_rounds_over_a_degraded_link(built_fmus, preset):
     """Stale and lost messages make the duals jump between rounds: the one-step rounds must still follow."""
-    from cosim.plant import FmuPlant
-    from cosim.scenario import ClosedLoop
-
-    fmus = {model: versions["2.0"] for model, versions in built_fmus.items()}
     runs, stale = {}, {}
     for backend in ("newton_kkt", "newton_rti"):
-        cfg = load_scenario("docking", [f"controller.backend={backend}", f"network.preset={preset}",
-                                        "network.loss={kind: bernoulli, p: 0.2}"], duration_s=3)
-        with FmuPlant(cfg, fmus) as plant:
-            loop = ClosedLoop(cfg, plant)
-            record = loop.run()
-        assert record.error is None and loop.counters()["solver_fallbacks"] == 0
-        stale[backend] = loop.counters()["stale_rounds"]
-        ts = record.arrays()
-        runs[backend] = np.stack([np.stack([ts[f"{n}.N"], ts[f"{n}.E"]], axis=1) for n in loop.problem.names], axis=1)
+        runs[backend], counters = run_closed_loop(
+            built_fmus, backend, 3, [f"network.preset={preset}", "network.loss={kind: bernoulli, p: 0.2}"])
+        stale[backend] = counters["stale_rounds"]
     assert stale["newton_rti"] == stale["newton_kkt"] > 0  # the same messages went missing
     diff = np.linalg.norm(runs["newton_rti"] - runs["newton_kkt"], axis=2)
     assert diff.max() < 1e-4, diff.max()
