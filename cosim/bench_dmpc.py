@@ -45,7 +45,7 @@ REFERENCE = "ipopt"
 
 def _run_loop(cfg, fmus: dict) -> dict:
     """One closed loop; its step times, trajectories, metrics and counters."""
-    from cosim.metrics import compute_metrics, positions
+    from cosim.metrics import positions
     from cosim.plant import FmuPlant
     from cosim.scenario import ClosedLoop
 
@@ -57,9 +57,7 @@ def _run_loop(cfg, fmus: dict) -> dict:
         setup_s = time.perf_counter() - t0
         record = loop.run()
     ts = record.arrays()
-    m = cfg.metrics
-    metrics = compute_metrics(ts, loop.problem, m.dock_radius_m, m.dock_speed_mps, m.dock_hold_s,
-                              record.solve_times_s, record.step_times_s) if record.rows else {}
+    metrics = loop.metrics(ts, record.solve_times_s, record.step_times_s) if record.rows else {}
     names = loop.problem.names
     pos = positions(ts, names) if record.rows else np.zeros((0, len(names), 2))
     fallbacks = sum(getattr(a.solver, "fallbacks", 0) for a in loop.agents.values())

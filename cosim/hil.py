@@ -598,11 +598,8 @@ class HilRun:
             metrics["emulator_exit_code"] = child_code
         if rows and loop is not None:
             try:
-                from cosim.metrics import compute_metrics
-
-                m = cfg.metrics
                 ts = {k: np.asarray(v) for k, v in columns.items()}
-                docking = compute_metrics(ts, loop.problem, m.dock_radius_m, m.dock_speed_mps, m.dock_hold_s, solve_times, step_times)
+                docking = loop.metrics(ts, solve_times, step_times)
                 metrics.update({k: v for k, v in docking.items() if k not in metrics})
             except (CosimError, KeyError, ValueError) as exc:
                 metrics["metrics_error"] = str(exc)

@@ -195,6 +195,13 @@ class ClosedLoop:
                 progress(step + 1, self.steps)
         return rec
 
+    def metrics(self, ts: dict, solve_times_s, step_times_s) -> dict:
+        """The docking metrics of a run of this loop (:func:`cosim.metrics.compute_metrics`, the scenario's criteria)."""
+        from cosim.metrics import compute_metrics
+
+        m = self.cfg.metrics
+        return compute_metrics(ts, self.problem, m.dock_radius_m, m.dock_speed_mps, m.dock_hold_s, solve_times_s, step_times_s)
+
     def counters(self) -> dict:
         """Solver counters summed over agents (or the centralized solver)."""
         solvers = [a.counters for a in self.agents.values()] or [self.central.counters]
@@ -236,7 +243,6 @@ def run_scenario(cfg: ScenarioConfig, out_dir: Path, fmu_paths: dict, progress=N
 
     Returns the metrics dict (also written to ``out_dir/metrics.json``).
     """
-    from cosim.metrics import compute_metrics
     from cosim.report import run_figures
 
     out_dir = Path(out_dir)
@@ -258,10 +264,7 @@ def run_scenario(cfg: ScenarioConfig, out_dir: Path, fmu_paths: dict, progress=N
     ts = record.arrays()
     metrics: dict = {"run_id": cfg.run_id(), "scenario": cfg.name, "status": "failed" if record.error else "ok", "error": record.error}
     if record.rows:
-        m = cfg.metrics
-        metrics.update(
-            compute_metrics(ts, loop.problem, m.dock_radius_m, m.dock_speed_mps, m.dock_hold_s, record.solve_times_s, record.step_times_s)
-        )
+        metrics.update(loop.metrics(ts, record.solve_times_s, record.step_times_s))
     metrics.update(loop.counters())
     if hasattr(plant, "metrics"):
         metrics.update(plant.metrics())  # thruster path: frames_sent, decoded commands, ...
