@@ -518,7 +518,10 @@ def _looped_step(N, nx, nu, ny, ng, nd, u_pos, obj_rows, y, lam_g, p, m_u, t_u, 
         return out
 
     # Backward stage: V_{k+1} -> V_k and the stage's gains.
-    V, S, M = ca.SX.sym("V", nV), ca.SX.sym("S", LS), ca.SX.sym("M", LM)
+    # (a stage's column [S; M] is one argument, its gains and V_{k+1} one result: no row slices
+    # of the stage matrices between the loops)
+    V, SM = ca.SX.sym("V", nV), ca.SX.sym("SM", LS + LM)
+    S, M = SM[:LS], SM[LS:]
     A, B, d, Hxx, hx, Huu, Hux, hu, *obj = unpack(S)
     Pv, pv = ca.reshape(V[:nx * nx], nx, nx), V[nx * nx:]
     mk, delta = M[:nu], M[nu:2 * nu]
@@ -555,10 +558,11 @@ def _looped_step(N, nx, nu, ny, ng, nd, u_pos, obj_rows, y, lam_g, p, m_u, t_u, 
         pn = pn + Gxm.T @ n0
         gains += [ca.vec(Nx), n0]
     Pn = (Pn + Pn.T) / 2
-    bwd = ca.Function("riccati_bwd", [V, S, M], [ca.vertcat(ca.vec(Pn), pn), ca.vertcat(*gains), V])
+    bwd = ca.Function("riccati_bwd", [V, SM], [ca.vertcat(ca.vec(Pn), pn), ca.vertcat(*gains, V)])
     LG = sum(x.shape[0] for x in gains)
     # Forward stage: dx_k -> dx_{k+1}, steps and multipliers.
-    dx, G, Vn = ca.SX.sym("dx", nx), ca.SX.sym("G", LG), ca.SX.sym("Vn", nV)
+    dx, GV = ca.SX.sym("dx", nx), ca.SX.sym("GV", LG + nV)
+    G, Vn = GV[:LG], GV[LG:]
     A, B, d, Hxx, hx, Huu, Hux, hu, *obj = unpack(S)
     mk, delta = M[:nu], M[nu:2 * nu]
     K = ca.reshape(G[:nu * nx], nu, nx)
@@ -576,19 +580,17 @@ def _looped_step(N, nx, nu, ny, ng, nd, u_pos, obj_rows, y, lam_g, p, m_u, t_u, 
         lam = lam + C.T @ nu_k
     lu = (1 - mk) * -(hu + Huu @ du + Hux @ dx + B.T @ lam)
     outs += [lam] + ([nu_k] if mo else []) + [lu]
-    fwd = ca.Function("riccati_fwd", [dx, S, M, G, Vn], [dx1, ca.vertcat(*outs)])
+    fwd = ca.Function("riccati_fwd", [dx, SM, GV], [dx1, ca.vertcat(*outs)])
     # Compose in MX.
     Y, LGm, Pm = ca.MX.sym("y", ny), ca.MX.sym("lam_g", ng), ca.MX.sym("p", p.shape[0])
     MU, TU, AG, TG = ca.MX.sym("m_u", N * nu), ca.MX.sym("t_u", N * nu), ca.MX.sym("a_g", ng), ca.MX.sym("t_g", ng)
     per_stage, n_mapped_d = _stagewise("derivs", [ca.vertcat(cols[k], masks[k]) for k in range(N)],
                                        [y, lam_g, p, m_u, t_u, a_g, t_g], [Y, LGm, Pm, MU, TU, AG, TG])
     SDM = ca.reshape(per_stage, LS + LM, N)
-    SD, MD = SDM[:LS, :], SDM[LS:, :]
     VNm = ca.Function("derivs_terminal", [y, lam_g, p], [VN])(Y, LGm, Pm)
     rev = list(range(N - 1, -1, -1))
-    _, Gr, Vr = bwd.mapaccum("riccati_bwd_loop", N)(VNm, SD[:, rev], MD[:, rev])
-    Gs, Vs = Gr[:, rev], Vr[:, rev]
-    _, O = fwd.mapaccum("riccati_fwd_loop", N)(ca.MX.zeros(nx), SD, MD, Gs, Vs)
+    _, GVr = bwd.mapaccum("riccati_bwd_loop", N)(VNm, SDM[:, rev])
+    _, O = fwd.mapaccum("riccati_fwd_loop", N)(ca.MX.zeros(nx), SDM, GVr[:, rev])
     dy = ca.vec(O[:nu + nx, :])
     lam_dyn = ca.vec(O[nu + nx:nu + 2 * nx, :])
     lam_obj = ca.vec(O[nu + 2 * nx:nu + 2 * nx + mo, :]) if mo else ca.MX(0, 1)
@@ -673,8 +675,9 @@ def _stagewise(name: str, exprs: list, groups: list, args: list):
     ref = n // 2
     sig = [(exprs[k].shape[0], tuple(len(v) for v in idx[k])) for k in range(n)]
     cands = [k for k in range(n) if sig[k] == sig[ref]]
+    # (dense: a sparse stage column would be densified again, element by element, where it is used)
     stage = ca.Function(f"{name}_stage", [ca.vertcat(*[grp[i] for i in idx[ref][gi]]) if idx[ref][gi] else ca.SX(0, 1)
-                                          for gi, grp in enumerate(groups)], [exprs[ref]])
+                                          for gi, grp in enumerate(groups)], [ca.densify(exprs[ref])])
     # The same numbers as the straight-line expressions at a random point, or straight-line it stays.
     rng = np.random.default_rng(0)
     vals = [rng.uniform(-1.0, 1.0, grp.numel()) for grp in groups]
@@ -687,25 +690,37 @@ def _stagewise(name: str, exprs: list, groups: list, args: list):
         if np.allclose(got, want, rtol=1e-12, atol=1e-12):
             mapped.append(k)
     rest = [k for k in range(n) if k not in mapped]
-    parts, order = [], []
+    column = {}  # stage -> ("map", column of the mapped block) or ("rest", slice of the rest vector)
+    mapped_out = rest_out = None
     if mapped:
         ins = []
         for gi, a in enumerate(args):
             m = len(idx[ref][gi])
             flat = [i for k in mapped for i in idx[k][gi]]
             ins.append(ca.reshape(a[flat], m, len(mapped)) if m else ca.MX(0, len(mapped)))
-        parts.append(ca.vec(stage.map(len(mapped))(*ins)))
-        order += mapped
+        mapped_out = stage.map(len(mapped))(*ins)
+        column.update({k: ("map", j) for j, k in enumerate(mapped)})
     if rest:
-        parts.append(ca.Function(f"{name}_rest", groups, [ca.vertcat(*[exprs[k] for k in rest])])(*args))
-        order += rest
-    flat = ca.vertcat(*parts)
-    # positions in `flat` of stage k's entries, in stage order
-    pos, o = {}, 0
-    for k in order:
-        pos[k] = list(range(o, o + exprs[k].shape[0]))
-        o += exprs[k].shape[0]
-    return flat[[i for k in range(n) for i in pos[k]]], len(mapped)
+        rest_out = ca.Function(f"{name}_rest", groups, [ca.densify(ca.vertcat(*[exprs[k] for k in rest]))])(*args)
+        o = 0
+        for k in rest:
+            column[k] = ("rest", slice(o, o + exprs[k].shape[0]))
+            o += exprs[k].shape[0]
+    # Stage order from contiguous pieces: runs of consecutive mapped columns and rest slices
+    # (sequential copies, where one index gather over the whole result would be slow).
+    pieces, k = [], 0
+    while k < n:
+        kind, where_k = column[k]
+        if kind == "rest":
+            pieces.append(rest_out[where_k])
+            k += 1
+            continue
+        end = k + 1
+        while end < n and column[end] == ("map", where_k + end - k):
+            end += 1
+        pieces.append(ca.vec(mapped_out[:, where_k:where_k + end - k]))
+        k = end
+    return ca.vertcat(*pieces), len(mapped)
 
 
 def _side_errors(v, lam, lb: float, ub: float) -> list:
