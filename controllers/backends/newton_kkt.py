@@ -181,11 +181,16 @@ class NewtonKktSolver:
             obj_rows = [[int(j) for j in obj_idx if knot[j] == k] for k in range(N)]
             fast_fun = _looped_step(N, nx, nu, ny, ng, nd, u_pos, obj_rows, y, lam_g, p, m_u, t_u, a_g, t_g,
                                     H, J, g, grad_f, f, iu_y, ix_y, self._kkt_terms)
+            # ...and the new iterate in the Nlp's layout (Theta in closed form), computed in C too.
+            IN = ca.MX.sym("in", fast_fun.size1_in(0))
+            OUT = fast_fun(IN)
+            fast_fun = ca.Function("newton_riccati", [IN], [ca.vertcat(OUT, self._w_of(OUT[:ny], IN[ny + ng:ny + ng + self._np]))])
             n_in, n_out = fast_fun.size1_in(0), fast_fun.size1_out(0)
             self._nuN = nuN
-            o = np.cumsum([0, ny, ng, nuN, ng, 1, 1])
-            self._o_y, self._o_lg, self._o_lu, self._o_g, self._o_f, self._o_err = (slice(o[i], o[i + 1]) for i in range(6))
-            self._o_next = slice(o[6], None)
+            o = np.cumsum([0, ny, ng, nuN, ng, 1, 1, 2 * nuN + 2 * ng])
+            self._o_y, self._o_lg, self._o_lu, self._o_g, self._o_f, self._o_err, self._o_next = (
+                slice(o[i], o[i + 1]) for i in range(7))
+            self._o_w = slice(o[7], None)
             self._i_masks = slice(ny + ng + self._np, None)
             self._i_lg, self._i_p = slice(ny, ny + ng), slice(ny + ng, ny + ng + self._np)
             lbu, ubu = nlp.lbw[self.ymap][u_pos], nlp.ubw[self.ymap][u_pos]
@@ -219,10 +224,6 @@ class NewtonKktSolver:
         g1m, s1m, f1m = resid(y1m, lg1m, lx1m, Pm)
         gen = ca.Function("newton_qr", [IN], [ca.densify(ca.vertcat(y1m, lg1m, lx1m, g1m, s1m, f1m))])
         self._gen_fn = gen if (self._fast or not compile) else ca.external("newton_qr", str(wait_compiled(*compile_function(gen, tag + "_qr", codegen))))
-        self._P2 = 2.0 * np.tile(P, N)
-        self._sct = sct
-        self._ix_eta = np.flatnonzero(np.isin(self.ymap, ix[:, :3].ravel()))
-        self._th = th
         self._lam_x = np.zeros(nb)
         self._c = 1.0
         self.stats = {"fast_iters": 0, "general_iters": 0}
@@ -306,12 +307,6 @@ class NewtonKktSolver:
         if isinstance(fn, CFunction) and fn._f is None:
             fn._load()
 
-    def _w_of_y(self, y: np.ndarray, p: np.ndarray) -> np.ndarray:
-        w = np.empty(self._nw)
-        w[self.ymap] = y
-        w[self._th] = y[self._ix_eta] - p[self._sct] / self._P2
-        return w
-
     def solve(self, p: np.ndarray, w0: np.ndarray, lam_g0: np.ndarray | None = None,
               intermediate: bool = False) -> NlpResult:
         start = time.perf_counter()
@@ -347,7 +342,7 @@ class NewtonKktSolver:
             a_g, t_g, a_x, t_x = self._active(y, g, lam_g, lam_x)
         if ok:
             self._lam_x = lam_x
-            return NlpResult(w=self._w_of_y(y, p), lam_g=lam_g, objective=float(fval[0]), success=True,
+            return NlpResult(w=np.asarray(self._w_of(y, p)).ravel(), lam_g=lam_g, objective=float(fval[0]), success=True,
                              status="Solve_Succeeded", iterations=it, solve_time_s=time.perf_counter() - start)
         return self._ipopt(p, w0, lam_g0, start, it)
 
@@ -400,7 +395,7 @@ class NewtonKktSolver:
             self._last_masks = out[self._o_next].copy()
             self._last_lam_g = lam_g = out[self._o_lg].copy()
             status = "Solve_Succeeded" if err <= tol else "Real_Time_Iteration"
-            return NlpResult(w=self._w_of_y(y, p), lam_g=lam_g, objective=float(out[self._o_f.start]),
+            return NlpResult(w=out[self._o_w].copy(), lam_g=lam_g, objective=float(out[self._o_f.start]),
                              success=True, status=status, iterations=it, solve_time_s=time.perf_counter() - start,
                              kkt_error=float(err))
         self._last_lam_g = None
