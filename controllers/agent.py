@@ -20,7 +20,6 @@ the current step, and is counted as stale.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -72,16 +71,17 @@ class AgentCounters:
     last_status: str = ""
 
     def record(self, result) -> bool:
-        """Count one solve; True if its solution is usable, False for a fallback (counted)."""
+        """Count one solve; True if its solution is usable, False for a fallback (counted).
+
+        Usable means ``result.success``: a backend reports success only for a finite solution.
+        """
         self.solves += 1
         self.solve_times_s.append(result.solve_time_s)
         self.iterations.append(result.iterations)
         self.last_status = result.status
-        # (a sum carries any NaN or inf: one reduction instead of an elementwise test and a reduction)
-        usable = bool(result.success and math.isfinite(np.asarray(result.w).sum()))
-        if not usable:
+        if not result.success:
             self.fallbacks += 1
-        return usable
+        return result.success
 
 
 class DmpcAgent:
@@ -130,6 +130,9 @@ class DmpcAgent:
         self._np = self.nlp.p.shape[0]
         self._nw = self.nlp.w.shape[0]
         self._p_sl = (pl["x0"][0], pl["c_pos"][0], pl["c_theta"][0])
+        if pl["c_pos"][0].stop != pl["c_theta"][0].start:
+            raise ValueError("local problem: c_pos and c_theta must be adjacent parameters (DualRound.cost_terms)")
+        self._p_cost = slice(pl["c_pos"][0].start, pl["c_theta"][0].stop)
         self._w_sl = (wl["U"][0], wl["X"][0], wl["Theta"][0])
         #: The parameter vector of the local problem (x0 set per step, dual terms per round).
         self._p = np.zeros(self._np)
@@ -185,15 +188,12 @@ class DmpcAgent:
         a fallback, and still sends (its neighbours then see the old plan).
         """
         self._round = round_index
-        # Same vectors as nlp.pack({...}) builds, without the per-call dict walk.
-        _, scp, sct = self._p_sl
+        # Same vector as nlp.pack({...}) builds, without the per-call dict walk.
         p = self._p
         if self._dual_cost is None:  # first round of a step: warm start shifted, messages realigned
             self._load_round_data()
             self._dual_cost = self._duals(update=False)
-        c_pos, c_theta = self._dual_cost
-        p[scp] = c_pos.ravel()
-        p[sct] = c_theta.ravel()
+        p[self._p_cost] = self._duals.cost_terms
         su, sx, st = self._w_sl
         w0 = self._w0
         if w0 is None:
@@ -211,7 +211,8 @@ class DmpcAgent:
         else:
             self._lam_g = None
             self._w0 = None
-        return NegotiationMessage(self.name, self._step, round_index, self._X[:, :3].copy(), self._Theta.copy())
+        # (views, no copies: every solve returns a fresh w, and the agent never writes into one)
+        return NegotiationMessage(self.name, self._step, round_index, self._X[:, :3], self._Theta)
 
     def receive(self, message: NegotiationMessage) -> None:
         """Keep the newest message from each neighbour (older arrivals are ignored)."""
@@ -244,9 +245,13 @@ class DmpcAgent:
                 d.heard[j][0] = 0.0
                 stale += 1
                 continue
-            if (msg.step, msg.round) != (self._step, self._round):
+            if msg.step == self._step:  # (no shift: the common case, without aligned()'s copies)
+                stale += int(msg.round != self._round)
+                d.neighbour_eta[j][...] = msg.eta
+                d.neighbour_theta[j][...] = msg.theta
+            else:
                 stale += 1
-            d.neighbour_eta[j][...], d.neighbour_theta[j][...] = msg.aligned(self._step)
+                d.neighbour_eta[j][...], d.neighbour_theta[j][...] = msg.aligned(self._step)
             d.heard[j][0] = 1.0
         d.own_eta[...] = self._X[:, :3]
         d.own_theta[...] = self._Theta

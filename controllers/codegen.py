@@ -92,13 +92,16 @@ class CFunction:
     """Call a generated single-input, single-output CasADi C function through ctypes.
 
     Preallocated buffers ``inp`` and ``out``: one call costs a few microseconds of Python.
+    They may be given, as views into one larger array: one function's output
+    is then another's input without a copy.
     """
 
-    def __init__(self, compiled, name: str, n_in: int, n_out: int) -> None:
+    def __init__(self, compiled, name: str, n_in: int, n_out: int,
+                 inp: np.ndarray | None = None, out: np.ndarray | None = None) -> None:
         self._compiled = compiled
         self._name = name
-        self.inp = np.zeros(n_in)
-        self.out = np.zeros(n_out)
+        self.inp = _buffer(inp, n_in, f"{name} input")
+        self.out = _buffer(out, n_out, f"{name} output")
         self._f = None
 
     def _load(self) -> None:
@@ -137,11 +140,21 @@ class CFunction:
 class VmFunction:
     """Same calling convention as :class:`CFunction`, evaluated by CasADi's virtual machine (no compiler)."""
 
-    def __init__(self, fun: ca.Function, n_in: int) -> None:
+    def __init__(self, fun: ca.Function, n_in: int, inp: np.ndarray | None = None, out: np.ndarray | None = None) -> None:
         self._fun = fun
-        self.inp = np.zeros(n_in)
-        self.out = np.zeros(fun.size1_out(0))
+        self.inp = _buffer(inp, n_in, f"{fun.name()} input")
+        self.out = _buffer(out, fun.size1_out(0), f"{fun.name()} output")
 
     def __call__(self) -> np.ndarray:
         self.out[:] = np.asarray(self._fun(self.inp)).ravel()
         return self.out
+
+
+def _buffer(given: np.ndarray | None, size: int, what: str) -> np.ndarray:
+    """A float64 buffer of ``size``: ``given`` (a contiguous view, checked) or a new one."""
+    if given is None:
+        return np.zeros(size)
+    if given.dtype != np.float64 or given.shape != (size,) or not given.flags.c_contiguous:
+        raise ValueError(f"codegen: {what} buffer must be contiguous float64 of shape ({size},), "
+                         f"got {given.dtype} {given.shape}")
+    return given

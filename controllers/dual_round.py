@@ -133,6 +133,8 @@ class DualRound:
         self._duals_out = slice(outs.slices[keys[0]].start, outs.slices[keys[-1]].stop) if keys else slice(0, 0)
         self._c_pos = outs.view(out, "c_pos")
         self._c_theta = outs.view(out, "c_theta")
+        #: c_pos then c_theta, flat (row-major): the order of the local problem's parameters.
+        self.cost_terms = out[outs.slices["c_pos"].start:outs.slices["c_theta"].stop]
 
     def __call__(self, update: bool) -> tuple[np.ndarray, np.ndarray]:
         """Run the round: with ``update``, dual steps first; returns (c_pos, c_theta), valid until the next call."""

@@ -40,6 +40,7 @@ from cosim.config import load_scenario, read_yaml, resolve_scenario_path, valida
 
 FAST = "fast"
 EXACT = "newton_kkt"  # the fast backend's exact variant (every round to tol), for comparison
+SENS = "newton_sens"  # sensitivity steps between a step's Newton solves (not the default: see the README)
 REFERENCE = "ipopt"
 
 
@@ -180,7 +181,7 @@ def bench_scaling(ns=(2, 4, 8, 16), topologies=("line", "ring"), steps: int = 6,
                          "solve_ms_p50": float(np.median(r["solve_s"]) * 1e3), "fallbacks": r["counters"]["solver_fallbacks"],
                          "backend_ipopt_fallbacks": r["backend_fallbacks"]})
             if log:
-                log(f"scaling {topo} n={n}: step p50 {rows[-1]['step_ms_p50']:.3f} ms")
+                log(f"scaling {backend} {topo} n={n}: step p50 {rows[-1]['step_ms_p50']:.3f} ms")
         base = rows[0]["step_ms_p50"]
         for row in rows:
             row["ratio_to_n2"] = row["step_ms_p50"] / base
@@ -196,14 +197,15 @@ def bench_scaling(ns=(2, 4, 8, 16), topologies=("line", "ring"), steps: int = 6,
     return out
 
 
-def bench_dmpc(scenarios=("paper_table1", "docking"), duration_s: float = 20.0, backends=(REFERENCE, EXACT, FAST),
+def bench_dmpc(scenarios=("paper_table1", "docking"), duration_s: float = 20.0, backends=(REFERENCE, EXACT, SENS, FAST),
                fast_repeats: int = 3, scaling_ns=(2, 4, 8, 16), scaling_steps: int = 6, scaling: bool = True,
-               log: Callable[[str], None] | None = None) -> dict:
+               scaling_backends=(FAST, SENS), log: Callable[[str], None] | None = None) -> dict:
     """The DMPC benchmark: per scenario and backend, step times, speedup and agreement; then scaling.
 
-    Returns ``{"scenarios": {name: {"backends": {backend: {...}}}}, "scaling": {...}, "summary": {...}}``;
-    ``summary`` holds, per scenario, the fast backend's ``speedup``, both ``step_ms_p50``,
-    ``max_traj_diff_m`` and ``cost_rel_diff``.
+    Returns ``{"scenarios": {name: {"backends": {backend: {...}}}}, "scaling": {backend: {...}}, "summary": {...}}``;
+    ``summary`` holds, per scenario, the fast backend's (the last of ``backends``) ``speedup``,
+    every backend's ``step_ms_p50`` and ``speedup``, and the fast backend's ``max_traj_diff_m`` and
+    ``cost_rel_diff``.
     """
     from cosim.plant import locate_fmus
 
@@ -216,12 +218,13 @@ def bench_dmpc(scenarios=("paper_table1", "docking"), duration_s: float = 20.0, 
             fmus = locate_fmus(load_scenario(name).plant.fmi_version)
         result["scenarios"][name] = bench_scenario(name, duration_s, backends, fmus, fast_repeats, log)
     if scaling:
-        result["scaling"] = bench_scaling(scaling_ns, steps=scaling_steps, backend=backends[-1], log=log)
+        result["scaling"] = {b: bench_scaling(scaling_ns, steps=scaling_steps, backend=b, log=log) for b in scaling_backends}
     fast = backends[-1]
     result["summary"] = {
         name: {
             "speedup": s["backends"][fast]["speedup"],
             "step_ms_p50": {b: s["backends"][b]["step_ms_p50"] for b in backends},
+            "speedup_by_backend": {b: s["backends"][b]["speedup"] for b in backends},
             "step_ms_p99": {b: s["backends"][b]["step_ms_p99"] for b in backends},
             "max_traj_diff_m": s["backends"][fast]["max_traj_diff_m"],
             "cost_rel_diff": s["backends"][fast]["cost_rel_diff"],
@@ -257,7 +260,7 @@ def bench_dmpc_command(
         kwargs.update(duration_s=min(duration, 3.0), fast_repeats=1, scaling_ns=(2, 4, 8), scaling_steps=4)
     res = bench_dmpc(log=lambda s: console.print(f"[dim]{s}[/dim]", highlight=False), **kwargs)
     table = Table(title=f"DMPC per control step (2 agents x L rounds), {res['duration_s']:g} s simulated, FMU plant; "
-                        f"fast = newton_rti, newton_kkt = every round to tol")
+                        f"fast = newton_rti, newton_kkt = every round to tol, newton_sens = sensitivity steps between Newton solves")
     for col in ("scenario", "backend", "step p50 [ms]", "step p99 [ms]", "speedup", "realtime x", "max traj diff [m]",
                 "cost rel diff", "solves/step", "solve p50 [us]", "other/solve [us]", "ipopt fallbacks"):
         table.add_column(col, justify="right" if col not in ("scenario", "backend") else "left")
@@ -276,14 +279,16 @@ def bench_dmpc_command(
             console.print(f"{name}: 100x the reference is a step of {ref / 100:.3g} ms, "
                           f"{ref / 100 / solves * 1e3:.3g} us per agent and round, all included")
     if "scaling" in res:
-        st = Table(title="Scaling in n (fast backend, no objects, consensus; LOS cameras on the line)")
-        for col in ("topology", "n", "step p50 [ms]", "per agent [ms]", "step(n)/step(2)"):
+        st = Table(title="Scaling in n (no objects, consensus; LOS cameras on the line)")
+        for col in ("backend", "topology", "n", "step p50 [ms]", "per agent [ms]", "step(n)/step(2)"):
             st.add_column(col, justify="right")
-        for topo, s in res["scaling"].items():
-            for row in s["rows"]:
-                st.add_row(topo, str(row["n"]), _fmt(row["step_ms_p50"]), _fmt(row["step_ms_per_agent"]), _fmt(row["ratio_to_n2"], ".3g"))
-            st.add_row(topo, "slope", _fmt(s["loglog_slope"], ".3g"), "", "(log-log fit)")
-            st.add_row(topo, "slope n>=4", _fmt(s["loglog_slope_from_n4"], ".3g"), "", "(log-log fit)")
+        for backend, by_topo in res["scaling"].items():
+            for topo, s in by_topo.items():
+                for row in s["rows"]:
+                    st.add_row(backend, topo, str(row["n"]), _fmt(row["step_ms_p50"]), _fmt(row["step_ms_per_agent"]),
+                               _fmt(row["ratio_to_n2"], ".3g"))
+                st.add_row(backend, topo, "slope", _fmt(s["loglog_slope"], ".3g"), "", "(log-log fit)")
+                st.add_row(backend, topo, "slope n>=4", _fmt(s["loglog_slope_from_n4"], ".3g"), "", "(log-log fit)")
         console.print(st)
     console.print(f"bench wall time {res['wall_s']:.1f} s")
     if json is not None:

@@ -125,15 +125,21 @@ class ClosedLoop:
             agent.begin_step(step, states[name])
         round_start = t_ns
         for r in range(L):
-            outgoing = []
-            for agent in self.agents.values():
-                n_solves = len(agent.counters.solve_times_s)
-                message = agent.solve_round(r)
-                busy_ns = to_ns(agent.counters.solve_times_s[n_solves]) if charge else 0
-                outgoing.append((round_start + busy_ns, message))
-            for send_ns, message in sorted(outgoing, key=lambda item: item[0]):
-                self.transport.send(send_ns, message)
-            next_start = max(t_ns + self.period_ns * (r + 1) // L, max(s for s, _ in outgoing))
+            last_send_ns = round_start
+            if charge:
+                outgoing = []
+                for agent in self.agents.values():
+                    n_solves = len(agent.counters.solve_times_s)
+                    message = agent.solve_round(r)
+                    outgoing.append((round_start + to_ns(agent.counters.solve_times_s[n_solves]), message))
+                outgoing.sort(key=lambda item: item[0])  # (stable: agents that finish together go in order)
+                for send_ns, message in outgoing:
+                    self.transport.send(send_ns, message)
+                last_send_ns = outgoing[-1][0]
+            else:  # every agent sends at the round's start, in agent order
+                for agent in self.agents.values():
+                    self.transport.send(round_start, agent.solve_round(r))
+            next_start = max(t_ns + self.period_ns * (r + 1) // L, last_send_ns)
             for receiver, message in self.transport.deliveries_until(min(next_start, end_ns)):
                 self.agents[receiver].receive(message)
             for agent in self.agents.values():

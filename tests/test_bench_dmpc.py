@@ -16,7 +16,7 @@ from cosim.bench_dmpc import FAST, REFERENCE, _json_default, bench_dmpc
 
 def test_bench_reports_speedup_agreement_and_scaling(built_fmus):
     res = bench_dmpc(scenarios=("docking",), duration_s=0.3, backends=(REFERENCE, FAST), fast_repeats=2,
-                     scaling_ns=(2, 3), scaling_steps=2)
+                     scaling_ns=(2, 3), scaling_steps=2, scaling_backends=(FAST,))
     s = res["scenarios"]["docking"]
     assert s["runs"] == {REFERENCE: 1, FAST: 2}
     ref, fast = s["backends"][REFERENCE], s["backends"][FAST]
@@ -30,7 +30,8 @@ def test_bench_reports_speedup_agreement_and_scaling(built_fmus):
     assert fast["backend_ipopt_fallbacks"] == 0 and fast["error"] is None
     for key in ("speedup", "step_ms_p50", "max_traj_diff_m", "cost_rel_diff"):
         assert key in res and key in res["summary"]["docking"]
-    line = res["scaling"]["line"]
+    assert res["summary"]["docking"]["speedup_by_backend"][FAST] == fast["speedup"]
+    line = res["scaling"][FAST]["line"]
     assert [r["n"] for r in line["rows"]] == [2, 3] and line["rows"][0]["ratio_to_n2"] == 1.0
     assert np.isfinite(line["loglog_slope"])
     json.loads(json.dumps(res, default=_json_default))  # what --json writes

@@ -1,4 +1,4 @@
-"""The fast DMPC backends (``newton_kkt``; ``newton_rti``, alias ``fast``) against the IPOPT reference.
+"""The fast DMPC backends (``newton_kkt``; ``newton_rti``, alias ``fast``; ``newton_sens``) against the IPOPT reference.
 
 * the same KKT conditions at the returned point (stationarity of the Lagrangian
   from CasADi derivatives, primal feasibility, complementarity, multiplier signs);
@@ -93,8 +93,10 @@ def test_fast_alias_picks_newton_rti_for_local_problems_and_ipopt_for_the_centra
     problem = build_problem(cfg)
     assert isinstance(make_solver(local_problem(problem, "v2"), FAST), NewtonKktSolver)
     assert isinstance(make_solver(centralized_problem(problem), FAST), IpoptSolver)
-    assert {"newton_kkt", "newton_rti"} <= BACKENDS.keys()
-    assert make_solver(local_problem(problem, "v2"), FAST).rti and not make_solver(local_problem(problem, "v2"), "newton_kkt").rti
+    assert {"newton_kkt", "newton_rti", "newton_sens"} <= BACKENDS.keys()
+    fast = make_solver(local_problem(problem, "v2"), FAST)
+    assert fast.rti and not fast.sensitivity and not make_solver(local_problem(problem, "v2"), "newton_kkt").rti
+    assert make_solver(local_problem(problem, "v2"), "newton_sens").sensitivity
     with pytest.raises(ConfigError, match="controller.backend: newton_kkt"):
         make_solver(centralized_problem(problem), "newton_kkt")
 
@@ -160,9 +162,9 @@ def test_short_closed_loop_matches_ipopt(built_fmus):
 
 
 def test_real_time_iteration_takes_one_newton_step_in_intermediate_rounds(solvers, problem):
-    """``newton_rti`` (the ``fast`` alias): one step per intermediate round, exact final rounds and cold starts."""
+    """``newton_rti``: one step per intermediate round, exact final rounds and cold starts."""
     nlp, ipopt, fast = solvers["v1"]
-    assert fast.rti
+    assert fast.rti and not fast.sensitivity
     rng = np.random.default_rng(11)
     p_prev, w0 = random_case(nlp, problem, "v1", rng)
     cold = fast.solve(p_prev, w0, None, intermediate=True)  # a cold start is never left inexact
@@ -189,14 +191,60 @@ def test_real_time_iteration_takes_one_newton_step_in_intermediate_rounds(solver
     assert far.iterations > 1 and far.status == "Solve_Succeeded"
 
 
+def test_sensitivity_step_is_the_first_order_move_of_the_optimum(solvers, problem):
+    """``newton_sens``: after a Newton solve of a step, an intermediate round is its sensitivity step.
+
+    The step solves the last Newton system with the change of the gradient as
+    its right-hand side: its error against the exact optimum of the moved
+    problem is second order in the dual step (a tenth of the step, about a
+    hundredth of the error), which a wrong factor or sign would spoil. The
+    optimum is newton_kkt's at a tolerance far below IPOPT's (which would be
+    the noise floor here).
+    """
+    nlp = solvers["v2"][0]
+    fast = make_solver(nlp, "newton_sens")
+    exact_solver = NewtonKktSolver(nlp, tol=1e-12)
+    rng = np.random.default_rng(21)
+    p0, w0 = random_case(nlp, problem, "v2", rng)
+    direction = np.zeros_like(p0)
+    direction[6:] = rng.normal(0, 1.0, p0.size - 6)
+    errors = []
+    for scale in (0.05, 0.005):
+        base = fast.solve(p0, w0, None)  # a Newton solve: its factorization seeds the next round
+        assert base.status == "Solve_Succeeded"
+        p = p0 + scale * direction
+        exact = exact_solver.solve(p, base.w, base.lam_g)
+        assert exact.status == "Solve_Succeeded"
+        step = fast.solve(p, base.w, base.lam_g, intermediate=True)
+        assert step.success and step.status == "Sensitivity_Step" and step.kkt_error is None
+        errors.append(float(np.max(np.abs(step.w - exact.w))))
+        # The final round, warm-started there, converges to the exact optimum.
+        final = fast.solve(p, step.w, step.lam_g)
+        assert final.status == "Solve_Succeeded" and final.kkt_error <= fast.tol
+        np.testing.assert_allclose(final.w, exact.w, atol=1e-5, rtol=0)
+    assert errors[0] > 0 and errors[1] < errors[0] / 30, errors
+    # A dual step that moves the solution further than sensitivity_max_step takes a Newton step.
+    base = fast.solve(p0, w0, None)
+    far = fast.solve(p0 + 2.0 * direction, base.w, base.lam_g, intermediate=True)
+    assert far.success and far.status != "Sensitivity_Step"
+    # A new control step (x0 moved) or a foreign warm start takes Newton steps instead.
+    base = fast.solve(p0, w0, None)
+    p_new_step = p0.copy()
+    p_new_step[:6] += 0.01
+    assert fast.solve(p_new_step, base.w, base.lam_g, intermediate=True).status != "Sensitivity_Step"
+    base = fast.solve(p0, w0, None)
+    assert fast.solve(p0 + 0.1 * direction, base.w, base.lam_g.copy(), intermediate=True).status != "Sensitivity_Step"
+
+
 @pytest.mark.parametrize("preset", ["acoustic_paper_60m", "optical_bluecomm200"])
-def test_real_time_iteration_follows_the_exact_rounds_over_a_degraded_link(built_fmus, preset):
+@pytest.mark.parametrize("inexact", ["newton_rti", "newton_sens"])
+def test_inexact_rounds_follow_the_exact_rounds_over_a_degraded_link(built_fmus, preset, inexact):
     """Stale and lost messages make the duals jump between rounds: the one-step rounds must still follow."""
     runs, stale = {}, {}
-    for backend in ("newton_kkt", "newton_rti"):
+    for backend in ("newton_kkt", inexact):
         runs[backend], counters = run_closed_loop(
             built_fmus, backend, 3, [f"network.preset={preset}", "network.loss={kind: bernoulli, p: 0.2}"])
         stale[backend] = counters["stale_rounds"]
-    assert stale["newton_rti"] == stale["newton_kkt"] > 0  # the same messages went missing
-    diff = np.linalg.norm(runs["newton_rti"] - runs["newton_kkt"], axis=2)
+    assert stale[inexact] == stale["newton_kkt"] > 0  # the same messages went missing
+    diff = np.linalg.norm(runs[inexact] - runs["newton_kkt"], axis=2)
     assert diff.max() < 1e-4, diff.max()

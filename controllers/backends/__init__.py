@@ -21,6 +21,9 @@ BACKENDS = {
     "newton_kkt": NewtonKktSolver,
     # newton_kkt with one Newton step per intermediate negotiation round (acados' SQP_RTI idea)
     "newton_rti": partial(NewtonKktSolver, rti=True),
+    # newton_rti whose later intermediate rounds take the sensitivity step of the round's first
+    # Newton step (the tangential predictor of parametric NLP)
+    "newton_sens": partial(NewtonKktSolver, rti=True, sensitivity=True),
 }
 FAST = "fast"  # the fastest backend that handles the problem: newton_rti for (25), else ipopt
 

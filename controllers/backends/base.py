@@ -21,7 +21,8 @@ class NlpResult:
     objective : float
         Objective value at ``w``.
     success : bool
-        Whether the backend reports convergence.
+        Whether the backend converged to a finite solution (every backend
+        checks finiteness, so a caller can use ``w`` when this is True).
     status : str
         Backend's return status text.
     iterations : int

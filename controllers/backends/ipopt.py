@@ -47,11 +47,13 @@ class IpoptSolver:
                              f"error: {exc}", 0, time.perf_counter() - start)
         elapsed = time.perf_counter() - start
         stats = self._solver.stats()
+        w = np.asarray(sol["x"]).ravel()
+        lam_g = np.asarray(sol["lam_g"]).ravel()
         return NlpResult(
-            w=np.asarray(sol["x"]).ravel(),
-            lam_g=np.asarray(sol["lam_g"]).ravel(),
+            w=w,
+            lam_g=lam_g,
             objective=float(sol["f"]),
-            success=bool(stats.get("success", False)),
+            success=bool(stats.get("success", False)) and bool(np.isfinite(w).all() and np.isfinite(lam_g).all()),
             status=str(stats.get("return_status", "")),
             iterations=int(stats.get("iter_count", 0)),
             solve_time_s=elapsed,

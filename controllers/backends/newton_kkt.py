@@ -84,6 +84,13 @@ class NewtonKktSolver:
         error above ``rti_max_error`` iterate to ``tol`` as usual.
     rti_max_error : float
         KKT error above which an intermediate step keeps iterating.
+    sensitivity : bool
+        With ``rti``: an intermediate solve after a Newton solve of the same
+        control step (same x0, our own warm start) takes the parametric
+        sensitivity step of that Newton solve's factorization instead (the
+        tangential predictor: the duals moved, the linearization and the active
+        set are kept; see :func:`_sensitivity_step`). Its KKT error is not
+        measured (``kkt_error`` None); the final solve iterates to ``tol``.
     codegen : Codegen
         Cache directory and gcc flags of the generated code.
     """
@@ -94,8 +101,11 @@ class NewtonKktSolver:
         return {"U", "X", "Theta"} <= nlp.layout.keys()
 
     def __init__(self, nlp: Nlp, tol: float = 1e-9, max_iter: int = 20, linsol: str = "qr", compile: bool = True,
-                 rti: bool = False, rti_max_error: float = 1e-3, codegen: Codegen = Codegen()) -> None:
+                 rti: bool = False, rti_max_error: float = 1e-3, sensitivity: bool = False,
+                 sensitivity_max_step: float = 0.02, codegen: Codegen = Codegen()) -> None:
         self.nlp = nlp
+        self.sensitivity = sensitivity
+        self.sensitivity_max_step = sensitivity_max_step
         self.tol = tol
         self.max_iter = max_iter
         self.rti = rti
@@ -179,27 +189,46 @@ class NewtonKktSolver:
             obj_idx = np.flatnonzero(self.obj)
             knot = _row_knots(J, N, nu, nx)
             obj_rows = [[int(j) for j in obj_idx if knot[j] == k] for k in range(N)]
-            fast_fun = _looped_step(N, nx, nu, ny, ng, nd, u_pos, obj_rows, y, lam_g, p, m_u, t_u, a_g, t_g,
-                                    H, J, g, grad_f, f, iu_y, ix_y, self._kkt_terms)
-            # ...and the new iterate in the Nlp's layout (Theta in closed form), computed in C too.
-            IN = ca.MX.sym("in", fast_fun.size1_in(0))
-            OUT = fast_fun(IN)
-            fast_fun = ca.Function("newton_riccati", [IN], [ca.vertcat(OUT, self._w_of(OUT[:ny], IN[ny + ng:ny + ng + self._np]))])
+            fast_fun, sens_fun = _looped_step(N, nx, nu, ny, ng, nd, u_pos, obj_rows, y, lam_g, p, m_u, t_u, a_g, t_g,
+                                              H, J, g, grad_f, f, iu_y, ix_y, self._kkt_terms, self._w_of, sensitivity)
             n_in, n_out = fast_fun.size1_in(0), fast_fun.size1_out(0)
             self._nuN = nuN
-            o = np.cumsum([0, ny, ng, nuN, ng, 1, 1, 2 * nuN + 2 * ng])
-            self._o_y, self._o_lg, self._o_lu, self._o_g, self._o_f, self._o_err, self._o_next = (
-                slice(o[i], o[i + 1]) for i in range(7))
-            self._o_w = slice(o[7], None)
+            nw = self._nw
+            o = np.cumsum([0, ny, ng, nuN, ng, 1, 1, 1, 2 * nuN + 2 * ng, nw])
+            self._o_y, self._o_lg, self._o_lu, self._o_g, self._o_f, self._o_err, self._o_sum, self._o_next, self._o_w = (
+                slice(o[i], o[i + 1]) for i in range(9))
+            self._x0_slice = nlp.param_layout["x0"][0]
             self._i_masks = slice(ny + ng + self._np, None)
             self._i_lg, self._i_p = slice(ny, ny + ng), slice(ny + ng, ny + ng + self._np)
             lbu, ubu = nlp.lbw[self.ymap][u_pos], nlp.ubw[self.ymap][u_pos]
             self._lbu, self._ubu = lbu, ubu
             self._u_pos = u_pos
-            if compile:
-                self._fast_fn = CFunction(compile_function(fast_fun, tag + "_loop", codegen), "newton_riccati", n_in, n_out)
-            else:
-                self._fast_fn = VmFunction(fast_fun, n_in)
+            # With sensitivity, one buffer: the Newton step's output ends with its factorization,
+            # which is where the sensitivity step's input begins (then p, the previous p, y, lam_g, lam_u).
+            shared = np.zeros(n_out + (sens_fun.size1_in(0) - (n_out - o[9]) if sens_fun is not None else 0))
+
+            def make(fun, suffix: str, name: str, n_i: int, n_o: int, **buffers):
+                if compile:
+                    return CFunction(compile_function(fun, tag + suffix, codegen), name, n_i, n_o, **buffers)
+                return VmFunction(fun, n_i, **buffers)
+
+            self._fast_fn = make(fast_fun, "_loop", "newton_riccati", n_in, n_out, out=shared[:n_out])
+            self._sens_fn = None
+            if sens_fun is not None:
+                n_factor = n_out - o[9]
+                q = np.cumsum([0, n_factor, self._np, self._np, ny + ng + nuN])
+                self._s_p, self._s_p_prev, self._s_state = (slice(q[i], q[i + 1]) for i in range(1, 4))
+                # Out: p, the moved state (p_prev and state of the next call: one copy), f, a checksum,
+                # the move's max, w.
+                n_state = ny + ng + nuN
+                self._s_carry, self._s_o_carry = slice(q[2], q[4]), slice(0, self._np + n_state)
+                self._s_o_state = slice(self._np, self._np + n_state)
+                self._s_o_f, self._s_o_sum, self._s_o_step = (self._np + n_state + i for i in range(3))
+                self._s_o_w = slice(self._np + n_state + 3, None)
+                self._sens_fn = make(sens_fun, "_sens", "newton_sensitivity", sens_fun.size1_in(0),
+                                     sens_fun.size1_out(0), inp=shared[o[9]:])
+            #: x0 of the factorization in the shared buffer (bytes; None: none valid), see _solve_fast.
+            self._factor_x0 = None
         # General path: the full KKT system (all inequalities), sparse QR.
         Ag, Ax = ca.diag(a_g), ca.diag(a_x)
         K = ca.blockcat([
@@ -226,7 +255,7 @@ class NewtonKktSolver:
         self._gen_fn = gen if (self._fast or not compile) else ca.external("newton_qr", str(wait_compiled(*compile_function(gen, tag + "_qr", codegen))))
         self._lam_x = np.zeros(nb)
         self._c = 1.0
-        self.stats = {"fast_iters": 0, "general_iters": 0}
+        self.stats = {"fast_iters": 0, "general_iters": 0, "sensitivity_steps": 0}
 
     def _kkt_terms(self, yu, lam_g, lam_u, g, u_pos):
         """Per row of g and per input: infeasibility + complementarity error and the next active-set masks.
@@ -303,9 +332,9 @@ class NewtonKktSolver:
 
     def ready(self) -> None:
         """Wait for the background compilation and load the library (else done at the first solve)."""
-        fn = getattr(self, "_fast_fn", None)
-        if isinstance(fn, CFunction) and fn._f is None:
-            fn._load()
+        for fn in (getattr(self, "_fast_fn", None), getattr(self, "_sens_fn", None)):
+            if isinstance(fn, CFunction) and fn._f is None:
+                fn._load()
 
     def solve(self, p: np.ndarray, w0: np.ndarray, lam_g0: np.ndarray | None = None,
               intermediate: bool = False) -> NlpResult:
@@ -351,13 +380,18 @@ class NewtonKktSolver:
 
         ``one_step``: real-time iteration (see ``rti``), when warm-started from our own solution.
         """
+        own = lam_g0 is not None and lam_g0 is self._last_lam_g
+        # (x0 compared as bytes: the same control step, exactly; a sub-microsecond test)
+        if one_step and own and self.sensitivity and p[self._x0_slice].tobytes() == self._factor_x0:
+            result = self._sensitivity_step(p, start)
+            if result is not None:
+                return result
         fn = self._fast_fn
         inp, out = fn.inp, fn.out
         ny, ng = self.ny, self.ng
         y = inp[:ny]
         np.asarray(w0, dtype=float).take(self.ymap, out=y)
         inp[self._i_p] = p
-        own = lam_g0 is not None and lam_g0 is self._last_lam_g
         if own:
             # Warm start from our own last solution: its multipliers and the active set
             # predicted at it (by the C function) are the best first guess.
@@ -372,7 +406,7 @@ class NewtonKktSolver:
         ok = False
         it = 0
         err = float("nan")
-        i_err = self._o_err.start
+        i_err, i_sum = self._o_err.start, self._o_sum.start
         for it in range(1, self.max_iter + 1):
             try:
                 fn()
@@ -382,7 +416,7 @@ class NewtonKktSolver:
             if err <= accept:
                 # (C fmax ignores NaN: check the iterate itself before accepting; a sum carries any
                 # NaN or inf, and overflowing to inf only sends a finite iterate to the fallback)
-                ok = math.isfinite(out[o_y_lg].sum())
+                ok = math.isfinite(out[i_sum])
                 break
             if not np.isfinite(err):
                 break
@@ -394,12 +428,36 @@ class NewtonKktSolver:
             y = out[self._o_y]
             self._last_masks = out[self._o_next].copy()
             self._last_lam_g = lam_g = out[self._o_lg].copy()
+            if self.sensitivity:  # the factorization of this step seeds the next rounds' sensitivity steps
+                s_in = self._sens_fn.inp
+                s_in[self._s_state] = out[:self._s_state.stop - self._s_state.start]
+                s_in[self._s_p_prev] = p
+                self._factor_x0 = p[self._x0_slice].tobytes()
             status = "Solve_Succeeded" if err <= tol else "Real_Time_Iteration"
             return NlpResult(w=out[self._o_w].copy(), lam_g=lam_g, objective=float(out[self._o_f.start]),
                              success=True, status=status, iterations=it, solve_time_s=time.perf_counter() - start,
                              kkt_error=float(err))
         self._last_lam_g = None
+        self._factor_x0 = None
         return self._ipopt(p, w0, lam_g0, start, it)
+
+    def _sensitivity_step(self, p, start) -> NlpResult | None:
+        """The tangential predictor from the last Newton solve (see ``sensitivity``); None if it failed."""
+        fn = self._sens_fn
+        s_in = fn.inp
+        s_in[self._s_p] = p
+        try:
+            out = fn()
+        except RuntimeError:
+            return None
+        if not math.isfinite(out[self._s_o_sum]) or out[self._s_o_step] > self.sensitivity_max_step:
+            return None  # (a long move leaves the linearization: a Newton step instead)
+        state = out[self._s_o_state]
+        s_in[self._s_carry] = out[self._s_o_carry]  # the next round moves on from here, from this p
+        self.stats["sensitivity_steps"] += 1
+        self._last_lam_g = lam_g = state[self.ny:self.ny + self.ng].copy()
+        return NlpResult(w=out[self._s_o_w].copy(), lam_g=lam_g, objective=float(out[self._s_o_f]), success=True,
+                         status="Sensitivity_Step", iterations=1, solve_time_s=time.perf_counter() - start)
 
     def _initial_masks(self, y, lam_g0, inp) -> None:
         """Active-set guess from a foreign (or no) warm start: nonzero multipliers, reached bounds."""
@@ -456,7 +514,7 @@ def _interleave(N: int, ny: int, nb: int, ib: np.ndarray, J: ca.SX) -> list[int]
 
 
 def _looped_step(N, nx, nu, ny, ng, nd, u_pos, obj_rows, y, lam_g, p, m_u, t_u, a_g, t_g,
-                 H, J, g, grad_f, f, iu_y, ix_y, kkt_terms) -> ca.Function:
+                 H, J, g, grad_f, f, iu_y, ix_y, kkt_terms, w_of, sensitivity: bool) -> tuple[ca.Function, ca.Function | None]:
     """One Newton step on the KKT system by a Riccati sweep, with the current active set.
 
     ``m_u`` is 1 for a free input and 0 for one fixed by an active bound (its
@@ -553,7 +611,11 @@ def _looped_step(N, nx, nu, ny, ng, nd, u_pos, obj_rows, y, lam_g, p, m_u, t_u, 
         pn = pn + Gxm.T @ n0
         gains += [ca.vec(Nx), n0]
     Pn = (Pn + Pn.T) / 2
-    bwd = ca.Function("riccati_bwd", [V, SM], [ca.vertcat(ca.vec(Pn), pn), ca.vertcat(*gains, V)])
+    # What the sensitivity step's backward sweep needs of this stage (see _sensitivity_step).
+    blocks_b, blocks_f = _factor_blocks(nx, nu, mo)
+    ex_b = _pack(blocks_b, dict(A=A, B=B, mk=mk, Qinv=Qinv, Qvx=Qvx, **(dict(SGQ=Sinv @ GQ, Gm=Gm, Gxm=Gxm) if mo else {})))
+    # (only with ``sensitivity``: writing the factors costs about a quarter of the step)
+    bwd = ca.Function("riccati_bwd", [V, SM], [ca.vertcat(ca.vec(Pn), pn), ca.vertcat(*gains, V)] + ([ex_b] if sensitivity else []))
     LG = sum(x.shape[0] for x in gains)
     # Forward stage: dx_k -> dx_{k+1}, steps and multipliers.
     dx, GV = ca.SX.sym("dx", nx), ca.SX.sym("GV", LG + nV)
@@ -575,7 +637,10 @@ def _looped_step(N, nx, nu, ny, ng, nd, u_pos, obj_rows, y, lam_g, p, m_u, t_u, 
         lam = lam + C.T @ nu_k
     lu = (1 - mk) * -(hu + Huu @ du + Hux @ dx + B.T @ lam)
     outs += [lam] + ([nu_k] if mo else []) + [lu]
-    fwd = ca.Function("riccati_fwd", [dx, SM, GV], [dx1, ca.vertcat(*outs)])
+    # ...and what its forward sweep needs (in stage order: this sweep's order).
+    ex_f = _pack(blocks_f, dict(A=A, B=B, mk=mk, K=K, P1=ca.reshape(Vn[:nx * nx], nx, nx), Huu=Huu, Hux=Hux,
+                                **(dict(C=obj[0], Nx=Nx) if mo else {})))
+    fwd = ca.Function("riccati_fwd", [dx, SM, GV], [dx1, ca.vertcat(*outs)] + ([ex_f] if sensitivity else []))
     # Compose in MX.
     Y, LGm, Pm = ca.MX.sym("y", ny), ca.MX.sym("lam_g", ng), ca.MX.sym("p", p.shape[0])
     MU, TU, AG, TG = ca.MX.sym("m_u", N * nu), ca.MX.sym("t_u", N * nu), ca.MX.sym("a_g", ng), ca.MX.sym("t_g", ng)
@@ -584,8 +649,9 @@ def _looped_step(N, nx, nu, ny, ng, nd, u_pos, obj_rows, y, lam_g, p, m_u, t_u, 
     SDM = ca.reshape(per_stage, LS + LM, N)
     VNm = ca.Function("derivs_terminal", [y, lam_g, p], [VN])(Y, LGm, Pm)
     rev = list(range(N - 1, -1, -1))
-    _, GVr = bwd.mapaccum("riccati_bwd_loop", N)(VNm, SDM[:, rev])
-    _, O = fwd.mapaccum("riccati_fwd_loop", N)(ca.MX.zeros(nx), SDM, GVr[:, rev])
+    _, GVr, *EXb = bwd.mapaccum("riccati_bwd_loop", N)(VNm, SDM[:, rev])
+    GVs = GVr[:, rev]
+    _, O, *EXf = fwd.mapaccum("riccati_fwd_loop", N)(ca.MX.zeros(nx), SDM, GVs)
     dy = ca.vec(O[:nu + nx, :])
     lam_dyn = ca.vec(O[nu + nx:nu + 2 * nx, :])
     lam_obj = ca.vec(O[nu + 2 * nx:nu + 2 * nx + mo, :]) if mo else ca.MX(0, 1)
@@ -624,8 +690,121 @@ def _looped_step(N, nx, nu, ny, ng, nd, u_pos, obj_rows, y, lam_g, p, m_u, t_u, 
     nxtm = flat[[at[(key, i)] for key, n in (("m", N * nu), ("tu", N * nu), ("a", ng), ("t", ng)) for i in range(n)]]
     f1m = ca.Function("objective", [ys, p], [f1])(y1, Pm)
     IN = ca.vertcat(Y, LGm, Pm, MU, TU, AG, TG)
-    OUT = ca.vertcat(y1, lam_g1, lam_u, g1m, f1m, errm, nxtm)
-    return ca.Function("newton_riccati", [IN], [OUT])
+    # The new iterate in the Nlp's layout, then the factorization (last: the sensitivity step reads it in place).
+    # (a checksum of the new iterate: C's fmax in the KKT error ignores NaN, a sum carries any NaN or inf)
+    OUT = ca.vertcat(y1, lam_g1, lam_u, g1m, f1m, errm, ca.sum1(ca.vertcat(y1, lam_g1)), nxtm, w_of(y1, Pm),
+                     *[ca.vec(e) for e in EXb + EXf])
+    newton = ca.Function("newton_riccati", [IN], [OUT])
+    if not sensitivity:
+        return newton, None
+    return newton, _sensitivity_step(N, nx, nu, mo, gather, y, lam_g, p, f, grad_f, iu_y, ix_y, w_of)
+
+
+def _factor_blocks(nx: int, nu: int, mo: int) -> tuple[list, list]:
+    """Names and shapes of a stage's factors that the sensitivity sweeps read: (backward, forward).
+
+    The Newton step's backward sweep writes the first (last stage first), its
+    forward sweep the second (first stage first): each sensitivity sweep then
+    reads its own in its own order.
+    """
+    obj = mo > 0
+    backward = [("A", (nx, nx)), ("B", (nx, nu)), ("mk", (nu, 1)), ("Qinv", (nu, nu)), ("Qvx", (nu, nx))] + (
+        [("SGQ", (mo, nu)), ("Gm", (mo, nu)), ("Gxm", (mo, nx))] if obj else [])
+    forward = [("A", (nx, nx)), ("B", (nx, nu)), ("mk", (nu, 1)), ("K", (nu, nx)), ("P1", (nx, nx)),
+               ("Huu", (nu, nu)), ("Hux", (nu, nx))] + ([("C", (mo, nx)), ("Nx", (mo, nx))] if obj else [])
+    return backward, forward
+
+
+def _pack(blocks: list, values: dict):
+    return ca.vertcat(*[ca.vec(values[name]) for name, _ in blocks])
+
+
+def _unpack(blocks: list, column) -> dict:
+    out, o = {}, 0
+    for name, (r, c) in blocks:
+        out[name] = ca.reshape(column[o:o + r * c], r, c)
+        o += r * c
+    return out
+
+
+def _size(blocks: list) -> int:
+    return sum(r * c for _, (r, c) in blocks)
+
+
+def _sensitivity_step(N, nx, nu, mo, gather, y, lam_g, p, f, grad_f, iu_y, ix_y, w_of):
+    """The parametric sensitivity of the last Newton step: the KKT solution moved by a change of p, to first order.
+
+    Between two negotiation rounds p changes only in the linear cost terms
+    (the dual step), so the KKT right-hand side changes by ``d grad_f / dp . dp``
+    and nothing else. Solving the Newton system of the last iteration (its
+    Riccati factors, active set and derivatives frozen) with that right-hand
+    side is two cheap sweeps over the stored factors: the tangential predictor
+    of parametric NLP (Diehl's real-time iteration, Zavala and Biegler's
+    advanced-step NMPC). It keeps the active set; the final round of a step
+    iterates Newton to tolerance from its result, so the input applied is exact.
+
+    With ``dq = mk * (dhu + B' dpv')`` (``dpv'`` of the next stage):
+    backward ``dn0 = -SGQ dq``, ``dkf = -Qinv (dq + Gm' dn0)``,
+    ``dpv = dhx + A' dpv' + Qvx' dkf + Gxm' dn0``; forward
+    ``du = mk * (K dx + dkf)``, ``dx+ = A dx + B du``, multipliers
+    ``dlam = P1 dx+ + dpv' + C' (Nx dx + dn0)`` -- the Newton step's own
+    recursions with the gradient as the only right-hand side.
+
+    Input: the factor blocks the Newton step outputs last
+    (:func:`_factor_blocks`), ``p``, the ``p`` of the previous solve and the
+    current ``(y, lam_g, lam_u)``. Output: ``p`` (the next call's previous p),
+    the moved ``(y, lam_g, lam_u)``, the objective there, a checksum (the sum of
+    the moved state: it carries any NaN or inf) and the iterate in the Nlp's layout. The sweeps are ``mapaccum`` loops over one stage, as in the
+    Newton step (a few hundred flops a stage).
+    """
+    blocks_b, blocks_f = _factor_blocks(nx, nu, mo)
+    LB, LF = _size(blocks_b), _size(blocks_f)
+    # The gradient change per stage, last stage first for the backward sweep: (du_grad, dx_grad).
+    p_prev = ca.SX.sym("p_prev", p.shape[0])
+    dgrad = ca.jtimes(grad_f, p, p - p_prev)  # exact: the duals enter the cost linearly
+    zx = ca.SX.zeros(nx)
+    per_stage = [ca.vertcat(dgrad[iu_y[k]], dgrad[ix_y[k - 1]] if k > 0 else zx) for k in range(N)]
+    grad_fun = ca.Function("sensitivity_rhs", [y, p, p_prev],
+                           [ca.horzcat(*per_stage[::-1]), dgrad[ix_y[N - 1]]])
+    # Backward stage: dpv' -> dpv, and the stage's (dkf, dn0, dpv').
+    dpv1, exb, dg = ca.SX.sym("dpv1", nx), ca.SX.sym("exb", LB), ca.SX.sym("dg", nu + nx)
+    b = _unpack(blocks_b, exb)
+    dhu, dhx = dg[:nu], dg[nu:]
+    dq = b["mk"] * (dhu + b["B"].T @ dpv1)
+    dn0 = -b["SGQ"] @ dq if mo else ca.SX(0, 1)
+    dkf = -b["Qinv"] @ (dq + (b["Gm"].T @ dn0 if mo else 0))
+    dpv = dhx + b["A"].T @ dpv1 + b["Qvx"].T @ dkf + (b["Gxm"].T @ dn0 if mo else 0)
+    bwd = ca.Function("sensitivity_bwd", [dpv1, exb, dg], [dpv, ca.vertcat(dkf, dn0, dpv1, dhu)])
+    # Forward stage: dx -> dx+, the stage's (du, dx+, dlam, dnu, dlu).
+    dx, exf, ff = ca.SX.sym("dx", nx), ca.SX.sym("exf", LF), ca.SX.sym("ff", nu + mo + nx + nu)
+    a = _unpack(blocks_f, exf)
+    dkf, dn0, dpv1, dhu = ff[:nu], ff[nu:nu + mo], ff[nu + mo:nu + mo + nx], ff[nu + mo + nx:]
+    du = a["mk"] * (a["K"] @ dx + dkf)
+    dx1 = a["A"] @ dx + a["B"] @ du
+    dlam = a["P1"] @ dx1 + dpv1
+    dnu = a["Nx"] @ dx + dn0 if mo else ca.SX(0, 1)
+    if mo:
+        dlam = dlam + a["C"].T @ dnu
+    dlu = (1 - a["mk"]) * -(dhu + a["Huu"] @ du + a["Hux"] @ dx + a["B"].T @ dlam)
+    fwd = ca.Function("sensitivity_fwd", [dx, exf, ff], [dx1, ca.vertcat(du, dx1, dlam, dnu, dlu)])
+    # Compose in MX.
+    ny, ng = y.shape[0], lam_g.shape[0]
+    FB, FF = ca.MX.sym("exb", LB * N), ca.MX.sym("exf", LF * N)
+    Pm, Pp = ca.MX.sym("p", p.shape[0]), ca.MX.sym("p_prev", p.shape[0])
+    Y, LG, LU = ca.MX.sym("y", ny), ca.MX.sym("lam_g", ng), ca.MX.sym("lam_u", N * nu)
+    DGr, dpvN = grad_fun(Y, Pm, Pp)
+    _, FFr = bwd.mapaccum("sensitivity_bwd_loop", N)(dpvN, ca.reshape(FB, LB, N), DGr)
+    _, O = fwd.mapaccum("sensitivity_fwd_loop", N)(ca.MX.zeros(nx), ca.reshape(FF, LF, N), FFr[:, list(range(N - 1, -1, -1))])
+    y1 = Y + ca.vec(O[:nu + nx, :])
+    lam_dyn = ca.vec(O[nu + nx:nu + 2 * nx, :])
+    lam_obj = ca.vec(O[nu + 2 * nx:nu + 2 * nx + mo, :]) if mo else ca.MX(0, 1)
+    lam_g1 = LG + ca.vertcat(lam_dyn, lam_obj)[gather.tolist()]
+    lam_u1 = LU + ca.vec(O[nu + 2 * nx + mo:, :])
+    f1 = ca.Function("objective", [y, p], [f])(y1, Pm)
+    IN = ca.vertcat(FB, FF, Pm, Pp, Y, LG, LU)
+    step_max = ca.mmax(ca.fabs(ca.vec(O[:nu + nx, :])))
+    return ca.Function("newton_sensitivity", [IN], [ca.vertcat(Pm, y1, lam_g1, lam_u1, f1, ca.sum1(ca.vertcat(y1, lam_g1, lam_u1)),
+                                                               step_max, w_of(y1, Pm))])
 
 
 def _dual_scale(lam_g, ng: int):
