@@ -26,10 +26,12 @@ def bench_callback(
     json: Optional[Path] = typer.Option(None, "--json", help="Write the DMPC results as JSON to this file."),
     duration: float = typer.Option(20.0, "--duration", help="Simulated seconds per closed loop."),
     quick: bool = typer.Option(False, "--quick", help="Short runs (3 s simulated, n <= 8)."),
+    scaling_backend: list[str] = typer.Option(["fast"], "--scaling-backend",
+                                              help="Backend of the scaling table (repeat the option for several)."),
 ) -> None:
     """Without a subcommand: the DMPC benchmark (same as ``cosim bench dmpc``)."""
     if context.invoked_subcommand is None:
-        bench_dmpc_command(json=json, duration=duration, quick=quick)
+        bench_dmpc_command(json=json, duration=duration, quick=quick, scaling_backend=scaling_backend)
 
 
 bench_app.command("dmpc")(bench_dmpc_command)

@@ -199,7 +199,7 @@ def bench_scaling(ns=(2, 4, 8, 16), topologies=("line", "ring"), steps: int = 6,
 
 def bench_dmpc(scenarios=("paper_table1", "docking"), duration_s: float = 20.0, backends=(REFERENCE, EXACT, SENS, FAST),
                fast_repeats: int = 3, scaling_ns=(2, 4, 8, 16), scaling_steps: int = 6, scaling: bool = True,
-               scaling_backends=(FAST, SENS), log: Callable[[str], None] | None = None) -> dict:
+               scaling_backends=(FAST,), log: Callable[[str], None] | None = None) -> dict:
     """The DMPC benchmark: per scenario and backend, step times, speedup and agreement; then scaling.
 
     Returns ``{"scenarios": {name: {"backends": {backend: {...}}}}, "scaling": {backend: {...}}, "summary": {...}}``;
@@ -252,10 +252,18 @@ def bench_dmpc_command(
     json: Optional[Path] = typer.Option(None, "--json", help="Write the results as JSON to this file."),
     duration: float = typer.Option(20.0, "--duration", help="Simulated seconds per closed loop."),
     quick: bool = typer.Option(False, "--quick", help="Short runs (3 s simulated, one fast repeat, n <= 8)."),
+    scaling_backend: list[str] = typer.Option([FAST], "--scaling-backend",
+                                              help="Backend of the scaling table (repeat the option for several)."),
 ) -> None:
     """DMPC speed: the fast backend vs IPOPT on paper_table1 and docking, plus scaling in n."""
     console = Console(width=max(Console().width, 150))
-    kwargs = dict(duration_s=duration)
+    from controllers.backends import BACKENDS
+
+    unknown = [b for b in scaling_backend if b != FAST and b not in BACKENDS]
+    if unknown:
+        raise typer.BadParameter(f"unknown backend {unknown[0]!r}; known: {', '.join(sorted([*BACKENDS, FAST]))}",
+                                 param_hint="--scaling-backend")
+    kwargs = dict(duration_s=duration, scaling_backends=tuple(scaling_backend))
     if quick:
         kwargs.update(duration_s=min(duration, 3.0), fast_repeats=1, scaling_ns=(2, 4, 8), scaling_steps=4)
     res = bench_dmpc(log=lambda s: console.print(f"[dim]{s}[/dim]", highlight=False), **kwargs)

@@ -35,3 +35,13 @@ def test_bench_reports_speedup_agreement_and_scaling(built_fmus):
     assert [r["n"] for r in line["rows"]] == [2, 3] and line["rows"][0]["ratio_to_n2"] == 1.0
     assert np.isfinite(line["loglog_slope"])
     json.loads(json.dumps(res, default=_json_default))  # what --json writes
+
+
+def test_bench_refuses_an_unknown_scaling_backend_before_running_anything():
+    from typer.testing import CliRunner
+
+    from cosim.cli import app
+
+    result = CliRunner().invoke(app, ["bench", "--scaling-backend", "nope"])
+    assert result.exit_code != 0
+    assert "--scaling-backend" in result.output and "'nope'" in result.output and "newton_sens" in result.output
