@@ -43,6 +43,17 @@ of every step, any cold start and any step that leaves the KKT error above
 ``rti_max_error`` iterate to ``tol``, so the input applied to the vehicle is the
 converged optimum for the final duals.
 
+Sensitivity steps (``newton_sens``, ``sensitivity=True``): after a Newton
+solve of a control step, the next intermediate rounds solve that Newton
+system again with the change of the gradient as the right-hand side (the
+duals enter the cost linearly, so that change is exact): the tangential
+predictor of parametric NLP, two looped sweeps over the factors the Newton
+step wrote (a few microseconds, against tens for a Newton step). The active
+set and the linearization are kept; a move longer than
+``sensitivity_max_step`` goes back to a Newton step, and the last round of
+every step iterates Newton to ``tol`` from there, so the applied input is
+exact. Its error is second order in the dual step (tested).
+
 Safety net: if the Newton iteration does not reach the tolerance within
 ``max_iter`` iterations (or produces non-finite numbers) the solve is handed to
 IPOPT from the same warm start and counted in ``fallbacks``.
@@ -91,6 +102,13 @@ class NewtonKktSolver:
         tangential predictor: the duals moved, the linearization and the active
         set are kept; see :func:`_sensitivity_step`). Its KKT error is not
         measured (``kkt_error`` None); the final solve iterates to ``tol``.
+    sensitivity_max_step : float
+        Largest move (max-norm over the decision variables) a sensitivity step
+        may make; a longer one leaves the linearization and is replaced by a
+        Newton step. 0.02: on ``docking`` over a lossy acoustic link (20 %
+        loss) this kept the closed loop within 4.5 um of ``newton_kkt`` over 3 s
+        (0.1: 0.5 mm; no limit: 1.1 mm), while 4-5 % of the ideal-link rounds
+        took the Newton step.
     codegen : Codegen
         Cache directory and gcc flags of the generated code.
     """
