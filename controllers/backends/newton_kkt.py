@@ -443,7 +443,6 @@ class NewtonKktSolver:
             inp[self._i_masks] = out[self._o_next]
         self.stats["fast_iters"] += it
         if ok:
-            y = out[self._o_y]
             self._last_masks = out[self._o_next].copy()
             self._last_lam_g = lam_g = out[self._o_lg].copy()
             if self.sensitivity:  # the factorization of this step seeds the next rounds' sensitivity steps
@@ -580,13 +579,12 @@ def _looped_step(N, nx, nu, ny, ng, nd, u_pos, obj_rows, y, lam_g, p, m_u, t_u, 
     LM = masks[0].shape[0]
     nV = nx * nx + nx
 
-    def unpack(S):
-        out, o = [], 0
-        shapes = [(nx, nx), (nx, nu), (nx, 1), (nx, nx), (nx, 1), (nu, nu), (nu, nx), (nu, 1)] + ([(mo, nx), (mo, 1)] if mo else [])
-        for r, c in shapes:
-            out.append(ca.reshape(S[o:o + r * c], r, c))
-            o += r * c
-        return out
+    stage_blocks = [("A", (nx, nx)), ("B", (nx, nu)), ("d", (nx, 1)), ("Hxx", (nx, nx)), ("hx", (nx, 1)),
+                    ("Huu", (nu, nu)), ("Hux", (nu, nx)), ("hu", (nu, 1))] + ([("C", (mo, nx)), ("gk", (mo, 1))] if mo else [])
+
+    def unpack(S):  # the stage's blocks, in stage_blocks' order
+        blocks = _unpack(stage_blocks, S)
+        return [blocks[name] for name, _ in stage_blocks]
 
     # Backward stage: V_{k+1} -> V_k and the stage's gains.
     # (a stage's column [S; M] is one argument, its gains and V_{k+1} one result: no row slices
@@ -772,8 +770,9 @@ def _sensitivity_step(N, nx, nu, mo, gather, y, lam_g, p, f, grad_f, iu_y, ix_y,
     (:func:`_factor_blocks`), ``p``, the ``p`` of the previous solve and the
     current ``(y, lam_g, lam_u)``. Output: ``p`` (the next call's previous p),
     the moved ``(y, lam_g, lam_u)``, the objective there, a checksum (the sum of
-    the moved state: it carries any NaN or inf) and the iterate in the Nlp's layout. The sweeps are ``mapaccum`` loops over one stage, as in the
-    Newton step (a few hundred flops a stage).
+    the moved state: it carries any NaN or inf), the move's max-norm and the
+    iterate in the Nlp's layout. The sweeps are ``mapaccum`` loops over one
+    stage, as in the Newton step (a few hundred flops a stage).
     """
     blocks_b, blocks_f = _factor_blocks(nx, nu, mo)
     LB, LF = _size(blocks_b), _size(blocks_f)
