@@ -63,6 +63,7 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
@@ -207,8 +208,9 @@ class NewtonKktSolver:
             obj_idx = np.flatnonzero(self.obj)
             knot = _row_knots(J, N, nu, nx)
             obj_rows = [[int(j) for j in obj_idx if knot[j] == k] for k in range(N)]
-            fast_fun, sens_fun = _looped_step(N, nx, nu, ny, ng, nd, u_pos, obj_rows, y, lam_g, p, m_u, t_u, a_g, t_g,
-                                              H, J, g, grad_f, f, iu_y, ix_y, self._kkt_terms, self._w_of, sensitivity)
+            ocp = _StageStructure(N=N, nx=nx, nu=nu, ny=ny, ng=ng, nd=nd, u_pos=u_pos, obj_rows=obj_rows, iu_y=iu_y,
+                                  ix_y=ix_y, y=y, lam_g=lam_g, p=p, H=H, J=J, g=g, grad_f=grad_f, f=f)
+            fast_fun, sens_fun = _looped_step(ocp, m_u, t_u, a_g, t_g, self._kkt_terms, self._w_of, sensitivity)
             n_in, n_out = fast_fun.size1_in(0), fast_fun.size1_out(0)
             self._nuN = nuN
             nw = self._nw
@@ -530,8 +532,39 @@ def _interleave(N: int, ny: int, nb: int, ib: np.ndarray, J: ca.SX) -> list[int]
     return np.argsort(key, kind="stable").tolist()
 
 
-def _looped_step(N, nx, nu, ny, ng, nd, u_pos, obj_rows, y, lam_g, p, m_u, t_u, a_g, t_g,
-                 H, J, g, grad_f, f, iu_y, ix_y, kkt_terms, w_of, sensitivity: bool) -> tuple[ca.Function, ca.Function | None]:
+@dataclass(frozen=True)
+class _StageStructure:
+    """The reduced local problem as the generated steps see it: sizes, stage index maps, symbols, derivatives.
+
+    ``y`` stacks (u_0, x_1, u_1, x_2, ...); ``iu_y[k]`` / ``ix_y[k]`` are the
+    positions of u_k and x_{k+1} in it, ``u_pos`` all input positions;
+    ``obj_rows[k]`` the inequality rows of g on x_{k+1}; the first ``nd`` rows
+    of g are the dynamics. ``H`` is the Lagrangian Hessian in ``y`` (with
+    multipliers ``lam_g``), ``J`` the Jacobian of ``g``.
+    """
+
+    N: int
+    nx: int
+    nu: int
+    ny: int
+    ng: int
+    nd: int
+    u_pos: np.ndarray
+    obj_rows: list
+    iu_y: list
+    ix_y: list
+    y: ca.SX
+    lam_g: ca.SX
+    p: ca.SX
+    H: ca.SX
+    J: ca.SX
+    g: ca.SX
+    grad_f: ca.SX
+    f: ca.SX
+
+
+def _looped_step(ocp: _StageStructure, m_u, t_u, a_g, t_g, kkt_terms, w_of,
+                 sensitivity: bool) -> tuple[ca.Function, ca.Function | None]:
     """One Newton step on the KKT system by a Riccati sweep, with the current active set.
 
     ``m_u`` is 1 for a free input and 0 for one fixed by an active bound (its
@@ -551,6 +584,9 @@ def _looped_step(N, nx, nu, ny, ng, nd, u_pos, obj_rows, y, lam_g, p, m_u, t_u, 
     whole horizon: a fifth of the code of the straight-line version, which
     keeps it in the caches between calls from Python and compiles in seconds.
     """
+    N, nx, nu, ny, ng, nd = ocp.N, ocp.nx, ocp.nu, ocp.ny, ocp.ng, ocp.nd
+    u_pos, obj_rows, iu_y, ix_y = ocp.u_pos, ocp.obj_rows, ocp.iu_y, ocp.ix_y
+    y, lam_g, p, H, J, g, grad_f, f = ocp.y, ocp.lam_g, ocp.p, ocp.H, ocp.J, ocp.g, ocp.grad_f, ocp.f
     mo = max((len(r) for r in obj_rows), default=0)
     Z = lambda r, c: ca.SX.zeros(r, c)  # noqa: E731
     cols, masks = [], []
@@ -713,7 +749,7 @@ def _looped_step(N, nx, nu, ny, ng, nd, u_pos, obj_rows, y, lam_g, p, m_u, t_u, 
     newton = ca.Function("newton_riccati", [IN], [OUT])
     if not sensitivity:
         return newton, None
-    return newton, _sensitivity_step(N, nx, nu, mo, gather, y, lam_g, p, f, grad_f, iu_y, ix_y, w_of)
+    return newton, _sensitivity_step(ocp, mo, gather, w_of)
 
 
 def _factor_blocks(nx: int, nu: int, mo: int) -> tuple[list, list]:
@@ -747,7 +783,7 @@ def _size(blocks: list) -> int:
     return sum(r * c for _, (r, c) in blocks)
 
 
-def _sensitivity_step(N, nx, nu, mo, gather, y, lam_g, p, f, grad_f, iu_y, ix_y, w_of):
+def _sensitivity_step(ocp: _StageStructure, mo: int, gather: np.ndarray, w_of: ca.Function) -> ca.Function:
     """The parametric sensitivity of the last Newton step: the KKT solution moved by a change of p, to first order.
 
     Between two negotiation rounds p changes only in the linear cost terms
@@ -774,6 +810,8 @@ def _sensitivity_step(N, nx, nu, mo, gather, y, lam_g, p, f, grad_f, iu_y, ix_y,
     iterate in the Nlp's layout. The sweeps are ``mapaccum`` loops over one
     stage, as in the Newton step (a few hundred flops a stage).
     """
+    N, nx, nu, iu_y, ix_y = ocp.N, ocp.nx, ocp.nu, ocp.iu_y, ocp.ix_y
+    y, lam_g, p, f, grad_f = ocp.y, ocp.lam_g, ocp.p, ocp.f, ocp.grad_f
     blocks_b, blocks_f = _factor_blocks(nx, nu, mo)
     LB, LF = _size(blocks_b), _size(blocks_f)
     # The gradient change per stage, last stage first for the backward sweep: (du_grad, dx_grad).
@@ -805,7 +843,7 @@ def _sensitivity_step(N, nx, nu, mo, gather, y, lam_g, p, f, grad_f, iu_y, ix_y,
     dlu = (1 - a["mk"]) * -(dhu + a["Huu"] @ du + a["Hux"] @ dx + a["B"].T @ dlam)
     fwd = ca.Function("sensitivity_fwd", [dx, exf, ff], [dx1, ca.vertcat(du, dx1, dlam, dnu, dlu)])
     # Compose in MX.
-    ny, ng = y.shape[0], lam_g.shape[0]
+    ny, ng = ocp.ny, ocp.ng
     FB, FF = ca.MX.sym("exb", LB * N), ca.MX.sym("exf", LF * N)
     Pm, Pp = ca.MX.sym("p", p.shape[0]), ca.MX.sym("p_prev", p.shape[0])
     Y, LG, LU = ca.MX.sym("y", ny), ca.MX.sym("lam_g", ng), ca.MX.sym("lam_u", N * nu)
