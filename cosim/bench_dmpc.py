@@ -288,13 +288,13 @@ def bench_dmpc_command(
                           f"{ref / 100 / solves * 1e3:.3g} us per agent and round, all included")
     if "scaling" in res:
         st = Table(title="Scaling in n (no objects, consensus; LOS cameras on the line)")
-        for col in ("backend", "topology", "n", "step p50 [ms]", "per agent [ms]", "step(n)/step(2)"):
+        for col in ("backend", "topology", "n", "step p50 [ms]", "per agent [ms]", "step(n)/step(2)", "ipopt fallbacks"):
             st.add_column(col, justify="right")
         for backend, by_topo in res["scaling"].items():
             for topo, s in by_topo.items():
                 for row in s["rows"]:
                     st.add_row(backend, topo, str(row["n"]), _fmt(row["step_ms_p50"]), _fmt(row["step_ms_per_agent"]),
-                               _fmt(row["ratio_to_n2"], ".3g"))
+                               _fmt(row["ratio_to_n2"], ".3g"), _fmt(row["backend_ipopt_fallbacks"]))
                 st.add_row(backend, topo, "slope", _fmt(s["loglog_slope"], ".3g"), "", "(log-log fit)")
                 st.add_row(backend, topo, "slope n>=4", _fmt(s["loglog_slope_from_n4"], ".3g"), "", "(log-log fit)")
         console.print(st)

@@ -192,7 +192,7 @@ def test_real_time_iteration_takes_one_newton_step_in_intermediate_rounds(solver
 
 
 def test_sensitivity_step_is_the_first_order_move_of_the_optimum(solvers, problem):
-    """``newton_sens``: after a Newton solve of a step, an intermediate round is its sensitivity step.
+    """``newton_sens``: after a Newton solve in a round of a step, the next intermediate round is its sensitivity step.
 
     The step solves the last Newton system with the change of the gradient as
     its right-hand side: its error against the exact optimum of the moved
@@ -210,7 +210,7 @@ def test_sensitivity_step_is_the_first_order_move_of_the_optimum(solvers, proble
     direction[6:] = rng.normal(0, 1.0, p0.size - 6)
     errors = []
     for scale in (0.05, 0.005):
-        base = fast.solve(p0, w0, None)  # a Newton solve: its factorization seeds the next round
+        base = fast.solve(p0, w0, None, intermediate=True)  # a Newton solve: its factorization seeds the next round
         assert base.status == "Solve_Succeeded"
         p = p0 + scale * direction
         exact = exact_solver.solve(p, base.w, base.lam_g)
@@ -224,15 +224,15 @@ def test_sensitivity_step_is_the_first_order_move_of_the_optimum(solvers, proble
         np.testing.assert_allclose(final.w, exact.w, atol=1e-5, rtol=0)
     assert errors[0] > 0 and errors[1] < errors[0] / 30, errors
     # A dual step that moves the solution further than sensitivity_max_step takes a Newton step.
-    base = fast.solve(p0, w0, None)
+    base = fast.solve(p0, w0, None, intermediate=True)
     far = fast.solve(p0 + 2.0 * direction, base.w, base.lam_g, intermediate=True)
     assert far.success and far.status != "Sensitivity_Step"
     # A new control step (x0 moved) or a foreign warm start takes Newton steps instead.
-    base = fast.solve(p0, w0, None)
+    base = fast.solve(p0, w0, None, intermediate=True)
     p_new_step = p0.copy()
     p_new_step[:6] += 0.01
     assert fast.solve(p_new_step, base.w, base.lam_g, intermediate=True).status != "Sensitivity_Step"
-    base = fast.solve(p0, w0, None)
+    base = fast.solve(p0, w0, None, intermediate=True)
     assert fast.solve(p0 + 0.1 * direction, base.w, base.lam_g.copy(), intermediate=True).status != "Sensitivity_Step"
 
 

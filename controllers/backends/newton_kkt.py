@@ -97,8 +97,8 @@ class NewtonKktSolver:
     rti_max_error : float
         KKT error above which an intermediate step keeps iterating.
     sensitivity : bool
-        With ``rti``: an intermediate solve after a Newton solve of the same
-        control step (same x0, our own warm start) takes the parametric
+        With ``rti``: an intermediate solve after an intermediate Newton solve
+        of the same control step (same x0, our own warm start) takes the parametric
         sensitivity step of that Newton solve's factorization instead (the
         tangential predictor: the duals moved, the linearization and the active
         set are kept; see :func:`_sensitivity_step`). Its KKT error is not
@@ -210,7 +210,11 @@ class NewtonKktSolver:
             obj_rows = [[int(j) for j in obj_idx if knot[j] == k] for k in range(N)]
             ocp = _StageStructure(N=N, nx=nx, nu=nu, ny=ny, ng=ng, nd=nd, u_pos=u_pos, obj_rows=obj_rows, iu_y=iu_y,
                                   ix_y=ix_y, y=y, lam_g=lam_g, p=p, H=H, J=J, g=g, grad_f=grad_f, f=f)
-            fast_fun, sens_fun = _looped_step(ocp, m_u, t_u, a_g, t_g, self._kkt_terms, self._w_of, sensitivity)
+            fast_fun, _ = _looped_step(ocp, m_u, t_u, a_g, t_g, self._kkt_terms, self._w_of, sensitivity=False)
+            # With sensitivity steps, also the Newton step that writes its factors for them (used in the
+            # intermediate rounds; the last round's needs none, and writing them costs a quarter of a step).
+            factor_fun, sens_fun = (_looped_step(ocp, m_u, t_u, a_g, t_g, self._kkt_terms, self._w_of, sensitivity=True)
+                                    if sensitivity else (None, None))
             n_in, n_out = fast_fun.size1_in(0), fast_fun.size1_out(0)
             self._nuN = nuN
             nw = self._nw
@@ -223,19 +227,22 @@ class NewtonKktSolver:
             lbu, ubu = nlp.lbw[self.ymap][u_pos], nlp.ubw[self.ymap][u_pos]
             self._lbu, self._ubu = lbu, ubu
             self._u_pos = u_pos
-            # With sensitivity, one buffer: the Newton step's output ends with its factorization,
-            # which is where the sensitivity step's input begins (then p, the previous p, y, lam_g, lam_u).
-            shared = np.zeros(n_out + (sens_fun.size1_in(0) - (n_out - o[9]) if sens_fun is not None else 0))
 
             def make(fun, suffix: str, name: str, n_i: int, n_o: int, **buffers):
                 if compile:
                     return CFunction(compile_function(fun, tag + suffix, codegen), name, n_i, n_o, **buffers)
                 return VmFunction(fun, n_i, **buffers)
 
-            self._fast_fn = make(fast_fun, "_loop", "newton_riccati", n_in, n_out, out=shared[:n_out])
-            self._sens_fn = None
+            self._fast_fn = make(fast_fun, "_loop", "newton_riccati", n_in, n_out)
+            self._factor_fn = self._sens_fn = None
             if sens_fun is not None:
-                n_factor = n_out - o[9]
+                # The step that also writes its factors (same input buffer), into one buffer whose
+                # tail is the sensitivity step's input (then p, the previous p, y, lam_g, lam_u).
+                n_full = factor_fun.size1_out(0)
+                n_factor = n_full - n_out
+                shared = np.zeros(n_full + sens_fun.size1_in(0) - n_factor)
+                self._factor_fn = make(factor_fun, "_factors", "newton_riccati", n_in, n_full,
+                                       inp=self._fast_fn.inp, out=shared[:n_full])
                 q = np.cumsum([0, n_factor, self._np, self._np, ny + ng + nuN])
                 self._s_p, self._s_p_prev, self._s_state = (slice(q[i], q[i + 1]) for i in range(1, 4))
                 # Out: p, the moved state (p_prev and state of the next call: one copy), f, a checksum,
@@ -246,7 +253,7 @@ class NewtonKktSolver:
                 self._s_o_f, self._s_o_sum, self._s_o_step = (self._np + n_state + i for i in range(3))
                 self._s_o_w = slice(self._np + n_state + 3, None)
                 self._sens_fn = make(sens_fun, "_sens", "newton_sensitivity", sens_fun.size1_in(0),
-                                     sens_fun.size1_out(0), inp=shared[o[9]:])
+                                     sens_fun.size1_out(0), inp=shared[n_out:])
             #: x0 of the factorization in the shared buffer (bytes; None: none valid), see _solve_fast.
             self._factor_x0 = None
         # General path: the full KKT system (all inequalities), sparse QR.
@@ -352,7 +359,7 @@ class NewtonKktSolver:
 
     def ready(self) -> None:
         """Wait for the background compilation and load the library (else done at the first solve)."""
-        for fn in (getattr(self, "_fast_fn", None), getattr(self, "_sens_fn", None)):
+        for fn in (getattr(self, "_fast_fn", None), getattr(self, "_factor_fn", None), getattr(self, "_sens_fn", None)):
             if isinstance(fn, CFunction) and fn._f is None:
                 fn._load()
 
@@ -406,7 +413,8 @@ class NewtonKktSolver:
             result = self._sensitivity_step(p, start)
             if result is not None:
                 return result
-        fn = self._fast_fn
+        # (the factors only where a sensitivity step may follow: an intermediate round)
+        fn = self._factor_fn if (one_step and self._factor_fn is not None) else self._fast_fn
         inp, out = fn.inp, fn.out
         ny, ng = self.ny, self.ng
         y = inp[:ny]
@@ -447,7 +455,7 @@ class NewtonKktSolver:
         if ok:
             self._last_masks = out[self._o_next].copy()
             self._last_lam_g = lam_g = out[self._o_lg].copy()
-            if self.sensitivity:  # the factorization of this step seeds the next rounds' sensitivity steps
+            if fn is self._factor_fn:  # the factorization of this step seeds the next rounds' sensitivity steps
                 s_in = self._sens_fn.inp
                 s_in[self._s_state] = out[:self._s_state.stop - self._s_state.start]
                 s_in[self._s_p_prev] = p
