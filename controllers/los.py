@@ -34,9 +34,16 @@ def cone_normals(heading, phi, alpha):
 
 
 def cone_normal_components(heading, phi, alpha, xp=np):
-    """``((n+_N, n+_E), (n-_N, n-_E))`` of (13), unstacked, for numpy arrays or CasADi expressions alike."""
-    xi = heading + phi
-    return (-xp.sin(xi + alpha), xp.cos(xi + alpha)), (xp.sin(xi - alpha), -xp.cos(xi - alpha))
+    """``((n+_N, n+_E), (n-_N, n-_E))`` of (13), unstacked, for numpy arrays or CasADi expressions alike.
+
+    The normals are at ``heading + phi +- alpha``; by the angle-sum identities
+    only ``sin`` and ``cos`` of the heading are evaluated (two trigonometric
+    calls per knot instead of four: they are most of a compiled dual round).
+    """
+    c, s = xp.cos(heading), xp.sin(heading)
+    cp, sp = np.cos(phi + alpha), np.sin(phi + alpha)
+    cm, sm = np.cos(phi - alpha), np.sin(phi - alpha)
+    return (-(s * cp + c * sp), c * cp - s * sp), (s * cm + c * sm, -(c * cm - s * sm))
 
 
 def constraint_matrices(headings: np.ndarray, phi: float, alpha: float) -> np.ndarray:
