@@ -162,6 +162,15 @@ class DmpcAgent:
         _assign(self._duals.mu, value, f"{self.name}: mu of edge")
         self._dual_cost = None
 
+    def ready(self) -> None:
+        """Finish one-off work now: the compilation of the solver and of the dual round.
+
+        Called before a closed loop's first step, so that no solve time (which
+        ``network.charge_solver_time`` puts on the virtual clock) includes a compiler run.
+        """
+        getattr(self.solver, "ready", lambda: None)()
+        self._duals.ready()
+
     # -- Algorithm 1 ---------------------------------------------------------
 
     def begin_step(self, step: int, x_measured: np.ndarray) -> None:

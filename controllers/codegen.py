@@ -129,6 +129,11 @@ class CFunction:
         self._f = f
         self._args = (ctypes.addressof(self._arg), ctypes.addressof(self._res), ctypes.addressof(self._iw), ctypes.addressof(self._w), 0)
 
+    def ready(self) -> None:
+        """Wait for the compiler and load the library now (else done at the first call)."""
+        if self._f is None:
+            self._load()
+
     def __call__(self) -> np.ndarray:
         if self._f is None:
             self._load()
@@ -144,6 +149,9 @@ class VmFunction:
         self._fun = fun
         self.inp = _buffer(inp, n_in, f"{fun.name()} input")
         self.out = _buffer(out, fun.size1_out(0), f"{fun.name()} output")
+
+    def ready(self) -> None:
+        """Nothing to wait for: the virtual machine needs no compiler."""
 
     def __call__(self) -> np.ndarray:
         self.out[:] = np.asarray(self._fun(self.inp)).ravel()

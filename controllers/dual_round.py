@@ -136,6 +136,10 @@ class DualRound:
         #: c_pos then c_theta, flat (row-major): the order of the local problem's parameters.
         self.cost_terms = out[outs.slices["c_pos"].start:outs.slices["c_theta"].stop]
 
+    def ready(self) -> None:
+        """Wait for the compilation now (else done at the first call)."""
+        self._fn.ready()
+
     def __call__(self, update: bool) -> tuple[np.ndarray, np.ndarray]:
         """Run the round: with ``update``, dual steps first; returns (c_pos, c_theta), valid until the next call."""
         self._update[0] = 1.0 if update else 0.0

@@ -54,7 +54,7 @@ def _run_loop(cfg, fmus: dict) -> dict:
         t0 = time.perf_counter()
         loop = ClosedLoop(cfg, plant)
         for agent in loop.agents.values():  # finish any one-off compilation before the clock starts
-            getattr(agent.solver, "ready", lambda: None)()
+            agent.ready()
         setup_s = time.perf_counter() - t0
         record = loop.run()
     ts = record.arrays()

@@ -101,6 +101,7 @@ class ClosedLoop:
             self.central = CentralizedMpc(self.problem, cfg.controller.backend)
         self.transport = transport or make_transport(cfg, self.problem)
         self.rounds_skipped = 0
+        self._busy_until_ns = 0  # last send time with charged solver time
         self.record = RunRecord()
         #: Called after every control step with (t_ns, states), e.g. a TelemetryObserver.
         self.observers: list = []
@@ -123,7 +124,9 @@ class ClosedLoop:
         self.transport.update_positions(states)
         for name, agent in self.agents.items():
             agent.begin_step(step, states[name])
-        round_start = t_ns
+        # (with charged solver time a step cannot start before the last send of the one before:
+        # an agent that overran the period is still busy)
+        round_start = max(t_ns, self._busy_until_ns) if charge else t_ns
         for r in range(L):
             last_send_ns = round_start
             if charge:
@@ -135,7 +138,7 @@ class ClosedLoop:
                 outgoing.sort(key=lambda item: item[0])  # (stable: agents that finish together go in order)
                 for send_ns, message in outgoing:
                     self.transport.send(send_ns, message)
-                last_send_ns = outgoing[-1][0]
+                last_send_ns = self._busy_until_ns = outgoing[-1][0]
             else:  # every agent sends at the round's start, in agent order
                 for agent in self.agents.values():
                     self.transport.send(round_start, agent.solve_round(r))
@@ -174,6 +177,8 @@ class ClosedLoop:
     def run(self, progress=None) -> RunRecord:
         """Step to the end (or to the first FMU error, which is kept in ``record.error``)."""
         rec = self.record
+        for agent in self.agents.values():
+            agent.ready()
         solvers = [a.counters for a in self.agents.values()] or [self.central.counters]
         for step in range(self.steps):
             t_ns = step * self.period_ns

@@ -99,6 +99,32 @@ def test_charged_solver_time_delays_the_sends(fmu_paths):
     assert all(t >= 0 for t in sends) and sends == sorted(sends)
 
 
+def test_a_solve_longer_than_the_period_delays_the_next_step(fmu_paths):
+    """With charged solver time an overrun pushes the next step's sends back: send times never go back."""
+    cfg = load_scenario("docking", SMALL + ["network.preset=ideal", "network.charge_solver_time=true"], duration_s=0.15)
+    with FmuPlant(cfg, fmu_paths) as plant:
+        loop = ClosedLoop(cfg, plant)
+        agent = loop.agents["v1"]
+        solve, calls = agent.solver.solve, []
+
+        def first_solve_overruns(*args, **kwargs):  # the first solve is charged 1.5 control periods
+            result = solve(*args, **kwargs)
+            if not calls:
+                result.solve_time_s += 0.075
+            calls.append(result)
+            return result
+
+        agent.solver.solve = first_solve_overruns
+        record = loop.run()
+    assert record.error is None and record.rows == 3
+    events = loop.transport.events_table().to_pydict()
+    sends = [t for t, e in zip(events["time_ns"], events["event"]) if e == "send"]
+    assert sends == sorted(sends)
+    # step 0 ran one round (v1 sent at 75 ms), and step 1 could only start then: nothing sent in between
+    assert loop.rounds_skipped >= cfg.controller.L - 1
+    assert not [t for t in sends if to_ns(0.05) <= t < to_ns(0.075)] and max(sends) > to_ns(0.075)
+
+
 @pytest.mark.parametrize(
     "override, expected",
     [

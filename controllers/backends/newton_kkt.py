@@ -360,8 +360,8 @@ class NewtonKktSolver:
     def ready(self) -> None:
         """Wait for the background compilation and load the library (else done at the first solve)."""
         for fn in (getattr(self, "_fast_fn", None), getattr(self, "_factor_fn", None), getattr(self, "_sens_fn", None)):
-            if isinstance(fn, CFunction) and fn._f is None:
-                fn._load()
+            if fn is not None:
+                fn.ready()
 
     def solve(self, p: np.ndarray, w0: np.ndarray, lam_g0: np.ndarray | None = None,
               intermediate: bool = False) -> NlpResult:
