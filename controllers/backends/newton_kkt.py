@@ -36,7 +36,7 @@ Real-time iteration (``newton_rti``, what ``fast`` picks): in the negotiation
 rounds before the last of a control step the problem of round r + 1 differs
 from round r's only by the dual step, so one Newton step from round r's
 primal-dual point lands next to the new optimum (median KKT error after it:
-1e-11 on ``paper_table1``, 8e-8 on ``docking``; returned in
+1e-11 on ``paper_table1``, 5e-8 on ``docking`` over 20 s; returned in
 ``NlpResult.kkt_error``). Those rounds take that
 one step, as acados' ``SQP_RTI`` does once per sampling instant; the last round
 of every step, any cold start and any step that leaves the KKT error above
