@@ -21,6 +21,7 @@ the current step, and is counted as stale.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -31,9 +32,11 @@ from controllers.ocp import local_problem, shift_knots
 from controllers.problem import Camera, DockingProblem
 
 
-@dataclass(frozen=True)
-class NegotiationMessage:
+class NegotiationMessage(NamedTuple):
     """What Algorithm 1 line 3 communicates: the pose trajectory and the consensus sequence.
+
+    Immutable (a named tuple: one per agent and round, so its construction is
+    on the hot path; a tuple is made in a third of a frozen dataclass's time).
 
     Attributes
     ----------
