@@ -210,11 +210,10 @@ class NewtonKktSolver:
             obj_rows = [[int(j) for j in obj_idx if knot[j] == k] for k in range(N)]
             ocp = _StageStructure(N=N, nx=nx, nu=nu, ny=ny, ng=ng, nd=nd, u_pos=u_pos, obj_rows=obj_rows, iu_y=iu_y,
                                   ix_y=ix_y, y=y, lam_g=lam_g, p=p, H=H, J=J, g=g, grad_f=grad_f, f=f)
-            fast_fun, _ = _looped_step(ocp, m_u, t_u, a_g, t_g, self._kkt_terms, self._w_of, sensitivity=False)
             # With sensitivity steps, also the Newton step that writes its factors for them (used in the
             # intermediate rounds; the last round's needs none, and writing them costs a quarter of a step).
-            factor_fun, sens_fun = (_looped_step(ocp, m_u, t_u, a_g, t_g, self._kkt_terms, self._w_of, sensitivity=True)
-                                    if sensitivity else (None, None))
+            fast_fun, factor_fun, sens_fun = _looped_step(ocp, m_u, t_u, a_g, t_g, self._kkt_terms, self._w_of,
+                                                          sensitivity)
             n_in, n_out = fast_fun.size1_in(0), fast_fun.size1_out(0)
             self._nuN = nuN
             nw = self._nw
@@ -457,9 +456,11 @@ class NewtonKktSolver:
             self._last_lam_g = lam_g = out[self._o_lg].copy()
             if fn is self._factor_fn:  # the factorization of this step seeds the next rounds' sensitivity steps
                 s_in = self._sens_fn.inp
-                s_in[self._s_state] = out[:self._s_state.stop - self._s_state.start]
+                s_in[self._s_state] = out[self._o_y.start:self._o_lu.stop]
                 s_in[self._s_p_prev] = p
                 self._factor_x0 = p[self._x0_slice].tobytes()
+            else:  # a solve without factors moved on from the last factorization: it no longer applies
+                self._factor_x0 = None
             status = "Solve_Succeeded" if err <= tol else "Real_Time_Iteration"
             return NlpResult(w=out[self._o_w].copy(), lam_g=lam_g, objective=float(out[self._o_f.start]),
                              success=True, status=status, iterations=it, solve_time_s=time.perf_counter() - start,
@@ -572,7 +573,7 @@ class _StageStructure:
 
 
 def _looped_step(ocp: _StageStructure, m_u, t_u, a_g, t_g, kkt_terms, w_of,
-                 sensitivity: bool) -> tuple[ca.Function, ca.Function | None]:
+                 sensitivity: bool) -> tuple[ca.Function, ca.Function | None, ca.Function | None]:
     """One Newton step on the KKT system by a Riccati sweep, with the current active set.
 
     ``m_u`` is 1 for a free input and 0 for one fixed by an active bound (its
@@ -671,11 +672,12 @@ def _looped_step(ocp: _StageStructure, m_u, t_u, a_g, t_g, kkt_terms, w_of,
         pn = pn + Gxm.T @ n0
         gains += [ca.vec(Nx), n0]
     Pn = (Pn + Pn.T) / 2
-    # What the sensitivity step's backward sweep needs of this stage (see _sensitivity_step).
-    blocks_b, blocks_f = _factor_blocks(nx, nu, mo)
-    ex_b = _pack(blocks_b, dict(A=A, B=B, mk=mk, Qinv=Qinv, Qvx=Qvx, **(dict(SGQ=Sinv @ GQ, Gm=Gm, Gxm=Gxm) if mo else {})))
-    # (only with ``sensitivity``: writing the factors costs about a quarter of the step)
-    bwd = ca.Function("riccati_bwd", [V, SM], [ca.vertcat(ca.vec(Pn), pn), ca.vertcat(*gains, V)] + ([ex_b] if sensitivity else []))
+    bwd_outs = [ca.vertcat(ca.vec(Pn), pn), ca.vertcat(*gains, V)]
+    bwd = {False: ca.Function("riccati_bwd", [V, SM], bwd_outs)}
+    if sensitivity:  # ...and what the sensitivity step's backward sweep needs of this stage (_sensitivity_step)
+        blocks_b, blocks_f = _factor_blocks(nx, nu, mo)
+        ex_b = _pack(blocks_b, dict(A=A, B=B, mk=mk, Qinv=Qinv, Qvx=Qvx, **(dict(SGQ=Sinv @ GQ, Gm=Gm, Gxm=Gxm) if mo else {})))
+        bwd[True] = ca.Function("riccati_bwd", [V, SM], bwd_outs + [ex_b])
     LG = sum(x.shape[0] for x in gains)
     # Forward stage: dx_k -> dx_{k+1}, steps and multipliers.
     dx, GV = ca.SX.sym("dx", nx), ca.SX.sym("GV", LG + nV)
@@ -697,35 +699,27 @@ def _looped_step(ocp: _StageStructure, m_u, t_u, a_g, t_g, kkt_terms, w_of,
         lam = lam + C.T @ nu_k
     lu = (1 - mk) * -(hu + Huu @ du + Hux @ dx + B.T @ lam)
     outs += [lam] + ([nu_k] if mo else []) + [lu]
-    # ...and what its forward sweep needs (in stage order: this sweep's order).
-    ex_f = _pack(blocks_f, dict(A=A, B=B, mk=mk, K=K, P1=ca.reshape(Vn[:nx * nx], nx, nx), Huu=Huu, Hux=Hux,
-                                **(dict(C=obj[0], Nx=Nx) if mo else {})))
-    fwd = ca.Function("riccati_fwd", [dx, SM, GV], [dx1, ca.vertcat(*outs)] + ([ex_f] if sensitivity else []))
+    fwd = {False: ca.Function("riccati_fwd", [dx, SM, GV], [dx1, ca.vertcat(*outs)])}
+    if sensitivity:  # ...and what its forward sweep needs (in stage order: this sweep's order)
+        ex_f = _pack(blocks_f, dict(A=A, B=B, mk=mk, K=K, P1=ca.reshape(Vn[:nx * nx], nx, nx), Huu=Huu, Hux=Hux,
+                                    **(dict(C=obj[0], Nx=Nx) if mo else {})))
+        fwd[True] = ca.Function("riccati_fwd", [dx, SM, GV], [dx1, ca.vertcat(*outs), ex_f])
     # Compose in MX.
     Y, LGm, Pm = ca.MX.sym("y", ny), ca.MX.sym("lam_g", ng), ca.MX.sym("p", p.shape[0])
     MU, TU, AG, TG = ca.MX.sym("m_u", N * nu), ca.MX.sym("t_u", N * nu), ca.MX.sym("a_g", ng), ca.MX.sym("t_g", ng)
-    per_stage, n_mapped_d = _stagewise("derivs", [ca.vertcat(cols[k], masks[k]) for k in range(N)],
+    per_stage, _ = _stagewise("derivs", [ca.vertcat(cols[k], masks[k]) for k in range(N)],
                                        [y, lam_g, p, m_u, t_u, a_g, t_g], [Y, LGm, Pm, MU, TU, AG, TG])
     SDM = ca.reshape(per_stage, LS + LM, N)
     VNm = ca.Function("derivs_terminal", [y, lam_g, p], [VN])(Y, LGm, Pm)
-    rev = list(range(N - 1, -1, -1))
-    _, GVr, *EXb = bwd.mapaccum("riccati_bwd_loop", N)(VNm, SDM[:, rev])
-    GVs = GVr[:, rev]
-    _, O, *EXf = fwd.mapaccum("riccati_fwd_loop", N)(ca.MX.zeros(nx), SDM, GVs)
-    dy = ca.vec(O[:nu + nx, :])
-    lam_dyn = ca.vec(O[nu + nx:nu + 2 * nx, :])
-    lam_obj = ca.vec(O[nu + 2 * nx:nu + 2 * nx + mo, :]) if mo else ca.MX(0, 1)
-    lam_u = ca.vec(O[nu + 2 * nx + mo:, :])
     # lam_g in the Nlp's row order: dynamics rows, then object rows gathered from (row-in-stage, stage).
     gather = np.zeros(ng, dtype=int)
     gather[:nd] = np.arange(nd)
     for k in range(N):
         for r, j in enumerate(obj_rows[k]):
             gather[j] = nd + k * mo + r
-    lam_g1 = ca.vertcat(lam_dyn, lam_obj)[gather.tolist()]
-    y1 = Y + dy
     # Residuals, KKT error and next masks at the new point, stage by stage: rows of g, the
-    # stationarity of the stage's variables, its error terms and masks.
+    # stationarity of the stage's variables, its error terms and masks (one function, built
+    # once for both variants of the step).
     ys, lgs, lus = ca.SX.sym("ys", ny), ca.SX.sym("lgs", ng), ca.SX.sym("lus", N * nu)
     Eu = ca.DM(ca.Sparsity.triplet(N * nu, ny, list(range(N * nu)), u_pos.tolist()), 1.0)
     g1 = ca.substitute(g, y, ys)
@@ -742,22 +736,46 @@ def _looped_step(ocp: _StageStructure, m_u, t_u, a_g, t_g, kkt_terms, w_of,
             *[a_next[j] for j in rows], *[t_next[j] for j in rows], *[m_next[i] for i in ins], *[tu_next[i] for i in ins]))
         dest += ([("g", j) for j in rows] + [("stat", k), ("err", k)] + [("a", j) for j in rows] + [("t", j) for j in rows]
                  + [("m", i) for i in ins] + [("tu", i) for i in ins])
-    flat, n_mapped_r = _stagewise("resid", stage_exprs, [ys, lgs, lus, p], [y1, lam_g1, lam_u, Pm])
+    Y1, LG1, LU1 = ca.MX.sym("y1", ny), ca.MX.sym("lam_g1", ng), ca.MX.sym("lam_u1", N * nu)
+    flat, _ = _stagewise("resid", stage_exprs, [ys, lgs, lus, p], [Y1, LG1, LU1, Pm])
     at = {d: i for i, d in enumerate(dest)}
-    g1m = flat[[at[("g", j)] for j in range(ng)]]
-    errm = ca.fmax(ca.mmax(flat[[at[("stat", k)] for k in range(N)]]) / _dual_scale(lam_g1, ng),
+    errm = ca.fmax(ca.mmax(flat[[at[("stat", k)] for k in range(N)]]) / _dual_scale(LG1, ng),
                    ca.mmax(flat[[at[("err", k)] for k in range(N)]]))
-    nxtm = flat[[at[(key, i)] for key, n in (("m", N * nu), ("tu", N * nu), ("a", ng), ("t", ng)) for i in range(n)]]
-    f1m = ca.Function("objective", [ys, p], [f1])(y1, Pm)
+    residual = ca.Function("residual", [Y1, LG1, LU1, Pm], [
+        flat[[at[("g", j)] for j in range(ng)]], errm,
+        flat[[at[(key, i)] for key, n in (("m", N * nu), ("tu", N * nu), ("a", ng), ("t", ng)) for i in range(n)]],
+        ca.Function("objective", [ys, p], [f1])(Y1, Pm)])
     IN = ca.vertcat(Y, LGm, Pm, MU, TU, AG, TG)
-    # The new iterate in the Nlp's layout, then the factorization (last: the sensitivity step reads it in place).
-    # (a checksum of the new iterate: C's fmax in the KKT error ignores NaN, a sum carries any NaN or inf)
-    OUT = ca.vertcat(y1, lam_g1, lam_u, g1m, f1m, errm, ca.sum1(ca.vertcat(y1, lam_g1)), nxtm, w_of(y1, Pm),
-                     *[ca.vec(e) for e in EXb + EXf])
-    newton = ca.Function("newton_riccati", [IN], [OUT])
+    rev = list(range(N - 1, -1, -1))
+
+    def step(with_factors: bool) -> ca.Function:
+        """The Newton step; ``with_factors``: its output ends with the factor blocks (_factor_blocks)."""
+        _, GVr, *EXb = bwd[with_factors].mapaccum("riccati_bwd_loop", N)(VNm, SDM[:, rev])
+        _, O, *EXf = fwd[with_factors].mapaccum("riccati_fwd_loop", N)(ca.MX.zeros(nx), SDM, GVr[:, rev])
+        dy, lam_g1, lam_u = _step_unstacked(O, nu, nx, mo, gather)
+        y1 = Y + dy
+        g1m, err, nxtm, f1m = residual(y1, lam_g1, lam_u, Pm)
+        # The new iterate in the Nlp's layout, then the factorization (last: the sensitivity step reads it
+        # in place). (a checksum of the new iterate: C's fmax in the KKT error ignores NaN, a sum carries
+        # any NaN or inf)
+        return ca.Function("newton_riccati", [IN], [ca.vertcat(
+            y1, lam_g1, lam_u, g1m, f1m, err, ca.sum1(ca.vertcat(y1, lam_g1)), nxtm, w_of(y1, Pm),
+            *[ca.vec(e) for e in EXb + EXf])])
+
     if not sensitivity:
-        return newton, None
-    return newton, _sensitivity_step(ocp, mo, gather, w_of)
+        return step(False), None, None
+    return step(False), step(True), _sensitivity_step(ocp, mo, gather, w_of)
+
+
+def _step_unstacked(O, nu: int, nx: int, mo: int, gather: np.ndarray):
+    """``(dy, lam_g, lam_u)`` from a forward sweep's per-stage columns ``(du, dx+, lam, nu, lu)``.
+
+    ``lam_g`` in the Nlp's row order (``gather``: dynamics rows, then object rows).
+    """
+    dy = ca.vec(O[:nu + nx, :])
+    lam_dyn = ca.vec(O[nu + nx:nu + 2 * nx, :])
+    lam_obj = ca.vec(O[nu + 2 * nx:nu + 2 * nx + mo, :]) if mo else ca.MX(0, 1)
+    return dy, ca.vertcat(lam_dyn, lam_obj)[gather.tolist()], ca.vec(O[nu + 2 * nx + mo:, :])
 
 
 def _factor_blocks(nx: int, nu: int, mo: int) -> tuple[list, list]:
@@ -858,14 +876,11 @@ def _sensitivity_step(ocp: _StageStructure, mo: int, gather: np.ndarray, w_of: c
     DGr, dpvN = grad_fun(Y, Pm, Pp)
     _, FFr = bwd.mapaccum("sensitivity_bwd_loop", N)(dpvN, ca.reshape(FB, LB, N), DGr)
     _, O = fwd.mapaccum("sensitivity_fwd_loop", N)(ca.MX.zeros(nx), ca.reshape(FF, LF, N), FFr[:, list(range(N - 1, -1, -1))])
-    y1 = Y + ca.vec(O[:nu + nx, :])
-    lam_dyn = ca.vec(O[nu + nx:nu + 2 * nx, :])
-    lam_obj = ca.vec(O[nu + 2 * nx:nu + 2 * nx + mo, :]) if mo else ca.MX(0, 1)
-    lam_g1 = LG + ca.vertcat(lam_dyn, lam_obj)[gather.tolist()]
-    lam_u1 = LU + ca.vec(O[nu + 2 * nx + mo:, :])
+    dy, dlam_g, dlam_u = _step_unstacked(O, nu, nx, mo, gather)
+    y1, lam_g1, lam_u1 = Y + dy, LG + dlam_g, LU + dlam_u
     f1 = ca.Function("objective", [y, p], [f])(y1, Pm)
     IN = ca.vertcat(FB, FF, Pm, Pp, Y, LG, LU)
-    step_max = ca.mmax(ca.fabs(ca.vec(O[:nu + nx, :])))
+    step_max = ca.mmax(ca.fabs(dy))
     return ca.Function("newton_sensitivity", [IN], [ca.vertcat(Pm, y1, lam_g1, lam_u1, f1, ca.sum1(ca.vertcat(y1, lam_g1, lam_u1)),
                                                                step_max, w_of(y1, Pm))])
 
