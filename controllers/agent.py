@@ -116,8 +116,8 @@ class DmpcAgent:
         self.edges = tuple(e for e in problem.edges if name in e)
         # Updates (27), (28) and the next cost terms, compiled; it holds the duals (zero to start).
         self._duals = DualRound(name, N, self.mpc.kappa, self.mpc.gamma, self.neighbours, self.cameras, self.edges)
-        #: The dual terms (c_pos, c_theta) of the next solve; None when they must be recomputed.
-        self._dual_cost = None
+        #: Whether the dual round's cost terms (c_pos, c_theta) are those of the next solve.
+        self._cost_terms_current = False
         self.inbox: dict[str, NegotiationMessage] = {}
         self.counters = AgentCounters()
         x0 = problem.initial_state(name)
@@ -132,14 +132,14 @@ class DmpcAgent:
         pl, wl = self.nlp.param_layout, self.nlp.layout
         self._np = self.nlp.p.shape[0]
         self._nw = self.nlp.w.shape[0]
-        self._p_sl = (pl["x0"][0], pl["c_pos"][0], pl["c_theta"][0])
+        self._p_x0 = pl["x0"][0]
         if pl["c_pos"][0].stop != pl["c_theta"][0].start:
             raise ValueError("local problem: c_pos and c_theta must be adjacent parameters (DualRound.cost_terms)")
         self._p_cost = slice(pl["c_pos"][0].start, pl["c_theta"][0].stop)
         self._w_sl = (wl["U"][0], wl["X"][0], wl["Theta"][0])
         #: The parameter vector of the local problem (x0 set per step, dual terms per round).
         self._p = np.zeros(self._np)
-        self._p[self._p_sl[0]] = x0
+        self._p[self._p_x0] = x0
         #: The warm start: the last solution itself, or None when U, X, Theta were shifted.
         self._w0 = None
 
@@ -153,7 +153,7 @@ class DmpcAgent:
     @lam.setter
     def lam(self, value: dict[str, np.ndarray]) -> None:
         _assign(self._duals.lam, value, f"{self.name}: lambda of camera")
-        self._dual_cost = None  # the next solve recomputes its linear cost terms
+        self._cost_terms_current = False  # the next solve recomputes its linear cost terms
 
     @property
     def mu(self) -> dict[tuple[str, str], np.ndarray]:
@@ -163,7 +163,7 @@ class DmpcAgent:
     @mu.setter
     def mu(self, value: dict[tuple[str, str], np.ndarray]) -> None:
         _assign(self._duals.mu, value, f"{self.name}: mu of edge")
-        self._dual_cost = None
+        self._cost_terms_current = False
 
     def ready(self) -> None:
         """Finish one-off work now: the compilation of the solver and of the dual round.
@@ -171,7 +171,7 @@ class DmpcAgent:
         Called before a closed loop's first step, so that no solve time (which
         ``network.charge_solver_time`` puts on the virtual clock) includes a compiler run.
         """
-        getattr(self.solver, "ready", lambda: None)()
+        self.solver.ready()
         self._duals.ready()
 
     # -- Algorithm 1 ---------------------------------------------------------
@@ -182,8 +182,8 @@ class DmpcAgent:
         self._step = step
         self._round = -1
         self._x0 = np.asarray(x_measured, dtype=float).copy()
-        self._p[self._p_sl[0]] = self._x0
-        self._dual_cost = None
+        self._p[self._p_x0] = self._x0
+        self._cost_terms_current = False
         if shift > 0:
             self._w0 = None
             self._U = shift_knots(self._U, shift)
@@ -202,9 +202,10 @@ class DmpcAgent:
         self._round = round_index
         # Same vector as nlp.pack({...}) builds, without the per-call dict walk.
         p = self._p
-        if self._dual_cost is None:  # first round of a step: warm start shifted, messages realigned
+        if not self._cost_terms_current:  # first round of a step: warm start shifted, messages realigned
             self._load_round_data()
-            self._dual_cost = self._duals(update=False)
+            self._duals(update=False)
+            self._cost_terms_current = True
         p[self._p_cost] = self._duals.cost_terms
         su, sx, st = self._w_sl
         w0 = self._w0
@@ -233,7 +234,7 @@ class DmpcAgent:
         held = self.inbox.get(message.sender)
         if held is None or (message.step, message.round) > (held.step, held.round):
             self.inbox[message.sender] = message
-            self._dual_cost = None
+            self._cost_terms_current = False
 
     def update_duals(self) -> int:
         """Dual steps (27) and (28) from the own solution and the newest neighbour data.
@@ -243,7 +244,8 @@ class DmpcAgent:
         cost terms of the next round's problem are computed in the same call.
         """
         stale = self._load_round_data()
-        self._dual_cost = self._duals(update=True)
+        self._duals(update=True)
+        self._cost_terms_current = True
         self.counters.stale_rounds += stale
         return stale
 

@@ -53,8 +53,7 @@ def _run_loop(cfg, fmus: dict) -> dict:
     with FmuPlant(cfg, fmus) as plant:
         t0 = time.perf_counter()
         loop = ClosedLoop(cfg, plant)
-        for agent in loop.agents.values():  # finish any one-off compilation before the clock starts
-            agent.ready()
+        loop.ready()  # one-off compilation, counted in the setup time and not in the steps
         setup_s = time.perf_counter() - t0
         record = loop.run()
     ts = record.arrays()
@@ -257,12 +256,14 @@ def bench_dmpc_command(
 ) -> None:
     """DMPC speed: the fast backend vs IPOPT on paper_table1 and docking, plus scaling in n."""
     console = Console(width=max(Console().width, 150))
-    from controllers.backends import BACKENDS
+    from controllers.backends import check_backend
+    from cosim.errors import ConfigError
 
-    unknown = [b for b in scaling_backend if b != FAST and b not in BACKENDS]
-    if unknown:
-        raise typer.BadParameter(f"unknown backend {unknown[0]!r}; known: {', '.join(sorted([*BACKENDS, FAST]))}",
-                                 param_hint="--scaling-backend")
+    try:
+        for b in scaling_backend:
+            check_backend(b, "--scaling-backend")
+    except ConfigError as exc:
+        raise typer.BadParameter(str(exc).removeprefix("--scaling-backend: "), param_hint="--scaling-backend") from None
     kwargs = dict(duration_s=duration, scaling_backends=tuple(scaling_backend))
     if quick:
         kwargs.update(duration_s=min(duration, 3.0), fast_repeats=1, scaling_ns=(2, 4, 8), scaling_steps=4)

@@ -174,11 +174,21 @@ class ClosedLoop:
         row["step_ms"] = step_wall * 1e3
         return row
 
+    def ready(self) -> None:
+        """Finish the controllers' one-off work (code compilation) before the first step; idempotent.
+
+        ``run`` calls it, so that no solve time (which ``network.charge_solver_time``
+        puts on the virtual clock) includes a compiler run.
+        """
+        for agent in self.agents.values():
+            agent.ready()
+        if self.central is not None:
+            self.central.solver.ready()
+
     def run(self, progress=None) -> RunRecord:
         """Step to the end (or to the first FMU error, which is kept in ``record.error``)."""
         rec = self.record
-        for agent in self.agents.values():
-            agent.ready()
+        self.ready()
         solvers = [a.counters for a in self.agents.values()] or [self.central.counters]
         for step in range(self.steps):
             t_ns = step * self.period_ns

@@ -28,20 +28,23 @@ BACKENDS = {
 FAST = "fast"  # the fastest backend that handles the problem: newton_rti for (25), else ipopt
 
 
+def check_backend(backend: str, what: str = "controller.backend") -> None:
+    """Raise :class:`ConfigError` naming ``what`` if ``backend`` is no registered name (nor ``fast``)."""
+    if backend != FAST and backend not in BACKENDS:
+        known = ", ".join(sorted([*BACKENDS, FAST]))
+        raise ConfigError(f"{what}: unknown backend {backend!r}; known: {known}")
+
+
 def make_solver(nlp: Nlp, backend: str) -> NlpSolver:
     """A solver for ``nlp`` from the backend registry; unknown names list the known ones.
 
     ``fast`` picks ``newton_rti`` for an agent's local problem (25) and
     ``ipopt`` for the centralized problem (18), which newton_kkt does not handle.
     """
+    check_backend(backend)
     if backend == FAST:
         backend = "newton_rti" if NewtonKktSolver.handles(nlp) else "ipopt"
-    try:
-        cls = BACKENDS[backend]
-    except KeyError:
-        known = ", ".join(sorted([*BACKENDS, FAST]))
-        raise ConfigError(f"controller.backend: unknown backend {backend!r}; known: {known}") from None
-    return cls(nlp)
+    return BACKENDS[backend](nlp)
 
 
-__all__ = ["BACKENDS", "NlpResult", "NlpSolver", "make_solver"]
+__all__ = ["BACKENDS", "NlpResult", "NlpSolver", "check_backend", "make_solver"]

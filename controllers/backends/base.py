@@ -57,3 +57,7 @@ class NlpSolver(Protocol):
         reference backend ignores it and always converges.
         """
         ...
+
+    def ready(self) -> None:
+        """Finish one-off set-up now (a code-generating backend waits for its compiler)."""
+        ...

@@ -33,6 +33,9 @@ class IpoptSolver:
         opts.update(options or {})
         self._solver = ca.nlpsol("local_ipopt", "ipopt", {"x": nlp.w, "p": nlp.p, "f": nlp.f, "g": nlp.g}, opts)
 
+    def ready(self) -> None:
+        """Nothing to wait for: the solver is built in the constructor."""
+
     def solve(self, p: np.ndarray, w0: np.ndarray, lam_g0: np.ndarray | None = None,
               intermediate: bool = False) -> NlpResult:
         """Solve to convergence (``intermediate`` is ignored: the reference is always exact)."""
