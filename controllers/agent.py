@@ -116,6 +116,9 @@ class DmpcAgent:
         self.edges = tuple(e for e in problem.edges if name in e)
         # Updates (27), (28) and the next cost terms, compiled; it holds the duals (zero to start).
         self._duals = DualRound(name, N, self.mpc.kappa, self.mpc.gamma, self.neighbours, self.cameras, self.edges)
+        #: Per neighbour: its name and the dual round's input views for its data (eta, theta, heard).
+        self._neighbour_inputs = tuple((j, self._duals.neighbour_eta[j], self._duals.neighbour_theta[j],
+                                        self._duals.heard[j]) for j in self.neighbours)
         #: Whether the dual round's cost terms (c_pos, c_theta) are those of the next solve.
         self._cost_terms_current = False
         self.inbox: dict[str, NegotiationMessage] = {}
@@ -137,6 +140,7 @@ class DmpcAgent:
             raise ValueError("local problem: c_pos and c_theta must be adjacent parameters (DualRound.cost_terms)")
         self._p_cost = slice(pl["c_pos"][0].start, pl["c_theta"][0].stop)
         self._w_sl = (wl["U"][0], wl["X"][0], wl["Theta"][0])
+        self._last_round = self.mpc.L - 1
         #: The parameter vector of the local problem (x0 set per step, dual terms per round).
         self._p = np.zeros(self._np)
         self._p[self._p_x0] = x0
@@ -214,12 +218,14 @@ class DmpcAgent:
             w0[su] = self._U.ravel()
             w0[sx] = self._X.ravel()
             w0[st] = self._Theta.ravel()
-        result = self.solver.solve(p, w0, self._lam_g, intermediate=round_index < self.mpc.L - 1)
+        # (positional: the intermediate flag by keyword costs a third of a microsecond each round)
+        result = self.solver.solve(p, w0, self._lam_g, round_index < self._last_round)
         if self.counters.record(result):
-            w = self._w0 = np.asarray(result.w)
-            self._U = w[su].reshape(self._U.shape)
-            self._X = w[sx].reshape(self._X.shape)
-            self._Theta = w[st].reshape(self._Theta.shape)
+            w = self._w0 = result.w
+            N = self.mpc.N
+            self._U = w[su].reshape(N, NU)
+            self._X = w[sx].reshape(N, -1)
+            self._Theta = w[st].reshape(N, 3)
             self._lam_g = result.lam_g
         else:
             self._lam_g = None
@@ -251,23 +257,24 @@ class DmpcAgent:
 
     def _load_round_data(self) -> int:
         """Copy the own plan and each neighbour's newest one (aligned to this step) into the dual round."""
-        d = self._duals
         stale = 0
-        for j in self.neighbours:
-            msg = self.inbox.get(j)
+        inbox, step = self.inbox, self._step
+        for j, eta, theta, heard in self._neighbour_inputs:
+            msg = inbox.get(j)
             if msg is None:
-                d.heard[j][0] = 0.0
+                heard[0] = 0.0
                 stale += 1
                 continue
-            if msg.step == self._step:  # (no shift: the common case, without aligned()'s copies)
-                stale += int(msg.round != self._round)
-                d.neighbour_eta[j][...] = msg.eta
-                d.neighbour_theta[j][...] = msg.theta
+            if msg.step == step:  # (no shift: the common case, without aligned()'s copies)
+                stale += msg.round != self._round
+                eta[...] = msg.eta
+                theta[...] = msg.theta
             else:
                 stale += 1
-                d.neighbour_eta[j][...], d.neighbour_theta[j][...] = msg.aligned(self._step)
-            d.heard[j][0] = 1.0
-        d.own_eta[...] = self._X[:, :3]
+                eta[...], theta[...] = msg.aligned(step)
+            heard[0] = 1.0
+        d = self._duals
+        d.own_states[...] = self._X
         d.own_theta[...] = self._Theta
         return stale
 

@@ -31,12 +31,16 @@ class Codegen:
         Cache of generated sources and shared libraries, keyed by a hash of the
         source, the CasADi version and the flags (shared by processes: writes are atomic).
     cflags : tuple of str
-        gcc flags. -O2: the looped Newton step compiles in ~1.5 s and runs ~20 %
-        faster between Python calls than at -O1.
+        gcc flags. CasADi's generated helpers (``casadi_sq``, ``casadi_fmax``,
+        ``casadi_copy``, ...) are global functions, which ``-fPIC`` makes
+        interposable and so never inlined: ``-fno-semantic-interposition``
+        lets gcc inline them. With -O3 (compile ~25 % longer than -O2) the
+        sensitivity step of ``paper_table1`` runs in 4.9 µs instead of 7.3,
+        the Newton step in 29 µs instead of 35 (through ctypes, this machine).
     """
 
     cache_dir: Path = Path(tempfile.gettempdir()) / "dock_cosim_codegen"
-    cflags: tuple[str, ...] = ("-O2", "-march=native")
+    cflags: tuple[str, ...] = ("-O3", "-march=native", "-fno-semantic-interposition", "-fno-plt")
 
 
 def compile_function(fun: ca.Function, tag: str, codegen: Codegen):

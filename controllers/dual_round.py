@@ -19,6 +19,7 @@ import numpy as np
 
 from controllers.codegen import CFunction, Codegen, compile_function
 from controllers.duals import los_linear_cost, update_consensus_dual, update_los_dual
+from controllers.model import NX
 from controllers.problem import Camera
 
 
@@ -69,8 +70,10 @@ class DualRound:
 
     Attributes
     ----------
+    own_states : ndarray (N, NX)
+        Input view: the agent's latest predicted states, knots 1..N.
     own_eta, own_theta : ndarray (N, 3)
-        Input views: the agent's latest pose trajectory and consensus sequence.
+        Input views: the pose columns of ``own_states``, and the consensus sequence.
     neighbour_eta, neighbour_theta : dict of ndarray (N, 3)
         Input views: each neighbour's newest data, aligned to the current step.
     heard : dict of ndarray (1,)
@@ -82,7 +85,8 @@ class DualRound:
     def __init__(self, name: str, N: int, kappa: float, gamma: float, neighbours: tuple[str, ...],
                  cameras: tuple[Camera, ...], edges: tuple[tuple[str, str], ...], codegen: Codegen = Codegen()) -> None:
         ins, outs = _Layout(), _Layout()
-        own_eta = ins.symbol("own_eta", N, 3, "eta")
+        # (the whole state trajectory, not its pose columns: the agent's copy is then contiguous)
+        own_eta = ins.symbol("own_states", N, NX, "x")[:, :3]
         own_theta = ins.symbol("own_theta", N, 3, "theta")
         data = {}
         for j in neighbours:
@@ -119,7 +123,9 @@ class DualRound:
         tag = f"dual_round_{N}_{len(neighbours)}_{len(cameras)}_{len(edges)}"
         self._fn = CFunction(compile_function(fun, tag, codegen), "dual_round", ins.size, outs.size)
         inp, out = self._fn.inp, self._fn.out
-        self.own_eta = ins.view(inp, "own_eta")
+        self._inp = inp
+        self.own_states = ins.view(inp, "own_states")
+        self.own_eta = self.own_states[:, :3]
         self.own_theta = ins.view(inp, "own_theta")
         self.neighbour_eta = {j: ins.view(inp, ("eta", j)) for j in neighbours}
         self.neighbour_theta = {j: ins.view(inp, ("theta", j)) for j in neighbours}
@@ -142,8 +148,8 @@ class DualRound:
 
     def __call__(self, update: bool) -> tuple[np.ndarray, np.ndarray]:
         """Run the round: with ``update``, dual steps first; returns (c_pos, c_theta), valid until the next call."""
-        self._update[0] = 1.0 if update else 0.0
+        self._update[0] = update
         out = self._fn()
         if update:
-            self._fn.inp[self._duals_in] = out[self._duals_out]
+            self._inp[self._duals_in] = out[self._duals_out]
         return self._c_pos, self._c_theta

@@ -6,9 +6,11 @@ fast, ipopt, then newton_kkt and fast twice more), and the per-control-step
 wall time (all agents, all rounds) is compared: a backend's ``step_ms_p50`` is
 the median over its runs of each run's median step (so that one run that
 shared the machine with another job does not decide), and ``speedup`` is
-ipopt's over the backend's, measured in the same process. ``fast`` is ``newton_rti`` (one
-Newton step in the rounds before the last); ``newton_kkt``, every round to
-tolerance, is shown beside it. Each backend's step is split into its solver
+ipopt's over the backend's, measured in the same process. ``fast`` is ``newton_sens`` (a
+Newton step in a control step's first round, sensitivity steps in the rounds
+after it, Newton to tolerance in the last); ``newton_kkt``, every round to
+tolerance, and ``newton_rti``, one Newton step in every round before the last,
+are shown beside it. Each backend's step is split into its solver
 calls (``solves_per_step``, ``solve_ms_p50``) and everything else per solve
 (``overhead_us_per_solve``: the agent's dual algebra, messages, the link). Agreement is checked on the trajectories
 (``max_traj_diff_m``: max over time and vehicles of the position difference)
@@ -40,7 +42,7 @@ from cosim.config import load_scenario, read_yaml, resolve_scenario_path, valida
 
 FAST = "fast"
 EXACT = "newton_kkt"  # the fast backend's exact variant (every round to tol), for comparison
-SENS = "newton_sens"  # sensitivity steps between a step's Newton solves (not the default: see the README)
+RTI = "newton_rti"  # one Newton step per intermediate round (the default before newton_sens)
 REFERENCE = "ipopt"
 
 
@@ -196,7 +198,7 @@ def bench_scaling(ns=(2, 4, 8, 16), topologies=("line", "ring"), steps: int = 6,
     return out
 
 
-def bench_dmpc(scenarios=("paper_table1", "docking"), duration_s: float = 20.0, backends=(REFERENCE, EXACT, SENS, FAST),
+def bench_dmpc(scenarios=("paper_table1", "docking"), duration_s: float = 20.0, backends=(REFERENCE, EXACT, RTI, FAST),
                fast_repeats: int = 3, scaling_ns=(2, 4, 8, 16), scaling_steps: int = 6, scaling: bool = True,
                scaling_backends=(FAST,), log: Callable[[str], None] | None = None) -> dict:
     """The DMPC benchmark: per scenario and backend, step times, speedup and agreement; then scaling.
@@ -269,7 +271,8 @@ def bench_dmpc_command(
         kwargs.update(duration_s=min(duration, 3.0), fast_repeats=1, scaling_ns=(2, 4, 8), scaling_steps=4)
     res = bench_dmpc(log=lambda s: console.print(f"[dim]{s}[/dim]", highlight=False), **kwargs)
     table = Table(title=f"DMPC per control step (2 agents x L rounds), {res['duration_s']:g} s simulated, FMU plant; "
-                        f"fast = newton_rti, newton_kkt = every round to tol, newton_sens = sensitivity steps between Newton solves")
+                        f"fast = newton_sens (sensitivity steps between Newton solves), newton_kkt = every round to tol, "
+                        f"newton_rti = one Newton step per round")
     for col in ("scenario", "backend", "step p50 [ms]", "step p99 [ms]", "speedup", "realtime x", "max traj diff [m]",
                 "cost rel diff", "solves/step", "solve p50 [us]", "other/solve [us]", "ipopt fallbacks"):
         table.add_column(col, justify="right" if col not in ("scenario", "backend") else "left")

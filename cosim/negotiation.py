@@ -64,7 +64,8 @@ class InProcessTransport:
 
     def deliveries_until(self, t_ns: int) -> list[tuple[str, NegotiationMessage]]:
         due = [(r, m) for (t, r, m) in self._queue if t <= t_ns]
-        self._queue = [q for q in self._queue if q[0] > t_ns]
+        # (usually everything sent is due: the queue is then emptied without a second pass)
+        self._queue = [] if len(due) == len(self._queue) else [q for q in self._queue if q[0] > t_ns]
         self.messages_delivered += len(due)
         return due
 

@@ -1,4 +1,4 @@
-"""The fast DMPC backends (``newton_kkt``; ``newton_rti``, alias ``fast``; ``newton_sens``) against the IPOPT reference.
+"""The fast DMPC backends (``newton_kkt``; ``newton_rti``; ``newton_sens``, alias ``fast``) against the IPOPT reference.
 
 * the same KKT conditions at the returned point (stationarity of the Lagrangian
   from CasADi derivatives, primal feasibility, complementarity, multiplier signs);
@@ -85,7 +85,7 @@ def random_case(nlp, problem, name: str, rng: np.random.Generator, push: float =
     return p, w0
 
 
-def test_fast_alias_picks_newton_rti_for_local_problems_and_ipopt_for_the_centralized_one():
+def test_fast_alias_picks_newton_sens_for_local_problems_and_ipopt_for_the_centralized_one():
     from controllers.backends.ipopt import IpoptSolver
     from controllers.ocp import centralized_problem
 
@@ -95,8 +95,8 @@ def test_fast_alias_picks_newton_rti_for_local_problems_and_ipopt_for_the_centra
     assert isinstance(make_solver(centralized_problem(problem), FAST), IpoptSolver)
     assert {"newton_kkt", "newton_rti", "newton_sens"} <= BACKENDS.keys()
     fast = make_solver(local_problem(problem, "v2"), FAST)
-    assert fast.rti and not fast.sensitivity and not make_solver(local_problem(problem, "v2"), "newton_kkt").rti
-    assert make_solver(local_problem(problem, "v2"), "newton_sens").sensitivity
+    assert fast.rti and fast.sensitivity and not make_solver(local_problem(problem, "v2"), "newton_kkt").rti
+    assert not make_solver(local_problem(problem, "v2"), "newton_rti").sensitivity
     with pytest.raises(ConfigError, match="controller.backend: newton_kkt"):
         make_solver(centralized_problem(problem), "newton_kkt")
 
@@ -163,7 +163,8 @@ def test_short_closed_loop_matches_ipopt(built_fmus):
 
 def test_real_time_iteration_takes_one_newton_step_in_intermediate_rounds(solvers, problem):
     """``newton_rti``: one step per intermediate round, exact final rounds and cold starts."""
-    nlp, ipopt, fast = solvers["v1"]
+    nlp, ipopt, _ = solvers["v1"]
+    fast = make_solver(nlp, "newton_rti")  # (the same shape as FAST's: its compiled code is cached)
     assert fast.rti and not fast.sensitivity
     rng = np.random.default_rng(11)
     p_prev, w0 = random_case(nlp, problem, "v1", rng)

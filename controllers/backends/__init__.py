@@ -25,7 +25,7 @@ BACKENDS = {
     # Newton step (the tangential predictor of parametric NLP)
     "newton_sens": partial(NewtonKktSolver, rti=True, sensitivity=True),
 }
-FAST = "fast"  # the fastest backend that handles the problem: newton_rti for (25), else ipopt
+FAST = "fast"  # the fastest backend that handles the problem: newton_sens for (25), else ipopt
 
 
 def check_backend(backend: str, what: str = "controller.backend") -> None:
@@ -38,12 +38,12 @@ def check_backend(backend: str, what: str = "controller.backend") -> None:
 def make_solver(nlp: Nlp, backend: str) -> NlpSolver:
     """A solver for ``nlp`` from the backend registry; unknown names list the known ones.
 
-    ``fast`` picks ``newton_rti`` for an agent's local problem (25) and
+    ``fast`` picks ``newton_sens`` for an agent's local problem (25) and
     ``ipopt`` for the centralized problem (18), which newton_kkt does not handle.
     """
     check_backend(backend)
     if backend == FAST:
-        backend = "newton_rti" if NewtonKktSolver.handles(nlp) else "ipopt"
+        backend = "newton_sens" if NewtonKktSolver.handles(nlp) else "ipopt"
     return BACKENDS[backend](nlp)
 
 

@@ -32,7 +32,7 @@ Exact reduction: the consensus sequence Theta enters only
 is solved in closed form, ``Theta = eta - c_theta / (2 P)``; the reduced
 problem has the same multipliers for the remaining constraints.
 
-Real-time iteration (``newton_rti``, what ``fast`` picks): in the negotiation
+Real-time iteration (``newton_rti``): in the negotiation
 rounds before the last of a control step the problem of round r + 1 differs
 from round r's only by the dual step, so one Newton step from round r's
 primal-dual point lands next to the new optimum (median KKT error after it:
@@ -43,7 +43,7 @@ of every step, any cold start and any step that leaves the KKT error above
 ``rti_max_error`` iterate to ``tol``, so the input applied to the vehicle is the
 converged optimum for the final duals.
 
-Sensitivity steps (``newton_sens``, ``sensitivity=True``): after a Newton
+Sensitivity steps (``newton_sens``, ``sensitivity=True``, what ``fast`` picks): after a Newton
 solve of a control step, the next intermediate rounds solve that Newton
 system again with the change of the gradient as the right-hand side (the
 duals enter the cost linearly, so that change is exact): the tangential
@@ -248,7 +248,7 @@ class NewtonKktSolver:
                 # the move's max, w.
                 n_state = ny + ng + nuN
                 self._s_carry, self._s_o_carry = slice(q[2], q[4]), slice(0, self._np + n_state)
-                self._s_o_state = slice(self._np, self._np + n_state)
+                self._s_o_lg = slice(self._np + ny, self._np + ny + ng)  # lam_g of the moved state
                 self._s_o_f, self._s_o_sum, self._s_o_step = (self._np + n_state + i for i in range(3))
                 self._s_o_w = slice(self._np + n_state + 3, None)
                 self._sens_fn = make(sens_fun, "_sens", "newton_sensitivity", sens_fun.size1_in(0),
@@ -365,10 +365,10 @@ class NewtonKktSolver:
     def solve(self, p: np.ndarray, w0: np.ndarray, lam_g0: np.ndarray | None = None,
               intermediate: bool = False) -> NlpResult:
         start = time.perf_counter()
-        ny, ng, nb = self.ny, self.ng, self.nb
         p = np.asarray(p, dtype=float)
         if self._fast:
             return self._solve_fast(lam_g0, p, w0, start, intermediate and self.rti)
+        ny, ng, nb = self.ny, self.ng, self.nb
         y = np.asarray(w0, dtype=float)[self.ymap]
         if lam_g0 is None:
             lam_g = np.zeros(ng)
@@ -462,9 +462,8 @@ class NewtonKktSolver:
             else:  # a solve without factors moved on from the last factorization: it no longer applies
                 self._factor_x0 = None
             status = "Solve_Succeeded" if err <= tol else "Real_Time_Iteration"
-            return NlpResult(w=out[self._o_w].copy(), lam_g=lam_g, objective=float(out[self._o_f.start]),
-                             success=True, status=status, iterations=it, solve_time_s=time.perf_counter() - start,
-                             kkt_error=float(err))
+            return NlpResult(out[self._o_w].copy(), lam_g, float(out[self._o_f.start]), True, status, it,
+                             time.perf_counter() - start, float(err))
         self._last_lam_g = None
         self._factor_x0 = None
         return self._ipopt(p, w0, lam_g0, start, it)
@@ -480,12 +479,12 @@ class NewtonKktSolver:
             return None
         if not math.isfinite(out[self._s_o_sum]) or out[self._s_o_step] > self.sensitivity_max_step:
             return None  # (a long move leaves the linearization: a Newton step instead)
-        state = out[self._s_o_state]
         s_in[self._s_carry] = out[self._s_o_carry]  # the next round moves on from here, from this p
         self.stats["sensitivity_steps"] += 1
-        self._last_lam_g = lam_g = state[self.ny:self.ny + self.ng].copy()
-        return NlpResult(w=out[self._s_o_w].copy(), lam_g=lam_g, objective=float(out[self._s_o_f]), success=True,
-                         status="Sensitivity_Step", iterations=1, solve_time_s=time.perf_counter() - start)
+        self._last_lam_g = lam_g = out[self._s_o_lg].copy()
+        # (positional: a keyword call costs as much as the rest of this line; fields in NlpResult's order)
+        return NlpResult(out[self._s_o_w].copy(), lam_g, float(out[self._s_o_f]), True, "Sensitivity_Step", 1,
+                         time.perf_counter() - start)
 
     def _initial_masks(self, y, lam_g0, inp) -> None:
         """Active-set guess from a foreign (or no) warm start: nonzero multipliers, reached bounds."""

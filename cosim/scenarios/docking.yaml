@@ -22,7 +22,7 @@ graph:
   edges: [[v1, v2]]
 controller:
   mode: distributed
-  backend: fast        # newton_rti for the agents (same closed loop as ipopt to < 1 um, see README); ipopt for centralized
+  backend: fast        # newton_sens for the agents (same closed loop as ipopt to < 0.1 mm, see README); ipopt for centralized
   dt: 0.05
   N: 30
   L: 15
