@@ -13,7 +13,7 @@ from typing import Optional
 import typer
 
 from cosim.bench_campaign import bench_campaign_command
-from cosim.bench_dmpc import bench_dmpc_command
+from cosim.bench_dmpc import SCALING_BACKENDS, bench_dmpc_command
 from cosim.bench_master import bench_master_command
 from cosim.bench_network import bench_network_command
 
@@ -26,7 +26,7 @@ def bench_callback(
     json: Optional[Path] = typer.Option(None, "--json", help="Write the DMPC results as JSON to this file."),
     duration: float = typer.Option(20.0, "--duration", help="Simulated seconds per closed loop."),
     quick: bool = typer.Option(False, "--quick", help="Short runs (3 s simulated, n <= 8)."),
-    scaling_backend: list[str] = typer.Option(["fast"], "--scaling-backend",
+    scaling_backend: list[str] = typer.Option(list(SCALING_BACKENDS), "--scaling-backend",
                                               help="Backend of the scaling table (repeat the option for several)."),
 ) -> None:
     """Without a subcommand: the DMPC benchmark (same as ``cosim bench dmpc``)."""

@@ -44,6 +44,8 @@ FAST = "fast"
 EXACT = "newton_kkt"  # the fast backend's exact variant (every round to tol), for comparison
 RTI = "newton_rti"  # one Newton step per intermediate round (the default before newton_sens)
 REFERENCE = "ipopt"
+# (newton_rti beside fast: its per-agent cost does not depend on how often the sensitivity guard trips)
+SCALING_BACKENDS = (FAST, RTI)
 
 
 def _run_loop(cfg, fmus: dict) -> dict:
@@ -200,7 +202,7 @@ def bench_scaling(ns=(2, 4, 8, 16), topologies=("line", "ring"), steps: int = 6,
 
 def bench_dmpc(scenarios=("paper_table1", "docking"), duration_s: float = 20.0, backends=(REFERENCE, EXACT, RTI, FAST),
                fast_repeats: int = 3, scaling_ns=(2, 4, 8, 16), scaling_steps: int = 6, scaling: bool = True,
-               scaling_backends=(FAST,), log: Callable[[str], None] | None = None) -> dict:
+               scaling_backends=SCALING_BACKENDS, log: Callable[[str], None] | None = None) -> dict:
     """The DMPC benchmark: per scenario and backend, step times, speedup and agreement; then scaling.
 
     Returns ``{"scenarios": {name: {"backends": {backend: {...}}}}, "scaling": {backend: {...}}, "summary": {...}}``;
@@ -253,7 +255,7 @@ def bench_dmpc_command(
     json: Optional[Path] = typer.Option(None, "--json", help="Write the results as JSON to this file."),
     duration: float = typer.Option(20.0, "--duration", help="Simulated seconds per closed loop."),
     quick: bool = typer.Option(False, "--quick", help="Short runs (3 s simulated, one fast repeat, n <= 8)."),
-    scaling_backend: list[str] = typer.Option([FAST], "--scaling-backend",
+    scaling_backend: list[str] = typer.Option(list(SCALING_BACKENDS), "--scaling-backend",
                                               help="Backend of the scaling table (repeat the option for several)."),
 ) -> None:
     """DMPC speed: the fast backend vs IPOPT on paper_table1 and docking, plus scaling in n."""
