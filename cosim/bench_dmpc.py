@@ -1,8 +1,8 @@
 """``cosim bench`` (DMPC): the fast backend against IPOPT, side by side, on the same closed loop.
 
 For each scenario the same closed loop (:class:`~cosim.scenario.ClosedLoop`
-over the FMU plant) runs per backend, interleaved in one process (newton_kkt,
-fast, ipopt, then newton_kkt and fast twice more), and the per-control-step
+over the FMU plant) runs per backend, interleaved in one process (each
+backend but ipopt, then ipopt, then each backend but ipopt twice more), and the per-control-step
 wall time (all agents, all rounds) is compared: a backend's ``step_ms_p50`` is
 the median over its runs of each run's median step (so that one run that
 shared the machine with another job does not decide), and ``speedup`` is
