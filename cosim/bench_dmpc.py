@@ -18,8 +18,12 @@ and on the closed-loop cost (17) (``cost_rel_diff``).
 
 A scaling table follows: n = 2, 4, 8, 16 vehicles on a line and on a ring,
 no objects, consensus only (optionally with LOS cameras along the line), a few
-control steps each with the fast backend; per-step time, its ratio to n = 2
-and the slope of log(step) against log(n).
+control steps each with the fast backend and with ``newton_rti``; per-step
+time, its ratio to n = 2 and the slope of log(step) against log(n). Beside
+them, what each solve was (Newton iterations per solve, the share of
+sensitivity steps): the per-agent time follows the negotiation's difficulty,
+which grows with n in the start-up (larger dual steps trip the sensitivity
+guard and need more Newton iterations).
 
 Solver construction (including the one-off C compilation of the fast backend,
 cached on disk) happens before the first step and is not timed.
@@ -65,6 +69,12 @@ def _run_loop(cfg, fmus: dict) -> dict:
     names = loop.problem.names
     pos = positions(ts, names) if record.rows else np.zeros((0, len(names), 2))
     fallbacks = sum(getattr(a.solver, "fallbacks", 0) for a in loop.agents.values())
+    # What the agents' solves were (newton_kkt's counters; IPOPT has none): summed over agents and steps.
+    solver_stats: dict[str, int] = {}
+    for agent in loop.agents.values():
+        for key, count in getattr(agent.solver, "stats", {}).items():
+            solver_stats[key] = solver_stats.get(key, 0) + count
+    solves = sum(a.counters.solves for a in loop.agents.values())
     return {
         "step_s": np.asarray(record.step_times_s),
         "solve_s": np.asarray(record.solve_times_s),
@@ -72,6 +82,8 @@ def _run_loop(cfg, fmus: dict) -> dict:
         "metrics": metrics,
         "counters": loop.counters(),
         "backend_fallbacks": fallbacks,
+        "solver_stats": solver_stats,
+        "solves": solves,
         "setup_s": setup_s,
         "error": record.error,
     }
@@ -180,9 +192,13 @@ def bench_scaling(ns=(2, 4, 8, 16), topologies=("line", "ring"), steps: int = 6,
             fmus = fmus or locate_fmus(cfg.plant.fmi_version)
             r = _run_loop(cfg, fmus)
             st = r["step_s"][1:] if len(r["step_s"]) > 1 else r["step_s"]  # the first step is the cold start
+            stats, solves = r["solver_stats"], r["solves"]
             rows.append({"n": n, "step_ms_p50": float(np.median(st) * 1e3), "step_ms_per_agent": float(np.median(st) * 1e3 / n),
                          "solve_ms_p50": float(np.median(r["solve_s"]) * 1e3), "fallbacks": r["counters"]["solver_fallbacks"],
-                         "backend_ipopt_fallbacks": r["backend_fallbacks"]})
+                         "backend_ipopt_fallbacks": r["backend_fallbacks"],
+                         # (the work per agent and round, over all steps: why per-agent time moves with n)
+                         "newton_iters_per_solve": (stats["fast_iters"] + stats["general_iters"]) / solves if stats else None,
+                         "sensitivity_share": stats["sensitivity_steps"] / solves if stats else None})
             if log:
                 log(f"scaling {backend} {topo} n={n}: step p50 {rows[-1]['step_ms_p50']:.3f} ms")
         base = rows[0]["step_ms_p50"]
@@ -294,13 +310,16 @@ def bench_dmpc_command(
                           f"{ref / 100 / solves * 1e3:.3g} us per agent and round, all included")
     if "scaling" in res:
         st = Table(title="Scaling in n (no objects, consensus; LOS cameras on the line)")
-        for col in ("backend", "topology", "n", "step p50 [ms]", "per agent [ms]", "step(n)/step(2)", "ipopt fallbacks"):
+        for col in ("backend", "topology", "n", "step p50 [ms]", "per agent [ms]", "step(n)/step(2)", "ipopt fallbacks",
+                    "Newton its/solve", "sensitivity steps"):
             st.add_column(col, justify="right")
         for backend, by_topo in res["scaling"].items():
             for topo, s in by_topo.items():
                 for row in s["rows"]:
                     st.add_row(backend, topo, str(row["n"]), _fmt(row["step_ms_p50"]), _fmt(row["step_ms_per_agent"]),
-                               _fmt(row["ratio_to_n2"], ".3g"), _fmt(row["backend_ipopt_fallbacks"]))
+                               _fmt(row["ratio_to_n2"], ".3g"), _fmt(row["backend_ipopt_fallbacks"]),
+                               _fmt(row["newton_iters_per_solve"], ".3g"),
+                               "-" if row["sensitivity_share"] is None else f"{row['sensitivity_share']:.0%}")
                 st.add_row(backend, topo, "slope", _fmt(s["loglog_slope"], ".3g"), "", "(log-log fit)")
                 st.add_row(backend, topo, "slope n>=4", _fmt(s["loglog_slope_from_n4"], ".3g"), "", "(log-log fit)")
         console.print(st)

@@ -34,6 +34,9 @@ def test_bench_reports_speedup_agreement_and_scaling(built_fmus):
     line = res["scaling"][FAST]["line"]
     assert [r["n"] for r in line["rows"]] == [2, 3] and line["rows"][0]["ratio_to_n2"] == 1.0
     assert np.isfinite(line["loglog_slope"])
+    for row in line["rows"]:  # every solve is a sensitivity step or at least one Newton iteration
+        assert 0.0 <= row["sensitivity_share"] <= 1.0
+        assert row["newton_iters_per_solve"] >= 1.0 - row["sensitivity_share"] - 1e-12
     json.loads(json.dumps(res, default=_json_default))  # what --json writes
 
 
