@@ -292,9 +292,9 @@ def campaign_from_dict(data: dict, source: str = "<campaign>", directory: Path |
 
 def _check_backends(cases: list[Case], spec: CampaignSpec, problems: dict[str, list[int]]) -> None:
     """``controller.backend`` is a free string in the scenario model: check it against the registry now."""
-    import controllers.backends as registry
+    from controllers.backends import known_backends
 
-    known = set(registry.BACKENDS) | ({registry.FAST} if hasattr(registry, "FAST") else set())  # `fast` is an alias
+    known = known_backends()
     for case in cases:
         backend = case.config["controller"]["backend"]
         if backend in known:
@@ -305,7 +305,7 @@ def _check_backends(cases: list[Case], spec: CampaignSpec, problems: dict[str, l
             where = f"set.controller.backend = {backend}"
         else:
             where = f"base scenario controller.backend = {backend}"
-        problems.setdefault(f"{where}: unknown solver backend; known: {', '.join(sorted(known))}", []).append(case.index)
+        problems.setdefault(f"{where}: unknown solver backend; known: {', '.join(known)}", []).append(case.index)
 
 
 def _expand(spec: CampaignSpec) -> tuple[list[tuple[dict, dict, str]], dict[str, list[Any]]]:

@@ -28,11 +28,15 @@ BACKENDS = {
 FAST = "fast"  # the fastest backend that handles the problem: newton_sens for (25), else ipopt
 
 
+def known_backends() -> list[str]:
+    """Every name ``controller.backend`` accepts: the registry's and the ``fast`` alias, sorted."""
+    return sorted([*BACKENDS, FAST])
+
+
 def check_backend(backend: str, what: str = "controller.backend") -> None:
     """Raise :class:`ConfigError` naming ``what`` if ``backend`` is no registered name (nor ``fast``)."""
     if backend != FAST and backend not in BACKENDS:
-        known = ", ".join(sorted([*BACKENDS, FAST]))
-        raise ConfigError(f"{what}: unknown backend {backend!r}; known: {known}")
+        raise ConfigError(f"{what}: unknown backend {backend!r}; known: {', '.join(known_backends())}")
 
 
 def make_solver(nlp: Nlp, backend: str) -> NlpSolver:
@@ -47,4 +51,4 @@ def make_solver(nlp: Nlp, backend: str) -> NlpSolver:
     return BACKENDS[backend](nlp)
 
 
-__all__ = ["BACKENDS", "NlpResult", "NlpSolver", "check_backend", "make_solver"]
+__all__ = ["BACKENDS", "NlpResult", "NlpSolver", "check_backend", "known_backends", "make_solver"]
