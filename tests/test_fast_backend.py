@@ -154,6 +154,50 @@ def run_closed_loop(built_fmus, backend: str, duration_s: float, overrides=()) -
     return positions(record.arrays(), loop.problem.names), loop.counters()
 
 
+@pytest.mark.parametrize("name, push, push_psi, seed", [("v1", 0.0, 40.0, 5), ("v2", 30.0, 20.0, 4)])
+def test_general_kkt_path_gives_the_same_point_as_ipopt(solvers, problem, name, push, push_psi, seed):
+    """The full-KKT sparse-QR path (problems without the stage structure) on the local problems, forced.
+
+    Evaluated by CasADi's virtual machine (no gcc): the same KKT conditions and
+    the same solution as IPOPT, with active object constraints in the v1 case.
+    """
+    nlp, ipopt, _ = solvers[name]
+    general = NewtonKktSolver(nlp, compile=False, riccati=False)
+    rng = np.random.default_rng(seed)
+    active = 0
+    for _ in range(2):
+        # As in a negotiation: the duals move a little from a solved round, whose solution is the warm start.
+        p_prev, w0 = random_case(nlp, problem, name, rng, push, push_psi)
+        prev = ipopt.solve(p_prev, w0, None)
+        p = p_prev.copy()
+        p[6:] += rng.normal(0, 2.0, p.size - 6)
+        ref = ipopt.solve(p, prev.w, prev.lam_g)
+        res = general.solve(p, prev.w, prev.lam_g)
+        assert res.success and res.status == "Solve_Succeeded", res.status
+        kkt = kkt_residuals(nlp, res.w, res.lam_g, p)
+        assert kkt["stationarity"] < 1e-6 and kkt["primal_g"] < 1e-7 and kkt["primal_w"] < 1e-7, kkt
+        assert kkt["complementarity"] < 1e-8 and kkt["dual_sign"] < 1e-9, kkt
+        np.testing.assert_allclose(res.w, ref.w, atol=1e-5, rtol=0)
+        active += int(np.sum(np.abs(res.lam_g[6 * problem.mpc.N:]) > 1e-6))
+    assert general.stats["general_iters"] > 0 and general.stats["fast_iters"] == 0  # really the general path
+    if name == "v1":
+        assert active > 0, "the pushed v1 cases must make the object constraints active"
+
+
+def test_general_kkt_path_hands_a_singular_kkt_system_to_ipopt(solvers, problem):
+    """A cold start whose active-set guess has more active constraints than free inputs (no LICQ).
+
+    The sparse QR cannot solve that KKT system; the solve goes to IPOPT (counted)
+    instead of raising out of the controller (it used to raise CasADi's error).
+    """
+    nlp, ipopt, _ = solvers["v1"]
+    general = NewtonKktSolver(nlp, compile=False, riccati=False)
+    p, w0 = random_case(nlp, problem, "v1", np.random.default_rng(5), 0.0, 40.0)
+    res = general.solve(p, w0, None)
+    assert res.status.startswith("fallback_ipopt:") and res.success and general.fallbacks == 1, res.status
+    np.testing.assert_allclose(res.w, ipopt.solve(p, w0, None).w, atol=1e-9, rtol=0)
+
+
 def test_short_closed_loop_matches_ipopt(built_fmus):
     runs = {backend: run_closed_loop(built_fmus, backend, 2)[0] for backend in ("ipopt", FAST)}
     diff = np.linalg.norm(runs[FAST] - runs["ipopt"], axis=2)

@@ -110,6 +110,10 @@ class NewtonKktSolver:
         loss) this kept the closed loop within 4.5 um of ``newton_kkt`` over 3 s
         (0.1: 0.5 mm; no limit: 1.1 mm), while 4-5 % of the ideal-link rounds
         took the Newton step.
+    riccati : bool
+        Take the Riccati path when the problem has its stage structure (the
+        local problems do). False: always the full KKT system with sparse QR
+        (the path of other problems; slower, and without ``rti``/``sensitivity``).
     codegen : Codegen
         Cache directory and gcc flags of the generated code.
     """
@@ -121,7 +125,7 @@ class NewtonKktSolver:
 
     def __init__(self, nlp: Nlp, tol: float = 1e-9, max_iter: int = 20, linsol: str = "qr", compile: bool = True,
                  rti: bool = False, rti_max_error: float = 1e-3, sensitivity: bool = False,
-                 sensitivity_max_step: float = 0.02, codegen: Codegen = Codegen()) -> None:
+                 sensitivity_max_step: float = 0.02, riccati: bool = True, codegen: Codegen = Codegen()) -> None:
         self.nlp = nlp
         self.sensitivity = sensitivity
         self.sensitivity_max_step = sensitivity_max_step
@@ -196,7 +200,7 @@ class NewtonKktSolver:
         iu_y = [list(range((nu + nx) * k, (nu + nx) * k + nu)) for k in range(N)]
         ix_y = [list(range((nu + nx) * k + nu, (nu + nx) * (k + 1))) for k in range(N)]
         u_pos = np.concatenate(iu_y)
-        self._fast = bool(np.all(np.isin(self.ib, u_pos))) and _block_structured(H, J, N, nu, nx, ng)
+        self._fast = riccati and bool(np.all(np.isin(self.ib, u_pos))) and _block_structured(H, J, N, nu, nx, ng)
         self._ib_u = np.searchsorted(u_pos, self.ib) if self._fast else None
         self.nd = nd = nx * N  # dynamics rows come first (ocp._shooting)
         self.obj = ~self.eq
@@ -387,7 +391,10 @@ class NewtonKktSolver:
         o = np.cumsum([0, ny, ng, nb, ng, ny, 1])
         for it in range(1, self.max_iter + 1):
             self.stats["general_iters"] += 1
-            out = np.asarray(self._gen_fn(np.concatenate([y, lam_g, lam_x, p, a_g, t_g, a_x, t_x]))).ravel()
+            try:
+                out = np.asarray(self._gen_fn(np.concatenate([y, lam_g, lam_x, p, a_g, t_g, a_x, t_x]))).ravel()
+            except RuntimeError:  # e.g. a singular KKT system (an active set without LICQ): IPOPT, as on the fast path
+                break
             y, lam_g, lam_x, g, stat, fval = (out[o[i]:o[i + 1]].copy() for i in range(6))
             if not (np.all(np.isfinite(y)) and np.all(np.isfinite(lam_g))):
                 break
