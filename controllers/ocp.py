@@ -72,7 +72,10 @@ def shift_knots(a: np.ndarray, by: int) -> np.ndarray:
     if by <= 0:
         return a
     by = min(by, a.shape[0] - 1)
-    return np.concatenate([a[by:], np.repeat(a[-1:], by, axis=0)])
+    out = np.empty_like(a)  # (two slice copies: a third of concatenate + repeat, once per step and array)
+    out[:-by] = a[by:]
+    out[-by:] = a[-1]
+    return out
 
 
 class _Builder:
