@@ -118,8 +118,10 @@ class DualRound:
             c_theta += new if i == name else -new
         outs.add("c_pos", c_pos)
         outs.add("c_theta", c_theta)
-        # (densified: a structurally zero block would be compressed out of the plain-array buffer)
-        fun = ca.Function("dual_round", [ca.vertcat(*ins.parts)], [ca.densify(ca.vertcat(*outs.parts))])
+        # (densified: a structurally zero block would be compressed out of the plain-array buffer;
+        # cse: the step and the cost terms use the same cone normals, whose sines and cosines are then
+        # computed once, not twice -- the same trajectories to the bit)
+        fun = ca.Function("dual_round", [ca.vertcat(*ins.parts)], [ca.cse(ca.densify(ca.vertcat(*outs.parts)))])
         tag = f"dual_round_{N}_{len(neighbours)}_{len(cameras)}_{len(edges)}"
         self._fn = CFunction(compile_function(fun, tag, codegen), "dual_round", ins.size, outs.size)
         inp, out = self._fn.inp, self._fn.out
