@@ -1,8 +1,9 @@
 """``cosim bench`` (DMPC): the fast backend against IPOPT, side by side, on the same closed loop.
 
 For each scenario the same closed loop (:class:`~cosim.scenario.ClosedLoop`
-over the FMU plant) runs per backend, interleaved in one process (each
-backend but ipopt, then ipopt, then each backend but ipopt twice more), and the per-control-step
+over the FMU plant) runs per backend, interleaved in one process and in time
+(each backend but ipopt, then ipopt, whose loop pauses a third and two thirds
+of the way for the others' second and third runs), and the per-control-step
 wall time (all agents, all rounds) is compared: a backend's ``step_ms_p50`` is
 the median over its runs of each run's median step (so that one run that
 shared the machine with another job does not decide), and ``speedup`` is
@@ -18,8 +19,8 @@ and on the closed-loop cost (17) (``cost_rel_diff``).
 
 A scaling table follows: n = 2, 4, 8, 16 vehicles on a line and on a ring,
 no objects, consensus only (optionally with LOS cameras along the line), a few
-control steps each with the fast backend and with ``newton_rti``; per-step
-time, its ratio to n = 2 and the slope of log(step) against log(n). Beside
+control steps each with the fast backend (more backends with
+``--scaling-backend``); per-step time, its ratio to n = 2 and the slope of log(step) against log(n). Beside
 them, what each solve was (Newton iterations per solve, the share of
 sensitivity steps): the per-agent time follows the negotiation's difficulty,
 which grows with n in the start-up (larger dual steps trip the sensitivity
@@ -48,12 +49,17 @@ FAST = "fast"
 EXACT = "newton_kkt"  # the fast backend's exact variant (every round to tol), for comparison
 RTI = "newton_rti"  # one Newton step per intermediate round (the default before newton_sens)
 REFERENCE = "ipopt"
-# (newton_rti beside fast: its per-agent cost does not depend on how often the sensitivity guard trips)
-SCALING_BACKENDS = (FAST, RTI)
+# (only fast by default: a second backend's scaling takes the bench close to its 3 minutes; add
+# newton_rti with --scaling-backend, whose per-agent cost does not depend on the sensitivity guard)
+SCALING_BACKENDS = (FAST,)
 
 
-def _run_loop(cfg, fmus: dict) -> dict:
-    """One closed loop; its step times, trajectories, metrics and counters."""
+def _run_loop(cfg, fmus: dict, pauses: dict[int, Callable[[], None]] | None = None) -> dict:
+    """One closed loop; its step times, trajectories, metrics and counters.
+
+    ``pauses``: after step k (1-based) call ``pauses[k]()`` -- between two steps,
+    outside their timing (the bench runs other closed loops there).
+    """
     from cosim.metrics import positions
     from cosim.plant import FmuPlant
     from cosim.scenario import ClosedLoop
@@ -63,7 +69,7 @@ def _run_loop(cfg, fmus: dict) -> dict:
         loop = ClosedLoop(cfg, plant)
         loop.ready()  # one-off compilation, counted in the setup time and not in the steps
         setup_s = time.perf_counter() - t0
-        record = loop.run()
+        record = loop.run(None if not pauses else (lambda done, _total: pauses[done]() if done in pauses else None))
     ts = record.arrays()
     metrics = loop.metrics(ts, record.solve_times_s, record.step_times_s) if record.rows else {}
     names = loop.problem.names
@@ -101,20 +107,28 @@ def bench_scenario(name: str, duration_s: float, backends: tuple[str, ...], fmus
     ref, others = backends[0], backends[1:]
     cfgs = {b: load_scenario(name, [f"controller.backend={b}"], duration_s=duration_s) for b in backends}
     fmus = fmus or locate_fmus(cfgs[ref].plant.fmi_version)
-    # Interleave: other, ref, other, ... (the reference once: it is the slow one).
-    order: list[str] = []
-    for r in range(max(1, fast_repeats)):
-        order += list(others)
-        if r == 0:
-            order.append(ref)
     runs: dict[str, list[dict]] = {b: [] for b in backends}
-    for b in order:
+
+    def run(b: str, pauses=None) -> None:
         t0 = time.perf_counter()
-        runs[b].append(_run_loop(cfgs[b], fmus))
+        runs[b].append(_run_loop(cfgs[b], fmus, pauses))
         if log:
             r = runs[b][-1]
             log(f"{name}: {b} run {len(runs[b])}: {len(r['step_s'])} steps, step p50 {1e3 * np.median(r['step_s']):.3f} ms, "
                 f"{time.perf_counter() - t0:.1f} s wall (setup {r['setup_s']:.1f} s)")
+
+    def run_others() -> None:
+        for b in others:
+            run(b)
+
+    # Interleaved in time: the other backends' first runs, then the reference (once: it is the slow
+    # one), whose closed loop pauses at equal intervals for the others' next runs. A burst of load
+    # from other jobs on the host then falls on both sides alike; run back to back, the others' few
+    # seconds of runs could all fall into one burst while the reference's minute averages over it.
+    repeats = max(1, fast_repeats)
+    run_others()
+    n_steps = int(round(duration_s / cfgs[ref].controller.dt))
+    run(ref, {max(1, round(k * n_steps / repeats)): run_others for k in range(1, repeats)})
     out: dict = {"duration_s": duration_s, "runs": {b: len(v) for b, v in runs.items()}, "backends": {}}
     ref_run = runs[ref][0]
     # A run's median step; a backend's figure is the median over its runs (robust to a run that
