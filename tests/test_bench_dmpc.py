@@ -15,10 +15,14 @@ from cosim.bench_dmpc import FAST, REFERENCE, _json_default, bench_dmpc
 
 
 def test_bench_reports_speedup_agreement_and_scaling(built_fmus):
+    lines: list[str] = []
     res = bench_dmpc(scenarios=("docking",), duration_s=0.3, backends=(REFERENCE, FAST), fast_repeats=2,
-                     scaling_ns=(2, 3), scaling_steps=2, scaling_backends=(FAST,))
+                     scaling_ns=(2, 3), scaling_steps=2, scaling_backends=(FAST,), log=lines.append)
     s = res["scenarios"]["docking"]
     assert s["runs"] == {REFERENCE: 1, FAST: 2}
+    # the second fast run happened during the reference's closed loop (it logs when it is done)
+    done = [line.split(":")[1].strip().split(" run ")[0] for line in lines if line.startswith("docking:")]
+    assert done == [FAST, FAST, REFERENCE], lines
     ref, fast = s["backends"][REFERENCE], s["backends"][FAST]
     assert ref["speedup"] == 1.0 and ref["max_traj_diff_m"] == 0.0
     # the speedup is the ratio of the two medians of run medians, nothing else
