@@ -38,7 +38,7 @@ def cone_normal_components(heading, phi, alpha, xp=np):
 
     The normals are at ``heading + phi +- alpha``; by the angle-sum identities
     only ``sin`` and ``cos`` of the heading are evaluated (two trigonometric
-    calls per knot instead of four: they are most of a compiled dual round).
+    calls per knot instead of four).
     """
     c, s = xp.cos(heading), xp.sin(heading)
     cp, sp = np.cos(phi + alpha), np.sin(phi + alpha)

@@ -72,7 +72,7 @@ def shift_knots(a: np.ndarray, by: int) -> np.ndarray:
     if by <= 0:
         return a
     by = min(by, a.shape[0] - 1)
-    out = np.empty_like(a)  # (two slice copies: a third of concatenate + repeat, once per step and array)
+    out = np.empty_like(a)  # (two slice copies: half the time of concatenate + repeat; once per step and array)
     out[:-by] = a[by:]
     out[-by:] = a[-1]
     return out

@@ -85,6 +85,27 @@ def random_case(nlp, problem, name: str, rng: np.random.Generator, push: float =
     return p, w0
 
 
+def next_round(nlp, ipopt, problem, name: str, rng: np.random.Generator, push: float = 0.0, push_psi: float = 0.0):
+    """A negotiation round's problem: the duals moved a little from a solved round, whose solution is the warm start.
+
+    Returns ``(p, prev, ref)``: the new parameters, IPOPT's solution of the previous round
+    and IPOPT's solution of the new one from there.
+    """
+    p_prev, w0 = random_case(nlp, problem, name, rng, push, push_psi)
+    prev = ipopt.solve(p_prev, w0, None)
+    p = p_prev.copy()
+    p[6:] += rng.normal(0, 2.0, p.size - 6)
+    return p, prev, ipopt.solve(p, prev.w, prev.lam_g)
+
+
+def assert_kkt_point(nlp, result, p: np.ndarray, label: str) -> None:
+    """``result`` satisfies the KKT conditions of the local problem at ``p`` (the tolerances of every backend test)."""
+    kkt = kkt_residuals(nlp, result.w, result.lam_g, p)
+    assert kkt["stationarity"] < 1e-6, (label, kkt)
+    assert kkt["primal_g"] < 1e-7 and kkt["primal_w"] < 1e-7, (label, kkt)
+    assert kkt["complementarity"] < 1e-8 and kkt["dual_sign"] < 1e-9, (label, kkt)
+
+
 def test_fast_alias_picks_newton_sens_for_local_problems_and_ipopt_for_the_centralized_one():
     from controllers.backends.ipopt import IpoptSolver
     from controllers.ocp import centralized_problem
@@ -109,21 +130,13 @@ def test_same_kkt_point_and_first_move_as_ipopt(solvers, problem, name, push, pu
     rng = np.random.default_rng(seed)
     active_obj = 0
     for _ in range(3):
-        p_prev, w0 = random_case(nlp, problem, name, rng, push, push_psi)
-        prev = ipopt.solve(p_prev, w0, None)
-        # The next negotiation round: the duals move a little, the warm start is the previous solution.
-        p = p_prev.copy()
-        p[6:] += rng.normal(0, 2.0, p.size - 6)
-        ref = ipopt.solve(p, prev.w, prev.lam_g)
+        p, prev, ref = next_round(nlp, ipopt, problem, name, rng, push, push_psi)
         assert prev.success and ref.success
         active_obj += int(np.sum(np.abs(ref.lam_g[6 * problem.mpc.N:]) > 1e-6))
         res = fast.solve(p, prev.w, prev.lam_g)
         assert res.success and res.status == "Solve_Succeeded", res.status  # the Newton path, not the IPOPT fallback
         for label, r in (("ipopt", ref), ("fast", res)):
-            kkt = kkt_residuals(nlp, r.w, r.lam_g, p)
-            assert kkt["stationarity"] < 1e-6, (label, kkt)
-            assert kkt["primal_g"] < 1e-7 and kkt["primal_w"] < 1e-7, (label, kkt)
-            assert kkt["complementarity"] < 1e-8 and kkt["dual_sign"] < 1e-9, (label, kkt)
+            assert_kkt_point(nlp, r, p, label)
         u0_ref, u0 = nlp.unpack(ref.w, "U")[0], nlp.unpack(res.w, "U")[0]
         np.testing.assert_allclose(u0, u0_ref, atol=1e-6, rtol=0)
         np.testing.assert_allclose(res.w, ref.w, atol=1e-5, rtol=0)
@@ -166,17 +179,10 @@ def test_general_kkt_path_gives_the_same_point_as_ipopt(solvers, problem, name, 
     rng = np.random.default_rng(seed)
     active = 0
     for _ in range(2):
-        # As in a negotiation: the duals move a little from a solved round, whose solution is the warm start.
-        p_prev, w0 = random_case(nlp, problem, name, rng, push, push_psi)
-        prev = ipopt.solve(p_prev, w0, None)
-        p = p_prev.copy()
-        p[6:] += rng.normal(0, 2.0, p.size - 6)
-        ref = ipopt.solve(p, prev.w, prev.lam_g)
+        p, prev, ref = next_round(nlp, ipopt, problem, name, rng, push, push_psi)
         res = general.solve(p, prev.w, prev.lam_g)
         assert res.success and res.status == "Solve_Succeeded", res.status
-        kkt = kkt_residuals(nlp, res.w, res.lam_g, p)
-        assert kkt["stationarity"] < 1e-6 and kkt["primal_g"] < 1e-7 and kkt["primal_w"] < 1e-7, kkt
-        assert kkt["complementarity"] < 1e-8 and kkt["dual_sign"] < 1e-9, kkt
+        assert_kkt_point(nlp, res, p, "general")
         np.testing.assert_allclose(res.w, ref.w, atol=1e-5, rtol=0)
         active += int(np.sum(np.abs(res.lam_g[6 * problem.mpc.N:]) > 1e-6))
     assert general.stats["general_iters"] > 0 and general.stats["fast_iters"] == 0  # really the general path
