@@ -172,7 +172,7 @@ def bench_scenario(name: str, duration_s: float, backends: tuple[str, ...], fmus
     return out
 
 
-def _scaling_config(n: int, topology: str, cameras: bool, base: str = "docking"):
+def scaling_config(n: int, topology: str, cameras: bool, base: str = "docking"):
     """n vehicles 3 m apart along North, all heading North, consensus on a line or ring, no objects."""
     data = read_yaml(resolve_scenario_path(base))
     names = [f"v{i + 1}" for i in range(n)]
@@ -199,7 +199,7 @@ def bench_scaling(ns=(2, 4, 8, 16), topologies=("line", "ring"), steps: int = 6,
     for topo in topologies:
         rows = []
         for n in ns:
-            data = _scaling_config(n, topo, cameras and topo == "line")
+            data = scaling_config(n, topo, cameras and topo == "line")
             data["controller"] = dict(data["controller"], backend=backend)
             data["duration_s"] = steps * float(data["controller"]["dt"])
             cfg = validate_scenario(data, f"<scaling {topo} n={n}>")

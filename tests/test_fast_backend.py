@@ -242,6 +242,32 @@ def test_real_time_iteration_takes_one_newton_step_in_intermediate_rounds(solver
     assert far.iterations > 1 and far.status == "Solve_Succeeded"
 
 
+@pytest.mark.parametrize("seed", [0, 4, 7])
+def test_line_search_keeps_on_the_newton_path_where_full_steps_lose_it(solvers, problem, seed):
+    """A large dual jump (sigma 60 on every dual term) from a solved round, for v1 (with its object constraints).
+
+    Full Newton steps overshoot there (the KKT error grows, the active set
+    jumps) and the solve ends in the IPOPT fallback; with the line search on
+    the same problem converges on the Newton path to the point IPOPT finds.
+    (Of seeds 0-39 of this construction, 33 converge with the line search and
+    24 without; none is lost by it. Seeds 0, 4 and 7 are three of the nine it rescues.)
+    """
+    nlp, ipopt, _ = solvers["v1"]
+    with_search, full_steps = NewtonKktSolver(nlp), NewtonKktSolver(nlp, line_search=False)
+    rng = np.random.default_rng(seed)
+    p_prev, w0 = random_case(nlp, problem, "v1", rng)
+    prev = ipopt.solve(p_prev, w0, None)
+    p = p_prev.copy()
+    p[6:] += rng.normal(0, 60.0, p.size - 6)
+    lost = full_steps.solve(p, prev.w, prev.lam_g)
+    assert lost.status.startswith("fallback_ipopt:") and full_steps.fallbacks == 1, lost.status
+    res = with_search.solve(p, prev.w, prev.lam_g)
+    assert res.status == "Solve_Succeeded" and with_search.fallbacks == 0, res.status
+    assert with_search.stats["line_search_trials"] > 0
+    assert_kkt_point(nlp, res, p, "line search")
+    np.testing.assert_allclose(res.w, ipopt.solve(p, prev.w, prev.lam_g).w, atol=1e-5, rtol=0)
+
+
 def test_sensitivity_step_is_the_first_order_move_of_the_optimum(solvers, problem):
     """``newton_sens``: after a Newton solve in a round of a step, the next intermediate round is its sensitivity step.
 
@@ -299,3 +325,53 @@ def test_inexact_rounds_follow_the_exact_rounds_over_a_degraded_link(built_fmus,
     assert stale[inexact] == stale["newton_kkt"] > 0  # the same messages went missing
     diff = np.linalg.norm(runs[inexact] - runs["newton_kkt"], axis=2)
     assert diff.max() < 1e-4, diff.max()
+
+
+def test_a_long_saturated_manoeuvre_stays_on_the_newton_path(built_fmus):
+    """Eight vehicles 3 m apart on a line graph (21 m end to end, LOS cameras), 3 s: ``cosim bench``'s scaling case, run longer.
+
+    The vehicles saturate their thrust for seconds while the consensus duals
+    wind up (max |dual| ~700); far from the solution the Lagrangian Hessian is
+    indefinite (large dynamics multipliers) and full steps overshoot. Without
+    the convexified Riccati step and the line search (and with 20 iterations)
+    149 of the 7 200 solves went to IPOPT (2.1 %); with them 8 do.
+    """
+    from cosim.bench_dmpc import scaling_config
+    from cosim.config import validate_scenario
+    from cosim.plant import FmuPlant
+    from cosim.scenario import ClosedLoop
+
+    data = scaling_config(8, "line", cameras=True)
+    data["controller"] = dict(data["controller"], backend=FAST)
+    data["duration_s"] = 3.0
+    cfg = validate_scenario(data, "<line of 8>")
+    fmus = {model: versions[cfg.plant.fmi_version] for model, versions in built_fmus.items()}
+    with FmuPlant(cfg, fmus) as plant:
+        loop = ClosedLoop(cfg, plant)
+        record = loop.run()
+    assert record.error is None
+    solves = sum(a.counters.solves for a in loop.agents.values())
+    fallbacks = sum(a.solver.fallbacks for a in loop.agents.values())
+    assert solves == 8 * round(3.0 / cfg.controller.dt) * cfg.controller.L
+    assert fallbacks <= 0.01 * solves, f"{fallbacks} of {solves} solves went to IPOPT"
+
+
+def test_convexified_block_is_the_block_itself_when_positive_definite_and_positive_definite_otherwise():
+    """The Riccati stage's input block: untouched where Sylvester's test passes, shifted by Gershgorin's bound where not."""
+    from controllers.backends.newton_kkt import _convexified
+
+    M = ca.SX.sym("M", 3, 3)
+    fun = ca.Function("convexified", [M], [_convexified(M, floor=1e-4)])
+    rng = np.random.default_rng(0)
+    shifted = 0
+    for _ in range(200):
+        A = rng.normal(0, 1, (3, 3))
+        S = (A + A.T) / 2 + rng.uniform(-1.5, 1.5) * np.eye(3)
+        out = np.asarray(fun(S))
+        if np.linalg.eigvalsh(S).min() > 0:
+            np.testing.assert_array_equal(out, S)  # the exact Newton step where the block is convex
+        else:
+            shifted += 1
+            np.testing.assert_allclose(out - S, np.eye(3) * (out[0, 0] - S[0, 0]), atol=1e-12)
+            assert np.linalg.eigvalsh(out).min() >= 1e-4 - 1e-12
+    assert 20 < shifted < 180  # both branches were exercised

@@ -54,6 +54,29 @@ set and the linearization are kept; a move longer than
 every step iterates Newton to ``tol`` from there, so the applied input is
 exact. Its error is second order in the dual step (tested).
 
+Globalization, for solves far from the solution (a large dual jump, thrust
+saturated on many knots):
+
+* convexification: where the Lagrangian Hessian is indefinite (large dynamics
+  multipliers times the model's curvature) a stage's reduced input Hessian
+  is shifted to positive definite by Gershgorin's bound, as acados'
+  ``GERSHGORIN_LEVENBERG_MARQUARDT`` does (:func:`_convexified`); where it is
+  positive definite, as near any minimum, the step stays the exact Newton step;
+* a non-monotone line search on the KKT error (Grippo, Lampariello and
+  Lucidi's rule, as in semismooth Newton codes): a full step whose error is
+  not below the largest of the last ``LINE_SEARCH_MEMORY`` iterates' is
+  halved until the error falls (Armijo), by a compiled residual function (a
+  few microseconds a trial).
+
+On ``cosim bench``'s scaling line with eight vehicles run for 3 s, the solves
+handed to IPOPT were 149 of 7 200 with neither (and 20 iterations), 83 with
+the line search alone, 25 with the convexification alone and 8 with both (40
+iterations each); on ``docking``'s v1 with a dual jump of sigma 60, the line
+search lets 33 of 40 random cases converge on the Newton path against 24. On
+``paper_table1`` neither acts (no stage indefinite, no full step refused); on
+``docking`` the line search backtracks 310 times in 20 s and the closed loop
+ends within 3e-12 m of the one without it.
+
 Safety net: if the Newton iteration does not reach the tolerance within
 ``max_iter`` iterations (or produces non-finite numbers) the solve is handed to
 IPOPT from the same warm start and counted in ``fallbacks``.
@@ -83,7 +106,8 @@ class NewtonKktSolver:
     tol : float
         Tolerance on the stationarity, feasibility and complementarity residuals.
     max_iter : int
-        Newton iterations before falling back to IPOPT.
+        Newton iterations before falling back to IPOPT (40: with the line search a
+        hard solve can take twenty and more; a cycling one is cheaper here than in IPOPT).
     linsol : str
         CasADi linear solver for the KKT system of the general path (``"qr"`` or ``"ldl"``).
     compile : bool
@@ -110,6 +134,8 @@ class NewtonKktSolver:
         loss) this kept the closed loop within 4.5 um of ``newton_kkt`` over 3 s
         (0.1: 0.5 mm; no limit: 1.1 mm), while 4-5 % of the ideal-link rounds
         took the Newton step.
+    line_search : bool
+        The non-monotone line search on the KKT error (Riccati path; see the module docstring).
     riccati : bool
         Take the Riccati path when the problem has its stage structure (the
         local problems do). False: always the full KKT system with sparse QR
@@ -118,15 +144,23 @@ class NewtonKktSolver:
         Cache directory and gcc flags of the generated code.
     """
 
+    #: Step lengths the line search tries, 1/2 down to 1/2**LINE_SEARCH_TRIALS (12: with 6, none of the
+    #: nine docking cases it rescues converged).
+    LINE_SEARCH_TRIALS = 12
+    #: Accepted iterates whose largest KKT error a full step must stay below (Grippo-Lampariello-Lucidi).
+    LINE_SEARCH_MEMORY = 4
+
     @staticmethod
     def handles(nlp: Nlp) -> bool:
         """Whether ``nlp`` is an agent's local problem (blocks U, X, Theta)."""
         return {"U", "X", "Theta"} <= nlp.layout.keys()
 
-    def __init__(self, nlp: Nlp, tol: float = 1e-9, max_iter: int = 20, linsol: str = "qr", compile: bool = True,
+    def __init__(self, nlp: Nlp, tol: float = 1e-9, max_iter: int = 40, linsol: str = "qr", compile: bool = True,
                  rti: bool = False, rti_max_error: float = 1e-3, sensitivity: bool = False,
-                 sensitivity_max_step: float = 0.02, riccati: bool = True, codegen: Codegen = Codegen()) -> None:
+                 sensitivity_max_step: float = 0.02, riccati: bool = True, line_search: bool = True,
+                 codegen: Codegen = Codegen()) -> None:
         self.nlp = nlp
+        self.line_search = line_search
         self.sensitivity = sensitivity
         self.sensitivity_max_step = sensitivity_max_step
         self.tol = tol
@@ -216,7 +250,7 @@ class NewtonKktSolver:
                                   ix_y=ix_y, y=y, lam_g=lam_g, p=p, H=H, J=J, g=g, grad_f=grad_f, f=f)
             # With sensitivity steps, also the Newton step that writes its factors for them (used in the
             # intermediate rounds; the last round's needs none, and writing them costs a quarter of a step).
-            fast_fun, factor_fun, sens_fun = _looped_step(ocp, m_u, t_u, a_g, t_g, self._kkt_terms, self._w_of,
+            fast_fun, factor_fun, sens_fun, resid_fun = _looped_step(ocp, m_u, t_u, a_g, t_g, self._kkt_terms, self._w_of,
                                                           sensitivity)
             n_in, n_out = fast_fun.size1_in(0), fast_fun.size1_out(0)
             self._nuN = nuN
@@ -237,6 +271,8 @@ class NewtonKktSolver:
                 return VmFunction(fun, n_i, **buffers)
 
             self._fast_fn = make(fast_fun, "_loop", "newton_riccati", n_in, n_out)
+            self._resid_fn = make(resid_fun, "_resid", "newton_residual", resid_fun.size1_in(0), resid_fun.size1_out(0))
+            self._o_state = slice(0, ny + ng + nuN)  # (y, lam_g, lam_u) of the new point, first in the output
             self._factor_fn = self._sens_fn = None
             if sens_fun is not None:
                 # The step that also writes its factors (same input buffer), into one buffer whose
@@ -285,7 +321,7 @@ class NewtonKktSolver:
         self._gen_fn = gen if (self._fast or not compile) else ca.external("newton_qr", str(wait_compiled(*compile_function(gen, tag + "_qr", codegen))))
         self._lam_x = np.zeros(nb)
         self._c = 1.0
-        self.stats = {"fast_iters": 0, "general_iters": 0, "sensitivity_steps": 0}
+        self.stats = {"fast_iters": 0, "general_iters": 0, "sensitivity_steps": 0, "line_search_trials": 0}
 
     def _kkt_terms(self, yu, lam_g, lam_u, g, u_pos):
         """Per row of g and per input: infeasibility + complementarity error and the next active-set masks.
@@ -362,7 +398,8 @@ class NewtonKktSolver:
 
     def ready(self) -> None:
         """Wait for the background compilation and load the library (else done at the first solve)."""
-        for fn in (getattr(self, "_fast_fn", None), getattr(self, "_factor_fn", None), getattr(self, "_sens_fn", None)):
+        for fn in (getattr(self, "_fast_fn", None), getattr(self, "_factor_fn", None), getattr(self, "_sens_fn", None),
+                   getattr(self, "_resid_fn", None)):
             if fn is not None:
                 fn.ready()
 
@@ -441,6 +478,10 @@ class NewtonKktSolver:
         it = 0
         err = float("nan")
         i_err, i_sum = self._o_err.start, self._o_sum.start
+        # The current iterate's KKT error and (y, lam_g, lam_u), for the line search (the warm start's
+        # error is not computed: its step is taken in full).
+        cur_err, cur = math.inf, None
+        recent = []  # the last accepted iterates' errors (the non-monotone line search's reference)
         for it in range(1, self.max_iter + 1):
             try:
                 fn()
@@ -455,6 +496,15 @@ class NewtonKktSolver:
             if not np.isfinite(err):
                 break
             accept = tol  # a real-time step that was not good enough converges fully
+            if self.line_search:
+                if recent and err >= max(recent):
+                    moved = self._backtrack(p, cur, cur_err, inp, out)
+                    if moved is not None:
+                        cur_err, cur = moved
+                        recent = (recent + [cur_err])[-self.LINE_SEARCH_MEMORY:]
+                        continue
+                cur_err, cur = err, out[self._o_state].copy()
+                recent = (recent + [cur_err])[-self.LINE_SEARCH_MEMORY:]
             inp[o_y_lg] = out[o_y_lg]
             inp[self._i_masks] = out[self._o_next]
         self.stats["fast_iters"] += it
@@ -474,6 +524,38 @@ class NewtonKktSolver:
         self._last_lam_g = None
         self._factor_x0 = None
         return self._ipopt(p, w0, lam_g0, start, it)
+
+    def _backtrack(self, p, cur, cur_err, inp, out):
+        """A shorter step along the Newton direction that lowers the KKT error; ``(err, point)`` or None.
+
+        The direction from ``cur`` to the full step's point in ``out`` is the
+        semismooth Newton direction of the KKT residual with the active set
+        predicted at ``cur``, so the residual falls along it to first order;
+        a full step that does not lower the error has overshot (far from the
+        solution the active-set rule jumps between sets). Halving from 1/2,
+        the first step with a sufficient decrease (Armijo, on the KKT error)
+        becomes the next iterate, with the active set predicted there; if none
+        does, the caller takes the full step (giving up instead sent 7 solves
+        of a 20 s ``docking`` run to IPOPT, against none).
+        """
+        r = self._resid_fn
+        r_in = r.inp
+        n = cur.size
+        r_in[n:] = p
+        direction = out[self._o_state] - cur
+        trial = r_in[:n]
+        alpha = 0.5
+        for _ in range(self.LINE_SEARCH_TRIALS):
+            np.multiply(direction, alpha, out=trial)
+            trial += cur
+            res = r()
+            self.stats["line_search_trials"] += 1
+            if res[0] <= (1.0 - 1e-4 * alpha) * cur_err and math.isfinite(res[1]):
+                inp[:self.ny + self.ng] = trial[:self.ny + self.ng]
+                inp[self._i_masks] = res[2:]
+                return float(res[0]), trial.copy()
+            alpha *= 0.5
+        return None
 
     def _sensitivity_step(self, p, start) -> NlpResult | None:
         """The tangential predictor from the last Newton solve (see ``sensitivity``); None if it failed."""
@@ -579,7 +661,7 @@ class _StageStructure:
 
 
 def _looped_step(ocp: _StageStructure, m_u, t_u, a_g, t_g, kkt_terms, w_of,
-                 sensitivity: bool) -> tuple[ca.Function, ca.Function | None, ca.Function | None]:
+                 sensitivity: bool) -> tuple[ca.Function, ca.Function | None, ca.Function | None, ca.Function]:
     """One Newton step on the KKT system by a Riccati sweep, with the current active set.
 
     ``m_u`` is 1 for a free input and 0 for one fixed by an active bound (its
@@ -650,7 +732,7 @@ def _looped_step(ocp: _StageStructure, m_u, t_u, a_g, t_g, kkt_terms, w_of,
     s_ = Pv @ d + pv
     Quu = Huu + B.T @ PB
     qu = hu + B.T @ s_
-    Qinv = ca.inv(D @ Quu @ D + ca.diag(1 - mk))
+    Qinv = ca.inv(_convexified(D @ Quu @ D + ca.diag(1 - mk)))
     qv = D @ (qu + Quu @ delta)
     Qux = Hux + PB.T @ A
     Qvx = D @ Qux
@@ -768,9 +850,42 @@ def _looped_step(ocp: _StageStructure, m_u, t_u, a_g, t_g, kkt_terms, w_of,
             y1, lam_g1, lam_u, g1m, f1m, err, ca.sum1(ca.vertcat(y1, lam_g1)), nxtm, w_of(y1, Pm),
             *[ca.vec(e) for e in EXb + EXf])])
 
+    # The KKT error and next masks at a given point (the line search's trial points), with a checksum.
+    LU = ca.MX.sym("lam_u", N * nu)
+    _, err_at, nxt_at, _ = residual(Y, LGm, LU, Pm)
+    at_point = ca.Function("newton_residual", [ca.vertcat(Y, LGm, LU, Pm)],
+                           [ca.vertcat(err_at, ca.sum1(ca.vertcat(Y, LGm, LU)), nxt_at)])
     if not sensitivity:
-        return step(False), None, None
-    return step(False), step(True), _sensitivity_step(ocp, mo, gather, w_of)
+        return step(False), None, None, at_point
+    return step(False), step(True), _sensitivity_step(ocp, mo, gather, w_of), at_point
+
+
+def _convexified(M: ca.SX, floor: float = 1e-4) -> ca.SX:
+    """``M`` if it is positive definite, else ``M + delta I`` with delta from Gershgorin's bound (acados' GERSHGORIN_LEVENBERG_MARQUARDT).
+
+    Far from the solution the Lagrangian Hessian can be indefinite (large
+    dynamics multipliers times the model's curvature); a stage's reduced input
+    Hessian then has a negative eigenvalue and the Riccati step heads for a
+    saddle. Positive definiteness is tested by Sylvester's criterion (leading
+    minors, a few flops for the 3 x 3 block); where it holds -- always near a
+    minimum satisfying the second-order conditions -- the step is the exact
+    Newton step, so the local quadratic convergence stays.
+    """
+    M = (M + M.T) / 2
+    n = M.shape[0]
+    pd = ca.SX(1)
+    for k in range(1, n + 1):
+        pd = ca.logic_and(pd, ca.det(M[:k, :k]) > 0)
+    gershgorin = _fmin_all([M[i, i] - sum(ca.fabs(M[i, j]) for j in range(n) if j != i) for i in range(n)])
+    delta = ca.if_else(pd, 0.0, ca.fmax(0.0, floor - gershgorin))
+    return M + delta * ca.SX.eye(n)
+
+
+def _fmin_all(terms: list):
+    out = terms[0]
+    for t in terms[1:]:
+        out = ca.fmin(out, t)
+    return out
 
 
 def _step_unstacked(O, nu: int, nx: int, mo: int, gather: np.ndarray):
