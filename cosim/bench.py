@@ -13,7 +13,7 @@ from typing import Optional
 import typer
 
 from cosim.bench_campaign import bench_campaign_command
-from cosim.bench_dmpc import SCALING_BACKENDS, bench_dmpc_command
+from cosim.bench_dmpc import SCALING_BACKENDS, bench_dmpc_command, bench_scaling_command
 from cosim.bench_master import bench_master_command
 from cosim.bench_network import bench_network_command
 
@@ -35,6 +35,7 @@ def bench_callback(
 
 
 bench_app.command("dmpc")(bench_dmpc_command)
+bench_app.command("scaling")(bench_scaling_command)
 bench_app.command("master")(bench_master_command)
 bench_app.command("campaign")(bench_campaign_command)
 bench_app.command("network")(bench_network_command)

@@ -252,6 +252,7 @@ def bench_dmpc(scenarios=("paper_table1", "docking"), duration_s: float = 20.0, 
         result["scenarios"][name] = bench_scenario(name, duration_s, backends, fmus, fast_repeats, log)
     if scaling:
         result["scaling"] = {b: bench_scaling(scaling_ns, steps=scaling_steps, backend=b, log=log) for b in scaling_backends}
+        result["scaling_steps"] = scaling_steps
     fast = backends[-1]
     result["summary"] = {
         name: {
@@ -290,14 +291,7 @@ def bench_dmpc_command(
 ) -> None:
     """DMPC speed: the fast backend vs IPOPT on paper_table1 and docking, plus scaling in n."""
     console = Console(width=max(Console().width, 150))
-    from controllers.backends import check_backend
-    from cosim.errors import ConfigError
-
-    try:
-        for b in scaling_backend:
-            check_backend(b, "--scaling-backend")
-    except ConfigError as exc:
-        raise typer.BadParameter(str(exc).removeprefix("--scaling-backend: "), param_hint="--scaling-backend") from None
+    _check_backends(scaling_backend, "--scaling-backend")
     kwargs = dict(duration_s=duration, scaling_backends=tuple(scaling_backend))
     if quick:
         kwargs.update(duration_s=min(duration, 3.0), fast_repeats=1, scaling_ns=(2, 4, 8), scaling_steps=4)
@@ -323,25 +317,73 @@ def bench_dmpc_command(
             console.print(f"{name}: 100x the reference is a step of {ref / 100:.3g} ms, "
                           f"{ref / 100 / solves * 1e3:.3g} us per agent and round, all included")
     if "scaling" in res:
-        st = Table(title="Scaling in n (no objects, consensus; LOS cameras on the line)")
-        for col in ("backend", "topology", "n", "step p50 [ms]", "per agent [ms]", "step(n)/step(2)", "ipopt fallbacks",
-                    "Newton its/solve", "sensitivity steps"):
-            st.add_column(col, justify="right")
-        for backend, by_topo in res["scaling"].items():
-            for topo, s in by_topo.items():
-                for row in s["rows"]:
-                    st.add_row(backend, topo, str(row["n"]), _fmt(row["step_ms_p50"]), _fmt(row["step_ms_per_agent"]),
-                               _fmt(row["ratio_to_n2"], ".3g"), _fmt(row["backend_ipopt_fallbacks"]),
-                               _fmt(row["newton_iters_per_solve"], ".3g"),
-                               "-" if row["sensitivity_share"] is None else f"{row['sensitivity_share']:.0%}")
-                st.add_row(backend, topo, "slope", _fmt(s["loglog_slope"], ".3g"), "", "(log-log fit)")
-                st.add_row(backend, topo, "slope n>=4", _fmt(s["loglog_slope_from_n4"], ".3g"), "", "(log-log fit)")
-        console.print(st)
+        console.print(_scaling_table(res["scaling"], res["scaling_steps"]))
     console.print(f"bench wall time {res['wall_s']:.1f} s")
-    if json is not None:
-        json.parent.mkdir(parents=True, exist_ok=True)
-        json.write_text(_json.dumps(res, indent=2, default=_json_default))
-        console.print(f"wrote {json}")
+    _write_json(json, res, console)
+
+
+def _check_backends(names: list[str], option: str) -> None:
+    """Refuse an unknown backend name before anything runs (Typer's usage error, naming ``option``)."""
+    from controllers.backends import check_backend
+    from cosim.errors import ConfigError
+
+    try:
+        for b in names:
+            check_backend(b, option)
+    except ConfigError as exc:
+        raise typer.BadParameter(str(exc).removeprefix(f"{option}: "), param_hint=option) from None
+
+
+def _scaling_table(scaling: dict, steps: int) -> Table:
+    """The scaling results of :func:`bench_scaling`, one row per backend, topology and n."""
+    cameras = any(s["cameras"] for by_topo in scaling.values() for s in by_topo.values())
+    st = Table(title=f"Scaling in n (no objects, consensus{'; LOS cameras on the line' if cameras else ', no cameras'}), "
+                     f"{steps} control steps")
+    for col in ("backend", "topology", "n", "step p50 [ms]", "per agent [ms]", "step(n)/step(2)", "ipopt fallbacks",
+                "Newton its/solve", "sensitivity steps"):
+        st.add_column(col, justify="right")
+    for backend, by_topo in scaling.items():
+        for topo, s in by_topo.items():
+            for row in s["rows"]:
+                st.add_row(backend, topo, str(row["n"]), _fmt(row["step_ms_p50"]), _fmt(row["step_ms_per_agent"]),
+                           _fmt(row["ratio_to_n2"], ".3g"), _fmt(row["backend_ipopt_fallbacks"]),
+                           _fmt(row["newton_iters_per_solve"], ".3g"),
+                           "-" if row["sensitivity_share"] is None else f"{row['sensitivity_share']:.0%}")
+            st.add_row(backend, topo, "slope", _fmt(s["loglog_slope"], ".3g"), "", "(log-log fit)")
+            st.add_row(backend, topo, "slope n>=4", _fmt(s["loglog_slope_from_n4"], ".3g"), "", "(log-log fit)")
+    return st
+
+
+def _write_json(path: Optional[Path], res: dict, console: Console) -> None:
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(_json.dumps(res, indent=2, default=_json_default))
+        console.print(f"wrote {path}")
+
+
+def bench_scaling_command(
+    json: Optional[Path] = typer.Option(None, "--json", help="Write the results as JSON to this file."),
+    steps: int = typer.Option(6, "--steps", min=2, help="Control steps per closed loop (the bench's table: 6)."),
+    backend: list[str] = typer.Option(list(SCALING_BACKENDS), "--backend",
+                                      help="Backend (repeat the option for several)."),
+    n: list[int] = typer.Option([2, 4, 8, 16], "--n", min=2, help="Numbers of vehicles (repeat the option)."),
+    cameras: bool = typer.Option(True, "--cameras/--no-cameras", help="LOS cameras along the line (each looks at the next vehicle)."),
+) -> None:
+    """Only the scaling table (n = 2, 4, 8, 16 on a line and a ring), over as many control steps as asked.
+
+    The DMPC benchmark's table covers the start-up (6 steps); longer runs show
+    what the fast backend does once the vehicles saturate their thrust and the
+    consensus duals wind up (the ipopt fallbacks column).
+    """
+    _check_backends(backend, "--backend")
+    console = Console(width=max(Console().width, 150))
+    t0 = time.perf_counter()
+    res = {"steps": steps, "scaling": {b: bench_scaling(tuple(n), steps=steps, cameras=cameras, backend=b,
+                                                        log=lambda s: console.print(f"[dim]{s}[/dim]")) for b in backend}}
+    res["wall_s"] = time.perf_counter() - t0
+    console.print(_scaling_table(res["scaling"], steps))
+    console.print(f"bench wall time {res['wall_s']:.1f} s")
+    _write_json(json, res, console)
 
 
 def _json_default(o):

@@ -52,3 +52,22 @@ def test_bench_refuses_an_unknown_scaling_backend_before_running_anything():
     result = CliRunner().invoke(app, ["bench", "--scaling-backend", "nope"])
     assert result.exit_code != 0
     assert "--scaling-backend" in result.output and "'nope'" in result.output and "newton_sens" in result.output
+
+
+def test_bench_scaling_runs_the_scaling_table_alone_over_the_steps_asked(built_fmus, tmp_path):
+    from typer.testing import CliRunner
+
+    from cosim.cli import app
+
+    out = tmp_path / "scaling.json"
+    result = CliRunner().invoke(app, ["bench", "scaling", "--steps", "3", "--n", "2", "--n", "3", "--json", str(out)])
+    assert result.exit_code == 0, result.output
+    assert "3 control steps" in result.output
+    res = json.loads(out.read_text())
+    assert res["steps"] == 3
+    for topo in ("line", "ring"):
+        rows = res["scaling"][FAST][topo]["rows"]
+        assert [r["n"] for r in rows] == [2, 3]
+        assert all(r["backend_ipopt_fallbacks"] == 0 and r["step_ms_p50"] > 0 for r in rows)
+    refused = CliRunner().invoke(app, ["bench", "scaling", "--backend", "nope"])
+    assert refused.exit_code != 0 and "--backend" in refused.output and "'nope'" in refused.output

@@ -106,8 +106,9 @@ class NewtonKktSolver:
     tol : float
         Tolerance on the stationarity, feasibility and complementarity residuals.
     max_iter : int
-        Newton iterations before falling back to IPOPT (40: with the line search a
-        hard solve can take twenty and more; a cycling one is cheaper here than in IPOPT).
+        Newton iterations before falling back to IPOPT (40: a backtracked solve converges
+        in more steps; on the scaling line of eight vehicles over 1.5 s, 87 solves went to
+        IPOPT with 20 and 54 with 40, before the convexification).
     linsol : str
         CasADi linear solver for the KKT system of the general path (``"qr"`` or ``"ldl"``).
     compile : bool
