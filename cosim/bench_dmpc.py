@@ -17,14 +17,16 @@ calls (``solves_per_step``, ``solve_ms_p50``) and everything else per solve
 (``max_traj_diff_m``: max over time and vehicles of the position difference)
 and on the closed-loop cost (17) (``cost_rel_diff``).
 
-A scaling table follows: n = 2, 4, 8, 16 vehicles on a line and on a ring,
-no objects, consensus only (optionally with LOS cameras along the line), a few
-control steps each with the fast backend (more backends with
-``--scaling-backend``); per-step time, its ratio to n = 2 and the slope of log(step) against log(n). Beside
+A scaling table follows: n = 2, 4, 8, 16 vehicles on a line graph, no
+objects, consensus and LOS cameras along the line, the first 6 control steps
+with the fast backend (more backends with ``--scaling-backend``); per-step
+time, its ratio to n = 2 and the slope of log(step) against log(n). Beside
 them, what each solve was (Newton iterations per solve, the share of
 sensitivity steps): the per-agent time follows the negotiation's difficulty,
 which grows with n in the start-up (larger dual steps trip the sensitivity
-guard and need more Newton iterations).
+guard and need more Newton iterations). ``cosim bench scaling`` runs the
+table alone, on a ring too, over as many steps as asked, with or without
+the cameras.
 
 Solver construction (including the one-off C compilation of the fast backend,
 cached on disk) happens before the first step and is not timed.
@@ -251,7 +253,10 @@ def bench_dmpc(scenarios=("paper_table1", "docking"), duration_s: float = 20.0, 
             fmus = locate_fmus(load_scenario(name).plant.fmi_version)
         result["scenarios"][name] = bench_scenario(name, duration_s, backends, fmus, fast_repeats, log)
     if scaling:
-        result["scaling"] = {b: bench_scaling(scaling_ns, steps=scaling_steps, backend=b, log=log) for b in scaling_backends}
+        # (the line graph only, the case; the ring is in ``cosim bench scaling``: with its 9 s
+        # this bench took 172 s in a run on a loaded host, too close to its 3 minutes)
+        result["scaling"] = {b: bench_scaling(scaling_ns, ("line",), steps=scaling_steps, backend=b, log=log)
+                             for b in scaling_backends}
         result["scaling_steps"] = scaling_steps
     fast = backends[-1]
     result["summary"] = {
