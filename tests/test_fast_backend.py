@@ -334,7 +334,7 @@ def test_a_long_saturated_manoeuvre_stays_on_the_newton_path(built_fmus):
     wind up (max |dual| ~700); far from the solution the Lagrangian Hessian is
     indefinite (large dynamics multipliers) and full steps overshoot. Without
     the convexified Riccati step and the line search (and with 20 iterations)
-    149 of the 7 200 solves went to IPOPT (2.1 %); with them 8 do.
+    149 of the 7 200 solves went to IPOPT (2.1 %); with them none does.
     """
     from cosim.bench_dmpc import scaling_config
     from cosim.config import validate_scenario

@@ -70,8 +70,8 @@ saturated on many knots):
 
 On ``cosim bench``'s scaling line with eight vehicles run for 3 s, the solves
 handed to IPOPT were 149 of 7 200 with neither (and 20 iterations), 83 with
-the line search alone, 25 with the convexification alone and 8 with both (40
-iterations each); on ``docking``'s v1 with a dual jump of sigma 60, the line
+the line search alone, 26 with the convexification alone and none with both
+(40 iterations each; with sixteen vehicles 371 of 14 400 and 63); on ``docking``'s v1 with a dual jump of sigma 60, the line
 search lets 33 of 40 random cases converge on the Newton path against 24. On
 ``paper_table1`` neither acts (no stage indefinite, no full step refused); on
 ``docking`` the line search backtracks 310 times in 20 s and the closed loop
@@ -723,6 +723,13 @@ def _looped_step(ocp: _StageStructure, m_u, t_u, a_g, t_g, kkt_terms, w_of,
     # Backward stage: V_{k+1} -> V_k and the stage's gains.
     # (a stage's column [S; M] is one argument, its gains and V_{k+1} one result: no row slices
     # of the stage matrices between the loops)
+    # The convexification's smallest eigenvalue: the input cost's own curvature (a constant, 2 R), so that
+    # a shifted block steps as the objective alone would (a floor of 1e-4 made steps of 1e4 x the
+    # gradient, and the Riccati recursion overflowed to inf within four stages).
+    Huu_f = ca.hessian(f, y)[0][iu_y[0], iu_y[0]]
+    floor = 1e-4
+    if not ca.depends_on(Huu_f, ca.vertcat(y, p)):
+        floor = max(floor, float(np.min(np.diag(np.asarray(ca.evalf(Huu_f))))))
     V, SM = ca.SX.sym("V", nV), ca.SX.sym("SM", LS + LM)
     S, M = SM[:LS], SM[LS:]
     A, B, d, Hxx, hx, Huu, Hux, hu, *obj = unpack(S)
@@ -733,7 +740,7 @@ def _looped_step(ocp: _StageStructure, m_u, t_u, a_g, t_g, kkt_terms, w_of,
     s_ = Pv @ d + pv
     Quu = Huu + B.T @ PB
     qu = hu + B.T @ s_
-    Qinv = ca.inv(_convexified(D @ Quu @ D + ca.diag(1 - mk)))
+    Qinv = ca.inv(_convexified(D @ Quu @ D + ca.diag(1 - mk), floor))
     qv = D @ (qu + Quu @ delta)
     Qux = Hux + PB.T @ A
     Qvx = D @ Qux
@@ -870,7 +877,10 @@ def _convexified(M: ca.SX, floor: float = 1e-4) -> ca.SX:
     saddle. Positive definiteness is tested by Sylvester's criterion (leading
     minors, a few flops for the 3 x 3 block); where it holds -- always near a
     minimum satisfying the second-order conditions -- the step is the exact
-    Newton step, so the local quadratic convergence stays.
+    Newton step, so the local quadratic convergence stays. Where it fails,
+    the shift lifts the smallest Gershgorin bound to ``floor`` (the caller
+    passes the input cost's curvature, 2 R: a smaller floor makes the step
+    as long as the gradient over it).
     """
     M = (M + M.T) / 2
     n = M.shape[0]
