@@ -71,8 +71,9 @@ saturated on many knots):
 On ``cosim bench``'s scaling line with eight vehicles run for 3 s, the solves
 handed to IPOPT were 149 of 7 200 with neither (and 20 iterations), 83 with
 the line search alone, 26 with the convexification alone and none with both
-(40 iterations each; with sixteen vehicles 371 of 14 400 and 63); on ``docking``'s v1 with a dual jump of sigma 60, the line
-search lets 33 of 40 random cases converge on the Newton path against 24. On
+(40 iterations each); with sixteen vehicles, 371 of 14 400 with neither and 63
+with both. On ``docking``'s v1 with a dual jump of sigma 60, the line search
+lets 33 of 40 random cases converge on the Newton path against 24. On
 ``paper_table1`` neither acts (no stage indefinite, no full step refused); on
 ``docking`` the line search backtracks 310 times in 20 s and the closed loop
 ends within 3e-12 m of the one without it.
@@ -726,7 +727,7 @@ def _looped_step(ocp: _StageStructure, m_u, t_u, a_g, t_g, kkt_terms, w_of,
     # The convexification's smallest eigenvalue: the input cost's own curvature (a constant, 2 R), so that
     # a shifted block steps as the objective alone would (a floor of 1e-4 made steps of 1e4 x the
     # gradient, and the Riccati recursion overflowed to inf within four stages).
-    Huu_f = ca.hessian(f, y)[0][iu_y[0], iu_y[0]]
+    Huu_f = ca.hessian(f, y[iu_y[0]])[0]
     floor = 1e-4
     if not ca.depends_on(Huu_f, ca.vertcat(y, p)):
         floor = max(floor, float(np.min(np.diag(np.asarray(ca.evalf(Huu_f))))))
