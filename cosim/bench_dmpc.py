@@ -228,7 +228,7 @@ def bench_scaling(ns=(2, 4, 8, 16), topologies=("line", "ring"), steps: int = 6,
         inner = [i for i, r in enumerate(rows) if r["n"] >= 4]
         slope4 = float(np.polyfit(x[inner], y[inner], 1)[0]) if len(inner) > 1 else None
         out[topo] = {"rows": rows, "loglog_slope": slope, "loglog_slope_from_n4": slope4,
-                     "cameras": bool(cameras and topo == "line")}
+                     "cameras": bool(cameras and topo == "line"), "steps": steps}
     return out
 
 
@@ -257,7 +257,6 @@ def bench_dmpc(scenarios=("paper_table1", "docking"), duration_s: float = 20.0, 
         # this bench took 172 s in a run on a loaded host, too close to its 3 minutes)
         result["scaling"] = {b: bench_scaling(scaling_ns, ("line",), steps=scaling_steps, backend=b, log=log)
                              for b in scaling_backends}
-        result["scaling_steps"] = scaling_steps
     fast = backends[-1]
     result["summary"] = {
         name: {
@@ -322,7 +321,7 @@ def bench_dmpc_command(
             console.print(f"{name}: 100x the reference is a step of {ref / 100:.3g} ms, "
                           f"{ref / 100 / solves * 1e3:.3g} us per agent and round, all included")
     if "scaling" in res:
-        console.print(_scaling_table(res["scaling"], res["scaling_steps"]))
+        console.print(_scaling_table(res["scaling"]))
     console.print(f"bench wall time {res['wall_s']:.1f} s")
     _write_json(json, res, console)
 
@@ -339,9 +338,10 @@ def _check_backends(names: list[str], option: str) -> None:
         raise typer.BadParameter(str(exc).removeprefix(f"{option}: "), param_hint=option) from None
 
 
-def _scaling_table(scaling: dict, steps: int) -> Table:
+def _scaling_table(scaling: dict) -> Table:
     """The scaling results of :func:`bench_scaling`, one row per backend, topology and n."""
-    cameras = any(s["cameras"] for by_topo in scaling.values() for s in by_topo.values())
+    tables = [s for by_topo in scaling.values() for s in by_topo.values()]
+    cameras, steps = any(s["cameras"] for s in tables), tables[0]["steps"]
     st = Table(title=f"Scaling in n (no objects, consensus{'; LOS cameras on the line' if cameras else ', no cameras'}), "
                      f"{steps} control steps")
     for col in ("backend", "topology", "n", "step p50 [ms]", "per agent [ms]", "step(n)/step(2)", "ipopt fallbacks",
@@ -386,7 +386,7 @@ def bench_scaling_command(
     res = {"steps": steps, "scaling": {b: bench_scaling(tuple(n), steps=steps, cameras=cameras, backend=b,
                                                         log=lambda s: console.print(f"[dim]{s}[/dim]")) for b in backend}}
     res["wall_s"] = time.perf_counter() - t0
-    console.print(_scaling_table(res["scaling"], steps))
+    console.print(_scaling_table(res["scaling"]))
     console.print(f"bench wall time {res['wall_s']:.1f} s")
     _write_json(json, res, console)
 

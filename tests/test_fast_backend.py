@@ -85,8 +85,10 @@ def random_case(nlp, problem, name: str, rng: np.random.Generator, push: float =
     return p, w0
 
 
-def next_round(nlp, ipopt, problem, name: str, rng: np.random.Generator, push: float = 0.0, push_psi: float = 0.0):
-    """A negotiation round's problem: the duals moved a little from a solved round, whose solution is the warm start.
+def next_round(nlp, ipopt, problem, name: str, rng: np.random.Generator, push: float = 0.0, push_psi: float = 0.0,
+               sigma: float = 2.0):
+    """A negotiation round's problem: the duals moved (by ``sigma`` on every dual term) from a solved round,
+    whose solution is the warm start.
 
     Returns ``(p, prev, ref)``: the new parameters, IPOPT's solution of the previous round
     and IPOPT's solution of the new one from there.
@@ -94,7 +96,7 @@ def next_round(nlp, ipopt, problem, name: str, rng: np.random.Generator, push: f
     p_prev, w0 = random_case(nlp, problem, name, rng, push, push_psi)
     prev = ipopt.solve(p_prev, w0, None)
     p = p_prev.copy()
-    p[6:] += rng.normal(0, 2.0, p.size - 6)
+    p[6:] += rng.normal(0, sigma, p.size - 6)
     return p, prev, ipopt.solve(p, prev.w, prev.lam_g)
 
 
@@ -254,18 +256,14 @@ def test_line_search_keeps_on_the_newton_path_where_full_steps_lose_it(solvers, 
     """
     nlp, ipopt, _ = solvers["v1"]
     with_search, full_steps = NewtonKktSolver(nlp), NewtonKktSolver(nlp, line_search=False)
-    rng = np.random.default_rng(seed)
-    p_prev, w0 = random_case(nlp, problem, "v1", rng)
-    prev = ipopt.solve(p_prev, w0, None)
-    p = p_prev.copy()
-    p[6:] += rng.normal(0, 60.0, p.size - 6)
+    p, prev, ref = next_round(nlp, ipopt, problem, "v1", np.random.default_rng(seed), sigma=60.0)
     lost = full_steps.solve(p, prev.w, prev.lam_g)
     assert lost.status.startswith("fallback_ipopt:") and full_steps.fallbacks == 1, lost.status
     res = with_search.solve(p, prev.w, prev.lam_g)
     assert res.status == "Solve_Succeeded" and with_search.fallbacks == 0, res.status
     assert with_search.stats["line_search_trials"] > 0
     assert_kkt_point(nlp, res, p, "line search")
-    np.testing.assert_allclose(res.w, ipopt.solve(p, prev.w, prev.lam_g).w, atol=1e-5, rtol=0)
+    np.testing.assert_allclose(res.w, ref.w, atol=1e-5, rtol=0)
 
 
 def test_sensitivity_step_is_the_first_order_move_of_the_optimum(solvers, problem):

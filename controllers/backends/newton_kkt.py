@@ -87,7 +87,9 @@ from __future__ import annotations
 
 import math
 import time
+from collections import deque
 from dataclasses import dataclass
+from functools import reduce
 
 import casadi as ca
 import numpy as np
@@ -273,8 +275,12 @@ class NewtonKktSolver:
                 return VmFunction(fun, n_i, **buffers)
 
             self._fast_fn = make(fast_fun, "_loop", "newton_riccati", n_in, n_out)
-            self._resid_fn = make(resid_fun, "_resid", "newton_residual", resid_fun.size1_in(0), resid_fun.size1_out(0))
-            self._o_state = slice(0, ny + ng + nuN)  # (y, lam_g, lam_u) of the new point, first in the output
+            # (only compiled where the line search is on: one more library per problem shape)
+            self._resid_fn = (make(resid_fun, "_resid", "newton_residual", resid_fun.size1_in(0), resid_fun.size1_out(0))
+                              if line_search else None)
+            n_state = ny + ng + nuN
+            #: (y, lam_g, lam_u) of the new point, first in the output; (y, lam_g), first in input and output.
+            self._o_state, self._y_lg = slice(0, n_state), slice(0, ny + ng)
             self._factor_fn = self._sens_fn = None
             if sens_fun is not None:
                 # The step that also writes its factors (same input buffer), into one buffer whose
@@ -284,11 +290,10 @@ class NewtonKktSolver:
                 shared = np.zeros(n_full + sens_fun.size1_in(0) - n_factor)
                 self._factor_fn = make(factor_fun, "_factors", "newton_riccati", n_in, n_full,
                                        inp=self._fast_fn.inp, out=shared[:n_full])
-                q = np.cumsum([0, n_factor, self._np, self._np, ny + ng + nuN])
+                q = np.cumsum([0, n_factor, self._np, self._np, n_state])
                 self._s_p, self._s_p_prev, self._s_state = (slice(q[i], q[i + 1]) for i in range(1, 4))
                 # Out: p, the moved state (p_prev and state of the next call: one copy), f, a checksum,
                 # the move's max, w.
-                n_state = ny + ng + nuN
                 self._s_carry, self._s_o_carry = slice(q[2], q[4]), slice(0, self._np + n_state)
                 self._s_o_lg = slice(self._np + ny, self._np + ny + ng)  # lam_g of the moved state
                 self._s_o_f, self._s_o_sum, self._s_o_step = (self._np + n_state + i for i in range(3))
@@ -475,7 +480,7 @@ class NewtonKktSolver:
         # (a cold start is never left inexact: it may be far from any optimum)
         accept = self.rti_max_error if (one_step and own) else self.tol
         tol = self.tol
-        o_y_lg = slice(0, ny + ng)
+        y_lg = self._y_lg
         ok = False
         it = 0
         err = float("nan")
@@ -483,7 +488,7 @@ class NewtonKktSolver:
         # The current iterate's KKT error and (y, lam_g, lam_u), for the line search (the warm start's
         # error is not computed: its step is taken in full).
         cur_err, cur = math.inf, None
-        recent = []  # the last accepted iterates' errors (the non-monotone line search's reference)
+        recent = deque(maxlen=self.LINE_SEARCH_MEMORY)  # the non-monotone line search's reference errors
         for it in range(1, self.max_iter + 1):
             try:
                 fn()
@@ -503,11 +508,11 @@ class NewtonKktSolver:
                     moved = self._backtrack(p, cur, cur_err, inp, out)
                     if moved is not None:
                         cur_err, cur = moved
-                        recent = (recent + [cur_err])[-self.LINE_SEARCH_MEMORY:]
+                        recent.append(cur_err)
                         continue
                 cur_err, cur = err, out[self._o_state].copy()
-                recent = (recent + [cur_err])[-self.LINE_SEARCH_MEMORY:]
-            inp[o_y_lg] = out[o_y_lg]
+                recent.append(cur_err)
+            inp[y_lg] = out[y_lg]
             inp[self._i_masks] = out[self._o_next]
         self.stats["fast_iters"] += it
         if ok:
@@ -515,7 +520,7 @@ class NewtonKktSolver:
             self._last_lam_g = lam_g = out[self._o_lg].copy()
             if fn is self._factor_fn:  # the factorization of this step seeds the next rounds' sensitivity steps
                 s_in = self._sens_fn.inp
-                s_in[self._s_state] = out[self._o_y.start:self._o_lu.stop]
+                s_in[self._s_state] = out[self._o_state]
                 s_in[self._s_p_prev] = p
                 self._factor_x0 = p[self._x0_slice].tobytes()
             else:  # a solve without factors moved on from the last factorization: it no longer applies
@@ -553,7 +558,7 @@ class NewtonKktSolver:
             res = r()
             self.stats["line_search_trials"] += 1
             if res[0] <= (1.0 - 1e-4 * alpha) * cur_err and math.isfinite(res[1]):
-                inp[:self.ny + self.ng] = trial[:self.ny + self.ng]
+                inp[self._y_lg] = trial[self._y_lg]
                 inp[self._i_masks] = res[2:]
                 return float(res[0]), trial.copy()
             alpha *= 0.5
@@ -888,16 +893,9 @@ def _convexified(M: ca.SX, floor: float = 1e-4) -> ca.SX:
     pd = ca.SX(1)
     for k in range(1, n + 1):
         pd = ca.logic_and(pd, ca.det(M[:k, :k]) > 0)
-    gershgorin = _fmin_all([M[i, i] - sum(ca.fabs(M[i, j]) for j in range(n) if j != i) for i in range(n)])
+    gershgorin = reduce(ca.fmin, [M[i, i] - sum(ca.fabs(M[i, j]) for j in range(n) if j != i) for i in range(n)])
     delta = ca.if_else(pd, 0.0, ca.fmax(0.0, floor - gershgorin))
     return M + delta * ca.SX.eye(n)
-
-
-def _fmin_all(terms: list):
-    out = terms[0]
-    for t in terms[1:]:
-        out = ca.fmin(out, t)
-    return out
 
 
 def _step_unstacked(O, nu: int, nx: int, mo: int, gather: np.ndarray):
@@ -1024,10 +1022,7 @@ def _dual_scale(lam_g, ng: int):
 
 
 def _fmax_all(terms: list):
-    out = terms[0]
-    for t in terms[1:]:
-        out = ca.fmax(out, t)
-    return out
+    return reduce(ca.fmax, terms)
 
 
 def _stagewise(name: str, exprs: list, groups: list, args: list):
