@@ -42,7 +42,7 @@ from __future__ import annotations
 import numpy as np
 
 from controllers.thrusters import DEFAULT_GEOMETRY, THRUSTER_COUNT, ThrusterGeometry
-from cosim.errors import ConfigError
+from controllers.errors import ControllerConfigError
 
 _RELATIVE_TOLERANCE = 1e-12
 
@@ -57,7 +57,7 @@ class ThrustAllocator:
 
     Raises
     ------
-    ConfigError
+    ControllerConfigError
         If the geometry's thrust map does not have full rank 3 (some force
         direction cannot be produced at all) or its limits are not positive.
 
@@ -70,19 +70,19 @@ class ThrustAllocator:
 
     def __init__(self, geometry: ThrusterGeometry = DEFAULT_GEOMETRY) -> None:
         if geometry.max_forward_N <= 0 or geometry.max_reverse_N <= 0:
-            raise ConfigError(
+            raise ControllerConfigError(
                 "ThrusterGeometry: max_forward_N and max_reverse_N must be > 0, got "
                 f"{geometry.max_forward_N} and {geometry.max_reverse_N}"
             )
         if geometry.exponent <= 0:
-            raise ConfigError(f"ThrusterGeometry.exponent must be > 0, got {geometry.exponent}")
+            raise ControllerConfigError(f"ThrusterGeometry.exponent must be > 0, got {geometry.exponent}")
         self.geometry = geometry
         self.thrust_matrix = geometry.matrix()
         if self.thrust_matrix.shape != (3, THRUSTER_COUNT):
-            raise ConfigError(f"ThrusterGeometry.matrix() must be 3x{THRUSTER_COUNT}, got {self.thrust_matrix.shape}")
+            raise ControllerConfigError(f"ThrusterGeometry.matrix() must be 3x{THRUSTER_COUNT}, got {self.thrust_matrix.shape}")
         _, singular_values, right_vectors = np.linalg.svd(self.thrust_matrix)
         if singular_values[-1] <= 1e-9 * singular_values[0]:
-            raise ConfigError(
+            raise ControllerConfigError(
                 "ThrusterGeometry: the thrust map has rank < 3 (singular values "
                 f"{singular_values.tolist()}); some force direction cannot be produced"
             )

@@ -16,6 +16,6 @@ import pytest
 @pytest.fixture(scope="session")
 def built_fmus() -> dict[str, dict[str, Path]]:
     """Paths of the built FMUs, by model name then FMI version ("2.0", "3.0")."""
-    from cosim.fmu_cli import build_fmus
+    from cosim.sim.fmus import build_fmus
 
     return build_fmus()

@@ -9,12 +9,13 @@ import numpy as np
 import pytest
 from dronecan.transport import Frame, Transfer
 
-from cosim.actuation import can_frame_bits, open_can, quantize, vehicle_buses
-from cosim.config import load_scenario
-from cosim.errors import BusError, ConfigError
-from cosim.plant import FmuPlant, ThrusterPlant, make_plant
-from cosim.scenario import ClosedLoop
-from links.dronecan_bus import INT14_MAX, RAW_COMMAND_DTID
+from cosim.loop.actuation import can_frame_bits, open_can, quantize, vehicle_buses
+from cosim.config.scenario import load_scenario
+from cosim.errors import ConfigError
+from links.errors import BusError
+from cosim.sim.plant import FmuPlant, ThrusterPlant, make_plant
+from cosim.loop.closed_loop import ClosedLoop
+from links.dronecan.bus import INT14_MAX, RAW_COMMAND_DTID
 
 # A cheap controller keeps these runs short; the physics is the same.
 FAST = ["controller.mode=centralized", "controller.backend=ipopt", "controller.N=10"]
@@ -176,7 +177,7 @@ def test_bad_layout_fails_before_any_frame(built_fmus):
 
 
 def test_opening_a_missing_socketcan_bus_names_it():
-    from cosim.hil_config import BusSection
+    from cosim.config.actuation import BusSection
 
     with pytest.raises(BusError, match="can0"):
         open_can(BusSection(interface="socketcan", channel="can0"), "can0")
@@ -186,8 +187,8 @@ def test_esc_slave_decodes_and_times_out_like_an_esc():
     """Real-time ESC side: a RawCommand acts at the next step; silence for the timeout -> zero thrust."""
     import time
 
-    from cosim.actuation import EscSlave
-    from links.dronecan_bus import EscEndpoint, RawCommandSender
+    from cosim.loop.actuation import EscSlave
+    from links.dronecan.bus import EscEndpoint, RawCommandSender
 
     channel = f"test-esc-{uuid.uuid4().hex}"
     tx = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)

@@ -12,7 +12,7 @@ from scipy.optimize import linprog
 
 from controllers.allocation import ThrustAllocator
 from controllers.thrusters import DEFAULT_GEOMETRY, ThrusterGeometry
-from cosim.errors import ConfigError
+from controllers.errors import ControllerConfigError
 
 TAU_BOX = np.array([5.0, 5.0, 1.5])
 ASYMMETRIC_CUBIC = ThrusterGeometry(max_forward_N=8.0, max_reverse_N=4.0, exponent=1.7)
@@ -122,7 +122,7 @@ def test_bad_tau_raises(bad: list[float]) -> None:
 
 def test_singular_geometry_is_rejected() -> None:
     parallel = ThrusterGeometry(angle_deg=(0.0, 0.0, 0.0, 0.0), y=(0.0, 0.0, 0.0, 0.0))
-    with pytest.raises(ConfigError, match="rank"):
+    with pytest.raises(ControllerConfigError, match="rank"):
         ThrustAllocator(parallel)
 
 

@@ -11,7 +11,7 @@ import json
 
 import numpy as np
 
-from cosim.bench_dmpc import FAST, REFERENCE, _json_default, bench_dmpc
+from benchmarks.dmpc import FAST, REFERENCE, _json_default, bench_dmpc
 
 
 def test_bench_reports_speedup_agreement_and_scaling(built_fmus):
@@ -47,7 +47,7 @@ def test_bench_reports_speedup_agreement_and_scaling(built_fmus):
 def test_bench_refuses_an_unknown_scaling_backend_before_running_anything():
     from typer.testing import CliRunner
 
-    from cosim.cli import app
+    from cosim.cli.app import app
 
     result = CliRunner().invoke(app, ["bench", "--scaling-backend", "nope"])
     assert result.exit_code != 0
@@ -57,7 +57,7 @@ def test_bench_refuses_an_unknown_scaling_backend_before_running_anything():
 def test_bench_scaling_runs_the_scaling_table_alone_over_the_steps_asked(built_fmus, tmp_path):
     from typer.testing import CliRunner
 
-    from cosim.cli import app
+    from cosim.cli.app import app
 
     out = tmp_path / "scaling.json"
     result = CliRunner().invoke(app, ["bench", "scaling", "--steps", "3", "--n", "2", "--n", "3", "--json", str(out)])

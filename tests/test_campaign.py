@@ -17,15 +17,10 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from cosim.campaign import (
-    TIMING_COLUMNS,
-    campaign_from_dict,
-    comparable,
-    load_campaign,
-    read_runs,
-    run_campaign,
-)
-from cosim.config import load_scenario
+from cosim.campaign.runner import run_campaign
+from cosim.campaign.spec import campaign_from_dict, load_campaign
+from cosim.campaign.store import TIMING_COLUMNS, comparable, read_runs
+from cosim.config.scenario import load_scenario
 from cosim.errors import ConfigError
 
 COSIM = str(Path(sys.executable).with_name("cosim"))
@@ -125,7 +120,7 @@ def test_a_failing_run_is_recorded_with_its_error_and_the_campaign_goes_on(local
 
 def test_dask_local_cluster_gives_the_same_runs_table_as_local_processes(local_run, tmp_path):
     pytest.importorskip("distributed")
-    from cosim.executors import DaskExecutor
+    from cosim.campaign.executors import DaskExecutor
 
     campaign, out, _, _ = local_run
     with DaskExecutor(n_local=2) as executor:

@@ -7,35 +7,35 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from cosim.errors import ConfigError, LinkError
-from links.codec import (
+from links.errors import LinkConfigError, LinkError
+from links.negotiation.codec import (
     MAX_FRAME_BYTES,
     MIN_FRAME_BYTES,
     Encoding,
     NegotiationDecoder,
     NegotiationEncoder,
-    NegotiationMessage,
+    WireMessage,
     knot_indices,
     payload_bits,
     signing_key,
 )
-from links.dialect import load_dialect
-from links.network import Network, fully_connected
-from links.presets import get_preset
+from links.negotiation.dialect import load_dialect
+from links.modem.network import Network, fully_connected
+from links.modem.presets import get_preset
 
 KEY = "scenario-key"
 MS = 1_000_000
 
 
-def make_message(sender: int = 1, knots: int = 30, step: int = 7, round_: int = 3, seed: int = 0) -> NegotiationMessage:
+def make_message(sender: int = 1, knots: int = 30, step: int = 7, round_: int = 3, seed: int = 0) -> WireMessage:
     rng = np.random.default_rng(seed)
-    return NegotiationMessage(
+    return WireMessage(
         sender_id=sender, step=step, round=round_,
         eta=rng.normal(scale=20.0, size=(knots, 3)), theta=rng.normal(scale=2.0, size=(knots, 3)),
     )
 
 
-def decode_all(decoder: NegotiationDecoder, frames) -> list[NegotiationMessage]:
+def decode_all(decoder: NegotiationDecoder, frames) -> list[WireMessage]:
     return [message for frame in frames for message in decoder.decode(frame)]
 
 
@@ -62,7 +62,7 @@ def test_paper_round_trip_is_bit_exact_float32():
     special = np.array([0.0, -0.0, np.inf, -np.inf, 1e-45, 3.4e38, np.float32(np.pi), -1e-30, 12345.678])
     eta = message.eta.copy()
     eta.flat[: len(special)] = special
-    message = NegotiationMessage(1, 7, 3, eta, message.theta)
+    message = WireMessage(1, 7, 3, eta, message.theta)
     (decoded,) = decode_all(NegotiationDecoder(KEY), NegotiationEncoder(1, KEY).encode(message, 0).frames)
     assert decoded.eta.dtype == np.float32 and decoded.eta.shape == (30, 3)
     assert np.array_equal(as_float32_bits(decoded.eta), as_float32_bits(message.eta))
@@ -84,7 +84,7 @@ def test_knots_encoding_sends_fewer_knots_and_interpolates_linearly():
     assert knot_indices(30, 10).tolist() == [0, 3, 6, 9, 12, 16, 19, 22, 25, 29]
     line = np.linspace(0.0, 29.0, 30)
     eta = np.stack([line, 2 * line, -line], axis=1)
-    message = NegotiationMessage(2, 1, 0, eta, eta / 4)
+    message = WireMessage(2, 1, 0, eta, eta / 4)
     encoder = NegotiationEncoder(2, KEY, encoding="knots:10")
     encoded = encoder.encode(message, 0)
     assert encoded.payload_bits == 10 * 6 * 32
@@ -98,12 +98,12 @@ def test_knots_encoding_sends_fewer_knots_and_interpolates_linearly():
 def test_encoding_specs_are_validated():
     assert str(Encoding.parse("knots:12")) == "knots:12"
     for bad in ("float8", "knots:1", "knots:x", "knots:300"):
-        with pytest.raises(ConfigError, match="encoding"):
+        with pytest.raises(LinkConfigError, match="encoding"):
             Encoding.parse(bad)
     with pytest.raises(LinkError, match="shape"):
-        NegotiationMessage(1, 0, 0, np.zeros((5, 2)), np.zeros((5, 2)))
+        WireMessage(1, 0, 0, np.zeros((5, 2)), np.zeros((5, 2)))
     with pytest.raises(LinkError, match="round"):
-        NegotiationMessage(1, 0, 256, np.zeros((5, 3)), np.zeros((5, 3)))
+        WireMessage(1, 0, 256, np.zeros((5, 3)), np.zeros((5, 3)))
 
 
 # ---------------------------------------------------------------- frames and the MTU
@@ -119,7 +119,7 @@ def test_frames_fit_the_frame_limit_and_reassemble(limit):
     assert len(encoded.frames) == -(-720 // data_per_frame)
     assert encoded.frame_bits > encoded.payload_bits
     (decoded,) = decode_all(NegotiationDecoder(KEY), encoded.frames)
-    assert decoded.same_content(NegotiationMessage(1, 7, 3, message.eta.astype(np.float32), message.theta.astype(np.float32)))
+    assert decoded.same_content(WireMessage(1, 7, 3, message.eta.astype(np.float32), message.theta.astype(np.float32)))
 
 
 def test_frame_limit_below_the_smallest_frame_is_an_error():
@@ -180,7 +180,7 @@ def test_two_senders_interleaved_reassemble_separately():
 # ---------------------------------------------------------------- rejections
 
 
-def unsigned_frame(message: NegotiationMessage) -> bytes:
+def unsigned_frame(message: WireMessage) -> bytes:
     dialect = load_dialect()
     mav = dialect.MAVLink(None, srcSystem=message.sender_id, srcComponent=191)
     data = list(np.asarray(message.eta[:2], dtype="<f4").tobytes()) + [0] * 216
@@ -261,7 +261,7 @@ def _originals():
     ]
     multi = NegotiationEncoder(3, KEY).encode(make_message(sender=3, knots=30, seed=12), 0, 64).frames
     as_sent = [
-        NegotiationMessage(m.sender_id, m.step, m.round, m.eta.astype(np.float32), m.theta.astype(np.float32))
+        WireMessage(m.sender_id, m.step, m.round, m.eta.astype(np.float32), m.theta.astype(np.float32))
         for m in (first, second)
     ]
     return frames, list(multi), as_sent
@@ -319,7 +319,7 @@ def test_decoder_never_raises_and_accepts_only_genuine_content(data):
 def test_dialect_generation_is_offline_and_regenerates_when_the_xml_is_newer(tmp_path):
     import os
 
-    from links.dialect import DIALECT_XML, generate, needs_generation
+    from links.negotiation.dialect import DIALECT_XML, generate, needs_generation
 
     module = tmp_path / "gen" / "dmpc.py"
     assert needs_generation(DIALECT_XML, module)

@@ -19,8 +19,8 @@ import numpy as np
 import pytest
 from dronecan.transport import Frame, Transfer
 
-from cosim.errors import BusError, ConfigError
-from links.dronecan_bus import (
+from links.errors import BusError, LinkConfigError
+from links.dronecan.bus import (
     ESC_STATUS_DTID,
     INT14_MAX,
     RAW_COMMAND_DTID,
@@ -89,19 +89,19 @@ def test_config_accepts_the_documented_interfaces() -> None:
 
 
 def test_unknown_interface_is_named_with_the_known_list() -> None:
-    with pytest.raises(ConfigError) as info:
+    with pytest.raises(LinkConfigError) as info:
         load_can_bus_config({"interface": "vcan_magic", "channel": "x", "node_id": 10}, source="hil.yaml")
     message = str(info.value)
     assert "hil.yaml" in message and "interface" in message and "vcan_magic" in message
     for known in ("virtual", "socketcan", "udp_multicast", "pcan", "slcan"):
         assert known in message
-    with pytest.raises(ConfigError, match="unknown python-can interface 'vcan_magic'"):
+    with pytest.raises(LinkConfigError, match="unknown python-can interface 'vcan_magic'"):
         open_bus({"interface": "vcan_magic", "channel": "x", "node_id": 10})
 
 
 @pytest.mark.parametrize("interface", ["virtual", "udp_multicast", "socketcan", "slcan", "pcan"])
 def test_missing_channel_is_a_config_error(interface: str) -> None:
-    with pytest.raises(ConfigError, match=f"{interface}.*needs a channel"):
+    with pytest.raises(LinkConfigError, match=f"{interface}.*needs a channel"):
         load_can_bus_config({"interface": interface, "node_id": 10})
 
 
@@ -110,24 +110,24 @@ def test_missing_channel_is_a_config_error(interface: str) -> None:
     [([0, 1, 2], "3 entries but the thruster geometry has 4"), ([0, 1, 1, 2], "distinct"), ([0, 1, 2, 20], "0..19")],
 )
 def test_bad_esc_indices_are_config_errors(esc_indices: list[int], expected: str) -> None:
-    with pytest.raises(ConfigError, match="esc_indices") as info:
+    with pytest.raises(LinkConfigError, match="esc_indices") as info:
         load_can_bus_config({"interface": "virtual", "channel": "x", "node_id": 10, "esc_indices": esc_indices})
     assert expected in str(info.value)
 
 
 @pytest.mark.parametrize("node_id", [0, 128, -1])
 def test_node_id_range(node_id: int) -> None:
-    with pytest.raises(ConfigError, match="node_id"):
+    with pytest.raises(LinkConfigError, match="node_id"):
         load_can_bus_config({"interface": "virtual", "channel": "x", "node_id": node_id})
-    with can.Bus(interface="virtual", channel=f"n{uuid.uuid4().hex}") as bus, pytest.raises(ConfigError, match="node_id"):
+    with can.Bus(interface="virtual", channel=f"n{uuid.uuid4().hex}") as bus, pytest.raises(LinkConfigError, match="node_id"):
         RawCommandSender(bus, node_id)
 
 
 def test_sender_and_endpoint_reject_wrong_esc_count(bus_pair: tuple[can.BusABC, ...]) -> None:
     tx, rx, sniffer = bus_pair
-    with pytest.raises(ConfigError, match="esc_indices has 2 entries"):
+    with pytest.raises(LinkConfigError, match="esc_indices has 2 entries"):
         RawCommandSender(tx, 10, esc_indices=[0, 1])
-    with pytest.raises(ConfigError, match="esc_indices has 5 entries"):
+    with pytest.raises(LinkConfigError, match="esc_indices has 5 entries"):
         EscEndpoint(rx, 20, esc_indices=[0, 1, 2, 3, 4])
     assert drain(sniffer, 0.05) == []
 
@@ -408,7 +408,7 @@ def test_udp_multicast_two_buses_in_one_process() -> None:
 CHILD_ESC = textwrap.dedent(
     """
     import json, sys
-    from links.dronecan_bus import EscEndpoint, open_bus
+    from links.dronecan.bus import EscEndpoint, open_bus
     config = json.loads(sys.argv[1])
     bus = open_bus(config)
     try:

@@ -6,7 +6,7 @@
   hard object constraints, also when they are active) and v2;
 * the same short closed loop on the FMU plant, to 1 cm.
 
-No timing assertions: speed is what ``cosim.bench_dmpc`` measures.
+No timing assertions: speed is what ``benchmarks.dmpc`` measures.
 """
 
 from __future__ import annotations
@@ -18,10 +18,10 @@ import pytest
 from controllers.backends import BACKENDS, make_solver
 from controllers.backends.newton_kkt import NewtonKktSolver
 from controllers.ocp import local_problem
-from cosim.config import load_scenario
-from cosim.errors import ConfigError
-from cosim.metrics import positions
-from cosim.scenario import build_problem
+from cosim.config.scenario import load_scenario
+from controllers.errors import ControllerConfigError
+from cosim.results.metrics import positions
+from cosim.loop.closed_loop import build_problem
 
 FAST = "fast"
 
@@ -120,7 +120,7 @@ def test_fast_alias_picks_newton_sens_for_local_problems_and_ipopt_for_the_centr
     fast = make_solver(local_problem(problem, "v2"), FAST)
     assert fast.rti and fast.sensitivity and not make_solver(local_problem(problem, "v2"), "newton_kkt").rti
     assert not make_solver(local_problem(problem, "v2"), "newton_rti").sensitivity
-    with pytest.raises(ConfigError, match="controller.backend: newton_kkt"):
+    with pytest.raises(ControllerConfigError, match="controller.backend: newton_kkt"):
         make_solver(centralized_problem(problem), "newton_kkt")
 
 
@@ -156,8 +156,8 @@ def run_closed_loop(built_fmus, backend: str, duration_s: float, overrides=()) -
 
     The run must end without an FMU error and without a solver fallback.
     """
-    from cosim.plant import FmuPlant
-    from cosim.scenario import ClosedLoop
+    from cosim.sim.plant import FmuPlant
+    from cosim.loop.closed_loop import ClosedLoop
 
     fmus = {model: versions["2.0"] for model, versions in built_fmus.items()}
     cfg = load_scenario("docking", [f"controller.backend={backend}", *overrides], duration_s=duration_s)
@@ -334,10 +334,10 @@ def test_a_long_saturated_manoeuvre_stays_on_the_newton_path(built_fmus):
     the convexified Riccati step and the line search (and with 20 iterations)
     149 of the 7 200 solves went to IPOPT (2.1 %); with them none does.
     """
-    from cosim.bench_dmpc import scaling_config
-    from cosim.config import validate_scenario
-    from cosim.plant import FmuPlant
-    from cosim.scenario import ClosedLoop
+    from benchmarks.dmpc import scaling_config
+    from cosim.config.scenario import validate_scenario
+    from cosim.sim.plant import FmuPlant
+    from cosim.loop.closed_loop import ClosedLoop
 
     data = scaling_config(8, "line", cameras=True)
     data["controller"] = dict(data["controller"], backend=FAST)

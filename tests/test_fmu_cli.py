@@ -10,8 +10,8 @@ import pytest
 from fmpy import read_model_description
 from typer.testing import CliRunner
 
-from cosim.bench_master import bench_master
-from cosim.cli import app
+from benchmarks.master import bench_master
+from cosim.cli.app import app
 
 runner = CliRunner()
 

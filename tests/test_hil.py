@@ -26,9 +26,11 @@ import pytest
 import yaml
 from dronecan.transport import Frame, Transfer
 
-from cosim.errors import BusError, ConfigError
-from cosim.hil import load_hil_config, run_hil
-from links.dronecan_bus import RAW_COMMAND_DTID
+from cosim.errors import ConfigError
+from links.errors import BusError
+from cosim.config.hil import load_hil_config
+from cosim.hil.runtime import run_hil
+from links.dronecan.bus import RAW_COMMAND_DTID
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIGS = REPO / "hil_configs"
@@ -131,7 +133,7 @@ def test_killed_emulator_fires_the_watchdog(tmp_path):
 
 def test_sil_virtual_sigint_stops_with_zero_and_telemetry(tmp_path):
     """In-process virtual bus; telemetry read back by a pymavlink client; SIGINT -> zero command, exit 130."""
-    from links.mavlink_io import MAVLINK, MavlinkEndpoint
+    from links.mavlink.endpoint import MAVLINK, MavlinkEndpoint
 
     port = free_port()
     data = yaml.safe_load((CONFIGS / "sil_virtual.yaml").read_text())
@@ -260,7 +262,7 @@ def test_esc_emulator_rejects_unknown_interface(tmp_path):
 
 
 def test_bus_error_mid_run_fires_the_watchdog(tmp_path, built_fmus, monkeypatch):
-    from links import dronecan_bus
+    from links.dronecan import bus as dronecan_bus
 
     original = dronecan_bus.RawCommandSender._send_cmd
     calls = {"n": 0}

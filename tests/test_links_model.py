@@ -6,9 +6,9 @@ import math
 
 import pytest
 
-from cosim.errors import ConfigError
-from links.model import GilbertElliottLoss, LinkParams, RangeDependentLoss, parse_link_params
-from links.presets import get_preset, preset_names, resolve_link
+from links.errors import LinkConfigError
+from links.modem.model import GilbertElliottLoss, LinkParams, RangeDependentLoss, parse_link_params
+from links.modem.presets import get_preset, preset_names, resolve_link
 
 
 def test_every_preset_is_valid_and_documents_its_source():
@@ -38,7 +38,7 @@ def test_preset_figures_match_the_design_table():
 
 
 def test_unknown_preset_lists_the_known_ones():
-    with pytest.raises(ConfigError) as error:
+    with pytest.raises(LinkConfigError) as error:
         get_preset("acoustic_nonexistent")
     for name in preset_names():
         assert name in str(error.value)
@@ -73,7 +73,7 @@ def test_overrides_apply_on_top_of_a_preset_and_keep_the_rest():
     ],
 )
 def test_bad_input_is_a_config_error_naming_the_field(overrides, field, fragment):
-    with pytest.raises(ConfigError) as error:
+    with pytest.raises(LinkConfigError) as error:
         resolve_link("ideal", overrides)
     message = str(error.value)
     assert message.startswith(field + ":"), message
@@ -83,9 +83,9 @@ def test_bad_input_is_a_config_error_naming_the_field(overrides, field, fragment
 def test_parse_link_params_uses_the_given_path_and_accepts_inf():
     params = parse_link_params({"bitrate_bps": "inf", "propagation_speed_mps": math.inf}, "links.0->1")
     assert math.isinf(params.bitrate_bps)
-    with pytest.raises(ConfigError, match=r"^links\.0->1\.bitrate_bps:"):
+    with pytest.raises(LinkConfigError, match=r"^links\.0->1\.bitrate_bps:"):
         parse_link_params({"bitrate_bps": -1}, "links.0->1")
-    with pytest.raises(ConfigError, match="expected a mapping"):
+    with pytest.raises(LinkConfigError, match="expected a mapping"):
         parse_link_params(42, "links.0->1")
 
 

@@ -13,8 +13,8 @@ from controllers.model import STATE_NAMES, VehicleParameters, rk4_step
 from controllers.thrusters import DEFAULT_GEOMETRY
 from cosim.clock import to_ns
 from cosim.errors import ConfigError, FMUError
-from cosim.fmu import FMUInstance, VariableBlock
-from cosim.master import JACOBI, Connection, FixedStepAlgorithm, System, TimeSeriesRecorder
+from cosim.sim.fmu import FMUInstance, VariableBlock
+from cosim.sim.master import JACOBI, Connection, FixedStepAlgorithm, System, TimeSeriesRecorder
 
 MS = to_ns(0.001)
 TAU_NAMES = ("tau_X", "tau_Y", "tau_N")

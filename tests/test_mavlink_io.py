@@ -16,8 +16,8 @@ from hypothesis import strategies as st
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
-from cosim.errors import BusError, ConfigError
-from links.mavlink_io import (
+from links.errors import BusError, LinkConfigError
+from links.mavlink.endpoint import (
     ConnectionAddress,
     ManualControlMapping,
     MavlinkEndpoint,
@@ -99,7 +99,7 @@ def test_tcp_to_closed_port_raises_bus_error_quickly() -> None:
 def test_bad_ids_are_config_errors_and_nothing_is_sent(udp_listener: tuple[socket.socket, int]) -> None:
     listener, port = udp_listener
     for kwargs in ({"source_system": 0}, {"source_system": 256}, {"source_component": 300}):
-        with pytest.raises(ConfigError):
+        with pytest.raises(LinkConfigError):
             MavlinkEndpoint(f"udpout:{LOOPBACK}:{port}", **kwargs)
     listener.settimeout(0.1)
     with pytest.raises(TimeoutError):
@@ -226,7 +226,7 @@ def test_manual_control_mapping_values_and_saturation() -> None:
     np.testing.assert_allclose(mapping.decode(5000, -5000, 0), [5.0, -5.0, 0.0])
     with pytest.raises(ValueError, match="tau"):
         mapping.encode([np.nan, 0.0, 0.0])
-    with pytest.raises(ConfigError):
+    with pytest.raises(LinkConfigError):
         ManualControlMapping(tau_max=(5.0, 0.0, 1.5))
 
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from controllers.problem import Camera, DockingProblem, MpcSettings, Vehicle
-from cosim.metrics import compute_metrics, docking_time
+from cosim.results.metrics import compute_metrics, docking_time
 
 
 def two_vehicles(v2_north: np.ndarray) -> tuple[dict, DockingProblem]:

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from cosim.errors import ConfigError, LinkError
-from links.model import LinkParams, parse_link_params
-from links.network import (
+from links.errors import LinkConfigError, LinkError
+from links.modem.model import LinkParams, parse_link_params
+from links.modem.network import (
     DROP_CAUSES,
     EVENTS_SCHEMA,
     Network,
@@ -19,7 +19,7 @@ from links.network import (
     propagation_ns,
     serialization_ns,
 )
-from links.presets import get_preset
+from links.modem.presets import get_preset
 
 S = 1_000_000_000
 MS = 1_000_000
@@ -354,13 +354,13 @@ def test_network_from_preset_with_overrides():
     assert delivery.t_ns == 11_520_000 + 40 * MS + 2 * MS  # 5760 bits at 0.5 Mbit/s + 60 m + latency
     shared = Network.from_preset("acoustic_evologics_s2c_r", [0, 1], shared_medium=True, seed=0)
     assert shared.medium is not None and shared.medium.params.half_duplex
-    with pytest.raises(ConfigError, match=r"^network\.bitrate_bps"):
+    with pytest.raises(LinkConfigError, match=r"^network\.bitrate_bps"):
         Network.from_preset("ideal", [0, 1], overrides={"bitrate_bps": -5})
 
 
 def test_busy_intervals_find_every_overlap_a_scan_finds():
     """The sorted busy-interval index against a brute-force scan, with pruning, on random intervals."""
-    from links.network import _BusyIntervals
+    from links.modem.network import _BusyIntervals
 
     rng = np.random.default_rng(5)
     index, brute = _BusyIntervals(), []
@@ -384,7 +384,7 @@ def test_busy_intervals_find_every_overlap_a_scan_finds():
 
 def test_bench_network_stream_piles_up_an_overload_without_a_queue_limit():
     """The stream of ``cosim bench network``: its figures are there (no timing assertion)."""
-    from cosim.bench_network import stream
+    from benchmarks.network import stream
 
     bounded, unbounded = stream(2.0, "preset"), stream(2.0, None)
     assert len(bounded["wall_s_per_tenth"]) == len(unbounded["wall_s_per_tenth"]) == 10

@@ -9,12 +9,14 @@ import pyarrow.parquet as pq
 import pytest
 
 from cosim.clock import to_ns
-from cosim.config import load_scenario
+from cosim.config.scenario import load_scenario
 from cosim.errors import ConfigError
-from cosim.plant import FmuPlant
-from cosim.scenario import ClosedLoop, make_transport, run_scenario
-from links.codec import NegotiationEncoder
-from links.codec import NegotiationMessage as WireMessage
+from cosim.sim.plant import FmuPlant
+from cosim.loop.closed_loop import ClosedLoop
+from cosim.loop.run import run_scenario
+from cosim.loop.transports import make_transport
+from links.negotiation.codec import NegotiationEncoder
+from links.negotiation.codec import WireMessage
 
 # Link tests, not solver tests: the reference backend, no code generation for these shapes.
 SMALL = ["controller.N=10", "controller.L=4", "controller.backend=ipopt"]
@@ -145,7 +147,7 @@ def test_bad_network_input_names_the_field(override, expected):
 
 def test_per_edge_overrides_reach_the_links():
     cfg = load_scenario("docking", ["network.preset=acoustic_evologics_s2c_r", "network.edges={v1->v2: {bitrate_bps: 2000}}"])
-    from cosim.scenario import build_problem
+    from cosim.loop.closed_loop import build_problem
 
     transport = make_transport(cfg, build_problem(cfg))
     assert transport.network.link(1, 2).bitrate_bps == 2000

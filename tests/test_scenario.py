@@ -10,11 +10,12 @@ import pyarrow.parquet as pq
 import pytest
 from typer.testing import CliRunner
 
-from cosim.cli import app
-from cosim.config import load_scenario
+from cosim.cli.app import app
+from cosim.config.scenario import load_scenario
 from cosim.errors import ConfigError
-from cosim.plant import FmuPlant
-from cosim.scenario import ClosedLoop, run_scenario
+from cosim.sim.plant import FmuPlant
+from cosim.loop.closed_loop import ClosedLoop
+from cosim.loop.run import run_scenario
 
 
 @pytest.fixture(scope="module")
@@ -101,7 +102,7 @@ def test_bad_scenario_input_names_the_field(override, expected):
     with pytest.raises(ConfigError, match=expected.replace(".", r"\.").replace("[", r"\[")):
         cfg = load_scenario("docking", override)
         # The backend name is checked where backends are known: before any step runs.
-        from cosim.scenario import build_problem
+        from cosim.loop.closed_loop import build_problem
         from controllers.backends import make_solver
         from controllers.ocp import local_problem
 
@@ -130,7 +131,7 @@ def test_cli_run_writes_outputs_and_bad_input_exits_2(tmp_path):
 def test_telemetry_reaches_a_ground_station_on_loopback(tmp_path, fmu_paths):
     import socket
 
-    from links.mavlink_io import MavlinkEndpoint
+    from links.mavlink.endpoint import MavlinkEndpoint
 
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
         probe.bind(("127.0.0.1", 0))

@@ -14,7 +14,7 @@ from controllers.backends.base import NlpResult, NlpSolver
 from controllers.backends.ipopt import IpoptSolver
 from controllers.backends.newton_kkt import NewtonKktSolver
 from controllers.ocp import Nlp
-from cosim.errors import ConfigError
+from controllers.errors import ControllerConfigError
 
 BACKENDS = {
     "ipopt": IpoptSolver,
@@ -34,9 +34,10 @@ def known_backends() -> list[str]:
 
 
 def check_backend(backend: str, what: str = "controller.backend") -> None:
-    """Raise :class:`ConfigError` naming ``what`` if ``backend`` is no registered name (nor ``fast``)."""
+    """Raise :class:`ControllerConfigError` naming ``what`` if ``backend`` is no registered name (nor ``fast``)."""
     if backend != FAST and backend not in BACKENDS:
-        raise ConfigError(f"{what}: unknown backend {backend!r}; known: {', '.join(known_backends())}")
+        where = f"{what}: " if what else ""
+        raise ControllerConfigError(f"{where}unknown solver backend {backend!r}; known: {', '.join(known_backends())}")
 
 
 def make_solver(nlp: Nlp, backend: str) -> NlpSolver:

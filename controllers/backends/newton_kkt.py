@@ -97,7 +97,7 @@ import numpy as np
 from controllers.backends.base import NlpResult
 from controllers.codegen import CFunction, Codegen, VmFunction, compile_function, wait_compiled
 from controllers.ocp import Nlp
-from cosim.errors import ConfigError
+from controllers.errors import ControllerConfigError
 
 class NewtonKktSolver:
     """Code-generated active-set Newton-KKT backend (see the module docstring).
@@ -179,7 +179,7 @@ class NewtonKktSolver:
         self._fallback = None
         lay = nlp.layout
         if not self.handles(nlp):
-            raise ConfigError(
+            raise ControllerConfigError(
                 "controller.backend: newton_kkt (fast) solves the distributed local problem (25) only; "
                 "use backend ipopt with controller.mode centralized"
             )

@@ -1,0 +1,72 @@
+"""``cosim bench network``: does the modem network stay linear in time on an overloaded link?
+
+Two vehicles stream negotiation-sized messages (776 bytes, 15 per 50 ms, the
+paper's rate) at each other over the 0.5 Mbit/s acoustic preset, which cannot
+carry them. With the preset's finite driver queue most messages are dropped
+at once; with ``queue_limit_messages: null`` every message is kept and
+scheduled ever further in the future, so thousands are in flight and every
+busy interval stays relevant. The figure is the growth ratio: wall time per
+simulated second in the last tenth of the stream over the first tenth, both
+queue settings measured side by side in one run. A network whose per-query
+cost grows with what is in flight shows a ratio well above 1.
+"""
+
+from __future__ import annotations
+
+import time
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from cosim.clock import NS_PER_S
+
+PRESET = "acoustic_paper_60m"
+MESSAGE_BYTES = 776
+PERIOD_NS = 50_000_000 // 15
+
+
+def stream(duration_s: float, queue_limit_messages, seed: int = 0) -> dict:
+    """Stream both ways for ``duration_s``; wall time per tenth of the run and what is left in flight."""
+    from links.modem.network import Network
+
+    overrides = {} if queue_limit_messages == "preset" else {"queue_limit_messages": queue_limit_messages}
+    net = Network.from_preset(PRESET, [1, 2], overrides=overrides, seed=seed,
+                              position_of=lambda node, t_ns: (0.0, 60.0 * (node - 1)))
+    payload = bytes(MESSAGE_BYTES)
+    steps = int(duration_s * NS_PER_S // PERIOD_NS)
+    tenth = max(1, steps // 10)
+    walls, delivered = [], 0
+    start = time.perf_counter()
+    for k in range(steps):
+        t = k * PERIOD_NS
+        net.offer(t, 1, 2, payload, 2 * k)
+        net.offer(t, 2, 1, payload, 2 * k + 1)
+        delivered += len(net.deliveries_until(t + PERIOD_NS - 1))
+        if (k + 1) % tenth == 0:
+            walls.append(time.perf_counter() - start)
+            start = time.perf_counter()
+    counters = net.counters
+    return {
+        "queue_limit_messages": queue_limit_messages,
+        "wall_s_per_tenth": walls,
+        "growth_ratio": walls[-1] / walls[0] if walls and walls[0] > 0 else None,
+        "delivered": delivered,
+        "in_flight": counters.messages_in_flight,
+        "dropped": counters.messages_dropped,
+    }
+
+
+def bench_network_command(
+    duration: float = typer.Option(60.0, "--duration", help="Simulated seconds of streaming."),
+) -> None:
+    """Modem network cost over time on an overloaded acoustic link: finite vs unbounded driver queue."""
+    console = Console()
+    table = Table(title=f"{PRESET}, 2 x {1e9 / PERIOD_NS:.0f} messages/s of {MESSAGE_BYTES} B, {duration:g} s simulated")
+    for col in ("driver queue", "wall first tenth [s]", "wall last tenth [s]", "last / first", "delivered", "in flight at end"):
+        table.add_column(col, justify="right")
+    for limit in ("preset", None):
+        r = stream(duration, limit)
+        table.add_row("preset (4 messages)" if limit == "preset" else "unbounded", f"{r['wall_s_per_tenth'][0]:.3f}",
+                      f"{r['wall_s_per_tenth'][-1]:.3f}", f"{r['growth_ratio']:.2f}", str(r["delivered"]), str(r["in_flight"]))
+    console.print(table)

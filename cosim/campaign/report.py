@@ -1,0 +1,280 @@
+"""``cosim report DIR``: a campaign's runs.parquet -> DIR/report.md and DIR/figures/*.png.
+
+Figures (PNG, matplotlib Agg):
+
+- ``heatmap_success.png``, ``heatmap_t_dock.png``, ``heatmap_bearing.png``: docking
+  success rate, median ``t_dock_s`` (docked runs only) and the worst
+  ``max_bearing_violation_deg`` over two axes (``x``, ``y``), aggregated over
+  every other axis (seeds, ...);
+- ``lines_<metric>.png``: success rate, median t_dock, worst bearing violation and
+  median final distance against a third axis (``line``, e.g. a latency), one
+  line per value of ``x``.
+
+The report also has a per-axis summary, the worst cases (failed first, then not
+docked, then the largest bearing violation and final distance) and every failed
+run's error.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from cosim.campaign.store import read_manifest, read_runs
+from cosim.results.files import write_text_atomic
+from cosim.errors import ConfigError
+
+FIGURES = "figures"
+
+
+def _order(df, column: str, axes: dict[str, list]) -> list:
+    """An axis's values in campaign order (then any others, sorted)."""
+    present = list(dict.fromkeys(df[column].dropna().tolist()))
+    ordered = [v for v in axes.get(column, []) if v in present]
+    rest = [v for v in present if v not in ordered]
+    try:
+        rest = sorted(rest)
+    except TypeError:
+        pass
+    return ordered + rest
+
+
+def _fmt(value) -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "-"
+    if isinstance(value, (bool, np.bool_)):
+        return "yes" if value else "no"
+    if isinstance(value, (float, np.floating)):
+        return f"{value:.4g}"
+    return str(value).replace("|", "\\|")
+
+
+def _prepare(df):
+    df = df.copy()
+    ok = df["status"] == "ok"
+    docked = df["docked"] if "docked" in df else None
+    df["success"] = (docked.fillna(False).astype(bool) & ok).astype(float) if docked is not None else 0.0
+    for col in ("t_dock_s", "max_bearing_violation_deg", "final_distance_m"):
+        if col not in df:
+            df[col] = np.nan
+        df[col] = df[col].astype(float)
+    return df
+
+
+AGGREGATES = (
+    # (file stem, column, how, title, colour map)
+    ("success", "success", "mean", "docking success rate", "RdYlGn"),
+    ("t_dock", "t_dock_s", "median", "median t_dock [s] (docked runs)", "viridis_r"),
+    ("bearing", "max_bearing_violation_deg", "max", "worst max bearing violation [deg]", "magma_r"),
+)
+
+
+def _grid(df, x: str, y: str | None, column: str, how: str, axes: dict) -> tuple[np.ndarray, list, list]:
+    xs = _order(df, x, axes)
+    ys = _order(df, y, axes) if y else [None]
+    data = np.full((len(ys), len(xs)), np.nan)
+    for i, yv in enumerate(ys):
+        for j, xv in enumerate(xs):
+            sel = df[df[x] == xv] if y is None else df[(df[x] == xv) & (df[y] == yv)]
+            values = sel[column].dropna()
+            if column == "t_dock_s":
+                values = sel.loc[sel["success"] > 0, column].dropna()
+            if len(values):
+                data[i, j] = getattr(values, how)()
+    return data, xs, ys
+
+
+def _heatmap(path: Path, data: np.ndarray, xs: list, ys: list, x: str, y: str | None, title: str, cmap: str, vrange=None) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(1.6 + 1.1 * len(xs), 1.4 + 0.6 * len(ys)), dpi=110)
+    masked = np.ma.masked_invalid(data)
+    vmin, vmax = vrange if vrange else (None, None)
+    im = ax.imshow(masked, cmap=cmap, aspect="auto", vmin=vmin, vmax=vmax)
+    ax.set_xticks(range(len(xs)), [str(v) for v in xs], rotation=30, ha="right")
+    ax.set_yticks(range(len(ys)), [str(v) if v is not None else "" for v in ys])
+    ax.set_xlabel(x)
+    if y:
+        ax.set_ylabel(y)
+    for i in range(data.shape[0]):
+        for j in range(data.shape[1]):
+            ax.text(j, i, "n/a" if np.isnan(data[i, j]) else f"{data[i, j]:.3g}", ha="center", va="center", fontsize=8,
+                    color="black", bbox={"facecolor": "white", "alpha": 0.6, "pad": 1, "edgecolor": "none"})
+    ax.set_title(title, fontsize=10)
+    fig.colorbar(im, ax=ax)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+LINES = (
+    ("success", "success", "mean", "docking success rate"),
+    ("t_dock", "t_dock_s", "median", "median t_dock [s]"),
+    ("bearing", "max_bearing_violation_deg", "max", "worst bearing violation [deg]"),
+    ("final_distance", "final_distance_m", "median", "median final distance [m]"),
+)
+
+
+def _lines(path: Path, df, line: str, hue: str | None, group: str | None, axes: dict) -> None:
+    """Four panels against ``line``, one line per ``hue`` value.
+
+    ``line`` is a swept axis (one point per value), or a measured column such as
+    ``mean_delivery_latency_ms``: then one point per value of ``group`` (e.g. the
+    modem preset) at the median of the measured column.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    measured = line not in axes and np.issubdtype(df[line].dtype, np.number)
+    fig, axs = plt.subplots(2, 2, figsize=(10, 6.5), dpi=110)
+    hues = _order(df, hue, axes) if hue else [None]
+    for ax, (_, column, how, title) in zip(axs.flat, LINES):
+        for hv in hues:
+            sel = df if hv is None else df[df[hue] == hv]
+            label = str(hv) if hv is not None else None
+            if measured:
+                groups = _order(sel, group, axes) if group else [None]
+                points = []
+                for gv in groups:
+                    g = sel if gv is None else sel[sel[group] == gv]
+                    xs = g[line].dropna()
+                    values = (g.loc[g["success"] > 0, column] if column == "t_dock_s" else g[column]).dropna()
+                    if len(xs):
+                        points.append((float(xs.median()), getattr(values, how)() if len(values) else np.nan, gv))
+                points.sort(key=lambda p: p[0])
+                ax.plot([p[0] for p in points], [p[1] for p in points], marker="o", label=label)
+                if hv == hues[0] and group:
+                    for px, py, gv in points:
+                        if not np.isnan(py):
+                            ax.annotate(str(gv), (px, py), fontsize=7, alpha=0.7, xytext=(3, 3), textcoords="offset points")
+                ax.set_xscale("symlog", linthresh=1.0)
+            else:
+                xs = _order(df, line, axes)
+                ys = []
+                for xv in xs:
+                    g = sel[sel[line] == xv]
+                    values = (g.loc[g["success"] > 0, column] if column == "t_dock_s" else g[column]).dropna()
+                    ys.append(getattr(values, how)() if len(values) else np.nan)
+                ax.plot(range(len(xs)), ys, marker="o", label=label)
+                ax.set_xticks(range(len(xs)), [str(v) for v in xs], rotation=20, ha="right")
+        ax.set_title(title, fontsize=10)
+        ax.set_xlabel(line + (f" (median per {group})" if measured and group else ""))
+        ax.grid(True, alpha=0.3)
+    if hue:
+        axs.flat[0].legend(title=hue, fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def _pick_line(df, axes: dict, used: set[str]) -> str | None:
+    candidates = [a for a in axes if a not in used]
+    for a in candidates:
+        if "latency" in a:
+            return a
+    if "mean_delivery_latency_ms" in df and df["mean_delivery_latency_ms"].fillna(0).astype(float).abs().sum() > 0:
+        return "mean_delivery_latency_ms"
+    return candidates[0] if candidates else None
+
+
+def write_report(directory: Path, x: str | None = None, y: str | None = None, line: str | None = None, worst: int = 10) -> Path:
+    """Write ``directory/report.md`` and its figures; return the report's path."""
+    directory = Path(directory)
+    manifest = read_manifest(directory)
+    df = read_runs(directory)
+    if df.empty:
+        raise ConfigError(f"{directory}: runs.parquet has no runs yet")
+    axes: dict[str, list] = {a: v for a, v in manifest.get("axes", {}).items() if a in df.columns}
+    names = list(axes)
+    for option, value in (("--x", x), ("--y", y), ("--line", line)):
+        if value is not None and value not in df.columns:
+            raise ConfigError(f"report {option}: {value!r} is not a column of runs.parquet; swept axes: {', '.join(names)}")
+    varying = [a for a in names if df[a].nunique(dropna=False) > 1] or names
+    x = x or (varying[0] if varying else None)
+    if x is None:
+        raise ConfigError(f"{directory}: the campaign has no swept axis to plot")
+    y = y or next((a for a in varying if a != x), None)
+    line = line or _pick_line(df, axes, {x, y}) or x
+    df = _prepare(df)
+
+    fig_dir = directory / FIGURES
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    figures: list[tuple[str, str]] = []
+    for stem, column, how, title, cmap in AGGREGATES:
+        data, xs, ys = _grid(df, x, y, column, how, axes)
+        path = fig_dir / f"heatmap_{stem}.png"
+        _heatmap(path, data, xs, ys, x, y, title, cmap, (0.0, 1.0) if stem == "success" else None)
+        figures.append((title, path.name))
+    measured = line not in axes
+    hue = (y if measured else (x if line != x else y))
+    group = x if measured else None
+    lines_path = fig_dir / "lines.png"
+    _lines(lines_path, df, line, hue, group, axes)
+    figures.append((f"against {line}" + (f" (a point per {group})" if group else "") + (f", one line per {hue}" if hue else ""),
+                    lines_path.name))
+
+    n = len(df)
+    ok = int((df["status"] == "ok").sum())
+    failed = n - ok
+    docked = int(df["success"].sum())
+    expected = len(manifest.get("cases", []))
+    lines = [f"# Campaign report: {manifest.get('name', directory.name)}", ""]
+    if manifest.get("description"):
+        lines += [manifest["description"], ""]
+    source = str(manifest.get("source", "?"))
+    if "cosim/campaigns/" in source:  # a shipped campaign: the path inside the project
+        source = "cosim/campaigns/" + source.rsplit("cosim/campaigns/", 1)[1]
+    lines += [
+        f"- base scenario: `{Path(manifest.get('base', '?')).name}`; campaign file: `{source}`",
+        f"- runs: {n} of {expected} finished; {ok} ok, {failed} failed; docked: {docked} ({docked / n:.0%})",
+        "- swept axes: " + ", ".join(f"`{a}` ({len(v)} values)" for a, v in axes.items()),
+        f"- heatmaps over `{x}`" + (f" x `{y}`" if y else "") + "; each cell aggregates the runs of every other axis",
+        "",
+    ]
+    if n < expected:
+        lines += [f"> {expected - n} runs have not finished: continue with `cosim campaign ... --resume --out {directory}`.", ""]
+    lines += ["## Figures", ""]
+    for title, name in figures:
+        lines += [f"### {title}", "", f"![{title}]({FIGURES}/{name})", ""]
+
+    lines += ["## By axis", ""]
+    for a in names:
+        lines += [f"### `{a}`", "", "| value | runs | success rate | median t_dock [s] | worst bearing violation [deg] | median final distance [m] | failed |",
+                  "|---|---|---|---|---|---|---|"]
+        for v in _order(df, a, axes):
+            sel = df[df[a] == v]
+            t = sel.loc[sel["success"] > 0, "t_dock_s"].dropna()
+            lines.append(
+                f"| {_fmt(v)} | {len(sel)} | {sel['success'].mean():.0%} | {_fmt(t.median() if len(t) else None)} | "
+                f"{_fmt(sel['max_bearing_violation_deg'].max())} | {_fmt(sel['final_distance_m'].median())} | {int((sel['status'] != 'ok').sum())} |")
+        lines.append("")
+
+    ranked = df.assign(_failed=(df["status"] != "ok").astype(int), _undocked=(df["success"] <= 0).astype(int))
+    ranked = ranked.sort_values(["_failed", "_undocked", "max_bearing_violation_deg", "final_distance_m"],
+                                ascending=[False, False, False, False], na_position="last").head(worst)
+    metric_cols = [c for c in ("docked", "t_dock_s", "final_distance_m", "max_bearing_violation_deg", "max_target_distance_m",
+                               "stale_rounds", "messages_dropped") if c in ranked]
+    header = ["run id", *names, "status", *metric_cols]
+    lines += [f"## Worst {len(ranked)} cases", "", "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for _, row in ranked.iterrows():
+        cells = [f"`{row['run_id']}`", *(_fmt(row[a]) for a in names), _fmt(row["status"]), *(_fmt(row[c]) for c in metric_cols)]
+        lines.append("| " + " | ".join(cells) + " |")
+    lines.append("")
+    if failed:
+        lines += ["## Failed runs", ""]
+        for _, row in df[df["status"] != "ok"].iterrows():
+            values = ", ".join(f"{a}={_fmt(row[a])}" for a in names)
+            lines.append(f"- `{row['run_id']}` ({values}): {_fmt(row['error'])}")
+        lines.append("")
+    lines += ["Each run's own files: `runs/<run id>/` (metrics.json, timeseries.parquet, figures/).", ""]
+
+    path = directory / "report.md"
+    write_text_atomic(path, "\n".join(lines))
+    return path

@@ -1,0 +1,211 @@
+"""A campaign folder on disk: the manifest, each run's folder, the runs table, the lock.
+
+Layout::
+
+    campaign.json        manifest: the campaign, its axes and every case's run id
+    runs/<id>/           each run's own outputs (metrics.json, timeseries.parquet, figures/)
+    runs.parquet         one row a run: swept values, scalar metrics, status, error, wall time
+
+Durability: only the parent process writes here. A run's files go into
+``runs/.staging/`` and the folder is renamed to ``runs/<id>`` (one atomic
+rename), so ``runs/<id>/metrics.json`` exists exactly when the run finished.
+``runs.parquet`` is rebuilt from the finished runs and replaced atomically. A
+lock (``flock`` on ``.lock``) keeps two parents off one folder.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import pyarrow as pa
+
+from cosim.campaign.spec import Campaign, Case
+from cosim.errors import ConfigError
+from cosim.results.files import write_parquet_atomic
+
+
+MANIFEST = "campaign.json"
+
+
+RUNS_TABLE = "runs.parquet"
+
+
+#: Columns that measure wall time, not behaviour: they differ between two runs of one case.
+TIMING_COLUMNS = frozenset(
+    {"wall_time_s", "run_wall_s", "solve_ms_p50", "solve_ms_p99", "solve_ms_mean", "solve_ms_max",
+     "step_ms_p50", "step_ms_p99", "step_ms_mean", "step_ms_max", "realtime_factor"}
+)
+
+
+#: Row columns that are not metrics.
+ID_COLUMNS = ("case", "run_id", "status", "error")
+
+
+STRING_COLUMNS = frozenset({"run_id", "status", "error", "scenario"})
+
+
+def flatten_scalars(metrics: dict, prefix: str = "") -> dict[str, Any]:
+    """Every scalar of a metrics dict; nested dicts become dotted names; lists are skipped."""
+    out: dict[str, Any] = {}
+    for key, value in metrics.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            out.update(flatten_scalars(value, name + "."))
+        elif value is None or isinstance(value, (bool, int, float, str)):
+            out[name] = value
+    return out
+
+
+def metrics_row(metrics: dict, case: Case) -> dict[str, Any]:
+    """One row of runs.parquet from a run's metrics.json."""
+    row: dict[str, Any] = {"case": case.index, "run_id": case.run_id}
+    metric_values = flatten_scalars({k: v for k, v in metrics.items() if k not in ("config", "campaign", "traceback")})
+    for path, value in case.values.items():
+        row[path if path not in metric_values else f"param.{path}"] = value
+    row["status"] = metrics.get("status", "failed")
+    row["error"] = metrics.get("error")
+    for key, value in metric_values.items():
+        if key not in row:
+            row[key] = value
+    row["run_wall_s"] = (metrics.get("campaign") or {}).get("run_wall_s")
+    return row
+
+
+def rows_to_table(rows: list[dict[str, Any]]) -> pa.Table:
+    """A table from rows with possibly different keys; each column gets one type."""
+    names: dict[str, None] = {}
+    for row in rows:
+        names.update(dict.fromkeys(row))
+    columns = {}
+    for name in names:
+        values = [row.get(name) for row in rows]
+        present = [v for v in values if v is not None]
+        if not present and name not in STRING_COLUMNS:  # e.g. t_dock_s when nothing docked
+            columns[name] = pa.array(values, pa.float64())
+        elif present and all(isinstance(v, bool) for v in present):
+            columns[name] = pa.array(values, pa.bool_())
+        elif present and all(isinstance(v, int) and not isinstance(v, bool) for v in present):
+            columns[name] = pa.array(values, pa.int64())
+        elif present and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in present):
+            columns[name] = pa.array([None if v is None else float(v) for v in values], pa.float64())
+        else:
+            columns[name] = pa.array([None if v is None else (v if isinstance(v, str) else str(v)) for v in values], pa.string())
+    return pa.table(columns)
+
+
+def run_dir(out_dir: Path, run_id: str) -> Path:
+    return Path(out_dir) / "runs" / run_id
+
+
+def is_finished(out_dir: Path, run_id: str) -> bool:
+    return (run_dir(out_dir, run_id) / "metrics.json").is_file()
+
+
+def commit_run(out_dir: Path, run_id: str, files: dict[str, bytes]) -> dict:
+    """Write a run's files into ``runs/<id>`` with one atomic rename; return its metrics.
+
+    If ``runs/<id>`` already holds a finished run, it is kept and the new files
+    are dropped (a case is recorded exactly once).
+    """
+    final = run_dir(out_dir, run_id)
+    if (final / "metrics.json").is_file():
+        return json.loads((final / "metrics.json").read_text())
+    staging_root = Path(out_dir) / "runs" / ".staging"
+    staging_root.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f"{run_id}-", dir=staging_root))
+    try:
+        for rel, data in files.items():
+            target = staging / rel
+            target.parent.mkdir(parents=True, exist_ok=True)
+            target.write_bytes(data)
+        if final.exists():  # an unfinished folder (not made by this module): replace it
+            shutil.rmtree(final)
+        os.rename(staging, final)
+    finally:
+        if staging.exists():
+            shutil.rmtree(staging, ignore_errors=True)
+    return json.loads(files["metrics.json"])
+
+
+def write_runs_table(out_dir: Path, rows: dict[int, dict]) -> Path:
+    path = Path(out_dir) / RUNS_TABLE
+    write_parquet_atomic(path, rows_to_table([rows[k] for k in sorted(rows)]))
+    return path
+
+
+class _Lock:
+    """An exclusive ``flock`` on ``DIR/.lock`` (released by the kernel if the parent dies)."""
+
+    def __init__(self, out_dir: Path) -> None:
+        self.path = Path(out_dir) / ".lock"
+        self.fd: int | None = None
+
+    def __enter__(self) -> "_Lock":
+        self.fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(self.fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(self.fd)
+            raise ConfigError(f"{self.path.parent}: another campaign is running in this folder") from None
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.fd is not None:
+            fcntl.flock(self.fd, fcntl.LOCK_UN)
+            os.close(self.fd)
+
+
+def prepare_out_dir(campaign: Campaign, out_dir: Path, resume: bool) -> None:
+    """Check ``out_dir`` against the campaign (fresh, or the same campaign to resume)."""
+    out_dir = Path(out_dir)
+    manifest = out_dir / MANIFEST
+    if manifest.is_file():
+        if not resume:
+            raise ConfigError(f"{out_dir}: already holds a campaign ({MANIFEST}); pass --resume to continue it, or choose another --out")
+        try:
+            old = json.loads(manifest.read_text())
+        except json.JSONDecodeError as exc:
+            raise ConfigError(f"{manifest}: unreadable manifest: {exc}") from None
+        old_ids = [c["run_id"] for c in old.get("cases", [])]
+        new_ids = [c.run_id for c in campaign.cases]
+        if old_ids != new_ids:
+            raise ConfigError(
+                f"{out_dir}: holds campaign {old.get('name')!r} with other cases "
+                f"({len(set(old_ids) - set(new_ids))} not in this campaign, {len(set(new_ids) - set(old_ids))} new); "
+                "resume it with the same campaign file, or choose another --out")
+    elif (out_dir / "runs").is_dir() and any((out_dir / "runs").iterdir()) and not resume:
+        raise ConfigError(f"{out_dir}: has a runs/ folder but no {MANIFEST}; choose another --out")
+
+
+def read_runs(out_dir: Path):
+    """``runs.parquet`` of a campaign folder as a pandas DataFrame."""
+    import pandas as pd
+
+    path = Path(out_dir) / RUNS_TABLE
+    if not path.is_file():
+        raise ConfigError(f"{out_dir}: no {RUNS_TABLE}; run `cosim campaign ... --out {out_dir}` first")
+    return pd.read_parquet(path)
+
+
+def read_manifest(out_dir: Path) -> dict:
+    """``campaign.json`` of a campaign folder; ``axes`` as an ordered {path: values} mapping."""
+    path = Path(out_dir) / MANIFEST
+    if not path.is_file():
+        raise ConfigError(f"{out_dir}: no {MANIFEST}; not a campaign folder")
+    manifest = json.loads(path.read_text())
+    axes = manifest.get("axes", [])
+    if isinstance(axes, list):
+        manifest["axes"] = {a["path"]: a["values"] for a in axes}
+    return manifest
+
+
+def comparable(df, drop: frozenset[str] = TIMING_COLUMNS):
+    """The runs table without wall-time columns, sorted by case: equal across executors."""
+    keep = [c for c in df.columns if c not in drop]
+    return df[keep].sort_values("case").reset_index(drop=True)

@@ -1,0 +1,1 @@
+"""The ``cosim`` command line (Typer); imported by nothing but itself."""

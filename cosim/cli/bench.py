@@ -1,0 +1,41 @@
+"""``cosim bench``: benchmarks that print ratios measured side by side in one run.
+
+``cosim bench [--json FILE]`` alone is the DMPC benchmark (fast backend against
+the IPOPT reference, plus scaling in the number of vehicles); the subcommands
+are the other benchmarks.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from benchmarks.campaign import bench_campaign_command
+from benchmarks.dmpc import SCALING_BACKENDS, bench_dmpc_command, bench_scaling_command
+from benchmarks.master import bench_master_command
+from benchmarks.network import bench_network_command
+
+bench_app = typer.Typer(invoke_without_command=True, help="Benchmarks (ratios measured side by side).")
+
+
+@bench_app.callback()
+def bench_callback(
+    context: typer.Context,
+    json: Optional[Path] = typer.Option(None, "--json", help="Write the DMPC results as JSON to this file."),
+    duration: float = typer.Option(20.0, "--duration", help="Simulated seconds per closed loop."),
+    quick: bool = typer.Option(False, "--quick", help="Short runs (3 s simulated, n <= 8)."),
+    scaling_backend: list[str] = typer.Option(list(SCALING_BACKENDS), "--scaling-backend",
+                                              help="Backend of the scaling table (repeat the option for several)."),
+) -> None:
+    """Without a subcommand: the DMPC benchmark (same as ``cosim bench dmpc``)."""
+    if context.invoked_subcommand is None:
+        bench_dmpc_command(json=json, duration=duration, quick=quick, scaling_backend=scaling_backend)
+
+
+bench_app.command("dmpc")(bench_dmpc_command)
+bench_app.command("scaling")(bench_scaling_command)
+bench_app.command("master")(bench_master_command)
+bench_app.command("campaign")(bench_campaign_command)
+bench_app.command("network")(bench_network_command)

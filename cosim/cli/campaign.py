@@ -1,0 +1,119 @@
+"""``cosim campaign`` and ``cosim report``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+from rich.console import Console
+from rich.markup import escape
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+from cosim.errors import PROJECT_ERRORS
+
+console = Console()
+
+
+def _fail(exc: Exception) -> None:
+    console.print(f"[red]error:[/red] {escape(str(exc))}", highlight=False)
+    raise typer.Exit(2) from None
+
+
+def campaign_command(
+    campaign: str = typer.Argument(..., help="A campaign YAML, or a shipped campaign name (smoke, comms_degradation)."),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="Output folder (default results/campaigns/<name>)."),
+    jobs: Optional[int] = typer.Option(None, "-j", "--jobs", help="Local worker processes (default: the core count)."),
+    dask_local: Optional[int] = typer.Option(None, "--dask-local", help="Run on a new Dask LocalCluster with N worker processes."),
+    scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Run on an existing Dask cluster: tcp://HOST:PORT."),
+    resume: bool = typer.Option(False, "--resume", help="Continue the campaign in --out: keep finished runs, run the rest."),
+    retry_failed: bool = typer.Option(False, "--retry-failed", help="With --resume, also rerun the runs recorded as failed."),
+    set_: list[str] = typer.Option([], "--set", help="Extra fixed override for every case: dotted.path=YAML_VALUE (repeatable)."),
+    no_figures: bool = typer.Option(False, "--no-figures", help="Skip each run's PNG figures."),
+    dry_run: bool = typer.Option(False, "--dry-run", help="Validate and list the cases; run nothing."),
+) -> None:
+    """Run every case of a campaign; write DIR/runs.parquet and DIR/runs/<id>/.
+
+    Every case is resolved and validated before anything runs. Results are
+    written atomically as each run finishes; after a crash or Ctrl-C, run the
+    same command with --resume. Exit status: 0 all ok, 1 some runs failed,
+    2 invalid input, 130 interrupted.
+    """
+    from cosim.campaign.runner import run_campaign
+    from cosim.campaign.spec import load_campaign
+
+    try:
+        spec = load_campaign(campaign, set_)
+    except PROJECT_ERRORS as exc:
+        _fail(exc)
+    out_dir = out or Path("results") / "campaigns" / spec.name
+    axes = ", ".join(f"{p} ({len(v)})" for p, v in spec.axes.items())
+    console.print(f"campaign [bold]{escape(spec.name)}[/bold]: {len(spec.cases)} runs over {escape(axes)} -> {out_dir}", highlight=False)
+    if dry_run:
+        for case in spec.cases:
+            values = ", ".join(f"{p}={v}" for p, v in case.values.items())
+            console.print(f"  {case.index:4d}  {case.run_id}  {escape(values)}", highlight=False)
+        return
+    executor = None
+    try:
+        if dask_local is not None or scheduler is not None:
+            from cosim.campaign.executors import make_executor
+
+            executor = make_executor(jobs, dask_local, scheduler)
+            console.print(f"Dask: {executor.workers} worker thread(s)", highlight=False)
+        else:
+            from cosim.campaign.executors import LocalExecutor, default_jobs
+
+            executor = LocalExecutor(jobs if jobs is not None else default_jobs())
+            console.print(f"local: {executor.workers} worker process(es)", highlight=False)
+    except PROJECT_ERRORS as exc:
+        _fail(exc)
+
+    columns = (TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+               TextColumn("[red]{task.fields[failed]} failed[/red]"), TextColumn("{task.fields[running]} running"),
+               TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn())
+    try:
+        with Progress(*columns, console=console) as progress:
+            task = progress.add_task("runs", total=len(spec.cases), failed=0, running=0)
+
+            def tick(finished: int, failed: int, total: int, running: int) -> None:
+                progress.update(task, completed=finished, total=total, failed=failed, running=running)
+
+            result = run_campaign(spec, out_dir, executor, resume=resume, retry_failed=retry_failed,
+                                  figures=False if no_figures else None, progress=tick)
+    except PROJECT_ERRORS as exc:
+        executor.close(cancel=True)
+        _fail(exc)
+    finally:
+        try:
+            executor.close()
+        except Exception:  # noqa: BLE001 - already closed after Ctrl-C
+            pass
+    resumed = f", {result.skipped} kept from before" if result.skipped else ""
+    console.print(
+        f"{result.finished}/{result.total} runs finished ({result.failed} failed{resumed}) in {result.wall_s:.1f} s "
+        f"-> {out_dir}/runs.parquet", highlight=False)
+    if result.interrupted:
+        console.print(f"[yellow]interrupted:[/yellow] finished runs are kept; continue with --resume --out {out_dir}", highlight=False)
+        raise typer.Exit(130)
+    console.print(f"report: cosim report {out_dir}", highlight=False)
+    if result.failed:
+        raise typer.Exit(1)
+
+
+def report_command(
+    directory: Path = typer.Argument(..., help="A campaign output folder."),
+    x: Optional[str] = typer.Option(None, "--x", help="Heatmap x axis (a swept path; default the first axis)."),
+    y: Optional[str] = typer.Option(None, "--y", help="Heatmap y axis (default the second axis)."),
+    line: Optional[str] = typer.Option(None, "--line", help="Line-plot x axis: a swept path or a metric column (default: a latency axis, "
+                                       "else mean_delivery_latency_ms if present, else the third axis)."),
+    worst: int = typer.Option(10, "--worst", help="Rows in the worst-cases table."),
+) -> None:
+    """Write DIR/report.md with figures under DIR/figures."""
+    from cosim.campaign.report import write_report
+
+    try:
+        path = write_report(directory, x=x, y=y, line=line, worst=worst)
+    except PROJECT_ERRORS as exc:
+        _fail(exc)
+    console.print(f"wrote {path} and {directory}/figures/", highlight=False)

@@ -1,0 +1,114 @@
+"""``cosim hil`` and ``cosim esc-emulator`` (thruster bus and real-time runtime).
+
+The library is imported inside each command, so that ``cosim --help`` and the
+light commands do not pay for casadi, python-can and dronecan (about 0.8 s of
+imports, measured with ``python -X importtime``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+import yaml
+from rich.console import Console
+from rich.markup import escape
+
+from cosim.errors import PROJECT_ERRORS, ConfigError
+
+console = Console(stderr=True)
+
+
+def _fail(exc: Exception) -> typer.Exit:
+    console.print(f"[red]error:[/red] {escape(str(exc))}", highlight=False)
+    return typer.Exit(2)
+
+
+def hil_command(
+    config: Path = typer.Argument(..., help="A HIL config YAML (see hil_configs/)."),
+    duration: Optional[float] = typer.Option(None, "--duration", help="Wall-clock seconds to run (overrides the config)."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Output folder (default results/hil-<config>-<run id>)."),
+) -> None:
+    """Run the control loop paced to the wall clock against a thruster bus.
+
+    Exit code 0: completed; 3: stopped by the watchdog (deadlines, bus error,
+    lost vehicle state, emulator exit); 130: SIGINT/SIGTERM; 2: bad config or
+    the bus/endpoint could not be opened (nothing was sent).
+    """
+    from cosim.config.hil import load_hil_config
+    from cosim.hil.runtime import exit_code, run_hil
+    from cosim.sim.fmus import locate_fmus
+
+    try:
+        hil, cfg = load_hil_config(config, duration)
+        fmus = locate_fmus(cfg.plant.fmi_version)
+    except PROJECT_ERRORS as exc:
+        raise _fail(exc) from None
+    out_dir = out or Path("results") / f"hil-{config.stem}-{cfg.run_id()}"
+    bus = cfg.actuation.bus
+    where = f"{bus.interface}:{bus.channel}" if cfg.actuation.mode == "dronecan" else "MAVLink MANUAL_CONTROL"
+    console.print(f"HIL [bold]{escape(config.name)}[/bold]: scenario {cfg.name}, {cfg.controller.mode} "
+                  f"(backend {cfg.controller.backend}, N={cfg.controller.N}), {cfg.duration_s:g} s on {escape(where)} -> {out_dir}",
+                  highlight=False)
+    try:
+        metrics = run_hil(hil, cfg, out_dir, fmus, echo=lambda text: console.print(escape(text), highlight=False))
+    except PROJECT_ERRORS as exc:
+        raise _fail(exc) from None
+    on_time = metrics.get("on_time_fraction")
+    console.print(
+        f"steps {metrics['steps']}/{metrics['steps_planned']}, deadline misses {metrics['deadline_misses']}"
+        + (f" ({100 * on_time:.1f}% on time)" if on_time is not None else "")
+        + f", period jitter p99 {metrics.get('period_jitter_ms_p99') or 0:.2f} ms, frames sent {metrics.get('frames_sent', 0)}",
+        highlight=False,
+    )
+    code = exit_code(metrics)
+    if code:
+        console.print(f"[red]stopped:[/red] {escape(str(metrics.get('stop_reason')))}; logs intact in {out_dir}", highlight=False)
+    raise typer.Exit(code)
+
+
+def _bus_options(items: list[str]) -> dict:
+    options = {}
+    for item in items:
+        if "=" not in item:
+            raise ConfigError(f"--option {item!r}: expected KEY=VALUE")
+        key, value = item.split("=", 1)
+        options[key.strip()] = yaml.safe_load(value)
+    return options
+
+
+def esc_emulator_command(
+    interface: str = typer.Option(..., "--interface", help="python-can interface (udp_multicast, socketcan, virtual, ...)."),
+    channel: str = typer.Option(..., "--channel", help="python-can channel (multicast group, can0, ...)."),
+    bitrate: int = typer.Option(1_000_000, "--bitrate", help="Bit rate [bit/s] (slcan, pcan)."),
+    option: list[str] = typer.Option([], "--option", help="Extra can.Bus keyword: KEY=YAML_VALUE (e.g. port=43113)."),
+    scenario: str = typer.Option("docking", "--scenario", help="Scenario (name or path) for vehicle parameters and x0."),
+    set_: list[str] = typer.Option([], "--set", help="Scenario override dotted.path=VALUE (repeatable)."),
+    state_out: str = typer.Option("udpout:127.0.0.1:14570", "--state-out", help="mavutil connection string for the vehicle state."),
+    step: float = typer.Option(0.005, "--step", help="Real-time plant step [s]."),
+    state_rate: float = typer.Option(100.0, "--state-rate", help="LOCAL_POSITION_NED + ATTITUDE rate [Hz]."),
+    status: bool = typer.Option(False, "--status", help="Answer RawCommand with esc.Status."),
+    duration: Optional[float] = typer.Option(None, "--duration", help="Stop after this many seconds (default: until SIGTERM)."),
+    nice: Optional[int] = typer.Option(None, "--nice", help="Nice value of this process (negative needs CAP_SYS_NICE)."),
+    realtime_priority: Optional[int] = typer.Option(None, "--realtime-priority", help="SCHED_FIFO priority 1..99 (needs CAP_SYS_NICE)."),
+    command_timeout: float = typer.Option(0.5, "--command-timeout", help="ESC failsafe: zero thrust after this long without RawCommand [s]."),
+) -> None:
+    """Act as the ESCs plus plant on a CAN bus, in a separate process."""
+    from cosim.config.actuation import BusSection
+    from cosim.config.base import validate
+    from cosim.config.scenario import load_scenario
+    from cosim.hil.emulator import install_stop_handlers, run_emulator
+    from cosim.hil.priority import set_priority
+    from cosim.sim.fmus import locate_fmus
+
+    should_stop = install_stop_handlers()
+    set_priority(nice, lambda text: console.print(f"esc-emulator: {escape(text)}", highlight=False), realtime_priority)
+    try:
+        bus = validate(BusSection, {"interface": interface, "channel": channel, "bitrate": bitrate,
+                                    "options": _bus_options(option)}, "esc-emulator")
+        cfg = load_scenario(scenario, list(set_) + (["actuation.esc_status=true"] if status else []))
+        fmus = locate_fmus(cfg.plant.fmi_version)
+        run_emulator(cfg, fmus, bus, state_out, step, state_rate, duration, should_stop, command_timeout)
+    except PROJECT_ERRORS as exc:
+        raise _fail(exc) from None

@@ -1,0 +1,90 @@
+"""``cosim run``: one closed-loop scenario, a summary table, and its files."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+from rich.markup import escape
+from rich.table import Table
+
+from cosim.config.scenario import load_scenario, shipped_scenarios
+from cosim.errors import PROJECT_ERRORS
+
+console = Console()
+
+SUMMARY_KEYS = (
+    ("docked", "docked"),
+    ("t_dock_s", "t_dock [s]"),
+    ("final_distance_m", "final distance [m]"),
+    ("min_distance_m", "min distance [m]"),
+    ("max_bearing_violation_deg", "max bearing violation [deg]"),
+    ("max_target_distance_m", "max distance to target [m]"),
+    ("closed_loop_cost", "closed-loop cost (17)"),
+    ("solve_ms_p50", "solve p50 [ms]"),
+    ("step_ms_p50", "step p50 [ms]"),
+    ("realtime_factor", "realtime factor"),
+    ("solver_fallbacks", "solver fallbacks"),
+    ("stale_rounds", "stale rounds"),
+)
+
+
+def format_value(value) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    return str(value)
+
+
+def summary_table(metrics: dict, title: str) -> Table:
+    table = Table(title=title, show_header=True)
+    table.add_column("metric")
+    table.add_column("value", justify="right")
+    for key, label in SUMMARY_KEYS:
+        if key in metrics:
+            table.add_row(escape(label), format_value(metrics[key]))
+    return table
+
+
+def run_command(
+    scenario: str = typer.Argument("docking", help=f"A shipped scenario ({', '.join(shipped_scenarios())}) or a YAML path."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Output folder (default results/<scenario>-<run id>)."),
+    duration: Optional[float] = typer.Option(None, "--duration", help="Simulated seconds (overrides duration_s)."),
+    set_: list[str] = typer.Option([], "--set", help="Override a field: dotted.path=YAML_VALUE (repeatable)."),
+    no_figures: bool = typer.Option(False, "--no-figures", help="Skip the PNG figures."),
+) -> None:
+    """Run one scenario: plant FMUs <-> DMPC agents through the master."""
+    from cosim.sim.fmus import locate_fmus
+    from cosim.loop.run import run_scenario
+
+    try:
+        cfg = load_scenario(scenario, set_, duration)
+        fmus = locate_fmus(cfg.plant.fmi_version)
+    except PROJECT_ERRORS as exc:
+        console.print(f"[red]error:[/red] {exc}", highlight=False)
+        raise typer.Exit(2) from None
+    out_dir = out or Path("results") / f"{cfg.name}-{cfg.run_id()}"
+    console.print(f"scenario [bold]{cfg.name}[/bold] ({cfg.controller.mode}, backend {cfg.controller.backend}), run id {cfg.run_id()} -> {out_dir}")
+    with Progress(TextColumn("simulating"), BarColumn(), TextColumn("{task.completed}/{task.total} steps"),
+                  TimeElapsedColumn(), TimeRemainingColumn(), console=console, transient=True) as progress:
+        task = progress.add_task("run", total=None)
+
+        def tick(done: int, total: int) -> None:
+            progress.update(task, completed=done, total=total)
+
+        try:
+            metrics = run_scenario(cfg, out_dir, fmus, progress=tick, figures=not no_figures)
+        except PROJECT_ERRORS as exc:
+            console.print(f"[red]error:[/red] {exc}", highlight=False)
+            raise typer.Exit(2) from None
+    console.print(summary_table(metrics, f"{cfg.name} — {cfg.controller.mode}"))
+    if metrics.get("error"):
+        console.print(f"[red]run stopped:[/red] {metrics['error']} (recorded data kept in {out_dir})", highlight=False)
+        raise typer.Exit(1)
+    console.print(f"wrote {out_dir}/metrics.json, timeseries.parquet, figures/")

@@ -1,0 +1,129 @@
+"""Configuration of the thruster command path (scenario key ``actuation``) and of telemetry out.
+
+:class:`ActuationConfig`: how the controller's tau reaches the plant.
+``direct`` (tau straight to the Vehicle3DOF inputs), ``dronecan`` (allocation
+-> ``esc.RawCommand`` frames on a python-can bus -> ESC endpoint ->
+``Thrusters4`` FMU -> Vehicle3DOF) or ``mavlink`` (ArduSub-style
+``MANUAL_CONTROL`` over loopback UDP -> decoded on the plant side ->
+allocation -> ``Thrusters4`` -> Vehicle3DOF).
+
+The thruster geometry is always :data:`controllers.thrusters.DEFAULT_GEOMETRY`
+(the ``Thrusters4`` FMU's defaults); only the thruster time constant can be
+overridden (``actuation.thruster_time_constant_s``, e.g. 0 to isolate the
+effect of quantization and frame timing from the thruster lag).
+
+Buses
+-----
+All vehicles share one CAN bus (``actuation.bus``). Vehicle ``k`` (0-based, in
+scenario order) sends RawCommand from node ``controller_node_id + k`` and its
+ESC endpoint has node id ``esc_node_id + k`` and accepts RawCommand only from
+its own controller node; each vehicle's thrusters are ESC indices
+``esc_indices`` (default 0..3, geometry order). On the shared bus, frames of
+all vehicles are serialized one after the other at ``bus.bitrate``.
+A real ESC obeys RawCommand from any node: on real hardware give each vehicle
+its own bus with ``actuation.vehicles.<name>.channel``.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+import can
+from pydantic import Field, field_validator, model_validator
+
+from controllers.thrusters import THRUSTER_COUNT
+from cosim.config.base import StrictModel
+from links.dronecan.bus import INTERFACES_NEEDING_CHANNEL, check_bus_fields, check_esc_indices
+from links.errors import BusError
+from links.mavlink.endpoint import ConnectionAddress
+
+
+def _check_esc_indices(value: list[int]) -> list[int]:
+    check_esc_indices(value, THRUSTER_COUNT)
+    return value
+
+
+class BusSection(StrictModel):
+    """The python-can bus (python-can's own names: interface, channel, bitrate)."""
+
+    interface: str = Field("virtual", description="python-can interface: virtual, udp_multicast, socketcan, slcan, pcan, ...")
+    channel: str | int | None = Field(
+        None, description="python-can channel; for 'virtual' a unique name is generated when omitted."
+    )
+    bitrate: int = Field(1_000_000, gt=0, le=8_000_000, description="Bit rate [bit/s]; frame timing in simulation uses it.")
+    options: dict[str, Any] = Field(default_factory=dict, description="Extra keyword arguments for can.Bus.")
+
+    @field_validator("interface")
+    @classmethod
+    def _known_interface(cls, value: str) -> str:
+        if value not in can.interfaces.VALID_INTERFACES:
+            known = ", ".join(sorted(can.interfaces.VALID_INTERFACES))
+            raise ValueError(f"unknown python-can interface {value!r}; python-can knows: {known}")
+        return value
+
+    @model_validator(mode="after")
+    def _channel_present(self) -> BusSection:
+        # A virtual bus without a channel gets a generated one (see the module docstring).
+        check_bus_fields(self.interface, self.channel, self.options, INTERFACES_NEEDING_CHANNEL - {"virtual"})
+        return self
+
+
+class VehicleActuation(StrictModel):
+    """Per-vehicle overrides of the bus layout."""
+
+    esc_indices: list[int] | None = None
+    channel: str | int | None = Field(None, description="This vehicle's own bus channel instead of the shared one.")
+
+    @field_validator("esc_indices")
+    @classmethod
+    def _indices(cls, value: list[int] | None) -> list[int] | None:
+        return None if value is None else _check_esc_indices(value)
+
+
+class MavlinkActuation(StrictModel):
+    """``actuation.mode: mavlink``: MANUAL_CONTROL per vehicle over a loopback UDP pair."""
+
+    host: str = "127.0.0.1"
+    base_port: int | None = Field(
+        None, ge=1024, le=65000,
+        description="Vehicle k listens on base_port + k; default: free ports picked at start (parallel runs do not collide).",
+    )
+    gcs_heartbeat_hz: float = Field(1.0, gt=0)
+
+
+class ActuationConfig(StrictModel):
+    """How the controller's tau reaches the plant (see the module docstring)."""
+
+    mode: Literal["direct", "dronecan", "mavlink"] = "direct"
+    bus: BusSection = BusSection()
+    controller_node_id: int = Field(10, ge=1, le=127, description="Node id of vehicle 0's controller (vehicle k: + k).")
+    esc_node_id: int = Field(20, ge=1, le=127, description="Node id of vehicle 0's ESC endpoint (vehicle k: + k).")
+    esc_indices: list[int] = Field(default_factory=lambda: list(range(THRUSTER_COUNT)))
+    priority: int = Field(16, ge=0, le=31, description="DroneCAN transfer priority of the RawCommand frames.")
+    esc_status: bool = Field(False, description="ESC endpoints answer each RawCommand with esc.Status.")
+    thruster_step_s: float = Field(0.001, gt=0, description="Thrusters4 FMU communication step [s].")
+    thruster_time_constant_s: float | None = Field(None, ge=0, description="Override of the thruster lag (default: geometry).")
+    vehicles: dict[str, VehicleActuation] = Field(default_factory=dict)
+    mavlink: MavlinkActuation = MavlinkActuation()
+
+    @field_validator("esc_indices")
+    @classmethod
+    def _indices(cls, value: list[int]) -> list[int]:
+        return _check_esc_indices(value)
+
+
+class TelemetryConfig(StrictModel):
+    """MAVLink telemetry out: HEARTBEAT (MAV_TYPE_SUBMARINE), LOCAL_POSITION_NED, ATTITUDE per vehicle."""
+
+    connection: str = Field("udpout:127.0.0.1:14550", description="A mavutil connection string.")
+    rate_hz: float = Field(10.0, gt=0)
+    heartbeat_rate_hz: float = Field(1.0, gt=0)
+
+    @field_validator("connection")
+    @classmethod
+    def _parse(cls, value: str) -> str:
+        try:
+            ConnectionAddress.parse(value)
+        except BusError as error:
+            raise ValueError(str(error)) from None
+        return value

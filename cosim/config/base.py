@@ -1,0 +1,155 @@
+"""What every config file of the project shares: the strict model base, YAML reading,
+``--set`` overrides, and named files shipped in a package.
+
+Loading goes file -> dict -> overrides applied to the dict -> validation, so an
+override is validated exactly like the file. Errors are
+:class:`~cosim.errors.ConfigError` naming the file, the field path and what was
+expected; nothing is written before a config is valid.
+"""
+
+from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
+from typing import Annotated, Any, TypeVar
+
+import yaml
+from pydantic import AfterValidator, BaseModel, ConfigDict, ValidationError
+
+from cosim.errors import ConfigError
+from links.errors import format_validation_error
+
+
+class StrictModel(BaseModel):
+    """Frozen; an unknown field is an error (a misspelt key never passes silently)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+Model = TypeVar("Model", bound=BaseModel)
+
+
+def validate(model: type[Model], data: Any, source: str) -> Model:
+    """``model`` validated from ``data``; errors name ``source``, the field path and the problem."""
+    try:
+        return model.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(format_validation_error(exc, source)) from None
+
+
+def sized(n: int, meaning: str, lower: float | None = None, strict: bool = False):
+    """A list of exactly ``n`` floats (stored as a tuple); the error says what the values mean."""
+
+    def check(values: tuple[float, ...]) -> tuple[float, ...]:
+        if len(values) != n:
+            raise ValueError(f"expected {n} values {meaning}, got {len(values)}")
+        if lower is not None:
+            bad = [v for v in values if (v <= lower if strict else v < lower)]
+            if bad:
+                raise ValueError(f"every value must be {'>' if strict else '>='} {lower:g}, got {list(values)}")
+        return tuple(values)
+
+    return Annotated[tuple[float, ...], AfterValidator(check)]
+
+
+# -- files -----------------------------------------------------------------------
+
+
+def shipped_names(package: str) -> list[str]:
+    """Names of the YAML files shipped in ``package`` (e.g. ``cosim.scenarios``)."""
+    return sorted(p.name[:-5] for p in resources.files(package).iterdir() if p.name.endswith(".yaml"))
+
+
+def resolve_named_file(name_or_path: str | Path, package: str, kind: str) -> Path:
+    """A path as given, or a file shipped in ``package`` by name; unknown names list the shipped ones.
+
+    ``kind`` names what is looked for in errors (``scenario``, ``campaign``).
+    """
+    path = Path(name_or_path)
+    if path.suffix in (".yaml", ".yml") or path.exists():
+        if not path.is_file():
+            raise ConfigError(f"{name_or_path}: no such {kind} file")
+        return path
+    shipped = shipped_names(package)
+    if str(name_or_path) not in shipped:
+        raise ConfigError(f"unknown {kind} {str(name_or_path)!r}; shipped {kind}s: {', '.join(shipped)}")
+    return Path(str(resources.files(package) / f"{name_or_path}.yaml"))
+
+
+def read_yaml(path: Path) -> dict:
+    """A YAML mapping from ``path``; a parse error names the file and line."""
+    try:
+        data = yaml.safe_load(Path(path).read_text())
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path}: invalid YAML: {exc}") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a mapping at the top level, got {type(data).__name__}")
+    return data
+
+
+# -- overrides -------------------------------------------------------------------
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """``dotted.path=YAML_VALUE`` -> (path, value)."""
+    if "=" not in text:
+        raise ConfigError(f"--set {text!r}: expected dotted.path=VALUE")
+    key, raw = text.split("=", 1)
+    key = key.strip()
+    if not key:
+        raise ConfigError(f"--set {text!r}: empty field path")
+    try:
+        value = yaml.safe_load(raw)
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"--set {key}: value {raw!r} is not valid YAML: {exc}") from None
+    return key, value
+
+
+def apply_overrides(data: dict, overrides: list[str] | tuple[str, ...]) -> dict:
+    """Apply ``dotted.path=YAML_VALUE`` items to ``data`` in order, in place; returns ``data``."""
+    for text in overrides:
+        key, value = parse_override(text)
+        apply_override(data, key, value)
+    return data
+
+
+def apply_override(data: dict, dotted: str, value: Any) -> None:
+    """Set ``dotted`` in a nested dict/list structure, in place.
+
+    A path segment selects a mapping key, a list index, or (for lists of
+    mappings with a ``name``) the item of that name: ``vehicles.v1.x0``.
+    Intermediate mappings are created as needed.
+    """
+    parts = dotted.split(".")
+    node: Any = data
+    for depth, part in enumerate(parts):
+        last = depth == len(parts) - 1
+        where = ".".join(parts[: depth + 1])
+        if isinstance(node, list):
+            index = _list_index(node, part, where)
+            if last:
+                node[index] = value
+                return
+            node = node[index]
+        elif isinstance(node, dict):
+            if last:
+                node[part] = value
+                return
+            if part not in node or node[part] is None:
+                node[part] = {}
+            node = node[part]
+        else:
+            raise ConfigError(f"--set {dotted}: {'.'.join(parts[:depth])} is a value, not a section")
+
+
+def _list_index(items: list, part: str, where: str) -> int:
+    if part.lstrip("-").isdigit():
+        index = int(part)
+        if not -len(items) <= index < len(items):
+            raise ConfigError(f"--set {where}: index {index} out of range (list has {len(items)} items)")
+        return index
+    for k, item in enumerate(items):
+        if isinstance(item, dict) and item.get("name") == part:
+            return k
+    names = [item.get("name") for item in items if isinstance(item, dict)]
+    raise ConfigError(f"--set {where}: no item named {part!r}; have {names}")

@@ -1,0 +1,280 @@
+"""Scenario configuration: YAML validated by pydantic, with ``--set`` overrides.
+
+Everything a run needs is in one :class:`ScenarioConfig`. Loading goes
+file -> dict -> overrides applied to the dict -> validation, so an override is
+validated exactly like the file. An error names the file, the field path and
+what was expected; nothing is written before the config is valid.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from pathlib import Path
+from typing import Annotated, Any, Literal, Optional
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+from controllers.backends import check_backend
+from cosim.config.actuation import ActuationConfig, TelemetryConfig
+from cosim.config.base import StrictModel, apply_overrides, read_yaml, resolve_named_file, shipped_names, sized, validate
+from cosim.errors import ConfigError
+from links.errors import LinksError
+from links.modem.presets import resolve_link
+from links.negotiation.codec import Encoding
+
+
+Vec3 = sized(3, "[X, Y, N]")
+PositiveVec3 = sized(3, "[X, Y, N]", 0.0, strict=True)
+NonNegVec3 = sized(3, "[X, Y, N]", 0.0)
+State6 = sized(6, "[N, E, psi, u, v, r]")
+Point2 = sized(2, "[N, E]")
+
+
+class CameraConfig(StrictModel):
+    """A camera on a vehicle: mount angle, half-angle, and what it must keep in view."""
+
+    name: str
+    phi_deg: float = Field(description="Mount angle from the vehicle's x-axis, deg (positive to starboard).")
+    alpha_deg: float = Field(25.0, gt=0, lt=90, description="Half-angle of the visual cone, deg.")
+    target: str = Field(description="A vehicle name or an object name.")
+
+
+class VehicleConfig(StrictModel):
+    """One vehicle: name, initial state x0 = [N, E, psi, u, v, r], cameras."""
+
+    name: str
+    x0: State6
+    cameras: list[CameraConfig] = []
+
+
+class ObjectConfig(StrictModel):
+    """A fixed object (e.g. O_A) and the distance constraint (29) it imposes."""
+
+    name: str
+    position: Point2
+    keep_within: dict[str, Annotated[float, Field(gt=0)]] = Field(
+        default_factory=dict, description="vehicle name -> d_max [m]"
+    )
+
+
+class GraphConfig(StrictModel):
+    """Undirected communication/consensus graph; each edge's order fixes the sign of mu."""
+
+    edges: list[tuple[str, str]]
+
+
+class ControllerConfig(StrictModel):
+    """MPC and negotiation settings (Table I defaults)."""
+
+    mode: Literal["distributed", "centralized"] = "distributed"
+    backend: str = "ipopt"
+    dt: float = Field(0.05, gt=0, description="Control period [s].")
+    N: int = Field(30, ge=1, description="Horizon length.")
+    L: int = Field(15, ge=1, description="Negotiation rounds per step.")
+    kappa: float = Field(30.0, ge=0)
+    gamma: float = Field(2.0, ge=0)
+    P: NonNegVec3 = (15.0, 15.0, 15.0)
+    W: NonNegVec3 = (10.0, 10.0, 10.0)
+    R: PositiveVec3 = (10.0, 10.0, 10.0)
+    tau_max: PositiveVec3 = (5.0, 5.0, 1.5)
+    dual_warm_start: Literal["keep", "shift"] = "keep"
+
+    @field_validator("backend")
+    @classmethod
+    def _known_backend(cls, value: str) -> str:
+        check_backend(value, what="")  # (a ControllerConfigError is a ValueError: a field error)
+        return value
+
+
+class VehiclePlantConfig(StrictModel):
+    """Parameters of the Vehicle3DOF FMU (and of the controllers' model)."""
+
+    M: PositiveVec3 = (10.0, 10.0, 1.0)
+    D: NonNegVec3 = (30.0, 30.0, 1.0)
+    D_quad: NonNegVec3 = (0.0, 0.0, 0.0)
+    substeps: int = Field(1, ge=1)
+    current_ne: Point2 = (0.0, 0.0)
+
+
+class PlantConfig(StrictModel):
+    """The plant FMUs and how the master steps them."""
+
+    fmi_version: Literal["2.0", "3.0"] = "2.0"
+    step_s: float = Field(0.005, gt=0, description="FMU communication step [s]; must divide controller.dt.")
+    vehicle: VehiclePlantConfig = VehiclePlantConfig()
+
+
+class NetworkConfig(BaseModel):
+    """How negotiation messages travel: the emulated modem network (DESIGN sections 4-6).
+
+    ``preset: null`` (the default) is the ideal in-process link of Algorithm 1.
+    A preset name selects a modem from :mod:`links.modem.presets`; any link parameter
+    (``bitrate_bps``, ``latency_ms``, ``jitter``, ``loss``, ``mtu_bytes``, ...)
+    given next to it overrides the preset, e.g.
+    ``--set network.loss='{kind: bernoulli, p: 0.1}'``. ``edges`` overrides per
+    directed edge (``"v1->v2": {bitrate_bps: 5000}``) on top of that.
+    """
+
+    model_config = ConfigDict(extra="allow", frozen=True)
+
+    preset: Optional[str] = None
+    topology: Literal["per_edge", "shared_medium"] = "per_edge"
+    encoding: str = "paper"
+    key: str = Field("dock-cosim-scenario-key", min_length=1, description="MAVLink 2 signing key (hashed with SHA-256).")
+    charge_solver_time: bool = Field(False, description="Delay each round's send by the measured solve time.")
+    edges: dict[str, dict[str, Any]] = {}
+
+    def link_overrides(self) -> dict[str, Any]:
+        """The link parameters given next to ``preset``."""
+        return dict(self.model_extra or {})
+
+
+class MetricsConfig(StrictModel):
+    """Docking criterion of DESIGN section 7."""
+
+    dock_radius_m: float = Field(0.25, gt=0)
+    dock_speed_mps: float = Field(0.05, gt=0)
+    dock_hold_s: float = Field(1.0, ge=0)
+
+
+class ScenarioConfig(StrictModel):
+    """A whole closed-loop scenario."""
+
+    name: str
+    description: str = ""
+    duration_s: float = Field(60.0, gt=0)
+    seed: int = 0
+    vehicles: list[VehicleConfig] = Field(min_length=1)
+    objects: list[ObjectConfig] = []
+    graph: GraphConfig
+    controller: ControllerConfig = ControllerConfig()
+    plant: PlantConfig = PlantConfig()
+    network: NetworkConfig = NetworkConfig()
+    actuation: ActuationConfig = ActuationConfig()
+    telemetry: Optional[TelemetryConfig] = Field(None, description="MAVLink telemetry out for a ground station (off when null).")
+    metrics: MetricsConfig = MetricsConfig()
+
+    @field_validator("vehicles")
+    @classmethod
+    def _unique_vehicle_names(cls, vehicles: list[VehicleConfig]) -> list[VehicleConfig]:
+        names = [v.name for v in vehicles]
+        dup = {n for n in names if names.count(n) > 1}
+        if dup:
+            raise ValueError(f"duplicate vehicle names {sorted(dup)}")
+        return vehicles
+
+    @model_validator(mode="after")
+    def _references_exist(self) -> "ScenarioConfig":
+        vehicles = {v.name for v in self.vehicles}
+        objects = {o.name for o in self.objects}
+        for k, (a, b) in enumerate(self.graph.edges):
+            for end in (a, b):
+                if end not in vehicles:
+                    raise ValueError(f"graph.edges.{k}: unknown vehicle {end!r}; vehicles are {sorted(vehicles)}")
+            if a == b:
+                raise ValueError(f"graph.edges.{k}: an edge joins two different vehicles, got {a!r} twice")
+        for v in self.vehicles:
+            for c in v.cameras:
+                if c.target not in vehicles | objects:
+                    raise ValueError(
+                        f"vehicles.{v.name}.cameras.{c.name}.target: {c.target!r} is neither a vehicle "
+                        f"{sorted(vehicles)} nor an object {sorted(objects)}"
+                    )
+                if c.target == v.name:
+                    raise ValueError(f"vehicles.{v.name}.cameras.{c.name}.target: a camera cannot look at its own vehicle")
+                if c.target in vehicles and not _adjacent(self.graph.edges, v.name, c.target):
+                    raise ValueError(
+                        f"vehicles.{v.name}.cameras.{c.name}.target: {c.target!r} is not a neighbour of "
+                        f"{v.name!r} in graph.edges (LOS duals travel along edges)"
+                    )
+        for o in self.objects:
+            for name in o.keep_within:
+                if name not in vehicles:
+                    raise ValueError(f"objects.{o.name}.keep_within: unknown vehicle {name!r}")
+        self._check_network(vehicles)
+        ratio = self.controller.dt / self.plant.step_s
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            raise ValueError(f"plant.step_s: {self.plant.step_s} s does not divide controller.dt = {self.controller.dt} s")
+        return self
+
+    def _check_network(self, vehicles: set[str]) -> None:
+        net = self.network
+        try:
+            Encoding.parse(net.encoding, "network.encoding")
+            if net.preset is None:
+                extra = sorted(net.link_overrides()) + (["edges"] if net.edges else [])
+                if extra:
+                    raise ValueError(f"network.preset: link parameters {extra} need a preset to apply to (e.g. ideal)")
+                return
+            base = resolve_link(net.preset, net.link_overrides(), path="network")
+            for edge, overrides in net.edges.items():
+                src, arrow, dst = edge.partition("->")
+                if not arrow or src not in vehicles or dst not in vehicles or not _adjacent(self.graph.edges, src, dst):
+                    raise ValueError(f"network.edges: {edge!r} must be 'SRC->DST' for an edge of graph.edges")
+                if net.topology == "shared_medium":
+                    raise ValueError("network.edges: per-edge overrides need topology per_edge")
+                resolve_link(base, overrides, path=f"network.edges.{edge}")
+        except LinksError as exc:
+            raise ValueError(str(exc)) from None
+
+    def run_id(self) -> str:
+        """A short hash of the fully resolved config: the same config gives the same id."""
+        return config_hash(self.model_dump(mode="json"))
+
+
+def _adjacent(edges, a: str, b: str) -> bool:
+    return any({a, b} == {i, j} for i, j in edges)
+
+
+def config_hash(resolved: dict) -> str:
+    """SHA-256 of canonical JSON (sorted keys), first 12 hex digits."""
+    text = json.dumps(resolved, sort_keys=True, separators=(",", ":"), default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+
+# -- loading ---------------------------------------------------------------------
+
+SCENARIO_PACKAGE = "cosim.scenarios"
+
+
+def shipped_scenarios() -> list[str]:
+    """Names of the scenarios shipped in ``cosim/scenarios``."""
+    return shipped_names(SCENARIO_PACKAGE)
+
+
+def resolve_scenario_path(name_or_path: str) -> Path:
+    """A path as given, or a shipped scenario by name; unknown names list the shipped ones."""
+    return resolve_named_file(name_or_path, SCENARIO_PACKAGE, "scenario")
+
+
+def validate_scenario(data: dict, source: str) -> ScenarioConfig:
+    """Validate a scenario mapping; errors name ``source``, the field path and the problem."""
+    return validate(ScenarioConfig, data, source)
+
+
+def check_duration(duration_s: float | None, option: str = "--duration") -> None:
+    """A duration given on the command line is a positive, finite number of seconds."""
+    if duration_s is not None and not (isinstance(duration_s, (int, float)) and math.isfinite(duration_s) and duration_s > 0):
+        raise ConfigError(f"{option}: must be a positive number of seconds, got {duration_s!r}")
+
+
+def load_scenario(name_or_path: str, overrides: list[str] | tuple[str, ...] = (), duration_s: float | None = None) -> ScenarioConfig:
+    """Load, override and validate a scenario.
+
+    Parameters
+    ----------
+    name_or_path : str
+        A shipped scenario name (see :func:`shipped_scenarios`) or a YAML path.
+    overrides : list of str
+        ``dotted.path=YAML_VALUE`` items, applied in order.
+    duration_s : float, optional
+        Shortcut for ``--set duration_s=...``.
+    """
+    path = resolve_scenario_path(name_or_path)
+    data = apply_overrides(read_yaml(path), overrides)
+    check_duration(duration_s)
+    if duration_s is not None:
+        data["duration_s"] = duration_s
+    return validate_scenario(data, str(path))

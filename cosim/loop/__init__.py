@@ -1,0 +1,1 @@
+"""The one control loop: controllers, negotiation transports, thruster command paths, recorder."""

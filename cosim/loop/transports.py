@@ -1,0 +1,235 @@
+"""What carries negotiation messages between agents.
+
+A transport takes a message from a sender at a virtual time and hands it to
+receivers when it has arrived. The orchestrator asks, before each round, for
+everything delivered by that round's start (DESIGN section 4). Agents never
+see a transport; transports never see an optimization problem.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+import pyarrow as pa
+
+from controllers.agent import NegotiationMessage
+from controllers.problem import DockingProblem
+from cosim.config.scenario import ScenarioConfig
+from links.modem.network import EVENTS_SCHEMA, Network, SharedMedium
+from links.modem.presets import resolve_link
+from links.negotiation.codec import Encoding, NegotiationDecoder, NegotiationEncoder, WireMessage
+
+
+def node_ids(names) -> dict[str, int]:
+    """Vehicle name -> network node id and MAVLink system id (1, 2, ... in config order)."""
+    return {n: k + 1 for k, n in enumerate(names)}
+
+
+class Transport(Protocol):
+    """Moves :class:`NegotiationMessage` objects on the virtual clock."""
+
+    def send(self, t_ns: int, message: NegotiationMessage) -> None: ...
+
+    def deliveries_until(self, t_ns: int) -> list[tuple[str, NegotiationMessage]]:
+        """(receiver, message) pairs delivered at or before ``t_ns``, in arrival order."""
+        ...
+
+    def update_positions(self, states: dict[str, np.ndarray]) -> None:
+        """Live vehicle states at the start of a control step (for ranges)."""
+        ...
+
+
+class InProcessTransport:
+    """The ideal in-process link: a message reaches every neighbour at once, unaltered.
+
+    With it the rounds are exactly Algorithm 1 of the paper.
+
+    Parameters
+    ----------
+    neighbours : dict
+        ``name -> neighbour names`` of the graph.
+    """
+
+    def __init__(self, neighbours: dict[str, tuple[str, ...]], payload_bits_per_message: int = 0) -> None:
+        self.neighbours = neighbours
+        self.payload_bits_per_message = payload_bits_per_message
+        self._queue: list[tuple[int, str, NegotiationMessage]] = []
+        self.messages_sent = 0
+        self.messages_delivered = 0
+        self.payload_bits_sent = dict.fromkeys(neighbours, 0)
+
+    def update_positions(self, states: dict[str, np.ndarray]) -> None:
+        """Ranges do not matter to an ideal link."""
+
+    def send(self, t_ns: int, message: NegotiationMessage) -> None:
+        for receiver in self.neighbours[message.sender]:
+            self.messages_sent += 1
+            self._queue.append((t_ns, receiver, message))
+            self.payload_bits_sent[message.sender] += self.payload_bits_per_message
+
+    def deliveries_until(self, t_ns: int) -> list[tuple[str, NegotiationMessage]]:
+        due = [(r, m) for (t, r, m) in self._queue if t <= t_ns]
+        # (usually everything sent is due: the queue is then emptied without a second pass)
+        self._queue = [] if len(due) == len(self._queue) else [q for q in self._queue if q[0] > t_ns]
+        self.messages_delivered += len(due)
+        return due
+
+    def communication_metrics(self, duration_s: float) -> dict:
+        """Message counts and rates (payload bits as the configured encoding would size them)."""
+        return {
+            "payload_bits_per_s": {n: b / duration_s for n, b in self.payload_bits_sent.items()},
+            "wire_bits_per_s": None,
+            "messages_sent": self.messages_sent,
+            "messages_delivered": self.messages_delivered,
+            "messages_dropped": 0,
+            "frames_rejected": 0,
+            "mean_delivery_latency_ms": 0.0,
+        }
+
+    def events_table(self):
+        """An ideal in-process link logs no events."""
+        return None
+
+
+class VehiclePositions:
+    """Live vehicle positions by network node id: the network's ``position_of``.
+
+    Refreshed once per control step from the measured states and held over
+    the period (a vehicle moves millimetres in 50 ms).
+    """
+
+    def __init__(self, node_ids: dict[str, int]) -> None:
+        self._name_of = {i: n for n, i in node_ids.items()}
+        self._positions: dict[str, tuple[float, float]] = {}
+
+    def update(self, states: dict[str, np.ndarray]) -> None:
+        self._positions = {n: (float(x[0]), float(x[1])) for n, x in states.items()}
+
+    def __call__(self, node: int, t_ns: int) -> tuple[float, float]:
+        return self._positions[self._name_of[node]]
+
+
+class NetworkTransport:
+    """Negotiation over the emulated modem network, as signed MAVLink 2 frames.
+
+    A message is encoded by the sender's :class:`~links.negotiation.codec.NegotiationEncoder`
+    (fragmented to the link's MTU), offered to the :class:`~links.modem.network.Network`
+    at the send time, and decoded by the receiver's
+    :class:`~links.negotiation.codec.NegotiationDecoder` when the network delivers it. Only
+    what the decoder accepts reaches an agent; rejected frames are counted and
+    logged as events.
+
+    Parameters
+    ----------
+    network : links.modem.network.Network
+        The modem network; its node ids are ``node_ids``' values.
+    node_ids : dict
+        Vehicle name -> node id (also the MAVLink system id).
+    neighbours : dict
+        Vehicle name -> neighbour names: who a message is addressed to.
+    encoding, key : str
+        Payload encoding and signing key of the scenario.
+    positions : VehiclePositions
+        The ``position_of`` the network was built with; :meth:`update_positions`
+        refreshes it, and the network reads ranges from it at send time.
+    """
+
+    def __init__(self, network, node_ids: dict[str, int], neighbours: dict[str, tuple[str, ...]], encoding: str, key: str,
+                 positions: VehiclePositions) -> None:
+        self.network = network
+        self.node_ids = node_ids
+        self.names = {i: n for n, i in node_ids.items()}
+        self.neighbours = neighbours
+        self.encoders = {n: NegotiationEncoder(i, key, encoding=encoding) for n, i in node_ids.items()}
+        self.decoders = {n: NegotiationDecoder(key) for n in node_ids}
+        self.positions = positions
+        self.payload_bits_sent = dict.fromkeys(node_ids, 0)
+        self.rejected_events: list[dict] = []
+        self.latencies_ns: list[int] = []
+
+    def update_positions(self, states: dict[str, np.ndarray]) -> None:
+        """Vehicle positions for ranges (held over the control period)."""
+        self.positions.update(states)
+
+    def send(self, t_ns: int, message: NegotiationMessage) -> None:
+        src = message.sender
+        wire = WireMessage(self.node_ids[src], message.step, message.round, message.eta, message.theta)
+        receivers = [self.node_ids[j] for j in self.neighbours[src]]
+        capacity = min(
+            (c for c in (self.network.link(self.node_ids[src], r).fragment_capacity_bytes for r in receivers) if c is not None),
+            default=None,
+        )
+        encoded = self.encoders[src].encode(wire, t_ns, max_frame_bytes=capacity)
+        self.payload_bits_sent[src] += encoded.payload_bits * len(receivers)
+        self.network.offer(t_ns, self.node_ids[src], tuple(receivers), list(encoded.frames), encoded.message_id)
+
+    def deliveries_until(self, t_ns: int) -> list[tuple[str, NegotiationMessage]]:
+        out = []
+        for delivery in self.network.deliveries_until(t_ns):
+            receiver = self.names[delivery.dst]
+            decoder = self.decoders[receiver]
+            self.latencies_ns.append(delivery.delay_ns)
+            for frame in delivery.fragments:
+                before = dict(decoder.rejected)
+                for wire in decoder.decode(frame):
+                    out.append((receiver, NegotiationMessage(self.names[wire.sender_id], wire.step, wire.round,
+                                                             np.asarray(wire.eta, dtype=float), np.asarray(wire.theta, dtype=float))))
+                for reason, count in decoder.rejected.items():
+                    if count > before.get(reason, 0):
+                        self.rejected_events.append({"time_ns": delivery.t_ns, "src": delivery.src, "dst": delivery.dst,
+                                                     "message_id": delivery.message_id, "cause": reason})
+        return out
+
+    def frames_rejected(self) -> int:
+        return sum(d.frames_rejected for d in self.decoders.values())
+
+    def communication_metrics(self, duration_s: float) -> dict:
+        """DESIGN section 7 communication figures: rates per vehicle, counts, latency."""
+        counters = self.network.counters
+        on_air = self.network.wire_bits_transmitted(int(round(duration_s * 1e9)))
+        wire = {n: on_air.get(i, 0.0) / duration_s for n, i in self.node_ids.items()}
+        return {
+            "payload_bits_per_s": {n: b / duration_s for n, b in self.payload_bits_sent.items()},
+            "wire_bits_per_s": wire,
+            "messages_sent": counters.messages_offered,
+            "messages_delivered": counters.messages_delivered,
+            "messages_dropped": counters.messages_dropped,
+            "messages_dropped_by_cause": dict(counters.drops_by_cause),
+            "frames_rejected": self.frames_rejected(),
+            "mean_delivery_latency_ms": float(np.mean(self.latencies_ns)) / 1e6 if self.latencies_ns else None,
+        }
+
+    def events_table(self):
+        """The network's events, plus one ``rejected`` row per frame the decoders refused."""
+        table = self.network.events_table()
+        if not self.rejected_events:
+            return table
+        rows = {f.name: [] for f in EVENTS_SCHEMA}
+        for ev in self.rejected_events:
+            for f in EVENTS_SCHEMA:
+                rows[f.name].append(ev.get(f.name, "rejected" if f.name == "event" else None))
+        rejected = pa.table(rows, schema=EVENTS_SCHEMA)
+        merged = pa.concat_tables([table, rejected])
+        return merged.take(pa.compute.sort_indices(merged, [("time_ns", "ascending")]))
+
+
+def make_transport(cfg: ScenarioConfig, problem: DockingProblem) -> Transport:
+    """The ideal in-process link (``network.preset: null``) or the emulated modem network."""
+    net = cfg.network
+    neighbours = {n: problem.neighbours(n) for n in problem.names}
+    if net.preset is None:
+        bits = 8 * Encoding.parse(net.encoding).payload_bytes(cfg.controller.N)
+        return InProcessTransport(neighbours, payload_bits_per_message=bits)
+    ids = node_ids(problem.names)
+    base = resolve_link(net.preset, net.link_overrides(), path="network")
+    positions = VehiclePositions(ids)
+    if net.topology == "shared_medium":
+        network = Network(medium=SharedMedium(base, tuple(ids.values())), seed=cfg.seed, position_of=positions)
+    else:
+        links = {}
+        for i, j in problem.edges:
+            for src, dst in ((i, j), (j, i)):
+                links[(ids[src], ids[dst])] = resolve_link(base, net.edges.get(f"{src}->{dst}"), path=f"network.edges.{src}->{dst}")
+        network = Network(links, seed=cfg.seed, position_of=positions)
+    return NetworkTransport(network, ids, neighbours, net.encoding, net.key, positions)

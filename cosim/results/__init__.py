@@ -1,0 +1,1 @@
+"""What a run leaves behind: atomic files, the docking metrics, the figures."""

@@ -1,0 +1,1 @@
+"""MAVLink 2 over pymavlink: endpoints, ArduSub's MANUAL_CONTROL, telemetry out, tlogs."""

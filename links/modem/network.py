@@ -1,0 +1,874 @@
+"""Event-driven network of emulated modems on the integer-nanosecond virtual clock.
+
+The network carries bytes; it knows sizes and times, nothing about what the
+bytes mean.
+
+Timeline of one message offered at ``t`` on link ``src -> dst``
+-----------------------------------------------------------------
+1. **Queue.** Each transmitter is a FIFO: on directed links one transmitter per
+   link, on a shared medium one per node. The message waits until earlier
+   messages are completely on the wire. If the queue already holds
+   ``queue_limit_messages`` unfinished messages, or the new one would take it
+   past ``queue_limit_bytes`` wire bytes, the message is dropped
+   (``queue_overflow``).
+2. **Fragmentation.** A ``bytes`` payload is cut into fragments of at most
+   ``fragment_capacity_bytes`` (``mtu_bytes - frame_overhead_bytes``); a list
+   of fragments (e.g. MAVLink frames from :mod:`links.negotiation.codec`) is sent one
+   fragment per list item. Each fragment costs ``len + frame_overhead_bytes``
+   bytes on the wire. Fragments follow each other back to back.
+3. **Serialization.** ``ceil(wire_bits * 1e9 / bitrate_bps)`` ns per fragment,
+   computed exactly in rational arithmetic (a fragment has not arrived until
+   its last bit has, so partial nanoseconds round up).
+4. **Propagation.** ``range / propagation_speed_mps``, with the range from
+   ``position_of`` at the offer time ``t`` (not at the later transmit time,
+   so the network never asks for positions in the future), rounded to the
+   nearest ns (ties to even), the same for every fragment.
+5. **Latency + jitter**, once per message after the last fragment is received,
+   each rounded to the nearest ns. Unless ``reorder`` is set, a message is never
+   delivered before an earlier message on the same link (``src, dst``).
+
+So ``delivery = tx_start(first) + sum(serialization) + propagation + latency + jitter``,
+and the ``ideal`` preset delivers at exactly ``t``.
+
+Losses (a message arrives only when every fragment does)
+--------------------------------------------------------
+- ``loss``: the link's random loss model, one draw per fragment.
+- ``half_duplex``: on a half-duplex link (or medium) the receiver is deaf while
+  it transmits on a half-duplex link or the medium, and for ``turnaround_ms``
+  after (the transmitting link's turnaround); a fragment whose reception
+  overlaps that window is lost.
+- ``collision``: on a shared medium every transmission reaches every other
+  member node (each with its own propagation delay); two receptions that
+  overlap in time at a node destroy each other's fragments there.
+
+Intervals are half-open ``[start, end)``: back-to-back receptions do not collide.
+
+Causality
+---------
+Offers must come in non-decreasing time order, and never before the last
+``deliveries_until`` time. A delivery returned by ``deliveries_until(t)`` is
+final: everything that could still disturb it would start at or after ``t``.
+
+Randomness
+----------
+Every ordered pair ``(src, dst)`` has its own ``numpy.random.Generator`` seeded
+with ``[seed, src, dst]`` (node ids are non-negative integers), so a run is
+reproducible to the bit and adding a link leaves the draws of the others
+untouched. Per fragment the loss model draws (none: no draw; Bernoulli: one
+uniform; Gilbert-Elliott: one for the state transition, one for the loss;
+range-dependent: one uniform); per delivered-or-not message the jitter model
+draws once (none: no draw).
+"""
+
+from __future__ import annotations
+
+import bisect
+import heapq
+import math
+from collections import deque
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from fractions import Fraction
+from types import MappingProxyType
+from typing import Optional, Union
+
+import numpy as np
+import pyarrow as pa
+
+from cosim.clock import NS_PER_S, to_ns
+from links.errors import LinkError
+from links.modem.model import (
+    BernoulliLoss,
+    ExponentialJitter,
+    GilbertElliottLoss,
+    LinkParams,
+    NoJitter,
+    NoLoss,
+    NormalJitter,
+    RangeDependentLoss,
+    UniformJitter,
+)
+from links.modem.presets import resolve_link
+
+NodeId = int
+PositionOf = Callable[[NodeId, int], Sequence[float]]
+
+DROP_CAUSES = ("loss", "queue_overflow", "collision", "half_duplex")
+
+EVENTS_SCHEMA = pa.schema(
+    [
+        pa.field("time_ns", pa.int64()),
+        pa.field("event", pa.string()),
+        pa.field("src", pa.int64()),
+        pa.field("dst", pa.int64()),
+        pa.field("message_id", pa.int64()),
+        pa.field("kind", pa.string()),
+        pa.field("fragment_index", pa.int32()),
+        pa.field("fragment_count", pa.int32()),
+        pa.field("payload_bytes", pa.int64()),
+        pa.field("wire_bytes", pa.int64()),
+        pa.field("cause", pa.string()),
+        pa.field("delay_ns", pa.int64()),
+        pa.field("range_m", pa.float64()),
+    ]
+)
+"""Columns of :meth:`Network.events_table`.
+
+``event`` is one of ``send`` (message offered), ``fragment`` (a fragment put on
+the wire; ``time_ns`` = its transmit start), ``fragment_drop`` (a fragment lost
+at the receiver; ``time_ns`` = its reception end), ``drop`` (message lost,
+``cause`` = that of its first lost fragment, or ``queue_overflow`` at offer
+time) and ``delivery``. ``fragment_index`` is -1 on message-level rows;
+``delay_ns`` is set on ``delivery`` rows (delivery minus offer time).
+"""
+
+
+@dataclass(frozen=True)
+class SharedMedium:
+    """All ``nodes`` share one channel with parameters ``params``.
+
+    Every transmission is heard by every other member; overlapping receptions
+    collide; each node has one FIFO transmitter.
+    """
+
+    params: LinkParams
+    nodes: tuple[NodeId, ...]
+
+    def __post_init__(self) -> None:
+        if len(set(self.nodes)) != len(self.nodes) or len(self.nodes) < 2:
+            raise LinkError(f"shared medium needs >= 2 distinct nodes, got {self.nodes!r}")
+        for node in self.nodes:
+            _check_node_id(node)
+
+
+@dataclass(frozen=True)
+class Delivery:
+    """A message that arrived completely.
+
+    Attributes
+    ----------
+    t_ns
+        Delivery time on the virtual clock.
+    src, dst
+        Transmitter and receiver.
+    message_id, kind
+        As given to :meth:`Network.offer`.
+    fragments
+        The fragments as offered (for a codec: one MAVLink frame each).
+    offered_ns
+        When the message was offered.
+    """
+
+    t_ns: int
+    src: NodeId
+    dst: NodeId
+    message_id: int
+    kind: str
+    fragments: tuple[bytes, ...]
+    offered_ns: int
+
+    @property
+    def payload(self) -> bytes:
+        """The fragments joined back together."""
+        return b"".join(self.fragments)
+
+    @property
+    def delay_ns(self) -> int:
+        """Delivery time minus offer time."""
+        return self.t_ns - self.offered_ns
+
+
+@dataclass(frozen=True)
+class NetworkCounters:
+    """Totals since the network was created.
+
+    Attributes
+    ----------
+    messages_offered
+        Messages offered (a message to several destinations counts once per destination).
+    messages_delivered, messages_dropped, messages_in_flight
+        Outcomes; ``offered = delivered + dropped + in_flight``.
+    drops_by_cause
+        Dropped messages per cause (all of :data:`DROP_CAUSES` present).
+    wire_bits_sent
+        Per transmitting node: bits put on the wire (payload + overhead, every
+        transmitted fragment, lost or not; a broadcast on a shared medium once).
+    payload_bits_sent
+        Per transmitting node: payload bits of messages accepted for transmission
+        (per destination).
+    payload_bits_delivered
+        Per receiving node: payload bits of delivered messages.
+    """
+
+    messages_offered: int
+    messages_delivered: int
+    messages_dropped: int
+    messages_in_flight: int
+    drops_by_cause: Mapping[str, int]
+    wire_bits_sent: Mapping[NodeId, int]
+    payload_bits_sent: Mapping[NodeId, int]
+    payload_bits_delivered: Mapping[NodeId, int]
+
+
+@dataclass
+class _Fragment:
+    index: int
+    data: bytes
+    wire_bytes: int
+    tx_start_ns: int
+    tx_end_ns: int
+    rx_start_ns: int
+    rx_end_ns: int
+    transmission_id: int
+    randomly_lost: bool
+
+
+@dataclass
+class _InFlight:
+    order: int
+    src: NodeId
+    dst: NodeId
+    message_id: int
+    kind: str
+    offered_ns: int
+    delivery_ns: int
+    range_m: float
+    params: LinkParams
+    fragments: list[_Fragment]
+
+
+@dataclass
+class _PairState:
+    """Per ordered pair: its random stream, Gilbert-Elliott state, last delivery time."""
+
+    rng: np.random.Generator
+    in_bad_state: bool = False
+    last_delivery_ns: int = -1
+
+
+@dataclass
+class _Transmitter:
+    free_at_ns: int = 0
+    # (end of the message's last fragment, its wire bytes), oldest first
+    unfinished: deque = field(default_factory=deque)
+
+
+class _BusyIntervals:
+    """One node's busy intervals ``(start, end, tag)``, sorted by start, with overlap queries.
+
+    A query looks only at the intervals that can overlap it: those starting
+    after ``start - longest`` (the longest interval held) and not after its
+    end, found by bisection. Pruning drops a prefix. So an overloaded link
+    with an unbounded queue, which keeps thousands of future transmissions
+    scheduled, costs O(log n + k) per fragment instead of O(n).
+    """
+
+    def __init__(self) -> None:
+        self._starts: list[int] = []
+        self._items: list[tuple[int, int, int]] = []
+        self._longest = 0
+
+    def add(self, start: int, end: int, tag: int = -1) -> None:
+        i = bisect.bisect_right(self._starts, start)
+        self._starts.insert(i, start)
+        self._items.insert(i, (start, end, tag))
+        self._longest = max(self._longest, end - start)
+
+    def candidates(self, start: int, end: int) -> list[tuple[int, int, int]]:
+        """Every interval that may overlap ``[start, end]`` (a superset: callers test overlap)."""
+        lo = bisect.bisect_left(self._starts, start - self._longest)
+        hi = bisect.bisect_right(self._starts, max(start, end))
+        return self._items[lo:hi]
+
+    def prune(self, horizon: int) -> None:
+        """Forget intervals that end by ``horizon`` (at least all that start ``longest`` before it)."""
+        cut = bisect.bisect_left(self._starts, horizon - self._longest)
+        if cut:
+            del self._starts[:cut]
+            del self._items[:cut]
+
+
+def _check_node_id(node: object) -> None:
+    if isinstance(node, bool) or not isinstance(node, (int, np.integer)) or node < 0:
+        raise LinkError(f"node ids must be non-negative integers, got {node!r}")
+
+
+def fully_connected(nodes: Iterable[NodeId], params: LinkParams) -> dict[tuple[NodeId, NodeId], LinkParams]:
+    """Directed links ``i -> j`` for every ordered pair of distinct ``nodes``, all with ``params``."""
+    node_list = list(nodes)
+    return {(i, j): params for i in node_list for j in node_list if i != j}
+
+
+def serialization_ns(wire_bytes: int, bitrate_bps: float) -> int:
+    """Time to clock ``wire_bytes`` onto the wire: ``ceil(bits * 1e9 / bitrate)`` ns, exact."""
+    if math.isinf(bitrate_bps) or wire_bytes == 0:
+        return 0
+    return math.ceil(Fraction(wire_bytes * 8 * NS_PER_S) / Fraction(bitrate_bps))
+
+
+def propagation_ns(range_m: float, speed_mps: float) -> int:
+    """``range / speed`` in ns, nearest (ties to even), exact rational arithmetic."""
+    if math.isinf(speed_mps) or range_m == 0:
+        return 0
+    return round(Fraction(range_m) * NS_PER_S / Fraction(speed_mps))
+
+
+def _ms_to_ns(milliseconds: float) -> int:
+    return to_ns(milliseconds / 1000.0)
+
+
+class Network:
+    """Emulated modems between nodes, advanced by offers and delivery queries.
+
+    Parameters
+    ----------
+    links
+        Directed links ``{(src, dst): LinkParams}`` (see :func:`fully_connected`).
+    medium
+        Instead of ``links``: one shared channel for a set of nodes.
+    seed
+        Network seed; the stream of pair ``(src, dst)`` is seeded with ``[seed, src, dst]``.
+    position_of
+        ``position_of(node, t_ns) -> (north, east[, down])`` in metres; ranges are
+        Euclidean distances. ``None`` puts every node at the origin.
+
+    Raises
+    ------
+    links.errors.LinkError
+        Neither or both of ``links`` and ``medium``, bad node ids, negative seed.
+    """
+
+    def __init__(
+        self,
+        links: Optional[Mapping[tuple[NodeId, NodeId], LinkParams]] = None,
+        *,
+        medium: Optional[SharedMedium] = None,
+        seed: int = 0,
+        position_of: Optional[PositionOf] = None,
+    ) -> None:
+        if (links is None) == (medium is None):
+            raise LinkError("Network needs exactly one of links= (directed) or medium= (shared)")
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise LinkError(f"network seed must be a non-negative integer, got {seed!r}")
+        self._seed = int(seed)
+        self._medium = medium
+        self._position_of = position_of
+        if links is not None:
+            checked: dict[tuple[NodeId, NodeId], LinkParams] = {}
+            for key, params in links.items():
+                if not (isinstance(key, tuple) and len(key) == 2):
+                    raise LinkError(f"link keys must be (src, dst) tuples, got {key!r}")
+                src, dst = key
+                _check_node_id(src)
+                _check_node_id(dst)
+                if src == dst:
+                    raise LinkError(f"link {src}->{dst}: a node cannot link to itself")
+                if not isinstance(params, LinkParams):
+                    raise LinkError(f"link {src}->{dst}: expected LinkParams, got {type(params).__name__}")
+                checked[(int(src), int(dst))] = params
+            self._links: Mapping[tuple[NodeId, NodeId], LinkParams] = MappingProxyType(checked)
+        else:
+            assert medium is not None
+            self._links = MappingProxyType(fully_connected(medium.nodes, medium.params))
+        self._pairs: dict[tuple[NodeId, NodeId], _PairState] = {}
+        self._transmitters: dict[object, _Transmitter] = {}
+        self._pending: list[tuple[int, int, _InFlight]] = []
+        # Busy intervals per node: transmitting (half-duplex) and frames on the air arriving (medium).
+        self._deaf: dict[NodeId, _BusyIntervals] = {}
+        self._arrivals: dict[NodeId, _BusyIntervals] = {}
+        # Earliest reception start among pending messages: a heap with lazy deletion.
+        self._rx_starts: list[tuple[int, int]] = []
+        self._pending_orders: set[int] = set()
+        self._events: list[tuple] = []
+        self._order = 0
+        self._transmission_ids = 0
+        self._last_offer_ns = 0
+        self._watermark_ns = 0
+        self._offered = 0
+        self._delivered = 0
+        self._drops = dict.fromkeys(DROP_CAUSES, 0)
+        self._wire_bits: dict[NodeId, int] = {}
+        self._air_time: list[tuple[NodeId, int, int, int]] = []  # (src, start, end, bits) per fragment
+        self._payload_bits_sent: dict[NodeId, int] = {}
+        self._payload_bits_delivered: dict[NodeId, int] = {}
+
+    @classmethod
+    def from_preset(
+        cls,
+        preset: Union[str, LinkParams],
+        nodes: Sequence[NodeId],
+        *,
+        overrides: Optional[Mapping[str, object]] = None,
+        shared_medium: bool = False,
+        seed: int = 0,
+        position_of: Optional[PositionOf] = None,
+        path: str = "network",
+    ) -> "Network":
+        """A network of ``nodes``, all linked by one preset with overrides.
+
+        Parameters
+        ----------
+        preset
+            Preset name (see :func:`links.modem.presets.preset_names`) or parameters.
+        nodes
+            Node ids (vehicle ids).
+        overrides
+            Field overrides, as for :func:`links.modem.presets.resolve_link`.
+        shared_medium
+            One shared channel for all nodes (collisions) instead of a directed
+            link for every ordered pair.
+        seed, position_of
+            As for :class:`Network`.
+        path
+            Field-path prefix for configuration errors.
+
+        Raises
+        ------
+        links.errors.LinkConfigError
+            Unknown preset or invalid overrides.
+        """
+        params = resolve_link(preset, overrides, path=path)
+        if shared_medium:
+            return cls(medium=SharedMedium(params, tuple(nodes)), seed=seed, position_of=position_of)
+        return cls(fully_connected(nodes, params), seed=seed, position_of=position_of)
+
+    # ------------------------------------------------------------------ queries
+
+    @property
+    def links(self) -> Mapping[tuple[NodeId, NodeId], LinkParams]:
+        """The directed links (for a shared medium: every ordered pair of members)."""
+        return self._links
+
+    @property
+    def medium(self) -> Optional[SharedMedium]:
+        """The shared medium, or ``None`` for directed links."""
+        return self._medium
+
+    def link(self, src: NodeId, dst: NodeId) -> LinkParams:
+        """Parameters of ``src -> dst``; :class:`LinkError` if there is no such link."""
+        try:
+            return self._links[(src, dst)]
+        except KeyError:
+            raise LinkError(f"no link {src}->{dst}; links: {sorted(self._links)}") from None
+
+    @property
+    def counters(self) -> NetworkCounters:
+        """A snapshot of the totals."""
+        dropped = sum(self._drops.values())
+        return NetworkCounters(
+            messages_offered=self._offered,
+            messages_delivered=self._delivered,
+            messages_dropped=dropped,
+            messages_in_flight=self._offered - self._delivered - dropped,
+            drops_by_cause=MappingProxyType(dict(self._drops)),
+            wire_bits_sent=MappingProxyType(dict(self._wire_bits)),
+            payload_bits_sent=MappingProxyType(dict(self._payload_bits_sent)),
+            payload_bits_delivered=MappingProxyType(dict(self._payload_bits_delivered)),
+        )
+
+    def wire_bits_transmitted(self, t_ns: int) -> dict[NodeId, float]:
+        """Per transmitting node: bits actually on the air by ``t_ns``.
+
+        :attr:`counters` counts a message's bits when it is accepted into the
+        queue; this counts only what the modem has transmitted by ``t_ns``
+        (a fragment in progress pro rata), so a rate from it never exceeds the
+        bitrate.
+        """
+        out: dict[NodeId, float] = {}
+        for src, start, end, bits in self._air_time:
+            if start >= t_ns:
+                continue
+            share = 1.0 if end <= t_ns or end == start else (t_ns - start) / (end - start)
+            out[src] = out.get(src, 0.0) + bits * share
+        return out
+
+    def events_table(self) -> pa.Table:
+        """Every event so far, ordered by ``time_ns`` (ties: in the order they were logged).
+
+        Returns
+        -------
+        pyarrow.Table
+            With schema :data:`EVENTS_SCHEMA`.
+        """
+        if not self._events:
+            return EVENTS_SCHEMA.empty_table()
+        times = np.fromiter((row[0] for row in self._events), dtype=np.int64, count=len(self._events))
+        order = np.argsort(times, kind="stable")
+        rows = [self._events[i] for i in order]
+        columns = list(zip(*rows))
+        arrays = [pa.array(list(col), type=fld.type) for col, fld in zip(columns, EVENTS_SCHEMA)]
+        return pa.Table.from_arrays(arrays, schema=EVENTS_SCHEMA)
+
+    # ------------------------------------------------------------------ offering
+
+    def offer(
+        self,
+        t_ns: int,
+        src: NodeId,
+        dst: Union[NodeId, Sequence[NodeId]],
+        payload: Union[bytes, Sequence[bytes]],
+        message_id: int,
+        kind: str = "negotiation",
+    ) -> None:
+        """Hand a message to ``src``'s modem at time ``t_ns``.
+
+        Parameters
+        ----------
+        t_ns
+            Offer time; not before the previous offer nor the last ``deliveries_until``.
+        src
+            Transmitting node.
+        dst
+            Receiving node, or several: on directed links one copy per link, on a
+            shared medium one broadcast transmission heard by all.
+        payload
+            ``bytes`` (fragmented to the link's MTU here) or a sequence of
+            fragments, each at most ``fragment_capacity_bytes``.
+        message_id
+            Caller's id, echoed in deliveries and events (an integer).
+        kind
+            Free label carried into deliveries and events.
+
+        Raises
+        ------
+        links.errors.LinkError
+            Time going backwards, unknown link, fragment larger than the MTU allows.
+        """
+        t_ns = self._check_offer_time(t_ns)
+        destinations = [dst] if isinstance(dst, (int, np.integer)) else list(dst)
+        if not destinations:
+            raise LinkError("offer: no destination")
+        if len(set(destinations)) != len(destinations):
+            raise LinkError(f"offer: repeated destination in {destinations!r}")
+        if isinstance(message_id, bool) or not isinstance(message_id, (int, np.integer)):
+            raise LinkError(f"offer: message_id must be an integer, got {message_id!r}")
+        for node in destinations:
+            self.link(src, node)
+        if self._medium is None:
+            for node in destinations:
+                self._transmit(t_ns, src, [node], payload, int(message_id), kind, transmitter_key=(src, node))
+        else:
+            self._transmit(t_ns, src, destinations, payload, int(message_id), kind, transmitter_key=src)
+
+    def _check_offer_time(self, t_ns: int) -> int:
+        if isinstance(t_ns, bool) or not isinstance(t_ns, (int, np.integer)):
+            raise LinkError(f"offer: t_ns must be an integer number of nanoseconds, got {t_ns!r}")
+        t_ns = int(t_ns)
+        floor = max(self._last_offer_ns, self._watermark_ns)
+        if t_ns < floor:
+            raise LinkError(f"offer at {t_ns} ns is before an earlier offer or delivery query ({floor} ns)")
+        self._last_offer_ns = t_ns
+        return t_ns
+
+    def _fragments(self, payload: Union[bytes, Sequence[bytes]], params: LinkParams) -> list[bytes]:
+        capacity = params.fragment_capacity_bytes
+        if isinstance(payload, (bytes, bytearray, memoryview)):
+            data = bytes(payload)
+            if capacity is None or len(data) <= capacity:
+                return [data]
+            return [data[i : i + capacity] for i in range(0, len(data), capacity)]
+        fragments = [bytes(piece) for piece in payload]
+        if not fragments:
+            raise LinkError("offer: empty fragment list")
+        if capacity is not None:
+            for index, piece in enumerate(fragments):
+                if len(piece) > capacity:
+                    raise LinkError(
+                        f"offer: fragment {index} has {len(piece)} bytes, more than the link carries "
+                        f"per fragment ({capacity} = mtu_bytes {params.mtu_bytes} - "
+                        f"frame_overhead_bytes {params.frame_overhead_bytes})"
+                    )
+        return fragments
+
+    def _pair(self, src: NodeId, dst: NodeId) -> _PairState:
+        state = self._pairs.get((src, dst))
+        if state is None:
+            state = _PairState(rng=np.random.default_rng([self._seed, src, dst]))
+            self._pairs[(src, dst)] = state
+        return state
+
+    def _range_m(self, src: NodeId, dst: NodeId, t_ns: int) -> float:
+        if self._position_of is None:
+            return 0.0
+        here = self._position_of(src, t_ns)
+        there = self._position_of(dst, t_ns)
+        distance = math.dist([float(x) for x in here], [float(x) for x in there])
+        if not math.isfinite(distance):
+            raise LinkError(f"position_of gave a non-finite range {src}->{dst} at {t_ns} ns")
+        return distance
+
+    def _log(
+        self,
+        time_ns: int,
+        event: str,
+        src: NodeId,
+        dst: Optional[NodeId],
+        message_id: int,
+        kind: str,
+        fragment_index: int,
+        fragment_count: int,
+        payload_bytes: int,
+        wire_bytes: int,
+        cause: Optional[str] = None,
+        delay_ns: Optional[int] = None,
+        range_m: Optional[float] = None,
+    ) -> None:
+        self._events.append(
+            (time_ns, event, src, dst, message_id, kind, fragment_index, fragment_count,
+             payload_bytes, wire_bytes, cause, delay_ns, range_m)
+        )
+
+    def _queue_has_room(self, transmitter: _Transmitter, t_ns: int, wire_bytes: int, params: LinkParams) -> bool:
+        while transmitter.unfinished and transmitter.unfinished[0][0] <= t_ns:
+            transmitter.unfinished.popleft()
+        if params.queue_limit_messages is not None and len(transmitter.unfinished) >= params.queue_limit_messages:
+            return False
+        if params.queue_limit_bytes is not None:
+            queued = sum(size for _, size in transmitter.unfinished)
+            if queued + wire_bytes > params.queue_limit_bytes:
+                return False
+        return True
+
+    def _transmit(
+        self,
+        t_ns: int,
+        src: NodeId,
+        destinations: list[NodeId],
+        payload: Union[bytes, Sequence[bytes]],
+        message_id: int,
+        kind: str,
+        transmitter_key: object,
+    ) -> None:
+        params = self._links[(src, destinations[0])]
+        pieces = self._fragments(payload, params)
+        count = len(pieces)
+        payload_bytes = sum(len(piece) for piece in pieces)
+        wire_sizes = [len(piece) + params.frame_overhead_bytes for piece in pieces]
+        wire_total = sum(wire_sizes)
+        for node in destinations:
+            self._offered += 1
+            self._log(t_ns, "send", src, node, message_id, kind, -1, count, payload_bytes, wire_total)
+
+        transmitter = self._transmitters.setdefault(transmitter_key, _Transmitter())
+        if not self._queue_has_room(transmitter, t_ns, wire_total, params):
+            for node in destinations:
+                self._drops["queue_overflow"] += 1
+                self._log(t_ns, "drop", src, node, message_id, kind, -1, count, payload_bytes, wire_total,
+                          cause="queue_overflow")
+            return
+
+        # schedule the fragments back to back on the transmitter
+        start = max(t_ns, transmitter.free_at_ns)
+        schedule = []
+        for size in wire_sizes:
+            end = start + serialization_ns(size, params.bitrate_bps)
+            schedule.append((start, end, self._transmission_ids))
+            self._transmission_ids += 1
+            start = end
+        transmitter.free_at_ns = start
+        transmitter.unfinished.append((start, wire_total))
+        self._wire_bits[src] = self._wire_bits.get(src, 0) + 8 * wire_total
+        self._air_time.extend((src, tx_start, tx_end, 8 * size) for (tx_start, tx_end, _), size in zip(schedule, wire_sizes))
+        self._payload_bits_sent[src] = self._payload_bits_sent.get(src, 0) + 8 * payload_bytes * len(destinations)
+        for index, ((tx_start, _tx_end, _tid), size) in enumerate(zip(schedule, wire_sizes)):
+            self._log(tx_start, "fragment", src, destinations[0] if len(destinations) == 1 else None,
+                      message_id, kind, index, count, len(pieces[index]), size)
+        if params.half_duplex:
+            turnaround = _ms_to_ns(params.turnaround_ms)
+            self._deaf.setdefault(src, _BusyIntervals()).add(schedule[0][0], schedule[-1][1] + turnaround)
+        if self._medium is not None:
+            for node in self._medium.nodes:
+                if node == src:
+                    continue
+                delay = propagation_ns(self._range_m(src, node, t_ns), params.propagation_speed_mps)
+                arrivals = self._arrivals.setdefault(node, _BusyIntervals())
+                for tx_start, tx_end, tid in schedule:
+                    arrivals.add(tx_start + delay, tx_end + delay, tid)
+
+        for node in destinations:
+            self._schedule_reception(t_ns, src, node, params, pieces, wire_sizes, schedule, message_id, kind)
+
+    def _schedule_reception(
+        self,
+        t_ns: int,
+        src: NodeId,
+        dst: NodeId,
+        params: LinkParams,
+        pieces: list[bytes],
+        wire_sizes: list[int],
+        schedule: list[tuple[int, int, int]],
+        message_id: int,
+        kind: str,
+    ) -> None:
+        pair = self._pair(src, dst)
+        range_m = self._range_m(src, dst, t_ns)
+        delay = propagation_ns(range_m, params.propagation_speed_mps)
+        fragments = []
+        for index, (piece, size, (tx_start, tx_end, tid)) in enumerate(zip(pieces, wire_sizes, schedule)):
+            fragments.append(
+                _Fragment(
+                    index=index,
+                    data=piece,
+                    wire_bytes=size,
+                    tx_start_ns=tx_start,
+                    tx_end_ns=tx_end,
+                    rx_start_ns=tx_start + delay,
+                    rx_end_ns=tx_end + delay,
+                    transmission_id=tid,
+                    randomly_lost=self._draw_loss(pair, params, range_m),
+                )
+            )
+        delivery = fragments[-1].rx_end_ns + _ms_to_ns(params.latency_ms) + self._draw_jitter_ns(pair, params)
+        if not params.reorder:
+            delivery = max(delivery, pair.last_delivery_ns)
+            pair.last_delivery_ns = delivery
+        message = _InFlight(
+            order=self._order,
+            src=src,
+            dst=dst,
+            message_id=message_id,
+            kind=kind,
+            offered_ns=t_ns,
+            delivery_ns=delivery,
+            range_m=range_m,
+            params=params,
+            fragments=fragments,
+        )
+        heapq.heappush(self._pending, (delivery, self._order, message))
+        heapq.heappush(self._rx_starts, (fragments[0].rx_start_ns, self._order))
+        self._pending_orders.add(self._order)
+        self._order += 1
+
+    @staticmethod
+    def _draw_loss(pair: _PairState, params: LinkParams, range_m: float) -> bool:
+        loss = params.loss
+        if isinstance(loss, NoLoss):
+            return False
+        rng = pair.rng
+        if isinstance(loss, BernoulliLoss):
+            return bool(rng.random() < loss.p)
+        if isinstance(loss, GilbertElliottLoss):
+            if pair.in_bad_state:
+                if rng.random() < loss.r:
+                    pair.in_bad_state = False
+            elif rng.random() < loss.p:
+                pair.in_bad_state = True
+            probability = loss.loss_bad if pair.in_bad_state else loss.loss_good
+            return bool(rng.random() < probability)
+        if isinstance(loss, RangeDependentLoss):
+            return bool(rng.random() < loss.packet_error_rate(range_m))
+        raise LinkError(f"unsupported loss model {loss!r}")
+
+    @staticmethod
+    def _draw_jitter_ns(pair: _PairState, params: LinkParams) -> int:
+        jitter = params.jitter
+        if isinstance(jitter, NoJitter):
+            return 0
+        rng = pair.rng
+        if isinstance(jitter, UniformJitter):
+            return _ms_to_ns(rng.uniform(0.0, jitter.width_ms))
+        if isinstance(jitter, NormalJitter):
+            if jitter.sigma_ms == 0:
+                return _ms_to_ns(jitter.mean_ms)
+            while True:  # truncated at 0 by resampling; acceptance >= 1/2 since mean >= 0
+                value = rng.normal(jitter.mean_ms, jitter.sigma_ms)
+                if value >= 0.0:
+                    return _ms_to_ns(value)
+        if isinstance(jitter, ExponentialJitter):
+            return _ms_to_ns(rng.exponential(jitter.mean_ms)) if jitter.mean_ms > 0 else 0
+        raise LinkError(f"unsupported jitter model {jitter!r}")
+
+    # ------------------------------------------------------------------ delivering
+
+    def deliveries_until(self, t_ns: int) -> list[Delivery]:
+        """Remove and return every message delivered at or before ``t_ns``, in time order.
+
+        Messages whose fate is decided by then (delivered or dropped) are logged.
+        After this call, offers must have ``t_ns`` or later.
+
+        Parameters
+        ----------
+        t_ns
+            Virtual time; not before an earlier query.
+
+        Returns
+        -------
+        list of Delivery
+            Ordered by delivery time, ties in offer order.
+        """
+        if isinstance(t_ns, bool) or not isinstance(t_ns, (int, np.integer)):
+            raise LinkError(f"deliveries_until: t_ns must be an integer, got {t_ns!r}")
+        t_ns = int(t_ns)
+        if t_ns < self._watermark_ns:
+            raise LinkError(f"deliveries_until({t_ns}) is before an earlier query ({self._watermark_ns} ns)")
+        self._watermark_ns = t_ns
+        delivered = []
+        while self._pending and self._pending[0][0] <= t_ns:
+            _, order, message = heapq.heappop(self._pending)
+            self._pending_orders.discard(order)
+            delivery = self._resolve(message)
+            if delivery is not None:
+                delivered.append(delivery)
+        self._prune()
+        return delivered
+
+    def _fragment_fate(self, message: _InFlight, fragment: _Fragment) -> Optional[str]:
+        if fragment.randomly_lost:
+            return "loss"
+        start, end = fragment.rx_start_ns, fragment.rx_end_ns
+        if message.params.half_duplex and message.dst in self._deaf:
+            for deaf_start, deaf_end, _ in self._deaf[message.dst].candidates(start, end):
+                if deaf_start < end and start < deaf_end or deaf_start <= start < deaf_end:
+                    return "half_duplex"
+        if self._medium is not None and message.dst in self._arrivals:
+            for other_start, other_end, tid in self._arrivals[message.dst].candidates(start, end):
+                if tid != fragment.transmission_id and other_start < end and start < other_end:
+                    return "collision"
+        return None
+
+    def _resolve(self, message: _InFlight) -> Optional[Delivery]:
+        count = len(message.fragments)
+        payload_bytes = sum(len(fragment.data) for fragment in message.fragments)
+        wire_bytes = sum(fragment.wire_bytes for fragment in message.fragments)
+        first_cause = None
+        first_time = 0
+        for fragment in message.fragments:
+            cause = self._fragment_fate(message, fragment)
+            if cause is None:
+                continue
+            self._log(fragment.rx_end_ns, "fragment_drop", message.src, message.dst, message.message_id,
+                      message.kind, fragment.index, count, len(fragment.data), fragment.wire_bytes,
+                      cause=cause, range_m=message.range_m)
+            if first_cause is None:
+                first_cause, first_time = cause, fragment.rx_end_ns
+        if first_cause is not None:
+            self._drops[first_cause] += 1
+            self._log(first_time, "drop", message.src, message.dst, message.message_id, message.kind, -1,
+                      count, payload_bytes, wire_bytes, cause=first_cause, range_m=message.range_m)
+            return None
+        self._delivered += 1
+        self._payload_bits_delivered[message.dst] = (
+            self._payload_bits_delivered.get(message.dst, 0) + 8 * payload_bytes
+        )
+        self._log(message.delivery_ns, "delivery", message.src, message.dst, message.message_id, message.kind,
+                  -1, count, payload_bytes, wire_bytes, delay_ns=message.delivery_ns - message.offered_ns,
+                  range_m=message.range_m)
+        return Delivery(
+            t_ns=message.delivery_ns,
+            src=message.src,
+            dst=message.dst,
+            message_id=message.message_id,
+            kind=message.kind,
+            fragments=tuple(fragment.data for fragment in message.fragments),
+            offered_ns=message.offered_ns,
+        )
+
+    def _prune(self) -> None:
+        """Forget busy intervals that can no longer overlap a pending or future reception."""
+        while self._rx_starts and self._rx_starts[0][1] not in self._pending_orders:
+            heapq.heappop(self._rx_starts)  # that message was resolved
+        horizon = min(self._watermark_ns, self._rx_starts[0][0]) if self._rx_starts else self._watermark_ns
+        for intervals in self._deaf.values():
+            intervals.prune(horizon)
+        for intervals in self._arrivals.values():
+            intervals.prune(horizon)

@@ -1,0 +1,623 @@
+"""Negotiation messages as signed MAVLink 2 frames of the project dialect.
+
+A negotiation message is (sender id, control step, round, eta trajectory (K, 3),
+theta consensus sequence (K, 3)). It is serialized to an application payload
+by an *encoding*, the payload is cut into ``DMPC_TRAJECTORY_FRAGMENT`` frames
+(``links/dmpc.xml``) that fit a given frame size (the link's
+``fragment_capacity_bytes``), and every frame is signed (MAVLink 2 signing,
+SHA-256 of a 32-byte key).
+
+Encodings (payload layout: eta row-major, then theta row-major, little endian)
+----------------------------------------------------------------------------
+``paper``
+    float32 eta and theta at all K knots: ``K * 6 * 4`` bytes (K = 30: 720 bytes =
+    5760 bits, the paper's 1.728 Mbit/s at 15 rounds per 50 ms). Decoding gives
+    the float32 values back bit for bit.
+``float64``
+    double precision at all K knots: ``K * 6 * 8`` bytes. Lossless for the
+    controllers' float64 trajectories: with the ``ideal`` preset the closed loop
+    is then the in-process link's to the last bit (a test checks it).
+``float16``
+    IEEE half precision at all K knots: ``K * 6 * 2`` bytes. Relative error
+    <= 2**-11; magnitudes above 65504 become inf.
+``knots:M``
+    float32 at M of the K knots (2 <= M <= 255), indices
+    ``(i * (K - 1)) // (M - 1)`` for ``i = 0..M-1`` (first and last knot always
+    included, exact integer arithmetic); ``min(M, K) * 6 * 4`` bytes. The receiver
+    interpolates linearly (in float64, stored as float32) back to K knots; the sent
+    knots come back bit for bit.
+
+Decoded arrays are float32 (shape (K, 3)), float64 for ``float64``.
+
+Frames and signing
+------------------
+Frame = 10 header + payload (15 fixed bytes + up to 240 data bytes, MAVLink 2
+trailing-zero truncation applies) + 2 CRC + 13 signature bytes, so 41 to 280
+bytes. The MAVLink system id is the sender's vehicle id. Signing timestamps
+(10 us units since 2015-01-01) come from the virtual clock:
+``timestamp_base + t_ns // 10_000``, never less than the previous one plus one,
+so runs are reproducible to the bit and timestamps strictly increase per sender.
+
+The decoder never raises on input bytes. It rejects, and counts by reason in
+:attr:`NegotiationDecoder.rejected`: ``malformed`` (not a MAVLink 2 frame,
+trailing bytes), ``truncated``, ``unknown_message``, ``crc``, ``unsigned``,
+``bad_signature`` (wrong key, forged or corrupted signature), ``replay``
+(signing timestamp not newer than the last accepted one on the same
+(link id, system, component) stream), ``unexpected_message`` (validly signed
+but not a DMPC fragment) and ``invalid_content`` (validly signed but
+inconsistent fragment fields or payload size). It checks the signature itself
+before pymavlink sees the frame, because pymavlink's ``check_signature``
+records a stream's timestamp *before* it verifies the signature (a forged frame
+with a future timestamp would then make genuine frames look like replays).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import hmac
+import struct
+from collections.abc import Mapping
+from dataclasses import dataclass
+from types import MappingProxyType
+from typing import Literal, Optional, Union
+
+import numpy as np
+
+from links.errors import LinkConfigError, LinkError
+from links.negotiation.dialect import load_dialect
+
+HEADER_BYTES = 10
+CRC_BYTES = 2
+SIGNATURE_BYTES = 13
+FRAME_OVERHEAD_BYTES = HEADER_BYTES + CRC_BYTES + SIGNATURE_BYTES
+FRAGMENT_FIELDS_BYTES = 15  # step u32, message_seq u16, horizon_knots u16, 7 x u8
+MAX_DATA_BYTES = 240
+MAX_FRAME_BYTES = FRAME_OVERHEAD_BYTES + FRAGMENT_FIELDS_BYTES + MAX_DATA_BYTES  # 280
+MIN_FRAME_BYTES = FRAME_OVERHEAD_BYTES + FRAGMENT_FIELDS_BYTES + 1  # 41
+MAX_FRAGMENTS = 255
+
+MAVLINK2_MAGIC = 0xFD
+SIGNED_FLAG = 0x01
+COMPONENT_ID = 191  # MAV_COMP_ID_ONBOARD_COMPUTER
+
+SIGNING_UNITS_PER_S = 100_000  # 10 us
+NS_PER_SIGNING_UNIT = 10_000
+SIGNING_EPOCH_UNIX_S = 1_420_070_400  # 2015-01-01T00:00:00Z
+DEFAULT_TIMESTAMP_BASE = (1_767_225_600 - SIGNING_EPOCH_UNIX_S) * SIGNING_UNITS_PER_S  # 2026-01-01
+"""Signing timestamp at virtual time 0: a fixed date, so runs are reproducible."""
+
+ENCODING_IDS = MappingProxyType({"paper": 0, "float16": 1, "knots": 2, "float64": 3})
+ENCODING_NAMES = MappingProxyType({value: name for name, value in ENCODING_IDS.items()})
+REJECT_REASONS = (
+    "malformed",
+    "truncated",
+    "unknown_message",
+    "crc",
+    "unsigned",
+    "bad_signature",
+    "replay",
+    "unexpected_message",
+    "invalid_content",
+)
+
+
+def signing_key(key: Union[str, bytes]) -> bytes:
+    """The 32-byte MAVLink 2 secret key for a scenario key string: ``sha256(key)``.
+
+    Parameters
+    ----------
+    key
+        A key string (UTF-8) or bytes; a 32-byte ``bytes`` is still hashed, so
+        the same string always gives the same key.
+    """
+    raw = key.encode("utf-8") if isinstance(key, str) else bytes(key)
+    return hashlib.sha256(raw).digest()
+
+
+# --------------------------------------------------------------------------- encodings
+
+
+#: Encodings that send every knot, and their wire dtype.
+_WHOLE_TRAJECTORY_DTYPES = {"paper": "<f4", "float64": "<f8", "float16": "<f2"}
+
+
+@dataclass(frozen=True)
+class Encoding:
+    """A payload encoding: ``paper``, ``float64``, ``float16`` or ``knots`` with ``knots`` = M."""
+
+    name: Literal["paper", "float64", "float16", "knots"]
+    knots: int = 0
+
+    @classmethod
+    def parse(cls, spec: Union[str, Encoding], path: str = "encoding") -> Encoding:
+        """``"paper"``, ``"float64"``, ``"float16"`` or ``"knots:M"`` (2 <= M <= 255) into an :class:`Encoding`.
+
+        Raises
+        ------
+        links.errors.LinkConfigError
+            Naming ``path`` and the known encodings.
+        """
+        if isinstance(spec, Encoding):
+            return spec
+        text = str(spec).strip()
+        if text in _WHOLE_TRAJECTORY_DTYPES:
+            return cls(text)
+        if text.startswith("knots:"):
+            try:
+                count = int(text.split(":", 1)[1])
+            except ValueError:
+                count = -1
+            if 2 <= count <= 255:
+                return cls("knots", count)
+            raise LinkConfigError(f"{path}: knots:M needs an integer 2 <= M <= 255, got {spec!r}")
+        raise LinkConfigError(f"{path}: unknown encoding {spec!r}; known: paper, float64, float16, knots:M")
+
+    def __str__(self) -> str:
+        return f"knots:{self.knots}" if self.name == "knots" else self.name
+
+    def payload_bytes(self, horizon_knots: int) -> int:
+        """Payload size for a trajectory of ``horizon_knots`` knots."""
+        if self.name == "knots":
+            return min(self.knots, horizon_knots) * 24
+        return horizon_knots * 6 * np.dtype(_WHOLE_TRAJECTORY_DTYPES[self.name]).itemsize
+
+
+def knot_indices(horizon_knots: int, sent_knots: int) -> np.ndarray:
+    """Indices of the knots ``knots:M`` transmits (first and last always)."""
+    count = min(sent_knots, horizon_knots)
+    if count <= 1:
+        return np.zeros(1, dtype=np.int64)
+    return np.array([(i * (horizon_knots - 1)) // (count - 1) for i in range(count)], dtype=np.int64)
+
+
+@dataclass(frozen=True, eq=False)
+class WireMessage:
+    """What one agent tells its neighbours in one negotiation round.
+
+    Attributes
+    ----------
+    sender_id
+        Vehicle id, 0..255 (also the MAVLink system id).
+    step
+        Control step, 0..2**32-1.
+    round
+        Negotiation round within the step, 0..255.
+    eta
+        Predicted trajectory, shape (K, 3) (K = 1..65535).
+    theta
+        Consensus sequence, shape (K, 3).
+    """
+
+    sender_id: int
+    step: int
+    round: int
+    eta: np.ndarray
+    theta: np.ndarray
+
+    def __post_init__(self) -> None:
+        _check_int("sender_id", self.sender_id, 0, 255)
+        _check_int("step", self.step, 0, 2**32 - 1)
+        _check_int("round", self.round, 0, 255)
+        eta = np.asarray(self.eta)
+        theta = np.asarray(self.theta)
+        for name, array in (("eta", eta), ("theta", theta)):
+            if array.ndim != 2 or array.shape[1] != 3 or not 1 <= array.shape[0] <= 65535:
+                raise LinkError(f"negotiation message {name}: expected shape (K, 3), 1 <= K <= 65535, got {array.shape}")
+            if not np.issubdtype(array.dtype, np.floating) and not np.issubdtype(array.dtype, np.integer):
+                raise LinkError(f"negotiation message {name}: expected numbers, got dtype {array.dtype}")
+        if eta.shape != theta.shape:
+            raise LinkError(f"negotiation message: eta {eta.shape} and theta {theta.shape} differ in shape")
+        object.__setattr__(self, "eta", eta)
+        object.__setattr__(self, "theta", theta)
+
+    @property
+    def horizon_knots(self) -> int:
+        """K."""
+        return int(self.eta.shape[0])
+
+    def same_content(self, other: WireMessage) -> bool:
+        """Exactly equal ids, shapes, dtypes and array bytes."""
+        return (
+            (self.sender_id, self.step, self.round) == (other.sender_id, other.step, other.round)
+            and self.eta.dtype == other.eta.dtype
+            and self.theta.dtype == other.theta.dtype
+            and self.eta.shape == other.eta.shape
+            and self.eta.tobytes() == other.eta.tobytes()
+            and self.theta.tobytes() == other.theta.tobytes()
+        )
+
+
+def _check_int(name: str, value: object, low: int, high: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not low <= value <= high:
+        raise LinkError(f"negotiation message {name}: expected an integer in [{low}, {high}], got {value!r}")
+
+
+def encode_payload(message: WireMessage, encoding: Union[str, Encoding] = "paper") -> bytes:
+    """The application payload of ``message`` (what :func:`payload_bits` counts)."""
+    chosen = Encoding.parse(encoding)
+    if chosen.name in _WHOLE_TRAJECTORY_DTYPES:
+        parts = (message.eta, message.theta)
+        dtype = _WHOLE_TRAJECTORY_DTYPES[chosen.name]
+    else:
+        indices = knot_indices(message.horizon_knots, chosen.knots)
+        parts = (message.eta[indices], message.theta[indices])
+        dtype = "<f4"
+    with np.errstate(over="ignore"):
+        return b"".join(np.ascontiguousarray(part, dtype=dtype).tobytes() for part in parts)
+
+
+def decode_payload(payload: bytes, encoding: Encoding, horizon_knots: int) -> tuple[np.ndarray, np.ndarray]:
+    """Inverse of :func:`encode_payload`: float32 (K, 3) eta and theta.
+
+    Raises
+    ------
+    links.errors.LinkError
+        If the payload size does not match the encoding and K.
+    """
+    expected = encoding.payload_bytes(horizon_knots)
+    if len(payload) != expected:
+        raise LinkError(f"payload has {len(payload)} bytes, {encoding} with K={horizon_knots} needs {expected}")
+    if encoding.name in _WHOLE_TRAJECTORY_DTYPES:
+        dtype = _WHOLE_TRAJECTORY_DTYPES[encoding.name]
+        out_dtype = np.float64 if encoding.name == "float64" else np.float32
+        values = np.frombuffer(payload, dtype=dtype).reshape(2, horizon_knots, 3).astype(out_dtype)
+        return values[0].copy(), values[1].copy()
+    indices = knot_indices(horizon_knots, encoding.knots)
+    sent = np.frombuffer(payload, dtype="<f4").reshape(2, len(indices), 3)
+    if len(indices) == horizon_knots:
+        return sent[0].astype(np.float32), sent[1].astype(np.float32)
+    grid = np.arange(horizon_knots, dtype=np.float64)
+    full = np.empty((2, horizon_knots, 3), dtype=np.float32)
+    for which in range(2):
+        for column in range(3):
+            full[which, :, column] = np.interp(grid, indices, sent[which, :, column].astype(np.float64))
+        full[which, indices, :] = sent[which]  # sent knots exactly
+    return full[0], full[1]
+
+
+def payload_bits(message: WireMessage, encoding: Union[str, Encoding] = "paper") -> int:
+    """Application payload bits of ``message`` in ``encoding`` (no MAVLink framing).
+
+    ``paper`` with K = 30 gives ``30 * 6 * 32 = 5760``.
+    """
+    return 8 * Encoding.parse(encoding).payload_bytes(message.horizon_knots)
+
+
+# --------------------------------------------------------------------------- encoder
+
+
+@dataclass(frozen=True)
+class EncodedMessage:
+    """The frames of one negotiation message.
+
+    Attributes
+    ----------
+    message_id
+        The per-sender sequence number in the frames (0..65535, wraps).
+    frames
+        Signed MAVLink 2 frames, in fragment order; offer them to the network as
+        the fragment list.
+    payload_bits
+        Application payload bits (see :func:`payload_bits`).
+    encoding
+        The encoding used.
+    """
+
+    message_id: int
+    frames: tuple[bytes, ...]
+    payload_bits: int
+    encoding: Encoding
+
+    @property
+    def frame_bits(self) -> int:
+        """Bits of all frames (payload + MAVLink header, CRC and signature)."""
+        return 8 * sum(len(frame) for frame in self.frames)
+
+
+class NegotiationEncoder:
+    """Turns one sender's negotiation messages into signed, fragmented frames.
+
+    Parameters
+    ----------
+    sender_id
+        Vehicle id (0..255), used as the MAVLink system id.
+    key
+        Scenario key string (or bytes); the secret is :func:`signing_key` of it.
+    encoding
+        ``"paper"``, ``"float16"`` or ``"knots:M"``.
+    link_id
+        MAVLink 2 signing link id (0..255).
+    timestamp_base
+        Signing timestamp at virtual time 0 (10 us units since 2015-01-01).
+    """
+
+    def __init__(
+        self,
+        sender_id: int,
+        key: Union[str, bytes],
+        *,
+        encoding: Union[str, Encoding] = "paper",
+        link_id: int = 0,
+        timestamp_base: int = DEFAULT_TIMESTAMP_BASE,
+    ) -> None:
+        _check_int("sender_id", sender_id, 0, 255)
+        _check_int("link_id", link_id, 0, 255)
+        if not 0 <= timestamp_base < 2**47:
+            raise LinkError(f"timestamp_base must be in [0, 2**47), got {timestamp_base}")
+        self._dialect = load_dialect()
+        self._sender_id = int(sender_id)
+        self._encoding = Encoding.parse(encoding)
+        self._timestamp_base = int(timestamp_base)
+        self._mav = self._dialect.MAVLink(None, srcSystem=self._sender_id, srcComponent=COMPONENT_ID)
+        self._mav.signing.secret_key = signing_key(key)
+        self._mav.signing.sign_outgoing = True
+        self._mav.signing.link_id = int(link_id)
+        self._mav.signing.timestamp = 0
+        self._next_message_id = 0
+
+    @property
+    def encoding(self) -> Encoding:
+        """The encoding this encoder uses."""
+        return self._encoding
+
+    def encode(self, message: WireMessage, t_ns: int, max_frame_bytes: Optional[int] = None) -> EncodedMessage:
+        """Frames of ``message`` sent at virtual time ``t_ns``, each at most ``max_frame_bytes``.
+
+        Parameters
+        ----------
+        message
+            Its ``sender_id`` must be this encoder's.
+        t_ns
+            Virtual time (sets the signing timestamp; non-decreasing per encoder).
+        max_frame_bytes
+            Largest frame allowed (a link's ``fragment_capacity_bytes``); ``None``
+            or anything above 280 means full 280-byte frames.
+
+        Raises
+        ------
+        links.errors.LinkError
+            Wrong sender, frame size below 41 bytes, or more than 255 fragments needed.
+        """
+        if message.sender_id != self._sender_id:
+            raise LinkError(f"encoder of vehicle {self._sender_id} got a message from {message.sender_id}")
+        frame_limit = MAX_FRAME_BYTES if max_frame_bytes is None else min(int(max_frame_bytes), MAX_FRAME_BYTES)
+        if frame_limit < MIN_FRAME_BYTES:
+            raise LinkError(
+                f"max_frame_bytes {max_frame_bytes} is below the smallest signed DMPC frame ({MIN_FRAME_BYTES} bytes)"
+            )
+        chunk = frame_limit - FRAME_OVERHEAD_BYTES - FRAGMENT_FIELDS_BYTES
+        payload = encode_payload(message, self._encoding)
+        pieces = [payload[i : i + chunk] for i in range(0, len(payload), chunk)] or [b""]
+        if len(pieces) > MAX_FRAGMENTS:
+            raise LinkError(
+                f"message needs {len(pieces)} frames of at most {frame_limit} bytes; a message may have {MAX_FRAGMENTS}"
+            )
+        signing = self._mav.signing
+        signing.timestamp = max(signing.timestamp, self._timestamp_base + int(t_ns) // NS_PER_SIGNING_UNIT)
+        message_id = self._next_message_id
+        self._next_message_id = (self._next_message_id + 1) % 65536
+        frames = []
+        for index, piece in enumerate(pieces):
+            data = list(piece) + [0] * (MAX_DATA_BYTES - len(piece))
+            fragment = self._dialect.MAVLink_dmpc_trajectory_fragment_message(
+                step=message.step,
+                message_seq=message_id,
+                horizon_knots=message.horizon_knots,
+                vehicle_id=self._sender_id,
+                negotiation_round=message.round,
+                fragment_index=index,
+                fragment_count=len(pieces),
+                encoding=ENCODING_IDS[self._encoding.name],
+                encoding_param=self._encoding.knots,
+                data_len=len(piece),
+                data=data,
+            )
+            frames.append(bytes(fragment.pack(self._mav)))
+            self._mav.seq = (self._mav.seq + 1) % 256
+        return EncodedMessage(
+            message_id=message_id,
+            frames=tuple(frames),
+            payload_bits=8 * len(payload),
+            encoding=self._encoding,
+        )
+
+
+# --------------------------------------------------------------------------- decoder
+
+
+@dataclass
+class _Reassembly:
+    header: tuple  # (step, round, horizon_knots, encoding, encoding_param, fragment_count)
+    pieces: dict
+
+
+class NegotiationDecoder:
+    """Verifies, reassembles and decodes negotiation frames for one receiver.
+
+    Parameters
+    ----------
+    key
+        Scenario key string (or bytes), as given to the encoders.
+    max_pending
+        Incomplete messages kept for reassembly; the oldest is dropped beyond
+        this (counted in :attr:`incomplete_evicted`).
+    """
+
+    def __init__(self, key: Union[str, bytes], *, max_pending: int = 64) -> None:
+        if max_pending < 1:
+            raise LinkError(f"max_pending must be >= 1, got {max_pending}")
+        self._dialect = load_dialect()
+        self._key = signing_key(key)
+        self._mav = self._dialect.MAVLink(None)
+        self._mav.signing.secret_key = self._key
+        self._mav.signing.allow_unsigned_callback = None
+        self._fragment_type = self._dialect.MAVLink_dmpc_trajectory_fragment_message
+        self._fragment_msgid = self._dialect.MAVLINK_MSG_ID_DMPC_TRAJECTORY_FRAGMENT
+        self._max_pending = max_pending
+        self._stream_timestamps: dict[tuple[int, int, int], int] = {}
+        self._pending: dict[tuple[int, int], _Reassembly] = {}
+        self._rejected = dict.fromkeys(REJECT_REASONS, 0)
+        self.frames_accepted = 0
+        self.messages_decoded = 0
+        self.incomplete_evicted = 0
+
+    @property
+    def rejected(self) -> Mapping[str, int]:
+        """Rejected frames by reason (all of :data:`REJECT_REASONS` present)."""
+        return MappingProxyType(dict(self._rejected))
+
+    @property
+    def frames_rejected(self) -> int:
+        """Total rejected frames."""
+        return sum(self._rejected.values())
+
+    def decode(self, frame_bytes: bytes) -> list[WireMessage]:
+        """Feed one delivered fragment (one or more concatenated frames).
+
+        ``decoder.decode(delivery.payload)`` (all fragments of a network delivery
+        joined) works as well as feeding ``delivery.fragments`` one by one.
+
+        Parameters
+        ----------
+        frame_bytes
+            Bytes as delivered by the network.
+
+        Returns
+        -------
+        list of WireMessage
+            Messages completed by these frames (usually zero or one). Never raises
+            for bad input: rejections are counted in :attr:`rejected`.
+        """
+        try:
+            buffer = bytes(frame_bytes)
+        except (TypeError, ValueError):
+            self._rejected["malformed"] += 1
+            return []
+        completed: list[WireMessage] = []
+        position = 0
+        while position < len(buffer):
+            if buffer[position] != MAVLINK2_MAGIC:
+                self._rejected["malformed"] += 1
+                break
+            if len(buffer) - position < HEADER_BYTES:
+                self._rejected["truncated"] += 1
+                break
+            payload_length = buffer[position + 1]
+            incompat_flags = buffer[position + 2]
+            if incompat_flags & ~SIGNED_FLAG:
+                self._rejected["malformed"] += 1
+                break
+            signed = bool(incompat_flags & SIGNED_FLAG)
+            total = HEADER_BYTES + payload_length + CRC_BYTES + (SIGNATURE_BYTES if signed else 0)
+            if len(buffer) - position < total:
+                self._rejected["truncated"] += 1
+                break
+            frame = buffer[position : position + total]
+            position += total
+            try:
+                message = self._accept_frame(frame, payload_length, signed)
+            except Exception:  # the decoder must never raise on bytes; count and go on
+                self._rejected["malformed"] += 1
+                continue
+            if message is not None:
+                completed.append(message)
+        return completed
+
+    def _reject(self, reason: str) -> None:
+        self._rejected[reason] += 1
+
+    def _accept_frame(self, frame: bytes, payload_length: int, signed: bool) -> Optional[WireMessage]:
+        message_type_id = frame[7] | (frame[8] << 8) | (frame[9] << 16)
+        message_type = self._dialect.mavlink_map.get(message_type_id)
+        if message_type is None:
+            self._reject("unknown_message")
+            return None
+        crc = self._dialect.x25crc(bytearray(frame[1 : HEADER_BYTES + payload_length]))
+        crc.accumulate(struct.pack("B", message_type.crc_extra))
+        sent_crc = int.from_bytes(frame[HEADER_BYTES + payload_length : HEADER_BYTES + payload_length + 2], "little")
+        if crc.crc != sent_crc:
+            self._reject("crc")
+            return None
+        if not signed:
+            self._reject("unsigned")
+            return None
+        expected_signature = hashlib.sha256(self._key + frame[:-6]).digest()[:6]
+        if not hmac.compare_digest(expected_signature, frame[-6:]):
+            self._reject("bad_signature")
+            return None
+        source_system, source_component = frame[5], frame[6]
+        stream = (frame[-13], source_system, source_component)
+        timestamp = int.from_bytes(frame[-12:-6], "little")
+        last = self._stream_timestamps.get(stream)
+        if last is not None and timestamp <= last:
+            self._reject("replay")
+            return None
+        try:
+            decoded = self._mav.decode(bytearray(frame))
+        except self._dialect.MAVError as error:
+            self._reject("replay" if "signature" in str(error) else "malformed")
+            return None
+        self._stream_timestamps[stream] = timestamp
+        if not getattr(decoded, "_signed", False):
+            self._reject("unsigned")
+            return None
+        if message_type_id != self._fragment_msgid or not isinstance(decoded, self._fragment_type):
+            self._reject("unexpected_message")
+            return None
+        return self._reassemble(decoded, source_system)
+
+    def _reassemble(self, fragment: object, source_system: int) -> Optional[WireMessage]:
+        name = ENCODING_NAMES.get(fragment.encoding)
+        valid = (
+            fragment.vehicle_id == source_system
+            and 1 <= fragment.fragment_count <= MAX_FRAGMENTS
+            and fragment.fragment_index < fragment.fragment_count
+            and fragment.data_len <= MAX_DATA_BYTES
+            and fragment.horizon_knots >= 1
+            and name is not None
+            and ((name == "knots") == (fragment.encoding_param != 0))
+            and (name != "knots" or 2 <= fragment.encoding_param <= 255)
+        )
+        if not valid:
+            self._reject("invalid_content")
+            return None
+        self.frames_accepted += 1
+        encoding = Encoding(name, fragment.encoding_param) if name == "knots" else Encoding(name)
+        header = (
+            fragment.step,
+            fragment.negotiation_round,
+            fragment.horizon_knots,
+            encoding,
+            fragment.fragment_count,
+        )
+        key = (source_system, fragment.message_seq)
+        entry = self._pending.get(key)
+        if entry is not None and entry.header != header:
+            # a stale incomplete message with a wrapped sequence number: start over
+            del self._pending[key]
+            self.incomplete_evicted += 1
+            entry = None
+        if entry is None:
+            entry = _Reassembly(header=header, pieces={})
+            self._pending[key] = entry
+            while len(self._pending) > self._max_pending:
+                del self._pending[next(iter(self._pending))]
+                self.incomplete_evicted += 1
+        entry.pieces[fragment.fragment_index] = bytes(fragment.data[: fragment.data_len])
+        if len(entry.pieces) < fragment.fragment_count:
+            return None
+        del self._pending[key]
+        payload = b"".join(entry.pieces[index] for index in range(fragment.fragment_count))
+        try:
+            eta, theta = decode_payload(payload, encoding, fragment.horizon_knots)
+        except LinkError:
+            self._reject("invalid_content")
+            return None
+        self.messages_decoded += 1
+        return WireMessage(
+            sender_id=source_system,
+            step=fragment.step,
+            round=fragment.negotiation_round,
+            eta=eta,
+            theta=theta,
+        )
