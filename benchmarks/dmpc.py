@@ -1,6 +1,6 @@
 """``cosim bench`` (DMPC): the fast backend against IPOPT, side by side, on the same closed loop.
 
-For each scenario the same closed loop (:class:`~cosim.loop.closed_loop.ClosedLoop`
+For each scenario the same closed loop (:func:`~cosim.loop.run.scenario_loop`
 over the FMU plant) runs per backend, interleaved in one process and in time
 (each backend but ipopt, then ipopt, whose loop pauses a third and two thirds
 of the way for the others' second and third runs), and the per-control-step
@@ -49,6 +49,9 @@ from controllers.backends import check_backend
 from controllers.errors import ControllerConfigError
 from cosim.config.base import read_yaml
 from cosim.config.scenario import load_scenario, resolve_scenario_path, validate_scenario
+from cosim.loop.plants import open_local_plant
+from cosim.loop.run import loop_metrics, scenario_loop
+from cosim.results.metrics import positions
 
 FAST = "fast"
 EXACT = "newton_kkt"  # the fast backend's exact variant (every round to tol), for comparison
@@ -65,38 +68,34 @@ def _run_loop(cfg, fmus: dict, pauses: dict[int, Callable[[], None]] | None = No
     ``pauses``: after step k (1-based) call ``pauses[k]()`` -- between two steps,
     outside their timing (the bench runs other closed loops there).
     """
-    from cosim.results.metrics import positions
-    from cosim.sim.plant import FmuPlant
-    from cosim.loop.closed_loop import ClosedLoop
-
-    with FmuPlant(cfg, fmus) as plant:
+    with open_local_plant(cfg, fmus) as plant:
         t0 = time.perf_counter()
-        loop = ClosedLoop(cfg, plant)
-        loop.ready()  # one-off compilation, counted in the setup time and not in the steps
+        loop = scenario_loop(cfg, plant)
+        loop.controller.ready()  # one-off compilation, counted in the setup time and not in the steps
         setup_s = time.perf_counter() - t0
-        record = loop.run(None if not pauses else (lambda done, _total: pauses[done]() if done in pauses else None))
-    ts = record.arrays()
-    metrics = loop.metrics(ts, record.solve_times_s, record.step_times_s) if record.rows else {}
-    names = loop.problem.names
-    pos = positions(ts, names) if record.rows else np.zeros((0, len(names), 2))
-    fallbacks = sum(getattr(a.solver, "fallbacks", 0) for a in loop.agents.values())
+        outcome = loop.run(cfg.control_steps(), None if not pauses else (lambda done, _total: pauses[done]() if done in pauses else None))
+    record, agents = loop.recorder, loop.controller.agents
+    names = loop.controller.problem.names
+    metrics = loop_metrics(cfg, loop) if record.rows else {}
+    pos = positions(record.arrays(), names) if record.rows else np.zeros((0, len(names), 2))
+    fallbacks = sum(getattr(a.solver, "fallbacks", 0) for a in agents.values())
     # What the agents' solves were (newton_kkt's counters; IPOPT has none): summed over agents and steps.
     solver_stats: dict[str, int] = {}
-    for agent in loop.agents.values():
+    for agent in agents.values():
         for key, count in getattr(agent.solver, "stats", {}).items():
             solver_stats[key] = solver_stats.get(key, 0) + count
-    solves = sum(a.counters.solves for a in loop.agents.values())
+    solves = sum(a.counters.solves for a in agents.values())
     return {
         "step_s": np.asarray(record.step_times_s),
         "solve_s": np.asarray(record.solve_times_s),
         "positions": pos,
         "metrics": metrics,
-        "counters": loop.counters(),
+        "counters": loop.controller.counters(),
         "backend_fallbacks": fallbacks,
         "solver_stats": solver_stats,
         "solves": solves,
         "setup_s": setup_s,
-        "error": record.error,
+        "error": outcome.error,
     }
 
 

@@ -9,13 +9,15 @@ import numpy as np
 import pytest
 from dronecan.transport import Frame, Transfer
 
-from cosim.loop.actuation import can_frame_bits, open_can, quantize, vehicle_buses
 from cosim.config.scenario import load_scenario
 from cosim.errors import ConfigError
-from links.errors import BusError
-from cosim.sim.plant import FmuPlant, ThrusterPlant, make_plant
-from cosim.loop.closed_loop import ClosedLoop
+from cosim.loop.actuation import quantize
+from cosim.loop.plants import open_local_plant
+from cosim.loop.run import scenario_loop
+from cosim.sim.buses import can_frame_bits, open_can, vehicle_buses
+from cosim.sim.plant import ThrusterPlant, VehiclePlant
 from links.dronecan.bus import INT14_MAX, RAW_COMMAND_DTID
+from links.errors import BusError
 
 # A cheap controller keeps these runs short; the physics is the same.
 FAST = ["controller.mode=centralized", "controller.backend=ipopt", "controller.N=10"]
@@ -26,17 +28,16 @@ def fmus(built_fmus, version="2.0"):
 
 
 def run(cfg, paths, **kw):
-    plant = make_plant(cfg, paths, **kw)
-    with plant:
-        loop = ClosedLoop(cfg, plant)
-        record = loop.run()
+    with open_local_plant(cfg, paths, **kw) as plant:
+        loop = scenario_loop(cfg, plant)
+        outcome = loop.run(cfg.control_steps())
         extra = {}
-        if isinstance(plant, ThrusterPlant):
-            extra = {"inputs": plant.thruster_inputs(), "metrics": plant.metrics(), "slaves": plant.slaves,
-                     "log": plant.command_path.log if hasattr(plant.command_path, "log") else None,
-                     "path": plant.command_path}
-    assert record.error is None
-    return record.arrays(), extra
+        if isinstance(plant.fmus, ThrusterPlant):
+            path = plant.controller_side.command_path
+            extra = {"inputs": plant.fmus.thruster_inputs(), "metrics": plant.metrics(), "slaves": plant.fmus.slaves,
+                     "log": path.log if hasattr(path, "log") else None, "path": path}
+    assert outcome.error is None
+    return loop.recorder.arrays(), extra
 
 
 @pytest.fixture(scope="module")
@@ -49,13 +50,14 @@ def direct_and_dronecan(built_fmus):
 
 def test_make_plant_picks_the_path(built_fmus):
     paths = fmus(built_fmus)
-    with make_plant(load_scenario("docking", [], 0.1), paths) as plant:
-        assert isinstance(plant, FmuPlant)
-    with make_plant(load_scenario("docking", ["actuation.mode=dronecan"], 0.1), paths) as plant:
-        assert isinstance(plant, ThrusterPlant)
-        assert {f"v1.{k}" for k in ("esc", "thrusters", "vehicle")} <= set(plant.system.instance_names)
-        assert "v1.thrusters.tau_N -> v1.vehicle.tau_N" in [str(c) for c in plant.system.connections]
-        assert "v1.esc.cmd4 -> v1.thrusters.cmd4" in [str(c) for c in plant.system.connections]
+    with open_local_plant(load_scenario("docking", [], 0.1), paths) as plant:
+        assert isinstance(plant.fmus, VehiclePlant)
+    with open_local_plant(load_scenario("docking", ["actuation.mode=dronecan"], 0.1), paths) as plant:
+        assert isinstance(plant.fmus, ThrusterPlant)
+        system = plant.fmus.system
+        assert {f"v1.{k}" for k in ("esc", "thrusters", "vehicle")} <= set(system.instance_names)
+        assert "v1.thrusters.tau_N -> v1.vehicle.tau_N" in [str(c) for c in system.connections]
+        assert "v1.esc.cmd4 -> v1.thrusters.cmd4" in [str(c) for c in system.connections]
 
 
 def test_dronecan_path_tracks_direct_path(direct_and_dronecan):
@@ -167,11 +169,11 @@ def test_bad_actuation_config_names_the_field(override, field):
 def test_bad_layout_fails_before_any_frame(built_fmus):
     paths = fmus(built_fmus)
     with pytest.raises(ConfigError, match="actuation.thruster_step_s"):
-        ThrusterPlant(load_scenario("docking", ["actuation.mode=dronecan", "actuation.thruster_step_s=0.003"]), paths)
+        open_local_plant(load_scenario("docking", ["actuation.mode=dronecan", "actuation.thruster_step_s=0.003"]), paths)
     with pytest.raises(ConfigError, match="esc_node_id"):
-        ThrusterPlant(load_scenario("docking", ["actuation.mode=dronecan", "actuation.esc_node_id=11"]), paths)
+        open_local_plant(load_scenario("docking", ["actuation.mode=dronecan", "actuation.esc_node_id=11"]), paths)
     with pytest.raises(ConfigError, match="actuation.bus.interface"):
-        ThrusterPlant(load_scenario("docking", ["actuation.mode=dronecan", "actuation.bus={interface: udp_multicast, channel: 239.1.1.1}"]), paths)
+        open_local_plant(load_scenario("docking", ["actuation.mode=dronecan", "actuation.bus={interface: udp_multicast, channel: 239.1.1.1}"]), paths)
     with pytest.raises(ConfigError, match="actuation.vehicles"):
         vehicle_buses(load_scenario("docking", ["actuation.mode=dronecan", "actuation.vehicles={v9: {channel: x}}"]).actuation, ["v1", "v2"])
 
@@ -187,7 +189,7 @@ def test_esc_slave_decodes_and_times_out_like_an_esc():
     """Real-time ESC side: a RawCommand acts at the next step; silence for the timeout -> zero thrust."""
     import time
 
-    from cosim.loop.actuation import EscSlave
+    from cosim.sim.esc import EscSlave
     from links.dronecan.bus import EscEndpoint, RawCommandSender
 
     channel = f"test-esc-{uuid.uuid4().hex}"

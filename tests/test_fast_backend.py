@@ -21,7 +21,9 @@ from controllers.ocp import local_problem
 from cosim.config.scenario import load_scenario
 from controllers.errors import ControllerConfigError
 from cosim.results.metrics import positions
-from cosim.loop.closed_loop import build_problem
+from cosim.loop.problem import build_problem
+from cosim.loop.run import scenario_loop
+from cosim.loop.plants import open_local_plant
 
 FAST = "fast"
 
@@ -156,17 +158,15 @@ def run_closed_loop(built_fmus, backend: str, duration_s: float, overrides=()) -
 
     The run must end without an FMU error and without a solver fallback.
     """
-    from cosim.sim.plant import FmuPlant
-    from cosim.loop.closed_loop import ClosedLoop
 
     fmus = {model: versions["2.0"] for model, versions in built_fmus.items()}
     cfg = load_scenario("docking", [f"controller.backend={backend}", *overrides], duration_s=duration_s)
-    with FmuPlant(cfg, fmus) as plant:
-        loop = ClosedLoop(cfg, plant)
-        record = loop.run()
-    assert record.error is None
-    assert loop.counters()["solver_fallbacks"] == 0
-    return positions(record.arrays(), loop.problem.names), loop.counters()
+    with open_local_plant(cfg, fmus) as plant:
+        loop = scenario_loop(cfg, plant)
+        outcome = loop.run(cfg.control_steps())
+    assert outcome.error is None
+    assert loop.controller.counters()["solver_fallbacks"] == 0
+    return positions(loop.recorder.arrays(), loop.controller.problem.names), loop.controller.counters()
 
 
 @pytest.mark.parametrize("name, push, push_psi, seed", [("v1", 0.0, 40.0, 5), ("v2", 30.0, 20.0, 4)])
@@ -336,20 +336,18 @@ def test_a_long_saturated_manoeuvre_stays_on_the_newton_path(built_fmus):
     """
     from benchmarks.dmpc import scaling_config
     from cosim.config.scenario import validate_scenario
-    from cosim.sim.plant import FmuPlant
-    from cosim.loop.closed_loop import ClosedLoop
 
     data = scaling_config(8, "line", cameras=True)
     data["controller"] = dict(data["controller"], backend=FAST)
     data["duration_s"] = 3.0
     cfg = validate_scenario(data, "<line of 8>")
     fmus = {model: versions[cfg.plant.fmi_version] for model, versions in built_fmus.items()}
-    with FmuPlant(cfg, fmus) as plant:
-        loop = ClosedLoop(cfg, plant)
-        record = loop.run()
-    assert record.error is None
-    solves = sum(a.counters.solves for a in loop.agents.values())
-    fallbacks = sum(a.solver.fallbacks for a in loop.agents.values())
+    with open_local_plant(cfg, fmus) as plant:
+        loop = scenario_loop(cfg, plant)
+        outcome = loop.run(cfg.control_steps())
+    assert outcome.error is None
+    solves = sum(a.counters.solves for a in loop.controller.agents.values())
+    fallbacks = sum(a.solver.fallbacks for a in loop.controller.agents.values())
     assert solves == 8 * round(3.0 / cfg.controller.dt) * cfg.controller.L
     assert fallbacks <= 0.01 * solves, f"{fallbacks} of {solves} solves went to IPOPT"
 

@@ -11,9 +11,8 @@ import pytest
 from cosim.clock import to_ns
 from cosim.config.scenario import load_scenario
 from cosim.errors import ConfigError
-from cosim.sim.plant import FmuPlant
-from cosim.loop.closed_loop import ClosedLoop
-from cosim.loop.run import run_scenario
+from cosim.loop.plants import open_local_plant
+from cosim.loop.run import run_scenario, scenario_loop
 from cosim.loop.transports import make_transport
 from links.negotiation.codec import NegotiationEncoder
 from links.negotiation.codec import WireMessage
@@ -29,11 +28,11 @@ def fmu_paths(built_fmus):
 
 def closed_loop(fmu_paths, overrides, duration_s=1.0):
     cfg = load_scenario("docking", SMALL + overrides, duration_s=duration_s)
-    with FmuPlant(cfg, fmu_paths) as plant:
-        loop = ClosedLoop(cfg, plant)
-        record = loop.run()
-    assert record.error is None
-    return {k: v for k, v in record.arrays().items() if k != "step_ms"}, loop
+    with open_local_plant(cfg, fmu_paths) as plant:
+        loop = scenario_loop(cfg, plant)
+        outcome = loop.run(cfg.control_steps())
+    assert outcome.error is None
+    return {k: v for k, v in loop.recorder.arrays().items() if k != "step_ms"}, loop
 
 
 def test_ideal_preset_is_the_in_process_link_to_the_last_bit(fmu_paths):
@@ -42,7 +41,7 @@ def test_ideal_preset_is_the_in_process_link_to_the_last_bit(fmu_paths):
     assert direct.keys() == over_network.keys()
     for column in direct:
         np.testing.assert_array_equal(direct[column], over_network[column], err_msg=column)
-    comm = loop.transport.communication_metrics(1.0)
+    comm = loop.controller.transport.communication_metrics(1.0)
     assert comm["messages_sent"] == comm["messages_delivered"] == 2 * 20 * 4
     assert comm["frames_rejected"] == 0
 
@@ -76,9 +75,9 @@ def test_acoustic_modem_degrades_the_negotiation(tmp_path, fmu_paths):
 
 def test_forged_frames_are_rejected_counted_and_logged(fmu_paths):
     cfg = load_scenario("docking", SMALL + ["network.preset=ideal"], duration_s=0.05)
-    with FmuPlant(cfg, fmu_paths) as plant:
-        loop = ClosedLoop(cfg, plant)
-        transport = loop.transport
+    with open_local_plant(cfg, fmu_paths) as plant:
+        loop = scenario_loop(cfg, plant)
+        transport = loop.controller.transport
         transport.update_positions(plant.states())
         forger = NegotiationEncoder(2, "not-the-scenario-key")
         wire = WireMessage(2, 0, 0, np.zeros((10, 3)), np.zeros((10, 3)))
@@ -93,7 +92,7 @@ def test_forged_frames_are_rejected_counted_and_logged(fmu_paths):
 
 def test_charged_solver_time_delays_the_sends(fmu_paths):
     _, loop = closed_loop(fmu_paths, ["network.preset=ideal", "network.charge_solver_time=true"], duration_s=0.1)
-    events = loop.transport.events_table().to_pydict()
+    events = loop.controller.transport.events_table().to_pydict()
     sends = [t for t, e in zip(events["time_ns"], events["event"]) if e == "send"]
     period = to_ns(0.05)
     grid = {period * k // 4 for k in range(4)} | {period + period * k // 4 for k in range(4)}
@@ -104,9 +103,9 @@ def test_charged_solver_time_delays_the_sends(fmu_paths):
 def test_a_solve_longer_than_the_period_delays_the_next_step(fmu_paths):
     """With charged solver time an overrun pushes the next step's sends back: send times never go back."""
     cfg = load_scenario("docking", SMALL + ["network.preset=ideal", "network.charge_solver_time=true"], duration_s=0.15)
-    with FmuPlant(cfg, fmu_paths) as plant:
-        loop = ClosedLoop(cfg, plant)
-        agent = loop.agents["v1"]
+    with open_local_plant(cfg, fmu_paths) as plant:
+        loop = scenario_loop(cfg, plant)
+        agent = loop.controller.agents["v1"]
         solve, calls = agent.solver.solve, []
 
         def first_solve_overruns(*args, **kwargs):  # the first solve is charged 1.5 control periods
@@ -117,13 +116,13 @@ def test_a_solve_longer_than_the_period_delays_the_next_step(fmu_paths):
             return result
 
         agent.solver.solve = first_solve_overruns
-        record = loop.run()
-    assert record.error is None and record.rows == 3
-    events = loop.transport.events_table().to_pydict()
+        outcome = loop.run(cfg.control_steps())
+    assert outcome.error is None and loop.recorder.rows == 3
+    events = loop.controller.transport.events_table().to_pydict()
     sends = [t for t, e in zip(events["time_ns"], events["event"]) if e == "send"]
     assert sends == sorted(sends)
     # step 0 ran one round (v1 sent at 75 ms), and step 1 could only start then: nothing sent in between
-    assert loop.rounds_skipped >= cfg.controller.L - 1
+    assert loop.controller.rounds_skipped >= cfg.controller.L - 1
     assert not [t for t in sends if to_ns(0.05) <= t < to_ns(0.075)] and max(sends) > to_ns(0.075)
 
 
@@ -147,7 +146,7 @@ def test_bad_network_input_names_the_field(override, expected):
 
 def test_per_edge_overrides_reach_the_links():
     cfg = load_scenario("docking", ["network.preset=acoustic_evologics_s2c_r", "network.edges={v1->v2: {bitrate_bps: 2000}}"])
-    from cosim.loop.closed_loop import build_problem
+    from cosim.loop.problem import build_problem
 
     transport = make_transport(cfg, build_problem(cfg))
     assert transport.network.link(1, 2).bitrate_bps == 2000

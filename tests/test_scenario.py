@@ -13,9 +13,8 @@ from typer.testing import CliRunner
 from cosim.cli.app import app
 from cosim.config.scenario import load_scenario
 from cosim.errors import ConfigError
-from cosim.sim.plant import FmuPlant
-from cosim.loop.closed_loop import ClosedLoop
-from cosim.loop.run import run_scenario
+from cosim.loop.plants import open_local_plant
+from cosim.loop.run import run_scenario, scenario_loop
 
 
 @pytest.fixture(scope="module")
@@ -52,7 +51,7 @@ def test_short_closed_loop_run_closes_the_gap(tmp_path, fmu_paths, mode):
 
 def test_plant_starts_at_the_configured_state(fmu_paths):
     cfg = load_scenario("paper_table1", duration_s=0.05)
-    with FmuPlant(cfg, fmu_paths) as plant:
+    with open_local_plant(cfg, fmu_paths) as plant:
         x = plant.states()
     np.testing.assert_array_equal(x["v1"], [4.0, 3.0, -0.2, 0, 0, 0])
     np.testing.assert_array_equal(x["v2"], [1.0, -2.0, -0.58, 0, 0, 0])
@@ -60,9 +59,9 @@ def test_plant_starts_at_the_configured_state(fmu_paths):
 
 def test_fmu_error_mid_run_stops_with_its_message_and_keeps_the_record(tmp_path, fmu_paths, monkeypatch):
     cfg = load_scenario("docking", ["controller.N=5", "controller.L=2", "controller.backend=ipopt"], duration_s=1.0)
-    with FmuPlant(cfg, fmu_paths) as plant:
-        loop = ClosedLoop(cfg, plant)
-        real_control = loop.agents["v2"].control
+    with open_local_plant(cfg, fmu_paths) as plant:
+        loop = scenario_loop(cfg, plant)
+        real_control = loop.controller.agents["v2"].control
         calls = {"n": 0}
 
         def control_then_nan():
@@ -70,10 +69,10 @@ def test_fmu_error_mid_run_stops_with_its_message_and_keeps_the_record(tmp_path,
             tau = real_control()
             return tau if calls["n"] <= 5 else np.array([math.nan, 0.0, 0.0])
 
-        monkeypatch.setattr(loop.agents["v2"], "control", control_then_nan)
-        record = loop.run()
-    assert record.error is not None and "tau_X" in record.error and "v2.vehicle" in record.error
-    assert record.rows == 6  # five good steps, the sixth recorded before the FMU refused it
+        monkeypatch.setattr(loop.controller.agents["v2"], "control", control_then_nan)
+        outcome = loop.run(cfg.control_steps())
+    assert outcome.error is not None and "tau_X" in outcome.error and "v2.vehicle" in outcome.error
+    assert loop.recorder.rows == 6  # five good steps, the sixth recorded before the FMU refused it
 
 
 def test_run_id_is_a_function_of_the_resolved_config():
@@ -102,7 +101,7 @@ def test_bad_scenario_input_names_the_field(override, expected):
     with pytest.raises(ConfigError, match=expected.replace(".", r"\.").replace("[", r"\[")):
         cfg = load_scenario("docking", override)
         # The backend name is checked where backends are known: before any step runs.
-        from cosim.loop.closed_loop import build_problem
+        from cosim.loop.problem import build_problem
         from controllers.backends import make_solver
         from controllers.ocp import local_problem
 

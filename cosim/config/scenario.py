@@ -219,6 +219,10 @@ class ScenarioConfig(StrictModel):
         except LinksError as exc:
             raise ValueError(str(exc)) from None
 
+    def control_steps(self) -> int:
+        """How many control periods ``duration_s`` holds."""
+        return int(round(self.duration_s / self.controller.dt))
+
     def run_id(self) -> str:
         """A short hash of the fully resolved config: the same config gives the same id."""
         return config_hash(self.model_dump(mode="json"))

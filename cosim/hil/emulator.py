@@ -33,8 +33,12 @@ import time
 from collections.abc import Callable
 
 from cosim.clock import to_ns
-from cosim.config.scenario import ScenarioConfig
 from cosim.config.actuation import BusSection
+from cosim.config.scenario import ScenarioConfig
+from cosim.sim.buses import shutdown_all, vehicle_buses
+from cosim.sim.esc import open_esc_slaves
+from cosim.sim.plant import ThrusterPlant
+from links.mavlink.endpoint import MavlinkEndpoint
 
 READY_LINE = "esc-emulator: ready"
 
@@ -66,17 +70,18 @@ def run_emulator(
     ConfigError, BusError
         Before anything runs: bad bus or state endpoint.
     """
-    from cosim.sim.plant import ThrusterPlant
-    from links.mavlink.endpoint import MavlinkEndpoint
-
     cfg = emulator_config(cfg, bus)
     step_ns = to_ns(step_s)
     state_period_ns = to_ns(1.0 / state_rate_hz)
     endpoint = MavlinkEndpoint(state_out, source_system=1)
+    buses = []
     try:
-        plant = ThrusterPlant(cfg, fmu_paths, clock="wall", controller_side=False, master_step_ns=step_ns)
-    except Exception:
+        # (frames=None: a command acts from the first thruster step after the emulator read it)
+        slaves, buses = open_esc_slaves(cfg.actuation, vehicle_buses(cfg.actuation, [v.name for v in cfg.vehicles]), None)
+        plant = ThrusterPlant(cfg, fmu_paths, slaves, master_step_ns=step_ns)
+    except BaseException:
         endpoint.close()
+        shutdown_all(buses)
         raise
     names = plant.names
     steps = 0
@@ -118,13 +123,15 @@ def run_emulator(
             else:
                 late_steps += 1
             plant.advance_to(steps * step_ns)
-        metrics = plant.metrics()
+        metrics = {"esc_commands_decoded": sum(s.decoded for s in slaves.values()),
+                   "esc_status_sent": sum(s.status_sent for s in slaves.values())}
         metrics.update({"emulator_steps": steps, "emulator_late_steps": late_steps, "state_messages_sent": states_sent,
                         "command_timeouts": timeouts})
         log(f"esc-emulator: stopped after {steps * step_s:.2f} s, {metrics.get('esc_commands_decoded', 0)} RawCommands decoded")
         return metrics
     finally:
         plant.close()
+        shutdown_all(buses)
         endpoint.close()
 
 

@@ -1,16 +1,49 @@
-"""``cosim run``'s job as a library call: one scenario, closed loop, its files written."""
+"""``cosim run``'s job as a library call: one scenario's control loop on the virtual clock, its files written.
+
+:func:`scenario_loop` builds the loop of a config (problem, controller,
+transport); :func:`loop_metrics` scores what it recorded; :func:`run_scenario`
+does both around the plant the config asks for and writes
+``timeseries.parquet``, ``events.parquet``, ``metrics.json`` and the figures.
+A failure mid-run (an FMU error) stops the run, and what was recorded up to
+then is still written, with the error in ``metrics.json``.
+"""
 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
+from cosim.clock import to_ns
 from cosim.config.scenario import ScenarioConfig
-from cosim.loop.closed_loop import ClosedLoop
+from cosim.loop.control_loop import ControlLoop, Pacer, Watchdog
+from cosim.loop.controller import Controller
+from cosim.loop.plants import open_local_plant
+from cosim.loop.problem import build_problem
 from cosim.loop.telemetry import TelemetryObserver
+from cosim.loop.transports import Transport
 from cosim.results.figures import run_figures
 from cosim.results.files import columns_to_table, write_json_atomic, write_parquet_atomic
-from cosim.sim.plant import make_plant
+from cosim.results.metrics import compute_metrics
+
+
+def scenario_loop(cfg: ScenarioConfig, plant, transport: Transport | None = None, pacer: Pacer | None = None,
+                  watchdog: Watchdog | None = None, observers: Iterable[Callable] = ()) -> ControlLoop:
+    """The control loop of a scenario around ``plant`` (the controller and transport the config asks for)."""
+    controller = Controller(cfg, build_problem(cfg), transport)
+    return ControlLoop(controller, plant, to_ns(cfg.controller.dt), pacer, watchdog, observers)
+
+
+def loop_metrics(cfg: ScenarioConfig, loop: ControlLoop) -> dict:
+    """The docking metrics of what ``loop`` recorded (with ``cfg``'s criterion) and the controller's counters."""
+    rec = loop.recorder
+    out: dict = {}
+    if rec.rows:
+        m = cfg.metrics
+        out.update(compute_metrics(rec.arrays(), loop.controller.problem, m.dock_radius_m, m.dock_speed_mps,
+                                   m.dock_hold_s, rec.solve_times_s, rec.step_times_s))
+    out.update(loop.controller.counters())
+    return out
 
 
 def run_scenario(cfg: ScenarioConfig, out_dir: Path, fmu_paths: dict, progress=None, figures: bool = True) -> dict:
@@ -19,39 +52,36 @@ def run_scenario(cfg: ScenarioConfig, out_dir: Path, fmu_paths: dict, progress=N
     Returns the metrics dict (also written to ``out_dir/metrics.json``).
     """
     out_dir = Path(out_dir)
-    telemetry = None
+    observers = []
     if cfg.telemetry is not None:
         out_dir.mkdir(parents=True, exist_ok=True)  # the .tlog is written as the run goes
-        telemetry = TelemetryObserver(cfg.telemetry, [v.name for v in cfg.vehicles], out_dir / "telemetry.tlog")
+        observers.append(TelemetryObserver(cfg.telemetry, [v.name for v in cfg.vehicles], out_dir / "telemetry.tlog"))
     try:
-        with make_plant(cfg, fmu_paths) as plant:
-            loop = ClosedLoop(cfg, plant)
-            if telemetry is not None:
-                loop.observers.append(telemetry)
+        with open_local_plant(cfg, fmu_paths) as plant:
+            loop = scenario_loop(cfg, plant, observers=observers)
             wall_start = time.perf_counter()
-            record = loop.run(progress)
+            outcome = loop.run(cfg.control_steps(), progress)
             wall = time.perf_counter() - wall_start
+            plant_metrics = plant.metrics()  # thruster path: frames_sent, decoded commands, ...
     finally:
-        if telemetry is not None:
-            telemetry.close()
-    ts = record.arrays()
-    metrics: dict = {"run_id": cfg.run_id(), "scenario": cfg.name, "status": "failed" if record.error else "ok", "error": record.error}
-    if record.rows:
-        metrics.update(loop.metrics(ts, record.solve_times_s, record.step_times_s))
-    metrics.update(loop.counters())
-    if hasattr(plant, "metrics"):
-        metrics.update(plant.metrics())  # thruster path: frames_sent, decoded commands, ...
-    metrics.update(loop.transport.communication_metrics(max(record.rows, 1) * cfg.controller.dt))
+        for observer in observers:
+            observer.close()
+    rec, transport = loop.recorder, loop.controller.transport
+    metrics: dict = {"run_id": cfg.run_id(), "scenario": cfg.name, "status": "failed" if outcome.error else "ok",
+                     "error": outcome.error}
+    metrics.update(loop_metrics(cfg, loop))
+    metrics.update(plant_metrics)
+    metrics.update(transport.communication_metrics(max(rec.rows, 1) * cfg.controller.dt))
     metrics["wall_time_s"] = wall
-    if telemetry is not None:
-        metrics["telemetry_failures"] = telemetry.failures
+    if observers:
+        metrics["telemetry_failures"] = observers[0].failures
     metrics["config"] = cfg.model_dump(mode="json")
-    if record.rows:
-        write_parquet_atomic(out_dir / "timeseries.parquet", columns_to_table(record.columns))
-    events = loop.transport.events_table()
+    if rec.rows:
+        write_parquet_atomic(out_dir / "timeseries.parquet", columns_to_table(rec.columns))
+    events = transport.events_table()
     if events is not None:
         write_parquet_atomic(out_dir / "events.parquet", events)
     write_json_atomic(out_dir / "metrics.json", metrics)
-    if figures and record.rows:
-        run_figures(ts, loop.problem, out_dir / "figures", cfg.metrics.dock_radius_m, events)
+    if figures and rec.rows:
+        run_figures(rec.arrays(), loop.controller.problem, out_dir / "figures", cfg.metrics.dock_radius_m, events)
     return metrics

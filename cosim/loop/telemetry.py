@@ -9,11 +9,13 @@ faster than real time sends faster), wall time in ``cosim hil``.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
 from links.errors import BusError
+from links.mavlink.endpoint import MavlinkEndpoint, TelemetryPublisher
 
 
 class TelemetryObserver:
@@ -27,11 +29,12 @@ class TelemetryObserver:
         Vehicle names, in scenario order (system id = index + 1).
     tlog_path : Path
         Where the sent frames are logged.
+    on_failure : callable, optional
+        Told each failed send (text); the run goes on either way.
     """
 
-    def __init__(self, telemetry, names: list[str], tlog_path: Path) -> None:
-        from links.mavlink.endpoint import MavlinkEndpoint, TelemetryPublisher
-
+    def __init__(self, telemetry, names: list[str], tlog_path: Path, on_failure: Callable[[str], None] | None = None) -> None:
+        self.on_failure = on_failure
         self.names = list(names)
         self.endpoint = MavlinkEndpoint(telemetry.connection, source_system=1, tlog_path=tlog_path)
         self.publishers = [
@@ -46,6 +49,8 @@ class TelemetryObserver:
                 publisher.update(t_ns, states[name][:3], states[name][3:])
             except BusError as exc:  # a ground station going away must not stop the run
                 self.failures.append(f"t={t_ns / 1e9:.3f} s: {exc}")
+                if self.on_failure is not None:
+                    self.on_failure(self.failures[-1])
 
     def close(self) -> None:
         self.endpoint.close()

@@ -1,0 +1,259 @@
+"""The one control loop, used by ``cosim run``, ``cosim campaign`` and ``cosim hil``.
+
+Simulation and HIL differ only in what paces the loop (a :class:`Pacer`: the
+virtual clock, or the wall clock with deadlines in :mod:`cosim.hil.pacing`) and
+in where the plant lives (a :class:`LoopPlant`: FMUs in this process, or a
+remote vehicle over a bus). The step, the recorder and the watchdog exist once.
+
+Call sequence of :meth:`ControlLoop.run`, for every control step ``k`` at
+``t = k * dt``:
+
+1. ``pacer.wait(k)``: release the step (virtual: at once; wall: at ``t0 + k dt``, or at a stop request);
+2. ``watchdog.before_step(k, t)``: a stop rule may end the run here;
+3. ``states = plant.states()``;
+4. ``taus = controller.control(k, t, states)`` (its wall time is the step time);
+5. ``commands = plant.apply(t, taus)``: the command path (frames on a bus, or the FMU inputs);
+6. ``pacer.sent(k)``: the step's timing fields (release-to-send latency, deadline miss);
+7. the record (:class:`Recorder`) and the observers (telemetry);
+8. ``watchdog.after_step(record)``;
+9. ``plant.advance_to(t + dt)``.
+
+An error the project raises on purpose (:data:`cosim.errors.PROJECT_ERRORS`: an
+FMU error, a bus error, ...) during a step ends the run with that step
+unrecorded; Ctrl-C (``KeyboardInterrupt``) too. What was recorded is kept.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from controllers.model import INPUT_NAMES, STATE_NAMES
+from cosim.clock import to_s
+from cosim.errors import PROJECT_ERRORS
+from cosim.loop.controller import Controller
+
+
+class LoopPlant(Protocol):
+    """Where the vehicles live, as the loop sees them."""
+
+    def states(self) -> dict[str, np.ndarray]:
+        """Measured x = [N, E, psi, u, v, r] of every vehicle."""
+        ...
+
+    def apply(self, t_ns: int, taus: dict[str, np.ndarray]) -> dict[str, np.ndarray] | None:
+        """Send the step's inputs; the thruster commands per vehicle, or None (tau applied directly)."""
+        ...
+
+    def advance_to(self, t_ns: int) -> None:
+        """Step the plant to ``t_ns`` (a remote plant runs on its own: nothing to do)."""
+        ...
+
+
+class Pacer(Protocol):
+    """When steps are released, and how late their commands were sent."""
+
+    def start(self) -> None: ...
+
+    def wait(self, k: int) -> None:
+        """Block until step ``k`` is released (or a stop is requested: the watchdog then says why)."""
+        ...
+
+    def sent(self, k: int) -> dict[str, float | bool]:
+        """Called right after step ``k``'s commands were sent: its timing fields for the record."""
+        ...
+
+
+class VirtualPacer:
+    """The virtual clock: every step is released at once and is on time by construction."""
+
+    def start(self) -> None:
+        pass
+
+    def wait(self, k: int) -> None:
+        pass
+
+    def sent(self, k: int) -> dict[str, float | bool]:
+        return {}
+
+
+@dataclass
+class StepRecord:
+    """What one control step did."""
+
+    step: int
+    t_ns: int
+    states: dict[str, np.ndarray]
+    taus: dict[str, np.ndarray]
+    commands: dict[str, np.ndarray] | None
+    controller_fields: dict[str, float]
+    step_wall_s: float
+    solve_times_s: list[float]
+    timing: dict[str, float | bool]
+
+
+@dataclass
+class Recorder:
+    """The run's record: one row per control step, and every solve and step wall time.
+
+    Row columns: ``time_s``; per vehicle its states, tau and (thruster path) the
+    four commands ``cmd1..cmd4``; the controller's per-agent fields (duals,
+    stale rounds, fallbacks); ``step_ms``; the pacer's timing fields.
+    """
+
+    columns: dict[str, list] = field(default_factory=dict)
+    solve_times_s: list[float] = field(default_factory=list)
+    step_times_s: list[float] = field(default_factory=list)
+
+    def append(self, rec: StepRecord) -> None:
+        row: dict[str, float | bool] = {"time_s": to_s(rec.t_ns)}
+        for name, x in rec.states.items():
+            for k, s in enumerate(STATE_NAMES):
+                row[f"{name}.{s}"] = float(x[k])
+            for k, s in enumerate(INPUT_NAMES):
+                row[f"{name}.{s}"] = float(rec.taus[name][k])
+            if rec.commands is not None and np.ndim(rec.commands.get(name)) == 1:
+                for k, c in enumerate(rec.commands[name]):
+                    row[f"{name}.cmd{k + 1}"] = float(c)
+        row.update(rec.controller_fields)
+        row["step_ms"] = rec.step_wall_s * 1e3
+        row.update(rec.timing)
+        for key, value in row.items():
+            self.columns.setdefault(key, []).append(value)
+        self.solve_times_s.extend(rec.solve_times_s)
+        self.step_times_s.append(rec.step_wall_s)
+
+    @property
+    def rows(self) -> int:
+        return len(self.columns.get("time_s", []))
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {k: np.asarray(v) for k, v in self.columns.items()}
+
+
+StopRule = Callable[[int, int], "str | None"]
+"""``rule(k, t_ns)`` before step k: a stop reason, or None to go on."""
+
+AfterRule = Callable[[StepRecord], "str | None"]
+"""``rule(record)`` after a step: a stop reason, or None to go on."""
+
+
+@dataclass
+class Watchdog:
+    """Stop rules checked every step; the first that fires stops the loop.
+
+    ``before`` rules see the step about to run (a signal, a silent vehicle, a
+    dead emulator); ``after`` rules see the step just recorded (deadline misses).
+    """
+
+    before: list[StopRule] = field(default_factory=list)
+    after: list[AfterRule] = field(default_factory=list)
+
+    def before_step(self, k: int, t_ns: int) -> str | None:
+        return next((reason for rule in self.before if (reason := rule(k, t_ns)) is not None), None)
+
+    def after_step(self, record: StepRecord) -> str | None:
+        return next((reason for rule in self.after if (reason := rule(record)) is not None), None)
+
+
+@dataclass
+class LoopOutcome:
+    """How a run of the loop ended.
+
+    ``stop_reason`` is a watchdog rule's reason; ``error`` an error raised
+    during a step, or Ctrl-C (``t=...: message``; ``interrupted`` then says
+    which). All None / False: every step ran.
+    """
+
+    steps: int
+    planned: int
+    stop_reason: str | None = None
+    error: str | None = None
+    exception: BaseException | None = None
+    failed_at_ns: int | None = None
+    interrupted: bool = False
+
+    @property
+    def completed(self) -> bool:
+        return self.steps == self.planned and self.stop_reason is None and self.error is None and not self.interrupted
+
+
+class ControlLoop:
+    """Controller and plant on one clock (see the module docstring for the call sequence).
+
+    Parameters
+    ----------
+    controller : Controller
+        Every vehicle's controller.
+    plant : LoopPlant
+        Where the vehicles live.
+    period_ns : int
+        The control period.
+    pacer : Pacer, optional
+        Default the virtual clock.
+    watchdog : Watchdog, optional
+        Stop rules; default none.
+    observers : iterable of callables
+        Called after every recorded step with ``(t_ns, states)`` (telemetry).
+    """
+
+    def __init__(self, controller: Controller, plant: LoopPlant, period_ns: int, pacer: Pacer | None = None,
+                 watchdog: Watchdog | None = None, observers: Iterable[Callable] = ()) -> None:
+        self.controller = controller
+        self.plant = plant
+        self.period_ns = period_ns
+        self.pacer = pacer or VirtualPacer()
+        self.watchdog = watchdog or Watchdog()
+        self.observers = list(observers)
+        self.recorder = Recorder()
+
+    def step(self, k: int, t_ns: int) -> StepRecord:
+        """One control step (items 3-7 of the call sequence); the plant is not advanced."""
+        states = self.plant.states()
+        counters = self.controller.solver_counters
+        n_solves = [len(c.solve_times_s) for c in counters]
+        start = time.perf_counter()
+        taus = self.controller.control(k, t_ns, states)
+        step_wall = time.perf_counter() - start
+        commands = self.plant.apply(t_ns, taus)
+        timing = self.pacer.sent(k)
+        solve_times = [s for c, n0 in zip(counters, n_solves) for s in c.solve_times_s[n0:]]
+        record = StepRecord(k, t_ns, states, taus, commands, self.controller.row_fields(), step_wall, solve_times, timing)
+        self.recorder.append(record)
+        for observer in self.observers:
+            observer(t_ns, states)
+        return record
+
+    def run(self, steps: int, progress: Callable[[int, int], None] | None = None) -> LoopOutcome:
+        """Run ``steps`` control steps (or until a stop); ``progress(done, total)`` after each."""
+        self.controller.ready()
+        outcome = LoopOutcome(0, steps)
+        self.pacer.start()
+        for k in range(steps):
+            t_ns = k * self.period_ns
+            try:
+                self.pacer.wait(k)
+                reason = self.watchdog.before_step(k, t_ns)
+                if reason is not None:
+                    outcome.stop_reason = reason
+                    break
+                record = self.step(k, t_ns)
+                outcome.steps += 1
+                reason = self.watchdog.after_step(record)
+                if reason is not None:
+                    outcome.stop_reason = reason
+                    break
+                self.plant.advance_to(t_ns + self.period_ns)
+            except PROJECT_ERRORS as exc:
+                outcome.error, outcome.exception, outcome.failed_at_ns = f"t={to_s(t_ns):.3f} s: {exc}", exc, t_ns
+                break
+            except KeyboardInterrupt:
+                outcome.error, outcome.interrupted = f"t={to_s(t_ns):.3f} s: interrupted", True
+                break
+            if progress is not None:
+                progress(k + 1, steps)
+        return outcome
