@@ -28,6 +28,7 @@ run: setup
 	$(BIN)/cosim run docking --out results/docking
 
 test: setup
+	$(BIN)/lint-imports
 	$(BIN)/python -m pytest
 
 bench: setup

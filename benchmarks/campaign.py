@@ -11,6 +11,9 @@ to watch is the ratio (goal >= 1.7x on two cores).
 Memory (``--memory-runs N``): a campaign of N one-control-step runs with ``-j 2``
 while a thread samples this (the parent) process's RSS; prints the peak (goal
 < 500 MB for N = 1000).
+
+The library is imported inside the functions that use it: ``cosim --help``
+imports this module to list the command (``python -X importtime``).
 """
 
 from __future__ import annotations
@@ -35,7 +38,7 @@ console = Console()
 def _warm(_: int) -> float:
     """Import what a run needs (in a worker), and hold the worker a moment so each gets one."""
     start = time.perf_counter()
-    import cosim.loop.closed_loop  # noqa: F401  (CasADi, FMPy)
+    import cosim.loop.run  # noqa: F401  (CasADi, FMPy)
     from cosim.sim.fmus import locate_fmus
 
     locate_fmus("2.0")

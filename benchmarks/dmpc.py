@@ -30,6 +30,10 @@ the cameras.
 
 Solver construction (including the one-off C compilation of the fast backend,
 cached on disk) happens before the first step and is not timed.
+
+The library is imported inside the functions that use it: ``cosim --help``
+imports this module to list the command, and ``cosim.loop`` costs 1.6 s of
+imports (CasADi, FMPy, python-can, dronecan; ``python -X importtime``).
 """
 
 from __future__ import annotations
@@ -44,14 +48,6 @@ import numpy as np
 import typer
 from rich.console import Console
 from rich.table import Table
-
-from controllers.backends import check_backend
-from controllers.errors import ControllerConfigError
-from cosim.config.base import read_yaml
-from cosim.config.scenario import load_scenario, resolve_scenario_path, validate_scenario
-from cosim.loop.plants import open_local_plant
-from cosim.loop.run import loop_metrics, scenario_loop
-from cosim.results.metrics import positions
 
 FAST = "fast"
 EXACT = "newton_kkt"  # the fast backend's exact variant (every round to tol), for comparison
@@ -68,6 +64,10 @@ def _run_loop(cfg, fmus: dict, pauses: dict[int, Callable[[], None]] | None = No
     ``pauses``: after step k (1-based) call ``pauses[k]()`` -- between two steps,
     outside their timing (the bench runs other closed loops there).
     """
+    from cosim.loop.plants import open_local_plant
+    from cosim.loop.run import loop_metrics, scenario_loop
+    from cosim.results.metrics import positions
+
     with open_local_plant(cfg, fmus) as plant:
         t0 = time.perf_counter()
         loop = scenario_loop(cfg, plant)
@@ -106,6 +106,7 @@ def _pctl(values: np.ndarray, q: float) -> float | None:
 def bench_scenario(name: str, duration_s: float, backends: tuple[str, ...], fmus: dict | None = None,
                    fast_repeats: int = 3, log: Callable[[str], None] | None = None) -> dict:
     """One scenario, every backend on the same closed loop, interleaved; figures per backend."""
+    from cosim.config.scenario import load_scenario
     from cosim.sim.fmus import locate_fmus
 
     ref, others = backends[0], backends[1:]
@@ -178,6 +179,9 @@ def bench_scenario(name: str, duration_s: float, backends: tuple[str, ...], fmus
 
 def scaling_config(n: int, topology: str, cameras: bool, base: str = "docking"):
     """n vehicles 3 m apart along North, all heading North, consensus on a line or ring, no objects."""
+    from cosim.config.base import read_yaml
+    from cosim.config.scenario import resolve_scenario_path
+
     data = read_yaml(resolve_scenario_path(base))
     names = [f"v{i + 1}" for i in range(n)]
     vehicles = []
@@ -196,6 +200,7 @@ def scaling_config(n: int, topology: str, cameras: bool, base: str = "docking"):
 def bench_scaling(ns=(2, 4, 8, 16), topologies=("line", "ring"), steps: int = 6, cameras: bool = True,
                   backend: str = FAST, log: Callable[[str], None] | None = None) -> dict:
     """Per-step time of the fast backend against the number of vehicles."""
+    from cosim.config.scenario import validate_scenario
     from cosim.sim.fmus import locate_fmus
 
     fmus = None
@@ -244,6 +249,7 @@ def bench_dmpc(scenarios=("paper_table1", "docking"), duration_s: float = 20.0, 
     every backend's ``step_ms_p50`` and ``speedup``, and the fast backend's ``max_traj_diff_m`` and
     ``cost_rel_diff``.
     """
+    from cosim.config.scenario import load_scenario
     from cosim.sim.fmus import locate_fmus
 
     t0 = time.perf_counter()
@@ -330,6 +336,9 @@ def bench_dmpc_command(
 
 def _check_backends(names: list[str], option: str) -> None:
     """Refuse an unknown backend name before anything runs (Typer's usage error, naming ``option``)."""
+    from controllers.backends import check_backend
+    from controllers.errors import ControllerConfigError
+
     try:
         for b in names:
             check_backend(b, option)

@@ -7,6 +7,9 @@ step (setting the inputs and reading every output at each step, as
 Repetitions are interleaved (fmpy, ours, fmpy, ours, ... with the first side
 alternating) and the medians are compared, so both are measured under the same
 machine load. The figure to watch is the ratio ours / fmpy (goal <= 1.0).
+
+The library is imported inside the functions that use it: ``cosim --help``
+imports this module to list the command (``python -X importtime``).
 """
 
 from __future__ import annotations

@@ -9,6 +9,9 @@ busy interval stays relevant. The figure is the growth ratio: wall time per
 simulated second in the last tenth of the stream over the first tenth, both
 queue settings measured side by side in one run. A network whose per-query
 cost grows with what is in flight shows a ratio well above 1.
+
+The library is imported inside the functions that use it: ``cosim --help``
+imports this module to list the command (``python -X importtime``).
 """
 
 from __future__ import annotations

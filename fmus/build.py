@@ -23,6 +23,8 @@ Run it directly (``python fmus/build.py [OUT_DIR]``) or through ``cosim fmu buil
 
 from __future__ import annotations
 
+import contextlib
+import io
 import os
 import shutil
 import subprocess
@@ -30,6 +32,9 @@ import sys
 import tempfile
 import zipfile
 from pathlib import Path
+
+import fmpy
+from fmpy.build import build_platform_binary
 
 FMUS_DIR = Path(__file__).resolve().parent
 COMMON_DIR = FMUS_DIR / "common"
@@ -62,8 +67,6 @@ def fmu_path(model_name: str, fmi_version: str, out_dir: Path | str = DEFAULT_OU
 
 
 def _fmi_header_dir() -> Path:
-    import fmpy
-
     return Path(fmpy.__file__).resolve().parent / "c-code"
 
 
@@ -143,8 +146,6 @@ def build_fmu(
     FMUBuildError
         Unknown model or version, or CMake / the compiler failed.
     """
-    from fmpy.build import build_platform_binary
-
     if model_name not in MODELS:
         raise FMUBuildError(f"unknown model {model_name!r}; known: {', '.join(MODELS)}")
     if fmi_version not in FMI_VERSIONS:
@@ -172,9 +173,6 @@ def build_fmu(
 
 def _build_quietly(build_platform_binary, unzip_dir: Path, cmake_dir: Path) -> None:
     """Run the FMPy build with the CMake output captured (shown only if it fails)."""
-    import contextlib
-    import io
-
     log = tempfile.TemporaryFile(mode="w+")
     saved_stdout, saved_stderr = os.dup(1), os.dup(2)
     try:

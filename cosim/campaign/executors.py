@@ -21,10 +21,13 @@ extra: ``pip install 'dock-cosim[dask]'``.
 from __future__ import annotations
 
 import concurrent.futures as cf
+import ctypes
+import logging
 import multiprocessing
 import os
 import signal
 import threading
+import time
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any, Callable
 
@@ -50,16 +53,12 @@ def _worker_init(parent_pid: int) -> None:
     """In each worker: ignore Ctrl-C, and exit when the parent goes away."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
-        import ctypes
-
         libc = ctypes.CDLL("libc.so.6", use_errno=True)
         libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
     except OSError:  # pragma: no cover - not Linux/glibc
         pass
 
     def watch() -> None:
-        import time
-
         while True:
             if os.getppid() != parent_pid:
                 os._exit(1)
@@ -156,6 +155,7 @@ class LocalExecutor:
 
 
 def _import_distributed():
+    """``distributed``, imported on demand: an optional extra, and 0.5 s of imports (``python -X importtime``)."""
     try:
         import distributed
     except ImportError:
@@ -177,8 +177,6 @@ class DaskExecutor:
         if (n_local is None) == (scheduler is None):
             raise ConfigError("Dask executor: give exactly one of --dask-local N or --scheduler tcp://HOST:PORT")
         distributed = _import_distributed()
-        import logging
-
         self._cluster = None
         if n_local is not None:
             if n_local < 1:

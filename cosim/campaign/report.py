@@ -20,11 +20,15 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-import numpy as np
+import matplotlib
 
-from cosim.campaign.store import read_manifest, read_runs
-from cosim.results.files import write_text_atomic
-from cosim.errors import ConfigError
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from cosim.campaign.store import read_manifest, read_runs  # noqa: E402
+from cosim.errors import ConfigError  # noqa: E402
+from cosim.results.files import write_text_atomic  # noqa: E402
 
 FIGURES = "figures"
 
@@ -87,11 +91,6 @@ def _grid(df, x: str, y: str | None, column: str, how: str, axes: dict) -> tuple
 
 
 def _heatmap(path: Path, data: np.ndarray, xs: list, ys: list, x: str, y: str | None, title: str, cmap: str, vrange=None) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     fig, ax = plt.subplots(figsize=(1.6 + 1.1 * len(xs), 1.4 + 0.6 * len(ys)), dpi=110)
     masked = np.ma.masked_invalid(data)
     vmin, vmax = vrange if vrange else (None, None)
@@ -127,11 +126,6 @@ def _lines(path: Path, df, line: str, hue: str | None, group: str | None, axes: 
     ``mean_delivery_latency_ms``: then one point per value of ``group`` (e.g. the
     modem preset) at the median of the measured column.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     measured = line not in axes and np.issubdtype(df[line].dtype, np.number)
     fig, axs = plt.subplots(2, 2, figsize=(10, 6.5), dpi=110)
     hues = _order(df, hue, axes) if hue else [None]

@@ -23,6 +23,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+import pandas as pd
 import pyarrow as pa
 
 from cosim.campaign.spec import Campaign, Case
@@ -185,8 +186,6 @@ def prepare_out_dir(campaign: Campaign, out_dir: Path, resume: bool) -> None:
 
 def read_runs(out_dir: Path):
     """``runs.parquet`` of a campaign folder as a pandas DataFrame."""
-    import pandas as pd
-
     path = Path(out_dir) / RUNS_TABLE
     if not path.is_file():
         raise ConfigError(f"{out_dir}: no {RUNS_TABLE}; run `cosim campaign ... --out {out_dir}` first")

@@ -1,4 +1,9 @@
-"""``cosim campaign`` and ``cosim report``."""
+"""``cosim campaign`` and ``cosim report``.
+
+The library is imported inside each command, so that ``cosim --help`` and the
+light commands do not pay for it (``cosim.campaign.runner`` costs 1.4 s of
+imports, the report 0.6 s for matplotlib and pandas; ``python -X importtime``).
+"""
 
 from __future__ import annotations
 

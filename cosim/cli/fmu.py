@@ -8,7 +8,8 @@
   (:class:`cosim.sim.master.System`) and writes every output as CSV columns,
   ``time`` first, like ``fmpy simulate``.
 
-Errors print one line (no traceback) and exit with code 2.
+Errors print one line (no traceback) and exit with code 2. FMPy's validation
+module is imported by ``validate`` only (it loads lxml's schema machinery).
 """
 
 from __future__ import annotations

@@ -1,4 +1,9 @@
-"""``cosim run``: one closed-loop scenario, a summary table, and its files."""
+"""``cosim run``: one closed-loop scenario, a summary table, and its files.
+
+The library is imported inside the command, so that ``cosim --help`` and the
+light commands do not pay for it (``cosim.loop`` costs 1.6 s of imports:
+CasADi, FMPy, python-can; ``python -X importtime``).
+"""
 
 from __future__ import annotations
 
@@ -11,7 +16,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, Ti
 from rich.markup import escape
 from rich.table import Table
 
-from cosim.config.scenario import load_scenario, shipped_scenarios
+from cosim.config.base import SCENARIO_PACKAGE, shipped_names
 from cosim.errors import PROJECT_ERRORS
 
 console = Console()
@@ -53,15 +58,16 @@ def summary_table(metrics: dict, title: str) -> Table:
 
 
 def run_command(
-    scenario: str = typer.Argument("docking", help=f"A shipped scenario ({', '.join(shipped_scenarios())}) or a YAML path."),
+    scenario: str = typer.Argument("docking", help=f"A shipped scenario ({', '.join(shipped_names(SCENARIO_PACKAGE))}) or a YAML path."),
     out: Optional[Path] = typer.Option(None, "--out", help="Output folder (default results/<scenario>-<run id>)."),
     duration: Optional[float] = typer.Option(None, "--duration", help="Simulated seconds (overrides duration_s)."),
     set_: list[str] = typer.Option([], "--set", help="Override a field: dotted.path=YAML_VALUE (repeatable)."),
     no_figures: bool = typer.Option(False, "--no-figures", help="Skip the PNG figures."),
 ) -> None:
     """Run one scenario: plant FMUs <-> DMPC agents through the master."""
-    from cosim.sim.fmus import locate_fmus
+    from cosim.config.scenario import load_scenario
     from cosim.loop.run import run_scenario
+    from cosim.sim.fmus import locate_fmus
 
     try:
         cfg = load_scenario(scenario, set_, duration)

@@ -54,6 +54,11 @@ def sized(n: int, meaning: str, lower: float | None = None, strict: bool = False
 
 # -- files -----------------------------------------------------------------------
 
+SCENARIO_PACKAGE = "cosim.scenarios"
+"""Where the shipped scenarios (``cosim run NAME``) live."""
+CAMPAIGN_PACKAGE = "cosim.campaigns"
+"""Where the shipped campaigns (``cosim campaign NAME``) live."""
+
 
 def shipped_names(package: str) -> list[str]:
     """Names of the YAML files shipped in ``package`` (e.g. ``cosim.scenarios``)."""

@@ -18,7 +18,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 
 from controllers.backends import check_backend
 from cosim.config.actuation import ActuationConfig, TelemetryConfig
-from cosim.config.base import StrictModel, apply_overrides, read_yaml, resolve_named_file, shipped_names, sized, validate
+from cosim.config.base import SCENARIO_PACKAGE, StrictModel, apply_overrides, read_yaml, resolve_named_file, shipped_names, sized, validate
 from cosim.errors import ConfigError
 from links.errors import LinksError
 from links.modem.presets import resolve_link
@@ -219,6 +219,10 @@ class ScenarioConfig(StrictModel):
         except LinksError as exc:
             raise ValueError(str(exc)) from None
 
+    def vehicle_ids(self) -> dict[str, int]:
+        """Vehicle name -> its id, 1, 2, ... in scenario order: network node id and MAVLink system id."""
+        return {v.name: k + 1 for k, v in enumerate(self.vehicles)}
+
     def control_steps(self) -> int:
         """How many control periods ``duration_s`` holds."""
         return int(round(self.duration_s / self.controller.dt))
@@ -239,9 +243,6 @@ def config_hash(resolved: dict) -> str:
 
 
 # -- loading ---------------------------------------------------------------------
-
-SCENARIO_PACKAGE = "cosim.scenarios"
-
 
 def shipped_scenarios() -> list[str]:
     """Names of the scenarios shipped in ``cosim/scenarios``."""

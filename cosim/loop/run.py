@@ -83,5 +83,6 @@ def run_scenario(cfg: ScenarioConfig, out_dir: Path, fmu_paths: dict, progress=N
         write_parquet_atomic(out_dir / "events.parquet", events)
     write_json_atomic(out_dir / "metrics.json", metrics)
     if figures and rec.rows:
-        run_figures(rec.arrays(), loop.controller.problem, out_dir / "figures", cfg.metrics.dock_radius_m, events)
+        node_names = {i: n for n, i in cfg.vehicle_ids().items()}
+        run_figures(rec.arrays(), loop.controller.problem, out_dir / "figures", cfg.metrics.dock_radius_m, events, node_names)
     return metrics

@@ -21,11 +21,6 @@ from links.modem.presets import resolve_link
 from links.negotiation.codec import Encoding, NegotiationDecoder, NegotiationEncoder, WireMessage
 
 
-def node_ids(names) -> dict[str, int]:
-    """Vehicle name -> network node id and MAVLink system id (1, 2, ... in config order)."""
-    return {n: k + 1 for k, n in enumerate(names)}
-
-
 class Transport(Protocol):
     """Moves :class:`NegotiationMessage` objects on the virtual clock."""
 
@@ -221,7 +216,7 @@ def make_transport(cfg: ScenarioConfig, problem: DockingProblem) -> Transport:
     if net.preset is None:
         bits = 8 * Encoding.parse(net.encoding).payload_bytes(cfg.controller.N)
         return InProcessTransport(neighbours, payload_bits_per_message=bits)
-    ids = node_ids(problem.names)
+    ids = cfg.vehicle_ids()
     base = resolve_link(net.preset, net.link_overrides(), path="network")
     positions = VehiclePositions(ids)
     if net.topology == "shared_medium":

@@ -20,7 +20,6 @@ import numpy as np  # noqa: E402
 
 from controllers.problem import DockingProblem  # noqa: E402
 from cosim.results.metrics import camera_bearings, pose  # noqa: E402
-from cosim.loop.transports import node_ids  # noqa: E402
 
 COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:gray")
 CONE_EVERY_S = 5.0
@@ -173,8 +172,9 @@ def plot_network(events, out: Path, node_names: dict[int, str], bin_s: float = 1
     return paths
 
 
-def run_figures(ts: dict, problem: DockingProblem, out: Path, dock_radius_m: float, events=None) -> list[Path]:
-    """Draw every figure of one run into ``out`` (network figures when ``events`` is given)."""
+def run_figures(ts: dict, problem: DockingProblem, out: Path, dock_radius_m: float, events=None,
+                node_names: dict[int, str] | None = None) -> list[Path]:
+    """Draw every figure of one run into ``out`` (network figures when ``events`` is given, nodes named by ``node_names``)."""
     out = Path(out)
     paths = [out / n for n in ("trajectories.png", "bearings.png", "distance.png", "duals.png", "solve_time.png")]
     plot_trajectories(ts, problem, paths[0])
@@ -183,5 +183,5 @@ def run_figures(ts: dict, problem: DockingProblem, out: Path, dock_radius_m: flo
     plot_duals(ts, paths[3])
     plot_solve_time(ts, paths[4])
     if events is not None:
-        paths += plot_network(events, out, {i: n for n, i in node_ids(problem.names).items()})
+        paths += plot_network(events, out, node_names or {})
     return paths

@@ -41,7 +41,20 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import fmpy
 import numpy as np
+from fmpy import calloc, free
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import (
+    FMU2Slave,
+    fmi2CallbackAllocateMemoryTYPE,
+    fmi2CallbackFreeMemoryTYPE,
+    fmi2CallbackFunctions,
+    fmi2CallbackLoggerTYPE,
+    fmi2True,
+)
+from fmpy.fmi3 import FMU3Slave, fmi3Boolean, fmi3Float64
+from fmpy.model_description import read_model_description
 
 from cosim.clock import to_s
 from cosim.errors import FMUError
@@ -134,9 +147,6 @@ class FMUInstance:
     """
 
     def __init__(self, path: str | Path, instance_name: str | None = None, logging_on: bool = False) -> None:
-        import fmpy
-        from fmpy.model_description import read_model_description
-
         self.path = Path(path)
         if not self.path.exists():
             raise FMUError(f"FMU file not found: {self.path}")
@@ -190,16 +200,6 @@ class FMUInstance:
         self._handle = self._fmu.component
 
     def _instantiate_fmi2(self, common: dict, logging_on: bool) -> None:
-        from fmpy import calloc, free
-        from fmpy.fmi2 import (
-            FMU2Slave,
-            fmi2CallbackAllocateMemoryTYPE,
-            fmi2CallbackFreeMemoryTYPE,
-            fmi2CallbackFunctions,
-            fmi2CallbackLoggerTYPE,
-            fmi2True,
-        )
-
         self._fmu = FMU2Slave(**common)
         callbacks = fmi2CallbackFunctions()
         callbacks.logger = fmi2CallbackLoggerTYPE(self._on_fmi2_message)
@@ -219,8 +219,6 @@ class FMUInstance:
         self._no_set_prior = fmi2True
 
     def _instantiate_fmi3(self, common: dict, logging_on: bool) -> None:
-        from fmpy.fmi3 import FMU3Slave, fmi3Boolean, fmi3Float64
-
         self._fmu = FMU3Slave(**common)
         self._fmu.instantiate(loggingOn=logging_on, logMessage=self._on_fmi3_message)
         get_float64 = self._fmu.fmi3GetFloat64
@@ -267,8 +265,6 @@ class FMUInstance:
         return " (the FMU logged no message)"
 
     def _failure(self, action: str, error: Exception, time_ns: int | None = None) -> FMUError:
-        from fmpy.fmi1 import FMICallException
-
         when = f" at t = {to_s(time_ns):.9g} s" if time_ns is not None else ""
         if isinstance(error, FMICallException):
             label = STATUS_LABELS[error.status] if 0 <= error.status < len(STATUS_LABELS) else str(error.status)
