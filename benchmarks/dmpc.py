@@ -41,6 +41,7 @@ from __future__ import annotations
 import json as _json
 import math
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Optional
 
@@ -239,10 +240,19 @@ def bench_scaling(ns=(2, 4, 8, 16), topologies=("line", "ring"), steps: int = 6,
     return out
 
 
+@dataclass(frozen=True)
+class ScalingSpec:
+    """The DMPC benchmark's scaling table: numbers of vehicles, control steps per loop, backends."""
+
+    ns: tuple[int, ...] = (2, 4, 8, 16)
+    steps: int = 6
+    backends: tuple[str, ...] = SCALING_BACKENDS
+
+
 def bench_dmpc(scenarios=("paper_table1", "docking"), duration_s: float = 20.0, backends=(REFERENCE, EXACT, RTI, FAST),
-               fast_repeats: int = 3, scaling_ns=(2, 4, 8, 16), scaling_steps: int = 6, scaling: bool = True,
-               scaling_backends=SCALING_BACKENDS, log: Callable[[str], None] | None = None) -> dict:
-    """The DMPC benchmark: per scenario and backend, step times, speedup and agreement; then scaling.
+               fast_repeats: int = 3, scaling: ScalingSpec | None = ScalingSpec(),
+               log: Callable[[str], None] | None = None) -> dict:
+    """The DMPC benchmark: per scenario and backend, step times, speedup and agreement; then scaling (None: none).
 
     Returns ``{"scenarios": {name: {"backends": {backend: {...}}}}, "scaling": {backend: {...}}, "summary": {...}}``;
     ``summary`` holds, per scenario, the fast backend's (the last of ``backends``) ``speedup``,
@@ -260,11 +270,11 @@ def bench_dmpc(scenarios=("paper_table1", "docking"), duration_s: float = 20.0, 
         if fmus is None:
             fmus = locate_fmus(load_scenario(name).plant.fmi_version)
         result["scenarios"][name] = bench_scenario(name, duration_s, backends, fmus, fast_repeats, log)
-    if scaling:
+    if scaling is not None:
         # (the line graph only, the issue's case; the ring is in ``cosim bench scaling``: with its 9 s
         # this bench took 172 s in a run on a loaded host, too close to its 3 minutes)
-        result["scaling"] = {b: bench_scaling(scaling_ns, ("line",), steps=scaling_steps, backend=b, log=log)
-                             for b in scaling_backends}
+        result["scaling"] = {b: bench_scaling(scaling.ns, ("line",), steps=scaling.steps, backend=b, log=log)
+                             for b in scaling.backends}
     fast = backends[-1]
     result["summary"] = {
         name: {
@@ -304,9 +314,10 @@ def bench_dmpc_command(
     """DMPC speed: the fast backend vs IPOPT on paper_table1 and docking, plus scaling in n."""
     console = Console(width=max(Console().width, 150))
     _check_backends(scaling_backend, "--scaling-backend")
-    kwargs = dict(duration_s=duration, scaling_backends=tuple(scaling_backend))
+    kwargs = dict(duration_s=duration, scaling=ScalingSpec(backends=tuple(scaling_backend)))
     if quick:
-        kwargs.update(duration_s=min(duration, 3.0), fast_repeats=1, scaling_ns=(2, 4, 8), scaling_steps=4)
+        kwargs.update(duration_s=min(duration, 3.0), fast_repeats=1,
+                      scaling=ScalingSpec((2, 4, 8), 4, tuple(scaling_backend)))
     res = bench_dmpc(log=lambda s: console.print(f"[dim]{s}[/dim]", highlight=False), **kwargs)
     table = Table(title=f"DMPC per control step (2 agents x L rounds), {res['duration_s']:g} s simulated, FMU plant; "
                         f"fast = newton_sens (sensitivity steps between Newton solves), newton_kkt = every round to tol, "

@@ -23,12 +23,8 @@ from links.errors import BusError
 FAST = ["controller.mode=centralized", "controller.backend=ipopt", "controller.N=10"]
 
 
-def fmus(built_fmus, version="2.0"):
-    return {model: versions[version] for model, versions in built_fmus.items()}
-
-
-def run(cfg, paths, **kw):
-    with open_local_plant(cfg, paths, **kw) as plant:
+def run(cfg, fmu_paths, **kw):
+    with open_local_plant(cfg, fmu_paths, **kw) as plant:
         loop = scenario_loop(cfg, plant)
         outcome = loop.run(cfg.control_steps())
         extra = {}
@@ -41,18 +37,16 @@ def run(cfg, paths, **kw):
 
 
 @pytest.fixture(scope="module")
-def direct_and_dronecan(built_fmus):
-    paths = fmus(built_fmus)
-    direct = run(load_scenario("docking", FAST + ["actuation.mode=direct"], 2.0), paths)
-    dronecan = run(load_scenario("docking", FAST + ["actuation.mode=dronecan"], 2.0), paths, keep_history=True)
+def direct_and_dronecan(fmu_paths):
+    direct = run(load_scenario("docking", FAST + ["actuation.mode=direct"], 2.0), fmu_paths)
+    dronecan = run(load_scenario("docking", FAST + ["actuation.mode=dronecan"], 2.0), fmu_paths, keep_history=True)
     return direct, dronecan
 
 
-def test_make_plant_picks_the_path(built_fmus):
-    paths = fmus(built_fmus)
-    with open_local_plant(load_scenario("docking", [], 0.1), paths) as plant:
+def test_make_plant_picks_the_path(fmu_paths):
+    with open_local_plant(load_scenario("docking", [], 0.1), fmu_paths) as plant:
         assert isinstance(plant.fmus, VehiclePlant)
-    with open_local_plant(load_scenario("docking", ["actuation.mode=dronecan"], 0.1), paths) as plant:
+    with open_local_plant(load_scenario("docking", ["actuation.mode=dronecan"], 0.1), fmu_paths) as plant:
         assert isinstance(plant.fmus, ThrusterPlant)
         system = plant.fmus.system
         assert {f"v1.{k}" for k in ("esc", "thrusters", "vehicle")} <= set(system.instance_names)
@@ -108,13 +102,13 @@ def test_can_frame_bits():
     assert can_frame_bits(zeros) > can_frame_bits(alternating)  # stuff bits
 
 
-def test_frames_are_decodable_by_dronecan(built_fmus):
+def test_frames_are_decodable_by_dronecan(fmu_paths):
     """A sniffer on the virtual bus decodes every RawCommand with dronecan's own parser."""
     channel = f"test-act-{uuid.uuid4().hex}"
     cfg = load_scenario("docking", FAST + ["actuation.mode=dronecan", f"actuation.bus.channel={channel}"], 0.3)
     sniffer = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
     try:
-        _, extra = run(cfg, fmus(built_fmus), keep_history=True)
+        _, extra = run(cfg, fmu_paths, keep_history=True)
         frames = []
         while (m := sniffer.recv(timeout=0.05)) is not None:
             frames.append(m)
@@ -130,11 +124,11 @@ def test_frames_are_decodable_by_dronecan(built_fmus):
     assert decoded[10] == extra["log"].raw["v1"] and decoded[11] == extra["log"].raw["v2"]
 
 
-def test_mavlink_path_tracks_direct_path(built_fmus, direct_and_dronecan):
+def test_mavlink_path_tracks_direct_path(fmu_paths, direct_and_dronecan):
     (direct, _), _ = direct_and_dronecan
     port = 15000 + uuid.uuid4().int % 2000 * 2
     cfg = load_scenario("docking", FAST + ["actuation.mode=mavlink", f"actuation.mavlink.base_port={port}"], 2.0)
-    mav, extra = run(cfg, fmus(built_fmus))
+    mav, extra = run(cfg, fmu_paths)
     for v in ("v1", "v2"):
         assert np.max(np.abs(direct[f"{v}.N"] - mav[f"{v}.N"])) < 0.02
         slave = extra["slaves"][v]
@@ -166,14 +160,13 @@ def test_bad_actuation_config_names_the_field(override, field):
         assert "needs a channel" in str(info.value)
 
 
-def test_bad_layout_fails_before_any_frame(built_fmus):
-    paths = fmus(built_fmus)
+def test_bad_layout_fails_before_any_frame(fmu_paths):
     with pytest.raises(ConfigError, match="actuation.thruster_step_s"):
-        open_local_plant(load_scenario("docking", ["actuation.mode=dronecan", "actuation.thruster_step_s=0.003"]), paths)
+        open_local_plant(load_scenario("docking", ["actuation.mode=dronecan", "actuation.thruster_step_s=0.003"]), fmu_paths)
     with pytest.raises(ConfigError, match="esc_node_id"):
-        open_local_plant(load_scenario("docking", ["actuation.mode=dronecan", "actuation.esc_node_id=11"]), paths)
+        open_local_plant(load_scenario("docking", ["actuation.mode=dronecan", "actuation.esc_node_id=11"]), fmu_paths)
     with pytest.raises(ConfigError, match="actuation.bus.interface"):
-        open_local_plant(load_scenario("docking", ["actuation.mode=dronecan", "actuation.bus={interface: udp_multicast, channel: 239.1.1.1}"]), paths)
+        open_local_plant(load_scenario("docking", ["actuation.mode=dronecan", "actuation.bus={interface: udp_multicast, channel: 239.1.1.1}"]), fmu_paths)
     with pytest.raises(ConfigError, match="actuation.vehicles"):
         vehicle_buses(load_scenario("docking", ["actuation.mode=dronecan", "actuation.vehicles={v9: {channel: x}}"]).actuation, ["v1", "v2"])
 
@@ -187,8 +180,6 @@ def test_opening_a_missing_socketcan_bus_names_it():
 
 def test_esc_slave_decodes_and_times_out_like_an_esc():
     """Real-time ESC side: a RawCommand acts at the next step; silence for the timeout -> zero thrust."""
-    import time
-
     from cosim.sim.esc import EscSlave
     from links.dronecan.bus import EscEndpoint, RawCommandSender
 
@@ -196,13 +187,16 @@ def test_esc_slave_decodes_and_times_out_like_an_esc():
     tx = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
     rx = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
     try:
-        slave = EscSlave("v1.esc", EscEndpoint(rx, 20, accept_from=10))
+        now = [100.0]
+        slave = EscSlave("v1.esc", EscEndpoint(rx, 20, accept_from=10), clock=lambda: now[0])
         RawCommandSender(tx, 11).send([1.0, 1.0, 1.0, 1.0])  # another vehicle's controller: ignored
         RawCommandSender(tx, 10).send([0.5, -0.25, 1.5, -2.0])
         slave.do_step(0, 1_000_000)
         np.testing.assert_array_equal(slave.current, quantize([0.5, -0.25, 1.0, -1.0]))
         assert slave.decoded == 1 and not slave.expire(0.05)
-        time.sleep(0.08)
+        now[0] += 0.05
+        assert not slave.expire(0.05)  # exactly the timeout: still commanded
+        now[0] += 0.03
         assert slave.expire(0.05) and not slave.expire(0.05)
         np.testing.assert_array_equal(slave.current, np.zeros(4))
     finally:

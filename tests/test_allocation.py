@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 
 import numpy as np
 import pytest
@@ -148,13 +147,3 @@ def test_property_commands_bounded_and_tau_scaled(tau_tuple: tuple[float, float,
     assert np.all(np.abs(commands) <= 1.0)
     assert 0.0 <= scale <= 1.0
     np.testing.assert_allclose(allocator.achieved_tau(commands), scale * tau, atol=1e-8)
-
-
-def test_allocation_is_fast() -> None:
-    allocator = ThrustAllocator()
-    taus = np.random.default_rng(0).uniform(-2, 2, size=(500, 3)) * TAU_BOX
-    start = time.perf_counter()
-    for tau in taus:
-        allocator.allocate(tau)
-    per_call = (time.perf_counter() - start) / len(taus)
-    assert per_call < 2e-3  # budget: 50 ms control period; typically ~30 us

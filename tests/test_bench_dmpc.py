@@ -11,13 +11,13 @@ import json
 
 import numpy as np
 
-from benchmarks.dmpc import FAST, REFERENCE, _json_default, bench_dmpc
+from benchmarks.dmpc import FAST, REFERENCE, ScalingSpec, _json_default, bench_dmpc
 
 
 def test_bench_reports_speedup_agreement_and_scaling(built_fmus):
     lines: list[str] = []
     res = bench_dmpc(scenarios=("docking",), duration_s=0.3, backends=(REFERENCE, FAST), fast_repeats=2,
-                     scaling_ns=(2, 3), scaling_steps=2, scaling_backends=(FAST,), log=lines.append)
+                     scaling=ScalingSpec(ns=(2, 3), steps=2, backends=(FAST,)), log=lines.append)
     s = res["scenarios"]["docking"]
     assert s["runs"] == {REFERENCE: 1, FAST: 2}
     # the second fast run happened during the reference's closed loop (it logs when it is done)

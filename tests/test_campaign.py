@@ -79,6 +79,7 @@ def test_validation_names_the_bad_axis_and_value_before_anything_runs(tmp_path, 
     assert not (tmp_path / "out").exists()
 
 
+@pytest.mark.slow
 def test_cli_rejects_an_invalid_campaign_and_writes_nothing(tmp_path):
     path = tmp_path / "bad.yaml"
     path.write_text(json.dumps(tiny_campaign(sweep={"axes": {"controller.N": [5, -1]}})))
@@ -118,6 +119,7 @@ def test_a_failing_run_is_recorded_with_its_error_and_the_campaign_goes_on(local
     assert seen[-1] == (5, 1, 5, 0)
 
 
+@pytest.mark.slow
 def test_dask_local_cluster_gives_the_same_runs_table_as_local_processes(local_run, tmp_path):
     pytest.importorskip("distributed")
     from cosim.campaign.executors import DaskExecutor
@@ -180,14 +182,14 @@ def killed_and_resumed(tmp_path_factory, built_fmus):
     parent.wait(timeout=10)
     before = _finished(out)
     gone, alive = psutil.wait_procs(workers, timeout=10)
-    time.sleep(0.3)  # nothing can land after the parent is gone: only it writes the folder
-    at_kill = _finished(out)
+    at_kill = _finished(out)  # the workers are gone too: nothing can land now (only the parent writes the folder)
     resumed = subprocess.run([COSIM, "campaign", "smoke", "--out", str(out), "--resume", "-j", "2"],
                              capture_output=True, text=True, timeout=120)
     return {"out": out, "campaign": campaign, "total": total, "before": before, "at_kill": at_kill,
             "orphans": alive, "resumed": resumed}
 
 
+@pytest.mark.slow
 def test_resume_after_kill9_of_the_parent_runs_every_case_exactly_once(killed_and_resumed):
     k = killed_and_resumed
     out, total = k["out"], k["total"]
@@ -210,6 +212,7 @@ def test_resume_after_kill9_of_the_parent_runs_every_case_exactly_once(killed_an
     assert not list(out.rglob("*.tmp"))
 
 
+@pytest.mark.slow
 def test_report_of_the_smoke_campaign_has_its_figures(killed_and_resumed):
     out = killed_and_resumed["out"]
     proc = subprocess.run([COSIM, "report", str(out)], capture_output=True, text=True, timeout=120)

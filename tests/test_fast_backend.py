@@ -153,15 +153,14 @@ def test_same_kkt_point_and_first_move_as_ipopt(solvers, problem, name, push, pu
         assert active_obj > 0, "the pushed v1 cases must make the object constraints active"
 
 
-def run_closed_loop(built_fmus, backend: str, duration_s: float, overrides=()) -> tuple[np.ndarray, dict]:
+def run_closed_loop(fmu_paths, backend: str, duration_s: float, overrides=()) -> tuple[np.ndarray, dict]:
     """`docking` on the FMI 2.0 plant: the vehicles' positions (T, n, 2) and the loop's counters.
 
     The run must end without an FMU error and without a solver fallback.
     """
 
-    fmus = {model: versions["2.0"] for model, versions in built_fmus.items()}
     cfg = load_scenario("docking", [f"controller.backend={backend}", *overrides], duration_s=duration_s)
-    with open_local_plant(cfg, fmus) as plant:
+    with open_local_plant(cfg, fmu_paths) as plant:
         loop = scenario_loop(cfg, plant)
         outcome = loop.run(cfg.control_steps())
     assert outcome.error is None
@@ -206,8 +205,8 @@ def test_general_kkt_path_hands_a_singular_kkt_system_to_ipopt(solvers, problem)
     np.testing.assert_allclose(res.w, ipopt.solve(p, w0, None).w, atol=1e-9, rtol=0)
 
 
-def test_short_closed_loop_matches_ipopt(built_fmus):
-    runs = {backend: run_closed_loop(built_fmus, backend, 2)[0] for backend in ("ipopt", FAST)}
+def test_short_closed_loop_matches_ipopt(fmu_paths):
+    runs = {backend: run_closed_loop(fmu_paths, backend, 2)[0] for backend in ("ipopt", FAST)}
     diff = np.linalg.norm(runs[FAST] - runs["ipopt"], axis=2)
     assert runs[FAST].shape == runs["ipopt"].shape and runs[FAST].shape[0] == 40
     assert diff.max() < 0.01, diff.max()
@@ -313,12 +312,12 @@ def test_sensitivity_step_is_the_first_order_move_of_the_optimum(solvers, proble
 
 @pytest.mark.parametrize("preset", ["acoustic_paper_60m", "optical_bluecomm200"])
 @pytest.mark.parametrize("inexact", ["newton_rti", "newton_sens"])
-def test_inexact_rounds_follow_the_exact_rounds_over_a_degraded_link(built_fmus, preset, inexact):
+def test_inexact_rounds_follow_the_exact_rounds_over_a_degraded_link(fmu_paths, preset, inexact):
     """Stale and lost messages make the duals jump between rounds: the one-step rounds must still follow."""
     runs, stale = {}, {}
     for backend in ("newton_kkt", inexact):
         runs[backend], counters = run_closed_loop(
-            built_fmus, backend, 3, [f"network.preset={preset}", "network.loss={kind: bernoulli, p: 0.2}"])
+            fmu_paths, backend, 3, [f"network.preset={preset}", "network.loss={kind: bernoulli, p: 0.2}"])
         stale[backend] = counters["stale_rounds"]
     assert stale[inexact] == stale["newton_kkt"] > 0  # the same messages went missing
     diff = np.linalg.norm(runs[inexact] - runs["newton_kkt"], axis=2)

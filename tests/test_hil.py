@@ -32,6 +32,8 @@ from cosim.config.hil import load_hil_config
 from cosim.hil.runtime import run_hil
 from links.dronecan.bus import RAW_COMMAND_DTID
 
+pytestmark = pytest.mark.slow  # every test here runs the real-time loop, most in a subprocess
+
 REPO = Path(__file__).resolve().parents[1]
 CONFIGS = REPO / "hil_configs"
 

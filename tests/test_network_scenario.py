@@ -21,11 +21,6 @@ from links.negotiation.codec import WireMessage
 SMALL = ["controller.N=10", "controller.L=4", "controller.backend=ipopt"]
 
 
-@pytest.fixture(scope="module")
-def fmu_paths(built_fmus):
-    return {model: versions["2.0"] for model, versions in built_fmus.items()}
-
-
 def closed_loop(fmu_paths, overrides, duration_s=1.0):
     cfg = load_scenario("docking", SMALL + overrides, duration_s=duration_s)
     with open_local_plant(cfg, fmu_paths) as plant:

@@ -17,11 +17,6 @@ from cosim.loop.plants import open_local_plant
 from cosim.loop.run import run_scenario, scenario_loop
 
 
-@pytest.fixture(scope="module")
-def fmu_paths(built_fmus):
-    return {model: versions["2.0"] for model, versions in built_fmus.items()}
-
-
 def gap(ts) -> np.ndarray:
     return np.hypot(ts["v1.N"] - ts["v2.N"], ts["v1.E"] - ts["v2.E"])
 

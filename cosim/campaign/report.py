@@ -90,7 +90,10 @@ def _grid(df, x: str, y: str | None, column: str, how: str, axes: dict) -> tuple
     return data, xs, ys
 
 
-def _heatmap(path: Path, data: np.ndarray, xs: list, ys: list, x: str, y: str | None, title: str, cmap: str, vrange=None) -> None:
+def _heatmap(path: Path, data: np.ndarray, ticks: tuple[list, list], labels: tuple[str, str | None], title: str, cmap: str,
+             vrange=None) -> None:
+    """``data`` as a heatmap with ``ticks`` = (xs, ys) and axis ``labels`` = (x, y)."""
+    (xs, ys), (x, y) = ticks, labels
     fig, ax = plt.subplots(figsize=(1.6 + 1.1 * len(xs), 1.4 + 0.6 * len(ys)), dpi=110)
     masked = np.ma.masked_invalid(data)
     vmin, vmax = vrange if vrange else (None, None)
@@ -186,6 +189,22 @@ def write_report(directory: Path, x: str | None = None, y: str | None = None, li
     if df.empty:
         raise ConfigError(f"{directory}: runs.parquet has no runs yet")
     axes: dict[str, list] = {a: v for a, v in manifest.get("axes", {}).items() if a in df.columns}
+    x, y, line = _choose_axes(df, axes, directory, x, y, line)
+    df = _prepare(df)
+    figures = _draw_figures(df, axes, directory / FIGURES, x, y, line)
+    lines = _summary_lines(df, manifest, axes, directory, x, y)
+    lines += ["## Figures", ""]
+    for title, name in figures:
+        lines += [f"### {title}", "", f"![{title}]({FIGURES}/{name})", ""]
+    lines += _axis_lines(df, axes) + _worst_lines(df, list(axes), worst) + _failed_lines(df, list(axes))
+    lines += ["Each run's own files: `runs/<run id>/` (metrics.json, timeseries.parquet, figures/).", ""]
+    path = directory / "report.md"
+    write_text_atomic(path, "\n".join(lines))
+    return path
+
+
+def _choose_axes(df, axes: dict, directory: Path, x, y, line) -> tuple[str, str | None, str]:
+    """The heatmaps' x and y axes and the line plot's abscissa: as asked, or the varying axes."""
     names = list(axes)
     for option, value in (("--x", x), ("--y", y), ("--line", line)):
         if value is not None and value not in df.columns:
@@ -195,28 +214,30 @@ def write_report(directory: Path, x: str | None = None, y: str | None = None, li
     if x is None:
         raise ConfigError(f"{directory}: the campaign has no swept axis to plot")
     y = y or next((a for a in varying if a != x), None)
-    line = line or _pick_line(df, axes, {x, y}) or x
-    df = _prepare(df)
+    return x, y, line or _pick_line(df, axes, {x, y}) or x
 
-    fig_dir = directory / FIGURES
+
+def _draw_figures(df, axes: dict, fig_dir: Path, x: str, y: str | None, line: str) -> list[tuple[str, str]]:
+    """The heatmaps and the line plot; (title, file name) of each."""
     fig_dir.mkdir(parents=True, exist_ok=True)
     figures: list[tuple[str, str]] = []
     for stem, column, how, title, cmap in AGGREGATES:
         data, xs, ys = _grid(df, x, y, column, how, axes)
         path = fig_dir / f"heatmap_{stem}.png"
-        _heatmap(path, data, xs, ys, x, y, title, cmap, (0.0, 1.0) if stem == "success" else None)
+        _heatmap(path, data, (xs, ys), (x, y), title, cmap, (0.0, 1.0) if stem == "success" else None)
         figures.append((title, path.name))
     measured = line not in axes
     hue = (y if measured else (x if line != x else y))
     group = x if measured else None
-    lines_path = fig_dir / "lines.png"
-    _lines(lines_path, df, line, hue, group, axes)
+    _lines(fig_dir / "lines.png", df, line, hue, group, axes)
     figures.append((f"against {line}" + (f" (a point per {group})" if group else "") + (f", one line per {hue}" if hue else ""),
-                    lines_path.name))
+                    "lines.png"))
+    return figures
 
+
+def _summary_lines(df, manifest: dict, axes: dict, directory: Path, x: str, y: str | None) -> list[str]:
     n = len(df)
     ok = int((df["status"] == "ok").sum())
-    failed = n - ok
     docked = int(df["success"].sum())
     expected = len(manifest.get("cases", []))
     lines = [f"# Campaign report: {manifest.get('name', directory.name)}", ""]
@@ -227,19 +248,19 @@ def write_report(directory: Path, x: str | None = None, y: str | None = None, li
         source = "cosim/campaigns/" + source.rsplit("cosim/campaigns/", 1)[1]
     lines += [
         f"- base scenario: `{Path(manifest.get('base', '?')).name}`; campaign file: `{source}`",
-        f"- runs: {n} of {expected} finished; {ok} ok, {failed} failed; docked: {docked} ({docked / n:.0%})",
+        f"- runs: {n} of {expected} finished; {ok} ok, {n - ok} failed; docked: {docked} ({docked / n:.0%})",
         "- swept axes: " + ", ".join(f"`{a}` ({len(v)} values)" for a, v in axes.items()),
         f"- heatmaps over `{x}`" + (f" x `{y}`" if y else "") + "; each cell aggregates the runs of every other axis",
         "",
     ]
     if n < expected:
         lines += [f"> {expected - n} runs have not finished: continue with `cosim campaign ... --resume --out {directory}`.", ""]
-    lines += ["## Figures", ""]
-    for title, name in figures:
-        lines += [f"### {title}", "", f"![{title}]({FIGURES}/{name})", ""]
+    return lines
 
-    lines += ["## By axis", ""]
-    for a in names:
+
+def _axis_lines(df, axes: dict) -> list[str]:
+    lines = ["## By axis", ""]
+    for a in axes:
         lines += [f"### `{a}`", "", "| value | runs | success rate | median t_dock [s] | worst bearing violation [deg] | median final distance [m] | failed |",
                   "|---|---|---|---|---|---|---|"]
         for v in _order(df, a, axes):
@@ -249,26 +270,29 @@ def write_report(directory: Path, x: str | None = None, y: str | None = None, li
                 f"| {_fmt(v)} | {len(sel)} | {sel['success'].mean():.0%} | {_fmt(t.median() if len(t) else None)} | "
                 f"{_fmt(sel['max_bearing_violation_deg'].max())} | {_fmt(sel['final_distance_m'].median())} | {int((sel['status'] != 'ok').sum())} |")
         lines.append("")
+    return lines
 
+
+def _worst_lines(df, names: list[str], worst: int) -> list[str]:
     ranked = df.assign(_failed=(df["status"] != "ok").astype(int), _undocked=(df["success"] <= 0).astype(int))
     ranked = ranked.sort_values(["_failed", "_undocked", "max_bearing_violation_deg", "final_distance_m"],
                                 ascending=[False, False, False, False], na_position="last").head(worst)
     metric_cols = [c for c in ("docked", "t_dock_s", "final_distance_m", "max_bearing_violation_deg", "max_target_distance_m",
                                "stale_rounds", "messages_dropped") if c in ranked]
     header = ["run id", *names, "status", *metric_cols]
-    lines += [f"## Worst {len(ranked)} cases", "", "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines = [f"## Worst {len(ranked)} cases", "", "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for _, row in ranked.iterrows():
         cells = [f"`{row['run_id']}`", *(_fmt(row[a]) for a in names), _fmt(row["status"]), *(_fmt(row[c]) for c in metric_cols)]
         lines.append("| " + " | ".join(cells) + " |")
-    lines.append("")
-    if failed:
-        lines += ["## Failed runs", ""]
-        for _, row in df[df["status"] != "ok"].iterrows():
-            values = ", ".join(f"{a}={_fmt(row[a])}" for a in names)
-            lines.append(f"- `{row['run_id']}` ({values}): {_fmt(row['error'])}")
-        lines.append("")
-    lines += ["Each run's own files: `runs/<run id>/` (metrics.json, timeseries.parquet, figures/).", ""]
+    return lines + [""]
 
-    path = directory / "report.md"
-    write_text_atomic(path, "\n".join(lines))
-    return path
+
+def _failed_lines(df, names: list[str]) -> list[str]:
+    failed = df[df["status"] != "ok"]
+    if failed.empty:
+        return []
+    lines = ["## Failed runs", ""]
+    for _, row in failed.iterrows():
+        values = ", ".join(f"{a}={_fmt(row[a])}" for a in names)
+        lines.append(f"- `{row['run_id']}` ({values}): {_fmt(row['error'])}")
+    return lines + [""]

@@ -52,9 +52,9 @@ from typing import Any, Callable
 from cosim.campaign.executors import LocalExecutor, WorkerLost
 from cosim.campaign.spec import Campaign, Case
 from cosim.campaign.store import (
-    MANIFEST, _Lock, commit_run, is_finished, metrics_row, prepare_out_dir, run_dir, write_runs_table,
+    MANIFEST, FolderLock, commit_run, is_finished, metrics_row, prepare_out_dir, run_dir, write_runs_table,
 )
-from cosim.campaign.worker import _failure_payload, execute_case
+from cosim.campaign.worker import execute_case, failure_payload
 from cosim.errors import ConfigError, CosimError
 from cosim.results.files import write_json_atomic
 from cosim.sim.fmus import build_fmus
@@ -79,6 +79,11 @@ class CampaignResult:
 
 Progress = Callable[[int, int, int, int], None]  # (finished, failed, total, running)
 
+#: ``runs.parquet`` is rewritten at most this often while running [s] (and always at the end).
+TABLE_EVERY_S = 1.0
+#: A case whose worker died is tried this many times before it is recorded as failed.
+MAX_ATTEMPTS = 3
+
 
 def run_campaign(
     campaign: Campaign,
@@ -90,14 +95,12 @@ def run_campaign(
     retry_failed: bool = False,
     figures: bool | None = None,
     progress: Progress | None = None,
-    table_every_s: float = 1.0,
-    max_attempts: int = 3,
 ) -> CampaignResult:
     """Run every case of ``campaign`` into ``out_dir`` (see the module docstring).
 
     Parameters
     ----------
-    executor : cosim.campaign.executors.Executor, optional
+    executor : cosim.campaign.executors.LocalExecutor or DaskExecutor, optional
         Where runs execute; default a :class:`~cosim.campaign.executors.LocalExecutor` with ``jobs`` processes.
     resume : bool
         Continue a campaign in ``out_dir``: finished runs are kept, the others run.
@@ -107,8 +110,6 @@ def run_campaign(
         Per-run PNG figures; default the campaign's ``figures``.
     progress : callable, optional
         ``progress(finished, failed, total, running)`` after each change.
-    table_every_s : float
-        ``runs.parquet`` is rewritten at most this often while running (and always at the end).
 
     KeyboardInterrupt stops the workers, keeps what finished and writes the table;
     the result then has ``interrupted=True``.
@@ -116,109 +117,124 @@ def run_campaign(
     out_dir = Path(out_dir)
     prepare_out_dir(campaign, out_dir, resume)
     out_dir.mkdir(parents=True, exist_ok=True)
-    figures = campaign.spec.figures if figures is None else figures
-    result = CampaignResult(out_dir, len(campaign.cases))
+    run = _CampaignRun(campaign, out_dir, campaign.spec.figures if figures is None else figures, progress)
     start = time.perf_counter()
-    with _Lock(out_dir):
+    with FolderLock(out_dir):
         shutil.rmtree(out_dir / "runs" / ".staging", ignore_errors=True)
         write_json_atomic(out_dir / MANIFEST, campaign.manifest())
-        rows: dict[int, dict] = {}
-        todo: deque[Case] = deque()
-        for case in campaign.cases:
-            if is_finished(out_dir, case.run_id):
-                try:
-                    metrics = json.loads((run_dir(out_dir, case.run_id) / "metrics.json").read_text())
-                except (OSError, json.JSONDecodeError):  # not written by this module: run it again
-                    metrics = None
-                if metrics is None or (retry_failed and metrics.get("status") != "ok"):
-                    shutil.rmtree(run_dir(out_dir, case.run_id))
-                    todo.append(case)
-                    continue
-                rows[case.index] = metrics_row(metrics, case)
-                result.skipped += 1
-                result.failed += rows[case.index]["status"] != "ok"
-            else:
-                todo.append(case)
-        write_runs_table(out_dir, rows)
-        if not todo:
-            result.wall_s = time.perf_counter() - start
-            if progress is not None:
-                progress(result.finished, result.failed, result.total, 0)
-            return result
+        todo = run.scan_finished(retry_failed)
+        write_runs_table(out_dir, run.rows)
+        if todo:
+            _prebuild_fmus()
+            run.execute(todo, executor or LocalExecutor(jobs), own_executor=executor is None)
+    run.result.wall_s = time.perf_counter() - start
+    run.report(running=0)
+    return run.result
 
-        _prebuild_fmus({c.config["plant"]["fmi_version"] for c in todo})
-        own_executor = executor is None
-        if own_executor:
-            executor = LocalExecutor(jobs)
-        inflight: dict[Any, Case] = {}
-        attempts: dict[int, int] = {}
+
+class _CampaignRun:
+    """One invocation of :func:`run_campaign`: its rows, counters and the cases in flight."""
+
+    def __init__(self, campaign: Campaign, out_dir: Path, figures: bool, progress: Progress | None) -> None:
+        self.campaign = campaign
+        self.out_dir = out_dir
+        self.figures = figures
+        self.progress = progress
+        self.result = CampaignResult(out_dir, len(campaign.cases))
+        self.rows: dict[int, dict] = {}
+        self.inflight: dict[Any, Case] = {}
+        self.attempts: dict[int, int] = {}
+
+    def report(self, running: int | None = None) -> None:
+        if self.progress is not None:
+            r = self.result
+            self.progress(r.finished, r.failed, r.total, len(self.inflight) if running is None else running)
+
+    def _record(self, case: Case, metrics: dict, ran: bool) -> None:
+        self.rows[case.index] = metrics_row(metrics, case)
+        if ran:
+            self.result.ran += 1
+        else:
+            self.result.skipped += 1
+        self.result.failed += self.rows[case.index]["status"] != "ok"
+
+    def scan_finished(self, retry_failed: bool) -> deque[Case]:
+        """Keep the runs already in the folder (a resume); the cases still to run."""
+        todo: deque[Case] = deque()
+        for case in self.campaign.cases:
+            if not is_finished(self.out_dir, case.run_id):
+                todo.append(case)
+                continue
+            try:
+                metrics = json.loads((run_dir(self.out_dir, case.run_id) / "metrics.json").read_text())
+            except (OSError, json.JSONDecodeError):  # not written by this module: run it again
+                metrics = None
+            if metrics is None or (retry_failed and metrics.get("status") != "ok"):
+                shutil.rmtree(run_dir(self.out_dir, case.run_id))
+                todo.append(case)
+            else:
+                self._record(case, metrics, ran=False)
+        return todo
+
+    def _task(self, case: Case) -> dict:
+        return {"run_id": case.run_id, "case": case.index, "values": case.values, "config": case.config,
+                "figures": self.figures}
+
+    def execute(self, todo: deque[Case], executor, own_executor: bool) -> None:
+        """Run ``todo`` on ``executor``, committing each run as it finishes."""
         last_table = time.monotonic()
         window = max(2, 2 * executor.workers)
-
-        def report() -> None:
-            if progress is not None:
-                progress(result.finished, result.failed, result.total, len(inflight))
-
-        def record(case: Case, metrics: dict) -> None:
-            rows[case.index] = metrics_row(metrics, case)
-            result.ran += 1
-            result.failed += rows[case.index]["status"] != "ok"
-
-        report()
+        self.report()
         try:
-            while todo or inflight:
-                while todo and len(inflight) < window:
+            while todo or self.inflight:
+                while todo and len(self.inflight) < window:
                     case = todo.popleft()
-                    task = {"run_id": case.run_id, "case": case.index, "values": case.values, "config": case.config, "figures": figures}
-                    inflight[executor.submit(execute_case, task)] = case
-                done = executor.wait(list(inflight), timeout=0.5)
-                lost: list[Case] = []
-                for fut in done:
-                    case = inflight.pop(fut)
-                    task = {"run_id": case.run_id, "case": case.index, "values": case.values, "config": case.config}
-                    try:
-                        payload = executor.result(fut)
-                    except WorkerLost as exc:
-                        attempts[case.index] = attempts.get(case.index, 0) + 1
-                        if attempts[case.index] < max_attempts:
-                            lost.append(case)
-                            continue
-                        payload = _failure_payload(task, exc, "the worker running it died")
-                    except Exception as exc:  # noqa: BLE001 - recorded as a failed run
-                        payload = _failure_payload(task, exc, "")
-                    record(case, commit_run(out_dir, case.run_id, payload["files"]))
-                if lost:
-                    if executor.broken:
-                        for fut, case in list(inflight.items()):
-                            lost.append(case)
-                        inflight.clear()
-                        executor.restart()
-                    todo.extendleft(reversed(lost))
+                    self.inflight[executor.submit(execute_case, self._task(case))] = case
+                done = executor.wait(list(self.inflight), timeout=0.5)
+                todo.extendleft(reversed(self._collect(done, executor)))
                 if done:
-                    report()
-                    if time.monotonic() - last_table >= table_every_s:
-                        write_runs_table(out_dir, rows)
+                    self.report()
+                    if time.monotonic() - last_table >= TABLE_EVERY_S:
+                        write_runs_table(self.out_dir, self.rows)
                         last_table = time.monotonic()
         except KeyboardInterrupt:
-            result.interrupted = True
+            self.result.interrupted = True
             executor.close(cancel=True)
             own_executor = False
         finally:
-            write_runs_table(out_dir, rows)
+            write_runs_table(self.out_dir, self.rows)
             if own_executor:
                 executor.close()
             try:
-                (out_dir / "runs" / ".staging").rmdir()
+                (self.out_dir / "runs" / ".staging").rmdir()
             except OSError:
                 pass
-    result.wall_s = time.perf_counter() - start
-    report_done = progress
-    if report_done is not None:
-        report_done(result.finished, result.failed, result.total, 0)
-    return result
+
+    def _collect(self, done, executor) -> list[Case]:
+        """Commit the finished runs; the cases to run again (their worker died, or the pool broke)."""
+        lost: list[Case] = []
+        for fut in done:
+            case = self.inflight.pop(fut)
+            task = self._task(case)
+            try:
+                payload = executor.result(fut)
+            except WorkerLost as exc:
+                self.attempts[case.index] = self.attempts.get(case.index, 0) + 1
+                if self.attempts[case.index] < MAX_ATTEMPTS:
+                    lost.append(case)
+                    continue
+                payload = failure_payload(task, exc, "the worker running it died")
+            except Exception as exc:  # noqa: BLE001 - recorded as a failed run
+                payload = failure_payload(task, exc, "")
+            self._record(case, commit_run(self.out_dir, case.run_id, payload["files"]), ran=True)
+        if lost and executor.broken:
+            lost.extend(self.inflight.values())
+            self.inflight.clear()
+            executor.restart()
+        return lost
 
 
-def _prebuild_fmus(versions: set[str]) -> None:
+def _prebuild_fmus() -> None:
     """Build the FMUs once in the parent, so parallel workers never race to build them."""
     try:
         build_fmus()

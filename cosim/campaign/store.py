@@ -140,14 +140,14 @@ def write_runs_table(out_dir: Path, rows: dict[int, dict]) -> Path:
     return path
 
 
-class _Lock:
+class FolderLock:
     """An exclusive ``flock`` on ``DIR/.lock`` (released by the kernel if the parent dies)."""
 
     def __init__(self, out_dir: Path) -> None:
         self.path = Path(out_dir) / ".lock"
         self.fd: int | None = None
 
-    def __enter__(self) -> "_Lock":
+    def __enter__(self) -> "FolderLock":
         self.fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
         try:
             fcntl.flock(self.fd, fcntl.LOCK_EX | fcntl.LOCK_NB)

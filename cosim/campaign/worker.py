@@ -59,7 +59,7 @@ def failure_metrics(task: dict, exc: BaseException) -> dict:
     }
 
 
-def _failure_payload(task: dict, exc: BaseException, why: str) -> dict:
+def failure_payload(task: dict, exc: BaseException, why: str) -> dict:
     metrics = failure_metrics(task, exc)
     if why:
         metrics["error"] = f"{why}: {metrics['error']}"

@@ -98,7 +98,7 @@ def esc_emulator_command(
     from cosim.config.actuation import BusSection
     from cosim.config.base import validate
     from cosim.config.scenario import load_scenario
-    from cosim.hil.emulator import install_stop_handlers, run_emulator
+    from cosim.hil.emulator import EmulatorOptions, install_stop_handlers, run_emulator
     from cosim.hil.priority import set_priority
     from cosim.sim.fmus import locate_fmus
 
@@ -109,6 +109,7 @@ def esc_emulator_command(
                                     "options": _bus_options(option)}, "esc-emulator")
         cfg = load_scenario(scenario, list(set_) + (["actuation.esc_status=true"] if status else []))
         fmus = locate_fmus(cfg.plant.fmi_version)
-        run_emulator(cfg, fmus, bus, state_out, step, state_rate, duration, should_stop, command_timeout)
+        options = EmulatorOptions(state_out, step, state_rate, duration, command_timeout)
+        run_emulator(cfg, fmus, bus, options, should_stop)
     except PROJECT_ERRORS as exc:
         raise _fail(exc) from None

@@ -31,6 +31,7 @@ import signal
 import sys
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 
 from cosim.clock import to_ns
 from cosim.config.actuation import BusSection
@@ -51,19 +52,21 @@ def emulator_config(cfg: ScenarioConfig, bus: BusSection) -> ScenarioConfig:
     return ScenarioConfig.model_validate(data)
 
 
-def run_emulator(
-    cfg: ScenarioConfig,
-    fmu_paths: dict,
-    bus: BusSection,
-    state_out: str,
-    step_s: float = 0.005,
-    state_rate_hz: float = 100.0,
-    duration_s: float | None = None,
-    should_stop: Callable[[], bool] = lambda: False,
-    command_timeout_s: float | None = 0.5,
-    log: Callable[[str], None] = lambda text: print(text, file=sys.stderr, flush=True),
-) -> dict:
-    """Run the emulator until ``should_stop()`` or ``duration_s``; return counters.
+@dataclass(frozen=True)
+class EmulatorOptions:
+    """How the emulator runs (``cosim esc-emulator``'s options)."""
+
+    state_out: str = "udpout:127.0.0.1:14570"
+    step_s: float = 0.005
+    state_rate_hz: float = 100.0
+    duration_s: float | None = None
+    command_timeout_s: float | None = 0.5
+
+
+def run_emulator(cfg: ScenarioConfig, fmu_paths: dict, bus: BusSection, options: EmulatorOptions = EmulatorOptions(),
+                 should_stop: Callable[[], bool] = lambda: False,
+                 log: Callable[[str], None] = lambda text: print(text, file=sys.stderr, flush=True)) -> dict:
+    """Run the emulator until ``should_stop()`` or ``options.duration_s``; return counters.
 
     Raises
     ------
@@ -71,68 +74,84 @@ def run_emulator(
         Before anything runs: bad bus or state endpoint.
     """
     cfg = emulator_config(cfg, bus)
-    step_ns = to_ns(step_s)
-    state_period_ns = to_ns(1.0 / state_rate_hz)
-    endpoint = MavlinkEndpoint(state_out, source_system=1)
+    endpoint = MavlinkEndpoint(options.state_out, source_system=1)
     buses = []
     try:
         # (frames=None: a command acts from the first thruster step after the emulator read it)
         slaves, buses = open_esc_slaves(cfg.actuation, vehicle_buses(cfg.actuation, [v.name for v in cfg.vehicles]), None)
-        plant = ThrusterPlant(cfg, fmu_paths, slaves, master_step_ns=step_ns)
+        plant = ThrusterPlant(cfg, fmu_paths, slaves, master_step_ns=to_ns(options.step_s))
     except BaseException:
         endpoint.close()
         shutdown_all(buses)
         raise
-    names = plant.names
-    steps = 0
-    late_steps = 0
-    states_sent = 0
-    parent = os.getppid()
-    timeouts = 0
     try:
-        log(f"{READY_LINE} (bus {bus.interface}:{bus.channel}, vehicles {', '.join(names)}, state -> {state_out})")
-        start = time.monotonic()
-        next_state_ns = 0
-        next_heartbeat_ns = 0
-        while not should_stop():
-            t_ns = steps * step_ns
-            if duration_s is not None and t_ns >= to_ns(duration_s):
-                break
-            if t_ns >= next_state_ns:
-                for k, (name, x) in enumerate(plant.states().items()):
-                    endpoint.send_local_position_ned(t_ns // 1_000_000, x[:3], x[3:], source_system=k + 1)
-                    endpoint.send_attitude(t_ns // 1_000_000, x[:3], x[3:], source_system=k + 1)
-                states_sent += 1
-                next_state_ns += state_period_ns
-            if t_ns >= next_heartbeat_ns:
-                for k in range(len(names)):
-                    endpoint.send_heartbeat(armed=True, source_system=k + 1)
-                next_heartbeat_ns += 1_000_000_000
-            if command_timeout_s is not None:
-                for name, slave in plant.slaves.items():
-                    if slave.expire(command_timeout_s):
-                        timeouts += 1
-                        log(f"esc-emulator: {name}: no RawCommand for {command_timeout_s} s, thrust set to zero")
-            if steps % 200 == 0 and os.getppid() != parent:
-                log("esc-emulator: parent process exited; stopping")
-                break
-            steps += 1
-            wait = start + steps * step_s - time.monotonic()
-            if wait > 0:
-                time.sleep(wait)
-            else:
-                late_steps += 1
-            plant.advance_to(steps * step_ns)
-        metrics = {"esc_commands_decoded": sum(s.decoded for s in slaves.values()),
-                   "esc_status_sent": sum(s.status_sent for s in slaves.values())}
-        metrics.update({"emulator_steps": steps, "emulator_late_steps": late_steps, "state_messages_sent": states_sent,
-                        "command_timeouts": timeouts})
-        log(f"esc-emulator: stopped after {steps * step_s:.2f} s, {metrics.get('esc_commands_decoded', 0)} RawCommands decoded")
-        return metrics
+        log(f"{READY_LINE} (bus {bus.interface}:{bus.channel}, vehicles {', '.join(plant.names)}, state -> {options.state_out})")
+        counters = _EmulatorLoop(plant, endpoint, options, log).run(should_stop)
+        counters.update({"esc_commands_decoded": sum(s.decoded for s in slaves.values()),
+                         "esc_status_sent": sum(s.status_sent for s in slaves.values())})
+        log(f"esc-emulator: stopped after {counters['emulator_steps'] * options.step_s:.2f} s, "
+            f"{counters['esc_commands_decoded']} RawCommands decoded")
+        return counters
     finally:
         plant.close()
         shutdown_all(buses)
         endpoint.close()
+
+
+class _EmulatorLoop:
+    """The emulator's real-time loop: state out, heartbeats, the ESC command timeout, the plant step."""
+
+    def __init__(self, plant: ThrusterPlant, endpoint: MavlinkEndpoint, options: EmulatorOptions, log) -> None:
+        self.plant, self.endpoint, self.options, self.log = plant, endpoint, options, log
+        self.step_ns = to_ns(options.step_s)
+        self.state_period_ns = to_ns(1.0 / options.state_rate_hz)
+        self.counters = {"emulator_steps": 0, "emulator_late_steps": 0, "state_messages_sent": 0, "command_timeouts": 0}
+
+    def _send_state(self, t_ns: int) -> None:
+        for k, (_name, x) in enumerate(self.plant.states().items()):
+            self.endpoint.send_local_position_ned(t_ns // 1_000_000, x[:3], x[3:], source_system=k + 1)
+            self.endpoint.send_attitude(t_ns // 1_000_000, x[:3], x[3:], source_system=k + 1)
+        self.counters["state_messages_sent"] += 1
+
+    def _expire_commands(self) -> None:
+        timeout = self.options.command_timeout_s
+        if timeout is None:
+            return
+        for name, slave in self.plant.slaves.items():
+            if slave.expire(timeout):
+                self.counters["command_timeouts"] += 1
+                self.log(f"esc-emulator: {name}: no RawCommand for {timeout} s, thrust set to zero")
+
+    def run(self, should_stop: Callable[[], bool]) -> dict:
+        parent = os.getppid()
+        start = time.monotonic()
+        next_state_ns = next_heartbeat_ns = 0
+        end_ns = None if self.options.duration_s is None else to_ns(self.options.duration_s)
+        steps = 0
+        while not should_stop():
+            t_ns = steps * self.step_ns
+            if end_ns is not None and t_ns >= end_ns:
+                break
+            if t_ns >= next_state_ns:
+                self._send_state(t_ns)
+                next_state_ns += self.state_period_ns
+            if t_ns >= next_heartbeat_ns:
+                for k in range(len(self.plant.names)):
+                    self.endpoint.send_heartbeat(armed=True, source_system=k + 1)
+                next_heartbeat_ns += 1_000_000_000
+            self._expire_commands()
+            if steps % 200 == 0 and os.getppid() != parent:
+                self.log("esc-emulator: parent process exited; stopping")
+                break
+            steps += 1
+            wait = start + steps * self.options.step_s - time.monotonic()
+            if wait > 0:
+                time.sleep(wait)
+            else:
+                self.counters["emulator_late_steps"] += 1
+            self.plant.advance_to(steps * self.step_ns)
+        self.counters["emulator_steps"] = steps
+        return self.counters
 
 
 def install_stop_handlers() -> Callable[[], bool]:

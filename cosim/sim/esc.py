@@ -97,10 +97,14 @@ class EscSlave(_CommandSlave):
         arrives when it is read (real-time emulator).
     send_status : bool
         Answer every decoded RawCommand with ``esc.Status`` (one per ESC).
+    clock : callable
+        Monotonic seconds, for the command timeout (:meth:`expire`).
     """
 
-    def __init__(self, name: str, endpoint: EscEndpoint, arrival_ns=None, send_status: bool = False) -> None:
+    def __init__(self, name: str, endpoint: EscEndpoint, arrival_ns=None, send_status: bool = False,
+                 clock: Callable[[], float] = time.monotonic) -> None:
         super().__init__(name, arrival_ns)
+        self._clock = clock
         self.endpoint = endpoint
         self.send_status = send_status
         self._seen = None
@@ -124,7 +128,7 @@ class EscSlave(_CommandSlave):
                 continue
             at = self._arrival_ns(message.timestamp) if self._arrival_ns is not None else -1
             self.decoded += 1
-            self.last_decoded_monotonic = time.monotonic()
+            self.last_decoded_monotonic = self._clock()
             self._pending.append((at, sample.commands.copy()))
             if self.keep_history:
                 self.raw_history.append((at, tuple(sample.raw)))
@@ -140,7 +144,7 @@ class EscSlave(_CommandSlave):
         last = self.last_decoded_monotonic
         if last is None:
             return False
-        if time.monotonic() - last <= timeout_s:
+        if self._clock() - last <= timeout_s:
             self.timed_out = False
             return False
         if self.timed_out:
