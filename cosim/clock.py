@@ -8,13 +8,9 @@ float drift (the libcosim convention).
 from __future__ import annotations
 
 from cosim.errors import ConfigError
+from links.clock import NS_PER_S, to_ns  # the time base lives in the bottom layer, which the network uses too
 
-NS_PER_S = 1_000_000_000
-
-
-def to_ns(seconds: float) -> int:
-    """Seconds to integer nanoseconds, rounded to the nearest nanosecond."""
-    return int(round(seconds * NS_PER_S))
+__all__ = ["NS_PER_S", "decimation", "to_ns", "to_s"]
 
 
 def to_s(ns: int) -> float:

@@ -10,9 +10,8 @@ from scipy import stats
 
 from links.errors import LinkConfigError, LinkError
 from links.modem.model import LinkParams, parse_link_params
+from links.modem.events import DROP_CAUSES, EVENTS_SCHEMA
 from links.modem.network import (
-    DROP_CAUSES,
-    EVENTS_SCHEMA,
     Network,
     SharedMedium,
     fully_connected,

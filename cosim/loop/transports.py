@@ -16,7 +16,8 @@ import pyarrow as pa
 from controllers.agent import NegotiationMessage
 from controllers.problem import DockingProblem
 from cosim.config.scenario import ScenarioConfig
-from links.modem.network import EVENTS_SCHEMA, Network, SharedMedium
+from links.modem.events import EVENTS_SCHEMA
+from links.modem.network import Network, SharedMedium
 from links.modem.presets import resolve_link
 from links.negotiation.codec import Encoding, NegotiationDecoder, NegotiationEncoder, WireMessage
 

@@ -126,7 +126,7 @@ def plot_solve_time(ts: dict, path: Path) -> None:
 def plot_network(events, out: Path, node_names: dict[int, str], bin_s: float = 1.0) -> list[Path]:
     """Delivery latency histogram, drops over time by cause, wire bitrate over time per sender.
 
-    ``events`` is the run's ``events.parquet`` table (see :data:`links.modem.network.EVENTS_SCHEMA`).
+    ``events`` is the run's ``events.parquet`` table (see :data:`links.modem.events.EVENTS_SCHEMA`).
     """
     ev = {name: np.asarray(events.column(name).to_pylist(), dtype=object) for name in events.column_names}
     t = ev["time_ns"].astype(float) / 1e9

@@ -1,1 +1,1 @@
-"""Modem emulation: link models and presets, and the event-driven network on the virtual clock."""
+"""Modem emulation: link models and presets, the event-driven network on the virtual clock, and its event log."""

@@ -1,7 +1,8 @@
 """Event-driven network of emulated modems on the integer-nanosecond virtual clock.
 
 The network carries bytes; it knows sizes and times, nothing about what the
-bytes mean.
+bytes mean. Every send, fragment, loss, drop and delivery goes to its event log
+(:mod:`links.modem.events`, :meth:`Network.events_table`).
 
 Timeline of one message offered at ``t`` on link ``src -> dst``
 -----------------------------------------------------------------
@@ -75,8 +76,9 @@ from typing import Optional, Union
 import numpy as np
 import pyarrow as pa
 
-from cosim.clock import NS_PER_S, to_ns
+from links.clock import NS_PER_S, to_ns
 from links.errors import LinkError
+from links.modem.events import DROP_CAUSES, EventLog, MessageTag
 from links.modem.model import (
     BernoulliLoss,
     ExponentialJitter,
@@ -92,36 +94,6 @@ from links.modem.presets import resolve_link
 
 NodeId = int
 PositionOf = Callable[[NodeId, int], Sequence[float]]
-
-DROP_CAUSES = ("loss", "queue_overflow", "collision", "half_duplex")
-
-EVENTS_SCHEMA = pa.schema(
-    [
-        pa.field("time_ns", pa.int64()),
-        pa.field("event", pa.string()),
-        pa.field("src", pa.int64()),
-        pa.field("dst", pa.int64()),
-        pa.field("message_id", pa.int64()),
-        pa.field("kind", pa.string()),
-        pa.field("fragment_index", pa.int32()),
-        pa.field("fragment_count", pa.int32()),
-        pa.field("payload_bytes", pa.int64()),
-        pa.field("wire_bytes", pa.int64()),
-        pa.field("cause", pa.string()),
-        pa.field("delay_ns", pa.int64()),
-        pa.field("range_m", pa.float64()),
-    ]
-)
-"""Columns of :meth:`Network.events_table`.
-
-``event`` is one of ``send`` (message offered), ``fragment`` (a fragment put on
-the wire; ``time_ns`` = its transmit start), ``fragment_drop`` (a fragment lost
-at the receiver; ``time_ns`` = its reception end), ``drop`` (message lost,
-``cause`` = that of its first lost fragment, or ``queue_overflow`` at offer
-time) and ``delivery``. ``fragment_index`` is -1 on message-level rows;
-``delay_ns`` is set on ``delivery`` rows (delivery minus offer time).
-"""
-
 
 @dataclass(frozen=True)
 class SharedMedium:
@@ -379,7 +351,7 @@ class Network:
         # Earliest reception start among pending messages: a heap with lazy deletion.
         self._rx_starts: list[tuple[int, int]] = []
         self._pending_orders: set[int] = set()
-        self._events: list[tuple] = []
+        self._events = EventLog()
         self._order = 0
         self._transmission_ids = 0
         self._last_offer_ns = 0
@@ -488,16 +460,9 @@ class Network:
         Returns
         -------
         pyarrow.Table
-            With schema :data:`EVENTS_SCHEMA`.
+            With schema :data:`~links.modem.events.EVENTS_SCHEMA`.
         """
-        if not self._events:
-            return EVENTS_SCHEMA.empty_table()
-        times = np.fromiter((row[0] for row in self._events), dtype=np.int64, count=len(self._events))
-        order = np.argsort(times, kind="stable")
-        rows = [self._events[i] for i in order]
-        columns = list(zip(*rows))
-        arrays = [pa.array(list(col), type=fld.type) for col, fld in zip(columns, EVENTS_SCHEMA)]
-        return pa.Table.from_arrays(arrays, schema=EVENTS_SCHEMA)
+        return self._events.table()
 
     # ------------------------------------------------------------------ offering
 
@@ -597,27 +562,6 @@ class Network:
             raise LinkError(f"position_of gave a non-finite range {src}->{dst} at {t_ns} ns")
         return distance
 
-    def _log(
-        self,
-        time_ns: int,
-        event: str,
-        src: NodeId,
-        dst: Optional[NodeId],
-        message_id: int,
-        kind: str,
-        fragment_index: int,
-        fragment_count: int,
-        payload_bytes: int,
-        wire_bytes: int,
-        cause: Optional[str] = None,
-        delay_ns: Optional[int] = None,
-        range_m: Optional[float] = None,
-    ) -> None:
-        self._events.append(
-            (time_ns, event, src, dst, message_id, kind, fragment_index, fragment_count,
-             payload_bytes, wire_bytes, cause, delay_ns, range_m)
-        )
-
     def _queue_has_room(self, transmitter: _Transmitter, t_ns: int, wire_bytes: int, params: LinkParams) -> bool:
         while transmitter.unfinished and transmitter.unfinished[0][0] <= t_ns:
             transmitter.unfinished.popleft()
@@ -645,16 +589,17 @@ class Network:
         payload_bytes = sum(len(piece) for piece in pieces)
         wire_sizes = [len(piece) + params.frame_overhead_bytes for piece in pieces]
         wire_total = sum(wire_sizes)
+        tag = MessageTag(src, destinations[0] if len(destinations) == 1 else None, message_id, kind, count,
+                         payload_bytes, wire_total)
         for node in destinations:
             self._offered += 1
-            self._log(t_ns, "send", src, node, message_id, kind, -1, count, payload_bytes, wire_total)
+            self._events.message(t_ns, "send", tag._replace(dst=node))
 
         transmitter = self._transmitters.setdefault(transmitter_key, _Transmitter())
         if not self._queue_has_room(transmitter, t_ns, wire_total, params):
             for node in destinations:
                 self._drops["queue_overflow"] += 1
-                self._log(t_ns, "drop", src, node, message_id, kind, -1, count, payload_bytes, wire_total,
-                          cause="queue_overflow")
+                self._events.message(t_ns, "drop", tag._replace(dst=node), cause="queue_overflow")
             return
 
         # schedule the fragments back to back on the transmitter
@@ -671,8 +616,7 @@ class Network:
         self._air_time.extend((src, tx_start, tx_end, 8 * size) for (tx_start, tx_end, _), size in zip(schedule, wire_sizes))
         self._payload_bits_sent[src] = self._payload_bits_sent.get(src, 0) + 8 * payload_bytes * len(destinations)
         for index, ((tx_start, _tx_end, _tid), size) in enumerate(zip(schedule, wire_sizes)):
-            self._log(tx_start, "fragment", src, destinations[0] if len(destinations) == 1 else None,
-                      message_id, kind, index, count, len(pieces[index]), size)
+            self._events.fragment(tx_start, "fragment", tag, index, len(pieces[index]), size)
         if params.half_duplex:
             turnaround = _ms_to_ns(params.turnaround_ms)
             self._deaf.setdefault(src, _BusyIntervals()).add(schedule[0][0], schedule[-1][1] + turnaround)
@@ -830,29 +774,27 @@ class Network:
         count = len(message.fragments)
         payload_bytes = sum(len(fragment.data) for fragment in message.fragments)
         wire_bytes = sum(fragment.wire_bytes for fragment in message.fragments)
+        tag = MessageTag(message.src, message.dst, message.message_id, message.kind, count, payload_bytes, wire_bytes)
         first_cause = None
         first_time = 0
         for fragment in message.fragments:
             cause = self._fragment_fate(message, fragment)
             if cause is None:
                 continue
-            self._log(fragment.rx_end_ns, "fragment_drop", message.src, message.dst, message.message_id,
-                      message.kind, fragment.index, count, len(fragment.data), fragment.wire_bytes,
-                      cause=cause, range_m=message.range_m)
+            self._events.fragment(fragment.rx_end_ns, "fragment_drop", tag, fragment.index, len(fragment.data),
+                                  fragment.wire_bytes, cause=cause, range_m=message.range_m)
             if first_cause is None:
                 first_cause, first_time = cause, fragment.rx_end_ns
         if first_cause is not None:
             self._drops[first_cause] += 1
-            self._log(first_time, "drop", message.src, message.dst, message.message_id, message.kind, -1,
-                      count, payload_bytes, wire_bytes, cause=first_cause, range_m=message.range_m)
+            self._events.message(first_time, "drop", tag, cause=first_cause, range_m=message.range_m)
             return None
         self._delivered += 1
         self._payload_bits_delivered[message.dst] = (
             self._payload_bits_delivered.get(message.dst, 0) + 8 * payload_bytes
         )
-        self._log(message.delivery_ns, "delivery", message.src, message.dst, message.message_id, message.kind,
-                  -1, count, payload_bytes, wire_bytes, delay_ns=message.delivery_ns - message.offered_ns,
-                  range_m=message.range_m)
+        self._events.message(message.delivery_ns, "delivery", tag, delay_ns=message.delivery_ns - message.offered_ns,
+                             range_m=message.range_m)
         return Delivery(
             t_ns=message.delivery_ns,
             src=message.src,

@@ -1,0 +1,113 @@
+"""The modem network's event log: one row per send, fragment, loss, drop and delivery.
+
+:class:`EventLog` keeps the rows in the order they were logged and turns them
+into a ``pyarrow`` table with :data:`EVENTS_SCHEMA`, ordered by time.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple, Optional
+
+import numpy as np
+import pyarrow as pa
+
+DROP_CAUSES = ("loss", "queue_overflow", "collision", "half_duplex")
+
+EVENTS_SCHEMA = pa.schema(
+    [
+        pa.field("time_ns", pa.int64()),
+        pa.field("event", pa.string()),
+        pa.field("src", pa.int64()),
+        pa.field("dst", pa.int64()),
+        pa.field("message_id", pa.int64()),
+        pa.field("kind", pa.string()),
+        pa.field("fragment_index", pa.int32()),
+        pa.field("fragment_count", pa.int32()),
+        pa.field("payload_bytes", pa.int64()),
+        pa.field("wire_bytes", pa.int64()),
+        pa.field("cause", pa.string()),
+        pa.field("delay_ns", pa.int64()),
+        pa.field("range_m", pa.float64()),
+    ]
+)
+"""Columns of :meth:`EventLog.table` (the network's ``events_table``).
+
+``event`` is one of ``send`` (message offered), ``fragment`` (a fragment put on
+the wire; ``time_ns`` = its transmit start), ``fragment_drop`` (a fragment lost
+at the receiver; ``time_ns`` = its reception end), ``drop`` (message lost,
+``cause`` = that of its first lost fragment, or ``queue_overflow`` at offer
+time) and ``delivery``. ``fragment_index`` is -1 on message-level rows;
+``delay_ns`` is set on ``delivery`` rows (delivery minus offer time).
+"""
+
+
+class MessageTag(NamedTuple):
+    """What every row about one message shares.
+
+    ``dst`` is None on the ``fragment`` rows of a broadcast on a shared medium;
+    ``payload_bytes`` and ``wire_bytes`` are the message's totals.
+    """
+
+    src: int
+    dst: Optional[int]
+    message_id: int
+    kind: str
+    fragment_count: int
+    payload_bytes: int
+    wire_bytes: int
+
+
+class EventLog:
+    """Rows of :data:`EVENTS_SCHEMA`, in the order they were logged."""
+
+    def __init__(self) -> None:
+        self._rows: list[tuple] = []
+
+    def message(
+        self,
+        time_ns: int,
+        event: str,
+        tag: MessageTag,
+        cause: Optional[str] = None,
+        delay_ns: Optional[int] = None,
+        range_m: Optional[float] = None,
+    ) -> None:
+        """Log a message-level row (``send``, ``drop``, ``delivery``; ``fragment_index`` -1)."""
+        self._rows.append(
+            (time_ns, event, tag.src, tag.dst, tag.message_id, tag.kind, -1, tag.fragment_count,
+             tag.payload_bytes, tag.wire_bytes, cause, delay_ns, range_m)
+        )
+
+    def fragment(
+        self,
+        time_ns: int,
+        event: str,
+        tag: MessageTag,
+        index: int,
+        payload_bytes: int,
+        wire_bytes: int,
+        cause: Optional[str] = None,
+        range_m: Optional[float] = None,
+    ) -> None:
+        """Log a row about fragment ``index`` of a message (``fragment``, ``fragment_drop``)."""
+        self._rows.append(
+            (time_ns, event, tag.src, tag.dst, tag.message_id, tag.kind, index, tag.fragment_count,
+             payload_bytes, wire_bytes, cause, None, range_m)
+        )
+
+    def table(self) -> pa.Table:
+        """Every row so far, ordered by ``time_ns`` (ties: in the order they were logged).
+
+        Returns
+        -------
+        pyarrow.Table
+            With schema :data:`EVENTS_SCHEMA`.
+        """
+        if not self._rows:
+            return EVENTS_SCHEMA.empty_table()
+        times = np.fromiter((row[0] for row in self._rows), dtype=np.int64, count=len(self._rows))
+        order = np.argsort(times, kind="stable")
+        rows = [self._rows[i] for i in order]
+        columns = list(zip(*rows))
+        arrays = [pa.array(list(col), type=fld.type) for col, fld in zip(columns, EVENTS_SCHEMA)]
+        return pa.Table.from_arrays(arrays, schema=EVENTS_SCHEMA)
