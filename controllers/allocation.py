@@ -35,9 +35,16 @@ set is not symmetric about the pseudo-inverse solution, so some forces that
 saturate the minimum-norm thrusts are still reachable. The result is then passed
 through the inverse thrust curve
 :meth:`~controllers.thrusters.ThrusterGeometry.command_for_thrust`.
+
+:func:`checked_tau` is the one check that a tau is three finite numbers; it
+guards the allocation and :class:`TauNormalization`, which turns tau into the
+normalized pilot axes (``tau / tau_max``) of ArduSub-style commands and back.
 """
 
 from __future__ import annotations
+
+import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -45,6 +52,59 @@ from controllers.thrusters import DEFAULT_GEOMETRY, THRUSTER_COUNT, ThrusterGeom
 from controllers.errors import ControllerConfigError
 
 _RELATIVE_TOLERANCE = 1e-12
+
+
+def checked_tau(tau: np.ndarray) -> np.ndarray:
+    """``tau`` as a float array of shape (3,).
+
+    Raises
+    ------
+    ValueError
+        If ``tau`` is not three finite numbers.
+    """
+    tau = np.asarray(tau, dtype=float)
+    if tau.shape != (3,) or not np.all(np.isfinite(tau)):
+        raise ValueError(f"tau must be 3 finite numbers, got {tau!r}")
+    return tau
+
+
+@dataclass(frozen=True)
+class TauNormalization:
+    """Generalized force ``tau`` <-> normalized pilot axes ``tau / tau_max`` (full stick = +-1).
+
+    ArduSub-style commands (``MANUAL_CONTROL``, :mod:`links.mavlink.manual_control`)
+    carry normalized axes; this is where they get their meaning in force.
+
+    Parameters
+    ----------
+    tau_max : tuple of float
+        (X [N], Y [N], N [N m]) of full stick on each axis.
+
+    Raises
+    ------
+    ControllerConfigError
+        If ``tau_max`` is not three positive finite numbers.
+    """
+
+    tau_max: tuple[float, float, float]
+
+    def __post_init__(self) -> None:
+        if len(self.tau_max) != 3 or not all(math.isfinite(v) and v > 0 for v in self.tau_max):
+            raise ControllerConfigError(f"TauNormalization.tau_max must be three positive numbers, got {self.tau_max}")
+
+    def normalize(self, tau: np.ndarray) -> np.ndarray:
+        """Axes ``tau / tau_max`` (3,), not clipped: beyond +-1 the stick saturates.
+
+        Raises
+        ------
+        ValueError
+            If ``tau`` is not three finite numbers.
+        """
+        return checked_tau(tau) / np.asarray(self.tau_max)
+
+    def denormalize(self, axes: np.ndarray) -> np.ndarray:
+        """``tau`` (3,) of normalized ``axes``: ``axes * tau_max``."""
+        return np.asarray(axes, dtype=float) * np.asarray(self.tau_max)
 
 
 class ThrustAllocator:
@@ -64,8 +124,8 @@ class ThrustAllocator:
     Notes
     -----
     All matrices are computed once here; :meth:`allocate` costs a few small numpy
-    operations (tens of microseconds) and is safe to call every control step.
-    See the module docstring for the method.
+    operations and is safe to call every control step (its measured cost is in
+    ``docs/hil.md``). See the module docstring for the method.
     """
 
     def __init__(self, geometry: ThrusterGeometry = DEFAULT_GEOMETRY) -> None:
@@ -122,9 +182,7 @@ class ThrustAllocator:
         ValueError
             If ``tau`` is not three finite numbers.
         """
-        tau = np.asarray(tau, dtype=float)
-        if tau.shape != (3,) or not np.all(np.isfinite(tau)):
-            raise ValueError(f"tau must be 3 finite numbers, got {tau!r}")
+        tau = checked_tau(tau)
         base = self.pseudo_inverse @ tau
         if np.all(base <= self.upper_thrust_N) and np.all(base >= self.lower_thrust_N):
             return base, 1.0

@@ -9,13 +9,15 @@ import numpy as np
 import pytest
 from dronecan.transport import Frame, Transfer
 
-from cosim.loop.actuation import can_frame_bits, open_can, quantize, vehicle_buses
+from cosim.loop.actuation import open_can, quantize, vehicle_buses
 from cosim.config.scenario import load_scenario
 from cosim.errors import ConfigError
 from links.errors import BusError
 from cosim.sim.plant import FmuPlant, ThrusterPlant, make_plant
 from cosim.loop.closed_loop import ClosedLoop
-from links.dronecan.bus import INT14_MAX, RAW_COMMAND_DTID
+from links.dronecan.bus import CanBusConfig
+from links.dronecan.esc import INT14_MAX, RAW_COMMAND_DTID
+from links.dronecan.timing import can_frame_bits
 
 # A cheap controller keeps these runs short; the physics is the same.
 FAST = ["controller.mode=centralized", "controller.backend=ipopt", "controller.N=10"]
@@ -95,6 +97,13 @@ def test_shared_bus_serializes_vehicles_frames(direct_and_dronecan):
     a2 = [at for at, _ in extra["slaves"]["v2"].raw_history]
     assert all(t2 > t1 for t1, t2 in zip(a1, a2))  # v2's frame waits behind v1's
     assert all(131_000 <= t1 % 50_000_000 <= 155_000 for t1 in a1)  # one 8-byte frame at 1 Mbit/s
+
+
+def test_links_default_thruster_count_is_the_geometry_s():
+    from controllers.thrusters import THRUSTER_COUNT
+    from links.dronecan.node import DEFAULT_THRUSTER_COUNT
+
+    assert DEFAULT_THRUSTER_COUNT == THRUSTER_COUNT
 
 
 def test_can_frame_bits():
@@ -177,10 +186,8 @@ def test_bad_layout_fails_before_any_frame(built_fmus):
 
 
 def test_opening_a_missing_socketcan_bus_names_it():
-    from cosim.config.actuation import BusSection
-
     with pytest.raises(BusError, match="can0"):
-        open_can(BusSection(interface="socketcan", channel="can0"), "can0")
+        open_can(CanBusConfig(interface="socketcan", channel="can0"), "can0")
 
 
 def test_esc_slave_decodes_and_times_out_like_an_esc():
@@ -188,7 +195,7 @@ def test_esc_slave_decodes_and_times_out_like_an_esc():
     import time
 
     from cosim.loop.actuation import EscSlave
-    from links.dronecan.bus import EscEndpoint, RawCommandSender
+    from links.dronecan.esc import EscEndpoint, RawCommandSender
 
     channel = f"test-esc-{uuid.uuid4().hex}"
     tx = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)

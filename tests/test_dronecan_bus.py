@@ -20,22 +20,20 @@ import pytest
 from dronecan.transport import Frame, Transfer
 
 from links.errors import BusError, LinkConfigError
-from links.dronecan.bus import (
+from links.dronecan.bus import CanBusConfig, load_can_bus_config, open_bus
+from links.dronecan.esc import (
     ESC_STATUS_DTID,
     INT14_MAX,
     RAW_COMMAND_DTID,
-    CanBusConfig,
     EscCommandSample,
     EscEndpoint,
     EscStatusMonitor,
     RawCommandSender,
-    TransferReassembler,
     decode_raw_command,
     encode_raw_command,
-    load_can_bus_config,
-    open_bus,
-    transfer_to_messages,
 )
+from links.dronecan.node import DEFAULT_ESC_INDICES
+from links.dronecan.transfer import TransferReassembler, transfer_to_messages
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -84,25 +82,25 @@ def test_config_accepts_the_documented_interfaces() -> None:
         ("slcan", "/dev/ttyACM0"),
         ("pcan", "PCAN_USBBUS1"),
     ]:
-        config = CanBusConfig(interface=interface, channel=channel, bitrate=1_000_000, node_id=10)
-        assert config.esc_indices == [0, 1, 2, 3]
+        CanBusConfig(interface=interface, channel=channel, bitrate=1_000_000)
+    assert list(DEFAULT_ESC_INDICES) == [0, 1, 2, 3]
 
 
 def test_unknown_interface_is_named_with_the_known_list() -> None:
     with pytest.raises(LinkConfigError) as info:
-        load_can_bus_config({"interface": "vcan_magic", "channel": "x", "node_id": 10}, source="hil.yaml")
+        load_can_bus_config({"interface": "vcan_magic", "channel": "x"}, source="hil.yaml")
     message = str(info.value)
     assert "hil.yaml" in message and "interface" in message and "vcan_magic" in message
     for known in ("virtual", "socketcan", "udp_multicast", "pcan", "slcan"):
         assert known in message
     with pytest.raises(LinkConfigError, match="unknown python-can interface 'vcan_magic'"):
-        open_bus({"interface": "vcan_magic", "channel": "x", "node_id": 10})
+        open_bus({"interface": "vcan_magic", "channel": "x"})
 
 
 @pytest.mark.parametrize("interface", ["virtual", "udp_multicast", "socketcan", "slcan", "pcan"])
 def test_missing_channel_is_a_config_error(interface: str) -> None:
     with pytest.raises(LinkConfigError, match=f"{interface}.*needs a channel"):
-        load_can_bus_config({"interface": interface, "node_id": 10})
+        open_bus({"interface": interface})
 
 
 @pytest.mark.parametrize(
@@ -110,17 +108,20 @@ def test_missing_channel_is_a_config_error(interface: str) -> None:
     [([0, 1, 2], "3 entries but the thruster geometry has 4"), ([0, 1, 1, 2], "distinct"), ([0, 1, 2, 20], "0..19")],
 )
 def test_bad_esc_indices_are_config_errors(esc_indices: list[int], expected: str) -> None:
-    with pytest.raises(LinkConfigError, match="esc_indices") as info:
-        load_can_bus_config({"interface": "virtual", "channel": "x", "node_id": 10, "esc_indices": esc_indices})
+    with can.Bus(interface="virtual", channel=f"e{uuid.uuid4().hex}") as bus, pytest.raises(
+        LinkConfigError, match="esc_indices"
+    ) as info:
+        EscEndpoint(bus, 20, esc_indices=esc_indices)
     assert expected in str(info.value)
 
 
 @pytest.mark.parametrize("node_id", [0, 128, -1])
 def test_node_id_range(node_id: int) -> None:
-    with pytest.raises(LinkConfigError, match="node_id"):
-        load_can_bus_config({"interface": "virtual", "channel": "x", "node_id": node_id})
-    with can.Bus(interface="virtual", channel=f"n{uuid.uuid4().hex}") as bus, pytest.raises(LinkConfigError, match="node_id"):
-        RawCommandSender(bus, node_id)
+    with can.Bus(interface="virtual", channel=f"n{uuid.uuid4().hex}") as bus:
+        with pytest.raises(LinkConfigError, match="node_id"):
+            EscEndpoint(bus, node_id)
+        with pytest.raises(LinkConfigError, match="node_id"):
+            RawCommandSender(bus, node_id)
 
 
 def test_sender_and_endpoint_reject_wrong_esc_count(bus_pair: tuple[can.BusABC, ...]) -> None:
@@ -132,20 +133,41 @@ def test_sender_and_endpoint_reject_wrong_esc_count(bus_pair: tuple[can.BusABC, 
     assert drain(sniffer, 0.05) == []
 
 
+SCENARIO_WITHOUT_CAN = textwrap.dedent(
+    """
+    import sys
+    import cosim.config.scenario as scenario
+    plain = scenario.load_scenario("docking")
+    dronecan = scenario.load_scenario("docking", ["actuation.mode=dronecan"])
+    print(plain.actuation.bus.interface, dronecan.actuation.mode, "can" in sys.modules, "dronecan" in sys.modules)
+    """
+)
+
+
+def test_validating_a_scenario_imports_neither_python_can_nor_dronecan() -> None:
+    """The bus model imports python-can only to check a non-default interface or to open a bus."""
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    result = subprocess.run(
+        [sys.executable, "-c", SCENARIO_WITHOUT_CAN], capture_output=True, text=True, cwd=REPO, env=env, timeout=120
+    )
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.split() == ["virtual", "dronecan", "False", "False"]
+
+
 @pytest.mark.parametrize(
     ("interface", "channel"), [("socketcan", "can_does_not_exist9"), ("slcan", "/dev/does-not-exist"), ("pcan", "PCAN_USBBUS9")]
 )
 def test_hardware_interfaces_fail_with_bus_error_here(interface: str, channel: str) -> None:
     with pytest.raises(BusError, match=f"interface='{interface}'.*{channel}"):
-        open_bus({"interface": interface, "channel": channel, "bitrate": 1_000_000, "node_id": 10})
+        open_bus({"interface": interface, "channel": channel, "bitrate": 1_000_000})
 
 
 def test_open_bus_virtual_from_config(channel_name: str) -> None:
-    config = CanBusConfig(interface="virtual", channel=channel_name, node_id=10)
+    config = CanBusConfig(interface="virtual", channel=channel_name)
     bus_a, bus_b = open_bus(config), open_bus(config.model_dump())
     try:
-        RawCommandSender.from_config(bus_a, config).send([0.1, 0.2, 0.3, 0.4])
-        endpoint = EscEndpoint.from_config(bus_b, config.model_copy(update={"node_id": 20}))
+        RawCommandSender(bus_a, 10).send([0.1, 0.2, 0.3, 0.4])
+        endpoint = EscEndpoint(bus_b, 20)
         sample = endpoint.wait_for_command(1.0)
         assert sample is not None
         np.testing.assert_allclose(sample.commands, quantized(np.array([0.1, 0.2, 0.3, 0.4])))
@@ -388,7 +410,7 @@ def unique_group_and_port() -> tuple[str, int]:
 
 def test_udp_multicast_two_buses_in_one_process() -> None:
     group, port = unique_group_and_port()
-    config = CanBusConfig(interface="udp_multicast", channel=group, node_id=10, options={"port": port})
+    config = CanBusConfig(interface="udp_multicast", channel=group, options={"port": port})
     tx, rx = open_bus(config), open_bus(config)
     try:
         endpoint = EscEndpoint(rx, node_id=20)
@@ -408,7 +430,8 @@ def test_udp_multicast_two_buses_in_one_process() -> None:
 CHILD_ESC = textwrap.dedent(
     """
     import json, sys
-    from links.dronecan.bus import EscEndpoint, open_bus
+    from links.dronecan.bus import open_bus
+    from links.dronecan.esc import EscEndpoint
     config = json.loads(sys.argv[1])
     bus = open_bus(config)
     try:
@@ -427,7 +450,7 @@ CHILD_ESC = textwrap.dedent(
 
 def test_udp_multicast_between_two_processes() -> None:
     group, port = unique_group_and_port()
-    config = {"interface": "udp_multicast", "channel": group, "node_id": 10, "options": {"port": port}}
+    config = {"interface": "udp_multicast", "channel": group, "options": {"port": port}}
     env = dict(os.environ, PYTHONPATH=str(REPO))
     child = subprocess.Popen(
         [sys.executable, "-c", CHILD_ESC, json.dumps(config)],

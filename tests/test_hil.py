@@ -30,25 +30,18 @@ from cosim.errors import ConfigError
 from links.errors import BusError
 from cosim.config.hil import load_hil_config
 from cosim.hil.runtime import run_hil
-from links.dronecan.bus import RAW_COMMAND_DTID
+from links.dronecan.esc import RAW_COMMAND_DTID
+from links.mavlink.connection import free_ports
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIGS = REPO / "hil_configs"
-
-
-def free_port() -> int:
-    import socket
-
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def bench_config(tmp_path: Path, **runtime) -> Path:
     """bus_udp_multicast.yaml on a private multicast port and state port."""
     data = yaml.safe_load((CONFIGS / "bus_udp_multicast.yaml").read_text())
     data["actuation"]["bus"]["options"] = {"port": 40000 + uuid.uuid4().int % 20000}
-    data["emulator"]["state_port"] = free_port()
+    data["emulator"]["state_port"] = free_ports("127.0.0.1")[0]
     data["runtime"].update(runtime)
     path = tmp_path / "bench.yaml"
     path.write_text(yaml.safe_dump(data))
@@ -135,7 +128,7 @@ def test_sil_virtual_sigint_stops_with_zero_and_telemetry(tmp_path):
     """In-process virtual bus; telemetry read back by a pymavlink client; SIGINT -> zero command, exit 130."""
     from links.mavlink.endpoint import MAVLINK, MavlinkEndpoint
 
-    port = free_port()
+    (port,) = free_ports("127.0.0.1")
     data = yaml.safe_load((CONFIGS / "sil_virtual.yaml").read_text())
     data["telemetry"]["connection"] = f"udpout:127.0.0.1:{port}"
     config = tmp_path / "sil.yaml"
@@ -187,7 +180,7 @@ def test_socketcan_can0_fails_clearly_before_any_command(tmp_path, built_fmus):
 
 def test_unreachable_mavlink_endpoint_fails_before_any_command(tmp_path, built_fmus):
     data = yaml.safe_load((CONFIGS / "sil_virtual.yaml").read_text())
-    data["telemetry"] = {"connection": f"tcp:127.0.0.1:{free_port()}"}  # nobody listens
+    data["telemetry"] = {"connection": f"tcp:127.0.0.1:{free_ports('127.0.0.1', kind='tcp')[0]}"}  # nobody listens
     config = tmp_path / "tcp.yaml"
     config.write_text(yaml.safe_dump(data))
     hil, cfg = load_hil_config(config, duration_s=1.0)
@@ -231,7 +224,7 @@ def test_hil_mavlink_manual_control_path(tmp_path, built_fmus):
     """ArduSub path in real time: MANUAL_CONTROL out (logged as .tlog), decoded on the plant side, neutral at the end."""
     from pymavlink import mavutil
 
-    base = free_port()
+    (base,) = free_ports("127.0.0.1")
     config = tmp_path / "mav.yaml"
     config.write_text(yaml.safe_dump({
         "scenario": "docking", "overrides": ["controller.mode=centralized", "controller.backend=ipopt", "controller.N=5"], "duration_s": 1.5,
@@ -239,7 +232,7 @@ def test_hil_mavlink_manual_control_path(tmp_path, built_fmus):
     }))
     hil, cfg = load_hil_config(config)
     paths = {model: versions[cfg.plant.fmi_version] for model, versions in built_fmus.items()}
-    if free_port() in (base, base + 1):  # pragma: no cover - port reuse race
+    if free_ports("127.0.0.1")[0] in (base, base + 1):  # pragma: no cover - port reuse race
         pytest.skip("port race")
     metrics = run_hil(hil, cfg, tmp_path / "mav", paths)
     assert metrics["steps"] == 30 and metrics["zero_command_sent"]
@@ -262,9 +255,9 @@ def test_esc_emulator_rejects_unknown_interface(tmp_path):
 
 
 def test_bus_error_mid_run_fires_the_watchdog(tmp_path, built_fmus, monkeypatch):
-    from links.dronecan import bus as dronecan_bus
+    from links.dronecan import esc as dronecan_esc
 
-    original = dronecan_bus.RawCommandSender._send_cmd
+    original = dronecan_esc.RawCommandSender._send_cmd
     calls = {"n": 0}
 
     def flaky(self, cmd):
@@ -273,7 +266,7 @@ def test_bus_error_mid_run_fires_the_watchdog(tmp_path, built_fmus, monkeypatch)
             raise BusError("RawCommand send failed on virtual: bus-off")
         return original(self, cmd)
 
-    monkeypatch.setattr(dronecan_bus.RawCommandSender, "_send_cmd", flaky)
+    monkeypatch.setattr(dronecan_esc.RawCommandSender, "_send_cmd", flaky)
     hil, cfg = load_hil_config(CONFIGS / "sil_virtual.yaml", duration_s=5.0)
     hil = hil.model_copy(update={"telemetry": None})
     paths = {model: versions[cfg.plant.fmi_version] for model, versions in built_fmus.items()}

@@ -16,28 +16,17 @@ from hypothesis import strategies as st
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
+from controllers.allocation import TauNormalization
+from controllers.errors import ControllerConfigError
 from links.errors import BusError, LinkConfigError
-from links.mavlink.endpoint import (
-    ConnectionAddress,
-    ManualControlMapping,
-    MavlinkEndpoint,
-    TelemetryPublisher,
-    TlogWriter,
-)
+from links.mavlink.connection import ConnectionAddress, free_ports
+from links.mavlink.endpoint import MavlinkEndpoint
+from links.mavlink.manual_control import decode_axes, encode_axes
+from links.mavlink.telemetry import TelemetryPublisher
+from links.mavlink.tlog import TlogWriter
 
 LOOPBACK = "127.0.0.1"
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
-        probe.bind((LOOPBACK, 0))
-        return probe.getsockname()[1]
-
-
-def free_tcp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
-        probe.bind((LOOPBACK, 0))
-        return probe.getsockname()[1]
+TAU_MAX = (5.0, 5.0, 1.5)
 
 
 @pytest.fixture
@@ -91,7 +80,7 @@ def test_malformed_connection_strings_raise_bus_error(connection_string: str, ex
 
 
 def test_tcp_to_closed_port_raises_bus_error_quickly() -> None:
-    port = free_tcp_port()
+    (port,) = free_ports(LOOPBACK, kind="tcp")
     with pytest.raises(BusError, match=rf"tcp:127.0.0.1:{port}.*refused"):
         MavlinkEndpoint(f"tcp:{LOOPBACK}:{port}")
 
@@ -123,7 +112,7 @@ def test_connection_address_parse() -> None:
 
 # --------------------------------------------------------------- telemetry
 def test_telemetry_read_by_pymavlink_client(isolated_mavutil: None) -> None:
-    port = free_udp_port()
+    (port,) = free_ports(LOOPBACK)
     client = mavutil.mavlink_connection(f"udpin:{LOOPBACK}:{port}", dialect="common")
     try:
         with MavlinkEndpoint(f"udpout:{LOOPBACK}:{port}", source_system=7) as vehicle:
@@ -217,56 +206,56 @@ def test_frames_are_mavlink2_whatever_the_environment(
 
 # ---------------------------------------------------------- manual control
 def test_manual_control_mapping_values_and_saturation() -> None:
-    mapping = ManualControlMapping(tau_max=(5.0, 5.0, 1.5))
-    fields = mapping.encode([2.5, -5.0, 0.75])
+    mapping = TauNormalization(tau_max=(5.0, 5.0, 1.5))
+    fields = encode_axes(mapping.normalize([2.5, -5.0, 0.75]))
     assert (fields.x, fields.y, fields.z, fields.r, fields.buttons, fields.saturated) == (500, -1000, 500, 500, 0, False)
-    fields = mapping.encode([10.0, -7.0, 3.0])
+    fields = encode_axes(mapping.normalize([10.0, -7.0, 3.0]))
     assert (fields.x, fields.y, fields.z, fields.r, fields.saturated) == (1000, -1000, 500, 1000, True)
-    np.testing.assert_allclose(mapping.decode(1000, -500, 250), [5.0, -2.5, 0.375])
-    np.testing.assert_allclose(mapping.decode(5000, -5000, 0), [5.0, -5.0, 0.0])
+    np.testing.assert_allclose(mapping.denormalize(decode_axes(1000, -500, 250)), [5.0, -2.5, 0.375])
+    np.testing.assert_allclose(mapping.denormalize(decode_axes(5000, -5000, 0)), [5.0, -5.0, 0.0])
     with pytest.raises(ValueError, match="tau"):
-        mapping.encode([np.nan, 0.0, 0.0])
-    with pytest.raises(LinkConfigError):
-        ManualControlMapping(tau_max=(5.0, 0.0, 1.5))
+        mapping.normalize([np.nan, 0.0, 0.0])
+    with pytest.raises(ControllerConfigError):
+        TauNormalization(tau_max=(5.0, 0.0, 1.5))
 
 
 @settings(max_examples=200, deadline=None)
 @given(st.tuples(st.floats(-5, 5), st.floats(-5, 5), st.floats(-1.5, 1.5)))
 def test_manual_control_round_trip_within_half_step(tau: tuple[float, float, float]) -> None:
-    mapping = ManualControlMapping()
-    fields = mapping.encode(tau)
+    mapping = TauNormalization(TAU_MAX)
+    fields = encode_axes(mapping.normalize(tau))
     assert all(-1000 <= a <= 1000 for a in (fields.x, fields.y, fields.r)) and fields.z == 500
-    error = np.abs(mapping.decode(fields.x, fields.y, fields.r) - np.asarray(tau))
+    error = np.abs(mapping.denormalize(decode_axes(fields.x, fields.y, fields.r)) - np.asarray(tau))
     assert np.all(error <= 0.5 * np.asarray(mapping.tau_max) / 1000 + 1e-12)
 
 
 def test_manual_control_over_udp_round_trip() -> None:
-    port = free_udp_port()
-    mapping = ManualControlMapping()
+    (port,) = free_ports(LOOPBACK)
+    mapping = TauNormalization(TAU_MAX)
     with MavlinkEndpoint(f"udpin:{LOOPBACK}:{port}", source_system=1) as vehicle, MavlinkEndpoint(
         f"udpout:{LOOPBACK}:{port}", source_system=255, source_component=mavlink2.MAV_COMP_ID_MISSIONPLANNER
     ) as ground_station:
-        sent = ground_station.send_manual_control([1.0, -2.0, 2.0], mapping, target_system=1)
+        sent = ground_station.send_manual_control(mapping.normalize([1.0, -2.0, 2.0]), target_system=1)
         assert sent.saturated and sent.r == 1000
-        sample = vehicle.recv_manual_control(mapping, timeout_s=2.0)
+        sample = vehicle.recv_manual_control(timeout_s=2.0)
         assert sample is not None
         assert (sample.fields.x, sample.fields.y, sample.fields.z, sample.fields.r) == (200, -400, 500, 1000)
         assert sample.fields.buttons == 0 and sample.source_system == 255 and sample.target_system == 1
-        np.testing.assert_allclose(sample.tau, [1.0, -2.0, 1.5])
+        np.testing.assert_allclose(mapping.denormalize(sample.axes), [1.0, -2.0, 1.5])
         ground_station.send_neutral(target_system=1)
-        neutral = vehicle.recv_manual_control(mapping, timeout_s=2.0)
+        neutral = vehicle.recv_manual_control(timeout_s=2.0)
         assert (neutral.fields.x, neutral.fields.y, neutral.fields.z, neutral.fields.r) == (0, 0, 500, 0)
-        np.testing.assert_array_equal(neutral.tau, np.zeros(3))
+        np.testing.assert_array_equal(mapping.denormalize(neutral.axes), np.zeros(3))
         # the vehicle answers the ground station over the same socket pair
         vehicle.send_heartbeat()
         assert ground_station.recv("HEARTBEAT", timeout_s=2.0).type == mavlink2.MAV_TYPE_SUBMARINE
         # a command for another vehicle is skipped by a filtered reader
         ground_station.send_neutral(target_system=9)
-        assert vehicle.recv_manual_control(mapping, timeout_s=0.3, target_system=1) is None
+        assert vehicle.recv_manual_control(timeout_s=0.3, target_system=1) is None
 
 
 def test_zero_timeout_reads_what_has_arrived_without_waiting() -> None:
-    port = free_udp_port()
+    (port,) = free_ports(LOOPBACK)
     with MavlinkEndpoint(f"udpin:{LOOPBACK}:{port}", source_system=1) as vehicle, MavlinkEndpoint(
         f"udpout:{LOOPBACK}:{port}", source_system=255, source_component=mavlink2.MAV_COMP_ID_MISSIONPLANNER
     ) as ground_station:
@@ -290,7 +279,7 @@ def test_manual_control_over_tcp() -> None:
             peer, _ = server.accept()
             with peer:
                 peer.settimeout(2.0)
-                ground_station.send_manual_control([5.0, 0.0, -1.5])
+                ground_station.send_manual_control(TauNormalization(TAU_MAX).normalize([5.0, 0.0, -1.5]))
                 (message,) = parse_frames([peer.recv(4096)])
     assert message.get_type() == "MANUAL_CONTROL"
     assert (message.x, message.y, message.z, message.r, message.buttons) == (1000, 0, 500, -1000, 0)
@@ -317,7 +306,7 @@ def test_tlog_readable_by_mavutil(tmp_path: Path, udp_listener: tuple[socket.soc
 
 
 def test_tlog_writer_records_received_frames_too(tmp_path: Path) -> None:
-    port = free_udp_port()
+    (port,) = free_ports(LOOPBACK)
     path = tmp_path / "rx.tlog"
     with MavlinkEndpoint(f"udpin:{LOOPBACK}:{port}", tlog_path=path) as vehicle, MavlinkEndpoint(
         f"udpout:{LOOPBACK}:{port}", source_system=255

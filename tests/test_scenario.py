@@ -129,13 +129,10 @@ def test_cli_run_writes_outputs_and_bad_input_exits_2(tmp_path):
 
 
 def test_telemetry_reaches_a_ground_station_on_loopback(tmp_path, fmu_paths):
-    import socket
-
+    from links.mavlink.connection import free_ports
     from links.mavlink.endpoint import MavlinkEndpoint
 
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
-        probe.bind(("127.0.0.1", 0))
-        port = probe.getsockname()[1]
+    (port,) = free_ports("127.0.0.1")
     with MavlinkEndpoint(f"udpin:127.0.0.1:{port}", source_system=255) as ground_station:
         cfg = load_scenario("docking", ["controller.N=5", "controller.L=2", "controller.backend=ipopt",
                                         f"telemetry={{connection: 'udpout:127.0.0.1:{port}', rate_hz: 20}}"], duration_s=0.5)

@@ -95,7 +95,7 @@ def esc_emulator_command(
     command_timeout: float = typer.Option(0.5, "--command-timeout", help="ESC failsafe: zero thrust after this long without RawCommand [s]."),
 ) -> None:
     """Act as the ESCs plus plant on a CAN bus, in a separate process."""
-    from cosim.config.actuation import BusSection
+    from links.dronecan.bus import CanBusConfig
     from cosim.config.base import validate
     from cosim.config.scenario import load_scenario
     from cosim.hil.emulator import install_stop_handlers, run_emulator
@@ -105,7 +105,7 @@ def esc_emulator_command(
     should_stop = install_stop_handlers()
     set_priority(nice, lambda text: console.print(f"esc-emulator: {escape(text)}", highlight=False), realtime_priority)
     try:
-        bus = validate(BusSection, {"interface": interface, "channel": channel, "bitrate": bitrate,
+        bus = validate(CanBusConfig, {"interface": interface, "channel": channel, "bitrate": bitrate,
                                     "options": _bus_options(option)}, "esc-emulator")
         cfg = load_scenario(scenario, list(set_) + (["actuation.esc_status=true"] if status else []))
         fmus = locate_fmus(cfg.plant.fmi_version)

@@ -14,7 +14,9 @@ effect of quantization and frame timing from the thruster lag).
 
 Buses
 -----
-All vehicles share one CAN bus (``actuation.bus``). Vehicle ``k`` (0-based, in
+All vehicles share one CAN bus (``actuation.bus``, a
+:class:`links.dronecan.bus.CanBusConfig`; a ``virtual`` bus may omit its
+channel, and every run then gets a channel name of its own). Vehicle ``k`` (0-based, in
 scenario order) sends RawCommand from node ``controller_node_id + k`` and its
 ESC endpoint has node id ``esc_node_id + k`` and accepts RawCommand only from
 its own controller node; each vehicle's thrusters are ESC indices
@@ -26,46 +28,21 @@ its own bus with ``actuation.vehicles.<name>.channel``.
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Literal
 
-import can
-from pydantic import Field, field_validator, model_validator
+from pydantic import Field, field_validator
 
 from controllers.thrusters import THRUSTER_COUNT
 from cosim.config.base import StrictModel
-from links.dronecan.bus import INTERFACES_NEEDING_CHANNEL, check_bus_fields, check_esc_indices
+from links.dronecan.bus import CanBusConfig
+from links.dronecan.node import check_esc_indices
 from links.errors import BusError
-from links.mavlink.endpoint import ConnectionAddress
+from links.mavlink.connection import ConnectionAddress
 
 
 def _check_esc_indices(value: list[int]) -> list[int]:
     check_esc_indices(value, THRUSTER_COUNT)
     return value
-
-
-class BusSection(StrictModel):
-    """The python-can bus (python-can's own names: interface, channel, bitrate)."""
-
-    interface: str = Field("virtual", description="python-can interface: virtual, udp_multicast, socketcan, slcan, pcan, ...")
-    channel: str | int | None = Field(
-        None, description="python-can channel; for 'virtual' a unique name is generated when omitted."
-    )
-    bitrate: int = Field(1_000_000, gt=0, le=8_000_000, description="Bit rate [bit/s]; frame timing in simulation uses it.")
-    options: dict[str, Any] = Field(default_factory=dict, description="Extra keyword arguments for can.Bus.")
-
-    @field_validator("interface")
-    @classmethod
-    def _known_interface(cls, value: str) -> str:
-        if value not in can.interfaces.VALID_INTERFACES:
-            known = ", ".join(sorted(can.interfaces.VALID_INTERFACES))
-            raise ValueError(f"unknown python-can interface {value!r}; python-can knows: {known}")
-        return value
-
-    @model_validator(mode="after")
-    def _channel_present(self) -> BusSection:
-        # A virtual bus without a channel gets a generated one (see the module docstring).
-        check_bus_fields(self.interface, self.channel, self.options, INTERFACES_NEEDING_CHANNEL - {"virtual"})
-        return self
 
 
 class VehicleActuation(StrictModel):
@@ -95,7 +72,7 @@ class ActuationConfig(StrictModel):
     """How the controller's tau reaches the plant (see the module docstring)."""
 
     mode: Literal["direct", "dronecan", "mavlink"] = "direct"
-    bus: BusSection = BusSection()
+    bus: CanBusConfig = CanBusConfig()
     controller_node_id: int = Field(10, ge=1, le=127, description="Node id of vehicle 0's controller (vehicle k: + k).")
     esc_node_id: int = Field(20, ge=1, le=127, description="Node id of vehicle 0's ESC endpoint (vehicle k: + k).")
     esc_indices: list[int] = Field(default_factory=lambda: list(range(THRUSTER_COUNT)))

@@ -1,7 +1,7 @@
 """``cosim esc-emulator``: the ESCs plus the plant of every vehicle, on a CAN bus, in real time.
 
 A separate process for bench tests without hardware. On the bus it behaves like
-the vehicles' ESCs: per vehicle an :class:`~links.dronecan.bus.EscEndpoint`
+the vehicles' ESCs: per vehicle an :class:`~links.dronecan.esc.EscEndpoint`
 (node ``esc_node_id + k``, accepting RawCommand only from node
 ``controller_node_id + k``, ESC indices ``esc_indices``) decodes
 ``esc.RawCommand``; the decoded commands drive that vehicle's ``Thrusters4`` ->
@@ -34,12 +34,12 @@ from collections.abc import Callable
 
 from cosim.clock import to_ns
 from cosim.config.scenario import ScenarioConfig
-from cosim.config.actuation import BusSection
+from links.dronecan.bus import CanBusConfig
 
 READY_LINE = "esc-emulator: ready"
 
 
-def emulator_config(cfg: ScenarioConfig, bus: BusSection) -> ScenarioConfig:
+def emulator_config(cfg: ScenarioConfig, bus: CanBusConfig) -> ScenarioConfig:
     """The scenario with the DroneCAN actuation on ``bus`` (validated again)."""
     data = cfg.model_dump(mode="json")
     data["actuation"]["mode"] = "dronecan"
@@ -50,7 +50,7 @@ def emulator_config(cfg: ScenarioConfig, bus: BusSection) -> ScenarioConfig:
 def run_emulator(
     cfg: ScenarioConfig,
     fmu_paths: dict,
-    bus: BusSection,
+    bus: CanBusConfig,
     state_out: str,
     step_s: float = 0.005,
     state_rate_hz: float = 100.0,

@@ -229,12 +229,12 @@ class HilRun:
             self.command_path = self.plant.command_path
             if act.mode == "mavlink":
                 for endpoint in self.command_path.endpoints.values():
-                    from links.mavlink.endpoint import TlogWriter
+                    from links.mavlink.tlog import TlogWriter
 
                     if endpoint.tlog is None:
                         endpoint.tlog = TlogWriter(out / f"commands_{endpoint.address.port}.tlog")
         else:
-            from links.dronecan.bus import EscStatusMonitor
+            from links.dronecan.esc import EscStatusMonitor
 
             layout = vehicle_buses(act, names)
             self.can_buses = {}

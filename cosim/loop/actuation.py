@@ -5,7 +5,7 @@ Controller side
 :class:`DroneCanCommandPath` allocates each vehicle's tau to four normalized
 commands (:class:`~controllers.allocation.ThrustAllocator`) and sends them as
 one ``uavcan.equipment.esc.RawCommand`` per vehicle
-(:class:`~links.dronecan.bus.RawCommandSender`; four int14 values fit one
+(:class:`~links.dronecan.esc.RawCommandSender`; four int14 values fit one
 8-byte CAN frame). :class:`MavlinkCommandPath` sends ArduSub-style
 ``MANUAL_CONTROL`` instead.
 
@@ -14,7 +14,7 @@ Plant side
 :class:`EscSlave` and :class:`ManualControlSlave` are master slaves (see
 :class:`cosim.sim.master.Slave`) whose outputs ``cmd1..cmd4`` are connected to a
 vehicle's ``Thrusters4`` inputs. They only learn the commands from the frames
-they decode (an :class:`~links.dronecan.bus.EscEndpoint` /
+they decode (an :class:`~links.dronecan.esc.EscEndpoint` /
 :class:`~links.mavlink.endpoint.MavlinkEndpoint` on the bus): nothing bypasses the
 frames, so int14 quantization and frame timing act on the plant.
 
@@ -22,7 +22,7 @@ Timing rule (virtual clock)
 ---------------------------
 A frame's arrival time is the end of its serialization on the bus: the sender
 (:class:`VirtualClockBus`) starts it when the bus is free and not before the
-control time, and it occupies :func:`can_frame_bits` bit times (exact bit
+control time, and it occupies :func:`~links.dronecan.timing.can_frame_bits` bit times (exact bit
 stuffing, 3-bit interframe space) at ``bus.bitrate``; all vehicles' frames of
 a control step queue one after the other on the shared bus. A decoded command
 takes effect at the first thruster FMU step that *starts at or after* its
@@ -53,67 +53,14 @@ from cosim.clock import to_ns
 from cosim.errors import ConfigError
 from links.errors import BusError
 from cosim.sim.fmu import VariableBlock
-from cosim.config.actuation import ActuationConfig, BusSection
-from links.dronecan.bus import (
-    INT14_MAX,
-    CanBusConfig,
-    EscEndpoint,
-    RawCommandSender,
-    open_bus,
-)
+from cosim.config.actuation import ActuationConfig
+from links.dronecan.bus import CanBusConfig, load_can_bus_config, open_bus
+from links.dronecan.esc import INT14_MAX, EscEndpoint, RawCommandSender
+from links.dronecan.timing import can_frame_bits
 
 COMMAND_OUTPUTS = tuple(f"cmd{i}" for i in range(1, THRUSTER_COUNT + 1))
 
 _virtual_names = itertools.count()
-
-
-# ------------------------------------------------------------ frame timing
-def _crc15(bits: Sequence[int]) -> int:
-    crc = 0
-    for bit in bits:
-        nxt = bit ^ ((crc >> 14) & 1)
-        crc = (crc << 1) & 0x7FFF
-        if nxt:
-            crc ^= 0x4599
-    return crc
-
-
-def can_frame_bits(message: can.Message) -> int:
-    """Bits a classic CAN data frame occupies on the wire, with stuff bits and the 3-bit interframe space.
-
-    Extended (29-bit) frame: SOF, 11-bit base id, SRR, IDE, 18-bit id, RTR, r1,
-    r0, DLC, data, CRC-15 (stuffed region), then CRC delimiter, ACK slot and
-    delimiter, 7-bit EOF, 3-bit IFS (not stuffed). An 8-byte DroneCAN frame takes
-    131 bits plus 0..24 stuff bits.
-    """
-    data = bytes(message.data)
-    dlc = len(data)
-    ident = message.arbitration_id
-    bits: list[int] = [0]  # SOF
-    if message.is_extended_id:
-        bits += [(ident >> (28 - k)) & 1 for k in range(11)]
-        bits += [1, 1]  # SRR, IDE
-        bits += [(ident >> (17 - k)) & 1 for k in range(18)]
-        bits += [0, 0, 0]  # RTR, r1, r0
-    else:
-        bits += [(ident >> (10 - k)) & 1 for k in range(11)]
-        bits += [0, 0, 0]  # RTR, IDE, r0
-    bits += [(dlc >> (3 - k)) & 1 for k in range(4)]
-    for byte in data:
-        bits += [(byte >> (7 - k)) & 1 for k in range(8)]
-    crc = _crc15(bits)
-    bits += [(crc >> (14 - k)) & 1 for k in range(15)]
-    stuffed = 0
-    run_bit, run = bits[0], 1
-    for bit in bits[1:]:
-        if bit == run_bit:
-            run += 1
-            if run == 5:
-                stuffed += 1
-                run_bit, run = 1 - bit, 1  # the stuff bit starts a new run
-        else:
-            run_bit, run = bit, 1
-    return len(bits) + stuffed + 1 + 2 + 7 + 3
 
 
 class VirtualClockBus:
@@ -240,29 +187,15 @@ def vehicle_buses(act: ActuationConfig, names: Sequence[str], virtual_prefix: st
     return out
 
 
-def can_bus_config(section: BusSection, channel, node_id: int, esc_indices, priority: int = 16) -> CanBusConfig:
-    """The links-level :class:`CanBusConfig` for one node on ``channel``."""
-    from links.dronecan.bus import load_can_bus_config
-
-    data = {
-        "interface": section.interface,
-        "channel": channel,
-        "node_id": node_id,
-        "esc_indices": list(esc_indices),
-        "priority": priority,
-        "options": dict(section.options),
-    }
-    if section.interface in ("slcan", "pcan"):
-        data["bitrate"] = section.bitrate
+def can_bus_config(section: CanBusConfig, channel, extra: dict | None = None) -> CanBusConfig:
+    """``section``'s bus on ``channel``, with ``extra`` can.Bus options (validated again)."""
+    data = {**section.model_dump(), "channel": channel, "options": {**section.options, **(extra or {})}}
     return load_can_bus_config(data, source="actuation.bus")
 
 
-def open_can(section: BusSection, channel, extra: dict | None = None) -> can.BusABC:
+def open_can(section: CanBusConfig, channel, extra: dict | None = None) -> can.BusABC:
     """Open ``section``'s bus on ``channel`` (BusError naming interface and channel)."""
-    cfg = can_bus_config(section, channel, 1, range(THRUSTER_COUNT))
-    if extra:
-        cfg = cfg.model_copy(update={"options": {**cfg.options, **extra}})
-    return open_bus(cfg)
+    return open_bus(can_bus_config(section, channel, extra), source="actuation.bus")
 
 
 # ------------------------------------------------------------ plant slaves
@@ -393,7 +326,7 @@ class ManualControlSlave(_CommandSlave):
     ----------
     endpoint : MavlinkEndpoint
         Listening (``udpin``) endpoint of this vehicle.
-    mapping : ManualControlMapping
+    mapping : TauNormalization
         tau_max of full stick.
     system_id : int
         Only MANUAL_CONTROL with this target system is obeyed.
@@ -431,16 +364,17 @@ class ManualControlSlave(_CommandSlave):
                 return
             # wait for a command we know is on its way; otherwise read what is there
             timeout = max(0.001, deadline - time.monotonic()) if need_more else 0.0
-            sample = self.endpoint.recv_manual_control(self.mapping, timeout_s=timeout, target_system=self.system_id)
+            sample = self.endpoint.recv_manual_control(timeout_s=timeout, target_system=self.system_id)
             if sample is None:
                 if need_more:
                     raise BusError(f"{self.name}: MANUAL_CONTROL sent to system {self.system_id} never arrived on "
                                    f"{self.endpoint.connection_string!r}")
                 return
             self.received += 1
-            self.decoded_taus.append(sample.tau)
+            tau = self.mapping.denormalize(sample.axes)
+            self.decoded_taus.append(tau)
             at = self._now_ns() if self._now_ns is not None else -1
-            self._pending.append((at, self.allocator.allocate(sample.tau)))
+            self._pending.append((at, self.allocator.allocate(tau)))
 
 
 # ---------------------------------------------------------- controller side
@@ -515,7 +449,7 @@ class MavlinkCommandPath:
 
     def send(self, taus: dict[str, np.ndarray]) -> dict:
         for name, endpoint in self.endpoints.items():
-            self.last_fields[name] = endpoint.send_manual_control(taus[name], self.mapping, self.system_ids[name])
+            self.last_fields[name] = endpoint.send_manual_control(self.mapping.normalize(taus[name]), self.system_ids[name])
             self.sent[name] += 1
             self.transfers_sent += 1
         return self.last_fields

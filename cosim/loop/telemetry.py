@@ -30,7 +30,8 @@ class TelemetryObserver:
     """
 
     def __init__(self, telemetry, names: list[str], tlog_path: Path) -> None:
-        from links.mavlink.endpoint import MavlinkEndpoint, TelemetryPublisher
+        from links.mavlink.endpoint import MavlinkEndpoint
+        from links.mavlink.telemetry import TelemetryPublisher
 
         self.names = list(names)
         self.endpoint = MavlinkEndpoint(telemetry.connection, source_system=1, tlog_path=tlog_path)

@@ -26,6 +26,7 @@ from cosim.clock import to_ns
 from cosim.config.scenario import ScenarioConfig
 from cosim.errors import ConfigError
 from cosim.sim.master import FixedStepAlgorithm, System
+from links.mavlink.connection import free_ports
 
 def vehicle_fmu_parameters(cfg: ScenarioConfig, x0) -> dict[str, float]:
     """Vehicle3DOF parameters (rigid body and start state) from the config."""
@@ -120,12 +121,12 @@ class ThrusterPlant:
     def __init__(self, cfg: ScenarioConfig, fmu_paths: dict[str, Path], clock: str = "virtual",
                  can_log=None, keep_history: bool = False, controller_side: bool = True,
                  master_step_ns: int | None = None) -> None:
-        from controllers.allocation import ThrustAllocator
+        from controllers.allocation import TauNormalization, ThrustAllocator
         from cosim.loop.actuation import (
             COMMAND_OUTPUTS, DroneCanCommandPath, EscSlave, LoggedBus, ManualControlSlave, MavlinkCommandPath,
             VirtualClockBus, open_can, thruster_parameters, vehicle_buses, virtual_arrival,
         )
-        from links.dronecan.bus import EscEndpoint, EscStatusMonitor
+        from links.dronecan.esc import EscEndpoint, EscStatusMonitor
 
         act = cfg.actuation
         if act.mode not in ("dronecan", "mavlink"):
@@ -197,12 +198,12 @@ class ThrusterPlant:
             else:
                 if not controller_side:
                     raise ConfigError("actuation.mode: the ESC emulator needs 'dronecan'")
-                from links.mavlink.endpoint import GCS_SYSTEM_ID, ManualControlMapping, MavlinkEndpoint
+                from links.mavlink.endpoint import GCS_SYSTEM_ID, MavlinkEndpoint
 
                 m = act.mavlink
-                mapping = ManualControlMapping(tuple(cfg.controller.tau_max))
+                mapping = TauNormalization(tuple(cfg.controller.tau_max))
                 gcs, ids = {}, {}
-                ports = [m.base_port + k for k in range(len(self.names))] if m.base_port is not None else free_udp_ports(m.host, len(self.names))
+                ports = [m.base_port + k for k in range(len(self.names))] if m.base_port is not None else free_ports(m.host, len(self.names))
                 for k, name in enumerate(self.names):
                     port = ports[k]
                     ids[name] = k + 1
@@ -317,23 +318,6 @@ class ThrusterPlant:
 
     def __exit__(self, *exc) -> None:
         self.close()
-
-
-def free_udp_ports(host: str, count: int) -> list[int]:
-    """``count`` UDP ports free on ``host`` right now (bound to port 0, then released)."""
-    import socket
-
-    sockets, ports = [], []
-    try:
-        for _ in range(count):
-            sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            sock.bind((host, 0))
-            sockets.append(sock)
-            ports.append(sock.getsockname()[1])
-    finally:
-        for sock in sockets:
-            sock.close()
-    return ports
 
 
 def make_plant(cfg: ScenarioConfig, fmu_paths: dict[str, Path], **kwargs):

@@ -3,7 +3,7 @@
 A negotiation message is (sender id, control step, round, eta trajectory (K, 3),
 theta consensus sequence (K, 3)). It is serialized to an application payload
 by an *encoding*, the payload is cut into ``DMPC_TRAJECTORY_FRAGMENT`` frames
-(``links/dmpc.xml``) that fit a given frame size (the link's
+(``links/negotiation/dmpc.xml``) that fit a given frame size (the link's
 ``fragment_capacity_bytes``), and every frame is signed (MAVLink 2 signing,
 SHA-256 of a 32-byte key).
 

@@ -1,0 +1,95 @@
+"""Vehicle telemetry out: when HEARTBEAT, LOCAL_POSITION_NED and ATTITUDE are due, and sending them.
+
+Per vehicle, one system id each (see :class:`~links.mavlink.endpoint.MavlinkEndpoint`
+for the message contents):
+
+* ``HEARTBEAT`` at 1 Hz: ``MAV_TYPE_SUBMARINE``; autopilot
+  ``MAV_AUTOPILOT_GENERIC`` by default, because a simulated vehicle does not
+  answer the parameter and mission protocols a ground station starts when it sees
+  ``MAV_AUTOPILOT_ARDUPILOTMEGA`` (pass ``autopilot=MAV_AUTOPILOT_ARDUPILOTMEGA``
+  to look like ArduSub).
+* ``LOCAL_POSITION_NED`` and ``ATTITUDE`` at ``rate_hz``.
+* ``time_boot_ms`` is the simulation time in ms (mod 2**32).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+from links.errors import LinkConfigError
+from links.mavlink.endpoint import MAVLINK, MavlinkEndpoint
+
+
+class TelemetryPublisher:
+    """Decide from the (virtual or wall) time when a vehicle's telemetry is due, and send it.
+
+    Parameters
+    ----------
+    endpoint : MavlinkEndpoint
+        Where to send.
+    rate_hz : float
+        LOCAL_POSITION_NED and ATTITUDE rate.
+    heartbeat_rate_hz : float
+        HEARTBEAT rate (1 Hz).
+    system_id : int or None
+        Vehicle system id (default: the endpoint's ``source_system``); lets several
+        vehicles share one endpoint.
+    autopilot : int
+        HEARTBEAT autopilot field (``MAV_AUTOPILOT_GENERIC`` by default).
+
+    Notes
+    -----
+    Times are integer nanoseconds. The first :meth:`update` sends everything;
+    after that a stream is sent when its next due time is reached, and due times
+    advance on a fixed grid (no drift; a long gap sends once, not a burst). A
+    time earlier than the last one (a new run) restarts the schedule.
+    """
+
+    def __init__(
+        self,
+        endpoint: MavlinkEndpoint,
+        rate_hz: float = 10.0,
+        heartbeat_rate_hz: float = 1.0,
+        system_id: int | None = None,
+        autopilot: int = MAVLINK.MAV_AUTOPILOT_GENERIC,
+    ) -> None:
+        if not (math.isfinite(rate_hz) and rate_hz > 0 and math.isfinite(heartbeat_rate_hz) and heartbeat_rate_hz > 0):
+            raise LinkConfigError(f"telemetry rates must be > 0 Hz, got {rate_hz} and {heartbeat_rate_hz}")
+        self.endpoint = endpoint
+        self.period_ns = int(round(1e9 / rate_hz))
+        self.heartbeat_period_ns = int(round(1e9 / heartbeat_rate_hz))
+        self.system_id = system_id
+        self.autopilot = autopilot
+        self._next_state_ns: int | None = None
+        self._next_heartbeat_ns: int | None = None
+        self._last_ns: int | None = None
+        self.sent: dict[str, int] = {"HEARTBEAT": 0, "LOCAL_POSITION_NED": 0, "ATTITUDE": 0}
+
+    @staticmethod
+    def _advance(due_ns: int, now_ns: int, period_ns: int) -> int:
+        steps = (now_ns - due_ns) // period_ns + 1
+        return due_ns + steps * period_ns
+
+    def update(self, time_ns: int, eta: Sequence[float], nu: Sequence[float], armed: bool = False) -> list[str]:
+        """Send whatever is due at ``time_ns``; return the message names sent."""
+        time_ns = int(time_ns)
+        if self._last_ns is not None and time_ns < self._last_ns:
+            self._next_state_ns = self._next_heartbeat_ns = None
+        self._last_ns = time_ns
+        sent: list[str] = []
+        if self._next_heartbeat_ns is None or time_ns >= self._next_heartbeat_ns:
+            self.endpoint.send_heartbeat(autopilot=self.autopilot, armed=armed, source_system=self.system_id)
+            sent.append("HEARTBEAT")
+            base = time_ns if self._next_heartbeat_ns is None else self._next_heartbeat_ns
+            self._next_heartbeat_ns = self._advance(base, time_ns, self.heartbeat_period_ns)
+        if self._next_state_ns is None or time_ns >= self._next_state_ns:
+            time_boot_ms = time_ns // 1_000_000
+            self.endpoint.send_local_position_ned(time_boot_ms, eta, nu, source_system=self.system_id)
+            self.endpoint.send_attitude(time_boot_ms, eta, nu, source_system=self.system_id)
+            sent += ["LOCAL_POSITION_NED", "ATTITUDE"]
+            base = time_ns if self._next_state_ns is None else self._next_state_ns
+            self._next_state_ns = self._advance(base, time_ns, self.period_ns)
+        for name in sent:
+            self.sent[name] += 1
+        return sent
