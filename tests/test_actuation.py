@@ -14,9 +14,11 @@ from cosim.errors import ConfigError
 from cosim.loop.actuation import quantize
 from cosim.loop.plants import open_local_plant
 from cosim.loop.run import scenario_loop
-from cosim.sim.buses import can_frame_bits, open_can, vehicle_buses
+from cosim.sim.buses import open_can, vehicle_buses
 from cosim.sim.plant import ThrusterPlant, VehiclePlant
-from links.dronecan.bus import INT14_MAX, RAW_COMMAND_DTID
+from links.dronecan.bus import CanBusConfig
+from links.dronecan.esc import INT14_MAX, RAW_COMMAND_DTID
+from links.dronecan.timing import can_frame_bits
 from links.errors import BusError
 
 # A cheap controller keeps these runs short; the physics is the same.
@@ -91,6 +93,13 @@ def test_shared_bus_serializes_vehicles_frames(direct_and_dronecan):
     a2 = [at for at, _ in extra["slaves"]["v2"].raw_history]
     assert all(t2 > t1 for t1, t2 in zip(a1, a2))  # v2's frame waits behind v1's
     assert all(131_000 <= t1 % 50_000_000 <= 155_000 for t1 in a1)  # one 8-byte frame at 1 Mbit/s
+
+
+def test_links_default_thruster_count_is_the_geometry_s():
+    from controllers.thrusters import THRUSTER_COUNT
+    from links.dronecan.node import DEFAULT_THRUSTER_COUNT
+
+    assert DEFAULT_THRUSTER_COUNT == THRUSTER_COUNT
 
 
 def test_can_frame_bits():
@@ -172,16 +181,14 @@ def test_bad_layout_fails_before_any_frame(fmu_paths):
 
 
 def test_opening_a_missing_socketcan_bus_names_it():
-    from cosim.config.actuation import BusSection
-
     with pytest.raises(BusError, match="can0"):
-        open_can(BusSection(interface="socketcan", channel="can0"), "can0")
+        open_can(CanBusConfig(interface="socketcan", channel="can0"), "can0")
 
 
 def test_esc_slave_decodes_and_times_out_like_an_esc():
     """Real-time ESC side: a RawCommand acts at the next step; silence for the timeout -> zero thrust."""
     from cosim.sim.esc import EscSlave
-    from links.dronecan.bus import EscEndpoint, RawCommandSender
+    from links.dronecan.esc import EscEndpoint, RawCommandSender
 
     channel = f"test-esc-{uuid.uuid4().hex}"
     tx = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)

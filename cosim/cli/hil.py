@@ -95,18 +95,18 @@ def esc_emulator_command(
     command_timeout: float = typer.Option(0.5, "--command-timeout", help="ESC failsafe: zero thrust after this long without RawCommand [s]."),
 ) -> None:
     """Act as the ESCs plus plant on a CAN bus, in a separate process."""
-    from cosim.config.actuation import BusSection
     from cosim.config.base import validate
     from cosim.config.scenario import load_scenario
     from cosim.hil.emulator import EmulatorOptions, install_stop_handlers, run_emulator
     from cosim.hil.priority import set_priority
     from cosim.sim.fmus import locate_fmus
+    from links.dronecan.bus import CanBusConfig
 
     should_stop = install_stop_handlers()
     set_priority(nice, lambda text: console.print(f"esc-emulator: {escape(text)}", highlight=False), realtime_priority)
     try:
-        bus = validate(BusSection, {"interface": interface, "channel": channel, "bitrate": bitrate,
-                                    "options": _bus_options(option)}, "esc-emulator")
+        bus = validate(CanBusConfig, {"interface": interface, "channel": channel, "bitrate": bitrate,
+                                      "options": _bus_options(option)}, "esc-emulator")
         cfg = load_scenario(scenario, list(set_) + (["actuation.esc_status=true"] if status else []))
         fmus = locate_fmus(cfg.plant.fmi_version)
         options = EmulatorOptions(state_out, step, state_rate, duration, command_timeout)

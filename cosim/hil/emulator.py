@@ -1,7 +1,7 @@
 """``cosim esc-emulator``: the ESCs plus the plant of every vehicle, on a CAN bus, in real time.
 
 A separate process for bench tests without hardware. On the bus it behaves like
-the vehicles' ESCs: per vehicle an :class:`~links.dronecan.bus.EscEndpoint`
+the vehicles' ESCs: per vehicle an :class:`~links.dronecan.esc.EscEndpoint`
 (node ``esc_node_id + k``, accepting RawCommand only from node
 ``controller_node_id + k``, ESC indices ``esc_indices``) decodes
 ``esc.RawCommand``; the decoded commands drive that vehicle's ``Thrusters4`` ->
@@ -34,17 +34,17 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from cosim.clock import to_ns
-from cosim.config.actuation import BusSection
 from cosim.config.scenario import ScenarioConfig
 from cosim.sim.buses import shutdown_all, vehicle_buses
 from cosim.sim.esc import open_esc_slaves
 from cosim.sim.plant import ThrusterPlant
+from links.dronecan.bus import CanBusConfig
 from links.mavlink.endpoint import MavlinkEndpoint
 
 READY_LINE = "esc-emulator: ready"
 
 
-def emulator_config(cfg: ScenarioConfig, bus: BusSection) -> ScenarioConfig:
+def emulator_config(cfg: ScenarioConfig, bus: CanBusConfig) -> ScenarioConfig:
     """The scenario with the DroneCAN actuation on ``bus`` (validated again)."""
     data = cfg.model_dump(mode="json")
     data["actuation"]["mode"] = "dronecan"
@@ -63,7 +63,7 @@ class EmulatorOptions:
     command_timeout_s: float | None = 0.5
 
 
-def run_emulator(cfg: ScenarioConfig, fmu_paths: dict, bus: BusSection, options: EmulatorOptions = EmulatorOptions(),
+def run_emulator(cfg: ScenarioConfig, fmu_paths: dict, bus: CanBusConfig, options: EmulatorOptions = EmulatorOptions(),
                  should_stop: Callable[[], bool] = lambda: False,
                  log: Callable[[str], None] = lambda text: print(text, file=sys.stderr, flush=True)) -> dict:
     """Run the emulator until ``should_stop()`` or ``options.duration_s``; return counters.

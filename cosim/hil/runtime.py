@@ -61,7 +61,7 @@ from cosim.loop.telemetry import TelemetryObserver
 from cosim.results.files import columns_to_table, write_json_atomic, write_parquet_atomic
 from cosim.sim.buses import WallFrames, open_can_writer, vehicle_buses
 from links.errors import BusError
-from links.mavlink.endpoint import TlogWriter
+from links.mavlink.tlog import TlogWriter
 
 EXIT_OK = 0
 EXIT_WATCHDOG = 3

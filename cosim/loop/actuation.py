@@ -3,7 +3,7 @@
 :class:`DroneCanCommandPath` allocates each vehicle's tau to four normalized
 commands (:class:`~controllers.allocation.ThrustAllocator`) and sends them as
 one ``uavcan.equipment.esc.RawCommand`` per vehicle
-(:class:`~links.dronecan.bus.RawCommandSender`; four int14 values fit one
+(:class:`~links.dronecan.esc.RawCommandSender`; four int14 values fit one
 8-byte CAN frame). :class:`MavlinkCommandPath` sends ArduSub-style
 ``MANUAL_CONTROL`` instead.
 
@@ -25,7 +25,7 @@ from controllers.allocation import ThrustAllocator
 from controllers.thrusters import DEFAULT_GEOMETRY, THRUSTER_COUNT
 from cosim.config.actuation import ActuationConfig
 from cosim.sim.buses import VehicleBus, bus_options, open_can, shutdown_all
-from links.dronecan.bus import INT14_MAX, EscStatusMonitor, RawCommandSender
+from links.dronecan.esc import INT14_MAX, EscStatusMonitor, RawCommandSender
 from links.errors import BusError
 from links.mavlink.endpoint import MavlinkEndpoint
 
@@ -101,7 +101,7 @@ class MavlinkCommandPath:
 
     def send(self, taus: dict[str, np.ndarray]) -> dict:
         for name, endpoint in self.endpoints.items():
-            self.last_fields[name] = endpoint.send_manual_control(taus[name], self.mapping, self.system_ids[name])
+            self.last_fields[name] = endpoint.send_manual_control(self.mapping.normalize(taus[name]), self.system_ids[name])
             self.sent[name] += 1
             self.transfers_sent += 1
         return self.last_fields
@@ -214,7 +214,7 @@ class MavlinkController:
     ----------
     endpoints : dict
         Vehicle name -> a sending :class:`~links.mavlink.endpoint.MavlinkEndpoint`.
-    mapping : ManualControlMapping
+    mapping : TauNormalization
         tau_max of full stick.
     heartbeat_hz : float or None
         GCS HEARTBEAT rate on the run's clock (ArduSub's GCS failsafe watches it); None: none.

@@ -21,14 +21,15 @@ from pathlib import Path
 
 import numpy as np
 
-from controllers.allocation import ThrustAllocator
+from controllers.allocation import TauNormalization, ThrustAllocator
 from cosim.config.scenario import ScenarioConfig
 from cosim.errors import ConfigError
 from cosim.loop.actuation import DroneCanController, MavlinkController
-from cosim.sim.buses import VirtualFrames, free_udp_ports, vehicle_buses
+from cosim.sim.buses import VirtualFrames, vehicle_buses
 from cosim.sim.esc import open_esc_slaves, open_manual_control_slaves
 from cosim.sim.plant import ThrusterPlant, VehiclePlant
-from links.mavlink.endpoint import GCS_SYSTEM_ID, ManualControlMapping, MavlinkEndpoint
+from links.mavlink.connection import free_ports
+from links.mavlink.endpoint import GCS_SYSTEM_ID, MavlinkEndpoint
 
 
 class LocalPlant:
@@ -145,8 +146,8 @@ def _dronecan_plant(cfg, fmu_paths, frames, can_log, keep_history) -> LocalPlant
 def _mavlink_plant(cfg, fmu_paths, frames, keep_history) -> LocalPlant:
     m = cfg.actuation.mavlink
     names = [v.name for v in cfg.vehicles]
-    mapping = ManualControlMapping(tuple(cfg.controller.tau_max))
-    ports = [m.base_port + k for k in range(len(names))] if m.base_port is not None else free_udp_ports(m.host, len(names))
+    mapping = TauNormalization(tuple(cfg.controller.tau_max))
+    ports = [m.base_port + k for k in range(len(names))] if m.base_port is not None else free_ports(m.host, len(names))
     expected = (lambda name: controller.command_path.sent[name]) if frames.waits_for_datagrams else None
     slaves, endpoints = open_manual_control_slaves(names, ports, m.host, mapping, ThrustAllocator(), expected, keep_history)
     try:

@@ -15,7 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from links.errors import BusError
-from links.mavlink.endpoint import MavlinkEndpoint, TelemetryPublisher
+from links.mavlink.endpoint import MavlinkEndpoint
+from links.mavlink.telemetry import TelemetryPublisher
 
 
 class TelemetryObserver:

@@ -25,7 +25,6 @@ real computation time acts on the plant.
 from __future__ import annotations
 
 import itertools
-import socket
 import time
 import uuid
 from collections.abc import Callable, Sequence
@@ -33,61 +32,13 @@ from dataclasses import dataclass
 
 import can
 
-from controllers.thrusters import THRUSTER_COUNT
 from cosim.clock import to_ns
-from cosim.config.actuation import ActuationConfig, BusSection
+from cosim.config.actuation import ActuationConfig
 from cosim.errors import ConfigError
-from links.dronecan.bus import CanBusConfig, open_bus
+from links.dronecan.bus import CanBusConfig, load_can_bus_config, open_bus
+from links.dronecan.timing import can_frame_bits
 
 _virtual_names = itertools.count()
-
-
-def _crc15(bits: Sequence[int]) -> int:
-    crc = 0
-    for bit in bits:
-        nxt = bit ^ ((crc >> 14) & 1)
-        crc = (crc << 1) & 0x7FFF
-        if nxt:
-            crc ^= 0x4599
-    return crc
-
-
-def can_frame_bits(message: can.Message) -> int:
-    """Bits a classic CAN data frame occupies on the wire, with stuff bits and the 3-bit interframe space.
-
-    Extended (29-bit) frame: SOF, 11-bit base id, SRR, IDE, 18-bit id, RTR, r1,
-    r0, DLC, data, CRC-15 (stuffed region), then CRC delimiter, ACK slot and
-    delimiter, 7-bit EOF, 3-bit IFS (not stuffed). An 8-byte DroneCAN frame takes
-    131 bits plus 0..24 stuff bits.
-    """
-    data = bytes(message.data)
-    dlc = len(data)
-    ident = message.arbitration_id
-    bits: list[int] = [0]  # SOF
-    if message.is_extended_id:
-        bits += [(ident >> (28 - k)) & 1 for k in range(11)]
-        bits += [1, 1]  # SRR, IDE
-        bits += [(ident >> (17 - k)) & 1 for k in range(18)]
-        bits += [0, 0, 0]  # RTR, r1, r0
-    else:
-        bits += [(ident >> (10 - k)) & 1 for k in range(11)]
-        bits += [0, 0, 0]  # RTR, IDE, r0
-    bits += [(dlc >> (3 - k)) & 1 for k in range(4)]
-    for byte in data:
-        bits += [(byte >> (7 - k)) & 1 for k in range(8)]
-    crc = _crc15(bits)
-    bits += [(crc >> (14 - k)) & 1 for k in range(15)]
-    stuffed = 0
-    run_bit, run = bits[0], 1
-    for bit in bits[1:]:
-        if bit == run_bit:
-            run += 1
-            if run == 5:
-                stuffed += 1
-                run_bit, run = 1 - bit, 1  # the stuff bit starts a new run
-        else:
-            run_bit, run = bit, 1
-    return len(bits) + stuffed + 1 + 2 + 7 + 3
 
 
 class VirtualClockBus:
@@ -213,29 +164,15 @@ def vehicle_buses(act: ActuationConfig, names: Sequence[str], virtual_prefix: st
     return out
 
 
-def can_bus_config(section: BusSection, channel, node_id: int, esc_indices, priority: int = 16) -> CanBusConfig:
-    """The links-level :class:`CanBusConfig` for one node on ``channel``."""
-    from links.dronecan.bus import load_can_bus_config
-
-    data = {
-        "interface": section.interface,
-        "channel": channel,
-        "node_id": node_id,
-        "esc_indices": list(esc_indices),
-        "priority": priority,
-        "options": dict(section.options),
-    }
-    if section.interface in ("slcan", "pcan"):
-        data["bitrate"] = section.bitrate
+def can_bus_config(section: CanBusConfig, channel, extra: dict | None = None) -> CanBusConfig:
+    """``section``'s bus on ``channel``, with ``extra`` can.Bus options (validated again)."""
+    data = {**section.model_dump(), "channel": channel, "options": {**section.options, **(extra or {})}}
     return load_can_bus_config(data, source="actuation.bus")
 
 
-def open_can(section: BusSection, channel, extra: dict | None = None) -> can.BusABC:
+def open_can(section: CanBusConfig, channel, extra: dict | None = None) -> can.BusABC:
     """Open ``section``'s bus on ``channel`` (BusError naming interface and channel)."""
-    cfg = can_bus_config(section, channel, 1, range(THRUSTER_COUNT))
-    if extra:
-        cfg = cfg.model_copy(update={"options": {**cfg.options, **extra}})
-    return open_bus(cfg)
+    return open_bus(can_bus_config(section, channel, extra), source="actuation.bus")
 
 
 class VirtualFrames:
@@ -309,18 +246,3 @@ def shutdown_all(buses) -> None:
             bus.shutdown()
         except Exception:  # noqa: BLE001 - python-can raises interface-specific errors here
             pass
-
-
-def free_udp_ports(host: str, count: int) -> list[int]:
-    """``count`` UDP ports free on ``host`` right now (bound to port 0, then released)."""
-    sockets, ports = [], []
-    try:
-        for _ in range(count):
-            sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            sock.bind((host, 0))
-            sockets.append(sock)
-            ports.append(sock.getsockname()[1])
-    finally:
-        for sock in sockets:
-            sock.close()
-    return ports

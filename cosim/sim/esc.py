@@ -3,7 +3,7 @@
 :class:`EscSlave` and :class:`ManualControlSlave` are master slaves (see
 :class:`cosim.sim.master.Slave`) whose outputs ``cmd1..cmd4`` are connected to a
 vehicle's ``Thrusters4`` inputs. They only learn the commands from the frames
-they decode (an :class:`~links.dronecan.bus.EscEndpoint` /
+they decode (an :class:`~links.dronecan.esc.EscEndpoint` /
 :class:`~links.mavlink.endpoint.MavlinkEndpoint` on the bus): nothing bypasses
 the frames, so int14 quantization and frame timing act on the plant (the timing
 rule is in :mod:`cosim.sim.buses`).
@@ -24,7 +24,7 @@ from controllers.thrusters import THRUSTER_COUNT
 from cosim.errors import ConfigError
 from cosim.sim.buses import bus_options, open_can, shutdown_all
 from cosim.sim.fmu import VariableBlock
-from links.dronecan.bus import EscEndpoint
+from links.dronecan.esc import EscEndpoint
 from links.errors import BusError
 from links.mavlink.endpoint import MavlinkEndpoint
 
@@ -162,7 +162,7 @@ class ManualControlSlave(_CommandSlave):
     ----------
     endpoint : MavlinkEndpoint
         Listening (``udpin``) endpoint of this vehicle.
-    mapping : ManualControlMapping
+    mapping : TauNormalization
         tau_max of full stick.
     system_id : int
         Only MANUAL_CONTROL with this target system is obeyed.
@@ -200,16 +200,17 @@ class ManualControlSlave(_CommandSlave):
                 return
             # wait for a command we know is on its way; otherwise read what is there
             timeout = max(0.001, deadline - time.monotonic()) if need_more else 0.0
-            sample = self.endpoint.recv_manual_control(self.mapping, timeout_s=timeout, target_system=self.system_id)
+            sample = self.endpoint.recv_manual_control(timeout_s=timeout, target_system=self.system_id)
             if sample is None:
                 if need_more:
                     raise BusError(f"{self.name}: MANUAL_CONTROL sent to system {self.system_id} never arrived on "
                                    f"{self.endpoint.connection_string!r}")
                 return
             self.received += 1
-            self.decoded_taus.append(sample.tau)
+            tau = self.mapping.denormalize(sample.axes)
+            self.decoded_taus.append(tau)
             at = self._now_ns() if self._now_ns is not None else -1
-            self._pending.append((at, self.allocator.allocate(sample.tau)))
+            self._pending.append((at, self.allocator.allocate(tau)))
 
 
 def open_esc_slaves(act, layout, frames, keep_history: bool = False) -> tuple[dict[str, EscSlave], list[can.BusABC]]:
