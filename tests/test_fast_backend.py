@@ -356,10 +356,10 @@ def test_a_long_saturated_manoeuvre_stays_on_the_newton_path(built_fmus):
 
 def test_convexified_block_is_the_block_itself_when_positive_definite_and_positive_definite_otherwise():
     """The Riccati stage's input block: untouched where Sylvester's test passes, shifted by Gershgorin's bound where not."""
-    from controllers.backends.newton_kkt import _convexified
+    from controllers.backends.newton_kkt.riccati import convexified
 
     M = ca.SX.sym("M", 3, 3)
-    fun = ca.Function("convexified", [M], [_convexified(M, floor=1e-4)])
+    fun = ca.Function("convexified", [M], [convexified(M, floor=1e-4)])
     rng = np.random.default_rng(0)
     shifted = 0
     for _ in range(200):

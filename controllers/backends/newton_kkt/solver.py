@@ -1,0 +1,308 @@
+"""The runtime of the Newton-KKT backend: the solve loop around the generated functions.
+
+:class:`NewtonKktSolver` warm-starts the generated Newton step, iterates it to
+the tolerance (one ctypes call per iteration, on preallocated buffers), takes
+the real-time and sensitivity steps of intermediate negotiation rounds,
+backtracks along the Newton direction where a full step does not lower the KKT
+error, and hands a solve it cannot finish to IPOPT.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from dataclasses import replace
+
+import numpy as np
+
+from controllers.backends.base import NlpResult
+from controllers.backends.ipopt import IpoptSolver
+from controllers.backends.newton_kkt.compiled import CompiledSteps, compile_steps
+from controllers.backends.newton_kkt.description import reduced_problem, stage_structure
+from controllers.backends.newton_kkt.general import GeneralKktPath
+from controllers.backends.newton_kkt.options import NewtonKktOptions
+from controllers.errors import ControllerConfigError
+from controllers.ocp import Nlp
+
+
+class NewtonKktSolver:
+    """Code-generated active-set Newton-KKT backend (see :mod:`controllers.backends.newton_kkt`).
+
+    Parameters
+    ----------
+    nlp : Nlp
+        A local problem of :func:`controllers.ocp.local_problem` (blocks U, X, Theta).
+    options : NewtonKktOptions, optional
+        The settings; keyword arguments override single fields
+        (``NewtonKktSolver(nlp, rti=True, sensitivity=True)``).
+    **settings
+        Fields of :class:`NewtonKktOptions`.
+
+    Attributes
+    ----------
+    options : NewtonKktOptions
+        The settings in use.
+    fallbacks : int
+        Solves handed to IPOPT.
+    stats : dict
+        Counters: Newton iterations on each path, sensitivity steps, line-search trials.
+
+    Raises
+    ------
+    ControllerConfigError
+        If ``nlp`` is no local problem (:meth:`handles`), or its Theta is bounded.
+    """
+
+    #: Step lengths the line search tries: 1/2 down to 1/2**LINE_SEARCH_TRIALS.
+    LINE_SEARCH_TRIALS = 12
+    #: Accepted iterates whose largest KKT error a full step must stay below (Grippo-Lampariello-Lucidi).
+    LINE_SEARCH_MEMORY = 4
+
+    @staticmethod
+    def handles(nlp: Nlp) -> bool:
+        """Whether ``nlp`` is an agent's local problem (blocks U, X, Theta)."""
+        return {"U", "X", "Theta"} <= nlp.layout.keys()
+
+    def __init__(self, nlp: Nlp, options: NewtonKktOptions | None = None, **settings) -> None:
+        if not self.handles(nlp):
+            raise ControllerConfigError(
+                "controller.backend: newton_kkt (fast) solves the distributed local problem (25) only; "
+                "use backend ipopt with controller.mode centralized"
+            )
+        self.options = replace(options or NewtonKktOptions(), **settings)
+        self.nlp = nlp
+        self.problem = reduced_problem(nlp)
+        self.fallbacks = 0
+        self.stats = {"fast_iters": 0, "general_iters": 0, "sensitivity_steps": 0, "line_search_trials": 0}
+        self._fallback: IpoptSolver | None = None  # made at the first fallback
+        # lam_g of our last result (its identity tells a warm start from our own solution), and the active set
+        # predicted there
+        self._last_lam_g = None
+        self._last_masks = None
+        # x0 of the factorization in the sensitivity step's buffer (bytes; None: none valid), see _solve_fast
+        self._factor_x0 = None
+        stages = stage_structure(self.problem) if self.options.riccati else None
+        self._steps: CompiledSteps | None = compile_steps(stages, self.options) if stages is not None else None
+        self._general = GeneralKktPath(self.problem, self.options) if stages is None else None
+
+    @property
+    def tol(self) -> float:
+        """The KKT tolerance of converged solves (``options.tol``)."""
+        return self.options.tol
+
+    @property
+    def rti(self) -> bool:
+        """Whether intermediate solves take real-time iterations (``options.rti``)."""
+        return self.options.rti
+
+    @property
+    def rti_max_error(self) -> float:
+        """KKT error above which an intermediate step keeps iterating (``options.rti_max_error``)."""
+        return self.options.rti_max_error
+
+    @property
+    def sensitivity(self) -> bool:
+        """Whether intermediate solves may take sensitivity steps (``options.sensitivity``)."""
+        return self.options.sensitivity
+
+    # -- NlpSolver -------------------------------------------------------------
+
+    def ready(self) -> None:
+        """Wait for the background compilation and load the library (else done at the first solve)."""
+        if self._steps is not None:
+            self._steps.ready()
+
+    def solve(self, p: np.ndarray, w0: np.ndarray, lam_g0: np.ndarray | None = None,
+              intermediate: bool = False) -> NlpResult:
+        """Solve from the warm start ``(w0, lam_g0)``; ``intermediate`` allows a real-time or sensitivity step."""
+        start = time.perf_counter()
+        p = np.asarray(p, dtype=float)
+        if self._steps is not None:
+            return self._solve_fast(lam_g0, p, w0, start, intermediate and self.options.rti)
+        result, it = self._general.solve(p, w0, lam_g0, start)
+        self.stats["general_iters"] += it
+        return result if result is not None else self._ipopt(p, w0, lam_g0, start, it)
+
+    # -- the Riccati path ------------------------------------------------------
+
+    def _solve_fast(self, lam_g0, p, w0, start, one_step: bool = False) -> NlpResult:
+        """The Riccati path: one C call per Newton iteration, masks and KKT error computed in C.
+
+        ``one_step``: real-time iteration (see ``rti``), when warm-started from our own solution.
+        """
+        steps, opts = self._steps, self.options
+        own = lam_g0 is not None and lam_g0 is self._last_lam_g
+        # (x0 compared as bytes: the same control step, exactly; a sub-microsecond test)
+        if one_step and own and opts.sensitivity and p[steps.layout.x0].tobytes() == self._factor_x0:
+            result = self._sensitivity_step(p, start)
+            if result is not None:
+                return result
+        # (the factors only where a sensitivity step may follow: an intermediate round)
+        fn = steps.newton_with_factors if (one_step and steps.newton_with_factors is not None) else steps.newton
+        self._warm_start(fn.inp, p, w0, lam_g0, own)
+        # (a cold start is never left inexact: it may be far from any optimum)
+        ok, it, err = self._iterate(fn, p, opts.rti_max_error if (one_step and own) else opts.tol)
+        self.stats["fast_iters"] += it
+        if ok:
+            return self._accepted(fn, p, err, it, start)
+        self._last_lam_g = None
+        self._factor_x0 = None
+        return self._ipopt(p, w0, lam_g0, start, it)
+
+    def _warm_start(self, inp: np.ndarray, p: np.ndarray, w0, lam_g0, own: bool) -> None:
+        """Write the first iterate, ``p`` and the first active set into the Newton step's input."""
+        lay = self._steps.layout.newton
+        y = inp[lay.y]
+        np.asarray(w0, dtype=float).take(self.problem.ymap, out=y)
+        inp[lay.p] = p
+        if own:
+            # Warm start from our own last solution: its multipliers and the active set
+            # predicted at it (by the C function) are the best first guess.
+            inp[lay.lam_g] = lam_g0
+            inp[lay.masks] = self._last_masks
+        else:
+            self._initial_masks(y, lam_g0, inp)
+
+    def _iterate(self, fn, p: np.ndarray, accept: float) -> tuple[bool, int, float]:
+        """Newton iterations until the KKT error is at most ``accept``: ``(converged, iterations, error)``.
+
+        ``accept`` is the first iteration's threshold (``rti_max_error`` for a
+        real-time step); a step that misses it converges on to ``tol``.
+        """
+        inp, out = fn.inp, fn.out
+        lay = self._steps.layout.newton
+        tol, line_search = self.options.tol, self.options.line_search
+        y_lg, masks, next_masks, state = lay.y_lam_g, lay.masks, lay.next_masks, lay.state
+        ok = False
+        it = 0
+        err = float("nan")
+        # The current iterate's KKT error and (y, lam_g, lam_u), for the line search (the warm start's
+        # error is not computed: its step is taken in full).
+        cur_err, cur = math.inf, None
+        recent = deque(maxlen=self.LINE_SEARCH_MEMORY)  # the non-monotone line search's reference errors
+        for it in range(1, self.options.max_iter + 1):
+            try:
+                fn()
+            except RuntimeError:  # a failed evaluation is handed to IPOPT like a non-convergence
+                break
+            err = out[lay.error]
+            if err <= accept:
+                # (C fmax ignores NaN: check the iterate itself before accepting; a sum carries any
+                # NaN or inf, and overflowing to inf only sends a finite iterate to the fallback)
+                ok = math.isfinite(out[lay.checksum])
+                break
+            if not np.isfinite(err):
+                break
+            accept = tol  # a real-time step that was not good enough converges fully
+            if line_search:
+                if recent and err >= max(recent):
+                    moved = self._backtrack(p, cur, cur_err, inp, out)
+                    if moved is not None:
+                        cur_err, cur = moved
+                        recent.append(cur_err)
+                        continue
+                cur_err, cur = err, out[state].copy()
+                recent.append(cur_err)
+            inp[y_lg] = out[y_lg]
+            inp[masks] = out[next_masks]
+        return ok, it, err
+
+    def _accepted(self, fn, p: np.ndarray, err: float, it: int, start: float) -> NlpResult:
+        """The result of a converged (or accepted real-time) Newton solve; keeps what the next solve starts from."""
+        steps, out = self._steps, fn.out
+        lay = steps.layout.newton
+        self._last_masks = out[lay.next_masks].copy()
+        self._last_lam_g = lam_g = out[lay.lam_g].copy()
+        if fn is steps.newton_with_factors:  # the factorization of this step seeds the next rounds' sensitivity steps
+            s_in = steps.sensitivity.inp
+            s_in[steps.layout.sensitivity.state] = out[lay.state]
+            s_in[steps.layout.sensitivity.p_prev] = p
+            self._factor_x0 = p[steps.layout.x0].tobytes()
+        else:  # a solve without factors moved on from the last factorization: it no longer applies
+            self._factor_x0 = None
+        status = "Solve_Succeeded" if err <= self.options.tol else "Real_Time_Iteration"
+        return NlpResult(out[lay.w].copy(), lam_g, float(out[lay.objective]), True, status, it,
+                         time.perf_counter() - start, float(err))
+
+    def _backtrack(self, p, cur, cur_err, inp, out):
+        """A shorter step along the Newton direction that lowers the KKT error; ``(err, point)`` or None.
+
+        The direction from ``cur`` to the full step's point in ``out`` is the
+        semismooth Newton direction of the KKT residual with the active set
+        predicted at ``cur``, so the residual falls along it to first order;
+        a full step that does not lower the error has overshot (far from the
+        solution the active-set rule jumps between sets). Halving from 1/2,
+        the first step with a sufficient decrease (Armijo, on the KKT error)
+        becomes the next iterate, with the active set predicted there; if none
+        does, the caller takes the full step (giving up instead sends solves
+        to IPOPT that the full step would have finished).
+        """
+        lay, newton = self._steps.layout.residual, self._steps.layout.newton
+        r = self._steps.residual
+        r_in = r.inp
+        r_in[lay.p] = p
+        direction = out[newton.state] - cur
+        trial = r_in[lay.point]
+        alpha = 0.5
+        for _ in range(self.LINE_SEARCH_TRIALS):
+            np.multiply(direction, alpha, out=trial)
+            trial += cur
+            res = r()
+            self.stats["line_search_trials"] += 1
+            if res[lay.error] <= (1.0 - 1e-4 * alpha) * cur_err and math.isfinite(res[lay.checksum]):
+                inp[newton.y_lam_g] = trial[newton.y_lam_g]
+                inp[newton.masks] = res[lay.next_masks]
+                return float(res[lay.error]), trial.copy()
+            alpha *= 0.5
+        return None
+
+    def _sensitivity_step(self, p, start) -> NlpResult | None:
+        """The tangential predictor from the last Newton solve (see ``options.sensitivity``); None if it failed."""
+        fn, lay = self._steps.sensitivity, self._steps.layout.sensitivity
+        s_in = fn.inp
+        s_in[lay.p] = p
+        try:
+            out = fn()
+        except RuntimeError:
+            return None
+        if not math.isfinite(out[lay.out_checksum]) or out[lay.out_step] > self.options.sensitivity_max_step:
+            return None  # (a long move leaves the linearization: a Newton step instead)
+        s_in[lay.carry] = out[lay.out_carry]  # the next round moves on from here, from this p
+        self.stats["sensitivity_steps"] += 1
+        self._last_lam_g = lam_g = out[lay.out_lam_g].copy()
+        # (positional: a keyword call costs as much as the rest of this line; fields in NlpResult's order)
+        return NlpResult(out[lay.out_w].copy(), lam_g, float(out[lay.out_objective]), True, "Sensitivity_Step", 1,
+                         time.perf_counter() - start)
+
+    def _initial_masks(self, y, lam_g0, inp) -> None:
+        """Active-set guess from a foreign (or no) warm start: nonzero multipliers, reached bounds."""
+        prob, lay = self.problem, self._steps.layout.newton
+        lam_g = np.zeros(prob.ng) if lam_g0 is None else np.asarray(lam_g0, dtype=float)
+        # Bound multipliers are not part of a foreign warm start: guess the bound activity from y.
+        yu = y[prob.u_pos]
+        near = 1e-6 * np.maximum(1.0, np.abs(prob.ubu))  # an interior-point solution stops just inside
+        upx = yu >= prob.ubu - near
+        lox = yu <= prob.lbu + near
+        # (an interior-point warm start has tiny multipliers on inactive rows: threshold them)
+        thr = 1e-6 * max(1.0, float(np.max(np.abs(lam_g), initial=0.0)))
+        up = (lam_g > thr) & ~prob.eq
+        lo = (lam_g < -thr) & ~prob.eq
+        inp[lay.lam_g] = lam_g
+        inp[lay.m_u] = ~(upx | lox)
+        inp[lay.t_u] = np.where(upx, prob.ubu, np.where(lox, prob.lbu, 0.0))
+        inp[lay.a_g] = prob.eq | up | lo
+        inp[lay.t_g] = np.where(prob.eq, prob.lbg, np.where(up, prob.ubg, np.where(lo, prob.lbg, 0.0)))
+
+    # -- the safety net --------------------------------------------------------
+
+    def _ipopt(self, p, w0, lam_g0, start, it) -> NlpResult:
+        """Hand the solve to IPOPT from the same warm start (counted in ``fallbacks``)."""
+        self.fallbacks += 1
+        if self._fallback is None:
+            self._fallback = IpoptSolver(self.nlp)
+        res = self._fallback.solve(p, w0, lam_g0)
+        res.status = f"fallback_ipopt:{res.status}"
+        res.iterations += it
+        res.solve_time_s = time.perf_counter() - start
+        return res
