@@ -59,9 +59,9 @@ def bench_campaign_spec(runs: int, duration: float, N: int = 10, L: int = 3) -> 
 
 def _timed_side(campaign, jobs: int, root: Path, tag: str) -> tuple[float, float, int, float]:
     """(pool start-up s, campaign wall s, failed runs, median run wall s) for one side."""
+    from cosim.campaign.executors import LocalExecutor
     from cosim.campaign.runner import run_campaign
     from cosim.campaign.store import read_runs
-    from cosim.campaign.executors import LocalExecutor
 
     out = root / tag
     start = time.perf_counter()

@@ -22,7 +22,7 @@ import numpy as np
 import typer
 
 from cosim.clock import to_ns
-from cosim.errors import ConfigError, PROJECT_ERRORS
+from cosim.errors import PROJECT_ERRORS, ConfigError
 
 INPUTS = {"tau_X": 2.0, "tau_Y": -1.0, "tau_N": 0.3, "current_N": 0.1, "current_E": -0.05}
 

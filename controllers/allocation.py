@@ -48,8 +48,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controllers.thrusters import DEFAULT_GEOMETRY, THRUSTER_COUNT, ThrusterGeometry
 from controllers.errors import ControllerConfigError
+from controllers.thrusters import DEFAULT_GEOMETRY, THRUSTER_COUNT, ThrusterGeometry
 
 _RELATIVE_TOLERANCE = 1e-12
 

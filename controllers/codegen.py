@@ -11,8 +11,10 @@ with the same calling convention, where no compiler is wanted.
 
 from __future__ import annotations
 
+import ctypes
 import hashlib
 import os
+import subprocess
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,9 +36,7 @@ class Codegen:
         gcc flags. CasADi's generated helpers (``casadi_sq``, ``casadi_fmax``,
         ``casadi_copy``, ...) are global functions, which ``-fPIC`` makes
         interposable and so never inlined: ``-fno-semantic-interposition``
-        lets gcc inline them. With -O3 (compile ~25 % longer than -O2) the
-        sensitivity step of ``paper_table1`` runs in 4.9 µs instead of 7.3,
-        the Newton step in 29 µs instead of 35 (through ctypes, this machine).
+        lets gcc inline them (what -O3 and that flag gain: ``docs/fast-backend.md``).
     """
 
     cache_dir: Path = Path(tempfile.gettempdir()) / "dock_cosim_codegen"
@@ -50,8 +50,6 @@ def compile_function(fun: ca.Function, tag: str, codegen: Codegen):
     The compiler runs in the background so that the agents of one closed loop
     compile side by side; :class:`CFunction` waits for it at the first call.
     """
-    import subprocess
-
     cache = Path(codegen.cache_dir)
     cache.mkdir(parents=True, exist_ok=True)
     generator = ca.CodeGenerator(f"{tag}.c", {"with_header": False, "verbose": False})
@@ -109,8 +107,6 @@ class CFunction:
         self._f = None
 
     def _load(self) -> None:
-        import ctypes
-
         so_path = wait_compiled(*self._compiled)
         name = self._name
         self._lib = ctypes.CDLL(str(so_path))

@@ -8,9 +8,8 @@ apart, which is one of the effects a campaign measures.
 
 from __future__ import annotations
 
-import numpy as np
-
 import casadi as ca
+import numpy as np
 
 from controllers.los import cone_normal_components
 

@@ -8,7 +8,10 @@ float drift (the libcosim convention).
 from __future__ import annotations
 
 from cosim.errors import ConfigError
-from links.clock import NS_PER_S, to_ns  # the time base lives in the bottom layer, which the network uses too
+from links.clock import (  # the time base lives in the bottom layer, which the network uses too
+    NS_PER_S,
+    to_ns,
+)
 
 __all__ = ["NS_PER_S", "decimation", "to_ns", "to_s"]
 

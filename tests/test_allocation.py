@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -10,8 +9,8 @@ from hypothesis import strategies as st
 from scipy.optimize import linprog
 
 from controllers.allocation import ThrustAllocator
-from controllers.thrusters import DEFAULT_GEOMETRY, ThrusterGeometry
 from controllers.errors import ControllerConfigError
+from controllers.thrusters import DEFAULT_GEOMETRY, ThrusterGeometry
 
 TAU_BOX = np.array([5.0, 5.0, 1.5])
 ASYMMETRIC_CUBIC = ThrusterGeometry(max_forward_N=8.0, max_reverse_N=4.0, exponent=1.7)

@@ -8,6 +8,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from links.errors import LinkConfigError, LinkError
+from links.modem.network import Network, fully_connected
+from links.modem.presets import get_preset
 from links.negotiation.codec import (
     MAX_FRAME_BYTES,
     MIN_FRAME_BYTES,
@@ -20,8 +22,6 @@ from links.negotiation.codec import (
     signing_key,
 )
 from links.negotiation.dialect import load_dialect
-from links.modem.network import Network, fully_connected
-from links.modem.presets import get_preset
 
 KEY = "scenario-key"
 MS = 1_000_000

@@ -13,7 +13,13 @@ from controllers.duals import los_linear_cost, update_consensus_dual, update_los
 from controllers.los import bearing, cone_normals, constraint_matrices
 from controllers.model import VehicleParameters, rk4_step
 from controllers.ocp import local_problem, shift_knots
-from controllers.problem import Camera, DockingProblem, FixedObject, MpcSettings, Vehicle
+from controllers.problem import (
+    Camera,
+    DockingProblem,
+    FixedObject,
+    MpcSettings,
+    Vehicle,
+)
 
 DEG = math.pi / 180
 

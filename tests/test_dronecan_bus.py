@@ -19,7 +19,6 @@ import numpy as np
 import pytest
 from dronecan.transport import Frame, Transfer
 
-from links.errors import BusError, LinkConfigError
 from links.dronecan.bus import CanBusConfig, load_can_bus_config, open_bus
 from links.dronecan.esc import (
     ESC_STATUS_DTID,
@@ -34,6 +33,7 @@ from links.dronecan.esc import (
 )
 from links.dronecan.node import DEFAULT_ESC_INDICES
 from links.dronecan.transfer import TransferReassembler, transfer_to_messages
+from links.errors import BusError, LinkConfigError
 
 REPO = Path(__file__).resolve().parents[1]
 

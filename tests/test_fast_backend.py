@@ -17,13 +17,13 @@ import pytest
 
 from controllers.backends import BACKENDS, make_solver
 from controllers.backends.newton_kkt import NewtonKktSolver
+from controllers.errors import ControllerConfigError
 from controllers.ocp import local_problem
 from cosim.config.scenario import load_scenario
-from controllers.errors import ControllerConfigError
-from cosim.results.metrics import positions
+from cosim.loop.plants import open_local_plant
 from cosim.loop.problem import build_problem
 from cosim.loop.run import scenario_loop
-from cosim.loop.plants import open_local_plant
+from cosim.results.metrics import positions
 
 FAST = "fast"
 

@@ -26,11 +26,11 @@ import pytest
 import yaml
 from dronecan.transport import Frame, Transfer
 
-from cosim.errors import ConfigError
-from links.errors import BusError
 from cosim.config.hil import load_hil_config
+from cosim.errors import ConfigError
 from cosim.hil.runtime import run_hil
 from links.dronecan.esc import RAW_COMMAND_DTID
+from links.errors import BusError
 from links.mavlink.connection import free_ports
 
 pytestmark = pytest.mark.slow  # every test here runs the real-time loop, most in a subprocess

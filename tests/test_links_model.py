@@ -7,7 +7,12 @@ import math
 import pytest
 
 from links.errors import LinkConfigError
-from links.modem.model import GilbertElliottLoss, LinkParams, RangeDependentLoss, parse_link_params
+from links.modem.model import (
+    GilbertElliottLoss,
+    LinkParams,
+    RangeDependentLoss,
+    parse_link_params,
+)
 from links.modem.presets import get_preset, preset_names, resolve_link
 
 

@@ -14,7 +14,13 @@ from controllers.thrusters import DEFAULT_GEOMETRY
 from cosim.clock import to_ns
 from cosim.errors import ConfigError, FMUError
 from cosim.sim.fmu import FMUInstance, VariableBlock
-from cosim.sim.master import JACOBI, Connection, FixedStepAlgorithm, System, TimeSeriesRecorder
+from cosim.sim.master import (
+    JACOBI,
+    Connection,
+    FixedStepAlgorithm,
+    System,
+    TimeSeriesRecorder,
+)
 
 MS = to_ns(0.001)
 TAU_NAMES = ("tau_X", "tau_Y", "tau_N")

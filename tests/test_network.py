@@ -9,8 +9,8 @@ import pytest
 from scipy import stats
 
 from links.errors import LinkConfigError, LinkError
-from links.modem.model import LinkParams, parse_link_params
 from links.modem.events import DROP_CAUSES, EVENTS_SCHEMA
+from links.modem.model import LinkParams, parse_link_params
 from links.modem.network import (
     Network,
     SharedMedium,

@@ -14,8 +14,7 @@ from cosim.errors import ConfigError
 from cosim.loop.plants import open_local_plant
 from cosim.loop.run import run_scenario, scenario_loop
 from cosim.loop.transports import make_transport
-from links.negotiation.codec import NegotiationEncoder
-from links.negotiation.codec import WireMessage
+from links.negotiation.codec import NegotiationEncoder, WireMessage
 
 # Link tests, not solver tests: the reference backend, no code generation for these shapes.
 SMALL = ["controller.N=10", "controller.L=4", "controller.backend=ipopt"]

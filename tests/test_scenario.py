@@ -96,9 +96,9 @@ def test_bad_scenario_input_names_the_field(override, expected):
     with pytest.raises(ConfigError, match=expected.replace(".", r"\.").replace("[", r"\[")):
         cfg = load_scenario("docking", override)
         # The backend name is checked where backends are known: before any step runs.
-        from cosim.loop.problem import build_problem
         from controllers.backends import make_solver
         from controllers.ocp import local_problem
+        from cosim.loop.problem import build_problem
 
         make_solver(local_problem(build_problem(cfg), "v1"), cfg.controller.backend)
 

@@ -13,8 +13,8 @@ from functools import partial
 from controllers.backends.base import NlpResult, NlpSolver
 from controllers.backends.ipopt import IpoptSolver
 from controllers.backends.newton_kkt import NewtonKktSolver
-from controllers.ocp import Nlp
 from controllers.errors import ControllerConfigError
+from controllers.ocp import Nlp
 
 BACKENDS = {
     "ipopt": IpoptSolver,

@@ -1,27 +1,7 @@
 """Run a campaign: every case once, in parallel, durably.
 
-A campaign YAML names a ``base`` scenario, fixed ``set`` overrides and ``sweep``
-axes over dotted config paths (the same paths as ``cosim run --set``)::
-
-    name: smoke
-    base: docking                 # a shipped scenario or a YAML path (relative to this file)
-    set:                          # applied to every case
-      duration_s: 0.5
-      controller.N: 5
-    sweep:
-      mode: grid                  # grid: cartesian product; list: axes zipped (same length)
-      axes:
-        controller.L: [1, 2]
-        seed: [0, 1]
-        plant.vehicle.current_ne: # values may be lists or mappings; labels name them
-          values: [[0, 0], [0.05, 0]]
-          labels: [still, current]
-    cases:                        # optional explicit cases, appended after the axes'
-      - {controller.L: 3, seed: 7}
-
-:func:`load_campaign` resolves and validates every case before anything runs
-(an error names the axis and value, the case and the field). Each case's run id
-is the resolved :class:`~cosim.config.ScenarioConfig`'s ``run_id()``.
+The campaign file and its validation are :mod:`cosim.campaign.spec`'s;
+the folder's layout and durability rules :mod:`cosim.campaign.store`'s.
 
 :func:`run_campaign` writes, under the output folder::
 
@@ -52,7 +32,14 @@ from typing import Any, Callable
 from cosim.campaign.executors import LocalExecutor, WorkerLost
 from cosim.campaign.spec import Campaign, Case
 from cosim.campaign.store import (
-    MANIFEST, FolderLock, commit_run, is_finished, metrics_row, prepare_out_dir, run_dir, write_runs_table,
+    MANIFEST,
+    FolderLock,
+    commit_run,
+    is_finished,
+    metrics_row,
+    prepare_out_dir,
+    run_dir,
+    write_runs_table,
 )
 from cosim.campaign.worker import execute_case, failure_payload
 from cosim.errors import ConfigError, CosimError

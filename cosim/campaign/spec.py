@@ -35,9 +35,19 @@ from typing import Any, Literal
 
 from pydantic import Field, ValidationError, field_validator, model_validator
 
-from cosim.config.base import CAMPAIGN_PACKAGE, StrictModel, apply_override, parse_override, read_yaml, resolve_named_file, shipped_names, validate
+from cosim.config.base import (
+    CAMPAIGN_PACKAGE,
+    StrictModel,
+    apply_override,
+    parse_override,
+    read_yaml,
+    resolve_named_file,
+    shipped_names,
+    validate,
+)
 from cosim.config.scenario import ScenarioConfig, resolve_scenario_path
 from cosim.errors import ConfigError
+
 
 class AxisSpec(StrictModel):
     """One sweep axis: values (any YAML) and optional labels for tables and figures."""

@@ -30,7 +30,6 @@ from cosim.campaign.spec import Campaign, Case
 from cosim.errors import ConfigError
 from cosim.results.files import write_parquet_atomic
 
-
 MANIFEST = "campaign.json"
 
 

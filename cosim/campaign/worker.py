@@ -18,7 +18,6 @@ from cosim.loop.run import run_scenario
 from cosim.results.files import jsonable, write_json_atomic
 from cosim.sim.fmus import locate_fmus
 
-
 _FMU_CACHE: dict[str, dict] = {}
 
 

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import typer
 
-from cosim.errors import ConfigError, FMUError, PROJECT_ERRORS
+from cosim.errors import PROJECT_ERRORS, ConfigError, FMUError
 from cosim.sim.fmus import FMUS_DIR, build_fmus
 from cosim.sim.simulate import simulate_fmu_to_csv
 

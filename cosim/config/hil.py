@@ -12,7 +12,12 @@ from pydantic import Field, model_validator
 
 from cosim.config.actuation import ActuationConfig, TelemetryConfig
 from cosim.config.base import StrictModel, apply_overrides, read_yaml, validate
-from cosim.config.scenario import ScenarioConfig, check_duration, resolve_scenario_path, validate_scenario
+from cosim.config.scenario import (
+    ScenarioConfig,
+    check_duration,
+    resolve_scenario_path,
+    validate_scenario,
+)
 from cosim.errors import ConfigError
 
 

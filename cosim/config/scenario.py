@@ -18,12 +18,20 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 
 from controllers.backends import check_backend
 from cosim.config.actuation import ActuationConfig, TelemetryConfig
-from cosim.config.base import SCENARIO_PACKAGE, StrictModel, apply_overrides, read_yaml, resolve_named_file, shipped_names, sized, validate
+from cosim.config.base import (
+    SCENARIO_PACKAGE,
+    StrictModel,
+    apply_overrides,
+    read_yaml,
+    resolve_named_file,
+    shipped_names,
+    sized,
+    validate,
+)
 from cosim.errors import ConfigError
 from links.errors import LinksError
 from links.modem.presets import resolve_link
 from links.negotiation.codec import Encoding
-
 
 Vec3 = sized(3, "[X, Y, N]")
 PositiveVec3 = sized(3, "[X, Y, N]", 0.0, strict=True)

@@ -58,7 +58,11 @@ from cosim.loop.control_loop import ControlLoop, LoopOutcome, StepRecord, Watchd
 from cosim.loop.plants import open_local_plant
 from cosim.loop.run import loop_metrics, scenario_loop
 from cosim.loop.telemetry import TelemetryObserver
-from cosim.results.files import columns_to_table, write_json_atomic, write_parquet_atomic
+from cosim.results.files import (
+    columns_to_table,
+    write_json_atomic,
+    write_parquet_atomic,
+)
 from cosim.sim.buses import WallFrames, open_can_writer, vehicle_buses
 from links.errors import BusError
 from links.mavlink.tlog import TlogWriter

@@ -24,9 +24,14 @@ import numpy as np
 from controllers.allocation import ThrustAllocator
 from controllers.thrusters import DEFAULT_GEOMETRY, THRUSTER_COUNT
 from cosim.config.actuation import ActuationConfig
-from cosim.sim.buses import VehicleBus, bus_options, open_can, shutdown_all
+from cosim.sim.buses import (
+    VehicleBus,
+    bus_options,
+    open_can,
+    shutdown_all,
+    waiting_frames,
+)
 from links.dronecan.esc import INT14_MAX, EscStatusMonitor, RawCommandSender
-from links.errors import BusError
 from links.mavlink.endpoint import MavlinkEndpoint
 
 
@@ -176,14 +181,8 @@ class DroneCanController:
 
         Our own frames (``udp_multicast`` loops them back) are skipped.
         """
-        for channel, bus in self._raw.items():
-            while True:
-                try:
-                    message = bus.recv(timeout=0.0)
-                except (can.CanError, OSError) as exc:
-                    raise BusError(f"CAN receive failed on {bus.channel_info}: {exc}") from exc
-                if message is None:
-                    break
+        for bus in self._raw.values():
+            for message in waiting_frames(bus, bus.channel_info):
                 if message.is_extended_id and message.arbitration_id & 0x7F in self._own_nodes:
                     continue
                 self.frames_received += 1

@@ -5,7 +5,13 @@ from __future__ import annotations
 import math
 
 from controllers.model import VehicleParameters
-from controllers.problem import Camera, DockingProblem, FixedObject, MpcSettings, Vehicle
+from controllers.problem import (
+    Camera,
+    DockingProblem,
+    FixedObject,
+    MpcSettings,
+    Vehicle,
+)
 from cosim.config.scenario import ScenarioConfig
 
 

@@ -23,7 +23,11 @@ from cosim.loop.problem import build_problem
 from cosim.loop.telemetry import TelemetryObserver
 from cosim.loop.transports import Transport
 from cosim.results.figures import run_figures
-from cosim.results.files import columns_to_table, write_json_atomic, write_parquet_atomic
+from cosim.results.files import (
+    columns_to_table,
+    write_json_atomic,
+    write_parquet_atomic,
+)
 from cosim.results.metrics import compute_metrics
 
 

@@ -19,7 +19,12 @@ from cosim.config.scenario import ScenarioConfig
 from links.modem.events import EVENTS_SCHEMA
 from links.modem.network import Network, SharedMedium
 from links.modem.presets import resolve_link
-from links.negotiation.codec import Encoding, NegotiationDecoder, NegotiationEncoder, WireMessage
+from links.negotiation.codec import (
+    Encoding,
+    NegotiationDecoder,
+    NegotiationEncoder,
+    WireMessage,
+)
 
 
 class Transport(Protocol):

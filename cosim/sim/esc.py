@@ -22,7 +22,7 @@ import numpy as np
 from controllers.allocation import ThrustAllocator
 from controllers.thrusters import THRUSTER_COUNT
 from cosim.errors import ConfigError
-from cosim.sim.buses import bus_options, open_can, shutdown_all
+from cosim.sim.buses import bus_options, open_can, shutdown_all, waiting_frames
 from cosim.sim.fmu import VariableBlock
 from links.dronecan.esc import EscEndpoint
 from links.errors import BusError
@@ -115,14 +115,7 @@ class EscSlave(_CommandSlave):
         self.raw_history: list[tuple[int, tuple[int, ...]]] = []
 
     def _poll(self) -> None:
-        bus = self.endpoint.bus
-        while True:
-            try:
-                message = bus.recv(timeout=0.0)
-            except (can.CanError, OSError) as error:
-                raise BusError(f"{self.name}: CAN receive failed: {error}") from error
-            if message is None:
-                return
+        for message in waiting_frames(self.endpoint.bus, self.name):
             sample = self.endpoint.handle_message(message)
             if sample is None:
                 continue

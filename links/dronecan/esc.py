@@ -27,8 +27,18 @@ import can
 import dronecan
 import numpy as np
 
-from links.dronecan.node import DEFAULT_ESC_INDICES, DEFAULT_PRIORITY, DEFAULT_THRUSTER_COUNT, check_node
-from links.dronecan.transfer import TRANSFER_ID_MODULO, ReceiveCounters, TransferReassembler, transfer_to_messages
+from links.dronecan.node import (
+    DEFAULT_ESC_INDICES,
+    DEFAULT_PRIORITY,
+    DEFAULT_THRUSTER_COUNT,
+    check_node,
+)
+from links.dronecan.transfer import (
+    TRANSFER_ID_MODULO,
+    ReceiveCounters,
+    TransferReassembler,
+    transfer_to_messages,
+)
 from links.errors import BusError
 
 RAW_COMMAND_TYPE = dronecan.uavcan.equipment.esc.RawCommand

@@ -17,7 +17,11 @@ import casadi as ca
 import numpy as np
 
 from controllers.backends.base import NlpResult
-from controllers.backends.newton_kkt.description import ACTIVE_SET_WEIGHT, ReducedProblem, row_knots
+from controllers.backends.newton_kkt.description import (
+    ACTIVE_SET_WEIGHT,
+    ReducedProblem,
+    row_knots,
+)
 from controllers.backends.newton_kkt.options import NewtonKktOptions
 from controllers.codegen import compile_function, wait_compiled
 

@@ -14,7 +14,10 @@ from functools import reduce
 import casadi as ca
 import numpy as np
 
-from controllers.backends.newton_kkt.description import ACTIVE_SET_WEIGHT, ReducedProblem
+from controllers.backends.newton_kkt.description import (
+    ACTIVE_SET_WEIGHT,
+    ReducedProblem,
+)
 
 
 def kkt_terms(problem: ReducedProblem, yu, lam_g, lam_u, g):

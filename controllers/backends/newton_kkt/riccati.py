@@ -26,7 +26,13 @@ from functools import reduce
 import casadi as ca
 import numpy as np
 
-from controllers.backends.newton_kkt.blocks import column_size, factor_blocks, pack, step_unstacked, unpack
+from controllers.backends.newton_kkt.blocks import (
+    column_size,
+    factor_blocks,
+    pack,
+    step_unstacked,
+    unpack,
+)
 from controllers.backends.newton_kkt.description import StageStructure
 from controllers.backends.newton_kkt.kkt_error import dual_scale, fmax_all, kkt_terms
 from controllers.backends.newton_kkt.stagewise import stagewise

@@ -14,7 +14,12 @@ from __future__ import annotations
 
 import casadi as ca
 
-from controllers.backends.newton_kkt.blocks import column_size, factor_blocks, step_unstacked, unpack
+from controllers.backends.newton_kkt.blocks import (
+    column_size,
+    factor_blocks,
+    step_unstacked,
+    unpack,
+)
 from controllers.backends.newton_kkt.description import StageStructure
 
 
