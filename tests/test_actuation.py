@@ -11,13 +11,12 @@ from dronecan.transport import Frame, Transfer
 
 from cosim.config.scenario import load_scenario
 from cosim.errors import ConfigError
-from cosim.loop.actuation import quantize
 from cosim.loop.plants import open_local_plant
 from cosim.loop.run import scenario_loop
 from cosim.sim.buses import open_can, vehicle_buses
 from cosim.sim.plant import ThrusterPlant, VehiclePlant
 from links.dronecan.bus import CanBusConfig
-from links.dronecan.esc import INT14_MAX, RAW_COMMAND_DTID
+from links.dronecan.esc import INT14_MAX, RAW_COMMAND_DTID, quantize
 from links.dronecan.timing import can_frame_bits
 from links.errors import BusError
 

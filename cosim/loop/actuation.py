@@ -31,7 +31,7 @@ from cosim.sim.buses import (
     shutdown_all,
     waiting_frames,
 )
-from links.dronecan.esc import INT14_MAX, EscStatusMonitor, RawCommandSender
+from links.dronecan.esc import EscStatusMonitor, RawCommandSender
 from links.mavlink.endpoint import MavlinkEndpoint
 
 
@@ -121,11 +121,6 @@ class MavlinkCommandPath:
         for endpoint in self.endpoints.values():
             endpoint.send_gcs_heartbeat()
 
-
-def quantize(commands) -> np.ndarray:
-    """What an ESC sees of normalized commands: ``clip(round(c * 8191), -8192, 8191) / 8191``, clamped to [-1, 1]."""
-    raw = np.clip(np.rint(np.asarray(commands, dtype=float) * INT14_MAX), -8192, INT14_MAX)
-    return np.clip(raw / INT14_MAX, -1.0, 1.0)
 
 
 class DroneCanController:

@@ -69,6 +69,11 @@ def decode_raw_command(values: Sequence[int]) -> np.ndarray:
     return np.clip(np.asarray(values, dtype=float) / INT14_MAX, -1.0, 1.0)
 
 
+def quantize(commands: Sequence[float] | np.ndarray) -> np.ndarray:
+    """What an ESC sees of normalized commands: the int14 round trip (:func:`encode_raw_command`, then decode)."""
+    return decode_raw_command(encode_raw_command(commands)).reshape(np.shape(commands))
+
+
 def _send_frames(bus: can.BusABC, messages: list[can.Message], timeout_s: float, what: str) -> None:
     try:
         for message in messages:
