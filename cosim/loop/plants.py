@@ -25,7 +25,7 @@ from controllers.allocation import TauNormalization, ThrustAllocator
 from cosim.config.scenario import ScenarioConfig
 from cosim.errors import ConfigError
 from cosim.loop.actuation import DroneCanController, MavlinkController
-from cosim.sim.buses import VirtualFrames, vehicle_buses
+from cosim.sim.buses import VirtualFrames, shutdown_all, vehicle_buses
 from cosim.sim.esc import open_esc_slaves, open_manual_control_slaves
 from cosim.sim.plant import ThrusterPlant, VehiclePlant
 from links.mavlink.connection import free_ports
@@ -98,7 +98,7 @@ class LocalPlant:
         finally:
             if self.controller_side is not None:
                 self.controller_side.close()
-            for resource in self._resources:
+            for resource in self._resources:  # the slaves' CAN buses or MAVLink endpoints
                 try:
                     resource.shutdown() if hasattr(resource, "shutdown") else resource.close()
                 except Exception:  # noqa: BLE001 - closing must not mask the original error
@@ -138,8 +138,7 @@ def _dronecan_plant(cfg, fmu_paths, frames, can_log, keep_history) -> LocalPlant
         return LocalPlant(ThrusterPlant(cfg, fmu_paths, slaves), controller, buses)
     except BaseException:
         controller.close()
-        for bus in buses:
-            bus.shutdown()
+        shutdown_all(buses)
         raise
 
 
