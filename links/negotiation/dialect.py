@@ -1,7 +1,7 @@
-"""Build and import the project MAVLink 2 dialect (``links/dmpc.xml``).
+"""Build and import the project MAVLink 2 dialect (``links/negotiation/dmpc.xml``).
 
 The Python module is generated with pymavlink's mavgen into
-``links/_generated/dmpc.py`` (git-ignored) the first time it is needed, and
+``links/negotiation/_generated/dmpc.py`` (git-ignored) the first time it is needed, and
 again whenever ``dmpc.xml`` is newer than the generated file. ``dmpc.xml``
 includes ``common.xml``; the XML files shipped with pymavlink under
 ``pymavlink/dialects/v20/`` are copied next to it in a temporary build
