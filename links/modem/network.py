@@ -195,6 +195,20 @@ class _Fragment:
     randomly_lost: bool
 
 
+@dataclass(frozen=True)
+class _Transmission:
+    """One message put on a transmitter: its fragments and when each is on the air."""
+
+    offered_ns: int
+    src: NodeId
+    params: LinkParams
+    pieces: list[bytes]
+    wire_sizes: list[int]
+    schedule: list[tuple[int, int, int]]  # per fragment: (transmit start, transmit end, transmission id)
+    message_id: int
+    kind: str
+
+
 @dataclass
 class _InFlight:
     order: int
@@ -629,21 +643,13 @@ class Network:
                 for tx_start, tx_end, tid in schedule:
                     arrivals.add(tx_start + delay, tx_end + delay, tid)
 
+        transmission = _Transmission(t_ns, src, params, pieces, wire_sizes, schedule, message_id, kind)
         for node in destinations:
-            self._schedule_reception(t_ns, src, node, params, pieces, wire_sizes, schedule, message_id, kind)
+            self._schedule_reception(transmission, node)
 
-    def _schedule_reception(
-        self,
-        t_ns: int,
-        src: NodeId,
-        dst: NodeId,
-        params: LinkParams,
-        pieces: list[bytes],
-        wire_sizes: list[int],
-        schedule: list[tuple[int, int, int]],
-        message_id: int,
-        kind: str,
-    ) -> None:
+    def _schedule_reception(self, tx: _Transmission, dst: NodeId) -> None:
+        t_ns, src, params = tx.offered_ns, tx.src, tx.params
+        pieces, wire_sizes, schedule, message_id, kind = tx.pieces, tx.wire_sizes, tx.schedule, tx.message_id, tx.kind
         pair = self._pair(src, dst)
         range_m = self._range_m(src, dst, t_ns)
         delay = propagation_ns(range_m, params.propagation_speed_mps)
