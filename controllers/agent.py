@@ -16,6 +16,15 @@ network of :mod:`links`). One control step is::
 Duals carry over to the next step (line 6). A round whose neighbour message is
 not the one of this very round uses the newest one the agent holds, shifted to
 the current step, and is counted as stale.
+
+A delay-tolerant negotiation (``cosim.loop.negotiation``) uses the same agent
+differently: it solves every round from the prices the agent holds
+(:meth:`DmpcAgent.solve_round`), tells the agent which plan it actually
+transmitted (:meth:`DmpcAgent.transmitted`; :meth:`DmpcAgent.plan_change`
+measures how far the plan moved since), and steps the duals only with
+neighbour data that is fresh since the last step
+(:meth:`DmpcAgent.update_duals_with_fresh_data`): stale or duplicate data is
+never applied twice. The agent knows nothing about links or timing.
 """
 
 from __future__ import annotations
@@ -69,6 +78,7 @@ class AgentCounters:
     solves: int = 0
     fallbacks: int = 0
     stale_rounds: int = 0
+    dual_updates: int = 0  # dual steps that used neighbour data
     solve_times_s: list[float] = field(default_factory=list)
     iterations: list[int] = field(default_factory=list)
     last_status: str = ""
@@ -100,9 +110,12 @@ class DmpcAgent:
         The vehicle this agent controls.
     backend : str
         Solver backend name (see :mod:`controllers.backends`).
+    scaled_dual_steps : bool
+        Also compile the dual steps with a step scale per neighbour, for
+        :meth:`update_duals_with_fresh_data` (a delay-tolerant negotiation).
     """
 
-    def __init__(self, problem: DockingProblem, name: str, backend: str = "ipopt") -> None:
+    def __init__(self, problem: DockingProblem, name: str, backend: str = "ipopt", scaled_dual_steps: bool = False) -> None:
         self.name = name
         self.mpc = problem.mpc
         self.neighbours = problem.neighbours(name)
@@ -115,13 +128,18 @@ class DmpcAgent:
         )
         self.edges = tuple(e for e in problem.edges if name in e)
         # Updates (27), (28) and the next cost terms, compiled; it holds the duals (zero to start).
-        self._duals = DualRound(name, N, self.mpc.kappa, self.mpc.gamma, self.neighbours, self.cameras, self.edges)
+        self._duals = DualRound(name, N, self.mpc.kappa, self.mpc.gamma, self.neighbours, self.cameras, self.edges,
+                                scaled_steps=scaled_dual_steps)
         #: Per neighbour: its name and the dual round's input views for its data (eta, theta, heard).
         self._neighbour_inputs = tuple((j, self._duals.neighbour_eta[j], self._duals.neighbour_theta[j],
                                         self._duals.heard[j]) for j in self.neighbours)
         #: Whether the dual round's cost terms (c_pos, c_theta) are those of the next solve.
         self._cost_terms_current = False
         self.inbox: dict[str, NegotiationMessage] = {}
+        #: Neighbours whose newest message has not been used by a dual step yet (delay-tolerant negotiation).
+        self.fresh: set[str] = set()
+        #: The own plan as last transmitted (what the neighbours hold), or None.
+        self.last_transmitted: NegotiationMessage | None = None
         self.counters = AgentCounters()
         x0 = problem.initial_state(name)
         self._x0 = x0
@@ -233,14 +251,21 @@ class DmpcAgent:
         # (views, no copies: every solve returns a fresh w, and the agent never writes into one)
         return NegotiationMessage(self.name, self._step, round_index, self._X[:, :3], self._Theta)
 
-    def receive(self, message: NegotiationMessage) -> None:
-        """Keep the newest message from each neighbour (older arrivals are ignored)."""
+    def receive(self, message: NegotiationMessage) -> bool:
+        """Keep the newest message from each neighbour; True if it is newer than the one held.
+
+        An older or duplicate arrival (same or earlier step and round) is
+        ignored and returns False, so it is never applied twice.
+        """
         if message.sender not in self.neighbours:
-            return
+            return False
         held = self.inbox.get(message.sender)
         if held is None or (message.step, message.round) > (held.step, held.round):
             self.inbox[message.sender] = message
+            self.fresh.add(message.sender)
             self._cost_terms_current = False
+            return True
+        return False
 
     def update_duals(self) -> int:
         """Dual steps (27) and (28) from the own solution and the newest neighbour data.
@@ -253,7 +278,59 @@ class DmpcAgent:
         self._duals(update=True)
         self._cost_terms_current = True
         self.counters.stale_rounds += stale
+        self.counters.dual_updates += bool(self.inbox)
+        self.fresh.clear()
         return stale
+
+    def transmitted(self, message: NegotiationMessage) -> None:
+        """Record that ``message`` (from :meth:`solve_round`) was handed to the link: the plan neighbours will hold."""
+        self.last_transmitted = message
+
+    def plan_change(self) -> float:
+        """How far the current plan moved since the last transmitted one [m]; inf before the first.
+
+        The largest distance, over the knots of the current step, between the
+        current and the transmitted plan's positions (eta and theta), the
+        transmitted one shifted to the current step.
+        """
+        sent = self.last_transmitted
+        if sent is None:
+            return float("inf")
+        eta, theta = sent.aligned(self._step)
+        moved_eta = np.max(np.hypot(*(self._X[:, :2] - eta[:, :2]).T))
+        moved_theta = np.max(np.hypot(*(self._Theta[:, :2] - theta[:, :2]).T))
+        return float(max(moved_eta, moved_theta))
+
+    def update_duals_with_fresh_data(self, scales: dict[str, float], own_plan: str = "transmitted") -> bool:
+        """Dual steps (27)-(28) with the neighbours whose data is fresh; True if any stepped.
+
+        Parameters
+        ----------
+        scales : dict
+            Neighbour -> multiplier of kappa and gamma for its terms (e.g. the
+            rounds since its data last stepped the duals). A fresh neighbour
+            missing here steps with 1.
+        own_plan : {"transmitted", "current"}
+            The own side of the steps: the plan last transmitted (the one the
+            neighbours step with, so both copies of a dual see the same pair
+            of plans), or the current solution.
+
+        The fresh set is emptied: the same data never steps the duals twice.
+        """
+        if not self.fresh:
+            return False
+        self._load_round_data()
+        sent = self.last_transmitted
+        if own_plan == "transmitted" and sent is not None:
+            d = self._duals
+            d.own_eta[...], d.own_theta[...] = sent.aligned(self._step)
+        elif own_plan not in ("transmitted", "current"):
+            raise ValueError(f"own_plan must be 'transmitted' or 'current', got {own_plan!r}")
+        self._duals(update=True, scales={j: scales.get(j, 1.0) for j in self.fresh})
+        self._cost_terms_current = own_plan == "current" or sent is None
+        self.counters.dual_updates += 1
+        self.fresh.clear()
+        return True
 
     def _load_round_data(self) -> int:
         """Copy the own plan and each neighbour's newest one (aligned to this step) into the dual round."""

@@ -10,6 +10,12 @@ through :mod:`controllers.codegen`: one call per round.
 The agent fills the input views (its own latest trajectory, each neighbour's
 newest one with a ``heard`` flag, the current duals) and gets the next
 problem's linear cost terms back; the duals are updated in place.
+
+Each neighbour's terms take their own step: ``kappa * s_j`` and ``gamma * s_j``
+with ``s_j`` the neighbour's *step scale* (0: no step with its data). Algorithm
+1 steps every heard neighbour with ``s_j = 1``; a delay-tolerant negotiation
+steps only the neighbours whose data is fresh, scaled with the time since their
+last step (multiplying by exactly 1.0 changes no bit of Algorithm 1's steps).
 """
 
 from __future__ import annotations
@@ -78,53 +84,40 @@ class DualRound:
         Input views: each neighbour's newest data, aligned to the current step.
     heard : dict of ndarray (1,)
         Input views: 1.0 if the neighbour's data above is valid, else 0.0.
+    step_scale : dict of ndarray (1,)
+        Input views: the multiplier of kappa and gamma for the neighbour's terms
+        (set by :meth:`__call__`).
     lam, mu : dict of ndarray
         The duals per camera (N, 2) and per edge (N, 3); updated in place.
     """
 
     def __init__(self, name: str, N: int, kappa: float, gamma: float, neighbours: tuple[str, ...],
-                 cameras: tuple[Camera, ...], edges: tuple[tuple[str, str], ...], codegen: Codegen = Codegen()) -> None:
-        ins, outs = _Layout(), _Layout()
+                 cameras: tuple[Camera, ...], edges: tuple[tuple[str, str], ...], codegen: Codegen = Codegen(),
+                 scaled_steps: bool = False) -> None:
+        ins = _Layout()
         # (the whole state trajectory, not its pose columns: the agent's copy is then contiguous)
-        own_eta = ins.symbol("own_states", N, NX, "x")[:, :3]
-        own_theta = ins.symbol("own_theta", N, 3, "theta")
+        own = (ins.symbol("own_states", N, NX, "x")[:, :3], ins.symbol("own_theta", N, 3, "theta"))
         data = {}
         for j in neighbours:
             data[j] = (ins.symbol(("eta", j), N, 3, f"eta_{j}"), ins.symbol(("theta", j), N, 3, f"theta_{j}"),
                        ins.symbol(("heard", j), 1, 1, f"heard_{j}"))
-        lam = {c.name: ins.symbol(("lam", c.name), N, 2, f"lam_{c.name}") for c in cameras}
-        mu = {e: ins.symbol(("mu", e), N, 3, f"mu_{e[0]}_{e[1]}") for e in edges}
+        duals = ({c.name: ins.symbol(("lam", c.name), N, 2, f"lam_{c.name}") for c in cameras},
+                 {e: ins.symbol(("mu", e), N, 3, f"mu_{e[0]}_{e[1]}") for e in edges})
         update = ins.symbol("update", 1, 1, "update")
-        c_pos = ca.SX.zeros(N, 2)
-        for cam in cameras:
-            observing = cam.vehicle == name
-            eta_j, _, heard = data[cam.target if observing else cam.vehicle]
-            observer, target = (own_eta, eta_j) if observing else (eta_j, own_eta)
-            stepped = update_los_dual(lam[cam.name], kappa, observer[:, 2], observer[:, :2], target[:, :2],
-                                      cam.phi_rad, cam.alpha_rad, xp=ca)
-            new = ca.if_else(heard * update, stepped, lam[cam.name])
-            outs.add(("lam", cam.name), new)
-            cost = los_linear_cost(new, observer[:, 2], cam.phi_rad, cam.alpha_rad, xp=ca)
-            # I observe: -lambda^T A, with or without news of the target. I am the
-            # target: +lambda^T A along the observer's trajectory, if I have heard it.
-            c_pos += -cost if observing else ca.if_else(heard, cost, ca.SX.zeros(N, 2))
-        c_theta = ca.SX.zeros(N, 3)
-        for edge in edges:
-            i, j = edge
-            theta_j, heard = data[j if i == name else i][1:]
-            theta_from, theta_to = (own_theta, theta_j) if i == name else (theta_j, own_theta)
-            new = ca.if_else(heard * update, update_consensus_dual(mu[edge], gamma, theta_from, theta_to), mu[edge])
-            outs.add(("mu", edge), new)
-            c_theta += new if i == name else -new
-        outs.add("c_pos", c_pos)
-        outs.add("c_theta", c_theta)
-        # (densified: a structurally zero block would be compressed out of the plain-array buffer;
-        # cse: the step and the cost terms use the same cone normals, whose sines and cosines are then
-        # computed once, not twice -- the same trajectories to the bit)
-        fun = ca.Function("dual_round", [ca.vertcat(*ins.parts)], [ca.cse(ca.densify(ca.vertcat(*outs.parts)))])
+        # (the step scales come last: Algorithm 1's function reads the inputs before them at the same offsets)
+        steps = {j: ins.symbol(("step", j), 1, 1, f"step_{j}") for j in neighbours}
+        spec = (name, N, kappa, gamma, cameras, edges)
+        # Algorithm 1's steps: every heard neighbour, unscaled.
+        outs, exact = self._outputs(spec, ins, own, data, duals, {j: data[j][2] * update for j in neighbours}, None)
         tag = f"dual_round_{N}_{len(neighbours)}_{len(cameras)}_{len(edges)}"
-        self._fn = CFunction(compile_function(fun, tag, codegen), "dual_round", ins.size, outs.size)
+        self._fn = CFunction(compile_function(exact, tag, codegen), "dual_round", ins.size, outs.size)
         inp, out = self._fn.inp, self._fn.out
+        #: The same algebra with a step scale per neighbour (delay-tolerant negotiation), on the same buffers.
+        self._scaled_fn = None
+        if scaled_steps:
+            _, scaled = self._outputs(spec, ins, own, data, duals, {j: data[j][2] * steps[j] for j in neighbours}, steps)
+            self._scaled_fn = CFunction(compile_function(scaled, f"dual_round_scaled_{tag[11:]}", codegen),
+                                        "dual_round", ins.size, outs.size, inp, out)
         self._inp = inp
         self.own_states = ins.view(inp, "own_states")
         self.own_eta = self.own_states[:, :3]
@@ -132,6 +125,7 @@ class DualRound:
         self.neighbour_eta = {j: ins.view(inp, ("eta", j)) for j in neighbours}
         self.neighbour_theta = {j: ins.view(inp, ("theta", j)) for j in neighbours}
         self.heard = {j: ins.view(inp, ("heard", j)).reshape(1) for j in neighbours}
+        self.step_scale = {j: ins.view(inp, ("step", j)).reshape(1) for j in neighbours}
         self.lam = {c.name: ins.view(inp, ("lam", c.name)) for c in cameras}
         self.mu = {e: ins.view(inp, ("mu", e)) for e in edges}
         self._update = ins.view(inp, "update").reshape(1)
@@ -144,14 +138,74 @@ class DualRound:
         #: c_pos then c_theta, flat (row-major): the order of the local problem's parameters.
         self.cost_terms = out[outs.slices["c_pos"].start:outs.slices["c_theta"].stop]
 
+    @staticmethod
+    def _outputs(spec, ins: _Layout, own, data, duals, stepping: dict, scales: dict | None) -> tuple[_Layout, ca.Function]:
+        """The new duals and cost terms, as one function of the inputs.
+
+        ``stepping[j]`` (nonzero: step with neighbour j's data) gates the steps;
+        ``scales[j]`` multiplies them (``None``: unscaled, Algorithm 1 as written).
+        """
+        name, N, kappa, gamma, cameras, edges = spec
+        (own_eta, own_theta), (lam, mu) = own, duals
+        inputs = ca.vertcat(*ins.parts)
+        outs = _Layout()
+        c_pos = ca.SX.zeros(N, 2)
+        for cam in cameras:
+            observing = cam.vehicle == name
+            j = cam.target if observing else cam.vehicle
+            eta_j, _, heard = data[j]
+            observer, target = (own_eta, eta_j) if observing else (eta_j, own_eta)
+            stepped = update_los_dual(lam[cam.name], kappa, observer[:, 2], observer[:, :2], target[:, :2],
+                                      cam.phi_rad, cam.alpha_rad, xp=ca, scale=None if scales is None else scales[j])
+            new = ca.if_else(stepping[j], stepped, lam[cam.name])
+            outs.add(("lam", cam.name), new)
+            cost = los_linear_cost(new, observer[:, 2], cam.phi_rad, cam.alpha_rad, xp=ca)
+            # I observe: -lambda^T A, with or without news of the target. I am the
+            # target: +lambda^T A along the observer's trajectory, if I have heard it.
+            c_pos += -cost if observing else ca.if_else(heard, cost, ca.SX.zeros(N, 2))
+        c_theta = ca.SX.zeros(N, 3)
+        for edge in edges:
+            i, j = edge
+            other = j if i == name else i
+            theta_j = data[other][1]
+            theta_from, theta_to = (own_theta, theta_j) if i == name else (theta_j, own_theta)
+            stepped = update_consensus_dual(mu[edge], gamma, theta_from, theta_to,
+                                            scale=None if scales is None else scales[other])
+            new = ca.if_else(stepping[other], stepped, mu[edge])
+            outs.add(("mu", edge), new)
+            c_theta += new if i == name else -new
+        outs.add("c_pos", c_pos)
+        outs.add("c_theta", c_theta)
+        # (densified: a structurally zero block would be compressed out of the plain-array buffer;
+        # cse: the step and the cost terms use the same cone normals, whose sines and cosines are then
+        # computed once, not twice -- the same trajectories to the bit)
+        return outs, ca.Function("dual_round", [inputs], [ca.cse(ca.densify(ca.vertcat(*outs.parts)))])
+
     def ready(self) -> None:
         """Wait for the compilation now (else done at the first call)."""
         self._fn.ready()
+        if self._scaled_fn is not None:
+            self._scaled_fn.ready()
 
-    def __call__(self, update: bool) -> tuple[np.ndarray, np.ndarray]:
-        """Run the round: with ``update``, dual steps first; returns (c_pos, c_theta), valid until the next call."""
-        self._update[0] = update
-        out = self._fn()
+    def __call__(self, update: bool, scales: dict[str, float] | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Run the round: with ``update``, dual steps first; returns (c_pos, c_theta), valid until the next call.
+
+        Without ``scales`` every heard neighbour's terms step unscaled (Algorithm 1).
+        With ``scales`` (needs ``scaled_steps``) only the heard neighbours named
+        there step, each with its scale. When that is every heard neighbour with
+        a scale of exactly 1, Algorithm 1's function runs: the same steps, in the
+        very arithmetic of Algorithm 1 (the scaled function may fuse multiply-adds
+        differently and differ in the last bit).
+        """
+        if update and scales is not None and any(h[0] and scales.get(j, 0.0) != 1.0 for j, h in self.heard.items()):
+            if self._scaled_fn is None:
+                raise ValueError("DualRound: step scales need scaled_steps=True")
+            for j, step in self.step_scale.items():
+                step[0] = scales.get(j, 0.0)
+            out = self._scaled_fn()
+        else:
+            self._update[0] = update
+            out = self._fn()
         if update:
             self._inp[self._duals_in] = out[self._duals_out]
         return self._c_pos, self._c_theta

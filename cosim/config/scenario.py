@@ -12,7 +12,7 @@ import hashlib
 import json
 import math
 from pathlib import Path
-from typing import Annotated, Any, Literal, Optional
+from typing import Annotated, Any, Literal, Optional, Union
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
@@ -30,8 +30,10 @@ from cosim.config.base import (
 )
 from cosim.errors import ConfigError
 from links.errors import LinksError
+from links.modem.mac import TdmaSchedule, parse_mac_config, resolve_mac
+from links.modem.model import LinkParams
 from links.modem.presets import resolve_link
-from links.negotiation.codec import Encoding
+from links.negotiation.codec import Encoding, frame_sizes
 
 Vec3 = sized(3, "[X, Y, N]")
 PositiveVec3 = sized(3, "[X, Y, N]", 0.0, strict=True)
@@ -119,17 +121,23 @@ class NetworkConfig(BaseModel):
 
     ``preset: null`` (the default) is the ideal in-process link of Algorithm 1.
     A preset name selects a modem from :mod:`links.modem.presets`; any link parameter
-    (``bitrate_bps``, ``latency_ms``, ``jitter``, ``loss``, ``mtu_bytes``, ...)
-    given next to it overrides the preset, e.g.
+    (``bitrate_bps``, ``latency_ms``, ``jitter``, ``loss``, ``mtu_bytes``,
+    ``queue_policy``, ...) given next to it overrides the preset, e.g.
     ``--set network.loss='{kind: bernoulli, p: 0.1}'``. ``edges`` overrides per
-    directed edge (``"v1->v2": {bitrate_bps: 5000}``) on top of that.
+    directed edge (``"v1->v2": {bitrate_bps: 5000}``) on top of that. ``mac``
+    is the medium access rule (:mod:`links.modem.mac`: ``none``, ``tdma``,
+    ``aloha``, ``csma``, as a name or a mapping with a ``kind``; a TDMA
+    ``schedule`` names vehicles). ``encoding`` is a name (``paper``,
+    ``knots:M``, ``quantised:M``, ...) or a quantised mapping
+    (:mod:`links.negotiation.codec`).
     """
 
     model_config = ConfigDict(extra="allow", frozen=True)
 
     preset: Optional[str] = None
     topology: Literal["per_edge", "shared_medium"] = "per_edge"
-    encoding: str = "paper"
+    encoding: Union[str, dict[str, Any]] = "paper"
+    mac: Union[str, dict[str, Any]] = "none"
     key: str = Field("dock-cosim-scenario-key", min_length=1, description="MAVLink 2 signing key (hashed with SHA-256).")
     charge_solver_time: bool = Field(False, description="Delay each round's send by the measured solve time.")
     edges: dict[str, dict[str, Any]] = {}
@@ -137,6 +145,77 @@ class NetworkConfig(BaseModel):
     def link_overrides(self) -> dict[str, Any]:
         """The link parameters given next to ``preset``."""
         return dict(self.model_extra or {})
+
+    @field_validator("mac")
+    @classmethod
+    def _known_mac(cls, value: Any) -> Any:
+        parse_mac_config(value, "mac")  # (a LinkConfigError is a ValueError: reported as a field error)
+        return value
+
+    def links(self, edges: list[tuple[str, str]]) -> dict[tuple[str, str], LinkParams]:
+        """Every directed link ``(src, dst)`` by vehicle name: the preset, its overrides, the per-edge ones."""
+        base = resolve_link(self.preset, self.link_overrides(), path="network")
+        out = {}
+        for i, j in edges:
+            for src, dst in ((i, j), (j, i)):
+                out[(src, dst)] = resolve_link(base, self.edges.get(f"{src}->{dst}"), path=f"network.edges.{src}->{dst}")
+        return out
+
+    def medium_access(self, vehicles: dict[str, int], edges: list[tuple[str, str]], horizon_knots: int):
+        """The network's MAC, a TDMA cycle sized for the largest message on the slowest link.
+
+        Raises
+        ------
+        links.errors.LinkConfigError
+            Naming ``network.mac``: a random-access MAC on a ``per_edge``
+            network, a TDMA slot too short for one message plus guard and turnaround.
+        """
+        shared = self.topology == "shared_medium"
+        links = self.links(edges) if not shared else {
+            None: resolve_link(self.preset, self.link_overrides(), path="network")}
+        resolved = []
+        for params in links.values():
+            frames = frame_sizes(self.encoding, horizon_knots, params.fragment_capacity_bytes)
+            wire = [size + params.frame_overhead_bytes for size in frames]
+            resolved.append(resolve_mac(self.mac, params, vehicles, wire, shared, path="network.mac"))
+        tdma = [mac for mac in resolved if isinstance(mac, TdmaSchedule)]
+        return max(tdma, key=lambda mac: mac.slot_ns) if tdma else resolved[0]
+
+
+class NegotiationConfig(StrictModel):
+    """Which negotiation protocol the agents run (:mod:`cosim.loop.negotiation`).
+
+    ``paper``: Algorithm 1, ``controller.L`` rounds per control step, a send and
+    a dual step every round. ``delay_tolerant``: ``rounds_per_step`` rounds;
+    each agent solves every round from the prices it holds, sends by the send
+    rule and steps the duals only with fresh neighbour data. The fields after
+    ``protocol`` belong to ``delay_tolerant``.
+    """
+
+    protocol: Literal["paper", "delay_tolerant"] = "paper"
+    rounds_per_step: int = Field(1, ge=1, le=255, description="Rounds (solves) per control step.")
+    send_period_rounds: int = Field(1, ge=1, description="At least this many rounds between two sends of an agent.")
+    send_threshold_m: Optional[float] = Field(
+        None, gt=0, allow_inf_nan=False,
+        description="Event-triggered sending: send only when the plan moved this far [m] since it was last "
+                    "transmitted (or keepalive_rounds passed); null sends every send_period_rounds.")
+    keepalive_rounds: Optional[int] = Field(None, ge=1, description="With send_threshold_m: send at least this often.")
+    dual_step_scale: Union[Literal["elapsed"], Annotated[float, Field(gt=0, allow_inf_nan=False)]] = Field(
+        "elapsed", description="kappa and gamma multiplier of a dual step: 'elapsed' (rounds since that neighbour's "
+                               "data last stepped, at most max_dual_step_scale) or a fixed factor.")
+    max_dual_step_scale: float = Field(10.0, ge=1, allow_inf_nan=False)
+    own_plan: Literal["transmitted", "current"] = Field(
+        "transmitted", description="The own side of a dual step: the plan last transmitted, or the current solution.")
+
+    @model_validator(mode="after")
+    def _fields_of_the_protocol(self) -> "NegotiationConfig":
+        if self.protocol == "paper":
+            extra = sorted(self.model_fields_set - {"protocol"})
+            if extra:
+                raise ValueError(f"{extra} belong to protocol delay_tolerant; protocol paper uses controller.L")
+        if self.keepalive_rounds is not None and self.send_threshold_m is None:
+            raise ValueError("keepalive_rounds: needs send_threshold_m (without a threshold every send is periodic)")
+        return self
 
 
 class MetricsConfig(StrictModel):
@@ -160,6 +239,7 @@ class ScenarioConfig(StrictModel):
     controller: ControllerConfig = ControllerConfig()
     plant: PlantConfig = PlantConfig()
     network: NetworkConfig = NetworkConfig()
+    negotiation: NegotiationConfig = NegotiationConfig()
     actuation: ActuationConfig = ActuationConfig()
     telemetry: Optional[TelemetryConfig] = Field(None, description="MAVLink telemetry out for a ground station (off when null).")
     metrics: MetricsConfig = MetricsConfig()
@@ -211,19 +291,20 @@ class ScenarioConfig(StrictModel):
         net = self.network
         try:
             Encoding.parse(net.encoding, "network.encoding")
+            mac = parse_mac_config(net.mac, "network.mac")
             if net.preset is None:
                 extra = sorted(net.link_overrides()) + (["edges"] if net.edges else [])
+                extra += ["mac"] if mac.kind != "none" else []
                 if extra:
                     raise ValueError(f"network.preset: link parameters {extra} need a preset to apply to (e.g. ideal)")
                 return
-            base = resolve_link(net.preset, net.link_overrides(), path="network")
-            for edge, overrides in net.edges.items():
+            for edge in net.edges:
                 src, arrow, dst = edge.partition("->")
                 if not arrow or src not in vehicles or dst not in vehicles or not _adjacent(self.graph.edges, src, dst):
                     raise ValueError(f"network.edges: {edge!r} must be 'SRC->DST' for an edge of graph.edges")
                 if net.topology == "shared_medium":
                     raise ValueError("network.edges: per-edge overrides need topology per_edge")
-                resolve_link(base, overrides, path=f"network.edges.{edge}")
+            net.medium_access(self.vehicle_ids(), self.graph.edges, self.controller.N)
         except LinksError as exc:
             raise ValueError(str(exc)) from None
 

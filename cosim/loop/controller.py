@@ -1,8 +1,10 @@
 """The scenario's controllers behind one call: every vehicle's tau for one control step.
 
 ``distributed``: a :class:`~controllers.agent.DmpcAgent` per vehicle, negotiating
-through a transport (:mod:`cosim.loop.transports`) in L rounds spread over the
-control period (Algorithm 1; DESIGN section 4). ``centralized``: one
+through a transport (:mod:`cosim.loop.transports`) with the protocol the
+scenario's ``negotiation`` section selects (:mod:`cosim.loop.negotiation`: the
+paper's L rounds spread over the control period, Algorithm 1 and DESIGN
+section 4, or the delay-tolerant protocol). ``centralized``: one
 :class:`~controllers.centralized.CentralizedMpc` (18).
 
 Call sequence: :meth:`Controller.ready` once, then :meth:`Controller.control`
@@ -18,6 +20,7 @@ from controllers.centralized import CentralizedMpc
 from controllers.problem import DockingProblem
 from cosim.clock import to_ns
 from cosim.config.scenario import ScenarioConfig
+from cosim.loop.negotiation import make_protocol
 from cosim.loop.transports import Transport, make_transport
 
 
@@ -37,17 +40,21 @@ class Controller:
     def __init__(self, cfg: ScenarioConfig, problem: DockingProblem, transport: Transport | None = None) -> None:
         self.problem = problem
         self.period_ns = to_ns(cfg.controller.dt)
-        self.rounds = cfg.controller.L
-        self.charge_solver_time = cfg.network.charge_solver_time
         if cfg.controller.mode == "distributed":
-            self.agents = {n: DmpcAgent(problem, n, cfg.controller.backend) for n in problem.names}
+            scaled = cfg.negotiation.protocol != "paper"
+            self.agents = {n: DmpcAgent(problem, n, cfg.controller.backend, scaled) for n in problem.names}
             self.central = None
         else:
             self.agents = {}
             self.central = CentralizedMpc(problem, cfg.controller.backend)
         self.transport = transport or make_transport(cfg, problem)
-        self.rounds_skipped = 0
-        self._busy_until_ns = 0  # last send time with charged solver time
+        self.protocol = make_protocol(cfg.negotiation, self.agents, self.transport, self.period_ns, cfg.controller.L,
+                                      cfg.network.charge_solver_time)
+
+    @property
+    def rounds_skipped(self) -> int:
+        """Rounds that would have started past their control period (with charged solver time)."""
+        return self.protocol.counters()["rounds_skipped"]
 
     @property
     def solver_counters(self) -> list[AgentCounters]:
@@ -72,52 +79,8 @@ class Controller:
             return self.central.control(step, states)
         for name, agent in self.agents.items():
             agent.begin_step(step, states[name])
-        self._negotiate(t_ns)
+        self.protocol.negotiate(step, t_ns)
         return {n: a.control() for n, a in self.agents.items()}
-
-    def _negotiate(self, t_ns: int) -> None:
-        """Algorithm 1 for every agent: L rounds spread evenly over the control period.
-
-        Round r starts at ``t + r * dt / L``. A message is usable in the dual
-        update that closes round r only if the transport delivered it by the
-        start of round r + 1. With ``network.charge_solver_time`` each agent
-        sends when its solve is done (start + measured solve time) and a round
-        cannot start before every agent has sent; rounds that would start past
-        the control period are skipped (and counted).
-        """
-        L = self.rounds
-        end_ns = t_ns + self.period_ns
-        # (with charged solver time a step cannot start before the last send of the one before:
-        # an agent that overran the period is still busy)
-        round_start = max(t_ns, self._busy_until_ns) if self.charge_solver_time else t_ns
-        for r in range(L):
-            last_send_ns = self._send_round(r, round_start)
-            next_start = max(t_ns + self.period_ns * (r + 1) // L, last_send_ns)
-            for receiver, message in self.transport.deliveries_until(min(next_start, end_ns)):
-                self.agents[receiver].receive(message)
-            for agent in self.agents.values():
-                agent.update_duals()
-            if next_start >= end_ns and r < L - 1:
-                self.rounds_skipped += L - 1 - r
-                break
-            round_start = next_start
-
-    def _send_round(self, r: int, round_start: int) -> int:
-        """Every agent solves round ``r`` and sends; returns the last send time."""
-        if not self.charge_solver_time:  # every agent sends at the round's start, in agent order
-            for agent in self.agents.values():
-                self.transport.send(round_start, agent.solve_round(r))
-            return round_start
-        outgoing = []
-        for agent in self.agents.values():
-            n_solves = len(agent.counters.solve_times_s)
-            message = agent.solve_round(r)
-            outgoing.append((round_start + to_ns(agent.counters.solve_times_s[n_solves]), message))
-        outgoing.sort(key=lambda item: item[0])  # (stable: agents that finish together go in order)
-        for send_ns, message in outgoing:
-            self.transport.send(send_ns, message)
-        self._busy_until_ns = outgoing[-1][0]
-        return self._busy_until_ns
 
     def row_fields(self) -> dict[str, float]:
         """Per agent, for the step's record: max |dual| per camera and edge, stale rounds and fallbacks so far."""
@@ -135,5 +98,9 @@ class Controller:
             "solves": sum(c.solves for c in solvers),
             "solver_fallbacks": sum(c.fallbacks for c in solvers),
             "stale_rounds": sum(c.stale_rounds for c in solvers),
-            "rounds_skipped": self.rounds_skipped,
+            **self.protocol.counters(),
         }
+
+    def negotiation_metrics(self, duration_s: float) -> dict:
+        """Data ages and dual update rates of the negotiation (empty for the centralized controller)."""
+        return self.protocol.metrics(duration_s) if self.agents else {}

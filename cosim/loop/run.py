@@ -47,6 +47,7 @@ def loop_metrics(cfg: ScenarioConfig, loop: ControlLoop) -> dict:
         out.update(compute_metrics(rec.arrays(), loop.controller.problem, m.dock_radius_m, m.dock_speed_mps,
                                    m.dock_hold_s, rec.solve_times_s, rec.step_times_s))
     out.update(loop.controller.counters())
+    out.update(loop.controller.negotiation_metrics(max(rec.rows, 1) * cfg.controller.dt))
     return out
 
 

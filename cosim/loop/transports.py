@@ -81,6 +81,7 @@ class InProcessTransport:
         return {
             "payload_bits_per_s": {n: b / duration_s for n, b in self.payload_bits_sent.items()},
             "wire_bits_per_s": None,
+            "channel_utilization": None,
             "messages_sent": self.messages_sent,
             "messages_delivered": self.messages_delivered,
             "messages_dropped": 0,
@@ -129,21 +130,23 @@ class NetworkTransport:
         Vehicle name -> node id (also the MAVLink system id).
     neighbours : dict
         Vehicle name -> neighbour names: who a message is addressed to.
-    encoding, key : str
-        Payload encoding and signing key of the scenario.
+    encoding : str or mapping
+        Payload encoding of the scenario (:meth:`links.negotiation.codec.Encoding.parse`).
+    key : str
+        Signing key of the scenario.
     positions : VehiclePositions
         The ``position_of`` the network was built with; :meth:`update_positions`
         refreshes it, and the network reads ranges from it at send time.
     """
 
-    def __init__(self, network, node_ids: dict[str, int], neighbours: dict[str, tuple[str, ...]], encoding: str, key: str,
+    def __init__(self, network, node_ids: dict[str, int], neighbours: dict[str, tuple[str, ...]], encoding, key: str,
                  positions: VehiclePositions) -> None:
         self.network = network
         self.node_ids = node_ids
         self.names = {i: n for n, i in node_ids.items()}
         self.neighbours = neighbours
         self.encoders = {n: NegotiationEncoder(i, key, encoding=encoding) for n, i in node_ids.items()}
-        self.decoders = {n: NegotiationDecoder(key) for n in node_ids}
+        self.decoders = {n: NegotiationDecoder(key, encoding=encoding) for n in node_ids}
         self.positions = positions
         self.payload_bits_sent = dict.fromkeys(node_ids, 0)
         self.rejected_events: list[dict] = []
@@ -188,9 +191,14 @@ class NetworkTransport:
     def communication_metrics(self, duration_s: float) -> dict:
         """DESIGN section 7 communication figures: rates per vehicle, counts, latency."""
         counters = self.network.counters
-        on_air = self.network.wire_bits_transmitted(int(round(duration_s * 1e9)))
+        duration_ns = int(round(duration_s * 1e9))
+        on_air = self.network.wire_bits_transmitted(duration_ns)
         wire = {n: on_air.get(i, 0.0) / duration_s for n, i in self.node_ids.items()}
+        usage = self.network.channel_usage(duration_ns)
         return {
+            "channel_utilization": usage.utilization,
+            "max_concurrent_transmissions": usage.max_concurrent,
+            "medium_peak_bits_per_s": usage.peak_bits_per_s,
             "payload_bits_per_s": {n: b / duration_s for n, b in self.payload_bits_sent.items()},
             "wire_bits_per_s": wire,
             "messages_sent": counters.messages_offered,
@@ -223,14 +231,12 @@ def make_transport(cfg: ScenarioConfig, problem: DockingProblem) -> Transport:
         bits = 8 * Encoding.parse(net.encoding).payload_bytes(cfg.controller.N)
         return InProcessTransport(neighbours, payload_bits_per_message=bits)
     ids = cfg.vehicle_ids()
-    base = resolve_link(net.preset, net.link_overrides(), path="network")
     positions = VehiclePositions(ids)
+    mac = net.medium_access(ids, problem.edges, cfg.controller.N)
     if net.topology == "shared_medium":
-        network = Network(medium=SharedMedium(base, tuple(ids.values())), seed=cfg.seed, position_of=positions)
+        base = resolve_link(net.preset, net.link_overrides(), path="network")
+        network = Network(medium=SharedMedium(base, tuple(ids.values())), seed=cfg.seed, position_of=positions, mac=mac)
     else:
-        links = {}
-        for i, j in problem.edges:
-            for src, dst in ((i, j), (j, i)):
-                links[(ids[src], ids[dst])] = resolve_link(base, net.edges.get(f"{src}->{dst}"), path=f"network.edges.{src}->{dst}")
-        network = Network(links, seed=cfg.seed, position_of=positions)
+        links = {(ids[src], ids[dst]): params for (src, dst), params in net.links(problem.edges).items()}
+        network = Network(links, seed=cfg.seed, position_of=positions, mac=mac)
     return NetworkTransport(network, ids, neighbours, net.encoding, net.key, positions)

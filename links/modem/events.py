@@ -1,4 +1,4 @@
-"""The modem network's event log: one row per send, fragment, loss, drop and delivery.
+"""The modem network's event log: one row per send, fragment, loss, drop, delivery and MAC decision.
 
 :class:`EventLog` keeps the rows in the order they were logged and turns them
 into a ``pyarrow`` table with :data:`EVENTS_SCHEMA`, ordered by time.
@@ -11,7 +11,23 @@ from typing import NamedTuple, Optional
 import numpy as np
 import pyarrow as pa
 
-DROP_CAUSES = ("loss", "queue_overflow", "collision", "half_duplex")
+DROP_CAUSES = (
+    "loss",
+    "queue_overflow",
+    "collision",
+    "half_duplex",
+    "replaced",
+    "outside_slot",
+    "slot_overrun",
+    "channel_busy",
+)
+"""Why a message was dropped: a fragment lost at random (``loss``), a full transmit
+queue (``queue_overflow``), overlapping receptions (``collision``), a deaf
+half-duplex receiver (``half_duplex``), a newer message of the same stream in
+its place in the queue (``replaced``), a TDMA reception that ended after its
+slot (``outside_slot``), a message longer than a TDMA transmit window
+(``slot_overrun``), or a CSMA node that found the channel busy at every attempt
+(``channel_busy``)."""
 
 EVENTS_SCHEMA = pa.schema(
     [
@@ -38,6 +54,12 @@ at the receiver; ``time_ns`` = its reception end), ``drop`` (message lost,
 ``cause`` = that of its first lost fragment, or ``queue_overflow`` at offer
 time) and ``delivery``. ``fragment_index`` is -1 on message-level rows;
 ``delay_ns`` is set on ``delivery`` rows (delivery minus offer time).
+
+MAC rows (:mod:`links.modem.mac`): ``slot`` (a TDMA node starts transmitting in
+one of its slots; ``time_ns`` = the slot's start, ``delay_ns`` = the slot
+length, only ``src`` set), ``defer`` (a message waits for its TDMA slot;
+``delay_ns`` = the wait, ``cause`` = ``tdma_slot``) and ``backoff`` (a random
+wait before the next attempt; ``cause`` = ``aloha_delay`` or ``channel_busy``).
 """
 
 
@@ -93,6 +115,17 @@ class EventLog:
         self._rows.append(
             (time_ns, event, tag.src, tag.dst, tag.message_id, tag.kind, index, tag.fragment_count,
              payload_bytes, wire_bytes, cause, None, range_m)
+        )
+
+    def mac(self, time_ns: int, event: str, src: int, tag: Optional[MessageTag] = None, cause: Optional[str] = None,
+            delay_ns: Optional[int] = None) -> None:
+        """Log a MAC row (``slot``, ``defer``, ``backoff``); about a message when ``tag`` is given."""
+        if tag is None:
+            self._rows.append((time_ns, event, src, None, None, None, -1, None, None, None, cause, delay_ns, None))
+            return
+        self._rows.append(
+            (time_ns, event, tag.src, tag.dst, tag.message_id, tag.kind, -1, tag.fragment_count,
+             tag.payload_bytes, tag.wire_bytes, cause, delay_ns, None)
         )
 
     def table(self) -> pa.Table:

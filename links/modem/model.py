@@ -181,6 +181,12 @@ class LinkParams(_Frozen):
         Transmit queue capacity (messages not yet completely transmitted, and their
         wire bytes including the new one); ``None`` is unlimited. A message that
         does not fit is dropped with cause ``queue_overflow``.
+    queue_policy
+        What a full or busy transmit queue does with a new message: ``drop_tail``
+        (the default) drops the new one when the queue is full; ``replace`` first
+        replaces a queued, not yet transmitted message of the same stream (same
+        sender, destinations and kind) in its place, so the modem never spends
+        air time on an outdated plan (the old one is dropped with cause ``replaced``).
     half_duplex
         The receiver cannot receive while it transmits (see ``turnaround_ms``).
     turnaround_ms
@@ -204,6 +210,7 @@ class LinkParams(_Frozen):
     mtu_bytes: Annotated[int, Field(gt=0)] | None = None
     queue_limit_messages: Annotated[int, Field(gt=0)] | None = None
     queue_limit_bytes: Annotated[int, Field(gt=0)] | None = None
+    queue_policy: Literal["drop_tail", "replace"] = "drop_tail"
     half_duplex: bool = False
     turnaround_ms: NonNegativeFinite = 0.0
     loss: Loss = NoLoss()

@@ -8,10 +8,21 @@ Timeline of one message offered at ``t`` on link ``src -> dst``
 -----------------------------------------------------------------
 1. **Queue.** Each transmitter is a FIFO: on directed links one transmitter per
    link, on a shared medium one per node. The message waits until earlier
-   messages are completely on the wire. If the queue already holds
-   ``queue_limit_messages`` unfinished messages, or the new one would take it
-   past ``queue_limit_bytes`` wire bytes, the message is dropped
-   (``queue_overflow``).
+   messages are completely on the wire. With ``queue_policy: replace`` a queued
+   message of the same stream (same sender, destinations and kind) that is not
+   yet on the air is dropped (``replaced``) and the new one takes its place. If
+   the queue then holds ``queue_limit_messages`` unfinished messages, or the new
+   one would take it past ``queue_limit_bytes`` wire bytes, the new message is
+   dropped (``queue_overflow``).
+1b. **Medium access.** When a message reaches the head of the queue and the
+   transmitter is free (an *attempt*), the MAC (:mod:`links.modem.mac`) starts
+   it now, makes it wait (a TDMA slot, an ALOHA delay, a CSMA back-off; logged
+   as ``defer`` / ``backoff`` events, and the attempt is repeated then), or drops
+   it (``slot_overrun``, ``channel_busy``). Attempts are processed in time order
+   as offers and delivery queries advance the clock, so a queued message can be
+   replaced until the moment it goes on the air, and carrier sense hears every
+   transmission started before it. Without a MAC (``none``) a message starts as
+   soon as the transmitter is free.
 2. **Fragmentation.** A ``bytes`` payload is cut into fragments of at most
    ``fragment_capacity_bytes`` (``mtu_bytes - frame_overhead_bytes``); a list
    of fragments (e.g. MAVLink frames from :mod:`links.negotiation.codec`) is sent one
@@ -34,6 +45,8 @@ and the ``ideal`` preset delivers at exactly ``t``.
 Losses (a message arrives only when every fragment does)
 --------------------------------------------------------
 - ``loss``: the link's random loss model, one draw per fragment.
+- ``outside_slot`` (TDMA): a fragment whose reception ends after its slot's
+  transmit window plus the guard time (a sender further away than the guard covers).
 - ``half_duplex``: on a half-duplex link (or medium) the receiver is deaf while
   it transmits on a half-duplex link or the medium, and for ``turnaround_ms``
   after (the transmitting link's turnaround); a fragment whose reception
@@ -55,7 +68,9 @@ Randomness
 Every ordered pair ``(src, dst)`` has its own ``numpy.random.Generator`` seeded
 with ``[seed, src, dst]`` (node ids are non-negative integers), so a run is
 reproducible to the bit and adding a link leaves the draws of the others
-untouched. Per fragment the loss model draws (none: no draw; Bernoulli: one
+untouched; a random MAC draws from one generator per node (see
+:mod:`links.modem.mac`). The loss and jitter draws of a message are made when it
+goes on the air, in queue order. Per fragment the loss model draws (none: no draw; Bernoulli: one
 uniform; Gilbert-Elliott: one for the state transition, one for the loss;
 range-dependent: one uniform); per delivered-or-not message the jitter model
 draws once (none: no draw).
@@ -69,16 +84,17 @@ import math
 from collections import deque
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from fractions import Fraction
 from types import MappingProxyType
-from typing import Optional, Union
+from typing import NamedTuple, Optional, Union
 
 import numpy as np
 import pyarrow as pa
 
 from links.clock import NS_PER_S, to_ns
-from links.errors import LinkError
+from links.errors import LinkConfigError, LinkError
+from links.modem.airtime import airtime_ns, propagation_ns, serialization_ns
 from links.modem.events import DROP_CAUSES, EventLog, MessageTag
+from links.modem.mac import NEEDS_SHARED_MEDIUM, AlohaMac, CsmaMac, MediumAccess, NoMac, TdmaSchedule
 from links.modem.model import (
     BernoulliLoss,
     ExponentialJitter,
@@ -94,6 +110,10 @@ from links.modem.presets import resolve_link
 
 NodeId = int
 PositionOf = Callable[[NodeId, int], Sequence[float]]
+
+__all__ = ["Delivery", "Network", "NetworkCounters", "SharedMedium", "ChannelUsage", "fully_connected",
+           "serialization_ns", "propagation_ns"]
+
 
 @dataclass(frozen=True)
 class SharedMedium:
@@ -195,18 +215,27 @@ class _Fragment:
     randomly_lost: bool
 
 
-@dataclass(frozen=True)
-class _Transmission:
-    """One message put on a transmitter: its fragments and when each is on the air."""
+@dataclass
+class _Queued:
+    """A message accepted by a transmitter and not yet on the air."""
 
     offered_ns: int
     src: NodeId
+    destinations: tuple[NodeId, ...]
     params: LinkParams
     pieces: list[bytes]
     wire_sizes: list[int]
-    schedule: list[tuple[int, int, int]]  # per fragment: (transmit start, transmit end, transmission id)
     message_id: int
     kind: str
+    tag: MessageTag
+    orders: tuple[int, ...]  # per destination: its place among offers (ties between deliveries)
+    ranges: dict  # node -> range at the offer time, for every node that hears the transmission
+    backoffs: int = 0
+    delayed: bool = False
+
+    @property
+    def wire_total(self) -> int:
+        return sum(self.wire_sizes)
 
 
 @dataclass
@@ -221,6 +250,7 @@ class _InFlight:
     range_m: float
     params: LinkParams
     fragments: list[_Fragment]
+    rx_deadline_ns: Optional[int] = None
 
 
 @dataclass
@@ -234,9 +264,32 @@ class _PairState:
 
 @dataclass
 class _Transmitter:
+    """One FIFO transmitter: its queue and the message on the air (until ``free_at_ns``)."""
+
+    key: object
     free_at_ns: int = 0
-    # (end of the message's last fragment, its wire bytes), oldest first
-    unfinished: deque = field(default_factory=deque)
+    on_air_bytes: int = 0
+    queue: deque = field(default_factory=deque)  # of _Queued, oldest first
+    attempt_pending: bool = False
+    last_slot_ns: int = -1
+
+
+class ChannelUsage(NamedTuple):
+    """How busy the medium was, from every fragment put on the air.
+
+    Attributes
+    ----------
+    utilization
+        Fraction of the time at least one transmission was on the air.
+    max_concurrent
+        Most transmissions on the air at one instant (1 for a collision-free MAC).
+    peak_bits_per_s
+        Largest bits on the air (all transmitters) in one window, per second.
+    """
+
+    utilization: float
+    max_concurrent: int
+    peak_bits_per_s: float
 
 
 class _BusyIntervals:
@@ -285,20 +338,6 @@ def fully_connected(nodes: Iterable[NodeId], params: LinkParams) -> dict[tuple[N
     return {(i, j): params for i in node_list for j in node_list if i != j}
 
 
-def serialization_ns(wire_bytes: int, bitrate_bps: float) -> int:
-    """Time to clock ``wire_bytes`` onto the wire: ``ceil(bits * 1e9 / bitrate)`` ns, exact."""
-    if math.isinf(bitrate_bps) or wire_bytes == 0:
-        return 0
-    return math.ceil(Fraction(wire_bytes * 8 * NS_PER_S) / Fraction(bitrate_bps))
-
-
-def propagation_ns(range_m: float, speed_mps: float) -> int:
-    """``range / speed`` in ns, nearest (ties to even), exact rational arithmetic."""
-    if math.isinf(speed_mps) or range_m == 0:
-        return 0
-    return round(Fraction(range_m) * NS_PER_S / Fraction(speed_mps))
-
-
 def _ms_to_ns(milliseconds: float) -> int:
     return to_ns(milliseconds / 1000.0)
 
@@ -317,11 +356,15 @@ class Network:
     position_of
         ``position_of(node, t_ns) -> (north, east[, down])`` in metres; ranges are
         Euclidean distances. ``None`` puts every node at the origin.
+    mac
+        Medium access (:mod:`links.modem.mac`); default none.
 
     Raises
     ------
     links.errors.LinkError
         Neither or both of ``links`` and ``medium``, bad node ids, negative seed.
+    links.errors.LinkConfigError
+        A random-access MAC on directed links, a TDMA node without a slot.
     """
 
     def __init__(
@@ -331,6 +374,7 @@ class Network:
         medium: Optional[SharedMedium] = None,
         seed: int = 0,
         position_of: Optional[PositionOf] = None,
+        mac: MediumAccess = NoMac(),
     ) -> None:
         if (links is None) == (medium is None):
             raise LinkError("Network needs exactly one of links= (directed) or medium= (shared)")
@@ -356,8 +400,13 @@ class Network:
         else:
             assert medium is not None
             self._links = MappingProxyType(fully_connected(medium.nodes, medium.params))
+        self._mac = self._check_mac(mac)
+        self._mac_rngs: dict[NodeId, np.random.Generator] = {}
         self._pairs: dict[tuple[NodeId, NodeId], _PairState] = {}
         self._transmitters: dict[object, _Transmitter] = {}
+        # Transmission attempts due: (time, offer order of the head message, sequence, transmitter key).
+        self._attempts: list[tuple[int, int, int, object]] = []
+        self._attempt_seq = 0
         self._pending: list[tuple[int, int, _InFlight]] = []
         # Busy intervals per node: transmitting (half-duplex) and frames on the air arriving (medium).
         self._deaf: dict[NodeId, _BusyIntervals] = {}
@@ -389,6 +438,7 @@ class Network:
         seed: int = 0,
         position_of: Optional[PositionOf] = None,
         path: str = "network",
+        mac: MediumAccess = NoMac(),
     ) -> "Network":
         """A network of ``nodes``, all linked by one preset with overrides.
 
@@ -403,7 +453,7 @@ class Network:
         shared_medium
             One shared channel for all nodes (collisions) instead of a directed
             link for every ordered pair.
-        seed, position_of
+        seed, position_of, mac
             As for :class:`Network`.
         path
             Field-path prefix for configuration errors.
@@ -415,8 +465,25 @@ class Network:
         """
         params = resolve_link(preset, overrides, path=path)
         if shared_medium:
-            return cls(medium=SharedMedium(params, tuple(nodes)), seed=seed, position_of=position_of)
-        return cls(fully_connected(nodes, params), seed=seed, position_of=position_of)
+            return cls(medium=SharedMedium(params, tuple(nodes)), seed=seed, position_of=position_of, mac=mac)
+        return cls(fully_connected(nodes, params), seed=seed, position_of=position_of, mac=mac)
+
+    def _check_mac(self, mac: MediumAccess) -> MediumAccess:
+        if not isinstance(mac, (NoMac, TdmaSchedule, AlohaMac, CsmaMac)):
+            raise LinkConfigError(f"mac: expected a medium access rule of links.modem.mac, got {type(mac).__name__}")
+        if mac.kind in NEEDS_SHARED_MEDIUM and self._medium is None:
+            raise LinkConfigError(f"mac: {mac.kind} needs a shared medium (Network(medium=...)), not directed links")
+        if isinstance(mac, TdmaSchedule):
+            senders = sorted({src for src, _ in self._links})
+            without = [node for node in senders if node not in mac.schedule]
+            if without:
+                raise LinkConfigError(f"mac.schedule: nodes {without} own no TDMA slot and could never transmit")
+        return mac
+
+    @property
+    def mac(self) -> MediumAccess:
+        """The medium access rule."""
+        return self._mac
 
     # ------------------------------------------------------------------ queries
 
@@ -467,6 +534,34 @@ class Network:
             share = 1.0 if end <= t_ns or end == start else (t_ns - start) / (end - start)
             out[src] = out.get(src, 0.0) + bits * share
         return out
+
+    def channel_usage(self, t_ns: int, window_ns: int = NS_PER_S) -> ChannelUsage:
+        """How busy the medium was over ``[0, t_ns)``: utilization, concurrency, peak bits per second.
+
+        Every transmitter's fragments count, on directed links as on a shared
+        medium (an acoustic channel is one medium either way). The peak is the
+        largest total of bits on the air in one of the consecutive windows of
+        ``window_ns`` (a fragment spanning two windows counts pro rata).
+        """
+        if t_ns <= 0:
+            raise LinkError(f"channel_usage: t_ns must be positive, got {t_ns}")
+        spans = sorted((start, min(end, t_ns), bits * (min(end, t_ns) - start) / (end - start))
+                       for _, start, end, bits in self._air_time if start < t_ns and end > start)
+        busy, covered_until = 0, 0
+        edges: list[tuple[int, int]] = []
+        windows = np.zeros(-(-t_ns // window_ns))
+        for start, end, bits in spans:
+            busy += max(0, end - max(start, covered_until))
+            covered_until = max(covered_until, end)
+            edges += [(start, 1), (end, -1)]
+            for w in range(start // window_ns, (end - 1) // window_ns + 1):
+                overlap = min(end, (w + 1) * window_ns) - max(start, w * window_ns)
+                windows[w] += bits * overlap / (end - start)
+        concurrent = peak = 0
+        for _, change in sorted(edges):  # (an end sorts before a start at the same instant: half-open)
+            concurrent += change
+            peak = max(peak, concurrent)
+        return ChannelUsage(busy / t_ns, peak, float(windows.max()) * NS_PER_S / window_ns if len(windows) else 0.0)
 
     def events_table(self) -> pa.Table:
         """Every event so far, ordered by ``time_ns`` (ties: in the order they were logged).
@@ -523,11 +618,12 @@ class Network:
             raise LinkError(f"offer: message_id must be an integer, got {message_id!r}")
         for node in destinations:
             self.link(src, node)
+        self._run_attempts(t_ns)
         if self._medium is None:
             for node in destinations:
-                self._transmit(t_ns, src, [node], payload, int(message_id), kind, transmitter_key=(src, node))
+                self._enqueue(t_ns, src, (node,), payload, int(message_id), kind, transmitter_key=(src, node))
         else:
-            self._transmit(t_ns, src, destinations, payload, int(message_id), kind, transmitter_key=src)
+            self._enqueue(t_ns, src, tuple(destinations), payload, int(message_id), kind, transmitter_key=src)
 
     def _check_offer_time(self, t_ns: int) -> int:
         if isinstance(t_ns, bool) or not isinstance(t_ns, (int, np.integer)):
@@ -577,60 +673,158 @@ class Network:
         return distance
 
     def _queue_has_room(self, transmitter: _Transmitter, t_ns: int, wire_bytes: int, params: LinkParams) -> bool:
-        while transmitter.unfinished and transmitter.unfinished[0][0] <= t_ns:
-            transmitter.unfinished.popleft()
-        if params.queue_limit_messages is not None and len(transmitter.unfinished) >= params.queue_limit_messages:
+        on_air = transmitter.free_at_ns > t_ns
+        if params.queue_limit_messages is not None and len(transmitter.queue) + on_air >= params.queue_limit_messages:
             return False
         if params.queue_limit_bytes is not None:
-            queued = sum(size for _, size in transmitter.unfinished)
+            queued = sum(q.wire_total for q in transmitter.queue) + (transmitter.on_air_bytes if on_air else 0)
             if queued + wire_bytes > params.queue_limit_bytes:
                 return False
         return True
 
-    def _transmit(
+    def _enqueue(
         self,
         t_ns: int,
         src: NodeId,
-        destinations: list[NodeId],
+        destinations: tuple[NodeId, ...],
         payload: Union[bytes, Sequence[bytes]],
         message_id: int,
         kind: str,
         transmitter_key: object,
     ) -> None:
+        """Accept a message into its transmitter's queue (or drop it) and attempt it if the transmitter is idle."""
         params = self._links[(src, destinations[0])]
         pieces = self._fragments(payload, params)
-        count = len(pieces)
-        payload_bytes = sum(len(piece) for piece in pieces)
         wire_sizes = [len(piece) + params.frame_overhead_bytes for piece in pieces]
-        wire_total = sum(wire_sizes)
-        tag = MessageTag(src, destinations[0] if len(destinations) == 1 else None, message_id, kind, count,
-                         payload_bytes, wire_total)
+        payload_bytes = sum(len(piece) for piece in pieces)
+        tag = MessageTag(src, destinations[0] if len(destinations) == 1 else None, message_id, kind, len(pieces),
+                         payload_bytes, sum(wire_sizes))
         for node in destinations:
             self._offered += 1
             self._events.message(t_ns, "send", tag._replace(dst=node))
 
-        transmitter = self._transmitters.setdefault(transmitter_key, _Transmitter())
-        if not self._queue_has_room(transmitter, t_ns, wire_total, params):
-            for node in destinations:
-                self._drops["queue_overflow"] += 1
-                self._events.message(t_ns, "drop", tag._replace(dst=node), cause="queue_overflow")
+        transmitter = self._transmitters.setdefault(transmitter_key, _Transmitter(transmitter_key))
+        place = len(transmitter.queue)
+        if params.queue_policy == "replace":
+            place = self._replace_queued(transmitter, t_ns, destinations, kind)
+        if not self._queue_has_room(transmitter, t_ns, tag.wire_bytes, params):
+            self._drop(t_ns, tag, destinations, "queue_overflow")
+            return
+        hearers = self._medium.nodes if self._medium is not None else destinations
+        ranges = {node: self._range_m(src, node, t_ns) for node in hearers if node != src}
+        orders = tuple(range(self._order, self._order + len(destinations)))
+        self._order += len(destinations)
+        queued = _Queued(t_ns, src, destinations, params, pieces, wire_sizes, message_id, kind, tag, orders, ranges)
+        transmitter.queue.insert(place, queued)
+        self._payload_bits_sent[src] = self._payload_bits_sent.get(src, 0) + 8 * payload_bytes * len(destinations)
+        if not transmitter.attempt_pending:
+            self._schedule_attempt(transmitter, max(t_ns, transmitter.free_at_ns))
+        self._run_attempts(t_ns)
+
+    def _replace_queued(self, transmitter: _Transmitter, t_ns: int, destinations: tuple[NodeId, ...], kind: str) -> int:
+        """Drop a queued message of the same stream (cause ``replaced``); the new one's place in the queue."""
+        for index, queued in enumerate(transmitter.queue):
+            if queued.destinations == destinations and queued.kind == kind:
+                del transmitter.queue[index]
+                self._drop(t_ns, queued.tag, destinations, "replaced")
+                return index
+        return len(transmitter.queue)
+
+    def _drop(self, t_ns: int, tag: MessageTag, destinations: Sequence[NodeId], cause: str) -> None:
+        for node in destinations:
+            self._drops[cause] += 1
+            self._events.message(t_ns, "drop", tag._replace(dst=node), cause=cause)
+
+    # ------------------------------------------------------------------ medium access
+
+    def _schedule_attempt(self, transmitter: _Transmitter, t_ns: int) -> None:
+        head = transmitter.queue[0]
+        heapq.heappush(self._attempts, (t_ns, head.orders[0], self._attempt_seq, transmitter.key))
+        self._attempt_seq += 1
+        transmitter.attempt_pending = True
+
+    def _run_attempts(self, t_ns: int) -> None:
+        """Process every transmission attempt due at or before ``t_ns``, in time order."""
+        while self._attempts and self._attempts[0][0] <= t_ns:
+            when, _, _, key = heapq.heappop(self._attempts)
+            transmitter = self._transmitters[key]
+            transmitter.attempt_pending = False
+            self._attempt(transmitter, when)
+
+    def _mac_rng(self, node: NodeId) -> np.random.Generator:
+        rng = self._mac_rngs.get(node)
+        if rng is None:
+            rng = self._mac_rngs[node] = np.random.default_rng([self._seed, node, 0, 1])
+        return rng
+
+    def _attempt(self, transmitter: _Transmitter, s_ns: int) -> None:
+        """The head of the queue at ``s_ns``: put it on the air, make it wait, or drop it (the MAC decides)."""
+        mac = self._mac
+        while transmitter.queue:
+            head = transmitter.queue[0]
+            wait_ns = 0
+            if isinstance(mac, TdmaSchedule):
+                start = mac.transmit_start(head.src, s_ns, airtime_ns(head.wire_sizes, head.params.bitrate_bps))
+                if start is None:
+                    transmitter.queue.popleft()
+                    self._drop(s_ns, head.tag, head.destinations, "slot_overrun")
+                    continue
+                wait_ns = start - s_ns
+                if wait_ns:
+                    self._events.mac(s_ns, "defer", head.src, head.tag, cause="tdma_slot", delay_ns=wait_ns)
+            elif isinstance(mac, AlohaMac) and mac.max_delay_ms > 0 and not head.delayed:
+                head.delayed = True
+                wait_ns = _ms_to_ns(self._mac_rng(head.src).uniform(0.0, mac.max_delay_ms))
+                if wait_ns:
+                    self._events.mac(s_ns, "backoff", head.src, head.tag, cause="aloha_delay", delay_ns=wait_ns)
+            elif isinstance(mac, CsmaMac) and self._channel_busy(head.src, s_ns):
+                if head.backoffs >= mac.max_backoffs:
+                    transmitter.queue.popleft()
+                    self._drop(s_ns, head.tag, head.destinations, "channel_busy")
+                    continue
+                wait_ns = mac.backoff_ns(head.backoffs, self._mac_rng(head.src).random())
+                head.backoffs += 1
+                self._events.mac(s_ns, "backoff", head.src, head.tag, cause="channel_busy", delay_ns=wait_ns)
+            if wait_ns:
+                self._schedule_attempt(transmitter, s_ns + wait_ns)
+                return
+            transmitter.queue.popleft()
+            self._start_transmission(transmitter, head, s_ns)
+            if transmitter.queue:
+                self._schedule_attempt(transmitter, transmitter.free_at_ns)
             return
 
-        # schedule the fragments back to back on the transmitter
-        start = max(t_ns, transmitter.free_at_ns)
+    def _channel_busy(self, node: NodeId, t_ns: int) -> bool:
+        """Carrier sense: does ``node`` hear a transmission at ``t_ns``?"""
+        arrivals = self._arrivals.get(node)
+        if arrivals is None:
+            return False
+        return any(start <= t_ns < end for start, end, _ in arrivals.candidates(t_ns, t_ns))
+
+    def _start_transmission(self, transmitter: _Transmitter, message: _Queued, start_ns: int) -> None:
+        """Put ``message``'s fragments on the air back to back from ``start_ns``; schedule its receptions."""
+        params, src = message.params, message.src
         schedule = []
-        for size in wire_sizes:
+        start = start_ns
+        for size in message.wire_sizes:
             end = start + serialization_ns(size, params.bitrate_bps)
             schedule.append((start, end, self._transmission_ids))
             self._transmission_ids += 1
             start = end
         transmitter.free_at_ns = start
-        transmitter.unfinished.append((start, wire_total))
-        self._wire_bits[src] = self._wire_bits.get(src, 0) + 8 * wire_total
-        self._air_time.extend((src, tx_start, tx_end, 8 * size) for (tx_start, tx_end, _), size in zip(schedule, wire_sizes))
-        self._payload_bits_sent[src] = self._payload_bits_sent.get(src, 0) + 8 * payload_bytes * len(destinations)
-        for index, ((tx_start, _tx_end, _tid), size) in enumerate(zip(schedule, wire_sizes)):
-            self._events.fragment(tx_start, "fragment", tag, index, len(pieces[index]), size)
+        transmitter.on_air_bytes = message.wire_total
+        self._wire_bits[src] = self._wire_bits.get(src, 0) + 8 * message.wire_total
+        self._air_time.extend((src, tx_start, tx_end, 8 * size)
+                              for (tx_start, tx_end, _), size in zip(schedule, message.wire_sizes))
+        rx_deadline = None
+        if isinstance(self._mac, TdmaSchedule):
+            slot = self._mac.slot_start(start_ns)
+            if slot != transmitter.last_slot_ns:
+                transmitter.last_slot_ns = slot
+                self._events.mac(slot, "slot", src, delay_ns=self._mac.slot_ns)
+            rx_deadline = self._mac.reception_deadline_ns(start_ns)
+        for index, ((tx_start, _tx_end, _tid), size) in enumerate(zip(schedule, message.wire_sizes)):
+            self._events.fragment(tx_start, "fragment", message.tag, index, len(message.pieces[index]), size)
         if params.half_duplex:
             turnaround = _ms_to_ns(params.turnaround_ms)
             self._deaf.setdefault(src, _BusyIntervals()).add(schedule[0][0], schedule[-1][1] + turnaround)
@@ -638,23 +832,21 @@ class Network:
             for node in self._medium.nodes:
                 if node == src:
                     continue
-                delay = propagation_ns(self._range_m(src, node, t_ns), params.propagation_speed_mps)
+                delay = propagation_ns(message.ranges[node], params.propagation_speed_mps)
                 arrivals = self._arrivals.setdefault(node, _BusyIntervals())
                 for tx_start, tx_end, tid in schedule:
                     arrivals.add(tx_start + delay, tx_end + delay, tid)
+        for node, order in zip(message.destinations, message.orders):
+            self._schedule_reception(message, schedule, node, order, rx_deadline)
 
-        transmission = _Transmission(t_ns, src, params, pieces, wire_sizes, schedule, message_id, kind)
-        for node in destinations:
-            self._schedule_reception(transmission, node)
-
-    def _schedule_reception(self, tx: _Transmission, dst: NodeId) -> None:
-        t_ns, src, params = tx.offered_ns, tx.src, tx.params
-        pieces, wire_sizes, schedule, message_id, kind = tx.pieces, tx.wire_sizes, tx.schedule, tx.message_id, tx.kind
+    def _schedule_reception(self, message: _Queued, schedule: list[tuple[int, int, int]], dst: NodeId, order: int,
+                            rx_deadline_ns: Optional[int]) -> None:
+        params, src = message.params, message.src
         pair = self._pair(src, dst)
-        range_m = self._range_m(src, dst, t_ns)
+        range_m = message.ranges[dst]
         delay = propagation_ns(range_m, params.propagation_speed_mps)
         fragments = []
-        for index, (piece, size, (tx_start, tx_end, tid)) in enumerate(zip(pieces, wire_sizes, schedule)):
+        for index, (piece, size, (tx_start, tx_end, tid)) in enumerate(zip(message.pieces, message.wire_sizes, schedule)):
             fragments.append(
                 _Fragment(
                     index=index,
@@ -672,22 +864,22 @@ class Network:
         if not params.reorder:
             delivery = max(delivery, pair.last_delivery_ns)
             pair.last_delivery_ns = delivery
-        message = _InFlight(
-            order=self._order,
+        in_flight = _InFlight(
+            order=order,
             src=src,
             dst=dst,
-            message_id=message_id,
-            kind=kind,
-            offered_ns=t_ns,
+            message_id=message.message_id,
+            kind=message.kind,
+            offered_ns=message.offered_ns,
             delivery_ns=delivery,
             range_m=range_m,
             params=params,
             fragments=fragments,
+            rx_deadline_ns=rx_deadline_ns,
         )
-        heapq.heappush(self._pending, (delivery, self._order, message))
-        heapq.heappush(self._rx_starts, (fragments[0].rx_start_ns, self._order))
-        self._pending_orders.add(self._order)
-        self._order += 1
+        heapq.heappush(self._pending, (delivery, order, in_flight))
+        heapq.heappush(self._rx_starts, (fragments[0].rx_start_ns, order))
+        self._pending_orders.add(order)
 
     @staticmethod
     def _draw_loss(pair: _PairState, params: LinkParams, range_m: float) -> bool:
@@ -752,6 +944,7 @@ class Network:
         if t_ns < self._watermark_ns:
             raise LinkError(f"deliveries_until({t_ns}) is before an earlier query ({self._watermark_ns} ns)")
         self._watermark_ns = t_ns
+        self._run_attempts(t_ns)
         delivered = []
         while self._pending and self._pending[0][0] <= t_ns:
             _, order, message = heapq.heappop(self._pending)
@@ -766,6 +959,8 @@ class Network:
         if fragment.randomly_lost:
             return "loss"
         start, end = fragment.rx_start_ns, fragment.rx_end_ns
+        if message.rx_deadline_ns is not None and end > message.rx_deadline_ns:
+            return "outside_slot"
         if message.params.half_duplex and message.dst in self._deaf:
             for deaf_start, deaf_end, _ in self._deaf[message.dst].candidates(start, end):
                 if deaf_start < end and start < deaf_end or deaf_start <= start < deaf_end:

@@ -26,8 +26,17 @@ Encodings (payload layout: eta row-major, then theta row-major, little endian)
     included, exact integer arithmetic); ``min(M, K) * 6 * 4`` bytes. The receiver
     interpolates linearly (in float64, stored as float32) back to K knots; the sent
     knots come back bit for bit.
+``quantised:M`` (or a mapping ``{kind: quantised, knots: M, position: {range, bits},
+heading: {range, bits}}``)
+    The same M knots as fixed-point values relative to the sender's first
+    planned pose, with declared ranges and bit counts
+    (:mod:`links.negotiation.quantise`): with the defaults (1 cm, 0.088 deg)
+    ``12 + ceil((2M - 1) * 36 / 8)`` bytes, 62 for M = 6. Each value comes back
+    within half a quantum; a value outside its range is rejected by the encoder.
+    Interpolated back to K knots like ``knots:M``. A decoder accepts it only with
+    the same layout configured (``NegotiationDecoder(..., encoding=...)``).
 
-Decoded arrays are float32 (shape (K, 3)), float64 for ``float64``.
+Decoded arrays are float32 (shape (K, 3)), float64 for ``float64`` and ``quantised``.
 
 Frames and signing
 ------------------
@@ -65,6 +74,7 @@ import numpy as np
 
 from links.errors import LinkConfigError, LinkError
 from links.negotiation.dialect import load_dialect
+from links.negotiation.quantise import DEFAULT_HEADING, DEFAULT_POSITION, QuantisedField, QuantisedLayout
 
 HEADER_BYTES = 10
 CRC_BYTES = 2
@@ -86,7 +96,9 @@ SIGNING_EPOCH_UNIX_S = 1_420_070_400  # 2015-01-01T00:00:00Z
 DEFAULT_TIMESTAMP_BASE = (1_767_225_600 - SIGNING_EPOCH_UNIX_S) * SIGNING_UNITS_PER_S  # 2026-01-01
 """Signing timestamp at virtual time 0: a fixed date, so runs are reproducible."""
 
-ENCODING_IDS = MappingProxyType({"paper": 0, "float16": 1, "knots": 2, "float64": 3})
+ENCODING_IDS = MappingProxyType({"paper": 0, "float16": 1, "knots": 2, "float64": 3, "quantised": 4})
+#: Encodings that send M of the K knots (``encoding_param`` = M on the wire).
+_KNOT_SUBSET_ENCODINGS = ("knots", "quantised")
 ENCODING_NAMES = MappingProxyType({value: name for name, value in ENCODING_IDS.items()})
 REJECT_REASONS = (
     "malformed",
@@ -123,43 +135,77 @@ _WHOLE_TRAJECTORY_DTYPES = {"paper": "<f4", "float64": "<f8", "float16": "<f2"}
 
 @dataclass(frozen=True)
 class Encoding:
-    """A payload encoding: ``paper``, ``float64``, ``float16`` or ``knots`` with ``knots`` = M."""
+    """A payload encoding: ``paper``, ``float64``, ``float16``, ``knots`` or ``quantised`` (with ``knots`` = M)."""
 
-    name: Literal["paper", "float64", "float16", "knots"]
+    name: Literal["paper", "float64", "float16", "knots", "quantised"]
     knots: int = 0
+    layout: Optional[QuantisedLayout] = None
 
     @classmethod
-    def parse(cls, spec: Union[str, Encoding], path: str = "encoding") -> Encoding:
-        """``"paper"``, ``"float64"``, ``"float16"`` or ``"knots:M"`` (2 <= M <= 255) into an :class:`Encoding`.
+    def parse(cls, spec: Union[str, Mapping, Encoding], path: str = "encoding") -> Encoding:
+        """``"paper"``, ``"float64"``, ``"float16"``, ``"knots:M"``, ``"quantised:M"`` or a quantised mapping.
 
         Raises
         ------
         links.errors.LinkConfigError
-            Naming ``path`` and the known encodings.
+            Naming ``path`` (and the field) and the known encodings.
         """
         if isinstance(spec, Encoding):
             return spec
+        if isinstance(spec, Mapping):
+            return cls._parse_quantised(spec, path)
         text = str(spec).strip()
         if text in _WHOLE_TRAJECTORY_DTYPES:
             return cls(text)
-        if text.startswith("knots:"):
-            try:
-                count = int(text.split(":", 1)[1])
-            except ValueError:
-                count = -1
-            if 2 <= count <= 255:
+        name, colon, count_text = text.partition(":")
+        if colon and name in _KNOT_SUBSET_ENCODINGS:
+            count = _knot_count(count_text)
+            if count is None:
+                raise LinkConfigError(f"{path}: {name}:M needs an integer 2 <= M <= 255, got {spec!r}")
+            if name == "knots":
                 return cls("knots", count)
-            raise LinkConfigError(f"{path}: knots:M needs an integer 2 <= M <= 255, got {spec!r}")
-        raise LinkConfigError(f"{path}: unknown encoding {spec!r}; known: paper, float64, float16, knots:M")
+            return cls("quantised", count, QuantisedLayout(count))
+        raise LinkConfigError(
+            f"{path}: unknown encoding {spec!r}; known: paper, float64, float16, knots:M, quantised:M "
+            "(or a mapping {kind: quantised, knots: M, position: {range, bits}, heading: {range, bits}})")
+
+    @classmethod
+    def _parse_quantised(cls, spec: Mapping, path: str) -> Encoding:
+        unknown = sorted(set(spec) - {"kind", "knots", "position", "heading"})
+        if spec.get("kind") != "quantised" or unknown:
+            raise LinkConfigError(f"{path}: a mapping encoding is {{kind: quantised, knots, position, heading}}, got {dict(spec)!r}")
+        count = _knot_count(spec.get("knots"))
+        if count is None:
+            raise LinkConfigError(f"{path}.knots: expected an integer 2 <= M <= 255, got {spec.get('knots')!r}")
+        position = QuantisedField.parse(spec.get("position", DEFAULT_POSITION.describe()), f"{path}.position", "m")
+        heading = QuantisedField.parse(spec.get("heading", DEFAULT_HEADING.describe()), f"{path}.heading", "rad")
+        return cls("quantised", count, QuantisedLayout(count, position, heading))
 
     def __str__(self) -> str:
+        if self.name == "quantised":
+            layout = self.layout
+            return (f"quantised:{self.knots} (positions +-{layout.position.range:g} m in {layout.position.bits} bits, "
+                    f"headings +-{layout.heading.range:g} rad in {layout.heading.bits} bits)")
         return f"knots:{self.knots}" if self.name == "knots" else self.name
 
     def payload_bytes(self, horizon_knots: int) -> int:
         """Payload size for a trajectory of ``horizon_knots`` knots."""
         if self.name == "knots":
             return min(self.knots, horizon_knots) * 24
+        if self.name == "quantised":
+            return self.layout.payload_bytes(len(knot_indices(horizon_knots, self.knots)))
         return horizon_knots * 6 * np.dtype(_WHOLE_TRAJECTORY_DTYPES[self.name]).itemsize
+
+
+def _knot_count(value: object) -> Optional[int]:
+    """M of ``knots:M`` / ``quantised:M`` if it is an integer 2..255, else None."""
+    if isinstance(value, bool):
+        return None
+    try:
+        count = int(value)
+    except (TypeError, ValueError):
+        return None
+    return count if 2 <= count <= 255 and str(value).strip().lstrip("+").isdigit() else None
 
 
 def knot_indices(horizon_knots: int, sent_knots: int) -> np.ndarray:
@@ -235,6 +281,9 @@ def _check_int(name: str, value: object, low: int, high: int) -> None:
 def encode_payload(message: WireMessage, encoding: Union[str, Encoding] = "paper") -> bytes:
     """The application payload of ``message`` (what :func:`payload_bits` counts)."""
     chosen = Encoding.parse(encoding)
+    if chosen.name == "quantised":
+        indices = knot_indices(message.horizon_knots, chosen.knots)
+        return chosen.layout.encode(message.eta[indices], message.theta[indices])
     if chosen.name in _WHOLE_TRAJECTORY_DTYPES:
         parts = (message.eta, message.theta)
         dtype = _WHOLE_TRAJECTORY_DTYPES[chosen.name]
@@ -263,11 +312,19 @@ def decode_payload(payload: bytes, encoding: Encoding, horizon_knots: int) -> tu
         values = np.frombuffer(payload, dtype=dtype).reshape(2, horizon_knots, 3).astype(out_dtype)
         return values[0].copy(), values[1].copy()
     indices = knot_indices(horizon_knots, encoding.knots)
+    if encoding.name == "quantised":
+        eta, theta = encoding.layout.decode(payload, len(indices))
+        return _interpolated(np.stack([eta, theta]), indices, horizon_knots, np.float64)
     sent = np.frombuffer(payload, dtype="<f4").reshape(2, len(indices), 3)
+    return _interpolated(sent, indices, horizon_knots, np.float32)
+
+
+def _interpolated(sent: np.ndarray, indices: np.ndarray, horizon_knots: int, dtype) -> tuple[np.ndarray, np.ndarray]:
+    """eta and theta at all K knots from their values ``sent`` (2, M, 3) at knots ``indices``, linearly."""
     if len(indices) == horizon_knots:
-        return sent[0].astype(np.float32), sent[1].astype(np.float32)
+        return sent[0].astype(dtype), sent[1].astype(dtype)
     grid = np.arange(horizon_knots, dtype=np.float64)
-    full = np.empty((2, horizon_knots, 3), dtype=np.float32)
+    full = np.empty((2, horizon_knots, 3), dtype=dtype)
     for which in range(2):
         for column in range(3):
             full[which, :, column] = np.interp(grid, indices, sent[which, :, column].astype(np.float64))
@@ -312,6 +369,22 @@ class EncodedMessage:
     def frame_bits(self) -> int:
         """Bits of all frames (payload + MAVLink header, CRC and signature)."""
         return 8 * sum(len(frame) for frame in self.frames)
+
+
+def frame_sizes(encoding: Union[str, Mapping, Encoding], horizon_knots: int,
+                max_frame_bytes: Optional[int] = None) -> list[int]:
+    """Bytes of each frame of one message, at most (MAVLink 2 may truncate trailing zero bytes).
+
+    What a TDMA slot must carry (:func:`links.modem.mac.tdma_schedule`): the
+    same split into frames as :meth:`NegotiationEncoder.encode` makes.
+    """
+    frame_limit = MAX_FRAME_BYTES if max_frame_bytes is None else min(int(max_frame_bytes), MAX_FRAME_BYTES)
+    if frame_limit < MIN_FRAME_BYTES:
+        raise LinkError(f"max_frame_bytes {max_frame_bytes} is below the smallest signed DMPC frame ({MIN_FRAME_BYTES} bytes)")
+    chunk = frame_limit - FRAME_OVERHEAD_BYTES - FRAGMENT_FIELDS_BYTES
+    payload = Encoding.parse(encoding).payload_bytes(horizon_knots)
+    pieces = [min(chunk, payload - start) for start in range(0, payload, chunk)] or [0]
+    return [FRAME_OVERHEAD_BYTES + FRAGMENT_FIELDS_BYTES + piece for piece in pieces]
 
 
 class NegotiationEncoder:
@@ -441,11 +514,19 @@ class NegotiationDecoder:
     max_pending
         Incomplete messages kept for reassembly; the oldest is dropped beyond
         this (counted in :attr:`incomplete_evicted`).
+    encoding
+        The scenario's encoding. Frames in a self-describing encoding (paper,
+        float64, float16, knots) decode whatever it is; a ``quantised`` frame
+        decodes only with a quantised ``encoding`` of the same M here (its
+        ranges and bits are not on the wire), else it is ``invalid_content``.
     """
 
-    def __init__(self, key: Union[str, bytes], *, max_pending: int = 64) -> None:
+    def __init__(self, key: Union[str, bytes], *, max_pending: int = 64,
+                 encoding: Union[str, Mapping, Encoding, None] = None) -> None:
         if max_pending < 1:
             raise LinkError(f"max_pending must be >= 1, got {max_pending}")
+        configured = None if encoding is None else Encoding.parse(encoding)
+        self._quantised = configured if configured is not None and configured.name == "quantised" else None
         self._dialect = load_dialect()
         self._key = signing_key(key)
         self._mav = self._dialect.MAVLink(None)
@@ -575,14 +656,18 @@ class NegotiationDecoder:
             and fragment.data_len <= MAX_DATA_BYTES
             and fragment.horizon_knots >= 1
             and name is not None
-            and ((name == "knots") == (fragment.encoding_param != 0))
-            and (name != "knots" or 2 <= fragment.encoding_param <= 255)
+            and ((name in _KNOT_SUBSET_ENCODINGS) == (fragment.encoding_param != 0))
+            and (name not in _KNOT_SUBSET_ENCODINGS or 2 <= fragment.encoding_param <= 255)
+            and (name != "quantised" or (self._quantised is not None and fragment.encoding_param == self._quantised.knots))
         )
         if not valid:
             self._reject("invalid_content")
             return None
         self.frames_accepted += 1
-        encoding = Encoding(name, fragment.encoding_param) if name == "knots" else Encoding(name)
+        if name == "quantised":
+            encoding = self._quantised
+        else:
+            encoding = Encoding(name, fragment.encoding_param) if name == "knots" else Encoding(name)
         header = (
             fragment.step,
             fragment.negotiation_round,
