@@ -215,11 +215,14 @@ class DmpcAgent:
                 self.lam = {k: shift_knots(v, shift) for k, v in self.lam.items()}
                 self.mu = {k: shift_knots(v, shift) for k, v in self.mu.items()}
 
-    def solve_round(self, round_index: int) -> NegotiationMessage:
+    def solve_round(self, round_index: int, last_of_step: bool | None = None) -> NegotiationMessage:
         """Solve the local problem (25) with the current duals; return the message to send.
 
-        On a solver failure the agent keeps its shifted previous solution, counts
-        a fallback, and still sends (its neighbours then see the old plan).
+        ``last_of_step`` says whether this solve gives the step's control (it is
+        then solved to convergence; earlier rounds may take a real-time step);
+        default: round ``L - 1`` of Algorithm 1 is the last. On a solver failure
+        the agent keeps its shifted previous solution, counts a fallback, and
+        still sends (its neighbours then see the old plan).
         """
         self._round = round_index
         # Same vector as nlp.pack({...}) builds, without the per-call dict walk.
@@ -237,7 +240,8 @@ class DmpcAgent:
             w0[sx] = self._X.ravel()
             w0[st] = self._Theta.ravel()
         # (positional: the intermediate flag by keyword costs a third of a microsecond each round)
-        result = self.solver.solve(p, w0, self._lam_g, round_index < self._last_round)
+        intermediate = round_index < self._last_round if last_of_step is None else not last_of_step
+        result = self.solver.solve(p, w0, self._lam_g, intermediate)
         if self.counters.record(result):
             w = self._w0 = result.w
             N = self.mpc.N

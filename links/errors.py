@@ -26,6 +26,10 @@ class LinkError(LinksError):
     """A network or codec misuse at run time (time going backwards, an unknown link, a bad message)."""
 
 
+class EncodingRangeError(LinkError):
+    """A value falls outside the declared range of a quantised field: the message cannot be encoded."""
+
+
 class BusError(LinksError):
     """A thruster bus (CAN or MAVLink) could not be opened or failed while running."""
 

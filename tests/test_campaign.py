@@ -59,6 +59,22 @@ def test_grid_list_and_cases_expand_with_run_ids_of_the_resolved_config():
     assert listed.axes == {"controller.L": [1, 2, 3, 4], "seed": [0, 1, 2, 9]}
 
 
+def test_a_bundle_axis_sets_several_paths_per_value_and_is_one_column():
+    protocol = {"set": [{"controller.L": 1, "network.encoding": "paper"},
+                        {"controller.L": 3, "network.encoding": "quantised:6", "network.preset": "ideal"}],
+                "labels": ["one round", "three rounds, compact"]}
+    campaign = campaign_from_dict(tiny_campaign(sweep={"axes": {"protocol": protocol, "seed": [0, 1]}}))
+    assert campaign.axes == {"protocol": ["one round", "three rounds, compact"], "seed": [0, 1]}
+    assert [c.values for c in campaign.cases][2] == {"protocol": "three rounds, compact", "seed": 0}
+    third = load_scenario("docking", ["duration_s=0.5", "controller.N=5", "controller.backend=ipopt", "controller.L=3",
+                                      "network.encoding=quantised:6", "network.preset=ideal"])
+    assert campaign.cases[2].run_id == third.run_id()
+    with pytest.raises(ConfigError, match="its bundles set .'controller.L'., which another axis also sweeps"):
+        campaign_from_dict(tiny_campaign(sweep={"axes": {"protocol": protocol, "controller.L": [1, 2]}}))
+    with pytest.raises(ConfigError, match="either values .* or set"):
+        campaign_from_dict(tiny_campaign(sweep={"axes": {"protocol": {"values": [1], "set": [{"seed": 1}]}}}))
+
+
 @pytest.mark.parametrize(
     ("sweep", "expected"),
     [

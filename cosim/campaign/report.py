@@ -12,7 +12,9 @@ Figures (PNG, matplotlib Agg):
 
 The report also has a per-axis summary, the worst cases (failed first, then not
 docked, then the largest bearing violation and final distance) and every failed
-run's error.
+run's error. Runs that negotiated over a modem add the figures and the table of
+:mod:`cosim.campaign.protocols` (t_dock against wire rate with Pareto fronts,
+data-age distributions, protocols by modem), grouped by the heatmaps' axes.
 """
 
 from __future__ import annotations
@@ -26,6 +28,14 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from cosim.campaign.protocols import (  # noqa: E402
+    draw_data_age,
+    draw_pareto,
+    has_link_metrics,
+    protocol_table,
+    step_data_ages,
+    with_wire_rate,
+)
 from cosim.campaign.store import read_manifest, read_runs  # noqa: E402
 from cosim.errors import ConfigError  # noqa: E402
 from cosim.results.files import write_text_atomic  # noqa: E402
@@ -190,10 +200,20 @@ def write_report(directory: Path, x: str | None = None, y: str | None = None, li
         raise ConfigError(f"{directory}: runs.parquet has no runs yet")
     axes: dict[str, list] = {a: v for a, v in manifest.get("axes", {}).items() if a in df.columns}
     x, y, line = _choose_axes(df, axes, directory, x, y, line)
-    df = _prepare(df)
+    df = with_wire_rate(_prepare(df))
     figures = _draw_figures(df, axes, directory / FIGURES, x, y, line)
+    order = lambda frame, column: _order(frame, column, axes)  # noqa: E731
+    link_lines: list[str] = []
+    if has_link_metrics(df):
+        draw_pareto(directory / FIGURES / "pareto_wire_rate.png", df, x, y, order)
+        figures.append((f"t_dock against wire rate, a Pareto front per {x}", "pareto_wire_rate.png"))
+        ages = step_data_ages(directory, df["run_id"])
+        if ages:
+            draw_data_age(directory / FIGURES / "data_age.png", df, ages, x, y, order)
+            figures.append((f"data age distribution per {x}", "data_age.png"))
+        link_lines = protocol_table(df, x, y, order, _fmt)
     lines = _summary_lines(df, manifest, axes, directory, x, y)
-    lines += ["## Figures", ""]
+    lines += link_lines + ["## Figures", ""]
     for title, name in figures:
         lines += [f"### {title}", "", f"![{title}]({FIGURES}/{name})", ""]
     lines += _axis_lines(df, axes) + _worst_lines(df, list(axes), worst) + _failed_lines(df, list(axes))

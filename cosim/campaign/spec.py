@@ -16,6 +16,11 @@ axes over dotted config paths (the same paths as ``cosim run --set``)::
         plant.vehicle.current_ne: # values may be lists or mappings; labels name them
           values: [[0, 0], [0.05, 0]]
           labels: [still, current]
+        protocol:                 # a bundle axis (not a config path): each value sets several paths
+          set:
+            - {negotiation.protocol: paper, network.encoding: paper}
+            - {negotiation.protocol: delay_tolerant, network.encoding: "quantised:6"}
+          labels: [paper, delay-tolerant]
     cases:                        # optional explicit cases, appended after the axes'
       - {controller.L: 3, seed: 7}
 
@@ -50,21 +55,39 @@ from cosim.errors import ConfigError
 
 
 class AxisSpec(StrictModel):
-    """One sweep axis: values (any YAML) and optional labels for tables and figures."""
+    """One sweep axis: values (any YAML) of its config path, or bundles of several paths, with optional labels.
 
-    values: list[Any] = Field(min_length=1)
+    An axis with ``set`` is a *bundle axis*: its name is a column of the runs
+    table, not a config path, and each of its values is a mapping of dotted
+    paths to values that one case sets together (a protocol is a negotiation,
+    a MAC and an encoding at once).
+    """
+
+    values: list[Any] | None = Field(None, min_length=1)
+    set: list[dict[str, Any]] | None = Field(None, min_length=1)
     labels: list[str] | None = None
 
     @model_validator(mode="after")
     def _labels_match(self) -> "AxisSpec":
-        if self.labels is not None and len(self.labels) != len(self.values):
-            raise ValueError(f"labels: {len(self.labels)} labels for {len(self.values)} values")
+        if (self.values is None) == (self.set is None):
+            raise ValueError("an axis has either values (of its config path) or set (bundles of paths), not both")
+        if self.labels is not None and len(self.labels) != len(self.choices):
+            raise ValueError(f"labels: {len(self.labels)} labels for {len(self.choices)} values")
         return self
+
+    @property
+    def choices(self) -> list[Any]:
+        """The axis's values, or its bundles."""
+        return self.values if self.values is not None else self.set
+
+    def overrides(self, path: str, k: int) -> dict[str, Any]:
+        """The dotted paths and values value ``k`` of the axis sets."""
+        return dict(self.set[k]) if self.set is not None else {path: self.values[k]}
 
     def label(self, k: int) -> Any:
         if self.labels is not None:
             return self.labels[k]
-        return value_label(self.values[k])
+        return value_label(self.choices[k])
 
 
 class SweepSpec(StrictModel):
@@ -83,9 +106,14 @@ class SweepSpec(StrictModel):
     @model_validator(mode="after")
     def _zipped_lengths(self) -> "SweepSpec":
         if self.mode == "list" and self.axes:
-            lengths = {path: len(a.values) for path, a in self.axes.items()}
+            lengths = {path: len(a.choices) for path, a in self.axes.items()}
             if len(set(lengths.values())) > 1:
                 raise ValueError(f"axes: mode 'list' zips the axes, which need the same length; got {lengths}")
+        for name, axis in self.axes.items():
+            for bundle in axis.set or []:
+                clash = sorted(p for p in bundle if p in self.axes and p != name)
+                if clash:
+                    raise ValueError(f"axes.{name}: its bundles set {clash}, which another axis also sweeps")
         return self
 
 
@@ -237,15 +265,17 @@ def _expand(spec: CampaignSpec) -> tuple[list[tuple[dict, dict, str]], dict[str,
     """(overrides, column values, description) per case, and each axis's labels in order."""
     sweep = spec.sweep
     paths = list(sweep.axes)
-    axes = {p: [sweep.axes[p].label(k) for k in range(len(sweep.axes[p].values))] for p in paths}
+    axes = {p: [sweep.axes[p].label(k) for k in range(len(sweep.axes[p].choices))] for p in paths}
     out: list[tuple[dict, dict, str]] = []
     if paths:
-        sizes = [range(len(sweep.axes[p].values)) for p in paths]
+        sizes = [range(len(sweep.axes[p].choices)) for p in paths]
         combos = itertools.product(*sizes) if sweep.mode == "grid" else zip(*sizes)
         for ks in combos:
-            overrides = {p: sweep.axes[p].values[k] for p, k in zip(paths, ks)}
+            overrides: dict[str, Any] = {}
+            for p, k in zip(paths, ks):
+                overrides.update(sweep.axes[p].overrides(p, k))
             values = {p: sweep.axes[p].label(k) for p, k in zip(paths, ks)}
-            origin = ", ".join(f"sweep axis {p} = {value_label(sweep.axes[p].values[k])}" for p, k in zip(paths, ks))
+            origin = ", ".join(f"sweep axis {p} = {value_label(sweep.axes[p].choices[k])}" for p, k in zip(paths, ks))
             out.append((overrides, values, origin))
     for k, case in enumerate(spec.cases):
         values = {p: value_label(v) for p, v in case.items()}

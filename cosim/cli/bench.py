@@ -16,6 +16,7 @@ from benchmarks.campaign import bench_campaign_command
 from benchmarks.dmpc import SCALING_BACKENDS, bench_dmpc_command, bench_scaling_command
 from benchmarks.master import bench_master_command
 from benchmarks.network import bench_network_command
+from benchmarks.protocols import bench_protocols_command
 
 bench_app = typer.Typer(invoke_without_command=True, help="Benchmarks (ratios measured side by side).")
 
@@ -39,3 +40,4 @@ bench_app.command("scaling")(bench_scaling_command)
 bench_app.command("master")(bench_master_command)
 bench_app.command("campaign")(bench_campaign_command)
 bench_app.command("network")(bench_network_command)
+bench_app.command("protocols")(bench_protocols_command)

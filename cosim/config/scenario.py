@@ -146,12 +146,6 @@ class NetworkConfig(BaseModel):
         """The link parameters given next to ``preset``."""
         return dict(self.model_extra or {})
 
-    @field_validator("mac")
-    @classmethod
-    def _known_mac(cls, value: Any) -> Any:
-        parse_mac_config(value, "mac")  # (a LinkConfigError is a ValueError: reported as a field error)
-        return value
-
     def links(self, edges: list[tuple[str, str]]) -> dict[tuple[str, str], LinkParams]:
         """Every directed link ``(src, dst)`` by vehicle name: the preset, its overrides, the per-edge ones."""
         base = resolve_link(self.preset, self.link_overrides(), path="network")
@@ -200,17 +194,19 @@ class NegotiationConfig(StrictModel):
         description="Event-triggered sending: send only when the plan moved this far [m] since it was last "
                     "transmitted (or keepalive_rounds passed); null sends every send_period_rounds.")
     keepalive_rounds: Optional[int] = Field(None, ge=1, description="With send_threshold_m: send at least this often.")
-    dual_step_scale: Union[Literal["elapsed"], Annotated[float, Field(gt=0, allow_inf_nan=False)]] = Field(
-        "elapsed", description="kappa and gamma multiplier of a dual step: 'elapsed' (rounds since that neighbour's "
-                               "data last stepped, at most max_dual_step_scale) or a fixed factor.")
-    max_dual_step_scale: float = Field(10.0, ge=1, allow_inf_nan=False)
+    dual_step_scale: Literal["elapsed", "fixed"] = Field(
+        "elapsed", description="How a dual step's kappa and gamma are scaled: by the rounds since that neighbour's data "
+                               "last stepped (elapsed, at most max_dual_step_scale), or not (fixed); times dual_step_gain.")
+    dual_step_gain: float = Field(1.0, gt=0, allow_inf_nan=False, description="Factor on the scaled dual steps.")
+    max_dual_step_scale: float = Field(20.0, ge=1, allow_inf_nan=False, description="Cap of the elapsed rounds.")
     own_plan: Literal["transmitted", "current"] = Field(
         "transmitted", description="The own side of a dual step: the plan last transmitted, or the current solution.")
 
     @model_validator(mode="after")
     def _fields_of_the_protocol(self) -> "NegotiationConfig":
-        if self.protocol == "paper":
-            extra = sorted(self.model_fields_set - {"protocol"})
+        if self.protocol == "paper":  # (a resolved config repeats the defaults: only changed fields count)
+            extra = sorted(name for name, field in type(self).model_fields.items()
+                           if name != "protocol" and getattr(self, name) != field.default)
             if extra:
                 raise ValueError(f"{extra} belong to protocol delay_tolerant; protocol paper uses controller.L")
         if self.keepalive_rounds is not None and self.send_threshold_m is None:

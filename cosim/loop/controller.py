@@ -83,12 +83,16 @@ class Controller:
         return {n: a.control() for n, a in self.agents.items()}
 
     def row_fields(self) -> dict[str, float]:
-        """Per agent, for the step's record: max |dual| per camera and edge, stale rounds and fallbacks so far."""
+        """Per agent, for the step's record: max |dual| per camera and edge, stale rounds and fallbacks so far,
+        the age of the neighbour data its last solve used (ms; NaN before any) and its dual steps so far."""
         row: dict[str, float] = {}
+        ages = self.protocol.latest_data_age_ns if self.agents else {}
         for name, agent in self.agents.items():
             row.update({f"{name}.{k}": v for k, v in agent.dual_norms().items()})
             row[f"{name}.stale_rounds"] = agent.counters.stale_rounds
             row[f"{name}.fallbacks"] = agent.counters.fallbacks
+            row[f"{name}.data_age_ms"] = float("nan") if ages[name] is None else ages[name] / 1e6
+            row[f"{name}.dual_updates"] = agent.counters.dual_updates
         return row
 
     def counters(self) -> dict:

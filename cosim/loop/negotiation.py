@@ -48,6 +48,9 @@ from cosim.loop.transports import Transport
 class NegotiationProtocol(Protocol):
     """One control period of negotiation among every agent (after their ``begin_step``)."""
 
+    #: Per agent: the age of the oldest neighbour plan its latest solve used (ns), None before any.
+    latest_data_age_ns: dict[str, int | None]
+
     def negotiate(self, step: int, t_ns: int) -> None: ...
 
     def counters(self) -> dict:
@@ -82,6 +85,8 @@ class _Rounds:
         self._step = 0
         self._sent_ns: dict[tuple[str, int, int], int] = {}
         self.data_ages_ns: list[int] = []
+        #: Per agent: the age of the oldest neighbour plan its latest solve used (ns), None before any.
+        self.latest_data_age_ns: dict[str, int | None] = dict.fromkeys(agents)
 
     def negotiate(self, step: int, t_ns: int) -> None:
         """The step's rounds: solve and send, deliver, close with dual steps."""
@@ -104,10 +109,11 @@ class _Rounds:
 
     def _send_round(self, r: int, round_start: int) -> int:
         """Every agent solves round ``r``; those whose send rule says so send. Returns when the last solve ended."""
+        last = r == self.rounds - 1
         if not self.charge_solver_time:  # every agent sends at the round's start, in agent order
             for agent in self.agents.values():
                 self._record_data_ages(agent, round_start)
-                message = agent.solve_round(r)
+                message = agent.solve_round(r, last)
                 if self._wants_to_send(agent, message, r):
                     self._send(round_start, agent, message)
             return round_start
@@ -115,7 +121,7 @@ class _Rounds:
         for agent in self.agents.values():
             self._record_data_ages(agent, round_start)
             n_solves = len(agent.counters.solve_times_s)
-            message = agent.solve_round(r)
+            message = agent.solve_round(r, last)
             done_ns = round_start + to_ns(agent.counters.solve_times_s[n_solves])
             outgoing.append((done_ns, agent, message, self._wants_to_send(agent, message, r)))
         outgoing.sort(key=lambda item: item[0])  # (stable: agents that finish together go in order)
@@ -126,16 +132,19 @@ class _Rounds:
         return self._busy_until_ns
 
     def _send(self, t_ns: int, agent: DmpcAgent, message: NegotiationMessage) -> None:
-        self.transport.send(t_ns, message)
-        self._sent_ns[(message.sender, message.step, message.round)] = t_ns
-        agent.transmitted(message)
+        if self.transport.send(t_ns, message):
+            self._sent_ns[(message.sender, message.step, message.round)] = t_ns
+            agent.transmitted(message)
 
     def _record_data_ages(self, agent: DmpcAgent, solve_ns: int) -> None:
         """The age of every neighbour plan ``agent`` holds, at a solve that uses it."""
+        oldest = None
         for message in agent.inbox.values():
             sent = self._sent_ns.get((message.sender, message.step, message.round))
             if sent is not None:
                 self.data_ages_ns.append(solve_ns - sent)
+                oldest = solve_ns - sent if oldest is None else max(oldest, solve_ns - sent)
+        self.latest_data_age_ns[agent.name] = oldest
 
     def _receive(self, receiver: str, message: NegotiationMessage) -> None:
         self.agents[receiver].receive(message)
@@ -218,11 +227,11 @@ class DelayTolerant(_Rounds):
     def _step_scale(self, receiver: str, sender: str, now: int) -> float:
         """kappa and gamma multiplier for a step with ``sender``'s fresh data."""
         cfg = self.config
-        if cfg.dual_step_scale != "elapsed":
-            return float(cfg.dual_step_scale)
+        if cfg.dual_step_scale == "fixed":
+            return cfg.dual_step_gain
         last = self._last_step_round.get((receiver, sender))
-        elapsed = 1 if last is None else now - last
-        return float(min(elapsed, cfg.max_dual_step_scale))
+        elapsed = 1 if last is None else now - last  # (the first step with its data: unscaled)
+        return cfg.dual_step_gain * min(elapsed, cfg.max_dual_step_scale)
 
 
 def make_protocol(config: NegotiationConfig, agents: Mapping[str, DmpcAgent], transport: Transport, period_ns: int,

@@ -16,6 +16,7 @@ import pyarrow as pa
 from controllers.agent import NegotiationMessage
 from controllers.problem import DockingProblem
 from cosim.config.scenario import ScenarioConfig
+from links.errors import EncodingRangeError
 from links.modem.events import EVENTS_SCHEMA
 from links.modem.network import Network, SharedMedium
 from links.modem.presets import resolve_link
@@ -30,7 +31,9 @@ from links.negotiation.codec import (
 class Transport(Protocol):
     """Moves :class:`NegotiationMessage` objects on the virtual clock."""
 
-    def send(self, t_ns: int, message: NegotiationMessage) -> None: ...
+    def send(self, t_ns: int, message: NegotiationMessage) -> bool:
+        """Hand ``message`` to the link at ``t_ns``; False if it could not be sent (and was counted)."""
+        ...
 
     def deliveries_until(self, t_ns: int) -> list[tuple[str, NegotiationMessage]]:
         """(receiver, message) pairs delivered at or before ``t_ns``, in arrival order."""
@@ -63,11 +66,12 @@ class InProcessTransport:
     def update_positions(self, states: dict[str, np.ndarray]) -> None:
         """Ranges do not matter to an ideal link."""
 
-    def send(self, t_ns: int, message: NegotiationMessage) -> None:
+    def send(self, t_ns: int, message: NegotiationMessage) -> bool:
         for receiver in self.neighbours[message.sender]:
             self.messages_sent += 1
             self._queue.append((t_ns, receiver, message))
             self.payload_bits_sent[message.sender] += self.payload_bits_per_message
+        return True
 
     def deliveries_until(self, t_ns: int) -> list[tuple[str, NegotiationMessage]]:
         due = [(r, m) for (t, r, m) in self._queue if t <= t_ns]
@@ -151,12 +155,14 @@ class NetworkTransport:
         self.payload_bits_sent = dict.fromkeys(node_ids, 0)
         self.rejected_events: list[dict] = []
         self.latencies_ns: list[int] = []
+        self.unencodable = 0  # plans outside the quantised encoding's ranges, not sent
 
     def update_positions(self, states: dict[str, np.ndarray]) -> None:
         """Vehicle positions for ranges (held over the control period)."""
         self.positions.update(states)
 
-    def send(self, t_ns: int, message: NegotiationMessage) -> None:
+    def send(self, t_ns: int, message: NegotiationMessage) -> bool:
+        """Encode and offer ``message``; a plan outside the quantised encoding's ranges is not sent (counted, logged)."""
         src = message.sender
         wire = WireMessage(self.node_ids[src], message.step, message.round, message.eta, message.theta)
         receivers = [self.node_ids[j] for j in self.neighbours[src]]
@@ -164,9 +170,16 @@ class NetworkTransport:
             (c for c in (self.network.link(self.node_ids[src], r).fragment_capacity_bytes for r in receivers) if c is not None),
             default=None,
         )
-        encoded = self.encoders[src].encode(wire, t_ns, max_frame_bytes=capacity)
+        try:
+            encoded = self.encoders[src].encode(wire, t_ns, max_frame_bytes=capacity)
+        except EncodingRangeError:
+            self.unencodable += 1
+            self.rejected_events.append({"time_ns": t_ns, "src": self.node_ids[src], "event": "unencodable",
+                                         "cause": "out_of_range"})
+            return False
         self.payload_bits_sent[src] += encoded.payload_bits * len(receivers)
         self.network.offer(t_ns, self.node_ids[src], tuple(receivers), list(encoded.frames), encoded.message_id)
+        return True
 
     def deliveries_until(self, t_ns: int) -> list[tuple[str, NegotiationMessage]]:
         out = []
@@ -206,11 +219,13 @@ class NetworkTransport:
             "messages_dropped": counters.messages_dropped,
             "messages_dropped_by_cause": dict(counters.drops_by_cause),
             "frames_rejected": self.frames_rejected(),
+            "messages_unencodable": self.unencodable,
             "mean_delivery_latency_ms": float(np.mean(self.latencies_ns)) / 1e6 if self.latencies_ns else None,
         }
 
     def events_table(self):
-        """The network's events, plus one ``rejected`` row per frame the decoders refused."""
+        """The network's events, plus one ``rejected`` row per frame the decoders refused and one
+        ``unencodable`` row per plan outside the encoding's ranges."""
         table = self.network.events_table()
         if not self.rejected_events:
             return table

@@ -47,7 +47,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Annotated, Any, Literal, Optional, Union
 
-from pydantic import Field, TypeAdapter, ValidationError, model_validator
+from pydantic import Field, ValidationError, model_validator
 
 from links.clock import to_ns
 from links.errors import LinkConfigError, format_validation_error
@@ -114,12 +114,12 @@ class CsmaMac(_Frozen):
         return max(1, to_ns(uniform * 2**exponent * self.backoff_ms / 1000.0))
 
 
-MacConfig = Annotated[Union[NoMac, TdmaConfig, AlohaMac, CsmaMac], Field(discriminator="kind")]
-_MAC_ADAPTER: TypeAdapter = TypeAdapter(MacConfig)
-MAC_KINDS = ("none", "tdma", "aloha", "csma")
+MacConfig = Union[NoMac, TdmaConfig, AlohaMac, CsmaMac]
+_MAC_MODELS = {"none": NoMac, "tdma": TdmaConfig, "aloha": AlohaMac, "csma": CsmaMac}
+MAC_KINDS = tuple(_MAC_MODELS)
 
 
-def parse_mac_config(data: Any, path: str = "mac") -> Union[NoMac, TdmaConfig, AlohaMac, CsmaMac]:
+def parse_mac_config(data: Any, path: str = "mac") -> MacConfig:
     """A MAC config from a kind name (``"tdma"``) or a mapping with a ``kind``.
 
     Raises
@@ -136,7 +136,7 @@ def parse_mac_config(data: Any, path: str = "mac") -> Union[NoMac, TdmaConfig, A
     if data.get("kind", "none") not in MAC_KINDS:
         raise LinkConfigError(f"{path}.kind: unknown MAC {data.get('kind')!r}; known: {', '.join(MAC_KINDS)}")
     try:
-        return _MAC_ADAPTER.validate_python(dict(data))
+        return _MAC_MODELS[data.get("kind", "none")].model_validate(dict(data))
     except ValidationError as error:
         raise LinkConfigError(format_validation_error(error, prefix=path)) from error
 

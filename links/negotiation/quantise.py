@@ -14,7 +14,7 @@ exchanges under data-rate limits:
 A field is ``[-range, +range]`` cut into ``2**bits - 1`` equal steps (the
 *quantum* ``2 * range / (2**bits - 1)``); a value is sent as the index of the
 nearest level, so it comes back within half a quantum. A value outside the
-range is an error (:class:`~links.errors.LinkError`): it is never clipped into
+range is an error (:class:`~links.errors.EncodingRangeError`): it is never clipped into
 a plausible but wrong plan. The indices are packed back to back, little
 endian, into ``ceil(bits_total / 8)`` bytes.
 
@@ -30,7 +30,7 @@ from typing import Any, Mapping, Optional
 
 import numpy as np
 
-from links.errors import LinkConfigError, LinkError
+from links.errors import EncodingRangeError, LinkConfigError
 
 MAX_FIELD_BITS = 32
 ANCHOR_BYTES = 12
@@ -98,12 +98,13 @@ class QuantisedField:
         return 2.0 * self.range / (self.levels - 1)
 
     def to_indices(self, values: np.ndarray, what: str) -> np.ndarray:
-        """Level indices of ``values``; a value outside the range raises :class:`LinkError` naming ``what``."""
+        """Level indices of ``values``; a value outside the range raises :class:`EncodingRangeError` naming ``what``."""
         values = np.asarray(values, dtype=np.float64)
         bad = ~np.isfinite(values) | (np.abs(values) > self.range)
         if bad.any():
             worst = values[bad].flat[0]
-            raise LinkError(f"quantised encoding: {what} {worst!r} is outside the declared range +-{self.range:g}")
+            raise EncodingRangeError(f"quantised encoding: {what} {float(worst)!r} is outside the declared range "
+                                     f"+-{self.range:g}")
         return np.rint((values + self.range) / self.quantum).astype(np.int64)
 
     def from_indices(self, indices: np.ndarray) -> np.ndarray:
