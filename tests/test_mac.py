@@ -155,22 +155,24 @@ def test_pure_aloha_throughput_is_g_exp_minus_2g_within_its_confidence_band(offe
 
 def test_carrier_sense_beats_pure_aloha_at_high_load_and_logs_its_backoffs():
     aloha, aloha_se, _ = pure_aloha_throughput(1.0, 20, 6_000, 5, AlohaMac())
-    csma, csma_se, network = pure_aloha_throughput(1.0, 20, 6_000, 5, CsmaMac(backoff_ms=10.0, max_backoffs=6))
+    csma, csma_se, network = pure_aloha_throughput(1.0, 20, 6_000, 5, CsmaMac(backoff_ms=2.0, max_backoffs=6))
     assert csma > aloha + 4 * math.hypot(aloha_se, csma_se)
     events = network.events_table().to_pydict()
     backoffs = [c for e, c in zip(events["event"], events["cause"]) if e == "backoff"]
-    assert backoffs and set(backoffs) == {"channel_busy"}
+    assert set(backoffs) == {"random_backoff", "channel_busy"}
 
 
 def test_csma_gives_up_after_max_backoffs_with_cause_channel_busy():
     params = LinkParams(bitrate_bps=1000.0)  # a 1 s transmission keeps the channel busy
-    network = Network(medium=SharedMedium(params, (1, 2, 3)), seed=0, mac=CsmaMac(backoff_ms=10.0, max_backoffs=3))
+    mac = CsmaMac(backoff_ms=10.0, min_exponent=0, max_exponent=2, max_backoffs=3)  # back-offs of at most 40 ms
+    network = Network(medium=SharedMedium(params, (1, 2, 3)), seed=0, mac=mac)
     network.offer(0, 1, (2, 3), bytes(125), 1)
-    network.offer(1 * MS, 2, (1, 3), bytes(10), 2)
+    network.offer(100 * MS, 2, (1, 3), bytes(10), 2)  # node 1 is on the air until 1 s
     network.deliveries_until(5 * 10**9)
     assert network.counters.drops_by_cause["channel_busy"] == 2  # one message to two destinations
     events = network.events_table().to_pydict()
-    assert sum(1 for e, s in zip(events["event"], events["src"]) if e == "backoff" and s == 2) == 3
+    causes = [c for e, s, c in zip(events["event"], events["src"], events["cause"]) if e == "backoff" and s == 2]
+    assert causes.count("channel_busy") == 3 and causes.count("random_backoff") <= 1
 
 
 def test_aloha_random_delays_desynchronise_two_half_duplex_nodes_that_always_start_together():

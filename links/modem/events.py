@@ -59,7 +59,8 @@ MAC rows (:mod:`links.modem.mac`): ``slot`` (a TDMA node starts transmitting in
 one of its slots; ``time_ns`` = the slot's start, ``delay_ns`` = the slot
 length, only ``src`` set), ``defer`` (a message waits for its TDMA slot;
 ``delay_ns`` = the wait, ``cause`` = ``tdma_slot``) and ``backoff`` (a random
-wait before the next attempt; ``cause`` = ``aloha_delay`` or ``channel_busy``).
+wait before the next attempt; ``cause`` = ``aloha_delay``, ``random_backoff`` (CSMA,
+before its first carrier sense) or ``channel_busy``).
 """
 
 

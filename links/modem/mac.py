@@ -29,11 +29,15 @@ Kinds (``kind`` field of the config):
     event) that de-synchronises nodes which would otherwise always start
     together. Needs a shared medium.
 ``csma``
-    Carrier sense: at an attempt the node listens; if it hears a reception in
-    progress it backs off ``uniform(0, 2**e) * backoff_ms`` (``e`` from
-    ``min_exponent``, +1 per back-off, at most ``max_exponent``; a ``backoff``
-    event) and tries again; after ``max_backoffs`` back-offs the message is
-    dropped (``channel_busy``). Needs a shared medium (it is what the node hears).
+    Carrier sense with random back-off, as IEEE 802.15.4's unslotted CSMA-CA
+    (UnetStack's ``AlohaACS`` senses the carrier the same way): before each
+    carrier sense the node waits ``uniform(0, 2**e) * backoff_ms`` (``e`` from
+    ``min_exponent``, +1 after each busy channel, at most ``max_exponent``; a
+    ``backoff`` event), then listens; if it hears a reception in progress it
+    backs off again, and after ``max_backoffs`` busy channels the message is
+    dropped (``channel_busy``). The first back-off keeps two nodes that get a
+    message at the same instant from sensing an idle channel together. Needs a
+    shared medium (it is what the node hears).
 
 Random draws (ALOHA delays, CSMA back-offs) come from one generator per node,
 seeded with ``[seed, node, 0, 1]``: a stream distinct from every link's
@@ -78,12 +82,23 @@ class TdmaConfig(_Frozen):
     slot_ms
         Slot length; ``None`` sizes it to the largest message's air time +
         guard + turnaround. A given slot shorter than that is an error.
+    cycle_quantum_ms
+        With a sized slot: lengthen the slots so that the cycle is a whole
+        number of these (e.g. the control period, so that every exchange spans
+        the same number of periods).
     """
 
     kind: Literal["tdma"] = "tdma"
     schedule: Optional[tuple[str, ...]] = Field(None, min_length=1)
     max_range_m: PositiveFinite = 100.0
     slot_ms: Optional[PositiveFinite] = None
+    cycle_quantum_ms: Optional[PositiveFinite] = None
+
+    @model_validator(mode="after")
+    def _one_slot_rule(self) -> "TdmaConfig":
+        if self.slot_ms is not None and self.cycle_quantum_ms is not None:
+            raise ValueError("cycle_quantum_ms sizes the slot: give it or slot_ms, not both")
+        return self
 
 
 class AlohaMac(_Frozen):
@@ -94,13 +109,13 @@ class AlohaMac(_Frozen):
 
 
 class CsmaMac(_Frozen):
-    """Carrier sense with binary exponential random back-off."""
+    """Carrier sense with binary exponential random back-off (IEEE 802.15.4 CSMA-CA defaults, a 10 ms unit)."""
 
     kind: Literal["csma"] = "csma"
-    backoff_ms: PositiveFinite = 50.0
-    min_exponent: Annotated[int, Field(ge=0, le=16)] = 0
-    max_exponent: Annotated[int, Field(ge=0, le=16)] = 4
-    max_backoffs: Annotated[int, Field(ge=0)] = 8
+    backoff_ms: PositiveFinite = 10.0
+    min_exponent: Annotated[int, Field(ge=0, le=16)] = 3
+    max_exponent: Annotated[int, Field(ge=0, le=16)] = 5
+    max_backoffs: Annotated[int, Field(ge=0)] = 4
 
     @model_validator(mode="after")
     def _exponents_ordered(self) -> "CsmaMac":
@@ -108,10 +123,10 @@ class CsmaMac(_Frozen):
             raise ValueError(f"max_exponent ({self.max_exponent}) must be >= min_exponent ({self.min_exponent})")
         return self
 
-    def backoff_ns(self, backoffs_so_far: int, uniform: float) -> int:
-        """The wait before the next attempt, for a draw ``uniform`` in [0, 1); at least 1 ns."""
-        exponent = min(self.min_exponent + backoffs_so_far, self.max_exponent)
-        return max(1, to_ns(uniform * 2**exponent * self.backoff_ms / 1000.0))
+    def backoff_ns(self, busy_so_far: int, uniform: float) -> int:
+        """The wait before the next carrier sense after ``busy_so_far`` busy channels, for a draw in [0, 1)."""
+        exponent = min(self.min_exponent + busy_so_far, self.max_exponent)
+        return to_ns(uniform * 2**exponent * self.backoff_ms / 1000.0)
 
 
 MacConfig = Union[NoMac, TdmaConfig, AlohaMac, CsmaMac]
@@ -245,6 +260,10 @@ def tdma_schedule(config: TdmaConfig, params: LinkParams, node_ids: Mapping[str,
     needed = airtime + guard + turnaround
     if config.slot_ms is None:
         slot = max(1_000, math.ceil(needed / 1_000) * 1_000)  # whole microseconds, at least one
+        if config.cycle_quantum_ms is not None:
+            quantum = to_ns(config.cycle_quantum_ms / 1000.0)
+            cycle = math.ceil(slot * len(labels) / quantum) * quantum
+            slot = math.ceil(cycle / len(labels))
     else:
         slot = to_ns(config.slot_ms / 1000.0)
         if slot < needed:

@@ -759,40 +759,59 @@ class Network:
 
     def _attempt(self, transmitter: _Transmitter, s_ns: int) -> None:
         """The head of the queue at ``s_ns``: put it on the air, make it wait, or drop it (the MAC decides)."""
-        mac = self._mac
         while transmitter.queue:
             head = transmitter.queue[0]
-            wait_ns = 0
-            if isinstance(mac, TdmaSchedule):
-                start = mac.transmit_start(head.src, s_ns, airtime_ns(head.wire_sizes, head.params.bitrate_bps))
-                if start is None:
-                    transmitter.queue.popleft()
-                    self._drop(s_ns, head.tag, head.destinations, "slot_overrun")
-                    continue
-                wait_ns = start - s_ns
-                if wait_ns:
-                    self._events.mac(s_ns, "defer", head.src, head.tag, cause="tdma_slot", delay_ns=wait_ns)
-            elif isinstance(mac, AlohaMac) and mac.max_delay_ms > 0 and not head.delayed:
-                head.delayed = True
-                wait_ns = _ms_to_ns(self._mac_rng(head.src).uniform(0.0, mac.max_delay_ms))
-                if wait_ns:
-                    self._events.mac(s_ns, "backoff", head.src, head.tag, cause="aloha_delay", delay_ns=wait_ns)
-            elif isinstance(mac, CsmaMac) and self._channel_busy(head.src, s_ns):
-                if head.backoffs >= mac.max_backoffs:
-                    transmitter.queue.popleft()
-                    self._drop(s_ns, head.tag, head.destinations, "channel_busy")
-                    continue
-                wait_ns = mac.backoff_ns(head.backoffs, self._mac_rng(head.src).random())
-                head.backoffs += 1
-                self._events.mac(s_ns, "backoff", head.src, head.tag, cause="channel_busy", delay_ns=wait_ns)
-            if wait_ns:
-                self._schedule_attempt(transmitter, s_ns + wait_ns)
+            wait = self._mac_wait(head, s_ns)
+            if isinstance(wait, str):  # a drop cause
+                transmitter.queue.popleft()
+                self._drop(s_ns, head.tag, head.destinations, wait)
+                continue
+            if wait:
+                self._schedule_attempt(transmitter, s_ns + wait)
                 return
             transmitter.queue.popleft()
             self._start_transmission(transmitter, head, s_ns)
             if transmitter.queue:
                 self._schedule_attempt(transmitter, transmitter.free_at_ns)
             return
+
+    def _mac_wait(self, head: _Queued, s_ns: int) -> Union[int, str]:
+        """How long ``head`` must wait before its next attempt (0: transmit now; a wait is logged), or a drop cause."""
+        mac = self._mac
+        if isinstance(mac, TdmaSchedule):
+            start = mac.transmit_start(head.src, s_ns, airtime_ns(head.wire_sizes, head.params.bitrate_bps))
+            if start is None:
+                return "slot_overrun"
+            wait, event, cause = start - s_ns, "defer", "tdma_slot"
+        elif isinstance(mac, AlohaMac) and mac.max_delay_ms > 0 and not head.delayed:
+            head.delayed = True
+            wait, event, cause = _ms_to_ns(self._mac_rng(head.src).uniform(0.0, mac.max_delay_ms)), "backoff", "aloha_delay"
+        elif isinstance(mac, CsmaMac):
+            wait, cause = self._csma_wait(mac, head, s_ns)
+            if wait is None:
+                return cause
+            event = "backoff"
+        else:
+            return 0
+        if wait:
+            self._events.mac(s_ns, event, head.src, head.tag, cause=cause, delay_ns=wait)
+        return wait
+
+    def _csma_wait(self, mac: CsmaMac, head: _Queued, s_ns: int) -> tuple[Optional[int], Optional[str]]:
+        """CSMA-CA at an attempt: ``(wait, cause)`` of a back-off, ``(0, None)`` to transmit now, or
+        ``(None, "channel_busy")`` to give up."""
+        rng = self._mac_rng(head.src)
+        if not head.delayed:  # the random back-off before the first carrier sense
+            head.delayed = True
+            wait = mac.backoff_ns(0, rng.random())
+            if wait:
+                return wait, "random_backoff"
+        if not self._channel_busy(head.src, s_ns):
+            return 0, None
+        if head.backoffs >= mac.max_backoffs:
+            return None, "channel_busy"
+        head.backoffs += 1
+        return max(1, mac.backoff_ns(head.backoffs, rng.random())), "channel_busy"
 
     def _channel_busy(self, node: NodeId, t_ns: int) -> bool:
         """Carrier sense: does ``node`` hear a transmission at ``t_ns``?"""
