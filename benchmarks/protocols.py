@@ -5,10 +5,11 @@ simulated seconds: from ``comms_degradation`` its no-loss case on each modem
 (the paper's protocol, seed 0), from ``acoustic_protocols`` every case of the
 delay-tolerant protocol variants on each modem with 3 % loss (seed 0). Each case
 runs the way a campaign worker runs it (:func:`cosim.campaign.worker.execute_case`:
-FMUs loaded, files written to a temp folder), one process, the two campaigns'
-cases interleaved (``--repeats`` times), so the machine's load falls on both
-alike. The figure is the ratio of the medians of wall time per simulated
-second (new protocols / comms_degradation; goal <= 1.5).
+FMUs loaded, files written to a temp folder), one process, alternating: every
+new-protocol case is followed by the next comms_degradation case (those
+cycle), ``--repeats`` times, so the machine's load falls on both alike. The
+figure is the ratio of the medians of wall time per simulated second (new
+protocols / comms_degradation; goal <= 1.5).
 
 The library is imported inside the functions that use it: ``cosim --help``
 imports this module to list the command (``python -X importtime``).
@@ -67,7 +68,9 @@ def bench_protocols_command(
         cases = selected_cases(duration)
         walls: dict[str, list[float]] = {name: [] for name in cases}
         per_case: dict[tuple[str, str], list[float]] = {}
-        order = [(name, case) for pair in itertools.zip_longest(*cases.values()) for name, case in zip(cases, pair) if case]
+        comms = itertools.cycle(cases["comms_degradation"])
+        order = [pair for case in cases["acoustic_protocols"]
+                 for pair in (("acoustic_protocols", case), ("comms_degradation", next(comms)))]
         for _ in range(repeats):
             for name, case in order:
                 seconds = time_case(case, duration)

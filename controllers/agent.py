@@ -128,7 +128,7 @@ class DmpcAgent:
         )
         self.edges = tuple(e for e in problem.edges if name in e)
         # Updates (27), (28) and the next cost terms, compiled; it holds the duals (zero to start).
-        self._duals = DualRound(name, N, self.mpc.kappa, self.mpc.gamma, self.neighbours, self.cameras, self.edges,
+        self._duals = DualRound(name, N, (self.mpc.kappa, self.mpc.gamma), self.neighbours, self.cameras, self.edges,
                                 scaled_steps=scaled_dual_steps)
         #: Per neighbour: its name and the dual round's input views for its data (eta, theta, heard).
         self._neighbour_inputs = tuple((j, self._duals.neighbour_eta[j], self._duals.neighbour_theta[j],
@@ -321,6 +321,8 @@ class DmpcAgent:
 
         The fresh set is emptied: the same data never steps the duals twice.
         """
+        if own_plan not in ("transmitted", "current"):
+            raise ValueError(f"own_plan must be 'transmitted' or 'current', got {own_plan!r}")
         if not self.fresh:
             return False
         self._load_round_data()
@@ -328,8 +330,6 @@ class DmpcAgent:
         if own_plan == "transmitted" and sent is not None:
             d = self._duals
             d.own_eta[...], d.own_theta[...] = sent.aligned(self._step)
-        elif own_plan not in ("transmitted", "current"):
-            raise ValueError(f"own_plan must be 'transmitted' or 'current', got {own_plan!r}")
         self._duals(update=True, scales={j: scales.get(j, 1.0) for j in self.fresh})
         self._cost_terms_current = own_plan == "current" or sent is None
         self.counters.dual_updates += 1

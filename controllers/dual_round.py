@@ -15,7 +15,9 @@ Each neighbour's terms take their own step: ``kappa * s_j`` and ``gamma * s_j``
 with ``s_j`` the neighbour's *step scale* (0: no step with its data). Algorithm
 1 steps every heard neighbour with ``s_j = 1``; a delay-tolerant negotiation
 steps only the neighbours whose data is fresh, scaled with the time since their
-last step (multiplying by exactly 1.0 changes no bit of Algorithm 1's steps).
+last step. That is a second compiled function on the same buffers: Algorithm
+1's own function stays exactly as it was (gcc fuses multiply-adds differently
+in another expression graph, which would change its last bits).
 """
 
 from __future__ import annotations
@@ -63,8 +65,8 @@ class DualRound:
         The agent's vehicle.
     N : int
         Horizon (knots 1..N).
-    kappa, gamma : float
-        Step sizes of (27) and (28).
+    step_sizes : (float, float)
+        kappa and gamma, the step sizes of (27) and (28).
     neighbours : tuple of str
         The agent's neighbours in the graph.
     cameras : tuple of Camera
@@ -91,7 +93,7 @@ class DualRound:
         The duals per camera (N, 2) and per edge (N, 3); updated in place.
     """
 
-    def __init__(self, name: str, N: int, kappa: float, gamma: float, neighbours: tuple[str, ...],
+    def __init__(self, name: str, N: int, step_sizes: tuple[float, float], neighbours: tuple[str, ...],
                  cameras: tuple[Camera, ...], edges: tuple[tuple[str, str], ...], codegen: Codegen = Codegen(),
                  scaled_steps: bool = False) -> None:
         ins = _Layout()
@@ -106,7 +108,7 @@ class DualRound:
         update = ins.symbol("update", 1, 1, "update")
         # (the step scales come last: Algorithm 1's function reads the inputs before them at the same offsets)
         steps = {j: ins.symbol(("step", j), 1, 1, f"step_{j}") for j in neighbours}
-        spec = (name, N, kappa, gamma, cameras, edges)
+        spec = (name, N, *step_sizes, cameras, edges)
         # Algorithm 1's steps: every heard neighbour, unscaled.
         outs, exact = self._outputs(spec, ins, own, data, duals, {j: data[j][2] * update for j in neighbours}, None)
         tag = f"dual_round_{N}_{len(neighbours)}_{len(cameras)}_{len(edges)}"
@@ -155,8 +157,9 @@ class DualRound:
             j = cam.target if observing else cam.vehicle
             eta_j, _, heard = data[j]
             observer, target = (own_eta, eta_j) if observing else (eta_j, own_eta)
-            stepped = update_los_dual(lam[cam.name], kappa, observer[:, 2], observer[:, :2], target[:, :2],
-                                      cam.phi_rad, cam.alpha_rad, xp=ca, scale=None if scales is None else scales[j])
+            step_size = kappa if scales is None else kappa * scales[j]
+            stepped = update_los_dual(lam[cam.name], step_size, observer[:, 2], observer[:, :2], target[:, :2],
+                                      cam.phi_rad, cam.alpha_rad, xp=ca)
             new = ca.if_else(stepping[j], stepped, lam[cam.name])
             outs.add(("lam", cam.name), new)
             cost = los_linear_cost(new, observer[:, 2], cam.phi_rad, cam.alpha_rad, xp=ca)
@@ -169,8 +172,8 @@ class DualRound:
             other = j if i == name else i
             theta_j = data[other][1]
             theta_from, theta_to = (own_theta, theta_j) if i == name else (theta_j, own_theta)
-            stepped = update_consensus_dual(mu[edge], gamma, theta_from, theta_to,
-                                            scale=None if scales is None else scales[other])
+            stepped = update_consensus_dual(mu[edge], gamma if scales is None else gamma * scales[other],
+                                            theta_from, theta_to)
             new = ca.if_else(stepping[other], stepped, mu[edge])
             outs.add(("mu", edge), new)
             c_theta += new if i == name else -new

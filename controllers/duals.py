@@ -27,7 +27,6 @@ def update_los_dual(
     phi: float,
     alpha: float,
     xp=np,
-    scale=None,
 ):
     """Projected subgradient step (27) for the LOS dual of one camera.
 
@@ -50,9 +49,6 @@ def update_los_dual(
         Camera mount angle and half-angle [rad].
     xp : module
         ``numpy`` or ``casadi``.
-    scale : optional
-        A multiplier of the step (``kappa * scale``), applied to the violation
-        so that ``scale = 1`` gives the unscaled step to the last bit.
 
     Returns
     -------
@@ -63,17 +59,13 @@ def update_los_dual(
     e_n = target_positions[:, 0] - observer_positions[:, 0]
     e_e = target_positions[:, 1] - observer_positions[:, 1]
     violation = _columns([pn * e_n + pe * e_e, mn * e_n + me * e_e], xp)
-    step = lam + kappa * (violation if scale is None else scale * violation)
+    step = lam + kappa * violation
     return np.maximum(0.0, step) if xp is np else ca.fmax(0.0, step)
 
 
-def update_consensus_dual(mu, gamma: float, theta_from, theta_to, scale=None):
-    """Subgradient step (28) for edge (from -> to): ``mu <- mu + gamma (theta_from - theta_to)``.
-
-    ``scale`` multiplies the step as in :func:`update_los_dual`.
-    """
-    difference = theta_from - theta_to
-    return mu + gamma * (difference if scale is None else scale * difference)
+def update_consensus_dual(mu, gamma: float, theta_from, theta_to):
+    """Subgradient step (28) for edge (from -> to): ``mu <- mu + gamma (theta_from - theta_to)``."""
+    return mu + gamma * (theta_from - theta_to)
 
 
 def los_linear_cost(lam, observer_headings, phi: float, alpha: float, xp=np):

@@ -51,7 +51,7 @@ def test_compiled_dual_round_equals_the_numpy_reference(name, heard, update):
     cameras = tuple(c for c in problem.inter_vehicle_cameras() if name in (c.vehicle, c.target))
     edges = tuple(e for e in problem.edges if name in e)
     assert {c.vehicle == name for c in cameras} == {True, False}  # both roles are exercised
-    rounds = DualRound(name, N, mpc.kappa, mpc.gamma, neighbours, cameras, edges)
+    rounds = DualRound(name, N, (mpc.kappa, mpc.gamma), neighbours, cameras, edges)
     rng = np.random.default_rng(7)
     own = (rng.normal(0, 2, (N, 3)), rng.normal(0, 2, (N, 3)))
     data = {j: (rng.normal(0, 2, (N, 3)), rng.normal(0, 2, (N, 3))) for j in neighbours}
@@ -84,7 +84,7 @@ def test_agent_without_cameras_gets_its_consensus_price():
     problem = build_problem(load_scenario("docking"))
     mpc, N = problem.mpc, problem.mpc.N
     edges = (("v1", "v2"),)
-    rounds = DualRound("v1", N, mpc.kappa, mpc.gamma, ("v2",), (), edges)
+    rounds = DualRound("v1", N, (mpc.kappa, mpc.gamma), ("v2",), (), edges)
     rng = np.random.default_rng(3)
     own = (rng.normal(0, 2, (N, 3)), rng.normal(0, 2, (N, 3)))
     data = {"v2": (rng.normal(0, 2, (N, 3)), rng.normal(0, 2, (N, 3)))}
@@ -98,3 +98,42 @@ def test_agent_without_cameras_gets_its_consensus_price():
     np.testing.assert_array_equal(c_pos, 0.0)
     np.testing.assert_allclose(rounds.mu[edges[0]], want_mu[edges[0]], rtol=1e-13, atol=1e-13)
     np.testing.assert_allclose(c_theta, want_c_theta, rtol=1e-13, atol=1e-13)
+
+
+@pytest.mark.parametrize("scale", [0.5, 2.0, 6.4])
+def test_a_scaled_step_is_the_step_of_scaled_kappa_and_gamma(scale):
+    """The delay-tolerant negotiation's steps: kappa * s and gamma * s, the cost terms from the stepped duals."""
+    problem = build_problem(load_scenario("docking"))
+    mpc, N, name = problem.mpc, problem.mpc.N, "v2"
+    neighbours = problem.neighbours(name)
+    cameras = tuple(c for c in problem.inter_vehicle_cameras() if name in (c.vehicle, c.target))
+    edges = tuple(e for e in problem.edges if name in e)
+    scaled = DualRound(name, N, (mpc.kappa, mpc.gamma), neighbours, cameras, edges, scaled_steps=True)
+    plain = DualRound(name, N, (mpc.kappa * scale, mpc.gamma * scale), neighbours, cameras, edges)
+    rng = np.random.default_rng(11)
+    own, theta = rng.normal(0, 2, (N, 6)), rng.normal(0, 2, (N, 3))
+    data = {j: (rng.normal(0, 2, (N, 3)), rng.normal(0, 2, (N, 3))) for j in neighbours}
+    lam = {c.name: np.abs(rng.normal(0, 1, (N, 2))) for c in cameras}
+    mu = {e: rng.normal(0, 1, (N, 3)) for e in edges}
+    for rounds in (scaled, plain):
+        rounds.own_states[...], rounds.own_theta[...] = own, theta
+        for j in neighbours:
+            rounds.neighbour_eta[j][...], rounds.neighbour_theta[j][...] = data[j]
+            rounds.heard[j][0] = 1.0
+        for k, v in lam.items():
+            rounds.lam[k][...] = v
+        for k, v in mu.items():
+            rounds.mu[k][...] = v
+    c_scaled = [c.copy() for c in scaled(update=True, scales={j: scale for j in neighbours})]
+    c_plain = plain(update=True)
+    for k in lam:
+        np.testing.assert_allclose(scaled.lam[k], plain.lam[k], rtol=1e-13, atol=1e-13)
+    for k in mu:
+        np.testing.assert_allclose(scaled.mu[k], plain.mu[k], rtol=1e-13, atol=1e-13)
+    for a, b in zip(c_scaled, c_plain):
+        np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-13)
+    assert any(not np.array_equal(scaled.lam[k], lam[k]) for k in lam)
+    # a neighbour left out of the scales does not step
+    before = {k: v.copy() for k, v in scaled.mu.items()}
+    scaled(update=True, scales={})
+    assert all(np.array_equal(before[k], scaled.mu[k]) for k in before)

@@ -9,7 +9,15 @@ import pytest
 
 from links.errors import LinkConfigError
 from links.modem.airtime import airtime_ns, serialization_ns
-from links.modem.mac import AlohaMac, CsmaMac, TdmaConfig, TdmaSchedule, parse_mac_config, resolve_mac, tdma_schedule
+from links.modem.mac import (
+    AlohaMac,
+    CsmaMac,
+    TdmaConfig,
+    TdmaSchedule,
+    parse_mac_config,
+    resolve_mac,
+    tdma_schedule,
+)
 from links.modem.model import LinkParams
 from links.modem.network import Network, SharedMedium, fully_connected
 from links.modem.presets import resolve_link

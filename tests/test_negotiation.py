@@ -6,6 +6,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
+from controllers.agent import DmpcAgent
 from cosim.config.base import read_yaml
 from cosim.config.scenario import load_scenario, resolve_scenario_path
 from cosim.errors import ConfigError
@@ -13,7 +14,6 @@ from cosim.loop.plants import open_local_plant
 from cosim.loop.problem import build_problem
 from cosim.loop.run import run_scenario, scenario_loop
 from cosim.results.metrics import positions
-from controllers.agent import DmpcAgent
 
 SMALL = ["controller.N=10", "controller.L=4", "controller.backend=ipopt"]
 
@@ -92,6 +92,18 @@ def test_a_duplicate_or_older_message_is_never_applied_twice():
     assert receiver.receive(newer) is True and receiver.receive(first) is False  # an older one after a newer one
     assert receiver.inbox["v2"] is newer
     assert receiver.counters.dual_updates == 1
+
+
+def test_a_plan_outside_the_quantised_ranges_is_not_sent_but_counted_and_logged(fmu_paths):
+    tight = "network.encoding={kind: quantised, knots: 4, position: {range: 0.3, bits: 8}}"
+    _, loop = closed_loop(fmu_paths, ["network.preset=ideal", tight], 1.0)
+    transport = loop.controller.transport
+    comm = transport.communication_metrics(1.0)
+    assert comm["messages_unencodable"] > 0
+    assert comm["messages_sent"] == 2 * (2 * 20 * 4 - comm["messages_unencodable"]) // 2
+    events = transport.events_table().to_pydict()
+    assert events["event"].count("unencodable") == comm["messages_unencodable"]
+    assert set(c for e, c in zip(events["event"], events["cause"]) if e == "unencodable") == {"out_of_range"}
 
 
 @pytest.mark.parametrize(

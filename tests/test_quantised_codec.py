@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from links.errors import EncodingRangeError, LinkConfigError, LinkError
+from links.errors import EncodingRangeError, LinkConfigError
 from links.negotiation.codec import (
     Encoding,
     NegotiationDecoder,

@@ -40,6 +40,11 @@ SUMMARY_KEYS = (
     ("realtime_factor", "realtime factor"),
     ("solver_fallbacks", "solver fallbacks"),
     ("stale_rounds", "stale rounds"),
+    ("wire_bits_per_s", "wire rate [bit/s]"),
+    ("channel_utilization", "channel utilization"),
+    ("data_age_ms_p50", "data age p50 [ms]"),
+    ("data_age_ms_p99", "data age p99 [ms]"),
+    ("dual_updates_per_s", "dual updates [1/s]"),
 )
 
 
@@ -50,6 +55,8 @@ def format_value(value) -> str:
         return "yes" if value else "no"
     if isinstance(value, float):
         return f"{value:.4g}"
+    if isinstance(value, dict):  # per vehicle
+        return ", ".join(f"{key} {format_value(item)}" for key, item in value.items())
     return str(value)
 
 

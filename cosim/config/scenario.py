@@ -30,7 +30,7 @@ from cosim.config.base import (
 )
 from cosim.errors import ConfigError
 from links.errors import LinksError
-from links.modem.mac import TdmaSchedule, parse_mac_config, resolve_mac
+from links.modem.mac import MediumAccess, TdmaSchedule, parse_mac_config, resolve_mac
 from links.modem.model import LinkParams
 from links.modem.presets import resolve_link
 from links.negotiation.codec import Encoding, frame_sizes
@@ -155,7 +155,7 @@ class NetworkConfig(BaseModel):
                 out[(src, dst)] = resolve_link(base, self.edges.get(f"{src}->{dst}"), path=f"network.edges.{src}->{dst}")
         return out
 
-    def medium_access(self, vehicles: dict[str, int], edges: list[tuple[str, str]], horizon_knots: int):
+    def medium_access(self, vehicles: dict[str, int], edges: list[tuple[str, str]], horizon_knots: int) -> MediumAccess:
         """The network's MAC, a TDMA cycle sized for the largest message on the slowest link.
 
         Raises
@@ -165,10 +165,10 @@ class NetworkConfig(BaseModel):
             network, a TDMA slot too short for one message plus guard and turnaround.
         """
         shared = self.topology == "shared_medium"
-        links = self.links(edges) if not shared else {
-            None: resolve_link(self.preset, self.link_overrides(), path="network")}
+        every_link = [resolve_link(self.preset, self.link_overrides(), path="network")] if shared \
+            else list(self.links(edges).values())
         resolved = []
-        for params in links.values():
+        for params in every_link:
             frames = frame_sizes(self.encoding, horizon_knots, params.fragment_capacity_bytes)
             wire = [size + params.frame_overhead_bytes for size in frames]
             resolved.append(resolve_mac(self.mac, params, vehicles, wire, shared, path="network.mac"))

@@ -94,7 +94,14 @@ from links.clock import NS_PER_S, to_ns
 from links.errors import LinkConfigError, LinkError
 from links.modem.airtime import airtime_ns, propagation_ns, serialization_ns
 from links.modem.events import DROP_CAUSES, EventLog, MessageTag
-from links.modem.mac import NEEDS_SHARED_MEDIUM, AlohaMac, CsmaMac, MediumAccess, NoMac, TdmaSchedule
+from links.modem.mac import (
+    NEEDS_SHARED_MEDIUM,
+    AlohaMac,
+    CsmaMac,
+    MediumAccess,
+    NoMac,
+    TdmaSchedule,
+)
 from links.modem.model import (
     BernoulliLoss,
     ExponentialJitter,

@@ -74,7 +74,12 @@ import numpy as np
 
 from links.errors import LinkConfigError, LinkError
 from links.negotiation.dialect import load_dialect
-from links.negotiation.quantise import DEFAULT_HEADING, DEFAULT_POSITION, QuantisedField, QuantisedLayout
+from links.negotiation.quantise import (
+    DEFAULT_HEADING,
+    DEFAULT_POSITION,
+    QuantisedField,
+    QuantisedLayout,
+)
 
 HEADER_BYTES = 10
 CRC_BYTES = 2
