@@ -6,6 +6,11 @@
     {"Vehicle3DOF": {"2.0": Path, "3.0": Path}, "Thrusters4": {"2.0": Path, "3.0": Path}}
 
 ``fmu_paths`` is the FMI 2.0 set, model name -> path, as a scenario's plant takes it.
+
+``small_closed_loop(overrides, duration_s)`` runs the `docking` scenario with
+a small problem (N = 10, L = 4, the IPOPT reference: no code generation for
+the solver) and the given ``--set`` overrides on the virtual clock; it returns
+the recorded columns (without the wall-time ``step_ms``) and the loop.
 """
 
 from __future__ import annotations
@@ -14,7 +19,12 @@ from pathlib import Path
 
 import pytest
 
+from cosim.config.scenario import load_scenario
+from cosim.loop.plants import open_local_plant
+from cosim.loop.run import scenario_loop
 from cosim.sim.fmus import build_fmus
+
+SMALL_DOCKING = ["controller.N=10", "controller.L=4", "controller.backend=ipopt"]
 
 
 @pytest.fixture(scope="session")
@@ -27,3 +37,18 @@ def built_fmus() -> dict[str, dict[str, Path]]:
 def fmu_paths(built_fmus) -> dict[str, Path]:
     """The FMI 2.0 FMUs by model name (what ``plant.fmi_version: "2.0"``, the default, runs)."""
     return {model: versions["2.0"] for model, versions in built_fmus.items()}
+
+
+@pytest.fixture
+def small_closed_loop(fmu_paths):
+    """A function ``(overrides, duration_s=1.0) -> (columns, loop)``: a short, small `docking` closed loop."""
+
+    def run(overrides, duration_s: float = 1.0):
+        cfg = load_scenario("docking", SMALL_DOCKING + list(overrides), duration_s=duration_s)
+        with open_local_plant(cfg, fmu_paths) as plant:
+            loop = scenario_loop(cfg, plant)
+            outcome = loop.run(cfg.control_steps())
+        assert outcome.error is None, outcome.error
+        return {k: v for k, v in loop.recorder.arrays().items() if k != "step_ms"}, loop
+
+    return run

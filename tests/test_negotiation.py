@@ -10,32 +10,20 @@ from controllers.agent import DmpcAgent
 from cosim.config.base import read_yaml
 from cosim.config.scenario import load_scenario, resolve_scenario_path
 from cosim.errors import ConfigError
-from cosim.loop.plants import open_local_plant
 from cosim.loop.problem import build_problem
-from cosim.loop.run import run_scenario, scenario_loop
+from cosim.loop.run import run_scenario
 from cosim.results.metrics import positions
-
-SMALL = ["controller.N=10", "controller.L=4", "controller.backend=ipopt"]
-
-
-def closed_loop(fmu_paths, overrides, duration_s):
-    cfg = load_scenario("docking", SMALL + overrides, duration_s=duration_s)
-    with open_local_plant(cfg, fmu_paths) as plant:
-        loop = scenario_loop(cfg, plant)
-        outcome = loop.run(cfg.control_steps())
-    assert outcome.error is None
-    return {k: v for k, v in loop.recorder.arrays().items() if k != "step_ms"}, loop
 
 
 def delay_tolerant(period: int) -> list[str]:
     return [f"negotiation={{protocol: delay_tolerant, rounds_per_step: 4, send_period_rounds: {period}}}"]
 
 
-def test_delay_tolerant_protocol_converges_to_the_paper_as_its_send_period_goes_to_one_round(fmu_paths):
-    paper, _ = closed_loop(fmu_paths, [], 1.5)
+def test_delay_tolerant_protocol_converges_to_the_paper_as_its_send_period_goes_to_one_round(small_closed_loop):
+    paper, _ = small_closed_loop([], 1.5)
     deviations = []
     for period in (8, 4, 2, 1):
-        run, _ = closed_loop(fmu_paths, delay_tolerant(period), 1.5)
+        run, _ = small_closed_loop(delay_tolerant(period), 1.5)
         deviations.append(float(np.abs(positions(run, ["v1", "v2"]) - positions(paper, ["v1", "v2"])).max()))
         if period == 1:  # one send per round on the ideal link: Algorithm 1 to the last bit
             assert run.keys() == paper.keys()
@@ -46,8 +34,8 @@ def test_delay_tolerant_protocol_converges_to_the_paper_as_its_send_period_goes_
     assert deviations[0] > 1e-4  # a real difference to converge from
 
 
-def test_paper_rounds_on_the_ideal_link_use_data_one_round_old(fmu_paths):
-    _, loop = closed_loop(fmu_paths, [], 0.5)
+def test_paper_rounds_on_the_ideal_link_use_data_one_round_old(small_closed_loop):
+    _, loop = small_closed_loop([], 0.5)
     metrics = loop.controller.negotiation_metrics(0.5)
     assert metrics["data_age_ms_p50"] == pytest.approx(50.0 / 4, abs=1e-6)  # sent at the previous round's start
     assert metrics["data_age_ms_p99"] == pytest.approx(50.0 / 4, abs=1e-6)
@@ -55,8 +43,8 @@ def test_paper_rounds_on_the_ideal_link_use_data_one_round_old(fmu_paths):
     assert metrics["dual_updates_per_s"]["v1"] == pytest.approx(4 / 0.05, rel=0.01)
 
 
-def test_sending_every_fourth_round_steps_the_duals_only_with_fresh_data(fmu_paths):
-    _, loop = closed_loop(fmu_paths, delay_tolerant(4), 1.0)
+def test_sending_every_fourth_round_steps_the_duals_only_with_fresh_data(small_closed_loop):
+    _, loop = small_closed_loop(delay_tolerant(4), 1.0)
     metrics = loop.controller.negotiation_metrics(1.0)
     for name in ("v1", "v2"):
         assert metrics["messages_transmitted"][name] == 20  # one in four of 80 rounds
@@ -66,8 +54,8 @@ def test_sending_every_fourth_round_steps_the_duals_only_with_fresh_data(fmu_pat
     assert metrics["data_age_ms_max"] == pytest.approx(50.0, abs=1e-6)
 
 
-def test_event_triggered_sending_sends_less_and_keeps_alive(fmu_paths):
-    _, loop = closed_loop(fmu_paths, ["negotiation={protocol: delay_tolerant, send_threshold_m: 0.05, keepalive_rounds: 10}"],
+def test_event_triggered_sending_sends_less_and_keeps_alive(small_closed_loop):
+    _, loop = small_closed_loop(["negotiation={protocol: delay_tolerant, send_threshold_m: 0.05, keepalive_rounds: 10}"],
                           2.0)
     sent = loop.controller.negotiation_metrics(2.0)["messages_transmitted"]
     assert all(4 <= count < 40 for count in sent.values()), sent  # 40 rounds: fewer sends, at least the keep-alives
@@ -94,9 +82,9 @@ def test_a_duplicate_or_older_message_is_never_applied_twice():
     assert receiver.counters.dual_updates == 1
 
 
-def test_a_plan_outside_the_quantised_ranges_is_not_sent_but_counted_and_logged(fmu_paths):
+def test_a_plan_outside_the_quantised_ranges_is_not_sent_but_counted_and_logged(small_closed_loop):
     tight = "network.encoding={kind: quantised, knots: 4, position: {range: 0.3, bits: 8}}"
-    _, loop = closed_loop(fmu_paths, ["network.preset=ideal", tight], 1.0)
+    _, loop = small_closed_loop(["network.preset=ideal", tight], 1.0)
     transport = loop.controller.transport
     comm = transport.communication_metrics(1.0)
     assert comm["messages_unencodable"] > 0

@@ -20,18 +20,9 @@ from links.negotiation.codec import NegotiationEncoder, WireMessage
 SMALL = ["controller.N=10", "controller.L=4", "controller.backend=ipopt"]
 
 
-def closed_loop(fmu_paths, overrides, duration_s=1.0):
-    cfg = load_scenario("docking", SMALL + overrides, duration_s=duration_s)
-    with open_local_plant(cfg, fmu_paths) as plant:
-        loop = scenario_loop(cfg, plant)
-        outcome = loop.run(cfg.control_steps())
-    assert outcome.error is None
-    return {k: v for k, v in loop.recorder.arrays().items() if k != "step_ms"}, loop
-
-
-def test_ideal_preset_is_the_in_process_link_to_the_last_bit(fmu_paths):
-    direct, _ = closed_loop(fmu_paths, [])
-    over_network, loop = closed_loop(fmu_paths, ["network.preset=ideal", "network.encoding=float64"])
+def test_ideal_preset_is_the_in_process_link_to_the_last_bit(small_closed_loop):
+    direct, _ = small_closed_loop([])
+    over_network, loop = small_closed_loop(["network.preset=ideal", "network.encoding=float64"])
     assert direct.keys() == over_network.keys()
     for column in direct:
         np.testing.assert_array_equal(direct[column], over_network[column], err_msg=column)
@@ -84,8 +75,8 @@ def test_forged_frames_are_rejected_counted_and_logged(fmu_paths):
     assert set(c for e, c in zip(table["event"], table["cause"]) if e == "rejected") == {"bad_signature"}
 
 
-def test_charged_solver_time_delays_the_sends(fmu_paths):
-    _, loop = closed_loop(fmu_paths, ["network.preset=ideal", "network.charge_solver_time=true"], duration_s=0.1)
+def test_charged_solver_time_delays_the_sends(small_closed_loop):
+    _, loop = small_closed_loop(["network.preset=ideal", "network.charge_solver_time=true"], duration_s=0.1)
     events = loop.controller.transport.events_table().to_pydict()
     sends = [t for t, e in zip(events["time_ns"], events["event"]) if e == "send"]
     period = to_ns(0.05)

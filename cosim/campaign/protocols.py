@@ -81,7 +81,7 @@ def draw_pareto(path: Path, df: pd.DataFrame, group: str, hue: str | None, order
         if hv is not None:
             ax.scatter([], [], color="grey", marker=markers[hi % len(markers)], label=str(hv))
     ax.axhline(strip * 0.97, color="grey", lw=0.5, ls=":")
-    ax.text(ax.get_xlim()[0] if ok[WIRE_RATE].notna().any() else 1, strip * 1.005, "not docked", fontsize=8, color="grey")
+    ax.text(0.01, strip * 1.005, "not docked", fontsize=8, color="grey", transform=ax.get_yaxis_transform())
     ax.set_xscale("log")
     ax.set_xlabel("wire rate of the busier vehicle [bit/s] (log)")
     ax.set_ylabel("t_dock [s]")
