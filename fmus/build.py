@@ -1,4 +1,4 @@
-"""Build the project's FMUs (``Vehicle3DOF``, ``Thrusters4``) for FMI 2.0 and 3.0.
+"""Build the project's FMUs (every folder of :data:`MODELS`) for FMI 2.0 and 3.0.
 
 Each model lives in its own folder in the style of the Modelica Reference-FMUs
 (``config.h``, ``model.c``, ``FMI2.xml``, ``FMI3.xml``, ``buildDescription.xml``);
@@ -41,7 +41,12 @@ COMMON_DIR = FMUS_DIR / "common"
 DEFAULT_OUT_DIR = FMUS_DIR / "build"
 
 #: Model name (= modelIdentifier) -> source folder under ``fmus/``.
-MODELS: dict[str, str] = {"Vehicle3DOF": "vehicle3dof", "Thrusters4": "thrusters4"}
+MODELS: dict[str, str] = {
+    "Vehicle3DOF": "vehicle3dof",
+    "Thrusters4": "thrusters4",
+    "FossenVehicle": "fossenvehicle",
+    "TypeFeedthrough": "typefeedthrough",
+}
 
 #: FMI version -> (model description file, wrapper source, file name suffix).
 FMI_VERSIONS: dict[str, tuple[str, str, str]] = {

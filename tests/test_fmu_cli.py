@@ -66,14 +66,21 @@ def test_simulate_unknown_set_name_exits_2_naming_it(built_fmus, tmp_path):
     assert not (tmp_path / "r.csv").exists()
 
 
-def test_simulate_step_not_dividing_stop_time_exits_2(built_fmus, tmp_path):
+def test_simulate_step_not_dividing_stop_time_ends_with_a_short_step_as_fmpy(built_fmus, tmp_path):
+    """The FMU can handle a variable step: the last step is shortened to the stop time (fmpy.simulate_fmu's rule)."""
+    from fmpy import simulate_fmu
+
+    path = built_fmus["Vehicle3DOF"]["2.0"]
     result = runner.invoke(
-        app,
-        ["fmu", "simulate", str(built_fmus["Vehicle3DOF"]["2.0"]), "--stop-time", "1", "--step", "0.03",
-         "--out", str(tmp_path / "r.csv")],
+        app, ["fmu", "simulate", str(path), "--stop-time", "1", "--step", "0.03", "--out", str(tmp_path / "r.csv"),
+              "--set", "u0=1"],
     )
-    assert result.exit_code == 2
-    assert "--step" in output_of(result) and "does not divide" in output_of(result)
+    assert result.exit_code == 0, output_of(result)
+    header, rows = read_csv(tmp_path / "r.csv")
+    reference = simulate_fmu(str(path), stop_time=1, output_interval=0.03, start_values={"u0": 1})
+    assert len(rows) == len(reference) == 35 and rows[-1][0] == 1.0 and rows[-2][0] == pytest.approx(0.99)
+    for k, name in enumerate(header[1:], start=1):
+        assert [row[k] for row in rows] == pytest.approx(list(reference[name]), abs=1e-12)
 
 
 def test_simulate_missing_fmu_exits_2(tmp_path):
@@ -91,7 +98,7 @@ def test_validate_built_fmus_exits_0(built_fmus):
     paths = [str(path) for versions in built_fmus.values() for path in versions.values()]
     result = runner.invoke(app, ["fmu", "validate", *paths])
     assert result.exit_code == 0, output_of(result)
-    assert output_of(result).count(": OK") == 4
+    assert output_of(result).count(": OK") == len(paths) == 8
 
 
 def test_validate_reports_problems_and_exits_nonzero(built_fmus, tmp_path):
@@ -111,7 +118,8 @@ def test_build_into_a_folder(tmp_path):
     result = runner.invoke(app, ["fmu", "build", "--out", str(tmp_path)])
     assert result.exit_code == 0, output_of(result)
     names = sorted(path.name for path in tmp_path.glob("*.fmu"))
-    assert names == ["Thrusters4-fmi2.fmu", "Thrusters4-fmi3.fmu", "Vehicle3DOF-fmi2.fmu", "Vehicle3DOF-fmi3.fmu"]
+    assert names == sorted(f"{model}-fmi{v}.fmu" for model in ("FossenVehicle", "Thrusters4", "TypeFeedthrough", "Vehicle3DOF")
+                           for v in (2, 3))
     stamps = {path.name: path.stat().st_mtime_ns for path in tmp_path.glob("*.fmu")}
     result = runner.invoke(app, ["fmu", "build", "--out", str(tmp_path)])  # up to date: not rebuilt
     assert result.exit_code == 0

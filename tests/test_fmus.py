@@ -33,7 +33,7 @@ def open_vehicle(path, x0, parameters=None):
 
 
 @pytest.mark.parametrize("version", VERSIONS)
-@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("model", [*MODELS, "FossenVehicle", "TypeFeedthrough"])
 def test_fmu_validates_with_zero_problems(built_fmus, model, version):
     assert validate_fmu(str(built_fmus[model][version])) == []
 
@@ -259,7 +259,11 @@ def test_fmi3_get_rejects_a_value_count_that_does_not_match_the_references(built
         assert len(slave.getFloat64(reals)) == 2
         with pytest.raises(FMICallException):
             slave.getFloat64(reals, nValues=1)
-        assert any("fmi3GetFloat64: nValues must equal nValueReferences" in m for m in messages)
+        assert any("fmi3GetFloat64: nValues (1) is too small" in m for m in messages)
+        with pytest.raises(FMICallException):
+            slave.getFloat64(reals, nValues=3)
+        assert any("fmi3GetFloat64: nValues must equal the number of values the value references hold (2), got 3"
+                   in m for m in messages)
         slave.terminate()
         slave.freeInstance()
     finally:

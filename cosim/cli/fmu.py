@@ -1,28 +1,35 @@
-"""``cosim fmu build|validate|simulate``.
+"""``cosim fmu build|validate|info|simulate|export-ssp``.
 
 - ``build``: compile every FMU of ``fmus/`` in FMI 2.0 and 3.0 (skips the ones
   that are up to date).
 - ``validate``: :func:`fmpy.validation.validate_fmu` on each FMU; prints every
   problem and exits 1 if there is any.
-- ``simulate``: steps ONE FMU through the project's master
-  (:class:`cosim.sim.master.System`) and writes every output as CSV columns,
-  ``time`` first, like ``fmpy simulate``.
+- ``info``: what an FMU (or an SSP) holds, like ``fmpy info``.
+- ``simulate``: steps ONE FMU, or an SSP system, through the project's master
+  (:class:`cosim.sim.master.System`) with ``fmpy simulate``'s options and
+  defaults (:mod:`cosim.sim.simulate`) and writes the recorded variables as
+  CSV, ``time`` first. Today's names stay as aliases: ``--step`` for
+  ``--output-interval``, ``--out`` for ``--output-file``, ``--set NAME=VALUE``
+  next to ``--start-values NAME VALUE``.
+- ``export-ssp``: the shipped vehicle system (Thrusters4 -> Vehicle3DOF, with
+  a scenario's parameters) as an ``.ssp`` that ``fmpy.ssp`` reads.
 
-Errors print one line (no traceback) and exit with code 2. FMPy's validation
-module is imported by ``validate`` only (it loads lxml's schema machinery).
+Errors print one line (no traceback) and exit with code 2; an FMU that fails
+mid-run exits 1 after the rows recorded so far are written. The FMU and SSP
+machinery (FMPy, lxml, the master) is imported inside the commands:
+``cosim --help`` imports this module to list them (``python -X importtime``).
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Optional
 
 import typer
 
 from cosim.errors import PROJECT_ERRORS, ConfigError, FMUError
-from cosim.sim.fmus import FMUS_DIR, build_fmus
-from cosim.sim.simulate import simulate_fmu_to_csv
 
-fmu_app = typer.Typer(no_args_is_help=True, help="Build, validate and simulate FMUs.")
+fmu_app = typer.Typer(no_args_is_help=True, help="Build, inspect, validate and simulate FMUs and SSPs.")
 
 
 def parse_assignments(assignments: list[str] | None) -> dict[str, str]:
@@ -36,6 +43,37 @@ def parse_assignments(assignments: list[str] | None) -> dict[str, str]:
     return values
 
 
+def split_names(items: list[str] | None) -> list[str] | None:
+    """``--output-variables`` values: repeated, or several names in one separated by commas or spaces."""
+    if not items:
+        return None
+    return [name for item in items for name in item.replace(",", " ").split()]
+
+
+def parse_start_values(tokens: list[str]) -> dict[str, str]:
+    """FMPy's ``--start-values NAME VALUE [NAME VALUE ...]`` (repeatable) from the command's extra tokens.
+
+    Raises
+    ------
+    ConfigError
+        An odd number of items, or a token that belongs to no option.
+    """
+    values: dict[str, str] = {}
+    k = 0
+    while k < len(tokens):
+        if tokens[k] != "--start-values":
+            raise ConfigError(f"unknown option or argument {tokens[k]!r} (see cosim fmu simulate --help)")
+        items = []
+        k += 1
+        while k < len(tokens) and not tokens[k].startswith("--"):
+            items.append(tokens[k])
+            k += 1
+        if not items or len(items) % 2:
+            raise ConfigError(f"--start-values: expected NAME VALUE pairs, got {items}")
+        values.update(zip(items[::2], items[1::2]))
+    return values
+
+
 def _fail(error: Exception) -> typer.Exit:
     typer.echo(f"error: {error}", err=True)
     return typer.Exit(code=2)
@@ -46,7 +84,9 @@ def build_command(
     out: Path = typer.Option(None, "--out", help="Output folder (default: fmus/build)."),
     force: bool = typer.Option(False, "--force", help="Rebuild even if up to date."),
 ) -> None:
-    """Build Vehicle3DOF and Thrusters4 for FMI 2.0 and 3.0."""
+    """Build every FMU of fmus/ for FMI 2.0 and 3.0."""
+    from cosim.sim.fmus import build_fmus
+
     try:
         paths = build_fmus(out.resolve() if out else None, force=force)
     except PROJECT_ERRORS as error:
@@ -62,6 +102,8 @@ def validate_command(
 ) -> None:
     """Validate FMUs with FMPy; print every problem; exit 1 if there is any."""
     from fmpy.validation import validate_fmu
+
+    from cosim.sim.fmus import FMUS_DIR
 
     try:
         if not fmus:
@@ -84,17 +126,82 @@ def validate_command(
         raise typer.Exit(code=1)
 
 
-@fmu_app.command("simulate")
-def simulate_command(
-    fmu: Path = typer.Argument(..., help="The .fmu file."),
-    stop_time: float = typer.Option(..., "--stop-time", help="Stop time [s]."),
-    step: float = typer.Option(..., "--step", help="Communication step [s]; must divide the stop time."),
-    out: Path = typer.Option(..., "--out", help="CSV file to write (time first, then every output)."),
-    assignments: list[str] = typer.Option(None, "--set", help="NAME=VALUE start value or parameter (repeatable)."),
+@fmu_app.command("info")
+def info_command(
+    path: Path = typer.Argument(..., help="An .fmu or .ssp file."),
+    causality: list[str] = typer.Option(None, "--causality", help="List only these causalities (repeatable)."),
 ) -> None:
-    """Simulate one FMU through the cosim master and write its outputs as CSV."""
+    """Print the model information, default experiment and variables of an FMU (or an SSP's structure)."""
+    from cosim.sim.info import DEFAULT_CAUSALITIES, fmu_info, ssp_info
+
     try:
-        rows = simulate_fmu_to_csv(fmu, stop_time, step, out, parse_assignments(assignments))
+        text = ssp_info(path) if path.suffix.lower() == ".ssp" else fmu_info(path, causality or DEFAULT_CAUSALITIES)
     except PROJECT_ERRORS as error:
         raise _fail(error) from None
-    typer.echo(f"wrote {out} ({rows.shape[0]} rows, {rows.shape[1] - 1} outputs)")
+    typer.echo(text)
+
+
+@fmu_app.command("simulate", context_settings={"allow_extra_args": True, "ignore_unknown_options": True})
+def simulate_command(
+    context: typer.Context,
+    path: Path = typer.Argument(..., help="The .fmu file, or an .ssp system."),
+    start_time: Optional[float] = typer.Option(None, "--start-time", help="Start time, s (default: the DefaultExperiment, else 0)."),
+    stop_time: Optional[float] = typer.Option(None, "--stop-time", help="Stop time, s (default: the DefaultExperiment, else start + 1)."),
+    output_interval: Optional[float] = typer.Option(
+        None, "--output-interval", "--step", help="Communication and output interval, s (default: as FMPy picks it)."),
+    output_file: Optional[Path] = typer.Option(None, "--output-file", "--out", help="CSV file to write."),
+    assignments: Optional[list[str]] = typer.Option(
+        None, "--set", help="NAME=VALUE start value (repeatable); FMPy's --start-values NAME VALUE [NAME VALUE ...] "
+                            "works too, after the FMU."),
+    output_variables: Optional[list[str]] = typer.Option(
+        None, "--output-variables", help="Variables to record (repeatable, or comma-separated; default: the outputs)."),
+    input_file: Optional[Path] = typer.Option(None, "--input-file", help="CSV input as FMPy reads it (time first)."),
+    method: str = typer.Option("gauss-seidel", "--method", help="Connection order of an SSP: gauss-seidel or jacobi."),
+) -> None:
+    """Simulate one FMU or an SSP through the cosim master, like fmpy simulate, and write the rows as CSV.
+
+    Start values: --start-values NAME VALUE [NAME VALUE ...] (as fmpy simulate takes them) or --set NAME=VALUE.
+    """
+    from cosim.sim.simulate import SimulationOptions, simulate, write_csv
+
+    try:
+        values = {**parse_start_values(list(context.args)), **parse_assignments(assignments)}
+        options = SimulationOptions(start_time, stop_time, output_interval, values, split_names(output_variables),
+                                    input_file, method)
+        result = simulate(path, options)
+    except PROJECT_ERRORS as error:
+        raise _fail(error) from None
+    rows, columns = len(result.times_s), len(result.names)
+    if output_file is not None:
+        write_csv(output_file, result)
+        typer.echo(f"wrote {output_file} ({rows} rows, {columns} variables)")
+    else:
+        typer.echo(f"{rows} rows, {columns} variables (no --output-file: nothing written)")
+    if result.error:
+        typer.echo(f"error: the run stopped at t = {result.times_s[-1]:.9g} s: {result.error}", err=True)
+        raise typer.Exit(code=1)
+
+
+@fmu_app.command("export-ssp")
+def export_ssp_command(
+    out: Path = typer.Argument(..., help="The .ssp file to write."),
+    scenario: str = typer.Option("docking", "--scenario", help="Scenario whose plant parameters the system takes."),
+    vehicle: Optional[str] = typer.Option(None, "--vehicle", help="Vehicle whose x0 the system starts at (default: the first)."),
+    fmi_version: str = typer.Option("2.0", "--fmi-version", help="FMI version of the FMUs (fmpy.ssp runs 2.0 only)."),
+    stop_time: Optional[float] = typer.Option(None, "--stop-time", help="DefaultExperiment stop time to write, s."),
+) -> None:
+    """Write the shipped vehicle system (Thrusters4 -> Vehicle3DOF with its parameters) as an SSP."""
+    from cosim.config.scenario import load_scenario
+    from cosim.sim.fmus import locate_fmus
+    from cosim.sim.plant_models import export_vehicle_ssp
+
+    try:
+        if out.suffix.lower() != ".ssp":
+            raise ConfigError(f"{out}: the file to write must end in .ssp")
+        if fmi_version not in ("2.0", "3.0"):
+            raise ConfigError(f"--fmi-version: must be 2.0 or 3.0, got {fmi_version!r}")
+        cfg = load_scenario(scenario)
+        written = export_vehicle_ssp(cfg, vehicle or cfg.vehicles[0].name, locate_fmus(fmi_version), out, stop_time)
+    except PROJECT_ERRORS as error:
+        raise _fail(error) from None
+    typer.echo(f"wrote {written}")

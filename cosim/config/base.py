@@ -52,6 +52,13 @@ def sized(n: int, meaning: str, lower: float | None = None, strict: bool = False
     return Annotated[tuple[float, ...], AfterValidator(check)]
 
 
+Vec3 = sized(3, "[X, Y, N]")
+PositiveVec3 = sized(3, "[X, Y, N]", 0.0, strict=True)
+NonNegVec3 = sized(3, "[X, Y, N]", 0.0)
+State6 = sized(6, "[N, E, psi, u, v, r]")
+Point2 = sized(2, "[N, E]")
+
+
 # -- files -----------------------------------------------------------------------
 
 SCENARIO_PACKAGE = "cosim.scenarios"

@@ -20,24 +20,22 @@ from controllers.backends import check_backend
 from cosim.config.actuation import ActuationConfig, TelemetryConfig
 from cosim.config.base import (
     SCENARIO_PACKAGE,
+    NonNegVec3,
+    Point2,
+    PositiveVec3,
+    State6,
     StrictModel,
     apply_overrides,
     read_yaml,
     resolve_named_file,
     shipped_names,
-    sized,
     validate,
 )
+from cosim.config.plant import PlantConfig, PlantModel, without_unset_user_plants
 from cosim.errors import ConfigError
 from links.errors import LinksError
 from links.modem.presets import resolve_link
 from links.negotiation.codec import Encoding
-
-Vec3 = sized(3, "[X, Y, N]")
-PositiveVec3 = sized(3, "[X, Y, N]", 0.0, strict=True)
-NonNegVec3 = sized(3, "[X, Y, N]", 0.0)
-State6 = sized(6, "[N, E, psi, u, v, r]")
-Point2 = sized(2, "[N, E]")
 
 
 class CameraConfig(StrictModel):
@@ -50,11 +48,12 @@ class CameraConfig(StrictModel):
 
 
 class VehicleConfig(StrictModel):
-    """One vehicle: name, initial state x0 = [N, E, psi, u, v, r], cameras."""
+    """One vehicle: name, initial state x0 = [N, E, psi, u, v, r], cameras, and its own plant (default: ``plant``)."""
 
     name: str
     x0: State6
     cameras: list[CameraConfig] = []
+    plant: Optional[PlantModel] = Field(None, description="This vehicle's own FMU or SSP (overrides plant.fmu / plant.ssp).")
 
 
 class ObjectConfig(StrictModel):
@@ -94,24 +93,6 @@ class ControllerConfig(StrictModel):
     def _known_backend(cls, value: str) -> str:
         check_backend(value, what="")  # (a ControllerConfigError is a ValueError: a field error)
         return value
-
-
-class VehiclePlantConfig(StrictModel):
-    """Parameters of the Vehicle3DOF FMU (and of the controllers' model)."""
-
-    M: PositiveVec3 = (10.0, 10.0, 1.0)
-    D: NonNegVec3 = (30.0, 30.0, 1.0)
-    D_quad: NonNegVec3 = (0.0, 0.0, 0.0)
-    substeps: int = Field(1, ge=1)
-    current_ne: Point2 = (0.0, 0.0)
-
-
-class PlantConfig(StrictModel):
-    """The plant FMUs and how the master steps them."""
-
-    fmi_version: Literal["2.0", "3.0"] = "2.0"
-    step_s: float = Field(0.005, gt=0, description="FMU communication step [s]; must divide controller.dt.")
-    vehicle: VehiclePlantConfig = VehiclePlantConfig()
 
 
 class NetworkConfig(BaseModel):
@@ -236,8 +217,11 @@ class ScenarioConfig(StrictModel):
         return int(round(self.duration_s / self.controller.dt))
 
     def run_id(self) -> str:
-        """A short hash of the fully resolved config: the same config gives the same id."""
-        return config_hash(self.model_dump(mode="json"))
+        """A short hash of the fully resolved config: the same config gives the same id.
+
+        User-plant fields at their defaults are left out (:func:`~cosim.config.plant.without_unset_user_plants`).
+        """
+        return config_hash(without_unset_user_plants(self.model_dump(mode="json")))
 
 
 def _adjacent(edges, a: str, b: str) -> bool:

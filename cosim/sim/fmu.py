@@ -1,18 +1,25 @@
 """One FMU instance over FMPy: the Pythonic layer above FMPy's ctypes layer.
 
 FMPy's ``FMU2Slave`` / ``FMU3Slave`` are the raw layer (methods named exactly
-as the FMI C API). :class:`FMUInstance` sits above it and works for any FMI 2.0
-or FMI 3.0 co-simulation FMU:
+as the FMI C API); :mod:`cosim.sim.variables` adds typed value buffers over
+them. :class:`FMUInstance` sits above both and works for any FMI 2.0 or FMI 3.0
+co-simulation FMU:
 
-- loading checks the file and the co-simulation interface and raises
-  :class:`~cosim.errors.FMUError` naming the path;
-- variable names are resolved to value references once
-  (:meth:`FMUInstance.real_block`); an unknown name raises ``FMUError`` naming
-  it with the closest matches;
-- the hot path reads and writes Float64 (FMI 2.0 ``Real``) values in batches
-  through pre-resolved :class:`VariableBlock` handles, whose ctypes buffers are
-  passed straight to ``fmi2GetReal`` / ``fmi3GetFloat64`` (the FMI 2.0 / 3.0
-  difference is hidden);
+- loading checks the file (exists, is a zip archive with a model description,
+  has a binary for this platform, has the co-simulation interface) and raises
+  :class:`~cosim.errors.FMUError` naming the path and the problem
+  (:func:`read_fmu_description`);
+- variables are known by name with their type, causality, variability, unit,
+  start value and shape (:meth:`FMUInstance.variable`, :meth:`FMUInstance.shape`);
+  an unknown name raises ``FMUError`` with the closest matches;
+- every type reads and writes in batches: :meth:`FMUInstance.block` resolves
+  variables of one type once into a :class:`~cosim.sim.variables.VariableBlock`
+  whose ctypes buffers go straight to ``fmi2Get<Type>`` / ``fmi3Get<Type>``
+  (the FMI 2.0 / 3.0 difference is hidden: one precomputed call per block);
+  Float64 / Real blocks (:meth:`FMUInstance.real_block`) are the fast path the
+  master and the plants use;
+- :meth:`FMUInstance.get` / :meth:`FMUInstance.set` read and write one variable
+  of any type by name (slow path: setup, tests, start values);
 - time is the integer-nanosecond clock of :mod:`cosim.clock`
   (:meth:`FMUInstance.setup`, :meth:`FMUInstance.do_step`);
 - a status of Discard, Error or Fatal raises ``FMUError`` carrying the
@@ -33,11 +40,14 @@ Typical use::
 from __future__ import annotations
 
 import ctypes
-import difflib
+import functools
+import itertools
 import logging
 import shutil
 import weakref
-from collections.abc import Iterable, Mapping, Sequence
+import zipfile
+import zlib
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -58,77 +68,105 @@ from fmpy.model_description import read_model_description
 
 from cosim.clock import to_s
 from cosim.errors import FMUError
+from cosim.sim.variables import (
+    BINARY,
+    FmiType,
+    VariableBlock,
+    convert_value,
+    fmi_type,
+    is_float64,
+    unknown_variable_message,
+    variable_shape,
+)
+
+try:
+    from fmpy.logging import (
+        addLoggerProxy,  # formats the variadic FMI 2.0 messages (a compiled helper)
+    )
+except ImportError:  # without it the messages are passed on unformatted
+    addLoggerProxy = None
 
 LOGGER = logging.getLogger(__name__)
 
+# FMPy's logger proxy (the C helper that formats FMI 2.0's variadic messages) keeps ONE Python logger for
+# the whole process: the last one registered. So every FMI 2.0 instance registers the same dispatcher,
+# which hands each message to the instance named by the componentEnvironment key the FMU passes back.
+_FMI2_INSTANCES: weakref.WeakValueDictionary[int, FMUInstance] = weakref.WeakValueDictionary()
+_FMI2_KEYS = itertools.count(1)
+
+
+def _dispatch_fmi2_message(environment, instance_name, status, category, message) -> None:
+    instance = _FMI2_INSTANCES.get(environment or 0)
+    if instance is not None:
+        instance._record_message(status, category, message)
+
+
+_FMI2_LOGGER = fmi2CallbackLoggerTYPE(_dispatch_fmi2_message)
+
 STATUS_LABELS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
-_REAL_TYPES = {"Real", "Float64"}
 #: How many FMU log messages an instance keeps for error reports.
 _KEPT_MESSAGES = 20
 
 
-class VariableBlock:
-    """A pre-resolved batch of Float64 variables of one instance.
+def read_fmu_description(path: str | Path):
+    """The FMPy model description of a co-simulation FMU, after checking the file.
 
-    Created by :meth:`FMUInstance.real_block` (or by any slave's
-    ``real_block``); reading and writing a block costs one FMI call and no
-    string work.
-
-    Parameters
-    ----------
-    names : sequence of str
-        The variable names, in the order of :attr:`values`.
-    value_references : sequence of int
-        Their value references (or any integer keys a slave understands).
-
-    Attributes
-    ----------
-    names : tuple of str
-        Variable names.
-    value_references : tuple of int
-        Value references in the same order.
-    values : numpy.ndarray
-        The block's float64 buffer (shared with the ctypes buffer handed to
-        the FMU): :meth:`FMUInstance.read` fills it, :meth:`FMUInstance.write`
-        sends it.
+    Raises
+    ------
+    FMUError
+        The file is missing, is not a zip archive, is a corrupt archive, has no
+        ``modelDescription.xml`` (or one FMPy cannot read), is FMI 1.0, has no
+        co-simulation interface, or has no binary for this platform. The
+        message names the file and the problem.
     """
+    path = Path(path)
+    if not path.is_file():
+        raise FMUError(f"FMU file not found: {path}")
+    if not zipfile.is_zipfile(path):
+        raise FMUError(f"{path}: not an FMU (not a zip archive)")
+    try:
+        with zipfile.ZipFile(path) as archive:
+            broken = archive.testzip()
+            names = set(archive.namelist())
+    except (zipfile.BadZipFile, zlib.error, OSError, EOFError) as error:
+        raise FMUError(f"{path}: corrupt FMU archive: {error}") from None
+    if broken is not None:
+        raise FMUError(f"{path}: corrupt FMU archive: {broken!r} fails its CRC check")
+    if "modelDescription.xml" not in names:
+        raise FMUError(f"{path}: not an FMU (no modelDescription.xml in the archive)")
+    try:
+        description = read_model_description(str(path), validate=False)
+    except Exception as error:  # FMPy raises bare exceptions for broken files
+        raise FMUError(f"{path}: cannot read the model description: {error}") from None
+    if description.fmiVersion != "2.0" and not description.fmiVersion.startswith("3."):
+        raise FMUError(f"{path}: FMI {description.fmiVersion} is not supported (only 2.0 and 3.0)")
+    if description.coSimulation is None:
+        raise FMUError(f"{path}: the FMU has no co-simulation interface (only model exchange)")
+    platforms = fmpy.supported_platforms(str(path))
+    if fmpy.platform not in platforms:
+        raise FMUError(f"{path}: no binary for this platform ({fmpy.platform}); the FMU has "
+                       f"{', '.join(p for p in platforms if p != 'c-code') or 'none'}"
+                       f"{' and C sources (compile them with fmpy compile)' if 'c-code' in platforms else ''}")
+    return description
 
-    __slots__ = ("names", "value_references", "c_references", "c_values", "values", "size")
 
-    def __init__(self, names: Sequence[str], value_references: Sequence[int]) -> None:
-        self.names = tuple(names)
-        self.value_references = tuple(int(vr) for vr in value_references)
-        self.size = len(self.names)
-        self.c_references = (ctypes.c_uint32 * self.size)(*self.value_references)
-        self.c_values = (ctypes.c_double * self.size)()
-        self.values = np.ctypeslib.as_array(self.c_values) if self.size else np.zeros(0)
-
-    def __repr__(self) -> str:
-        return f"VariableBlock({list(self.names)!r})"
+def settable_before_initialization(variable) -> bool:
+    """Whether a start value may be set right after instantiation (FMPy's rule, from the FMI state tables)."""
+    return variable.causality == "input" or (variable.variability != "constant" and variable.initial in ("approx", "exact"))
 
 
-def near_matches(name: str, candidates: Iterable[str], count: int = 5) -> list[str]:
-    """The names among ``candidates`` closest to ``name`` (for error messages)."""
-    candidates = list(candidates)
-    matches = difflib.get_close_matches(name, candidates, n=count, cutoff=0.5)
-    if not matches:
-        lowered = name.lower()
-        matches = [c for c in candidates if lowered in c.lower() or c.lower() in lowered][:count]
-    return matches
-
-
-def unknown_variable_message(name: str, owner: str, candidates: Iterable[str]) -> str:
-    """``"<owner> has no variable 'x'; did you mean ...?"``."""
-    matches = near_matches(name, candidates)
-    hint = f"; did you mean {', '.join(repr(m) for m in matches)}?" if matches else ""
-    return f"{owner} has no variable {name!r}{hint}"
+def settable_in_initialization(variable) -> bool:
+    """Whether a start value may be set in initialization mode (FMPy's rule)."""
+    return (variable.causality == "input"
+            or (variable.causality != "parameter" and variable.variability == "tunable")
+            or (variable.variability != "constant" and variable.initial == "exact"))
 
 
 class FMUInstance:
     """One co-simulation instance of an FMI 2.0 or FMI 3.0 FMU.
 
     The FMU is extracted to a private temporary folder and instantiated at
-    construction; parameters may then be set until :meth:`setup`.
+    construction; start values and parameters may then be set until :meth:`setup`.
 
     Parameters
     ----------
@@ -142,23 +180,13 @@ class FMUInstance:
     Raises
     ------
     FMUError
-        The file is missing or not an FMU, the FMU has no co-simulation
-        interface, is FMI 1.0, or cannot be instantiated.
+        The file is not a usable co-simulation FMU (see :func:`read_fmu_description`)
+        or cannot be instantiated.
     """
 
     def __init__(self, path: str | Path, instance_name: str | None = None, logging_on: bool = False) -> None:
         self.path = Path(path)
-        if not self.path.exists():
-            raise FMUError(f"FMU file not found: {self.path}")
-        try:
-            description = read_model_description(str(self.path), validate=False)
-        except Exception as error:  # FMPy raises bare exceptions for broken files
-            raise FMUError(f"{self.path}: cannot read the model description: {error}") from error
-        if description.coSimulation is None:
-            raise FMUError(f"{self.path}: the FMU has no co-simulation interface (only model exchange)")
-        if description.fmiVersion not in ("2.0",) and not description.fmiVersion.startswith("3."):
-            raise FMUError(f"{self.path}: FMI {description.fmiVersion} is not supported (only 2.0 and 3.0)")
-
+        description = read_fmu_description(self.path)
         self.model_description = description
         self.fmi_version = "2.0" if description.fmiVersion == "2.0" else "3.0"
         self.model_identifier = description.coSimulation.modelIdentifier
@@ -170,6 +198,8 @@ class FMUInstance:
         self._handle: Any = None
         self._terminated = False
         self._initialized = False
+        self._in_initialization = False
+        self._deferred_start_values: dict[str, Any] = {}
         self._time_ns = 0
         self._unzip_dir = Path(fmpy.extract(str(self.path)))
         self._cleanup = weakref.finalize(self, shutil.rmtree, str(self._unzip_dir), True)
@@ -198,33 +228,29 @@ class FMUInstance:
         except Exception as error:
             raise FMUError(f"{self.path}: cannot instantiate {self.name!r}: {error}{self._logged_suffix()}") from error
         self._handle = self._fmu.component
+        if not self._handle:
+            raise FMUError(f"{self.path}: cannot instantiate {self.name!r}: the FMU returned no instance"
+                           f"{self._logged_suffix()}")
 
     def _instantiate_fmi2(self, common: dict, logging_on: bool) -> None:
         self._fmu = FMU2Slave(**common)
+        key = next(_FMI2_KEYS)
+        _FMI2_INSTANCES[key] = self
         callbacks = fmi2CallbackFunctions()
-        callbacks.logger = fmi2CallbackLoggerTYPE(self._on_fmi2_message)
+        callbacks.logger = _FMI2_LOGGER
         callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        try:
-            from fmpy.logging import addLoggerProxy
-
-            addLoggerProxy(ctypes.byref(callbacks))  # formats the variadic FMI 2.0 messages
-        except Exception:  # the proxy is optional; unformatted messages are still readable
-            LOGGER.debug("FMPy logger proxy not available")
+        callbacks.componentEnvironment = key
+        if addLoggerProxy is not None:
+            addLoggerProxy(ctypes.byref(callbacks))
         self._callbacks = callbacks
         self._fmu.instantiate(callbacks=callbacks, loggingOn=logging_on)
-        self._get_real = self._fmu.fmi2GetReal
-        self._set_real = self._fmu.fmi2SetReal
         self._do_step_function = self._fmu.fmi2DoStep
         self._no_set_prior = fmi2True
 
     def _instantiate_fmi3(self, common: dict, logging_on: bool) -> None:
         self._fmu = FMU3Slave(**common)
         self._fmu.instantiate(loggingOn=logging_on, logMessage=self._on_fmi3_message)
-        get_float64 = self._fmu.fmi3GetFloat64
-        set_float64 = self._fmu.fmi3SetFloat64
-        self._get_real = lambda handle, refs, n, values: get_float64(handle, refs, n, values, n)
-        self._set_real = lambda handle, refs, n, values: set_float64(handle, refs, n, values, n)
         self._do_step_function = self._fmu.fmi3DoStep
         self._event_needed = fmi3Boolean()
         self._terminate_requested = fmi3Boolean()
@@ -234,9 +260,6 @@ class FMUInstance:
             ctypes.byref(flag)
             for flag in (self._event_needed, self._terminate_requested, self._early_return, self._last_successful_time)
         )
-
-    def _on_fmi2_message(self, environment, instance_name, status, category, message) -> None:
-        self._record_message(status, category, message)
 
     def _on_fmi3_message(self, environment, status, category, message) -> None:
         self._record_message(status, category, message)
@@ -275,30 +298,34 @@ class FMUInstance:
 
     # -------------------------------------------------------------- variables
 
+    def _names_with(self, *causalities: str) -> list[str]:
+        return [v.name for v in self.model_description.modelVariables if v.causality in causalities]
+
     @property
     def output_names(self) -> list[str]:
         """Names of the variables with causality ``output``, in model-description order."""
-        return [v.name for v in self.model_description.modelVariables if v.causality == "output"]
+        return self._names_with("output")
 
     @property
     def input_names(self) -> list[str]:
         """Names of the variables with causality ``input``."""
-        return [v.name for v in self.model_description.modelVariables if v.causality == "input"]
+        return self._names_with("input")
 
     @property
     def parameter_names(self) -> list[str]:
         """Names of the variables with causality ``parameter`` or ``structuralParameter``."""
-        return [
-            v.name for v in self.model_description.modelVariables if v.causality in ("parameter", "structuralParameter")
-        ]
+        return self._names_with("parameter", "structuralParameter")
 
     @property
     def time_ns(self) -> int:
         """The instance's current communication point [ns]."""
         return self._time_ns
 
+    def _owner(self) -> str:
+        return f"FMU instance {self.name!r} ({self.path.name})"
+
     def variable(self, name: str):
-        """The FMPy model variable called ``name``.
+        """The FMPy model variable called ``name`` (type, causality, variability, unit, start, dimensions).
 
         Raises
         ------
@@ -308,42 +335,89 @@ class FMUInstance:
         try:
             return self.variables[name]
         except KeyError:
-            raise FMUError(unknown_variable_message(name, f"FMU instance {self.name!r} ({self.path.name})", self.variables)) from None
+            raise FMUError(unknown_variable_message(name, self._owner(), self.variables)) from None
 
-    def real_block(self, names: Sequence[str]) -> VariableBlock:
-        """Resolve Float64 / Real variables once, for fast batched access.
+    def variable_type(self, name: str) -> FmiType:
+        """The :class:`~cosim.sim.variables.FmiType` of a variable (FMUError naming it if unknown or unsupported)."""
+        variable = self.variable(name)
+        type_ = fmi_type(variable.type, self.fmi_version)
+        if type_ is None:
+            raise FMUError(f"{self._owner()}: variable {name!r} is of type {variable.type}, which is not supported")
+        return type_
+
+    def shape(self, name: str) -> tuple[int, ...]:
+        """A variable's shape: ``()`` for a scalar, its dimensions for an FMI 3.0 array."""
+        return variable_shape(self.variable(name))
+
+    def block(self, names: Sequence[str]) -> VariableBlock:
+        """Resolve variables of ONE type once, for batched access with one FMI call.
 
         Raises
         ------
         FMUError
-            A name is unknown or not a Float64 / Real variable.
+            A name is unknown, its type is unsupported, or the names have different types.
         """
-        references = []
+        types = [self.variable_type(name) for name in names]
+        if len({t.name for t in types}) > 1:
+            listing = ", ".join(f"{n} ({t.name})" for n, t in zip(names, types))
+            raise FMUError(f"{self._owner()}: one block holds variables of one type, got {listing}")
+        type_ = types[0] if types else fmi_type("Real" if self.fmi_version == "2.0" else "Float64", self.fmi_version)
+        block = VariableBlock(names, [self.variables[n].valueReference for n in names], type_,
+                              [self.shape(n) for n in names])
+        self._bind(block)
+        return block
+
+    def _bind(self, block: VariableBlock) -> None:
+        """Precompute the block's FMI get and set calls (one per block, the version difference resolved here)."""
+        prefix = "fmi2" if self.fmi_version == "2.0" else "fmi3"
+        getter = getattr(self._fmu, f"{prefix}Get{block.type.accessor}")
+        setter = getattr(self._fmu, f"{prefix}Set{block.type.accessor}")
+        head = (self._handle, block.c_references, block.size)
+        if block.type.category == BINARY:
+            values = (block.c_sizes, block.c_values, block.count)
+        elif self.fmi_version == "2.0":
+            values = (block.c_values,)
+        else:
+            values = (block.c_values, block.count)
+        block.get = functools.partial(getter, *head, *values)
+        block.set = functools.partial(setter, *head, *values)
+
+    def real_block(self, names: Sequence[str]) -> VariableBlock:
+        """Resolve Float64 / Real scalars once, for fast batched access (the master's and the plants' path).
+
+        Raises
+        ------
+        FMUError
+            A name is unknown, not a Float64 / Real variable, or an array.
+        """
         for name in names:
             variable = self.variable(name)
-            if variable.type not in _REAL_TYPES:
+            if not is_float64(variable.type):
                 raise FMUError(
                     f"FMU instance {self.name!r}: variable {name!r} is of type {variable.type}, not Float64/Real"
                 )
-            if getattr(variable, "dimensions", None):
-                raise FMUError(f"FMU instance {self.name!r}: array variable {name!r} is not supported (scalars only)")
-            references.append(variable.valueReference)
-        return VariableBlock(names, references)
+            if variable_shape(variable):
+                raise FMUError(f"FMU instance {self.name!r}: array variable {name!r} has no fast path (use block())")
+        return self.block(names)
 
-    def read(self, block: VariableBlock) -> np.ndarray:
+    def read(self, block: VariableBlock) -> np.ndarray | list:
         """Fill ``block.values`` from the FMU and return it (no copy)."""
         if block.size:
             try:
-                self._get_real(self._handle, block.c_references, block.size, block.c_values)
+                block.get()
             except Exception as error:
                 raise self._failure(f"reading {', '.join(block.names)}", error, self._time_ns) from error
+            if block.text:
+                block.decode()
         return block.values
 
     def write(self, block: VariableBlock) -> None:
         """Send ``block.values`` to the FMU."""
         if block.size:
+            if block.text:
+                block.encode()
             try:
-                self._set_real(self._handle, block.c_references, block.size, block.c_values)
+                block.set()
             except Exception as error:
                 raise self._failure(f"setting {', '.join(block.names)}", error, self._time_ns) from error
 
@@ -356,88 +430,94 @@ class FMUInstance:
         block.values[:] = values
         self.write(block)
 
-    def get(self, name: str) -> float | int | bool | str:
-        """One variable's value by name, of any type (slow path, for setup and tests)."""
-        variable = self.variable(name)
-        getter = self._typed_accessor("get", variable.type)
-        try:
-            return getter([variable.valueReference])[0]
-        except Exception as error:
-            raise self._failure(f"reading {name}", error, self._time_ns) from error
+    def get(self, name: str) -> Any:
+        """One variable's value by name, of any type: a number, bool, str, bytes, or a numpy array (slow path)."""
+        return self.read_values(self.block([name]))[0]
+
+    def read_values(self, block: VariableBlock) -> list:
+        """Read a block; one Python value per variable (see :meth:`~cosim.sim.variables.VariableBlock.python_values`)."""
+        self.read(block)
+        return block.python_values()
 
     def set(self, name: str, value: Any) -> None:
-        """Set one variable by name, of any type (slow path, for setup and tests)."""
-        variable = self.variable(name)
-        setter = self._typed_accessor("set", variable.type)
-        try:
-            setter([variable.valueReference], [self._convert(variable, value)])
-        except FMUError:
-            raise
-        except Exception as error:
-            raise self._failure(f"setting {name} = {value!r}", error, self._time_ns) from error
-
-    def _typed_accessor(self, prefix: str, type_name: str):
-        if self.fmi_version == "2.0":
-            method = {"Real": "Real", "Integer": "Integer", "Enumeration": "Integer", "Boolean": "Boolean",
-                      "String": "String"}.get(type_name)
-        else:
-            method = {"Enumeration": "Int64"}.get(type_name, type_name)
-        accessor = getattr(self._fmu, f"{prefix}{method}", None) if method else None
-        if accessor is None:
-            raise FMUError(f"FMU instance {self.name!r}: variables of type {type_name} are not supported")
-        return accessor
-
-    def _convert(self, variable, value: Any) -> Any:
-        try:
-            if variable.type in ("Real", "Float64", "Float32"):
-                return float(value)
-            if variable.type == "Boolean":
-                if isinstance(value, str):
-                    if value.lower() not in ("true", "false", "1", "0"):
-                        raise ValueError(value)
-                    return value.lower() in ("true", "1")
-                return bool(value)
-            if variable.type == "String":
-                return str(value)
-            number = float(value)
-            if number != int(number):
-                raise ValueError(value)
-            return int(number)
-        except (TypeError, ValueError):
-            raise FMUError(
-                f"FMU instance {self.name!r}: {value!r} is not a valid {variable.type} value for {variable.name!r}"
-            ) from None
-
-    # -------------------------------------------------------------- lifecycle
-
-    def set_parameters(self, values: Mapping[str, Any]) -> None:
-        """Set parameters (or any start values) by name before :meth:`setup`.
+        """Set one variable by name, of any type (slow path: setup, start values, tests).
 
         Raises
         ------
         FMUError
-            Unknown name, a value of the wrong type, called after setup, or
-            the FMU rejected the value.
+            Unknown name, a value that does not fit the type, or the FMU refused it.
+        """
+        block = self.block([name])
+        try:
+            converted = convert_value(self.variables[name], block.type, value)
+        except ValueError as error:
+            raise FMUError(f"FMU instance {self.name!r}: {error}") from None
+        block.values[:] = converted if isinstance(converted, list) else [converted]
+        if block.text:
+            block.encode()
+        try:
+            block.set()
+        except Exception as error:
+            raise self._failure(f"setting {name} = {value!r}", error, self._time_ns) from error
+
+    # -------------------------------------------------------------- lifecycle
+
+    def set_parameters(self, values: Mapping[str, Any]) -> None:
+        """Set start values and parameters by name before :meth:`setup` (FMPy's rules of when).
+
+        A value is set now if the variable may be set after instantiation (an
+        input, or ``initial`` exact/approx), else in initialization mode
+        (e.g. a tunable local); any other variable is refused before the FMU is called.
+
+        Raises
+        ------
+        FMUError
+            Unknown name, a variable that cannot take a start value, a value of
+            the wrong type, called after setup, or the FMU rejected the value.
         """
         if self._initialized:
             raise FMUError(f"FMU instance {self.name!r}: parameters must be set before setup()")
         for name, value in values.items():
-            self.set(name, value)
+            variable = self.variable(name)
+            if settable_before_initialization(variable) or self._in_initialization:
+                self.set(name, value)
+            elif settable_in_initialization(variable):
+                self._deferred_start_values[name] = value
+            else:
+                raise FMUError(f"FMU instance {self.name!r}: {name!r} cannot be given a start value "
+                               f"(causality {variable.causality}, variability {variable.variability}, "
+                               f"initial {variable.initial})")
 
-    def setup(self, start_ns: int = 0) -> None:
-        """Initialize the instance at ``start_ns`` (enter and exit initialization mode)."""
+    def enter_initialization_mode(self, start_ns: int = 0, stop_ns: int | None = None) -> None:
+        """Start initialization at ``start_ns`` (FMI 2.0: setupExperiment first); deferred start values are set."""
+        stop = to_s(stop_ns) if stop_ns is not None else None
         try:
             if self.fmi_version == "2.0":
-                self._fmu.setupExperiment(startTime=to_s(start_ns))
+                self._fmu.setupExperiment(startTime=to_s(start_ns), stopTime=stop)
                 self._fmu.enterInitializationMode()
-                self._fmu.exitInitializationMode()
             else:
-                self._fmu.enterInitializationMode(startTime=to_s(start_ns))
-                self._fmu.exitInitializationMode()
+                self._fmu.enterInitializationMode(startTime=to_s(start_ns), stopTime=stop)
         except Exception as error:
             raise self._failure("initialization", error, start_ns) from error
         self._time_ns = start_ns
+        self._in_initialization = True
+        deferred, self._deferred_start_values = self._deferred_start_values, {}
+        for name, value in deferred.items():
+            self.set(name, value)
+
+    def exit_initialization_mode(self) -> None:
+        """End initialization: the FMU computes its initial outputs."""
+        try:
+            self._fmu.exitInitializationMode()
+        except Exception as error:
+            raise self._failure("initialization", error, self._time_ns) from error
+        self._in_initialization = False
         self._initialized = True
+
+    def setup(self, start_ns: int = 0, stop_ns: int | None = None) -> None:
+        """Initialize the instance at ``start_ns`` (enter and exit initialization mode)."""
+        self.enter_initialization_mode(start_ns, stop_ns)
+        self.exit_initialization_mode()
 
     def do_step(self, t_ns: int, h_ns: int) -> None:
         """Advance from the communication point ``t_ns`` by ``h_ns`` [ns].
@@ -497,3 +577,12 @@ class FMUInstance:
 
     def __repr__(self) -> str:
         return f"FMUInstance({str(self.path)!r}, {self.name!r}, fmi={self.fmi_version})"
+
+
+__all__ = [
+    "FMUInstance",
+    "VariableBlock",  # defined in cosim.sim.variables; the slaves of cosim.sim.esc import it from here
+    "read_fmu_description",
+    "settable_before_initialization",
+    "settable_in_initialization",
+]

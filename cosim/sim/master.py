@@ -2,10 +2,23 @@
 
 A :class:`System` holds named slaves (normally :class:`~cosim.sim.fmu.FMUInstance`,
 but anything with ``setup / do_step / real_block / read / write`` works, see
-:class:`Slave`), named connections between their Float64 variables, external
-inputs written by controllers and outputs read by them, and observers called
-after every master step (libcosim style: recorders get the data as it is
-produced, so nothing recorded is lost when a step fails later).
+:class:`Slave`), named connections between their variables, external inputs
+written by controllers and outputs read by them, and observers called after
+every master step (libcosim style: recorders get the data as it is produced,
+so nothing recorded is lost when a step fails later).
+
+Types
+-----
+Connections, readers, writers and recorders work for every FMI type of the
+instances (:mod:`cosim.sim.variables`): Float64 (FMI 2.0 Real), Float32, the
+integer types, Boolean, String, Binary, Enumeration, and FMI 3.0 arrays. A
+connection must join compatible types (:func:`~cosim.sim.variables.connection_problem`:
+the same type, an integer type into a float type, or Float32 into Float64) of
+the same shape; anything else is a :class:`~cosim.errors.ConfigError` naming
+the connection and both types. The controllers' path is the Float64 fast path
+(:class:`OutputReader`, :class:`InputWriter`: numpy arrays, one FMI call per
+instance); :class:`ValueReader` and :class:`ValueWriter` take Python values of
+any type. A slave that is not an FMU (the ESC slaves) has Float64 scalars only.
 
 Names
 -----
@@ -42,7 +55,15 @@ then all of them step; the order does not matter.
 
 External inputs (:meth:`System.set_inputs`, :class:`InputWriter`) are written to
 the FMU at once and held until written again; an input driven by a connection
-cannot also be set externally.
+cannot also be set externally. :meth:`System.setup` can write inputs inside
+initialization mode (``initial_inputs``), as FMPy does, so the initial outputs
+see them.
+
+Variable steps
+--------------
+:meth:`System.step_variable` takes one macro step of any length (an input
+event or a stop time off the grid, as ``fmpy.simulate_fmu`` does); it needs
+every instance to step with the master step (no decimation).
 
 Errors
 ------
@@ -75,7 +96,15 @@ import numpy as np
 
 from cosim.clock import decimation, to_s
 from cosim.errors import ConfigError, FMUError
-from cosim.sim.fmu import FMUInstance, VariableBlock, near_matches
+from cosim.sim.fmu import FMUInstance
+from cosim.sim.variables import (
+    FLOAT64,
+    FmiType,
+    VariableBlock,
+    connection_problem,
+    convert_value,
+    near_matches,
+)
 
 GAUSS_SEIDEL = "gauss-seidel"
 JACOBI = "jacobi"
@@ -88,6 +117,25 @@ def _unknown_instance_message(name: str, known: Iterable[str]) -> str:
     matches = near_matches(name, known)
     hint = f"; did you mean {', '.join(repr(m) for m in matches)}?" if matches else f"; instances: {', '.join(known) or 'none'}"
     return f"the system has no instance {name!r}{hint}"
+
+
+def describe_variable(slave, name: str) -> tuple[FmiType, tuple[int, ...]]:
+    """The type and shape of a slave's variable: from its model description, Float64 scalar for other slaves.
+
+    Raises
+    ------
+    FMUError
+        No such variable (the message names it and its near matches).
+    """
+    if hasattr(slave, "variable_type"):
+        return slave.variable_type(name), slave.shape(name)
+    slave.real_block([name])  # resolves the name (or raises naming it)
+    return FLOAT64, ()
+
+
+def _typed_block(slave, names: Sequence[str]) -> VariableBlock:
+    """A block of one type: :meth:`FMUInstance.block`, or ``real_block`` for slaves that only have Float64."""
+    return slave.block(names) if hasattr(slave, "block") else slave.real_block(names)
 
 
 @runtime_checkable
@@ -184,15 +232,15 @@ class _Member:
 
 
 class _Transfer:
-    """All connections from one source instance into one destination instance, batched."""
+    """All connections from one source instance into one destination instance of one type pair, batched."""
 
     __slots__ = ("source", "destination", "source_block", "destination_block")
 
     def __init__(self, source: _Member, destination: _Member, pairs: list[tuple[str, str]]) -> None:
         self.source = source
         self.destination = destination
-        self.source_block = source.slave.real_block([s for s, _ in pairs])
-        self.destination_block = destination.slave.real_block([d for _, d in pairs])
+        self.source_block = _typed_block(source.slave, [s for s, _ in pairs])
+        self.destination_block = _typed_block(destination.slave, [d for _, d in pairs])
 
     def run(self) -> None:
         values = self.source.slave.read(self.source_block)
@@ -240,37 +288,127 @@ class InputWriter:
             slave.write(block)
 
 
+class ValueReader:
+    """Pre-resolved variables of any type, read as Python values in the requested order.
+
+    Created by :meth:`System.value_reader`; :meth:`read` does one FMI call per
+    (instance, type) and returns numbers, bools, strings, bytes, or numpy
+    arrays for array variables.
+    """
+
+    def __init__(self, names: Sequence[str], groups: list[tuple[Slave, VariableBlock, list[int]]]) -> None:
+        self.names = tuple(names)
+        self._groups = groups
+
+    def read(self) -> list:
+        """The current values, in the order of :attr:`names`."""
+        out: list = [None] * len(self.names)
+        for slave, block, positions in self._groups:
+            slave.read(block)
+            for position, value in zip(positions, block.python_values()):
+                out[position] = value
+        return out
+
+
+class ValueWriter:
+    """Pre-resolved inputs of any type, written from Python values in the given order.
+
+    Created by :meth:`System.value_writer`; :meth:`write` converts each value
+    to its variable's type (an error names the variable) and does one FMI call
+    per (instance, type).
+    """
+
+    def __init__(self, names: Sequence[str], groups: list[tuple[Slave, VariableBlock, list[int]]]) -> None:
+        self.names = tuple(names)
+        self._groups = groups
+
+    def write(self, values: Sequence[Any]) -> None:
+        """Set the inputs; ``values`` in the order of :attr:`names` (arrays as sequences)."""
+        if len(values) != len(self.names):
+            raise ConfigError(f"value writer: expected {len(self.names)} values, got {len(values)}")
+        for slave, block, positions in self._groups:
+            flat: list = []
+            for position, name in zip(positions, block.names):
+                variable = slave.variable(name) if hasattr(slave, "variable") else _ScalarFloat(name)
+                try:
+                    converted = convert_value(variable, block.type, values[position])
+                except ValueError as error:
+                    raise ConfigError(f"input {self.names[position]!r}: {error}") from None
+                flat.extend(converted if isinstance(converted, list) else [converted])
+            block.values[:] = flat
+            slave.write(block)
+
+
+class _ScalarFloat:
+    """What :func:`~cosim.sim.variables.convert_value` needs of a variable of a slave without a model description."""
+
+    shape = ()
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+
+
 class TimeSeriesRecorder:
-    """An observer that keeps one row per master step: ``[t_s, *outputs]``.
+    """An observer that keeps one row per master step: the time and every named variable, of any type.
 
     Parameters
     ----------
     system : System
         The system to record from.
     names : sequence of str
-        Qualified output names (``"<instance>.<variable>"``).
+        Qualified names (``"<instance>.<variable>"``).
     """
 
     def __init__(self, system: System, names: Sequence[str]) -> None:
         self.names = tuple(names)
-        self._reader = system.output_reader(self.names)
+        self._groups = system.blocks(self.names, "output")
         self.times_ns: list[int] = []
-        self.rows: list[np.ndarray] = []
+        self._rows: list[list] = []
 
     def __call__(self, t_ns: int, system: System) -> None:
+        row = []
+        for slave, block, _ in self._groups:
+            values = slave.read(block)
+            row.append(values.copy() if block.type.numeric else list(values))
         self.times_ns.append(t_ns)
-        self.rows.append(self._reader.read())
+        self._rows.append(row)
 
     def sample_now(self, system: System) -> None:
         """Record the current values (e.g. the initial ones, before the first step)."""
         self(system.time_ns, system)
 
+    @property
+    def rows(self) -> int:
+        """How many rows were recorded."""
+        return len(self._rows)
+
+    def columns(self) -> dict[str, np.ndarray | list]:
+        """Name -> its values over the rows: an array ``(rows, *shape)`` for numbers and Booleans,
+        a list (of values, or of lists for arrays) for Strings and Binaries."""
+        out: dict[str, Any] = {}
+        for index, (_, block, positions) in enumerate(self._groups):
+            start = 0
+            for position, name, shape in zip(positions, block.names, block.shapes):
+                n = int(np.prod(shape)) if shape else 1
+                if block.type.numeric:
+                    column = np.array([row[index][start:start + n] for row in self._rows],
+                                      dtype=block.values.dtype).reshape((len(self._rows), *shape))
+                else:
+                    column = [row[index][start] if not shape else row[index][start:start + n] for row in self._rows]
+                out[self.names[position]] = column
+                start += n
+        return {name: out[name] for name in self.names}
+
     def as_array(self) -> np.ndarray:
-        """``(n_rows, 1 + n_outputs)``: time [s] first."""
-        if not self.rows:
-            return np.empty((0, 1 + len(self.names)))
+        """``(n_rows, 1 + n_outputs)`` floats, time [s] first (numeric scalars only)."""
         times = np.asarray(self.times_ns, dtype=float)[:, None] / 1e9
-        return np.hstack([times, np.vstack(self.rows)])
+        columns = self.columns()
+        for name, column in columns.items():
+            if not isinstance(column, np.ndarray) or column.ndim != 1:
+                raise ConfigError(f"recorder: {name!r} is not a numeric scalar; use columns()")
+        if not self._rows:
+            return np.empty((0, 1 + len(self.names)))
+        return np.hstack([times, np.column_stack([columns[n].astype(float) for n in self.names])]) if self.names else times
 
 
 class System:
@@ -416,10 +554,15 @@ class System:
             self.instance(instance)
         if parsed.source_instance == parsed.destination_instance:
             raise ConfigError(f"connection {parsed}: an instance cannot be connected to itself")
-        # Resolve now so an unknown variable fails here, naming it.
-        self._members[parsed.source_instance].slave.real_block([parsed.source_variable])
-        destination_slave = self._members[parsed.destination_instance].slave
-        destination_slave.real_block([parsed.destination_variable])
+        # Resolve now so an unknown variable or a type mismatch fails here, naming it.
+        source_type, source_shape = describe_variable(self._members[parsed.source_instance].slave, parsed.source_variable)
+        destination_type, destination_shape = describe_variable(
+            self._members[parsed.destination_instance].slave, parsed.destination_variable)
+        problem = connection_problem(source_type, destination_type)
+        if problem is None and source_shape != destination_shape:
+            problem = f"cannot connect shape {source_shape or 'scalar'} to shape {destination_shape or 'scalar'}"
+        if problem is not None:
+            raise ConfigError(f"connection {parsed}: {problem}")
         self._require_input(parsed.destination_instance, parsed.destination_variable, f"connection {parsed}")
         key = (parsed.destination_instance, parsed.destination_variable)
         if key in self._driven_inputs:
@@ -462,6 +605,36 @@ class System:
             block = slave.real_block([variable for _, variable in entries])
             groups.append((slave, block, np.array([position for position, _ in entries], dtype=np.intp)))
         return groups
+
+    def blocks(self, names: Sequence[str], purpose: str = "output") -> list[tuple[Slave, VariableBlock, list[int]]]:
+        """Qualified names grouped by (instance, type) into blocks: ``(slave, block, positions in names)``.
+
+        ``purpose`` ``"input"`` checks that each may be written (an input no
+        connection drives). Reading or writing a block is one FMI call.
+        """
+        by_key: dict[tuple[str, str], list[tuple[int, str]]] = {}
+        for position, qualified in enumerate(names):
+            instance, variable = self.split_name(qualified)
+            if purpose == "input":
+                if (instance, variable) in self._driven_inputs:
+                    raise ConfigError(f"input {qualified!r} is driven by the connection "
+                                      f"{self._driven_inputs[(instance, variable)]} and cannot be set externally")
+                self._require_input(instance, variable, f"input {qualified!r}")
+            type_, _ = describe_variable(self._members[instance].slave, variable)
+            by_key.setdefault((instance, type_.name), []).append((position, variable))
+        groups = []
+        for (instance, _), entries in by_key.items():
+            slave = self._members[instance].slave
+            groups.append((slave, _typed_block(slave, [v for _, v in entries]), [p for p, _ in entries]))
+        return groups
+
+    def value_reader(self, names: Sequence[str]) -> ValueReader:
+        """A handle reading ``names`` (qualified, any type) as Python values."""
+        return ValueReader(names, self.blocks(names, "output"))
+
+    def value_writer(self, names: Sequence[str]) -> ValueWriter:
+        """A handle writing ``names`` (qualified inputs, any type) from Python values."""
+        return ValueWriter(names, self.blocks(names, "input"))
 
     def output_reader(self, names: Sequence[str]) -> OutputReader:
         """A handle reading ``names`` (qualified) in that order; resolved once, cached."""
@@ -512,8 +685,20 @@ class System:
                     indegree[successor] -= 1
         return order
 
-    def setup(self, start_ns: int = 0) -> None:
+    def setup(self, start_ns: int = 0, stop_ns: int | None = None,
+              initial_inputs: Callable[[System], None] | None = None) -> None:
         """Sort, batch the connections, initialize every instance at ``start_ns`` and propagate outputs.
+
+        Parameters
+        ----------
+        start_ns : int
+            Start time [ns].
+        stop_ns : int, optional
+            Stop time handed to the FMUs (``setupExperiment`` / ``enterInitializationMode``).
+        initial_inputs : callable, optional
+            ``initial_inputs(system)`` runs while every FMU is in initialization
+            mode, to write inputs the initial outputs depend on (FMPy applies its
+            input signal there).
 
         Raises
         ------
@@ -528,29 +713,51 @@ class System:
             raise ConfigError("system: add at least one instance before setup()")
         order = self._topological_order()
         for member in order:
-            member.incoming = []
-            pairs_by_source: dict[str, list[tuple[str, str]]] = {}
-            for connection in self._connections:
-                if connection.destination_instance == member.name:
-                    pairs_by_source.setdefault(connection.source_instance, []).append(
-                        (connection.source_variable, connection.destination_variable)
-                    )
-            for source, pairs in pairs_by_source.items():
-                member.incoming.append(_Transfer(self._members[source], member, pairs))
+            member.incoming = self._incoming_transfers(member)
         period = self.algorithm.step_ns
         offsets = sorted({k * m.step_ns for m in order for k in range(decimation(period, m.step_ns, f"instance {m.name!r}"))})
         self._schedule = [(offset, [m for m in order if offset % m.step_ns == 0]) for offset in offsets]
-        for member in order:
-            try:
-                member.slave.setup(start_ns)
-            except FMUError as error:
-                raise FMUError(f"instance {member.name!r} failed to initialize at t = {to_s(start_ns):.9g} s: {error}") from error
+        self._initialize(order, start_ns, stop_ns, initial_inputs)
         self._time_ns = start_ns
         self._initialized = True
         # Initial outputs flow along the connections, so t = start is consistent.
         for member in order:
             for transfer in member.incoming:
                 self._run_transfer(transfer, start_ns)
+
+    def _incoming_transfers(self, member: _Member) -> list[_Transfer]:
+        """The connections into ``member``, one batch per (source instance, source type, destination type)."""
+        pairs_by_key: dict[tuple[str, str, str], list[tuple[str, str]]] = {}
+        for connection in self._connections:
+            if connection.destination_instance == member.name:
+                source = self._members[connection.source_instance].slave
+                key = (connection.source_instance, describe_variable(source, connection.source_variable)[0].name,
+                       describe_variable(member.slave, connection.destination_variable)[0].name)
+                pairs_by_key.setdefault(key, []).append((connection.source_variable, connection.destination_variable))
+        return [_Transfer(self._members[source], member, pairs) for (source, _, _), pairs in pairs_by_key.items()]
+
+    def _initialize(self, order: list[_Member], start_ns: int, stop_ns: int | None,
+                    initial_inputs: Callable[[System], None] | None) -> None:
+        """Every instance through initialization (FMUs: enter all, write the initial inputs, exit all)."""
+        def failed(member: _Member, error: FMUError) -> FMUError:
+            return FMUError(f"instance {member.name!r} failed to initialize at t = {to_s(start_ns):.9g} s: {error}")
+
+        fmus = [m for m in order if isinstance(m.slave, FMUInstance)]
+        for member in order:
+            try:
+                if isinstance(member.slave, FMUInstance):
+                    member.slave.enter_initialization_mode(start_ns, stop_ns)
+                else:
+                    member.slave.setup(start_ns)
+            except FMUError as error:
+                raise failed(member, error) from error
+        if initial_inputs is not None:
+            initial_inputs(self)
+        for member in fmus:
+            try:
+                member.slave.exit_initialization_mode()
+            except FMUError as error:
+                raise failed(member, error) from error
 
     def _run_transfer(self, transfer: _Transfer, t_ns: int) -> None:
         try:
@@ -568,9 +775,11 @@ class System:
         if self._failed is not None:
             raise FMUError(f"system: an earlier step failed ({self._failed}); create a new system")
 
-    def _macro_step(self) -> None:
+    def _macro_step(self, length_ns: int | None = None) -> None:
+        """One master step; ``length_ns`` (variable step) replaces every instance's step."""
         start = self._time_ns
         jacobi = self.algorithm.method == JACOBI
+        fixed = length_ns is None
         for offset, due in self._schedule:
             t_ns = start + offset
             if jacobi:
@@ -582,12 +791,29 @@ class System:
                     for transfer in member.incoming:
                         self._run_transfer(transfer, t_ns)
                 try:
-                    member.slave.do_step(t_ns, member.step_ns)
+                    member.slave.do_step(t_ns, member.step_ns if fixed else length_ns)
                 except FMUError as error:
                     self._fail(f"instance {member.name!r} failed at t = {to_s(t_ns):.9g} s: {error}", error)
-        self._time_ns = start + self.algorithm.step_ns
+        self._time_ns = start + (self.algorithm.step_ns if fixed else length_ns)
         for observer in self._observers:
             observer(self._time_ns, self)
+
+    def step_variable(self, length_ns: int) -> None:
+        """One macro step of ``length_ns`` instead of the master step (observers are called as after any step).
+
+        Raises
+        ------
+        ConfigError
+            A non-positive length, or an instance whose step is not the master
+            step (decimation has no meaning for a step of another length).
+        """
+        self._check_running()
+        if not isinstance(length_ns, int) or length_ns <= 0:
+            raise ConfigError(f"step_variable: the step must be a positive integer number of ns, got {length_ns!r}")
+        decimated = [m.name for m in self._members.values() if m.step_ns != self.algorithm.step_ns]
+        if decimated:
+            raise ConfigError(f"step_variable: instances {decimated} step with their own step, not the master step")
+        self._macro_step(length_ns)
 
     def step(self) -> None:
         """One master step (``algorithm.step_ns``)."""
@@ -649,4 +875,7 @@ __all__ = [
     "Slave",
     "System",
     "TimeSeriesRecorder",
+    "ValueReader",
+    "ValueWriter",
+    "describe_variable",
 ]

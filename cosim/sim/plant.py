@@ -1,12 +1,19 @@
 """The vehicle plants of a scenario: a small FMU system per vehicle in one master.
 
+Each vehicle's plant is a :class:`~cosim.sim.plant_models.VehicleModel`: the
+shipped ``Vehicle3DOF`` by default, or a user's FMU or SSP with its mapping
+(checked before anything is instantiated, :mod:`cosim.sim.plant_models`).
+
 :class:`VehiclePlant` (``direct`` actuation): the controller's generalized
-forces go straight to each ``Vehicle3DOF``'s inputs.
+forces go straight to each plant's force inputs; a plant that takes thruster
+commands gets the commands of :class:`controllers.allocation.ThrustAllocator`
+(the default thruster geometry) instead.
 
 :class:`ThrusterPlant` (the thruster path): per vehicle a command slave (see
 :mod:`cosim.sim.esc`) drives a ``Thrusters4`` FMU (``cmd1..cmd4``), which
-drives its ``Vehicle3DOF`` (``tau_X, tau_Y, tau_N``). The plant only knows the
-slaves' outputs: who sends the frames the slaves decode is not its business.
+drives the plant's force inputs; a plant that takes thruster commands is driven
+by the command slave directly. The plant only knows the slaves' outputs: who
+sends the frames the slaves decode is not its business.
 
 The master's step is the control period (or a few milliseconds in the
 real-time emulator); each FMU has its own communication step
@@ -19,57 +26,39 @@ from pathlib import Path
 
 import numpy as np
 
+from controllers.allocation import ThrustAllocator
 from controllers.model import INPUT_NAMES, STATE_NAMES
-from controllers.thrusters import DEFAULT_GEOMETRY, THRUSTER_COUNT, ThrusterGeometry
+from controllers.thrusters import THRUSTER_COUNT
 from cosim.clock import to_ns
 from cosim.config.scenario import ScenarioConfig
 from cosim.errors import ConfigError
 from cosim.sim.esc import COMMAND_OUTPUTS
 from cosim.sim.master import FixedStepAlgorithm, System
-
-
-def vehicle_fmu_parameters(cfg: ScenarioConfig, x0) -> dict[str, float]:
-    """Vehicle3DOF parameters (rigid body and start state) from the config."""
-    v = cfg.plant.vehicle
-    params = {f"m{k}{k}": m for k, m in zip((1, 2, 3), v.M)}
-    params.update({f"d{k}{k}": d for k, d in zip((1, 2, 3), v.D)})
-    params.update({f"dq{k}{k}": d for k, d in zip((1, 2, 3), v.D_quad)})
-    params["substeps"] = v.substeps
-    params.update({f"{s}0": float(x) for s, x in zip(STATE_NAMES, x0)})
-    return params
-
-
-def thruster_parameters(geometry: ThrusterGeometry = DEFAULT_GEOMETRY, time_constant_s: float | None = None) -> dict[str, float]:
-    """Thrusters4 FMU parameters from a geometry (the FMU's defaults for :data:`DEFAULT_GEOMETRY`)."""
-    params = {}
-    for k in range(THRUSTER_COUNT):
-        params[f"x{k + 1}"] = geometry.x[k]
-        params[f"y{k + 1}"] = geometry.y[k]
-        params[f"angle{k + 1}"] = geometry.angle_deg[k]
-    params["max_forward"] = geometry.max_forward_N
-    params["max_reverse"] = geometry.max_reverse_N
-    params["exponent"] = geometry.exponent
-    params["time_constant"] = geometry.time_constant_s if time_constant_s is None else time_constant_s
-    return params
+from cosim.sim.plant_models import (
+    VehicleModel,
+    resolve_vehicle_models,
+    thruster_parameters,
+)
 
 
 class _Plant:
-    """What both plants share: one master, every vehicle's ``Vehicle3DOF``, its state outputs, the current."""
+    """What both plants share: one master, every vehicle's plant model, its state outputs, the current."""
 
-    def __init__(self, cfg: ScenarioConfig, master_step_ns: int) -> None:
+    def __init__(self, cfg: ScenarioConfig, fmu_paths: dict[str, Path], master_step_ns: int) -> None:
         self.names = [v.name for v in cfg.vehicles]
+        self.models: dict[str, VehicleModel] = resolve_vehicle_models(cfg, fmu_paths)
         self.system = System(FixedStepAlgorithm(master_step_ns))
 
     def _finish_setup(self, cfg: ScenarioConfig) -> None:
         self.system.setup(0)
-        self._state = self.system.output_reader([f"{n}.vehicle.{s}" for n in self.names for s in STATE_NAMES])
+        self._state = self.system.output_reader([f"{n}.{s}" for n in self.names for s in self.models[n].states])
         current = cfg.plant.vehicle.current_ne
         if any(current):
-            self.system.set_inputs({f"{n}.vehicle.current_{c}": val for n in self.names for c, val in zip("NE", current)})
+            self.system.set_inputs({f"{n}.{name}": value for n in self.names
+                                    for name, value in zip(self.models[n].current, current)})
 
-    def _add_vehicle(self, cfg: ScenarioConfig, fmu_paths: dict[str, Path], vehicle) -> None:
-        self.system.add_fmu(f"{vehicle.name}.vehicle", fmu_paths["Vehicle3DOF"], to_ns(cfg.plant.step_s),
-                            vehicle_fmu_parameters(cfg, vehicle.x0))
+    def _add_vehicle(self, cfg: ScenarioConfig, vehicle) -> None:
+        self.models[vehicle.name].add_to(self.system, f"{vehicle.name}.", to_ns(cfg.plant.step_s))
 
     @property
     def time_ns(self) -> int:
@@ -83,7 +72,11 @@ class _Plant:
         self.system.step_until(t_ns)
 
     def close(self) -> None:
-        self.system.close()
+        try:
+            self.system.close()
+        finally:
+            for model in self.models.values():
+                model.close()
 
     def __enter__(self):
         return self
@@ -93,7 +86,7 @@ class _Plant:
 
 
 class VehiclePlant(_Plant):
-    """Every vehicle's ``Vehicle3DOF`` FMU in one :class:`~cosim.sim.master.System`, tau as inputs.
+    """Every vehicle's plant in one :class:`~cosim.sim.master.System`, tau (or its thruster commands) as inputs.
 
     Parameters
     ----------
@@ -104,22 +97,28 @@ class VehiclePlant(_Plant):
     """
 
     def __init__(self, cfg: ScenarioConfig, fmu_paths: dict[str, Path]) -> None:
-        super().__init__(cfg, to_ns(cfg.controller.dt))
+        super().__init__(cfg, fmu_paths, to_ns(cfg.controller.dt))
         try:
             for v in cfg.vehicles:
-                self._add_vehicle(cfg, fmu_paths, v)
+                self._add_vehicle(cfg, v)
             self._finish_setup(cfg)
-            self._tau = self.system.input_writer([f"{n}.vehicle.{s}" for n in self.names for s in INPUT_NAMES])
+            self._tau = self.system.input_writer([f"{n}.{s}" for n in self.names
+                                                  for s in self.models[n].forces or self.models[n].commands])
+            self._allocator = ThrustAllocator() if any(self.models[n].commands for n in self.names) else None
         except BaseException:
-            self.system.close()
+            self.close()
             raise
 
     def set_tau(self, taus: dict[str, np.ndarray]) -> None:
-        self._tau.write(np.concatenate([np.asarray(taus[n], dtype=float) for n in self.names]))
+        parts = []
+        for n in self.names:
+            tau = np.asarray(taus[n], dtype=float)
+            parts.append(tau if self.models[n].forces else self._allocator.allocate(tau))
+        self._tau.write(np.concatenate(parts))
 
 
 class ThrusterPlant(_Plant):
-    """Per vehicle ``command slave -> Thrusters4 -> Vehicle3DOF`` in one :class:`~cosim.sim.master.System`.
+    """Per vehicle ``command slave -> Thrusters4 -> plant`` (or ``command slave -> plant``) in one master.
 
     Parameters
     ----------
@@ -142,24 +141,36 @@ class ThrusterPlant(_Plant):
                 raise ConfigError(f"actuation.thruster_step_s: {act.thruster_step_s} s does not divide {what} = {period / 1e9} s")
         if "Thrusters4" not in fmu_paths:
             raise ConfigError("actuation.mode: the thruster path needs the Thrusters4 FMU (see cosim fmu build)")
-        super().__init__(cfg, master)
+        super().__init__(cfg, fmu_paths, master)
         self.slaves = slaves
         try:
+            commands = []
             for v in cfg.vehicles:
-                n = v.name
-                self.system.add_instance(f"{n}.esc", slaves[n], thruster_ns)
-                self.system.add_fmu(f"{n}.thrusters", fmu_paths["Thrusters4"], thruster_ns,
-                                    thruster_parameters(time_constant_s=act.thruster_time_constant_s))
-                self._add_vehicle(cfg, fmu_paths, v)
-                self.system.connect_by_name(f"{n}.esc", f"{n}.thrusters", COMMAND_OUTPUTS)
-                self.system.connect_by_name(f"{n}.thrusters", f"{n}.vehicle", INPUT_NAMES)
+                commands += self._wire_vehicle(cfg, fmu_paths, v, thruster_ns)
             self._finish_setup(cfg)
-            self._cmd_inputs = self.system.output_reader([f"{n}.thrusters.{c}" for n in self.names for c in COMMAND_OUTPUTS])
+            self._cmd_inputs = self.system.output_reader(commands)
         except BaseException:
-            self.system.close()
+            self.close()
             raise
 
+    def _wire_vehicle(self, cfg: ScenarioConfig, fmu_paths: dict[str, Path], vehicle, thruster_ns: int) -> list[str]:
+        """Add one vehicle's slave, thrusters and plant; returns the qualified names of its command inputs."""
+        n, model = vehicle.name, self.models[vehicle.name]
+        self.system.add_instance(f"{n}.esc", self.slaves[n], thruster_ns)
+        if model.commands is not None:
+            self._add_vehicle(cfg, vehicle)
+            for output, command in zip(COMMAND_OUTPUTS, model.commands):
+                self.system.connect(f"{n}.esc.{output}", f"{n}.{command}")
+            return [f"{n}.{command}" for command in model.commands]
+        self.system.add_fmu(f"{n}.thrusters", fmu_paths["Thrusters4"], thruster_ns,
+                            thruster_parameters(time_constant_s=cfg.actuation.thruster_time_constant_s))
+        self._add_vehicle(cfg, vehicle)
+        self.system.connect_by_name(f"{n}.esc", f"{n}.thrusters", COMMAND_OUTPUTS)
+        for force, target in zip(INPUT_NAMES, model.forces):
+            self.system.connect(f"{n}.thrusters.{force}", f"{n}.{target}")
+        return [f"{n}.thrusters.{c}" for c in COMMAND_OUTPUTS]
+
     def thruster_inputs(self) -> dict[str, np.ndarray]:
-        """The ``cmd1..cmd4`` inputs the Thrusters4 FMUs hold now."""
+        """The ``cmd1..cmd4`` inputs the thruster FMUs (or command-driven plants) hold now."""
         x = self._cmd_inputs.read().reshape(len(self.names), THRUSTER_COUNT)
         return {n: x[k].copy() for k, n in enumerate(self.names)}

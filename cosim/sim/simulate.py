@@ -1,54 +1,453 @@
-"""Step one FMU through the master and write its outputs as CSV, like ``fmpy simulate``."""
+"""``cosim fmu simulate``: one FMU or an SSP system through our master, the way ``fmpy simulate`` runs one.
+
+The experiment follows :func:`fmpy.simulate_fmu` for co-simulation, so that the
+same command gives the same rows (DESIGN section 9):
+
+- start and stop time default to the model's DefaultExperiment (0 and start
+  + 1 s without one); the output interval to the FMU's
+  ``fixedInternalStepSize``, else the DefaultExperiment's ``stepSize`` (doubled
+  until at most 1000 intervals), else :func:`fmpy.util.auto_interval`; for an
+  SSP, FMPy's ``simulate_ssp`` defaults (stop 1 s, interval stop / 100);
+- start values are set after instantiation, or in initialization mode for the
+  few variables only settable there (FMPy's rules);
+- an input file is read as FMPy reads CSV (``time`` first, numbers, array
+  elements separated by spaces) and applied as FMPy's ``Input`` applies it:
+  Float inputs of continuous variability interpolated linearly, every other
+  input held from the last sample at or before the time, once inside
+  initialization mode and before every step; a duplicated time (a jump) or
+  a change of a discrete input is an input event;
+- the communication points are the regular points ``start + k * interval``,
+  plus the input events and the stop time when the FMU can handle a variable
+  step (FMPy's rule); a row is recorded at the start and after every step,
+  stamped with the time the step reached;
+- the recorded variables are the outputs (else the first five variables), in
+  FMPy's column order (grouped by type: Real, Integer, Boolean in FMI 2.0;
+  Float32, Float64, Int8 ... UInt64, Boolean in FMI 3.0; an Enumeration with
+  Integer / Int64); FMPy does not record String and Binary variables, we do,
+  after those.
+
+Differences kept on purpose: time is the master's integer-nanosecond clock (a
+communication point is exact where FMPy accumulates floats; they differ by
+~1e-16 s), and the CSV (:func:`write_csv`) writes every float with the digits
+that round-trip, Booleans as 1/0 (so ``fmpy.util.read_csv`` reads the file
+back as an input), Strings quoted and Binaries as hex.
+"""
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+from fmpy.simulation import Input
+from fmpy.util import auto_interval
 
-from cosim.clock import decimation, to_ns
-from cosim.errors import ConfigError
-from cosim.sim.master import FixedStepAlgorithm, System, TimeSeriesRecorder
+from cosim.clock import to_ns, to_s
+from cosim.errors import ConfigError, FMUError
+from cosim.sim.fmu import read_fmu_description
+from cosim.sim.master import (
+    GAUSS_SEIDEL,
+    FixedStepAlgorithm,
+    System,
+    TimeSeriesRecorder,
+)
+from cosim.sim.ssp import read_ssp
+from cosim.sim.variables import BINARY, FLOAT, STRING, fmi_type, near_matches
+
+#: FMPy's column order (``fmpy.simulation.Recorder``), then the types FMPy does not record.
+FMI2_COLUMN_ORDER = ("Real", "Integer", "Boolean", "String")
+FMI3_COLUMN_ORDER = ("Float32", "Float64", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64", "UInt64",
+                     "Boolean", "String", "Binary")
+#: FMPy's limit on the intervals of a default output interval.
+MAX_DEFAULT_INTERVALS = 1000
+#: The instance name of a simulated FMU inside the master.
+FMU_INSTANCE = "fmu"
 
 
-def simulate_fmu_to_csv(
-    fmu_path: Path, stop_time: float, step: float, out: Path, start_values: dict[str, str] | None = None
-) -> np.ndarray:
-    """Step one FMU with our master from 0 to ``stop_time`` and write its outputs to ``out``.
+@dataclass(frozen=True)
+class SimulationOptions:
+    """What ``cosim fmu simulate`` takes (FMPy's option names).
 
-    Returns
-    -------
-    numpy.ndarray
-        ``(n_steps + 1, 1 + n_outputs)``, time [s] first (what was written).
+    Attributes
+    ----------
+    start_time, stop_time, output_interval : float, optional
+        [s]; None: the defaults of the module docstring.
+    start_values : dict
+        Variable name -> value (text as on the command line, or a Python value).
+    output_variables : list of str, optional
+        What to record (None: the outputs).
+    input_file : path, optional
+        A CSV file of inputs (FMPy's format).
+    method : str
+        The master's connection order for an SSP (``gauss-seidel`` or ``jacobi``).
+    """
+
+    start_time: float | None = None
+    stop_time: float | None = None
+    output_interval: float | None = None
+    start_values: dict[str, Any] = field(default_factory=dict)
+    output_variables: list[str] | None = None
+    input_file: Path | None = None
+    method: str = GAUSS_SEIDEL
+
+
+@dataclass
+class SimulationResult:
+    """What a simulation recorded: one row at the start and one after every step.
+
+    Attributes
+    ----------
+    names : list of str
+        The recorded variables, in column order.
+    times_s : numpy.ndarray
+        The time of every row [s].
+    columns : dict
+        Name -> values over the rows (see :meth:`cosim.sim.master.TimeSeriesRecorder.columns`).
+    error : str, optional
+        Why the run stopped early (an FMU error), None if it completed.
+    """
+
+    names: list[str]
+    times_s: np.ndarray
+    columns: dict[str, Any]
+    error: str | None = None
+
+
+@dataclass
+class _Model:
+    """A model to simulate: its variables as the experiment needs them."""
+
+    variables: dict[str, Any]          # column / input name -> FMPy model variable (or an SSP stand-in)
+    qualified: dict[str, list[str]]    # name -> the master's qualified names (several for an SSP input fan-out)
+    outputs: list[str]                 # default recording, in column order
+    column_order: Sequence[str]
+    start_time: float | None
+    stop_time: float | None
+    interval: float | None
+    variable_steps: bool
+    versions: dict[str, str]           # name -> the FMI version of the FMU it belongs to
+    is_ssp: bool = False
+
+
+def simulate(path: str | Path, options: SimulationOptions = SimulationOptions()) -> SimulationResult:
+    """Simulate one FMU or SSP with our master; an FMU error mid-run ends it with what was recorded.
 
     Raises
     ------
     ConfigError
-        Non-positive stop time or step, or a step that does not divide the stop time.
+        Bad options, names or input file (before anything runs).
     FMUError
-        The FMU could not be loaded, a ``--set`` name is unknown, or a step failed.
+        The FMU (or an SSP component) cannot be loaded or fails to initialize.
     """
-    stop_ns, step_ns = to_ns(stop_time), to_ns(step)
-    if stop_ns <= 0:
-        raise ConfigError(f"--stop-time must be positive, got {stop_time}")
-    decimation(stop_ns, step_ns, what="--step")
-    instance_name = "fmu"
-    with System(FixedStepAlgorithm(step_ns)) as system:
-        fmu = system.add_fmu(instance_name, fmu_path, step_ns, parameters=start_values)
-        outputs = fmu.output_names
-        system.setup(0)
-        recorder = TimeSeriesRecorder(system, [f"{instance_name}.{name}" for name in outputs])
+    path = Path(path)
+    FixedStepAlgorithm(1, options.method)  # an unknown method fails here, before anything is read
+    if path.suffix.lower() == ".ssp":
+        with read_ssp(path) as ssp:
+            return _run(_ssp_model(ssp), options, lambda system, step_ns, values: ssp.add_to(system, step_ns, "", values))
+    model = _fmu_model(read_fmu_description(path))
+    return _run(model, options, lambda system, step_ns, values: system.add_fmu(FMU_INSTANCE, path, step_ns, values))
+
+
+def _fmu_model(description) -> _Model:
+    version = "2.0" if description.fmiVersion == "2.0" else "3.0"
+    variables = {v.name: v for v in description.modelVariables}
+    outputs = [v.name for v in description.modelVariables if v.causality == "output"]
+    if not outputs:
+        outputs = [v.name for v in description.modelVariables if v.name != "time"][:5]
+    experiment, cs = description.defaultExperiment, description.coSimulation
+    interval = getattr(cs, "fixedInternalStepSize", None) or (experiment.stepSize if experiment else None)
+    return _Model(variables, {n: [f"{FMU_INSTANCE}.{n}"] for n in variables}, outputs,
+                  FMI2_COLUMN_ORDER if version == "2.0" else FMI3_COLUMN_ORDER,
+                  _float(experiment.startTime) if experiment else None, _float(experiment.stopTime) if experiment else None,
+                  _float(interval), bool(cs.canHandleVariableCommunicationStepSize), dict.fromkeys(variables, version))
+
+
+def _float(value) -> float | None:
+    return float(value) if value is not None else None
+
+
+class _Connector:
+    """An SSP system connector seen as a variable (for the input rules and the column order)."""
+
+    def __init__(self, name: str, variable) -> None:
+        self.name = name
+        self.type = variable.type
+        self.causality = variable.causality
+        self.variability = variable.variability
+        self.shape = getattr(variable, "shape", None)
+
+
+def _ssp_model(ssp) -> _Model:
+    variables, qualified, versions, outputs = {}, {}, {}, []
+    for name, targets in ssp.inputs.items():
+        component, _, variable = targets[0].partition(".")
+        variables[name] = _Connector(name, ssp.components[component].variable(variable, ssp.path.name))
+        qualified[name], versions[name] = list(targets), ssp.components[component].fmi_version
+    for name, source in ssp.outputs.items():
+        component, _, variable = source.partition(".")
+        variables[name], qualified[name] = ssp.components[component].variable(variable, ssp.path.name), [source]
+        versions[name] = ssp.components[component].fmi_version
+        outputs.append(name)
+    for component in ssp.components.values():
+        for variable in component.description.modelVariables:
+            key = f"{component.name}.{variable.name}"
+            variables.setdefault(key, variable)
+            qualified.setdefault(key, [key])
+            versions.setdefault(key, component.fmi_version)
+            connector = component.connectors.get(variable.name)
+            if connector is not None and connector.kind == "output":
+                outputs.append(key)
+    all_fmi2 = {c.fmi_version for c in ssp.components.values()} == {"2.0"}
+    order = FMI2_COLUMN_ORDER if all_fmi2 else FMI3_COLUMN_ORDER + ("Real", "Integer")
+    return _Model(variables, qualified, outputs, order, ssp.start_time, ssp.stop_time, None, True, versions, is_ssp=True)
+
+
+def _experiment(model: _Model, options: SimulationOptions) -> tuple[int, int, int]:
+    """(start, stop, interval) [ns] from the options and the model's defaults (FMPy's rules)."""
+    ssp = model.is_ssp
+    start = options.start_time if options.start_time is not None else (model.start_time or 0.0)
+    if options.stop_time is not None:
+        stop = options.stop_time
+    else:
+        stop = model.stop_time if model.stop_time is not None else (1.0 if ssp else start + 1.0)
+    interval = options.output_interval
+    if interval is None and ssp:
+        interval = stop * 1e-2
+    elif interval is None and model.interval is not None:
+        interval = model.interval
+        while (stop - start) / interval > MAX_DEFAULT_INTERVALS:
+            interval *= 2
+    elif interval is None:
+        interval = auto_interval(stop - start) if stop > start else 1.0
+    for option, value in (("--start-time", start), ("--stop-time", stop), ("--output-interval", interval)):
+        if not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise ConfigError(f"{option}: must be a finite number of seconds, got {value!r}")
+    if stop < start:
+        raise ConfigError(f"--stop-time: {stop} s is before the start time {start} s")
+    if to_ns(interval) <= 0:
+        raise ConfigError(f"--output-interval: must be at least 1 ns, got {interval!r} s")
+    return to_ns(start), to_ns(stop), to_ns(interval)
+
+
+def _recorded(model: _Model, options: SimulationOptions) -> list[str]:
+    names = model.outputs if options.output_variables is None else list(options.output_variables)
+    for name in names:
+        if name not in model.variables:
+            hint = near_matches(name, model.variables)
+            raise ConfigError(f"--output-variables: no variable {name!r}"
+                              + (f"; did you mean {', '.join(repr(h) for h in hint)}?" if hint else ""))
+    order = {name: k for k, name in enumerate(model.variables)}  # model-description order within a type
+    names = sorted(dict.fromkeys(n for n in names if n != "time"), key=order.__getitem__)
+    rank = {type_name: k for k, type_name in enumerate(model.column_order)}
+    group = {"Enumeration": "Integer" if "Integer" in rank and "Int64" not in rank else "Int64"}
+    return sorted(names, key=lambda n: rank.get(group.get(model.variables[n].type, model.variables[n].type), len(rank)))
+
+
+def _run(model: _Model, options: SimulationOptions, add) -> SimulationResult:
+    """Build the system, check everything, then step; the recorder keeps every completed row."""
+    start_ns, stop_ns, interval_ns = _experiment(model, options)
+    names = _recorded(model, options)
+    signals = read_input_file(options.input_file) if options.input_file is not None else None
+    values = _start_values(model, options.start_values)
+    with System(FixedStepAlgorithm(interval_ns, options.method)) as system:
+        add(system, interval_ns, values)
+        inputs = InputSignals(signals, model, system) if signals is not None else None
+        recorder = TimeSeriesRecorder(system, [model.qualified[n][0] for n in names])
+        system.setup(start_ns, stop_ns, (lambda s: inputs.apply(start_ns, after_event=False)) if inputs else None)
         recorder.sample_now(system)
         system.add_observer(recorder)
+        error = _step(system, model, inputs, start_ns, stop_ns, interval_ns)
+        columns = recorder.columns()
+        return SimulationResult(names, np.asarray(recorder.times_ns, dtype=float) / 1e9,
+                                {n: columns[model.qualified[n][0]] for n in names}, error)
+
+
+def _step(system: System, model: _Model, inputs, start_ns: int, stop_ns: int, interval_ns: int) -> str | None:
+    """FMPy's co-simulation loop on the integer clock; returns an FMU's error message, or None."""
+    t_ns, k = start_ns, 0
+    try:
+        while t_ns < stop_ns:
+            regular = start_ns + (k + 1) * interval_ns
+            point = regular
+            event = inputs.next_event_ns(t_ns) if inputs is not None else None
+            if model.variable_steps and event is not None and event < point:
+                point = event
+            if point > stop_ns:
+                if not model.variable_steps:
+                    break
+                point = stop_ns
+            if inputs is not None:
+                inputs.apply(t_ns, after_event=True)
+            if point - t_ns == interval_ns:
+                system.step()
+            else:
+                system.step_variable(point - t_ns)
+            t_ns = point
+            if t_ns == regular:
+                k += 1
+    except FMUError as error:
+        return str(error)
+    return None
+
+
+def _start_values(model: _Model, values: dict[str, Any]) -> dict[str, Any]:
+    out = {}
+    for name, value in values.items():
+        if name not in model.variables:
+            hint = near_matches(name, model.variables)
+            raise ConfigError(f"--start-values: no variable {name!r}"
+                              + (f"; did you mean {', '.join(repr(h) for h in hint)}?" if hint else ""))
+        out[name] = value
+    return out
+
+
+# ------------------------------------------------------------------ inputs
+
+
+def read_input_file(path: str | Path) -> np.ndarray:
+    """A CSV of inputs as :func:`fmpy.util.read_csv` reads it: a structured array, ``time`` first.
+
+    Raises
+    ------
+    ConfigError
+        Missing file, no ``time`` column, a cell that is not a number, rows of
+        different lengths, or times that decrease (the message names file and line).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"--input-file: no such file: {path}")
+    lines = [line.rstrip("\r\n") for line in path.read_text().splitlines()]
+    lines = [line for line in lines if line.strip()]
+    if len(lines) < 2:
+        raise ConfigError(f"--input-file {path}: needs a header and at least one row")
+    names = [name.strip().strip('"') for name in lines[0].split(",")]
+    if names[0] != "time":
+        raise ConfigError(f"--input-file {path}: the first column must be 'time', got {names[0]!r}")
+    rows = []
+    for number, line in enumerate(lines[1:], start=2):
+        cells = line.split(",")
+        if len(cells) != len(names):
+            raise ConfigError(f"--input-file {path}, line {number}: {len(cells)} values for {len(names)} columns")
         try:
-            system.step_until(stop_ns)
-        finally:
-            _write_csv(out, ["time", *outputs], recorder.as_array())
-        return recorder.as_array()
+            rows.append(tuple(tuple(map(float, c.split())) if len(c.split()) > 1 else float(c) for c in cells))
+        except ValueError:
+            raise ConfigError(f"--input-file {path}, line {number}: not a number in {line!r}") from None
+    widths = [len(c) if isinstance(c, tuple) else None for c in rows[0]]
+    columns = [(n, np.float64, (w,)) if w else (n, np.float64) for n, w in zip(names, widths)]
+    try:
+        signals = np.array(rows, dtype=np.dtype(columns))
+    except (ValueError, TypeError):
+        raise ConfigError(f"--input-file {path}: every row must have the same array sizes as the first") from None
+    if np.any(np.diff(signals["time"]) < 0):
+        raise ConfigError(f"--input-file {path}: the times must not decrease")
+    return signals
 
 
-def _write_csv(path: Path, header: list[str], rows: np.ndarray) -> None:
+class InputSignals:
+    """FMPy's input semantics (``fmpy.simulation.Input``) written through our master's typed blocks.
+
+    Like FMPy, the signal of each input is cast to the input's C type when it
+    is read, the inputs are interpolated per group of one type and kind with
+    FMPy's own :meth:`fmpy.simulation.Input.interpolate`, and each group is
+    written with one FMI call; so the values written are the ones FMPy writes.
+    """
+
+    def __init__(self, signals: np.ndarray, model: _Model, system: System) -> None:
+        self.t = signals["time"]
+        event_times = {math.inf}
+        if self.t.size >= 2:
+            event_times.update(self.t[np.flatnonzero(np.diff(self.t) == 0)])
+        tables: dict[tuple, list] = {}  # (dtype, discrete, shape) -> [(name, table)]
+        for name in signals.dtype.names[1:]:
+            variable = model.variables.get(name)
+            if variable is None or (variable.causality != "input" and variable.variability != "tunable"):
+                continue  # FMPy ignores columns that are no input (nor tunable)
+            discrete, table = self._table(name, variable, signals[name], model.versions[name])
+            tables.setdefault((table.dtype.str, discrete, table.shape[1:]), []).append((name, table))
+            if variable.variability in ("discrete", "tunable") and self.t.size >= 2:  # FMPy: each change is an event
+                column = np.asarray(signals[name]).reshape(self.t.size, -1)
+                event_times.update(self.t[np.flatnonzero(np.any(np.diff(column, axis=0) != 0, axis=1)) + 1])
+        self._groups = [(discrete, [n for n, _ in entries], np.stack([t for _, t in entries]))
+                        for (_, discrete, _), entries in tables.items()]
+        targets = [(name, target) for _, names, _ in self._groups for name in names for target in model.qualified[name]]
+        self._blocks = system.blocks([target for _, target in targets], "input")
+        # Where each input's value goes: (group, row in the group) -> [(block index, first element, elements)].
+        self._scatter = self._layout(targets)
+        self._events_ns = sorted(to_ns(t) if math.isfinite(t) else math.inf for t in event_times)
+
+    @staticmethod
+    def _table(name: str, variable, column: np.ndarray, fmi_version: str) -> tuple[bool, np.ndarray]:
+        type_ = fmi_type(variable.type, fmi_version)
+        if type_ is None or type_.category in (STRING, BINARY):
+            raise ConfigError(f"--input-file: {name!r} is a {variable.type} input; an input file holds numbers only "
+                              "(set it with --start-values)")
+        continuous = type_.category == FLOAT and variable.variability not in ("discrete", "tunable")
+        return not continuous, np.asarray(column, dtype=np.dtype(type_.c_type))
+
+    def _layout(self, targets: list[tuple[str, str]]) -> list[tuple[int, int, int, int, int]]:
+        row_of = {name: (g, r) for g, (_, names, _) in enumerate(self._groups) for r, name in enumerate(names)}
+        scatter = []
+        for index, (_, block, positions) in enumerate(self._blocks):
+            offset = 0
+            for position, shape in zip(positions, block.shapes):
+                count = int(np.prod(shape)) if shape else 1
+                group, row = row_of[targets[position][0]]
+                scatter.append((group, row, index, offset, count))
+                offset += count
+        return scatter
+
+    def next_event_ns(self, t_ns: int) -> int | None:
+        """The first input event after ``t_ns`` (None: none before the end)."""
+        for event in self._events_ns:
+            if event > t_ns and not math.isclose(event, t_ns):
+                return None if event == math.inf else int(event)
+        return None
+
+    def apply(self, t_ns: int, after_event: bool) -> None:
+        """Write every input's value at ``t_ns`` (FMPy: ``after_event`` True before a step, False at initialization)."""
+        values = []
+        for discrete, _, table in self._groups:
+            if self.t.size < 2:  # one sample: held (FMPy hands the table over as it is)
+                values.append(table[:, 0])
+            else:
+                values.append(Input.interpolate(time=to_s(t_ns), t=self.t, table=table, discrete=discrete,
+                                                after_event=after_event)[0])
+        for group, row, index, offset, count in self._scatter:
+            self._blocks[index][1].values[offset:offset + count] = np.ravel(values[group][row])
+        for slave, block, _ in self._blocks:
+            slave.write(block)
+
+
+# ------------------------------------------------------------------ output
+
+
+def csv_cell(value: Any) -> str:
+    """One value as CSV text: floats with the digits that round-trip (a Float32 as its exact double),
+    Booleans 1/0, Binaries hex, Strings quoted, array elements separated by spaces (FMPy's layout)."""
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return " ".join(csv_cell(v) for v in np.asarray(value, dtype=object).ravel())
+    if isinstance(value, (bool, np.bool_)):
+        return "1" if value else "0"
+    if isinstance(value, (float, np.floating)):
+        return repr(float(value))
+    if isinstance(value, (bytes, bytearray)):
+        return bytes(value).hex()
+    if isinstance(value, str):
+        return '"' + value.replace('"', '""') + '"'
+    return str(value.item() if isinstance(value, np.generic) else value)
+
+
+def write_csv(path: str | Path, result: SimulationResult) -> Path:
+    """Write a result as CSV (FMPy's layout: quoted names, ``time`` first), atomically."""
+    path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    lines = [",".join(f'"{name}"' for name in ["time", *result.names])]
+    for row, t in enumerate(result.times_s):
+        lines.append(",".join([repr(float(t)), *(csv_cell(result.columns[name][row]) for name in result.names)]))
     partial = path.with_name(path.name + ".partial")
-    np.savetxt(partial, rows, delimiter=",", header=",".join(header), comments="", fmt="%.17g")
+    partial.write_text("\n".join(lines) + "\n")
     partial.replace(path)
+    return path

@@ -135,17 +135,33 @@ fmi2Status fmi2Reset(fmi2Component c) {
     }
     COMP(c)->state = Instantiated;
     COMP(c)->time = 0.0;
+    freeOwnedValues(COMP(c));
     setStartValues(COMP(c));
     return fmi2OK;
 }
 
+/* Typed access. FMI 2.0 has no arrays: every value reference is one value. Real is
+   Float64, Integer is Int32 or an Enumeration (stored as int64), Boolean is an int
+   (fmi2Boolean) over bool storage, String is copied into owned memory. */
+
+static const ModelVariable *scalar(ModelInstance *comp, fmi2ValueReference vr, VariableType type, VariableType alias,
+                                   const char *function) {
+    const ModelVariable *variable = findVariable(comp, vr, type, alias, function);
+    if (variable && variable->count != 1) {
+        logMessage(comp, Error, "logStatusError", "%s: %s is an array (FMI 2.0 has none).", function, variable->name);
+        return NULL;
+    }
+    return variable;
+}
+
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[]) {
-    size_t i;
+    size_t i, index = 0;
     if (!c) {
         return fmi2Error;
     }
     for (i = 0; i < nvr; i++) {
-        if (getFloat64Value(COMP(c), vr[i], &value[i]) >= Error) {
+        const ModelVariable *variable = scalar(COMP(c), vr[i], TypeFloat64, TypeFloat64, "fmi2GetReal");
+        if (!variable || getElements(COMP(c), variable, value, nvr, &index, "fmi2GetReal") >= Error) {
             return fmi2Error;
         }
     }
@@ -153,39 +169,60 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
 }
 
 fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[]) {
-    size_t i;
-    int32_t v;
+    size_t i, elementSize;
     if (!c) {
         return fmi2Error;
     }
     for (i = 0; i < nvr; i++) {
-        if (getInt32Value(COMP(c), vr[i], &v) >= Error) {
+        const ModelVariable *variable = scalar(COMP(c), vr[i], TypeInt32, TypeEnumeration, "fmi2GetInteger");
+        const void *storage;
+        if (!variable) {
             return fmi2Error;
         }
-        value[i] = (fmi2Integer)v;
+        storage = variableStorage(COMP(c), variable, &elementSize);
+        value[i] = variable->type == TypeInt32 ? (fmi2Integer)(*(const int32_t *)storage)
+                                               : (fmi2Integer)(*(const int64_t *)storage);
     }
     return fmi2OK;
 }
 
 fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[]) {
-    (void)vr;
-    (void)value;
-    return nvr == 0 ? fmi2OK : unsupported(c, "fmi2GetBoolean (the FMU has no Boolean variables)");
-}
-
-fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2String value[]) {
-    (void)vr;
-    (void)value;
-    return nvr == 0 ? fmi2OK : unsupported(c, "fmi2GetString (the FMU has no String variables)");
-}
-
-fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[]) {
-    size_t i;
+    size_t i, elementSize;
     if (!c) {
         return fmi2Error;
     }
     for (i = 0; i < nvr; i++) {
-        if (setFloat64Value(COMP(c), vr[i], value[i]) >= Error) {
+        const ModelVariable *variable = scalar(COMP(c), vr[i], TypeBoolean, TypeBoolean, "fmi2GetBoolean");
+        if (!variable) {
+            return fmi2Error;
+        }
+        value[i] = *(const bool *)variableStorage(COMP(c), variable, &elementSize) ? fmi2True : fmi2False;
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2String value[]) {
+    size_t i, index = 0;
+    if (!c) {
+        return fmi2Error;
+    }
+    for (i = 0; i < nvr; i++) {
+        const ModelVariable *variable = scalar(COMP(c), vr[i], TypeString, TypeString, "fmi2GetString");
+        if (!variable || getElements(COMP(c), variable, (void *)value, nvr, &index, "fmi2GetString") >= Error) {
+            return fmi2Error;
+        }
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[]) {
+    size_t i, index = 0;
+    if (!c) {
+        return fmi2Error;
+    }
+    for (i = 0; i < nvr; i++) {
+        const ModelVariable *variable = scalar(COMP(c), vr[i], TypeFloat64, TypeFloat64, "fmi2SetReal");
+        if (!variable || setElements(COMP(c), variable, value, nvr, &index, "fmi2SetReal") >= Error) {
             return fmi2Error;
         }
     }
@@ -193,28 +230,53 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
 }
 
 fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer value[]) {
-    size_t i;
+    size_t i, elementSize;
     if (!c) {
         return fmi2Error;
     }
     for (i = 0; i < nvr; i++) {
-        if (setInt32Value(COMP(c), vr[i], (int32_t)value[i]) >= Error) {
+        const ModelVariable *variable = scalar(COMP(c), vr[i], TypeInt32, TypeEnumeration, "fmi2SetInteger");
+        void *storage;
+        if (!variable || !canSet(COMP(c), variable)) {
             return fmi2Error;
+        }
+        storage = variableStorage(COMP(c), variable, &elementSize);
+        if (variable->type == TypeInt32) {
+            *(int32_t *)storage = (int32_t)value[i];
+        } else {
+            *(int64_t *)storage = (int64_t)value[i];
         }
     }
     return fmi2OK;
 }
 
 fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Boolean value[]) {
-    (void)vr;
-    (void)value;
-    return nvr == 0 ? fmi2OK : unsupported(c, "fmi2SetBoolean (the FMU has no Boolean variables)");
+    size_t i, elementSize;
+    if (!c) {
+        return fmi2Error;
+    }
+    for (i = 0; i < nvr; i++) {
+        const ModelVariable *variable = scalar(COMP(c), vr[i], TypeBoolean, TypeBoolean, "fmi2SetBoolean");
+        if (!variable || !canSet(COMP(c), variable)) {
+            return fmi2Error;
+        }
+        *(bool *)variableStorage(COMP(c), variable, &elementSize) = value[i] != fmi2False;
+    }
+    return fmi2OK;
 }
 
 fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2String value[]) {
-    (void)vr;
-    (void)value;
-    return nvr == 0 ? fmi2OK : unsupported(c, "fmi2SetString (the FMU has no String variables)");
+    size_t i, index = 0;
+    if (!c) {
+        return fmi2Error;
+    }
+    for (i = 0; i < nvr; i++) {
+        const ModelVariable *variable = scalar(COMP(c), vr[i], TypeString, TypeString, "fmi2SetString");
+        if (!variable || setElements(COMP(c), variable, (const void *)value, nvr, &index, "fmi2SetString") >= Error) {
+            return fmi2Error;
+        }
+    }
+    return fmi2OK;
 }
 
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {

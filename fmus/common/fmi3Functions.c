@@ -170,111 +170,131 @@ fmi3Status fmi3Reset(fmi3Instance instance) {
     }
     COMP(instance)->state = Instantiated;
     COMP(instance)->time = 0.0;
+    freeOwnedValues(COMP(instance));
     setStartValues(COMP(instance));
     return fmi3OK;
 }
 
-/* The variable types this FMU has: one value-reference loop each way, per type. */
-#define VARIABLES_GET(NAME, TYPE, GETTER)                                                                     \
+/* Typed access: one value-reference loop each way, per type (arrays take `count` values each). */
+static fmi3Status checkValueCount(ModelInstance *comp, size_t index, size_t nValues, const char *function) {
+    if (index != nValues) {
+        logMessage(comp, Error, "logStatusError",
+                   "%s: nValues must equal the number of values the value references hold (%zu), got %zu.", function,
+                   index, nValues);
+        return fmi3Error;
+    }
+    return fmi3OK;
+}
+
+#define VARIABLES_GET(NAME, TYPE, VARIABLE_TYPE, ALIAS)                                                          \
     fmi3Status NAME(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences, \
                     TYPE values[], size_t nValues) {                                                          \
-        size_t i;                                                                                             \
+        size_t i, index = 0;                                                                                  \
         if (!instance) {                                                                                      \
             return fmi3Error;                                                                                 \
         }                                                                                                     \
-        if (nValues != nValueReferences) {                                                                    \
-            logMessage(COMP(instance), Error, "logStatusError", #NAME ": nValues must equal nValueReferences."); \
-            return fmi3Error;                                                                                 \
-        }                                                                                                     \
         for (i = 0; i < nValueReferences; i++) {                                                              \
-            if (GETTER(COMP(instance), valueReferences[i], &values[i]) >= Error) {                            \
+            const ModelVariable *variable =                                                                   \
+                findVariable(COMP(instance), valueReferences[i], VARIABLE_TYPE, ALIAS, #NAME);                \
+            if (!variable || getElements(COMP(instance), variable, values, nValues, &index, #NAME) >= Error) { \
                 return fmi3Error;                                                                             \
             }                                                                                                 \
         }                                                                                                     \
-        return fmi3OK;                                                                                        \
+        return checkValueCount(COMP(instance), index, nValues, #NAME);                                        \
     }
 
-#define VARIABLES_SET(NAME, TYPE, SETTER)                                                                     \
+#define VARIABLES_SET(NAME, TYPE, VARIABLE_TYPE, ALIAS)                                                          \
     fmi3Status NAME(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences, \
                     const TYPE values[], size_t nValues) {                                                    \
-        size_t i;                                                                                             \
+        size_t i, index = 0;                                                                                  \
         if (!instance) {                                                                                      \
             return fmi3Error;                                                                                 \
         }                                                                                                     \
-        if (nValues != nValueReferences) {                                                                    \
-            logMessage(COMP(instance), Error, "logStatusError", #NAME ": nValues must equal nValueReferences."); \
-            return fmi3Error;                                                                                 \
-        }                                                                                                     \
         for (i = 0; i < nValueReferences; i++) {                                                              \
-            if (SETTER(COMP(instance), valueReferences[i], values[i]) >= Error) {                             \
+            const ModelVariable *variable =                                                                   \
+                findVariable(COMP(instance), valueReferences[i], VARIABLE_TYPE, ALIAS, #NAME);                \
+            if (!variable || setElements(COMP(instance), variable, values, nValues, &index, #NAME) >= Error) { \
                 return fmi3Error;                                                                             \
             }                                                                                                 \
         }                                                                                                     \
-        return fmi3OK;                                                                                        \
+        return checkValueCount(COMP(instance), index, nValues, #NAME);                                        \
     }
 
-VARIABLES_GET(fmi3GetFloat64, fmi3Float64, getFloat64Value)
-VARIABLES_SET(fmi3SetFloat64, fmi3Float64, setFloat64Value)
-VARIABLES_GET(fmi3GetInt32, fmi3Int32, getInt32Value)
-VARIABLES_SET(fmi3SetInt32, fmi3Int32, setInt32Value)
+VARIABLES_GET(fmi3GetFloat32, fmi3Float32, TypeFloat32, TypeFloat32)
+VARIABLES_GET(fmi3GetFloat64, fmi3Float64, TypeFloat64, TypeFloat64)
+VARIABLES_GET(fmi3GetInt8, fmi3Int8, TypeInt8, TypeInt8)
+VARIABLES_GET(fmi3GetUInt8, fmi3UInt8, TypeUInt8, TypeUInt8)
+VARIABLES_GET(fmi3GetInt16, fmi3Int16, TypeInt16, TypeInt16)
+VARIABLES_GET(fmi3GetUInt16, fmi3UInt16, TypeUInt16, TypeUInt16)
+VARIABLES_GET(fmi3GetInt32, fmi3Int32, TypeInt32, TypeInt32)
+VARIABLES_GET(fmi3GetUInt32, fmi3UInt32, TypeUInt32, TypeUInt32)
+VARIABLES_GET(fmi3GetInt64, fmi3Int64, TypeInt64, TypeEnumeration)
+VARIABLES_GET(fmi3GetUInt64, fmi3UInt64, TypeUInt64, TypeUInt64)
+VARIABLES_GET(fmi3GetBoolean, fmi3Boolean, TypeBoolean, TypeBoolean)
+VARIABLES_GET(fmi3GetString, fmi3String, TypeString, TypeString)
 
-/* Variable types this FMU does not have: only empty calls succeed. */
-#define NO_VARIABLES_GET(NAME, TYPE)                                                                          \
-    fmi3Status NAME(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences, \
-                    TYPE values[], size_t nValues) {                                                          \
-        (void)valueReferences;                                                                                \
-        (void)values;                                                                                         \
-        (void)nValues;                                                                                        \
-        return nValueReferences == 0 ? fmi3OK : unsupported(instance, #NAME " (no such variables)");         \
-    }
-
-#define NO_VARIABLES_SET(NAME, TYPE)                                                                          \
-    fmi3Status NAME(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences, \
-                    const TYPE values[], size_t nValues) {                                                    \
-        (void)valueReferences;                                                                                \
-        (void)values;                                                                                         \
-        (void)nValues;                                                                                        \
-        return nValueReferences == 0 ? fmi3OK : unsupported(instance, #NAME " (no such variables)");         \
-    }
-
-NO_VARIABLES_GET(fmi3GetFloat32, fmi3Float32)
-NO_VARIABLES_GET(fmi3GetInt8, fmi3Int8)
-NO_VARIABLES_GET(fmi3GetUInt8, fmi3UInt8)
-NO_VARIABLES_GET(fmi3GetInt16, fmi3Int16)
-NO_VARIABLES_GET(fmi3GetUInt16, fmi3UInt16)
-NO_VARIABLES_GET(fmi3GetUInt32, fmi3UInt32)
-NO_VARIABLES_GET(fmi3GetInt64, fmi3Int64)
-NO_VARIABLES_GET(fmi3GetUInt64, fmi3UInt64)
-NO_VARIABLES_GET(fmi3GetBoolean, fmi3Boolean)
-NO_VARIABLES_GET(fmi3GetString, fmi3String)
-
-NO_VARIABLES_SET(fmi3SetFloat32, fmi3Float32)
-NO_VARIABLES_SET(fmi3SetInt8, fmi3Int8)
-NO_VARIABLES_SET(fmi3SetUInt8, fmi3UInt8)
-NO_VARIABLES_SET(fmi3SetInt16, fmi3Int16)
-NO_VARIABLES_SET(fmi3SetUInt16, fmi3UInt16)
-NO_VARIABLES_SET(fmi3SetUInt32, fmi3UInt32)
-NO_VARIABLES_SET(fmi3SetInt64, fmi3Int64)
-NO_VARIABLES_SET(fmi3SetUInt64, fmi3UInt64)
-NO_VARIABLES_SET(fmi3SetBoolean, fmi3Boolean)
-NO_VARIABLES_SET(fmi3SetString, fmi3String)
+VARIABLES_SET(fmi3SetFloat32, fmi3Float32, TypeFloat32, TypeFloat32)
+VARIABLES_SET(fmi3SetFloat64, fmi3Float64, TypeFloat64, TypeFloat64)
+VARIABLES_SET(fmi3SetInt8, fmi3Int8, TypeInt8, TypeInt8)
+VARIABLES_SET(fmi3SetUInt8, fmi3UInt8, TypeUInt8, TypeUInt8)
+VARIABLES_SET(fmi3SetInt16, fmi3Int16, TypeInt16, TypeInt16)
+VARIABLES_SET(fmi3SetUInt16, fmi3UInt16, TypeUInt16, TypeUInt16)
+VARIABLES_SET(fmi3SetInt32, fmi3Int32, TypeInt32, TypeInt32)
+VARIABLES_SET(fmi3SetUInt32, fmi3UInt32, TypeUInt32, TypeUInt32)
+VARIABLES_SET(fmi3SetInt64, fmi3Int64, TypeInt64, TypeEnumeration)
+VARIABLES_SET(fmi3SetUInt64, fmi3UInt64, TypeUInt64, TypeUInt64)
+VARIABLES_SET(fmi3SetBoolean, fmi3Boolean, TypeBoolean, TypeBoolean)
+VARIABLES_SET(fmi3SetString, fmi3String, TypeString, TypeString)
 
 fmi3Status fmi3GetBinary(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
                          size_t valueSizes[], fmi3Binary values[], size_t nValues) {
-    (void)valueReferences;
-    (void)valueSizes;
-    (void)values;
-    (void)nValues;
-    return nValueReferences == 0 ? fmi3OK : unsupported(instance, "fmi3GetBinary (no such variables)");
+    ModelInstance *comp = COMP(instance);
+    size_t i, k, index = 0;
+    if (!comp) {
+        return fmi3Error;
+    }
+    for (i = 0; i < nValueReferences; i++) {
+        const ModelVariable *variable = findVariable(comp, valueReferences[i], TypeBinary, TypeBinary, "fmi3GetBinary");
+        if (!variable) {
+            return fmi3Error;
+        }
+        if (index + variable->count > nValues) {
+            logMessage(comp, Error, "logStatusError", "fmi3GetBinary: nValues (%zu) is too small.", nValues);
+            return fmi3Error;
+        }
+        for (k = 0; k < variable->count; k++, index++) {
+            const size_t element = variable->valueReference - BINARY_VR_BASE + k;
+            values[index] = comp->data.binary[element];
+            valueSizes[index] = comp->data.binarySize[element];
+        }
+    }
+    return checkValueCount(comp, index, nValues, "fmi3GetBinary");
 }
 
 fmi3Status fmi3SetBinary(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
                          const size_t valueSizes[], const fmi3Binary values[], size_t nValues) {
-    (void)valueReferences;
-    (void)valueSizes;
-    (void)values;
-    (void)nValues;
-    return nValueReferences == 0 ? fmi3OK : unsupported(instance, "fmi3SetBinary (no such variables)");
+    ModelInstance *comp = COMP(instance);
+    size_t i, k, index = 0;
+    if (!comp) {
+        return fmi3Error;
+    }
+    for (i = 0; i < nValueReferences; i++) {
+        const ModelVariable *variable = findVariable(comp, valueReferences[i], TypeBinary, TypeBinary, "fmi3SetBinary");
+        if (!variable || !canSet(comp, variable)) {
+            return fmi3Error;
+        }
+        if (index + variable->count > nValues) {
+            logMessage(comp, Error, "logStatusError", "fmi3SetBinary: nValues (%zu) is too small.", nValues);
+            return fmi3Error;
+        }
+        for (k = 0; k < variable->count; k++, index++) {
+            const size_t element = variable->valueReference - BINARY_VR_BASE + k;
+            if (assignBinary(comp, element, values[index], valueSizes[index]) >= Error) {
+                return fmi3Error;
+            }
+        }
+    }
+    return checkValueCount(comp, index, nValues, "fmi3SetBinary");
 }
 
 fmi3Status fmi3GetClock(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,

@@ -4,13 +4,21 @@
  *
  * Written in the style of the Modelica Reference-FMUs
  * (https://github.com/modelica/Reference-FMUs, BSD-2-Clause): a model only
- * fills in its start values, its initialization and its doStep; the wrappers
- * do the FMI bookkeeping (instantiation, modes, logging, get/set checks).
+ * lists its variables, fills in its start values, its initialization and its
+ * doStep; the wrappers do the FMI bookkeeping (instantiation, modes, logging,
+ * typed get/set with their checks).
  *
- * Variables: every Float64 (FMI 2.0 Real) variable is stored in
- * ModelData.real[] at the index of its value reference (vr 0 is the
- * independent variable "time"); every Int32 (FMI 2.0 Integer) variable in
- * ModelData.integer[] at index (value reference - INTEGER_VR_BASE).
+ * Variables: a model lists every variable once in modelVariables[] (name,
+ * type, kind, value reference, number of elements). The values of each type
+ * live in one array of ModelData (float64[], float32[], ..., string[],
+ * binary[]); a variable of type T with value reference vr occupies the
+ * elements [vr - T_VR_BASE, vr - T_VR_BASE + count) of T's array. So value
+ * references are unique across types (FMI 3.0 needs that) and an array
+ * variable (FMI 3.0 <Dimension>) simply spans `count` consecutive elements.
+ * Value reference 0 is the independent variable "time" (read from comp->time).
+ *
+ * config.h sets how many elements each type's array holds: N_FLOAT64,
+ * N_INT32, ... (a type left undefined has none).
  */
 
 #ifndef model_h
@@ -20,15 +28,72 @@
 #include <stddef.h>
 #include <stdint.h>
 
+/* Value-reference bases, one per type. */
+#define FLOAT64_VR_BASE 0
+#define INT32_VR_BASE 100
+#define FLOAT32_VR_BASE 1000
+#define INT8_VR_BASE 2000
+#define UINT8_VR_BASE 3000
+#define INT16_VR_BASE 4000
+#define UINT16_VR_BASE 5000
+#define UINT32_VR_BASE 6000
+#define INT64_VR_BASE 7000
+#define UINT64_VR_BASE 8000
+#define BOOLEAN_VR_BASE 9000
+#define STRING_VR_BASE 10000
+#define BINARY_VR_BASE 11000
+#define ENUMERATION_VR_BASE 12000
+
 #include "config.h"
 
-#define INTEGER_VR_BASE 100
-
-#if N_INTEGERS > 0
-#define N_INTEGERS_ALLOCATED N_INTEGERS
-#else
-#define N_INTEGERS_ALLOCATED 1
+#ifndef N_FLOAT64
+#define N_FLOAT64 0
 #endif
+#ifndef N_FLOAT32
+#define N_FLOAT32 0
+#endif
+#ifndef N_INT8
+#define N_INT8 0
+#endif
+#ifndef N_UINT8
+#define N_UINT8 0
+#endif
+#ifndef N_INT16
+#define N_INT16 0
+#endif
+#ifndef N_UINT16
+#define N_UINT16 0
+#endif
+#ifndef N_INT32
+#define N_INT32 0
+#endif
+#ifndef N_UINT32
+#define N_UINT32 0
+#endif
+#ifndef N_INT64
+#define N_INT64 0
+#endif
+#ifndef N_UINT64
+#define N_UINT64 0
+#endif
+#ifndef N_BOOLEAN
+#define N_BOOLEAN 0
+#endif
+#ifndef N_STRING
+#define N_STRING 0
+#endif
+#ifndef N_BINARY
+#define N_BINARY 0
+#endif
+#ifndef N_ENUMERATION
+#define N_ENUMERATION 0
+#endif
+#ifndef N_INTERNAL_STATES
+#define N_INTERNAL_STATES 1
+#endif
+
+/* C arrays cannot be empty: a type without variables still gets one element. */
+#define ALLOCATED(n) ((n) > 0 ? (n) : 1)
 
 typedef enum { OK, Warning, Discard, Error, Fatal } Status;
 
@@ -40,17 +105,58 @@ typedef enum {
     Failed
 } ModelState;
 
+/* The FMI 3.0 types (FMI 2.0 Real = Float64, Integer = Int32; Enumeration is
+   read with fmi2GetInteger / fmi3GetInt64). */
+typedef enum {
+    TypeFloat64,
+    TypeFloat32,
+    TypeInt8,
+    TypeUInt8,
+    TypeInt16,
+    TypeUInt16,
+    TypeInt32,
+    TypeUInt32,
+    TypeInt64,
+    TypeUInt64,
+    TypeBoolean,
+    TypeString,
+    TypeBinary,
+    TypeEnumeration
+} VariableType;
+
 /* What a variable is, so the wrappers can refuse illegal set calls. */
 typedef enum {
     KindIndependent,
     KindOutput,
     KindInput,
-    KindParameter
+    KindParameter,            /* fixed: settable until initialization ends */
+    KindStructuralParameter   /* sizes an array: this FMU has no configuration mode, never settable */
 } VariableKind;
 
 typedef struct {
-    double real[N_REALS];
-    int32_t integer[N_INTEGERS_ALLOCATED];
+    const char *name;
+    VariableType type;
+    VariableKind kind;
+    uint32_t valueReference;
+    size_t count; /* number of elements: 1 for a scalar */
+} ModelVariable;
+
+typedef struct {
+    double float64[ALLOCATED(N_FLOAT64)];
+    float float32[ALLOCATED(N_FLOAT32)];
+    int8_t int8[ALLOCATED(N_INT8)];
+    uint8_t uint8[ALLOCATED(N_UINT8)];
+    int16_t int16[ALLOCATED(N_INT16)];
+    uint16_t uint16[ALLOCATED(N_UINT16)];
+    int32_t int32[ALLOCATED(N_INT32)];
+    uint32_t uint32[ALLOCATED(N_UINT32)];
+    int64_t int64[ALLOCATED(N_INT64)];
+    uint64_t uint64[ALLOCATED(N_UINT64)];
+    bool boolean[ALLOCATED(N_BOOLEAN)];
+    char *string[ALLOCATED(N_STRING)];       /* owned, NUL-terminated (never NULL after start values) */
+    uint8_t *binary[ALLOCATED(N_BINARY)];    /* owned */
+    size_t binarySize[ALLOCATED(N_BINARY)];
+    int64_t enumeration[ALLOCATED(N_ENUMERATION)];
     double internal[N_INTERNAL_STATES];
 } ModelData;
 
@@ -74,10 +180,8 @@ typedef struct ModelInstance {
 } ModelInstance;
 
 /* Defined by each model (model.c). */
-extern const char *const realNames[N_REALS];
-extern const VariableKind realKinds[N_REALS];
-extern const char *const integerNames[N_INTEGERS_ALLOCATED];
-extern const VariableKind integerKinds[N_INTEGERS_ALLOCATED];
+extern const ModelVariable modelVariables[];
+extern const size_t nModelVariables;
 
 void setStartValues(ModelInstance *comp);
 /* Checks the parameters and computes the initial outputs (exitInitializationMode). */
@@ -85,14 +189,29 @@ Status initialize(ModelInstance *comp);
 /* Advances the model from comp->time by h with the inputs held. */
 Status doStep(ModelInstance *comp, double h);
 
-/* Shared helpers (defined in the wrappers). */
+/* Shared helpers (cosimulation.c). */
 void logMessage(ModelInstance *comp, Status status, const char *category, const char *format, ...);
-Status setFloat64Value(ModelInstance *comp, uint32_t vr, double value);
-Status getFloat64Value(ModelInstance *comp, uint32_t vr, double *value);
-Status setInt32Value(ModelInstance *comp, uint32_t vr, int32_t value);
-Status getInt32Value(ModelInstance *comp, uint32_t vr, int32_t *value);
+const char *variableName(VariableType type, uint32_t valueReference);
+/* The variable of value reference vr whose type is `type` or `alias` (e.g. Int32 or Enumeration); NULL, logged, if none. */
+const ModelVariable *findVariable(ModelInstance *comp, uint32_t vr, VariableType type, VariableType alias,
+                                  const char *function);
+/* Where the first element of a variable lives, and the size of one element. */
+void *variableStorage(ModelInstance *comp, const ModelVariable *variable, size_t *elementSize);
+/* Whether a set call may change the variable now (logs why not). */
+bool canSet(ModelInstance *comp, const ModelVariable *variable);
+/* Copy a variable's elements to / from values[*index ...] (same element type as its storage), advance *index.
+   The set checks canSet; Strings are copied into owned memory. Binary has its own handling in fmi3Functions.c. */
+Status getElements(ModelInstance *comp, const ModelVariable *variable, void *values, size_t nValues, size_t *index,
+                   const char *function);
+Status setElements(ModelInstance *comp, const ModelVariable *variable, const void *values, size_t nValues,
+                   size_t *index, const char *function);
+/* Replace an owned String / Binary element (start values, set calls); Error if out of memory. */
+Status assignString(ModelInstance *comp, size_t index, const char *value);
+Status assignBinary(ModelInstance *comp, size_t index, const uint8_t *value, size_t size);
 ModelInstance *createInstance(const char *instanceName, void *environment, GenericFunction fmiLogger,
                               MessageSink sink, bool loggingOn);
+/* Free the owned strings and binaries (freeInstance, reset). */
+void freeOwnedValues(ModelInstance *comp);
 void freeInstance(ModelInstance *comp);
 
 #endif /* model_h */

@@ -1,7 +1,7 @@
 /*
  * config.h -- Thrusters4: four horizontal vectored thrusters.
  *
- * Value references are the indices into ModelData.real (see model.h); they
+ * Value references are the indices into ModelData.float64 (see model.h); they
  * must match FMI2.xml and FMI3.xml.
  */
 
@@ -30,10 +30,10 @@ typedef enum {
     vr_max_reverse = 25,
     vr_exponent = 26,
     vr_time_constant = 27,
-    N_REALS = 28
 } RealValueReference;
 
-#define N_INTEGERS 0
+/* Elements of each type's storage (model.h). */
+#define N_FLOAT64 28
 
 #define N_INTERNAL_STATES 1
 

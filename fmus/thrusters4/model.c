@@ -25,38 +25,45 @@
 #define M_PI 3.14159265358979323846
 #endif
 
-const char *const realNames[N_REALS] = {
-    "time",
-    "thrust1", "thrust2", "thrust3", "thrust4",
-    "tau_X", "tau_Y", "tau_N",
-    "cmd1", "cmd2", "cmd3", "cmd4",
-    "x1", "x2", "x3", "x4",
-    "y1", "y2", "y3", "y4",
-    "angle1", "angle2", "angle3", "angle4",
-    "max_forward", "max_reverse", "exponent", "time_constant",
+const ModelVariable modelVariables[] = {
+    {"time", TypeFloat64, KindIndependent, 0, 1},
+    {"thrust1", TypeFloat64, KindOutput, 1, 1},
+    {"thrust2", TypeFloat64, KindOutput, 2, 1},
+    {"thrust3", TypeFloat64, KindOutput, 3, 1},
+    {"thrust4", TypeFloat64, KindOutput, 4, 1},
+    {"tau_X", TypeFloat64, KindOutput, 5, 1},
+    {"tau_Y", TypeFloat64, KindOutput, 6, 1},
+    {"tau_N", TypeFloat64, KindOutput, 7, 1},
+    {"cmd1", TypeFloat64, KindInput, 8, 1},
+    {"cmd2", TypeFloat64, KindInput, 9, 1},
+    {"cmd3", TypeFloat64, KindInput, 10, 1},
+    {"cmd4", TypeFloat64, KindInput, 11, 1},
+    {"x1", TypeFloat64, KindParameter, 12, 1},
+    {"x2", TypeFloat64, KindParameter, 13, 1},
+    {"x3", TypeFloat64, KindParameter, 14, 1},
+    {"x4", TypeFloat64, KindParameter, 15, 1},
+    {"y1", TypeFloat64, KindParameter, 16, 1},
+    {"y2", TypeFloat64, KindParameter, 17, 1},
+    {"y3", TypeFloat64, KindParameter, 18, 1},
+    {"y4", TypeFloat64, KindParameter, 19, 1},
+    {"angle1", TypeFloat64, KindParameter, 20, 1},
+    {"angle2", TypeFloat64, KindParameter, 21, 1},
+    {"angle3", TypeFloat64, KindParameter, 22, 1},
+    {"angle4", TypeFloat64, KindParameter, 23, 1},
+    {"max_forward", TypeFloat64, KindParameter, 24, 1},
+    {"max_reverse", TypeFloat64, KindParameter, 25, 1},
+    {"exponent", TypeFloat64, KindParameter, 26, 1},
+    {"time_constant", TypeFloat64, KindParameter, 27, 1},
 };
-
-const VariableKind realKinds[N_REALS] = {
-    KindIndependent,
-    KindOutput, KindOutput, KindOutput, KindOutput,
-    KindOutput, KindOutput, KindOutput,
-    KindInput, KindInput, KindInput, KindInput,
-    KindParameter, KindParameter, KindParameter, KindParameter,
-    KindParameter, KindParameter, KindParameter, KindParameter,
-    KindParameter, KindParameter, KindParameter, KindParameter,
-    KindParameter, KindParameter, KindParameter, KindParameter,
-};
-
-const char *const integerNames[N_INTEGERS_ALLOCATED] = {""};
-const VariableKind integerKinds[N_INTEGERS_ALLOCATED] = {KindParameter};
+const size_t nModelVariables = sizeof(modelVariables) / sizeof(modelVariables[0]);
 
 void setStartValues(ModelInstance *comp) {
     static const double x[THRUSTER_COUNT] = {0.2, 0.2, -0.2, -0.2};
     static const double y[THRUSTER_COUNT] = {0.15, -0.15, 0.15, -0.15};
     static const double angle[THRUSTER_COUNT] = {-45.0, 45.0, 45.0, -45.0};
-    double *real = comp->data.real;
+    double *real = comp->data.float64;
     int i;
-    for (i = 0; i < N_REALS; i++) {
+    for (i = 0; i < N_FLOAT64; i++) {
         real[i] = 0.0;
     }
     for (i = 0; i < THRUSTER_COUNT; i++) {
@@ -87,11 +94,11 @@ static void computeTau(double *real) {
 }
 
 Status initialize(ModelInstance *comp) {
-    double *real = comp->data.real;
+    double *real = comp->data.float64;
     int i;
-    for (i = vr_x1; i < N_REALS; i++) {
+    for (i = vr_x1; i < N_FLOAT64; i++) {
         if (!isfinite(real[i])) {
-            logMessage(comp, Error, "logStatusError", "%s is not finite.", realNames[i]);
+            logMessage(comp, Error, "logStatusError", "%s is not finite.", variableName(TypeFloat64, i));
             return Error;
         }
     }
@@ -116,7 +123,7 @@ Status initialize(ModelInstance *comp) {
 }
 
 Status doStep(ModelInstance *comp, double h) {
-    double *real = comp->data.real;
+    double *real = comp->data.float64;
     const double time_constant = real[vr_time_constant];
     /* 1 - exp(-h/T), accurate for small h/T. */
     const double blend = time_constant > 0.0 ? -expm1(-h / time_constant) : 1.0;
@@ -124,7 +131,7 @@ Status doStep(ModelInstance *comp, double h) {
 
     for (i = 0; i < THRUSTER_COUNT; i++) {
         if (!isfinite(real[vr_cmd1 + i])) {
-            logMessage(comp, Error, "logStatusError", "%s is not finite (%g) at t = %.9g s.", realNames[vr_cmd1 + i],
+            logMessage(comp, Error, "logStatusError", "%s is not finite (%g) at t = %.9g s.", variableName(TypeFloat64, vr_cmd1 + i),
                        real[vr_cmd1 + i], comp->time);
             return Error;
         }

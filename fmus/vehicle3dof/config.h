@@ -1,7 +1,7 @@
 /*
  * config.h -- Vehicle3DOF: planar 3-DOF vehicle, eqs. (3)-(4) of the paper.
  *
- * Value references are the indices into ModelData.real (see model.h); they
+ * Value references are the indices into ModelData.float64 (see model.h); they
  * must match FMI2.xml and FMI3.xml.
  */
 
@@ -42,14 +42,16 @@ typedef enum {
     vr_u0 = 24,
     vr_v0 = 25,
     vr_r0 = 26,
-    N_REALS = 27
 } RealValueReference;
 
-/* Int32 (FMI 2.0 Integer) variables: value reference INTEGER_VR_BASE + index. */
+/* Int32 (FMI 2.0 Integer) variables: value reference INT32_VR_BASE + index. */
 typedef enum {
-    index_substeps = 0,
-    N_INTEGERS = 1
+    index_substeps = 0
 } IntegerIndex;
+
+/* Elements of each type's storage (model.h). */
+#define N_FLOAT64 27
+#define N_INT32 1
 
 #define N_INTERNAL_STATES 1
 

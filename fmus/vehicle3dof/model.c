@@ -22,29 +22,42 @@
 
 #define NX 6
 
-const char *const realNames[N_REALS] = {
-    "time", "N", "E", "psi", "u", "v", "r",
-    "tau_X", "tau_Y", "tau_N", "current_N", "current_E",
-    "m11", "m22", "m33", "d11", "d22", "d33", "dq11", "dq22", "dq33",
-    "N0", "E0", "psi0", "u0", "v0", "r0",
+const ModelVariable modelVariables[] = {
+    {"time", TypeFloat64, KindIndependent, 0, 1},
+    {"N", TypeFloat64, KindOutput, 1, 1},
+    {"E", TypeFloat64, KindOutput, 2, 1},
+    {"psi", TypeFloat64, KindOutput, 3, 1},
+    {"u", TypeFloat64, KindOutput, 4, 1},
+    {"v", TypeFloat64, KindOutput, 5, 1},
+    {"r", TypeFloat64, KindOutput, 6, 1},
+    {"tau_X", TypeFloat64, KindInput, 7, 1},
+    {"tau_Y", TypeFloat64, KindInput, 8, 1},
+    {"tau_N", TypeFloat64, KindInput, 9, 1},
+    {"current_N", TypeFloat64, KindInput, 10, 1},
+    {"current_E", TypeFloat64, KindInput, 11, 1},
+    {"m11", TypeFloat64, KindParameter, 12, 1},
+    {"m22", TypeFloat64, KindParameter, 13, 1},
+    {"m33", TypeFloat64, KindParameter, 14, 1},
+    {"d11", TypeFloat64, KindParameter, 15, 1},
+    {"d22", TypeFloat64, KindParameter, 16, 1},
+    {"d33", TypeFloat64, KindParameter, 17, 1},
+    {"dq11", TypeFloat64, KindParameter, 18, 1},
+    {"dq22", TypeFloat64, KindParameter, 19, 1},
+    {"dq33", TypeFloat64, KindParameter, 20, 1},
+    {"N0", TypeFloat64, KindParameter, 21, 1},
+    {"E0", TypeFloat64, KindParameter, 22, 1},
+    {"psi0", TypeFloat64, KindParameter, 23, 1},
+    {"u0", TypeFloat64, KindParameter, 24, 1},
+    {"v0", TypeFloat64, KindParameter, 25, 1},
+    {"r0", TypeFloat64, KindParameter, 26, 1},
+    {"substeps", TypeInt32, KindParameter, INT32_VR_BASE + 0, 1},
 };
-
-const VariableKind realKinds[N_REALS] = {
-    KindIndependent,
-    KindOutput, KindOutput, KindOutput, KindOutput, KindOutput, KindOutput,
-    KindInput, KindInput, KindInput, KindInput, KindInput,
-    KindParameter, KindParameter, KindParameter, KindParameter, KindParameter, KindParameter,
-    KindParameter, KindParameter, KindParameter,
-    KindParameter, KindParameter, KindParameter, KindParameter, KindParameter, KindParameter,
-};
-
-const char *const integerNames[N_INTEGERS_ALLOCATED] = {"substeps"};
-const VariableKind integerKinds[N_INTEGERS_ALLOCATED] = {KindParameter};
+const size_t nModelVariables = sizeof(modelVariables) / sizeof(modelVariables[0]);
 
 void setStartValues(ModelInstance *comp) {
-    double *real = comp->data.real;
+    double *real = comp->data.float64;
     int i;
-    for (i = 0; i < N_REALS; i++) {
+    for (i = 0; i < N_FLOAT64; i++) {
         real[i] = 0.0;
     }
     real[vr_m11] = 10.0;
@@ -53,32 +66,32 @@ void setStartValues(ModelInstance *comp) {
     real[vr_d11] = 30.0;
     real[vr_d22] = 30.0;
     real[vr_d33] = 1.0;
-    comp->data.integer[index_substeps] = 1;
+    comp->data.int32[index_substeps] = 1;
 }
 
 Status initialize(ModelInstance *comp) {
-    double *real = comp->data.real;
+    double *real = comp->data.float64;
     int i;
     for (i = 0; i < 3; i++) {
         if (!(real[vr_m11 + i] > 0.0) || !isfinite(real[vr_m11 + i])) {
             logMessage(comp, Error, "logStatusError", "%s must be positive and finite, got %g.",
-                       realNames[vr_m11 + i], real[vr_m11 + i]);
+                       variableName(TypeFloat64, vr_m11 + i), real[vr_m11 + i]);
             return Error;
         }
         if (!isfinite(real[vr_d11 + i]) || !isfinite(real[vr_dq11 + i])) {
             logMessage(comp, Error, "logStatusError", "The damping %s / %s must be finite.",
-                       realNames[vr_d11 + i], realNames[vr_dq11 + i]);
+                       variableName(TypeFloat64, vr_d11 + i), variableName(TypeFloat64, vr_dq11 + i));
             return Error;
         }
     }
-    if (comp->data.integer[index_substeps] < 1) {
+    if (comp->data.int32[index_substeps] < 1) {
         logMessage(comp, Error, "logStatusError", "substeps must be at least 1, got %d.",
-                   (int)comp->data.integer[index_substeps]);
+                   (int)comp->data.int32[index_substeps]);
         return Error;
     }
     for (i = 0; i < NX; i++) {
         if (!isfinite(real[vr_N0 + i])) {
-            logMessage(comp, Error, "logStatusError", "%s is not finite.", realNames[vr_N0 + i]);
+            logMessage(comp, Error, "logStatusError", "%s is not finite.", variableName(TypeFloat64, vr_N0 + i));
             return Error;
         }
         real[vr_N + i] = real[vr_N0 + i];
@@ -109,15 +122,15 @@ static void derivatives(const double *real, const double x[NX], double xdot[NX])
 }
 
 Status doStep(ModelInstance *comp, double h) {
-    double *real = comp->data.real;
-    const int substeps = comp->data.integer[index_substeps];
+    double *real = comp->data.float64;
+    const int substeps = comp->data.int32[index_substeps];
     const double hs = h / substeps;
     double x[NX], k1[NX], k2[NX], k3[NX], k4[NX], xt[NX];
     int i, k;
 
     for (i = vr_tau_X; i <= vr_current_E; i++) {
         if (!isfinite(real[i])) {
-            logMessage(comp, Error, "logStatusError", "%s is not finite (%g) at t = %.9g s.", realNames[i], real[i],
+            logMessage(comp, Error, "logStatusError", "%s is not finite (%g) at t = %.9g s.", variableName(TypeFloat64, i), real[i],
                        comp->time);
             return Error;
         }
@@ -139,7 +152,7 @@ Status doStep(ModelInstance *comp, double h) {
     for (i = 0; i < NX; i++) {
         if (!isfinite(x[i])) {
             logMessage(comp, Error, "logStatusError", "The state %s became non-finite in the step from t = %.9g s.",
-                       realNames[vr_N + i], comp->time);
+                       variableName(TypeFloat64, vr_N + i), comp->time);
             return Error;
         }
         real[vr_N + i] = x[i];
