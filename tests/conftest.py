@@ -6,10 +6,14 @@
     {"Vehicle3DOF": {"2.0": Path, "3.0": Path}, "Thrusters4": {"2.0": Path, "3.0": Path}}
 
 ``fmu_paths`` is the FMI 2.0 set, model name -> path, as a scenario's plant takes it.
+
+``corrupted(path, member)`` copies a zip archive (an FMU, an SSP) with bytes of one member's compressed data
+zeroed, so that its CRC check fails.
 """
 
 from __future__ import annotations
 
+import zipfile
 from pathlib import Path
 
 import pytest
@@ -27,3 +31,20 @@ def built_fmus() -> dict[str, dict[str, Path]]:
 def fmu_paths(built_fmus) -> dict[str, Path]:
     """The FMI 2.0 FMUs by model name (what ``plant.fmi_version: "2.0"``, the default, runs)."""
     return {model: versions["2.0"] for model, versions in built_fmus.items()}
+
+
+@pytest.fixture
+def corrupted(tmp_path):
+    """``corrupted(path, member) -> Path``: a copy of the archive whose ``member`` fails its CRC check."""
+
+    def copy(path: Path, member: str) -> Path:
+        with zipfile.ZipFile(path) as archive:
+            info = archive.getinfo(member)
+        start = info.header_offset + 30 + len(info.filename.encode()) + len(info.extra)  # the member's data
+        data = bytearray(Path(path).read_bytes())
+        data[start:start + min(64, info.compress_size)] = bytes(min(64, info.compress_size))
+        out = tmp_path / f"corrupt{Path(path).suffix}"
+        out.write_bytes(bytes(data))
+        return out
+
+    return copy

@@ -296,18 +296,13 @@ def test_bad_input_files_are_refused_before_anything_runs(built_fmus, tmp_path, 
         simulate(built_fmus["TypeFeedthrough"]["3.0"], SimulationOptions(input_file=csv))
 
 
-def test_broken_files_are_named(built_fmus, tmp_path):
+def test_broken_files_are_named(built_fmus, tmp_path, corrupted):
     not_zip = tmp_path / "notes.fmu"
     not_zip.write_text("not an archive")
     with pytest.raises(FMUError, match=r"notes\.fmu: not an FMU \(not a zip archive\)"):
         FMUInstance(not_zip)
-    corrupt = tmp_path / "corrupt.fmu"
-    data = bytearray(built_fmus["Vehicle3DOF"]["2.0"].read_bytes())
-    start = data.find(b"modelDescription.xml") + 30  # inside the first member's compressed data
-    data[start:start + 64] = bytes(64)
-    corrupt.write_bytes(bytes(data))
     with pytest.raises(FMUError, match=r"corrupt\.fmu: corrupt FMU archive"):
-        FMUInstance(corrupt)
+        FMUInstance(corrupted(built_fmus["Vehicle3DOF"]["2.0"], "modelDescription.xml"))
     empty = tmp_path / "empty.fmu"
     with zipfile.ZipFile(empty, "w") as archive:
         archive.writestr("readme.txt", "hello")

@@ -199,7 +199,7 @@ def test_bad_ssps_are_refused_before_anything_runs(built_fmus, tmp_path, edit, e
     assert not (tmp_path / "x.csv").exists()
 
 
-def test_not_an_ssp_and_a_corrupt_archive_are_named(tmp_path, vehicle_ssp):
+def test_not_an_ssp_and_a_corrupt_archive_are_named(tmp_path, vehicle_ssp, corrupted):
     text = tmp_path / "plain.ssp"
     text.write_text("hello")
     with pytest.raises(ConfigError, match=r"plain\.ssp: not an SSP \(not a zip archive\)"):
@@ -209,13 +209,8 @@ def test_not_an_ssp_and_a_corrupt_archive_are_named(tmp_path, vehicle_ssp):
         archive.writestr("readme.txt", "x")
     with pytest.raises(ConfigError, match="no SystemStructure.ssd"):
         read_ssp(no_ssd)
-    corrupt = tmp_path / "corrupt.ssp"
-    data = bytearray(vehicle_ssp.read_bytes())
-    offset = data.find(b"SystemStructure.ssd") + 40
-    data[offset:offset + 64] = bytes(64)
-    corrupt.write_bytes(bytes(data))
     with pytest.raises(ConfigError, match=r"corrupt\.ssp: corrupt SSP archive"):
-        read_ssp(corrupt)
+        read_ssp(corrupted(vehicle_ssp, "SystemStructure.ssd"))
 
 
 def test_export_bad_arguments_exit_2(tmp_path):

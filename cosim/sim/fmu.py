@@ -44,6 +44,7 @@ import functools
 import itertools
 import logging
 import shutil
+import tempfile
 import weakref
 import zipfile
 import zlib
@@ -108,6 +109,44 @@ STATUS_LABELS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
 _KEPT_MESSAGES = 20
 
 
+#: What reading a damaged zip archive raises (zipfile checks every member's CRC as it reads it).
+CORRUPT_ARCHIVE = (zipfile.BadZipFile, zlib.error, EOFError)
+
+
+def archive_members(path: Path, kind: str, error: type[Exception]) -> set[str]:
+    """The member names of a zip archive (an FMU or an SSP) after checking it exists and is a zip.
+
+    A member whose data is damaged is found when it is read (:data:`CORRUPT_ARCHIVE`),
+    e.g. at extraction: :func:`extract_archive`.
+
+    Raises
+    ------
+    error
+        Naming the file and the problem (``kind`` names what was expected, e.g. ``"FMU"``).
+    """
+    if not path.is_file():
+        raise error(f"{kind} file not found: {path}")
+    if not zipfile.is_zipfile(path):
+        raise error(f"{path}: not an {kind} (not a zip archive)")
+    try:
+        with zipfile.ZipFile(path) as archive:
+            return set(archive.namelist())
+    except (*CORRUPT_ARCHIVE, OSError) as problem:
+        raise error(f"{path}: corrupt {kind} archive: {problem}") from None
+
+
+def extract_archive(path: Path, kind: str, error: type[Exception]) -> Path:
+    """Extract a zip archive into a new temporary folder (``error`` naming the file if a member is damaged)."""
+    folder = Path(tempfile.mkdtemp(prefix=f"cosim-{kind.lower()}-"))
+    try:
+        with zipfile.ZipFile(path) as archive:
+            archive.extractall(folder)
+    except (*CORRUPT_ARCHIVE, OSError) as problem:
+        shutil.rmtree(folder, ignore_errors=True)
+        raise error(f"{path}: corrupt {kind} archive: {problem}") from None
+    return folder
+
+
 def read_fmu_description(path: str | Path):
     """The FMPy model description of a co-simulation FMU, after checking the file.
 
@@ -120,22 +159,12 @@ def read_fmu_description(path: str | Path):
         message names the file and the problem.
     """
     path = Path(path)
-    if not path.is_file():
-        raise FMUError(f"FMU file not found: {path}")
-    if not zipfile.is_zipfile(path):
-        raise FMUError(f"{path}: not an FMU (not a zip archive)")
-    try:
-        with zipfile.ZipFile(path) as archive:
-            broken = archive.testzip()
-            names = set(archive.namelist())
-    except (zipfile.BadZipFile, zlib.error, OSError, EOFError) as error:
-        raise FMUError(f"{path}: corrupt FMU archive: {error}") from None
-    if broken is not None:
-        raise FMUError(f"{path}: corrupt FMU archive: {broken!r} fails its CRC check")
-    if "modelDescription.xml" not in names:
+    if "modelDescription.xml" not in archive_members(path, "FMU", FMUError):
         raise FMUError(f"{path}: not an FMU (no modelDescription.xml in the archive)")
     try:
         description = read_model_description(str(path), validate=False)
+    except CORRUPT_ARCHIVE as error:
+        raise FMUError(f"{path}: corrupt FMU archive: {error}") from None
     except Exception as error:  # FMPy raises bare exceptions for broken files
         raise FMUError(f"{path}: cannot read the model description: {error}") from None
     if description.fmiVersion != "2.0" and not description.fmiVersion.startswith("3."):
@@ -201,7 +230,7 @@ class FMUInstance:
         self._in_initialization = False
         self._deferred_start_values: dict[str, Any] = {}
         self._time_ns = 0
-        self._unzip_dir = Path(fmpy.extract(str(self.path)))
+        self._unzip_dir = extract_archive(self.path, "FMU", FMUError)
         self._cleanup = weakref.finalize(self, shutil.rmtree, str(self._unzip_dir), True)
         try:
             self._instantiate(logging_on)
@@ -581,7 +610,9 @@ class FMUInstance:
 
 __all__ = [
     "FMUInstance",
-    "VariableBlock",  # defined in cosim.sim.variables; the slaves of cosim.sim.esc import it from here
+    "VariableBlock",
+    "archive_members",
+    "extract_archive",  # defined in cosim.sim.variables; the slaves of cosim.sim.esc import it from here
     "read_fmu_description",
     "settable_before_initialization",
     "settable_in_initialization",

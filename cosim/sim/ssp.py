@@ -34,10 +34,8 @@ connector is its bare name. Parameter bindings on the system name variables
 from __future__ import annotations
 
 import shutil
-import tempfile
 import weakref
 import zipfile
-import zlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -48,7 +46,7 @@ from fmpy.ssp.ssd import read_ssd
 from lxml import etree
 
 from cosim.errors import ConfigError, FMUError
-from cosim.sim.fmu import read_fmu_description
+from cosim.sim.fmu import archive_members, extract_archive, read_fmu_description
 from cosim.sim.variables import (
     BINARY,
     BOOLEAN,
@@ -198,24 +196,9 @@ class SspSystem:
 
 
 def _open_archive(path: Path) -> Path:
-    if not path.is_file():
-        raise ConfigError(f"SSP file not found: {path}")
-    if not zipfile.is_zipfile(path):
-        raise ConfigError(f"{path}: not an SSP (not a zip archive)")
-    try:
-        with zipfile.ZipFile(path) as archive:
-            broken = archive.testzip()
-            names = set(archive.namelist())
-            if broken is None and SSD_NAME in names:
-                unzip_dir = Path(tempfile.mkdtemp(prefix="cosim-ssp-"))
-                archive.extractall(unzip_dir)
-    except (zipfile.BadZipFile, zlib.error, OSError, EOFError) as error:
-        raise ConfigError(f"{path}: corrupt SSP archive: {error}") from None
-    if broken is not None:
-        raise ConfigError(f"{path}: corrupt SSP archive: {broken!r} fails its CRC check")
-    if SSD_NAME not in names:
+    if SSD_NAME not in archive_members(path, "SSP", ConfigError):
         raise ConfigError(f"{path}: not an SSP (no {SSD_NAME} in the archive)")
-    return unzip_dir
+    return extract_archive(path, "SSP", ConfigError)
 
 
 def _connector_types(element) -> dict[str, SspConnector]:

@@ -1,7 +1,7 @@
 /*
- * cosimulation.c -- helpers shared by the FMI 2.0 and FMI 3.0 wrappers:
- * instance creation, logging, the variable table and checked access to the
- * typed storage.
+ * cosimulation.c -- helpers shared by the FMI 2.0 and FMI 3.0 wrappers and the
+ * models: instance creation, logging, the variable table, checked access to
+ * the typed storage, and the RK4 step of the vehicle models.
  *
  * In the style of the Modelica Reference-FMUs (BSD-2-Clause).
  */
@@ -257,6 +257,49 @@ Status setElements(ModelInstance *comp, const ModelVariable *variable, const voi
         memcpy(storage, (const char *)values + *index * elementSize, variable->count * elementSize);
     }
     *index += variable->count;
+    return OK;
+}
+
+Status integrateStates(ModelInstance *comp, Derivatives f, uint32_t firstState, int n, uint32_t firstInput,
+                       uint32_t lastInput, double h, int substeps) {
+    double *real = comp->data.float64;
+    const double hs = h / substeps;
+    double x[MAX_STATES], k1[MAX_STATES], k2[MAX_STATES], k3[MAX_STATES], k4[MAX_STATES], xt[MAX_STATES];
+    uint32_t vr;
+    int i, k;
+
+    if (n > MAX_STATES) {
+        logMessage(comp, Error, "logStatusError", "Model error: %d states, at most %d.", n, MAX_STATES);
+        return Error;
+    }
+    for (vr = firstInput; vr <= lastInput; vr++) {
+        if (!isfinite(real[vr])) {
+            logMessage(comp, Error, "logStatusError", "%s is not finite (%g) at t = %.9g s.",
+                       variableName(TypeFloat64, vr), real[vr], comp->time);
+            return Error;
+        }
+    }
+    for (i = 0; i < n; i++) {
+        x[i] = real[firstState + i];
+    }
+    for (k = 0; k < substeps; k++) {
+        f(comp, x, k1);
+        for (i = 0; i < n; i++) xt[i] = x[i] + hs / 2 * k1[i];
+        f(comp, xt, k2);
+        for (i = 0; i < n; i++) xt[i] = x[i] + hs / 2 * k2[i];
+        f(comp, xt, k3);
+        for (i = 0; i < n; i++) xt[i] = x[i] + hs * k3[i];
+        f(comp, xt, k4);
+        for (i = 0; i < n; i++) x[i] = x[i] + hs / 6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]);
+    }
+    for (i = 0; i < n; i++) {
+        if (!isfinite(x[i])) {
+            logMessage(comp, Error, "logStatusError", "The state %s became non-finite in the step from t = %.9g s.",
+                       variableName(TypeFloat64, firstState + (uint32_t)i), comp->time);
+            return Error;
+        }
+        real[firstState + i] = x[i];
+    }
     return OK;
 }
 

@@ -210,6 +210,16 @@ Status assignString(ModelInstance *comp, size_t index, const char *value);
 Status assignBinary(ModelInstance *comp, size_t index, const uint8_t *value, size_t size);
 ModelInstance *createInstance(const char *instanceName, void *environment, GenericFunction fmiLogger,
                               MessageSink sink, bool loggingOn);
+
+/* x_dot = f(comp, x): the state derivative of a model (its inputs and parameters read from comp). */
+typedef void (*Derivatives)(const ModelInstance *comp, const double *x, double *xdot);
+#define MAX_STATES 16
+/* The doStep of a model whose n continuous states are the Float64 variables firstState .. firstState + n - 1
+   and whose inputs are the Float64 variables firstInput .. lastInput: an input that is not finite is an Error
+   (logged, naming it); then `substeps` classical RK4 steps of h / substeps with the inputs held; a state that
+   becomes non-finite is an Error; else the states are stored. */
+Status integrateStates(ModelInstance *comp, Derivatives f, uint32_t firstState, int n, uint32_t firstInput,
+                       uint32_t lastInput, double h, int substeps);
 /* Free the owned strings and binaries (freeInstance, reset). */
 void freeOwnedValues(ModelInstance *comp);
 void freeInstance(ModelInstance *comp);

@@ -178,7 +178,7 @@ static double deadZone(double value, double band) {
 }
 
 /* x_dot = f(x, tau) for x = (north, east, yaw, u, v, r). */
-static void derivatives(const ModelInstance *comp, const double x[NX], double xdot[NX]) {
+static void derivatives(const ModelInstance *comp, const double *x, double *xdot) {
     const double *p = comp->data.float64;
     const double *inverse = comp->data.internal;
     const double c = cos(x[2]), s = sin(x[2]);
@@ -212,39 +212,6 @@ static void derivatives(const ModelInstance *comp, const double x[NX], double xd
 }
 
 Status doStep(ModelInstance *comp, double h) {
-    double *p = comp->data.float64;
-    const int substeps = comp->data.int32[vr_substeps - INT32_VR_BASE];
-    const double hs = h / substeps;
-    double x[NX], k1[NX], k2[NX], k3[NX], k4[NX], xt[NX];
-    int i, k;
-
-    for (i = vr_force_surge; i <= vr_current_east; i++) {
-        if (!isfinite(p[i])) {
-            logMessage(comp, Error, "logStatusError", "%s is not finite (%g) at t = %.9g s.",
-                       variableName(TypeFloat64, (uint32_t)i), p[i], comp->time);
-            return Error;
-        }
-    }
-    for (i = 0; i < NX; i++) {
-        x[i] = p[vr_north + i];
-    }
-    for (k = 0; k < substeps; k++) {
-        derivatives(comp, x, k1);
-        for (i = 0; i < NX; i++) xt[i] = x[i] + hs / 2 * k1[i];
-        derivatives(comp, xt, k2);
-        for (i = 0; i < NX; i++) xt[i] = x[i] + hs / 2 * k2[i];
-        derivatives(comp, xt, k3);
-        for (i = 0; i < NX; i++) xt[i] = x[i] + hs * k3[i];
-        derivatives(comp, xt, k4);
-        for (i = 0; i < NX; i++) x[i] = x[i] + hs / 6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]);
-    }
-    for (i = 0; i < NX; i++) {
-        if (!isfinite(x[i])) {
-            logMessage(comp, Error, "logStatusError", "The state %s became non-finite in the step from t = %.9g s.",
-                       variableName(TypeFloat64, (uint32_t)(vr_north + i)), comp->time);
-            return Error;
-        }
-        p[vr_north + i] = x[i];
-    }
-    return OK;
+    return integrateStates(comp, derivatives, vr_north, NX, vr_force_surge, vr_current_east, h,
+                           comp->data.int32[vr_substeps - INT32_VR_BASE]);
 }

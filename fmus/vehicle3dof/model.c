@@ -100,7 +100,8 @@ Status initialize(ModelInstance *comp) {
 }
 
 /* x_dot = f(x, tau) of controllers.model.vehicle_ode, same operation order. */
-static void derivatives(const double *real, const double x[NX], double xdot[NX]) {
+static void derivatives(const ModelInstance *comp, const double *x, double *xdot) {
+    const double *real = comp->data.float64;
     const double psi = x[2];
     const double c = cos(psi), s = sin(psi);
     const double current_N = real[vr_current_N], current_E = real[vr_current_E];
@@ -122,40 +123,5 @@ static void derivatives(const double *real, const double x[NX], double xdot[NX])
 }
 
 Status doStep(ModelInstance *comp, double h) {
-    double *real = comp->data.float64;
-    const int substeps = comp->data.int32[index_substeps];
-    const double hs = h / substeps;
-    double x[NX], k1[NX], k2[NX], k3[NX], k4[NX], xt[NX];
-    int i, k;
-
-    for (i = vr_tau_X; i <= vr_current_E; i++) {
-        if (!isfinite(real[i])) {
-            logMessage(comp, Error, "logStatusError", "%s is not finite (%g) at t = %.9g s.", variableName(TypeFloat64, i), real[i],
-                       comp->time);
-            return Error;
-        }
-    }
-
-    for (i = 0; i < NX; i++) {
-        x[i] = real[vr_N + i];
-    }
-    for (k = 0; k < substeps; k++) {
-        derivatives(real, x, k1);
-        for (i = 0; i < NX; i++) xt[i] = x[i] + hs / 2 * k1[i];
-        derivatives(real, xt, k2);
-        for (i = 0; i < NX; i++) xt[i] = x[i] + hs / 2 * k2[i];
-        derivatives(real, xt, k3);
-        for (i = 0; i < NX; i++) xt[i] = x[i] + hs * k3[i];
-        derivatives(real, xt, k4);
-        for (i = 0; i < NX; i++) x[i] = x[i] + hs / 6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]);
-    }
-    for (i = 0; i < NX; i++) {
-        if (!isfinite(x[i])) {
-            logMessage(comp, Error, "logStatusError", "The state %s became non-finite in the step from t = %.9g s.",
-                       variableName(TypeFloat64, vr_N + i), comp->time);
-            return Error;
-        }
-        real[vr_N + i] = x[i];
-    }
-    return OK;
+    return integrateStates(comp, derivatives, vr_N, NX, vr_tau_X, vr_current_E, h, comp->data.int32[index_substeps]);
 }
