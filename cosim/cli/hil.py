@@ -68,7 +68,8 @@ def hil_command(
     raise typer.Exit(code)
 
 
-def _bus_options(items: list[str]) -> dict:
+def bus_options_from_cli(items: list[str]) -> dict:
+    """``--option KEY=YAML_VALUE`` items as extra ``can.Bus`` keywords."""
     options = {}
     for item in items:
         if "=" not in item:
@@ -93,6 +94,8 @@ def esc_emulator_command(
     nice: Optional[int] = typer.Option(None, "--nice", help="Nice value of this process (negative needs CAP_SYS_NICE)."),
     realtime_priority: Optional[int] = typer.Option(None, "--realtime-priority", help="SCHED_FIFO priority 1..99 (needs CAP_SYS_NICE)."),
     command_timeout: float = typer.Option(0.5, "--command-timeout", help="ESC failsafe: zero thrust after this long without RawCommand [s]."),
+    dynamic_node_id: bool = typer.Option(False, "--dynamic-node-id", help="ESC nodes start anonymous and request esc_node_id + k by dynamic allocation."),
+    require_arming: bool = typer.Option(False, "--require-arming", help="No thrust until the controller node's ArmingStatus says FULLY_ARMED."),
 ) -> None:
     """Act as the ESCs plus plant on a CAN bus, in a separate process."""
     from cosim.config.base import validate
@@ -106,10 +109,10 @@ def esc_emulator_command(
     set_priority(nice, lambda text: console.print(f"esc-emulator: {escape(text)}", highlight=False), realtime_priority)
     try:
         bus = validate(CanBusConfig, {"interface": interface, "channel": channel, "bitrate": bitrate,
-                                      "options": _bus_options(option)}, "esc-emulator")
+                                      "options": bus_options_from_cli(option)}, "esc-emulator")
         cfg = load_scenario(scenario, list(set_) + (["actuation.esc_status=true"] if status else []))
         fmus = locate_fmus(cfg.plant.fmi_version)
-        options = EmulatorOptions(state_out, step, state_rate, duration, command_timeout)
+        options = EmulatorOptions(state_out, step, state_rate, duration, command_timeout, dynamic_node_id, require_arming)
         run_emulator(cfg, fmus, bus, options, should_stop)
     except PROJECT_ERRORS as exc:
         raise _fail(exc) from None

@@ -78,6 +78,9 @@ class ActuationConfig(StrictModel):
     esc_indices: list[int] = Field(default_factory=lambda: list(range(THRUSTER_COUNT)))
     priority: int = Field(16, ge=0, le=31, description="DroneCAN transfer priority of the RawCommand frames.")
     esc_status: bool = Field(False, description="ESC endpoints answer each RawCommand with esc.Status.")
+    node_id_allocation: bool = Field(
+        False, description="cosim hil: the controller serves DroneCAN dynamic node-ID requests (ESCs without a static ID).",
+    )
     thruster_step_s: float = Field(0.001, gt=0, description="Thrusters4 FMU communication step [s].")
     thruster_time_constant_s: float | None = Field(None, ge=0, description="Override of the thruster lag (default: geometry).")
     vehicles: dict[str, VehicleActuation] = Field(default_factory=dict)

@@ -28,7 +28,9 @@ class EmulatorConfig(StrictModel):
     state_port: int = Field(14570, ge=1024, le=65535, description="UDP port the emulator sends vehicle state to.")
     step_s: float = Field(0.005, gt=0, description="Real-time step of the emulator's plant loop [s].")
     state_rate_hz: float = Field(100.0, gt=0, description="Rate of LOCAL_POSITION_NED + ATTITUDE back to the controller.")
-    startup_timeout_s: float = Field(30.0, gt=0, description="Wait this long for the first vehicle state.")
+    startup_timeout_s: float = Field(30.0, gt=0, description="Wait this long for the first vehicle state (and every ESC node).")
+    dynamic_node_id: bool = Field(False, description="The emulator's ESC nodes ask for their node ID by dynamic allocation.")
+    require_arming: bool = Field(False, description="The emulator's ESCs give no thrust until ArmingStatus says FULLY_ARMED.")
 
 
 class RuntimeConfig(StrictModel):
@@ -46,6 +48,15 @@ class RuntimeConfig(StrictModel):
         description="SCHED_FIFO priority for the controller and the emulator child (Linux; needs CAP_SYS_NICE; else a warning).",
     )
     required_on_time_fraction: float = Field(0.99, ge=0, le=1, description="Documented bench criterion (reported).")
+    esc_timeout_s: float = Field(
+        2.0, gt=0,
+        description="Watchdog (DroneCAN bus): an ESC node whose NodeStatus, or (with actuation.esc_status) esc.Status, "
+                    "is silent this long stops the run.",
+    )
+    bus_check_s: float = Field(
+        2.0, ge=0,
+        description="DroneCAN bus: listen this long, sending nothing, for node-ID clashes before the controller's nodes go live.",
+    )
 
 
 class HilConfig(StrictModel):

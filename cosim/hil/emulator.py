@@ -12,6 +12,13 @@ RawCommand is answered with ``esc.Status`` (one per ESC). Like a real ESC, a
 vehicle whose RawCommands stop for ``--command-timeout`` (0.5 s) gets zero
 thrust until the next one. The emulator stops when its parent process exits.
 
+Each vehicle's ESCs are one DroneCAN node (``org.dockcosim.esc.<vehicle>``,
+:class:`~cosim.sim.esc.EscNodeOptions`): NodeStatus at 1 Hz (mode OPERATIONAL),
+a GetNodeInfo server, with ``--dynamic-node-id`` an anonymous start that asks
+for node ID ``esc_node_id + k`` by dynamic allocation (no esc.Status until
+granted), and with ``--require-arming`` no thrust until the vehicle's
+controller node sends ArmingStatus FULLY_ARMED.
+
 The vehicle state goes back as a real vehicle's navigation would report it:
 MAVLink ``LOCAL_POSITION_NED`` (x = N, y = E, NED velocity) and ``ATTITUDE``
 (yaw = psi, yawspeed = r) per vehicle (system id k + 1) to ``--state-out``
@@ -36,7 +43,7 @@ from dataclasses import dataclass
 from cosim.clock import to_ns
 from cosim.config.scenario import ScenarioConfig
 from cosim.sim.buses import shutdown_all, vehicle_buses
-from cosim.sim.esc import open_esc_slaves
+from cosim.sim.esc import EscNodeOptions, open_esc_slaves
 from cosim.sim.plant import ThrusterPlant
 from links.dronecan.bus import CanBusConfig
 from links.mavlink.endpoint import MavlinkEndpoint
@@ -61,6 +68,8 @@ class EmulatorOptions:
     state_rate_hz: float = 100.0
     duration_s: float | None = None
     command_timeout_s: float | None = 0.5
+    dynamic_node_id: bool = False
+    require_arming: bool = False
 
 
 def run_emulator(cfg: ScenarioConfig, fmu_paths: dict, bus: CanBusConfig, options: EmulatorOptions = EmulatorOptions(),
@@ -78,7 +87,9 @@ def run_emulator(cfg: ScenarioConfig, fmu_paths: dict, bus: CanBusConfig, option
     buses = []
     try:
         # (frames=None: a command acts from the first thruster step after the emulator read it)
-        slaves, buses = open_esc_slaves(cfg.actuation, vehicle_buses(cfg.actuation, [v.name for v in cfg.vehicles]), None)
+        nodes = EscNodeOptions(options.dynamic_node_id, options.require_arming, cfg.seed)
+        slaves, buses = open_esc_slaves(cfg.actuation, vehicle_buses(cfg.actuation, [v.name for v in cfg.vehicles]), None,
+                                        nodes=nodes)
         plant = ThrusterPlant(cfg, fmu_paths, slaves, master_step_ns=to_ns(options.step_s))
     except BaseException:
         endpoint.close()

@@ -115,6 +115,10 @@ class RemotePlant:
     def send_zero(self) -> None:
         self.controller_side.send_zero(0)
 
+    def stop(self, watchdog_fired: bool) -> None:
+        """Zero thrust for every vehicle, and what the command path does on a stop (disarm)."""
+        self.controller_side.stop(watchdog_fired)
+
     def metrics(self) -> dict:
         out = self.controller_side.metrics()
         out["state_messages_received"] = self.receiver.received

@@ -102,6 +102,10 @@ def emulator_command(hil: HilConfig, scenario_json: Path) -> list[str]:
         cmd += ["--option", f"{key}={yaml.safe_dump(value, default_flow_style=True).strip().removesuffix('...').strip()}"]
     if hil.actuation.esc_status:
         cmd.append("--status")
+    if hil.emulator.dynamic_node_id:
+        cmd.append("--dynamic-node-id")
+    if hil.emulator.require_arming:
+        cmd.append("--require-arming")
     if hil.runtime.nice is not None:
         cmd += ["--nice", str(hil.runtime.nice)]
     if hil.runtime.realtime_priority is not None:
@@ -148,7 +152,8 @@ class HilRun:
                 if endpoint.tlog is None:
                     endpoint.tlog = TlogWriter(out / f"commands_{endpoint.address.port}.tlog")
             return
-        controller = DroneCanController(act, vehicle_buses(act, names), self.frames, self.can_writer)
+        controller = DroneCanController(act, vehicle_buses(act, names), self.frames, self.can_writer,
+                                        node_log=lambda text: self.events(f"DroneCAN: {text}"))
         try:
             receiver = StateReceiver(f"udpin:127.0.0.1:{hil.emulator.state_port}", names, out / "vehicle_state.tlog")
         except BaseException:
@@ -171,13 +176,51 @@ class HilRun:
         receiver = self.plant.receiver
         deadline = time.monotonic() + self.hil.emulator.startup_timeout_s
         while not receiver.complete():
-            if self.child is not None and self.child.poll() is not None:
-                raise BusError(f"esc-emulator exited with code {self.child.returncode} before sending a vehicle state; "
-                               f"see {self.child_log_path}:\n{self._child_tail()}")
+            self._check_child("sending a vehicle state")
             if time.monotonic() > deadline:
                 raise BusError(f"no vehicle state (MAVLink LOCAL_POSITION_NED + ATTITUDE) on "
                                f"{receiver.endpoint.connection_string} within {self.hil.emulator.startup_timeout_s} s")
+            self.plant.controller_side.poll()
             receiver.poll(0.05)
+
+    def _check_child(self, before: str) -> None:
+        if self.child is not None and self.child.poll() is not None:
+            raise BusError(f"esc-emulator exited with code {self.child.returncode} before {before}; "
+                           f"see {self.child_log_path}:\n{self._child_tail()}")
+
+    def _bring_nodes_up(self) -> None:
+        """DroneCAN: listen for ``runtime.bus_check_s`` sending nothing, go live, then wait for every ESC node.
+
+        Raises
+        ------
+        BusError
+            A node-ID clash or one of our IDs in use (nothing sent), or an ESC
+            node that never sent NodeStatus (no command sent).
+        """
+        controller = self.plant.controller_side
+        nodes = controller.nodes
+        listen_until = time.monotonic() + self.hil.runtime.bus_check_s
+        while time.monotonic() < listen_until:
+            controller.poll()
+            time.sleep(0.01)
+        controller.go_live()
+        timeout = self.hil.emulator.startup_timeout_s
+        deadline = time.monotonic() + timeout
+        missing = list(nodes.layout)
+        while missing:
+            self._check_child("its ESC nodes came up")
+            controller.poll()
+            missing = [b for b in nodes.layout if nodes.esc_silent_for(b) is None]
+            if missing and time.monotonic() > deadline:
+                b = missing[0]
+                hint = ("; an ESC waiting for a dynamic node ID needs actuation.node_id_allocation: true"
+                        if not nodes.node_id_allocation else "")
+                raise BusError(f"ESC node {b.esc_node_id} ({b.vehicle}) sent no NodeStatus within {timeout} s after the "
+                               f"controller nodes went live{hint}")
+            time.sleep(0.01)
+        seen = ", ".join(f"{r.node_id} {r.name}" for monitor in nodes.monitors.values() for r in monitor.rows())
+        self.events(f"DroneCAN: controller nodes {', '.join(str(b.controller_node_id) for b in nodes.layout)} live; "
+                    f"nodes on the bus: {seen}")
 
     def _child_tail(self) -> str:
         try:
@@ -213,8 +256,32 @@ class HilRun:
             return (f"controller missed {pacer.consecutive_misses} consecutive deadlines of {period_ms:.0f} ms "
                     f"(runtime.max_consecutive_misses = {runtime.max_consecutive_misses}) at t = {to_s(record.t_ns):.2f} s")
 
-        before = [signalled] + ([child_exited, state_silent] if isinstance(self.plant, RemotePlant) else [])
+        before = [signalled]
+        if isinstance(self.plant, RemotePlant):
+            before += [child_exited, state_silent]
+            if getattr(self.plant.controller_side, "nodes", None) is not None:
+                before.append(self._esc_silent_rule(pacer))
         return Watchdog(before=before, after=[deadlines_missed])
+
+    def _esc_silent_rule(self, pacer: WallClockPacer):
+        """Watchdog rule: an ESC node whose NodeStatus, or (``actuation.esc_status``) esc.Status, is silent too long."""
+        timeout = self.hil.runtime.esc_timeout_s
+        controller = self.plant.controller_side
+        watch_status = self.cfg.actuation.esc_status
+
+        def esc_silent(k: int, t_ns: int) -> str | None:
+            for b in controller.nodes.layout:
+                ages = {"NodeStatus": controller.nodes.esc_silent_for(b)}
+                if watch_status and k > 0:  # esc.Status answers commands: watched from the first one on
+                    seen = controller.status_monitor.silent_for(b.esc_node_id)
+                    ages["esc.Status"] = seen if seen is not None else time.monotonic() - pacer.t0
+                for what, age in ages.items():
+                    if age is not None and age > timeout:
+                        return (f"ESC node {b.esc_node_id} ({b.vehicle}): no {what} for {age:.3f} s "
+                                f"(> runtime.esc_timeout_s = {timeout} s) at t = {to_s(t_ns):.2f} s")
+            return None
+
+        return esc_silent
 
     # -- the run ----------------------------------------------------------------
     def _install_signals(self) -> dict:
@@ -248,6 +315,8 @@ class HilRun:
             self._spawn()
         if isinstance(self.plant, RemotePlant):
             self._wait_first_state()
+            if getattr(self.plant.controller_side, "nodes", None) is not None:
+                self._bring_nodes_up()
             self.events(f"first vehicle state received; running {self.cfg.control_steps()} steps of "
                         f"{self.cfg.controller.dt * 1e3:.0f} ms")
         self._warm_up(loop)
@@ -310,7 +379,7 @@ class HilRun:
         if self.plant is None or not self.started:
             return
         try:
-            self.plant.send_zero()
+            self.plant.stop(self.watchdog_fired)
             self.zero_command_sent = True
             what = "MANUAL_CONTROL neutral" if self.cfg.actuation.mode == "mavlink" else "zero-thrust RawCommand"
             self.events(f"{what} sent to every vehicle")

@@ -15,7 +15,7 @@ send through them. How frames are timed is :mod:`cosim.sim.buses`' business.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import can
@@ -24,6 +24,7 @@ import numpy as np
 from controllers.allocation import ThrustAllocator
 from controllers.thrusters import DEFAULT_GEOMETRY, THRUSTER_COUNT
 from cosim.config.actuation import ActuationConfig
+from cosim.loop.nodes import ControllerNodes
 from cosim.sim.buses import (
     VehicleBus,
     bus_options,
@@ -124,7 +125,7 @@ class MavlinkCommandPath:
 
 
 class DroneCanController:
-    """The controller's connections to the DroneCAN bus(es): RawCommand out, esc.Status in.
+    """The controller's connections to the DroneCAN bus(es): RawCommand out, esc.Status in, optionally as nodes.
 
     Parameters
     ----------
@@ -138,10 +139,13 @@ class DroneCanController:
         Every frame sent and received is also written there.
     keep_log : bool
         Keep every command sent (tests, diagnostics).
+    node_log : callable, optional
+        With it the controller is a set of DroneCAN nodes (:class:`~cosim.loop.nodes.ControllerNodes`,
+        real-time runs against a bus), told the nodes' events; without it only command frames are sent.
     """
 
     def __init__(self, act: ActuationConfig, layout: Sequence[VehicleBus], frames, can_log: can.Listener | None = None,
-                 keep_log: bool = False) -> None:
+                 keep_log: bool = False, node_log: Callable[[str], None] | None = None) -> None:
         self.frames = frames
         self.can_log = can_log
         self._raw: dict = {}  # channel -> the python-can bus
@@ -158,33 +162,63 @@ class DroneCanController:
                                                 ThrustAllocator(), act.priority, keep_log=keep_log)
         self._own_nodes = {b.controller_node_id for b in layout}
         self.status_monitor = EscStatusMonitor()
+        self.nodes = None if node_log is None else ControllerNodes(layout, self.buses, act.node_id_allocation, node_log)
         self.frames_received = 0
+        self._sent_anything = False
+
+    def go_live(self) -> None:
+        """Nodes: check the bus after the passive listening, then take the node IDs (see :mod:`cosim.loop.nodes`)."""
+        if self.nodes is not None:
+            self.nodes.go_live()
+            self._sent_anything = True
 
     def send(self, t_ns: int, taus: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """Read what came back, then allocate and send the step's commands (stamped at ``t_ns`` on the virtual clock)."""
         self.frames.set_now(t_ns)
-        self.drain()
+        self.poll()
+        if self.nodes is not None and not self._sent_anything:
+            self.go_live()
+        if self.nodes is not None and self.command_path.transfers_sent == 0:
+            self.nodes.commanding()
+        self._sent_anything = True
         return self.command_path.send(taus)
 
     def send_zero(self, t_ns: int) -> None:
         """A zero-thrust RawCommand for every vehicle (controller stop, watchdog)."""
         self.frames.set_now(t_ns)
         self.command_path.send_zero()
+        self._sent_anything = True
+
+    def stop(self, watchdog_fired: bool) -> None:
+        """Zero thrust for every vehicle, then (nodes) ArmingStatus DISARMED and a last NodeStatus."""
+        self.send_zero(0)
+        if self.nodes is not None:
+            self.nodes.stop(watchdog_fired)
+
+    def poll(self) -> None:
+        """Read what is waiting on the bus (:meth:`drain`) and let the nodes handle it and their timers."""
+        self.drain()
+        if self.nodes is not None:
+            self.nodes.spin()
 
     def drain(self) -> None:
-        """Read every frame waiting on the bus: esc.Status into the monitor, and everything into the CAN log.
+        """Read every frame waiting on the bus: esc.Status into the monitor, the nodes, and the CAN log.
 
-        Our own frames (``udp_multicast`` loops them back) are skipped.
+        Our own frames (``udp_multicast`` loops them back) are skipped once we
+        have sent anything; before that a frame from one of our node IDs is
+        another node's (which the bus check reports).
         """
-        for bus in self._raw.values():
+        for channel, bus in self._raw.items():
             for message in waiting_frames(bus, bus.channel_info):
-                if message.is_extended_id and message.arbitration_id & 0x7F in self._own_nodes:
+                if self._sent_anything and message.is_extended_id and message.arbitration_id & 0x7F in self._own_nodes:
                     continue
                 self.frames_received += 1
                 if self.can_log is not None:
                     message.is_rx = True
                     self.can_log.on_message_received(message)
                 self.status_monitor.handle_message(message)
+                if self.nodes is not None:
+                    self.nodes.push(channel, message)
 
     def metrics(self) -> dict:
         frames = sum(getattr(bus, "frames", getattr(bus, "frames_sent", 0)) for bus in self.buses.values())
@@ -194,9 +228,13 @@ class DroneCanController:
         bits = sum(getattr(bus, "bits", 0) for bus in self.buses.values())
         if bits:
             out["bus_bits_sent"] = bits
+        if self.nodes is not None:
+            out["node_frames_sent"] = self.nodes.frames_sent()
         return out
 
     def close(self) -> None:
+        if self.nodes is not None:
+            self.nodes.close()
         shutdown_all(self._raw.values())
         self._raw = {}
 

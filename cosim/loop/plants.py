@@ -71,6 +71,10 @@ class LocalPlant:
         else:
             self.controller_side.send_zero(self.fmus.time_ns)
 
+    def stop(self, watchdog_fired: bool) -> None:
+        """A stop (HIL): zero thrust for every vehicle (:meth:`send_zero`)."""
+        self.send_zero()
+
     def advance_to(self, t_ns: int) -> None:
         self.fmus.advance_to(t_ns)
 

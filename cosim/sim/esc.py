@@ -15,6 +15,7 @@ import select
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 
 import can
 import numpy as np
@@ -24,7 +25,15 @@ from controllers.thrusters import THRUSTER_COUNT
 from cosim.errors import ConfigError
 from cosim.sim.buses import bus_options, open_can, shutdown_all, waiting_frames
 from cosim.sim.fmu import VariableBlock
-from links.dronecan.esc import EscEndpoint
+from links.dronecan.allocation import AllocationClient
+from links.dronecan.esc import ArmingListener, EscEndpoint
+from links.dronecan.stack import (
+    ALLOCATION_DTID,
+    ARMING_STATUS_DTID,
+    MODE_OPERATIONAL,
+    DroneCanNode,
+    unique_id_for,
+)
 from links.errors import BusError
 from links.mavlink.endpoint import MavlinkEndpoint
 
@@ -99,14 +108,24 @@ class EscSlave(_CommandSlave):
         Answer every decoded RawCommand with ``esc.Status`` (one per ESC).
     clock : callable
         Monotonic seconds, for the command timeout (:meth:`expire`).
+    node : DroneCanNode, optional
+        The ESC as a DroneCAN node (NodeStatus, GetNodeInfo, a dynamic node ID):
+        every frame read is handed to it. Without an ID yet it sends no Status.
+    arming : ArmingListener, optional
+        If given, commands decode to zero thrust while the commanding node's
+        ArmingStatus says disarmed.
     """
 
     def __init__(self, name: str, endpoint: EscEndpoint, arrival_ns=None, send_status: bool = False,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic, node: DroneCanNode | None = None,
+                 arming: ArmingListener | None = None) -> None:
         super().__init__(name, arrival_ns)
         self._clock = clock
         self.endpoint = endpoint
         self.send_status = send_status
+        self.node = node
+        self.arming = arming
+        self.disarmed_commands = 0
         self._seen = None
         self.status_sent = 0
         self.decoded = 0
@@ -116,18 +135,25 @@ class EscSlave(_CommandSlave):
 
     def _poll(self) -> None:
         for message in waiting_frames(self.endpoint.bus, self.name):
+            if self.node is not None:
+                self.node.push(message)
             sample = self.endpoint.handle_message(message)
             if sample is None:
                 continue
             at = self._arrival_ns(message.timestamp) if self._arrival_ns is not None else -1
             self.decoded += 1
             self.last_decoded_monotonic = self._clock()
-            self._pending.append((at, sample.commands.copy()))
+            commands = sample.commands.copy()
+            if self.arming is not None and not self.arming.armed:
+                commands[:] = 0.0
+                self.disarmed_commands += 1
+            self._pending.append((at, commands))
             if self.keep_history:
                 self.raw_history.append((at, tuple(sample.raw)))
-            if self.send_status:
-                self.status_sent += self.endpoint.send_status(sample.commands)
-
+            if self.send_status and (self.node is None or self.node.node_id is not None):
+                self.status_sent += self.endpoint.send_status(commands)
+        if self.node is not None:
+            self.node.spin()
 
     def expire(self, timeout_s: float) -> bool:
         """ESC command timeout (real time): no RawCommand for ``timeout_s`` -> zero thrust until the next one.
@@ -206,12 +232,51 @@ class ManualControlSlave(_CommandSlave):
             self._pending.append((at, self.allocator.allocate(tau)))
 
 
-def open_esc_slaves(act, layout, frames, keep_history: bool = False) -> tuple[dict[str, EscSlave], list[can.BusABC]]:
+@dataclass(frozen=True)
+class EscNodeOptions:
+    """The ESCs as DroneCAN nodes (``cosim esc-emulator``): what real ESC firmware does on a bus.
+
+    Attributes
+    ----------
+    dynamic_node_id : bool
+        Start anonymous and ask for node ID ``esc_node_id + k`` by dynamic allocation.
+    require_arming : bool
+        No thrust until the commanding node's ArmingStatus says FULLY_ARMED.
+    seed : int
+        Seeds each allocation client's random intervals (with the vehicle index).
+    """
+
+    dynamic_node_id: bool = False
+    require_arming: bool = False
+    seed: int = 0
+
+
+ESC_NAME_PREFIX = "org.dockcosim.esc"
+
+
+def _esc_node(bus, b, options: EscNodeOptions, endpoint: EscEndpoint) -> tuple[DroneCanNode, ArmingListener | None]:
+    """Vehicle ``b``'s ESC node (static or dynamic ID) and, if arming is required, its arming listener."""
+    name = f"{ESC_NAME_PREFIX}.{b.vehicle}"
+    node = DroneCanNode(bus, name, None if options.dynamic_node_id else b.esc_node_id, unique_id_for(name, b.index),
+                        message_types={ALLOCATION_DTID, ARMING_STATUS_DTID})
+    node.mode = MODE_OPERATIONAL  # an ESC is ready as soon as it runs
+    if options.dynamic_node_id:
+        def allocated(node_id: int) -> None:
+            endpoint.node_id = node_id
+
+        AllocationClient(node, b.esc_node_id, seed=options.seed * 1000 + b.index, on_allocated=allocated)
+    arming = ArmingListener(node, b.controller_node_id) if options.require_arming else None
+    return node, arming
+
+
+def open_esc_slaves(act, layout, frames, keep_history: bool = False,
+                    nodes: EscNodeOptions | None = None) -> tuple[dict[str, EscSlave], list[can.BusABC]]:
     """Per vehicle an :class:`EscSlave` on its own connection to the vehicle's bus.
 
     Each ESC endpoint is node ``esc_node_id + k`` and obeys RawCommand from its
     own controller node only. ``frames`` (:mod:`cosim.sim.buses`) times the
     arrivals; None: a command arrives when it is read (the real-time emulator).
+    ``nodes``: the ESCs are also DroneCAN nodes (see :class:`EscNodeOptions`).
     Returns the slaves and the buses to shut down after the plant closes.
     """
     slaves: dict[str, EscSlave] = {}
@@ -222,8 +287,9 @@ def open_esc_slaves(act, layout, frames, keep_history: bool = False) -> tuple[di
             bus = open_can(act.bus, b.channel, options)
             buses.append(bus)
             endpoint = EscEndpoint(bus, b.esc_node_id, b.esc_indices, accept_from=b.controller_node_id, priority=act.priority)
+            node, arming = _esc_node(bus, b, nodes, endpoint) if nodes is not None else (None, None)
             slave = EscSlave(f"{b.vehicle}.esc", endpoint, None if frames is None else frames.arrival_ns,
-                             send_status=act.esc_status)
+                             send_status=act.esc_status, node=node, arming=arming)
             slave.keep_history = keep_history
             slaves[b.vehicle] = slave
     except BaseException:

@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import can
 import dronecan
@@ -33,6 +33,7 @@ from links.dronecan.node import (
     DEFAULT_THRUSTER_COUNT,
     check_node,
 )
+from links.dronecan.stack import ARMED, ARMING_STATUS, DroneCanNode
 from links.dronecan.transfer import (
     TRANSFER_ID_MODULO,
     ReceiveCounters,
@@ -384,15 +385,21 @@ class EscEndpoint:
         return sent
 
 
-@dataclass
 class EscStatusMonitor:
-    """Controller-side reader of ``esc.Status`` (decoded per ESC index)."""
+    """Controller-side reader of ``esc.Status`` (decoded per ESC index), with when each ESC node last sent one.
 
-    counters: ReceiveCounters = field(default_factory=ReceiveCounters)
-    latest: dict[int, dict[str, float | int]] = field(default_factory=dict)
+    Parameters
+    ----------
+    clock : callable
+        Monotonic seconds, for :meth:`silent_for`.
+    """
 
-    def __post_init__(self) -> None:
-        self._reassembler = TransferReassembler({ESC_STATUS_DTID}, self.counters)
+    def __init__(self, clock: Callable[[], float] = time.monotonic) -> None:
+        self.counters = ReceiveCounters()
+        self.latest: dict[int, dict[str, float | int]] = {}
+        self.last_seen: dict[int, float] = {}
+        self._clock = clock
+        self._reassembler = TransferReassembler({ESC_STATUS_DTID}, self.counters, clock=clock)
 
     def handle_message(self, message: can.Message) -> dict[str, float | int] | None:
         """Process one frame; return the Status fields if it completed one."""
@@ -411,5 +418,37 @@ class EscStatusMonitor:
             "source_node_id": int(transfer.source_node_id),
         }
         self.latest[fields["esc_index"]] = fields
+        self.last_seen[fields["source_node_id"]] = transfer.ts_monotonic
         return fields
 
+    def silent_for(self, node_id: int) -> float | None:
+        """Seconds since ESC node ``node_id`` last sent esc.Status (None: never)."""
+        seen = self.last_seen.get(node_id)
+        return None if seen is None else self._clock() - seen
+
+
+class ArmingListener:
+    """The armed state an ESC honours: the latest ``ArmingStatus`` from its commanding node.
+
+    Disarmed until the first FULLY_ARMED arrives, as ESC firmware that
+    requires arming behaves.
+
+    Parameters
+    ----------
+    node : DroneCanNode
+        The ESC's node (it must take ArmingStatus frames).
+    accept_from : int or None
+        Only this source node's ArmingStatus counts (None: any).
+    """
+
+    def __init__(self, node: DroneCanNode, accept_from: int | None) -> None:
+        self.accept_from = accept_from
+        self.armed = False
+        self.updates = 0
+        node.add_handler(ARMING_STATUS, self._on_arming_status)
+
+    def _on_arming_status(self, event) -> None:
+        if self.accept_from is not None and event.transfer.source_node_id != self.accept_from:
+            return
+        self.armed = int(event.message.status) == ARMED
+        self.updates += 1

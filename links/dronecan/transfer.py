@@ -1,19 +1,23 @@
-"""DroneCAN v0 framing: DSDL messages <-> the CAN frames of one broadcast transfer.
+"""DroneCAN v0 framing: DSDL messages <-> the CAN frames of one transfer, and reassembly.
 
 Sending serializes with ``dronecan.transport.Transfer.to_frames``
-(:func:`transfer_to_messages`). Receiving (:class:`TransferReassembler`) parses
-each frame's 29-bit identifier and tail byte (:class:`FrameHeader`), checks the
-toggle sequence and the transfer id, and decodes a complete transfer with
-``Transfer.from_frames`` (which checks the multi-frame CRC). Reassembly is done
-here rather than with ``dronecan.transport.TransferManager``, whose
-stale-transfer cleanup mutates a dict while iterating over it. Nothing received
-ever raises: what is dropped is counted in :class:`ReceiveCounters`.
+(:func:`transfer_to_messages`: broadcast, or anonymous with a discriminator).
+Receiving (:class:`TransferReassembler`) parses each frame's 29-bit identifier
+and tail byte (:class:`FrameHeader`), checks the toggle sequence and the
+transfer id, and decodes a complete transfer with ``Transfer.from_frames``
+(which checks the multi-frame CRC). This is the project's one reassembly: the
+ESC endpoints use it on raw frames (:meth:`TransferReassembler.push`), and the
+node services of :mod:`links.dronecan.stack` put it under dronecan's ``Node``
+(:meth:`TransferReassembler.collect` / :meth:`TransferReassembler.decode`) in
+place of ``dronecan.transport.TransferManager``, whose stale-transfer cleanup
+mutates a dict while iterating over it. Nothing received ever raises: what is
+dropped is counted in :class:`ReceiveCounters`.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any
 
@@ -23,18 +27,27 @@ from dronecan.transport import Frame, Transfer, TransferError
 from links.dronecan.node import DEFAULT_PRIORITY
 
 TRANSFER_ID_MODULO = 32
+ANONYMOUS_DTID_MASK = 0x3
+"""An anonymous message frame carries only the two lowest bits of its data type id."""
 
 
 def transfer_to_messages(
-    payload: Any, source_node_id: int, transfer_id: int, priority: int = DEFAULT_PRIORITY
+    payload: Any, source_node_id: int, transfer_id: int, priority: int = DEFAULT_PRIORITY,
+    discriminator: int | None = None,
 ) -> list[can.Message]:
-    """Serialize a DSDL message object into the CAN frames of one broadcast transfer."""
+    """Serialize a DSDL message object into the CAN frames of one broadcast transfer.
+
+    ``source_node_id = 0`` makes an anonymous transfer (single frame, as a node
+    without an id sends its dynamic node-ID request); it then needs a 14-bit
+    ``discriminator``.
+    """
     transfer = Transfer(
         payload=payload,
         source_node_id=source_node_id,
         transfer_id=transfer_id % TRANSFER_ID_MODULO,
         transfer_priority=priority,
         service_not_message=False,
+        discriminator=discriminator,
     )
     return [
         can.Message(arbitration_id=frame.message_id, data=bytes(frame.bytes), is_extended_id=True)
@@ -42,25 +55,54 @@ def transfer_to_messages(
     ]
 
 
-def frame_from_message(message: can.Message) -> Frame:
-    """A ``dronecan.transport.Frame`` from a received ``can.Message``."""
+def frame_from_message(message: can.Message, ts_monotonic: float | None = None) -> Frame:
+    """A ``dronecan.transport.Frame`` from a received ``can.Message`` (``ts_monotonic`` default: now)."""
     return Frame(
         message_id=message.arbitration_id,
         data=bytes(message.data),
-        ts_monotonic=time.monotonic(),
+        ts_monotonic=time.monotonic() if ts_monotonic is None else ts_monotonic,
         ts_real=message.timestamp,
         canfd=bool(message.is_fd),
     )
 
 
+MAX_QUEUE_AGE_S = 1.0
+"""A frame's bus timestamp is trusted as its arrival time only if it is this recent (else: now)."""
+
+
+def arrival_monotonic(message: can.Message, clock: Callable[[], float] = time.monotonic) -> float:
+    """When ``message`` arrived, on ``clock``: now, less the time it waited since its bus timestamp.
+
+    python-can stamps a received frame with the wall clock (the kernel's receive
+    time on ``udp_multicast`` and ``socketcan``); a reader that drains its
+    socket once per control step would otherwise see every frame up to one
+    period late.
+    """
+    now = clock()
+    waited = time.time() - (message.timestamp or 0.0)
+    return now - waited if 0.0 <= waited <= MAX_QUEUE_AGE_S else now
+
+
+def is_data_frame(message: can.Message) -> bool:
+    """An extended-id data frame with a tail byte: the only kind a DroneCAN transfer is made of."""
+    return (
+        message.is_extended_id and not message.is_remote_frame and not message.is_error_frame and len(message.data) > 0
+    )
+
+
 @dataclass(frozen=True)
 class FrameHeader:
-    """Fields of a DroneCAN v0 29-bit identifier and tail byte."""
+    """Fields of a DroneCAN v0 29-bit identifier and tail byte.
+
+    ``data_type_id`` is the full id for a broadcast (16 bits) or a service (8
+    bits), and only its two lowest bits for an anonymous frame (``anonymous``).
+    """
 
     priority: int
-    data_type_id: int | None
+    data_type_id: int
     source_node_id: int
     service: bool
+    anonymous: bool
     start_of_transfer: bool
     end_of_transfer: bool
     toggle: bool
@@ -68,13 +110,14 @@ class FrameHeader:
 
     @classmethod
     def parse(cls, message_id: int, tail: int) -> FrameHeader:
-        """Decode the identifier; ``data_type_id`` is None for anonymous frames (2-bit id only)."""
+        """Decode the identifier and the tail byte."""
         service = bool(message_id & 0x80)
         source = message_id & 0x7F
+        anonymous = not service and source == 0
         if service:
-            dtid: int | None = (message_id >> 16) & 0xFF
-        elif source == 0:
-            dtid = None
+            dtid = (message_id >> 16) & 0xFF
+        elif anonymous:
+            dtid = (message_id >> 8) & ANONYMOUS_DTID_MASK
         else:
             dtid = (message_id >> 8) & 0xFFFF
         return cls(
@@ -82,6 +125,7 @@ class FrameHeader:
             data_type_id=dtid,
             source_node_id=source,
             service=service,
+            anonymous=anonymous,
             start_of_transfer=bool(tail & 0x80),
             end_of_transfer=bool(tail & 0x40),
             toggle=bool(tail & 0x20),
@@ -100,7 +144,7 @@ class ReceiveCounters:
     wrong_type: int = 0
     """Frames of other data types, services or anonymous messages (skipped)."""
     bad_transfers: int = 0
-    """Complete transfers that failed to decode (CRC mismatch, bad payload)."""
+    """Complete transfers that failed to decode (CRC mismatch, unknown data type, bad payload)."""
     orphan_frames: int = 0
     """Continuation frames with no transfer in progress (e.g. lost first frame)."""
     expired_transfers: int = 0
@@ -117,61 +161,81 @@ class _PartialTransfer:
 
 
 class TransferReassembler:
-    """Turn CAN frames into complete DroneCAN broadcast transfers.
+    """Turn CAN frames into complete DroneCAN transfers.
 
     Parameters
     ----------
-    accepted_data_type_ids : set of int
-        Message data type ids to reassemble; other frames are counted in
-        ``counters.wrong_type`` and dropped before any decoding.
+    accepted_data_type_ids : set of int or None
+        Message data type ids to reassemble (None: every message type); other
+        frames are counted in ``counters.wrong_type`` and dropped before any decoding.
     counters : ReceiveCounters, optional
         Shared counters to update.
     transfer_timeout_s : float
         A partial transfer with no new frame for this long is dropped.
     clock : callable
         Monotonic clock [s].
+    accept_services : bool
+        Also reassemble service requests and responses (any service type).
+    accept_anonymous : bool
+        Also accept anonymous message frames whose two data-type bits match an
+        accepted type (a dynamic node-ID request is the only anonymous transfer).
 
     Notes
     -----
     Transfers are keyed by the 29-bit identifier (data type, source node,
-    priority) and the 5-bit transfer id, as in the DroneCAN v0 specification.
-    A start-of-transfer frame always restarts its key. The multi-frame CRC is
-    checked by ``Transfer.from_frames`` with the data type's signature CRC.
+    priority; for a service also the destination) and the 5-bit transfer id, as
+    in the DroneCAN v0 specification. A start-of-transfer frame always
+    restarts its key. The multi-frame CRC is checked by ``Transfer.from_frames``
+    with the data type's signature CRC.
     """
 
     def __init__(
         self,
-        accepted_data_type_ids: set[int],
+        accepted_data_type_ids: Iterable[int] | None,
         counters: ReceiveCounters | None = None,
         transfer_timeout_s: float = 1.0,
         clock: Callable[[], float] = time.monotonic,
+        accept_services: bool = False,
+        accept_anonymous: bool = False,
     ) -> None:
-        self.accepted_data_type_ids = set(accepted_data_type_ids)
+        self.accepted_data_type_ids = None if accepted_data_type_ids is None else set(accepted_data_type_ids)
         self.counters = counters if counters is not None else ReceiveCounters()
         self.transfer_timeout_s = transfer_timeout_s
+        self.accept_services = accept_services
+        self.accept_anonymous = accept_anonymous
         self._clock = clock
         self._partial: dict[tuple[int, int], _PartialTransfer] = {}
 
     def push(self, message: can.Message) -> Transfer | None:
         """Feed one frame; return the decoded transfer it completes, if any. Never raises."""
-        counters = self.counters
-        counters.frames += 1
-        if (
-            not message.is_extended_id
-            or message.is_remote_frame
-            or message.is_error_frame
-            or len(message.data) == 0
-        ):
-            counters.malformed_frames += 1
+        self.counters.frames += 1
+        if not is_data_frame(message):
+            self.counters.malformed_frames += 1
             return None
-        header = FrameHeader.parse(message.arbitration_id, message.data[-1])
-        if header.service or header.data_type_id not in self.accepted_data_type_ids:
+        frames = self.collect(frame_from_message(message, arrival_monotonic(message, self._clock)))
+        return None if frames is None else self.decode(frames)
+
+    def accepts(self, header: FrameHeader) -> bool:
+        """Whether frames with this header are reassembled (see the parameters)."""
+        if header.service:
+            return self.accept_services
+        if header.anonymous:
+            return self.accept_anonymous and (
+                self.accepted_data_type_ids is None
+                or any(d & ANONYMOUS_DTID_MASK == header.data_type_id for d in self.accepted_data_type_ids)
+            )
+        return self.accepted_data_type_ids is None or header.data_type_id in self.accepted_data_type_ids
+
+    def collect(self, frame: Frame) -> list[Frame] | None:
+        """Feed one data frame; return the frames of the transfer it completes (not yet decoded), if any."""
+        counters = self.counters
+        header = FrameHeader.parse(frame.message_id, frame.bytes[-1])
+        if not self.accepts(header):
             counters.wrong_type += 1
             return None
         now = self._clock()
-        self._expire(now)
-        key = (message.arbitration_id, header.transfer_id)
-        frame = frame_from_message(message)
+        self.expire(now)
+        key = (frame.message_id, header.transfer_id)
         if header.start_of_transfer:
             if header.toggle:
                 counters.malformed_frames += 1
@@ -194,24 +258,29 @@ class TransferReassembler:
         if not header.end_of_transfer:
             return None
         del self._partial[key]
+        return partial.frames
+
+    def decode(self, frames: list[Frame]) -> Transfer | None:
+        """The transfer made of ``frames`` (from :meth:`collect`), or None (counted) if it does not decode."""
         transfer = Transfer()
         try:
-            transfer.from_frames(partial.frames)
-        except (TransferError, ValueError, IndexError, KeyError, TypeError, AttributeError) as error:
-            del error
-            counters.bad_transfers += 1
+            transfer.from_frames(frames)
+        except (TransferError, ValueError, IndexError, KeyError, TypeError, AttributeError):
+            self.counters.bad_transfers += 1
             return None
-        counters.transfers += 1
+        self.counters.transfers += 1
         return transfer
 
-    def _expire(self, now: float) -> None:
+    def expire(self, now: float | None = None) -> int:
+        """Drop partial transfers idle for more than ``transfer_timeout_s``; return how many."""
+        now = self._clock() if now is None else now
         stale = [k for k, p in self._partial.items() if now - p.last_seen_s > self.transfer_timeout_s]
-        for key in stale:
+        for key in stale:  # a list first: never delete from the dict being iterated
             del self._partial[key]
-            self.counters.expired_transfers += 1
+        self.counters.expired_transfers += len(stale)
+        return len(stale)
 
     @property
     def transfers_in_progress(self) -> int:
         """Number of partial transfers held."""
         return len(self._partial)
-
