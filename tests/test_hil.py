@@ -13,10 +13,7 @@ from __future__ import annotations
 import json
 import os
 import signal
-import subprocess
-import sys
 import time
-import uuid
 from pathlib import Path
 
 import can
@@ -25,6 +22,7 @@ import pyarrow.parquet as pq
 import pytest
 import yaml
 from dronecan.transport import Frame, Transfer
+from hil_helpers import CONFIGS, bench_config, cosim
 
 from cosim.config.hil import load_hil_config
 from cosim.errors import ConfigError
@@ -34,26 +32,6 @@ from links.errors import BusError
 from links.mavlink.connection import free_ports
 
 pytestmark = pytest.mark.slow  # every test here runs the real-time loop, most in a subprocess
-
-REPO = Path(__file__).resolve().parents[1]
-CONFIGS = REPO / "hil_configs"
-
-
-def bench_config(tmp_path: Path, **runtime) -> Path:
-    """bus_udp_multicast.yaml on a private multicast port and state port."""
-    data = yaml.safe_load((CONFIGS / "bus_udp_multicast.yaml").read_text())
-    data["actuation"]["bus"]["options"] = {"port": 40000 + uuid.uuid4().int % 20000}
-    data["emulator"]["state_port"] = free_ports("127.0.0.1")[0]
-    data["runtime"].update(runtime)
-    path = tmp_path / "bench.yaml"
-    path.write_text(yaml.safe_dump(data))
-    return path
-
-
-def cosim(*args: str, **kw) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "cosim.cli", *args], cwd=REPO, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True, **kw)
-
 
 def raw_commands_from_log(path: Path) -> dict[int, list[list[int]]]:
     """Every RawCommand the controller sent, decoded from the .asc log by dronecan's own parser."""
@@ -78,7 +56,8 @@ def test_bench_udp_multicast_with_emulator_child(tmp_path):
     assert metrics["steps"] == 200 and metrics["stop_reason"].startswith("completed")
     assert metrics["on_time_fraction"] >= metrics["required_on_time_fraction"] == 0.99, metrics["deadline_misses"]
     assert metrics["emulator_exit_code"] == 0 and metrics["zero_command_sent"]
-    assert metrics["frames_sent"] == 2 * 200 + 2  # one frame per vehicle and step, plus the final zero command
+    assert metrics["commands_sent"] == 2 * 200 + 2  # one RawCommand per vehicle and step, plus the final zero command
+    assert metrics["frames_sent"] == metrics["commands_sent"] + metrics["node_frames_sent"]  # + NodeStatus, ...
     # Independent decoder against what the allocator commanded, after quantization.
     ts = pq.read_table(out / "timeseries.parquet").to_pydict()
     sent = raw_commands_from_log(out / "can.asc")
