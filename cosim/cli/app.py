@@ -12,7 +12,7 @@ from cosim.cli.bench import bench_app
 from cosim.cli.campaign import campaign_command, report_command
 from cosim.cli.can import can_app
 from cosim.cli.fmu import fmu_app
-from cosim.cli.hil import esc_emulator_command, hil_command
+from cosim.cli.hil import autopilot_emulator_command, esc_emulator_command, hil_command
 from cosim.cli.run import run_command
 
 app = typer.Typer(no_args_is_help=True, add_completion=False, help="Cooperative docking co-simulation and HIL harness.")
@@ -24,6 +24,7 @@ app.command("campaign")(campaign_command)
 app.command("report")(report_command)
 app.command("hil")(hil_command)
 app.command("esc-emulator")(esc_emulator_command)
+app.command("autopilot-emulator")(autopilot_emulator_command)
 
 
 def main() -> None:

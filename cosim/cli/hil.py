@@ -1,4 +1,4 @@
-"""``cosim hil`` and ``cosim esc-emulator`` (thruster bus and real-time runtime).
+"""``cosim hil``, ``cosim esc-emulator`` and ``cosim autopilot-emulator`` (thruster bus, autopilots, real-time runtime).
 
 The library is imported inside each command, so that ``cosim --help`` and the
 light commands do not pay for casadi, python-can and dronecan (about 0.8 s of
@@ -33,8 +33,9 @@ def hil_command(
     """Run the control loop paced to the wall clock against a thruster bus.
 
     Exit code 0: completed; 3: stopped by the watchdog (deadlines, bus error,
-    lost vehicle state, emulator exit); 130: SIGINT/SIGTERM; 2: bad config or
-    the bus/endpoint could not be opened (nothing was sent).
+    lost vehicle state, a silent ESC node, an autopilot that disarmed or went
+    silent, emulator exit); 130: SIGINT/SIGTERM; 2: bad config, or the
+    bus/endpoint/autopilot could not be opened or started (no command was sent).
     """
     from cosim.config.hil import load_hil_config
     from cosim.hil.runtime import exit_code, run_hil
@@ -114,5 +115,41 @@ def esc_emulator_command(
         fmus = locate_fmus(cfg.plant.fmi_version)
         options = EmulatorOptions(state_out, step, state_rate, duration, command_timeout, dynamic_node_id, require_arming)
         run_emulator(cfg, fmus, bus, options, should_stop)
+    except PROJECT_ERRORS as exc:
+        raise _fail(exc) from None
+
+
+def autopilot_emulator_command(
+    connection: list[str] = typer.Option(..., "--connection", help="Per vehicle in scenario order: its MAVLink connection (e.g. udpout:127.0.0.1:14551)."),
+    scenario: str = typer.Option("docking", "--scenario", help="Scenario (name or path) for vehicle parameters and x0."),
+    set_: list[str] = typer.Option([], "--set", help="Scenario override dotted.path=VALUE (repeatable)."),
+    step: float = typer.Option(0.005, "--step", help="Real-time plant step [s]."),
+    duration: Optional[float] = typer.Option(None, "--duration", help="Stop after this many seconds (default: until SIGTERM)."),
+    fs_pilot_input: int = typer.Option(2, "--fs-pilot-input", help="ArduSub FS_PILOT_INPUT: 0 disabled, 1 warn, 2 disarm."),
+    fs_pilot_timeout: float = typer.Option(3.0, "--fs-pilot-timeout", help="ArduSub FS_PILOT_TIMEOUT (0.1-3 s)."),
+    fs_gcs_enable: int = typer.Option(2, "--fs-gcs-enable", help="ArduSub FS_GCS_ENABLE: 0 disabled, 1 warn, 2 disarm."),
+    initial_mode: int = typer.Option(0, "--initial-mode", help="ArduSub mode number at start (0 STABILIZE, 19 MANUAL)."),
+    nice: Optional[int] = typer.Option(None, "--nice", help="Nice value of this process (negative needs CAP_SYS_NICE)."),
+    realtime_priority: Optional[int] = typer.Option(None, "--realtime-priority", help="SCHED_FIFO priority 1..99 (needs CAP_SYS_NICE)."),
+) -> None:
+    """Emulate ArduSub autopilots (not ArduSub: the MAVLink behaviour cosim hil relies on) plus their plant."""
+    from cosim.config.scenario import load_scenario
+    from cosim.hil.autopilot_emulator import (
+        AutopilotEmulatorOptions,
+        run_autopilot_emulator,
+    )
+    from cosim.hil.emulator import install_stop_handlers
+    from cosim.hil.priority import set_priority
+    from cosim.sim.fmus import locate_fmus
+    from links.mavlink.ardusub import ArduSubParameters
+
+    should_stop = install_stop_handlers()
+    set_priority(nice, lambda text: console.print(f"autopilot-emulator: {escape(text)}", highlight=False), realtime_priority)
+    try:
+        cfg = load_scenario(scenario, list(set_))
+        fmus = locate_fmus(cfg.plant.fmi_version)
+        parameters = ArduSubParameters(fs_pilot_input=fs_pilot_input, fs_pilot_timeout_s=fs_pilot_timeout,
+                                       fs_gcs_enable=fs_gcs_enable, initial_mode=initial_mode).check()
+        run_autopilot_emulator(cfg, fmus, connection, AutopilotEmulatorOptions(step, duration, parameters), should_stop)
     except PROJECT_ERRORS as exc:
         raise _fail(exc) from None

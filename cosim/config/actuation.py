@@ -37,7 +37,7 @@ from cosim.config.base import StrictModel
 from links.dronecan.bus import CanBusConfig
 from links.dronecan.node import check_esc_indices
 from links.errors import BusError
-from links.mavlink.connection import ConnectionAddress
+from links.mavlink.connection import parse_connection
 
 
 def _check_esc_indices(value: list[int]) -> list[int]:
@@ -57,8 +57,23 @@ class VehicleActuation(StrictModel):
         return None if value is None else _check_esc_indices(value)
 
 
+def _check_connection(value: str) -> str:
+    try:
+        parse_connection(value)
+    except BusError as error:
+        raise ValueError(str(error)) from None
+    return value
+
+
 class MavlinkActuation(StrictModel):
-    """``actuation.mode: mavlink``: MANUAL_CONTROL per vehicle over a loopback UDP pair."""
+    """``actuation.mode: mavlink``: MANUAL_CONTROL per vehicle.
+
+    Without ``autopilots`` (simulation, and ``cosim hil`` in process) each
+    vehicle is an ArduSub-like decoder on a loopback UDP pair. With
+    ``autopilots`` (``cosim hil`` only) each vehicle is an ArduSub autopilot at
+    a mavutil connection string: the controller is its ground station (see
+    :mod:`cosim.hil.ardusub`).
+    """
 
     host: str = "127.0.0.1"
     base_port: int | None = Field(
@@ -66,6 +81,26 @@ class MavlinkActuation(StrictModel):
         description="Vehicle k listens on base_port + k; default: free ports picked at start (parallel runs do not collide).",
     )
     gcs_heartbeat_hz: float = Field(1.0, gt=0)
+    autopilots: dict[str, str] = Field(
+        default_factory=dict,
+        description="cosim hil: vehicle name -> the connection to its ArduSub autopilot, as mavutil takes it "
+                    "(udpin:0.0.0.0:14550, udpout:192.168.2.2:14550, tcp:127.0.0.1:5760, /dev/ttyACM0,115200).",
+    )
+    heartbeat_timeout_s: float = Field(10.0, gt=0, description="Wait this long for each autopilot's HEARTBEAT.")
+    command_timeout_s: float = Field(5.0, gt=0, description="Wait this long for the mode change and arming to be confirmed.")
+    state_rate_hz: float = Field(50.0, gt=0, description="ATTITUDE and LOCAL_POSITION_NED rate asked of each autopilot.")
+
+    @field_validator("autopilots")
+    @classmethod
+    def _connections(cls, value: dict[str, str]) -> dict[str, str]:
+        for name, connection in value.items():
+            try:
+                _check_connection(connection)
+            except ValueError as error:
+                raise ValueError(f"{name}: {error}") from None
+        if len(set(value.values())) != len(value):
+            raise ValueError(f"every vehicle needs its own autopilot connection, got {value}")
+        return value
 
 
 class ActuationConfig(StrictModel):
@@ -102,8 +137,4 @@ class TelemetryConfig(StrictModel):
     @field_validator("connection")
     @classmethod
     def _parse(cls, value: str) -> str:
-        try:
-            ConnectionAddress.parse(value)
-        except BusError as error:
-            raise ValueError(str(error)) from None
-        return value
+        return _check_connection(value)

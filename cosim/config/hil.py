@@ -74,9 +74,15 @@ class HilConfig(StrictModel):
     def _consistent(self) -> HilConfig:
         if self.actuation.mode == "direct":
             raise ValueError("actuation.mode: a HIL run needs a command path, 'dronecan' or 'mavlink', got 'direct'")
-        if self.emulator.spawn and self.actuation.mode != "dronecan":
-            raise ValueError("emulator.spawn: the ESC emulator speaks DroneCAN; set actuation.mode: dronecan")
-        if self.emulator.spawn and self.actuation.bus.interface == "virtual":
+        autopilots = self.actuation.mavlink.autopilots
+        if self.emulator.spawn and self.actuation.mode == "mavlink":
+            if not autopilots:
+                raise ValueError("emulator.spawn: with actuation.mode: mavlink the emulator is the autopilots'; "
+                                 "set actuation.mavlink.autopilots (udpin:127.0.0.1:PORT per vehicle)")
+            not_udpin = {n: c for n, c in autopilots.items() if not c.startswith("udpin:")}
+            if not_udpin:
+                raise ValueError(f"emulator.spawn: the autopilot emulator sends to udpin connections; got {not_udpin}")
+        if self.emulator.spawn and self.actuation.mode == "dronecan" and self.actuation.bus.interface == "virtual":
             raise ValueError("emulator.spawn: a 'virtual' bus does not cross processes; use udp_multicast (or a real bus)")
         return self
 
@@ -103,4 +109,10 @@ def load_hil_config(path: str | Path, duration_s: float | None = None) -> tuple[
     duration = duration_s if duration_s is not None else hil.duration_s
     if duration is not None:
         scenario["duration_s"] = duration
-    return hil, validate_scenario(scenario, f"{path} -> {scenario_path}")
+    cfg = validate_scenario(scenario, f"{path} -> {scenario_path}")
+    autopilots = hil.actuation.mavlink.autopilots
+    names = [v.name for v in cfg.vehicles]
+    if autopilots and set(autopilots) != set(names):
+        raise ConfigError(f"{path}: actuation.mavlink.autopilots: expected one connection for each vehicle {names}, "
+                          f"got {sorted(autopilots)}")
+    return hil, cfg

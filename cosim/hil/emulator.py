@@ -97,7 +97,9 @@ def run_emulator(cfg: ScenarioConfig, fmu_paths: dict, bus: CanBusConfig, option
         raise
     try:
         log(f"{READY_LINE} (bus {bus.interface}:{bus.channel}, vehicles {', '.join(plant.names)}, state -> {options.state_out})")
-        counters = _EmulatorLoop(plant, endpoint, options, log).run(should_stop)
+        io = _EscEmulatorIO(plant, endpoint, options, log)
+        counters = run_in_real_time(plant, options.step_s, options.duration_s, io, should_stop, log, "esc-emulator")
+        counters.update(io.counters)
         counters.update({"esc_commands_decoded": sum(s.decoded for s in slaves.values()),
                          "esc_status_sent": sum(s.status_sent for s in slaves.values())})
         log(f"esc-emulator: stopped after {counters['emulator_steps'] * options.step_s:.2f} s, "
@@ -109,14 +111,49 @@ def run_emulator(cfg: ScenarioConfig, fmu_paths: dict, bus: CanBusConfig, option
         endpoint.close()
 
 
-class _EmulatorLoop:
-    """The emulator's real-time loop: state out, heartbeats, the ESC command timeout, the plant step."""
+def run_in_real_time(plant: ThrusterPlant, step_s: float, duration_s: float | None, tick: Callable[[int], None],
+                     should_stop: Callable[[], bool], log: Callable[[str], None], who: str) -> dict:
+    """Step ``plant`` against the wall clock in ``step_s`` steps, calling ``tick(t_ns)`` before each step.
+
+    The one real-time loop of the emulators (``cosim esc-emulator``,
+    ``cosim autopilot-emulator``): ``tick`` does their I/O (state out, commands
+    in, timeouts). It ends on ``should_stop()``, after ``duration_s``, or when
+    the parent process exits (checked once a second). Returns the step counters.
+    """
+    parent = os.getppid()
+    step_ns = to_ns(step_s)
+    start = time.monotonic()
+    end_ns = None if duration_s is None else to_ns(duration_s)
+    counters = {"emulator_steps": 0, "emulator_late_steps": 0}
+    steps = 0
+    parent_check = max(1, int(round(1.0 / step_s)))
+    while not should_stop():
+        t_ns = steps * step_ns
+        if end_ns is not None and t_ns >= end_ns:
+            break
+        tick(t_ns)
+        if steps % parent_check == 0 and os.getppid() != parent:
+            log(f"{who}: parent process exited; stopping")
+            break
+        steps += 1
+        wait = start + steps * step_s - time.monotonic()
+        if wait > 0:
+            time.sleep(wait)
+        else:
+            counters["emulator_late_steps"] += 1
+        plant.advance_to(steps * step_ns)
+    counters["emulator_steps"] = steps
+    return counters
+
+
+class _EscEmulatorIO:
+    """The ESC emulator's I/O each step: state out, heartbeats, the ESC command timeout."""
 
     def __init__(self, plant: ThrusterPlant, endpoint: MavlinkEndpoint, options: EmulatorOptions, log) -> None:
         self.plant, self.endpoint, self.options, self.log = plant, endpoint, options, log
-        self.step_ns = to_ns(options.step_s)
         self.state_period_ns = to_ns(1.0 / options.state_rate_hz)
-        self.counters = {"emulator_steps": 0, "emulator_late_steps": 0, "state_messages_sent": 0, "command_timeouts": 0}
+        self.next_state_ns = self.next_heartbeat_ns = 0
+        self.counters = {"state_messages_sent": 0, "command_timeouts": 0}
 
     def _send_state(self, t_ns: int) -> None:
         for k, (_name, x) in enumerate(self.plant.states().items()):
@@ -133,36 +170,15 @@ class _EmulatorLoop:
                 self.counters["command_timeouts"] += 1
                 self.log(f"esc-emulator: {name}: no RawCommand for {timeout} s, thrust set to zero")
 
-    def run(self, should_stop: Callable[[], bool]) -> dict:
-        parent = os.getppid()
-        start = time.monotonic()
-        next_state_ns = next_heartbeat_ns = 0
-        end_ns = None if self.options.duration_s is None else to_ns(self.options.duration_s)
-        steps = 0
-        while not should_stop():
-            t_ns = steps * self.step_ns
-            if end_ns is not None and t_ns >= end_ns:
-                break
-            if t_ns >= next_state_ns:
-                self._send_state(t_ns)
-                next_state_ns += self.state_period_ns
-            if t_ns >= next_heartbeat_ns:
-                for k in range(len(self.plant.names)):
-                    self.endpoint.send_heartbeat(armed=True, source_system=k + 1)
-                next_heartbeat_ns += 1_000_000_000
-            self._expire_commands()
-            if steps % 200 == 0 and os.getppid() != parent:
-                self.log("esc-emulator: parent process exited; stopping")
-                break
-            steps += 1
-            wait = start + steps * self.options.step_s - time.monotonic()
-            if wait > 0:
-                time.sleep(wait)
-            else:
-                self.counters["emulator_late_steps"] += 1
-            self.plant.advance_to(steps * self.step_ns)
-        self.counters["emulator_steps"] = steps
-        return self.counters
+    def __call__(self, t_ns: int) -> None:
+        if t_ns >= self.next_state_ns:
+            self._send_state(t_ns)
+            self.next_state_ns += self.state_period_ns
+        if t_ns >= self.next_heartbeat_ns:
+            for k in range(len(self.plant.names)):
+                self.endpoint.send_heartbeat(armed=True, source_system=k + 1)
+            self.next_heartbeat_ns += 1_000_000_000
+        self._expire_commands()
 
 
 def install_stop_handlers() -> Callable[[], bool]:

@@ -9,7 +9,6 @@ real vehicle's navigation.
 
 from __future__ import annotations
 
-import math
 import threading
 import time
 from pathlib import Path
@@ -19,6 +18,7 @@ import numpy as np
 from cosim.loop.actuation import DroneCanController
 from links.errors import BusError
 from links.mavlink.endpoint import MavlinkEndpoint
+from links.mavlink.telemetry import vehicle_state
 
 
 class StateReceiver:
@@ -71,15 +71,7 @@ class StateReceiver:
     def states(self) -> dict[str, np.ndarray]:
         with self._lock:
             pos, att = dict(self._pos), dict(self._att)
-        out = {}
-        for k, name in enumerate(self.names):
-            p, a = pos[k + 1], att[k + 1]
-            psi = float(a.yaw)
-            c, s = math.cos(psi), math.sin(psi)
-            u = c * p.vx + s * p.vy
-            v = -s * p.vx + c * p.vy
-            out[name] = np.array([p.x, p.y, psi, u, v, float(a.yawspeed)])
-        return out
+        return {name: vehicle_state(pos[k + 1], att[k + 1]) for k, name in enumerate(self.names)}
 
     def close(self) -> None:
         self._stop.set()

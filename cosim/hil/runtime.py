@@ -50,6 +50,7 @@ from cosim.clock import to_s
 from cosim.config.hil import HilConfig
 from cosim.config.scenario import ScenarioConfig
 from cosim.errors import PROJECT_ERRORS
+from cosim.hil.ardusub import ArduSubPlant
 from cosim.hil.pacing import WallClockPacer, percentile
 from cosim.hil.priority import set_priority
 from cosim.hil.remote import RemotePlant, StateReceiver
@@ -67,6 +68,8 @@ from cosim.sim.buses import WallFrames, open_can_writer, vehicle_buses
 from links.errors import BusError
 from links.mavlink.tlog import TlogWriter
 
+AUTOPILOT_HEARTBEAT_TIMEOUT_S = 3.0
+"""An autopilot whose 1 Hz HEARTBEAT is silent this long is lost (three missed, as DroneCAN's offline timeout)."""
 EXIT_OK = 0
 EXIT_WATCHDOG = 3
 EXIT_SIGNAL = 130
@@ -91,21 +94,29 @@ class EventLog:
         self._file.close()
 
 
-def emulator_command(hil: HilConfig, scenario_json: Path) -> list[str]:
-    """The ``cosim esc-emulator`` command line for a HIL config's bus and emulator settings."""
-    bus = hil.actuation.bus
-    cmd = [sys.executable, "-m", "cosim.cli", "esc-emulator", "--interface", bus.interface, "--channel", str(bus.channel),
-           "--bitrate", str(bus.bitrate), "--scenario", str(scenario_json),
-           "--state-out", f"udpout:127.0.0.1:{hil.emulator.state_port}",
-           "--step", str(hil.emulator.step_s), "--state-rate", str(hil.emulator.state_rate_hz)]
-    for key, value in bus.options.items():
-        cmd += ["--option", f"{key}={yaml.safe_dump(value, default_flow_style=True).strip().removesuffix('...').strip()}"]
-    if hil.actuation.esc_status:
-        cmd.append("--status")
-    if hil.emulator.dynamic_node_id:
-        cmd.append("--dynamic-node-id")
-    if hil.emulator.require_arming:
-        cmd.append("--require-arming")
+def emulator_command(hil: HilConfig, scenario_json: Path, names: list[str] | None = None) -> list[str]:
+    """The emulator's command line: ``cosim esc-emulator`` (DroneCAN) or ``cosim autopilot-emulator`` (MAVLink).
+
+    ``names``: the scenario's vehicles in order (the autopilot emulator takes one connection per vehicle).
+    """
+    if hil.actuation.mode == "mavlink":
+        cmd = [sys.executable, "-m", "cosim.cli", "autopilot-emulator", "--scenario", str(scenario_json),
+               "--step", str(hil.emulator.step_s)]
+        for name in names or []:
+            host, port = hil.actuation.mavlink.autopilots[name].split(":")[1:]
+            cmd += ["--connection", f"udpout:{'127.0.0.1' if host == '0.0.0.0' else host}:{port}"]
+    else:
+        bus = hil.actuation.bus
+        cmd = [sys.executable, "-m", "cosim.cli", "esc-emulator", "--interface", bus.interface, "--channel",
+               str(bus.channel), "--bitrate", str(bus.bitrate), "--scenario", str(scenario_json),
+               "--state-out", f"udpout:127.0.0.1:{hil.emulator.state_port}",
+               "--step", str(hil.emulator.step_s), "--state-rate", str(hil.emulator.state_rate_hz)]
+        for key, value in bus.options.items():
+            cmd += ["--option", f"{key}={yaml.safe_dump(value, default_flow_style=True).strip().removesuffix('...').strip()}"]
+        for flag, on in (("--status", hil.actuation.esc_status), ("--dynamic-node-id", hil.emulator.dynamic_node_id),
+                         ("--require-arming", hil.emulator.require_arming)):
+            if on:
+                cmd.append(flag)
     if hil.runtime.nice is not None:
         cmd += ["--nice", str(hil.runtime.nice)]
     if hil.runtime.realtime_priority is not None:
@@ -129,7 +140,8 @@ class HilRun:
         self.zero_command_sent = False
         self.started = False
         self.child: subprocess.Popen | None = None
-        self.child_log_path = self.out_dir / "esc_emulator.log"
+        self.child_name = "autopilot-emulator" if cfg.actuation.mode == "mavlink" else "esc-emulator"
+        self.child_log_path = self.out_dir / f"{self.child_name.replace('-', '_')}.log"
         self.plant = None
         self.frames = WallFrames()
         self.can_writer = None
@@ -146,11 +158,14 @@ class HilRun:
         if hil.telemetry is not None:
             self.observers.append(TelemetryObserver(hil.telemetry, names, out / "telemetry.tlog",
                                                     on_failure=lambda text: self.events(f"telemetry send failed: {text}")))
+        if act.mode == "mavlink" and act.mavlink.autopilots:
+            self.plant = ArduSubPlant(cfg, out, self.events)
+            return
         if act.mode == "mavlink" or act.bus.interface == "virtual":
             self.plant = open_local_plant(cfg, self.fmu_paths, self.frames, can_log=self.can_writer)
             for endpoint in getattr(self.plant.controller_side, "endpoints", {}).values():
                 if endpoint.tlog is None:
-                    endpoint.tlog = TlogWriter(out / f"commands_{endpoint.address.port}.tlog")
+                    endpoint.tlog = TlogWriter(out / f"commands_{endpoint.address.label}.tlog")
             return
         controller = DroneCanController(act, vehicle_buses(act, names), self.frames, self.can_writer,
                                         node_log=lambda text: self.events(f"DroneCAN: {text}"))
@@ -164,13 +179,13 @@ class HilRun:
     def _spawn(self) -> None:
         scenario_json = self.out_dir / "scenario.json"
         write_json_atomic(scenario_json, self.cfg.model_dump(mode="json"))
-        cmd = emulator_command(self.hil, scenario_json)
+        cmd = emulator_command(self.hil, scenario_json, [v.name for v in self.cfg.vehicles])
         log_file = open(self.child_log_path, "wb")  # noqa: SIM115 - handed to the child
         env = dict(os.environ)
         env.setdefault("PYTHONUNBUFFERED", "1")
         self.child = subprocess.Popen(cmd, stdout=log_file, stderr=subprocess.STDOUT, env=env, start_new_session=True)
         log_file.close()
-        self.events(f"spawned esc-emulator pid {self.child.pid}: {' '.join(cmd[2:])}")
+        self.events(f"spawned {self.child_name} pid {self.child.pid}: {' '.join(cmd[2:])}")
 
     def _wait_first_state(self) -> None:
         receiver = self.plant.receiver
@@ -185,7 +200,7 @@ class HilRun:
 
     def _check_child(self, before: str) -> None:
         if self.child is not None and self.child.poll() is not None:
-            raise BusError(f"esc-emulator exited with code {self.child.returncode} before {before}; "
+            raise BusError(f"{self.child_name} exited with code {self.child.returncode} before {before}; "
                            f"see {self.child_log_path}:\n{self._child_tail()}")
 
     def _bring_nodes_up(self) -> None:
@@ -241,7 +256,7 @@ class HilRun:
                 return None
             code = self.child.returncode
             how = f"killed by {signal.Signals(-code).name}" if code < 0 else f"exited with code {code}"
-            return f"esc-emulator (pid {self.child.pid}) {how} at t = {to_s(t_ns):.2f} s"
+            return f"{self.child_name} (pid {self.child.pid}) {how} at t = {to_s(t_ns):.2f} s"
 
         def state_silent(k: int, t_ns: int) -> str | None:
             age = time.monotonic() - (self.plant.receiver.last_rx or pacer.t0)
@@ -257,11 +272,33 @@ class HilRun:
                     f"(runtime.max_consecutive_misses = {runtime.max_consecutive_misses}) at t = {to_s(record.t_ns):.2f} s")
 
         before = [signalled]
+        if isinstance(self.plant, ArduSubPlant):
+            before += [child_exited, self._autopilot_rule()]
         if isinstance(self.plant, RemotePlant):
             before += [child_exited, state_silent]
             if getattr(self.plant.controller_side, "nodes", None) is not None:
                 before.append(self._esc_silent_rule(pacer))
         return Watchdog(before=before, after=[deadlines_missed])
+
+    def _autopilot_rule(self):
+        """Watchdog rule (ArduSub): an autopilot that disarmed itself, or whose HEARTBEAT or state went silent."""
+        runtime, plant = self.hil.runtime, self.plant
+
+        def autopilot_lost(k: int, t_ns: int) -> str | None:
+            at = f"at t = {to_s(t_ns):.2f} s"
+            for name, link in plant.links.items():
+                if not link.armed:
+                    said = f" (it said {link.status_texts[-1]!r})" if link.status_texts else ""
+                    return f"{name}: the autopilot disarmed{said} {at}"
+                heartbeat_age, state_age = plant.silent_for(name)
+                if heartbeat_age is not None and heartbeat_age > AUTOPILOT_HEARTBEAT_TIMEOUT_S:
+                    return f"{name}: no HEARTBEAT from the autopilot for {heartbeat_age:.2f} s {at}"
+                if state_age is not None and state_age > runtime.state_timeout_s:
+                    return (f"{name}: no LOCAL_POSITION_NED from the autopilot for {state_age:.2f} s "
+                            f"(> runtime.state_timeout_s = {runtime.state_timeout_s} s) {at}")
+            return None
+
+        return autopilot_lost
 
     def _esc_silent_rule(self, pacer: WallClockPacer):
         """Watchdog rule: an ESC node whose NodeStatus, or (``actuation.esc_status``) esc.Status, is silent too long."""
@@ -313,6 +350,11 @@ class HilRun:
         loop = scenario_loop(self.cfg, self.plant, pacer=pacer, watchdog=self._watchdog(pacer), observers=self.observers)
         if hil.emulator.spawn:
             self._spawn()
+        if isinstance(self.plant, ArduSubPlant):
+            m = self.cfg.actuation.mavlink
+            self.plant.start(hil.emulator.startup_timeout_s if hil.emulator.spawn else m.heartbeat_timeout_s)
+            self.events(f"every autopilot in MANUAL and armed; running {self.cfg.control_steps()} steps of "
+                        f"{self.cfg.controller.dt * 1e3:.0f} ms")
         if isinstance(self.plant, RemotePlant):
             self._wait_first_state()
             if getattr(self.plant.controller_side, "nodes", None) is not None:
@@ -382,6 +424,8 @@ class HilRun:
             self.plant.stop(self.watchdog_fired)
             self.zero_command_sent = True
             what = "MANUAL_CONTROL neutral" if self.cfg.actuation.mode == "mavlink" else "zero-thrust RawCommand"
+            if isinstance(self.plant, ArduSubPlant):
+                what += " and disarm"
             self.events(f"{what} sent to every vehicle")
         except (*PROJECT_ERRORS, OSError) as error:
             self.events(f"zero command could not be sent: {error}")
@@ -396,7 +440,7 @@ class HilRun:
             except subprocess.TimeoutExpired:
                 self.child.kill()
                 self.child.wait(timeout=5)
-            self.events(f"esc-emulator stopped (exit code {self.child.returncode})")
+            self.events(f"{self.child_name} stopped (exit code {self.child.returncode})")
         return self.child.returncode
 
     def _close(self) -> dict:
@@ -450,7 +494,7 @@ class HilRun:
     def _logs(self) -> dict:
         logs: dict = {"hil_log": "hil.log"}
         for key, name in (("can_log", f"can.{self.hil.runtime.can_log}"), ("telemetry_tlog", "telemetry.tlog"),
-                          ("state_tlog", "vehicle_state.tlog"), ("emulator_log", "esc_emulator.log")):
+                          ("state_tlog", "vehicle_state.tlog"), ("emulator_log", self.child_log_path.name)):
             if (self.out_dir / name).exists():
                 logs[key] = name
         commands = sorted(p.name for p in self.out_dir.glob("commands_*.tlog"))

@@ -250,11 +250,16 @@ class MavlinkController:
         tau_max of full stick.
     heartbeat_hz : float or None
         GCS HEARTBEAT rate on the run's clock (ArduSub's GCS failsafe watches it); None: none.
+    system_ids : dict, optional
+        Vehicle name -> the MAVLink system MANUAL_CONTROL targets (default vehicle k: k + 1;
+        a real autopilot's is learned from its HEARTBEAT).
     """
 
-    def __init__(self, endpoints: dict[str, MavlinkEndpoint], mapping, heartbeat_hz: float | None = None) -> None:
+    def __init__(self, endpoints: dict[str, MavlinkEndpoint], mapping, heartbeat_hz: float | None = None,
+                 system_ids: dict[str, int] | None = None) -> None:
         self.endpoints = endpoints
-        self.command_path = MavlinkCommandPath(endpoints, mapping, {n: k + 1 for k, n in enumerate(endpoints)})
+        system_ids = system_ids if system_ids is not None else {n: k + 1 for k, n in enumerate(endpoints)}
+        self.command_path = MavlinkCommandPath(endpoints, mapping, system_ids)
         self._heartbeat_period_ns = None if heartbeat_hz is None else int(round(1e9 / heartbeat_hz))
         self._next_heartbeat_ns = 0
 

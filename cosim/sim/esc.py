@@ -174,6 +174,28 @@ class EscSlave(_CommandSlave):
         return True
 
 
+class MixerSlave(_CommandSlave):
+    """An autopilot's motor outputs: the four thruster commands it mixes from its pilot axes.
+
+    The ArduSub emulator (``cosim autopilot-emulator``) decides the axes
+    (armed and in MANUAL: the pilot's, else neutral) and sets them with
+    :meth:`set_axes`; the mix is the project's allocation of tau =
+    ``mapping.denormalize(axes)``, as :class:`ManualControlSlave` does.
+    """
+
+    def __init__(self, name: str, mapping, allocator: ThrustAllocator) -> None:
+        super().__init__(name, None)
+        self.mapping = mapping
+        self.allocator = allocator
+
+    def set_axes(self, axes: np.ndarray) -> None:
+        """Mix normalized (x, y, r) into the thruster commands applied from the next thruster step."""
+        self.current = self.allocator.allocate(self.mapping.denormalize(np.asarray(axes, dtype=float)))
+
+    def _poll(self) -> None:
+        """The axes are set from outside."""
+
+
 class ManualControlSlave(_CommandSlave):
     """An ArduSub-like vehicle: decodes MANUAL_CONTROL to tau, allocates it, outputs thruster commands.
 

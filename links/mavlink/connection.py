@@ -1,12 +1,19 @@
-"""MAVLink connection strings (``scheme:host:port``), checked without opening anything, and free local ports.
+"""MAVLink connection strings, checked without opening anything, and free local ports.
 
-pymavlink is not imported here, so a configuration's connection string can be
-validated without it.
+Two forms, as ``mavutil.mavlink_connection`` takes them: a network endpoint
+``scheme:host:port`` (:class:`ConnectionAddress`: ``udpin``, ``udpout``,
+``udpbcast``, ``tcp``, ``tcpin``) and a serial port ``DEVICE[,BAUD]``
+(:class:`SerialAddress`: ``/dev/ttyACM0,115200``, ``COM3,57600``; the baud
+rate defaults to 115200), parsed by :func:`parse_connection`. pymavlink is not
+imported here, so a configuration's connection string can be validated
+without it.
 """
 
 from __future__ import annotations
 
 import ipaddress
+import os
+import re
 import socket
 from dataclasses import dataclass
 
@@ -14,6 +21,8 @@ from links.errors import BusError
 
 SUPPORTED_SCHEMES = ("udpin", "udpout", "udpbcast", "tcp", "tcpin")
 INPUT_SCHEMES = frozenset({"udpin", "tcpin"})
+DEFAULT_BAUD = 115200
+_SERIAL_DEVICE = re.compile(r"^(/dev/\S+|COM\d+)$", re.IGNORECASE)
 
 
 @dataclass(frozen=True)
@@ -33,6 +42,11 @@ class ConnectionAddress:
     def is_input(self) -> bool:
         """Whether this end listens (``udpin``, ``tcpin``) rather than connects out."""
         return self.scheme in INPUT_SCHEMES
+
+    @property
+    def label(self) -> str:
+        """A short name for file names (the port)."""
+        return str(self.port)
 
     @classmethod
     def parse(cls, connection_string: str) -> ConnectionAddress:
@@ -72,6 +86,68 @@ class ConnectionAddress:
                 raise BusError(f"MAVLink connection string {connection_string!r}: host {host!r} does not resolve: {error}") from error
         return cls(scheme=scheme, host=host, port=port)
 
+
+@dataclass(frozen=True)
+class SerialAddress:
+    """A serial MAVLink port ``DEVICE[,BAUD]`` (a flight controller on USB or a telemetry radio)."""
+
+    device: str
+    baud: int = DEFAULT_BAUD
+
+    @property
+    def connection_string(self) -> str:
+        """The string mavutil is given (``DEVICE,BAUD``)."""
+        return f"{self.device},{self.baud}"
+
+    @property
+    def is_input(self) -> bool:
+        """A serial port is a point-to-point link: no peer address to learn."""
+        return False
+
+    @property
+    def label(self) -> str:
+        """A short name for file names (the device's last path part)."""
+        return self.device.replace("\\", "/").rsplit("/", 1)[-1]
+
+    def check_exists(self) -> None:
+        """Raise :class:`~links.errors.BusError` if the device is not there (nothing is opened)."""
+        if self.device.startswith("/dev/") and not os.path.exists(self.device):
+            raise BusError(f"MAVLink serial device {self.device} does not exist (connection {self.connection_string!r}); "
+                           "is the autopilot plugged in? (ls /dev/ttyACM* /dev/ttyUSB*)")
+
+    @classmethod
+    def parse(cls, connection_string: str) -> SerialAddress:
+        """Validate ``DEVICE[,BAUD]`` (the device's existence is checked when opening).
+
+        Raises
+        ------
+        BusError
+            Naming the string: not a serial device path, or a baud rate that is not a positive integer.
+        """
+        device, _, baud_text = connection_string.partition(",")
+        if not _SERIAL_DEVICE.match(device):
+            raise BusError(f"MAVLink connection string {connection_string!r}: {device!r} is not a serial device "
+                           "(expected e.g. /dev/ttyACM0,115200 or COM3,57600)")
+        try:
+            baud = int(baud_text) if baud_text else DEFAULT_BAUD
+        except ValueError:
+            raise BusError(f"MAVLink connection string {connection_string!r}: baud rate {baud_text!r} is not an integer") from None
+        if baud <= 0:
+            raise BusError(f"MAVLink connection string {connection_string!r}: baud rate must be positive, got {baud}")
+        return cls(device=device, baud=baud)
+
+
+def parse_connection(connection_string: str) -> ConnectionAddress | SerialAddress:
+    """A network endpoint (``scheme:host:port``) or a serial port (``DEVICE[,BAUD]``), validated.
+
+    Raises
+    ------
+    BusError
+        Naming the string and what is wrong with it.
+    """
+    if isinstance(connection_string, str) and _SERIAL_DEVICE.match(connection_string.partition(",")[0]):
+        return SerialAddress.parse(connection_string)
+    return ConnectionAddress.parse(connection_string)
 
 
 def free_ports(host: str, count: int = 1, kind: str = "udp") -> list[int]:

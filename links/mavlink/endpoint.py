@@ -49,7 +49,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink_common
 
 from links.errors import BusError, LinkConfigError
-from links.mavlink.connection import ConnectionAddress
+from links.mavlink.connection import SerialAddress, parse_connection
 from links.mavlink.manual_control import (
     MANUAL_CONTROL_SCALE,
     NEUTRAL,
@@ -78,7 +78,8 @@ class MavlinkEndpoint:
     ----------
     connection_string : str
         ``udpout:HOST:PORT`` (send to a ground station), ``udpin:HOST:PORT``
-        (listen), ``udpbcast:...``, ``tcp:HOST:PORT`` (connect), ``tcpin:...``.
+        (listen), ``udpbcast:...``, ``tcp:HOST:PORT`` (connect), ``tcpin:...``,
+        or a serial port ``/dev/ttyACM0,115200`` (see :mod:`links.mavlink.connection`).
     source_system : int
         MAVLink system id of this end, 1..255 (a vehicle id for telemetry, 255
         for a ground station sending MANUAL_CONTROL).
@@ -93,7 +94,8 @@ class MavlinkEndpoint:
     ------
     BusError
         If the connection string is malformed, the host does not resolve, a
-        ``tcp`` peer refuses the connection or a listening port cannot be bound.
+        ``tcp`` peer refuses the connection, a listening port cannot be bound
+        or a serial device does not exist.
         Nothing has been sent when this is raised.
     LinkConfigError
         If a system or component id is out of range.
@@ -111,18 +113,25 @@ class MavlinkEndpoint:
             raise LinkConfigError(f"MAVLink source_system must be in 1..255, got {source_system}")
         if not 0 <= int(source_component) <= 255:
             raise LinkConfigError(f"MAVLink source_component must be in 0..255, got {source_component}")
-        self.address = ConnectionAddress.parse(connection_string)
+        self.address = parse_connection(connection_string)
         self.source_system = int(source_system)
         self.source_component = int(source_component)
         try:
-            connection = mavutil.mavlink_connection(
-                self.address.connection_string,
-                source_system=self.source_system,
-                source_component=self.source_component,
-                autoreconnect=False,
-                retries=0,
-                reconnect_delay=0.0,
-            )
+            if isinstance(self.address, SerialAddress):
+                self.address.check_exists()
+                connection = mavutil.mavlink_connection(
+                    self.address.device, baud=self.address.baud, source_system=self.source_system,
+                    source_component=self.source_component, autoreconnect=False,
+                )
+            else:
+                connection = mavutil.mavlink_connection(
+                    self.address.connection_string,
+                    source_system=self.source_system,
+                    source_component=self.source_component,
+                    autoreconnect=False,
+                    retries=0,
+                    reconnect_delay=0.0,
+                )
         except (OSError, ValueError) as error:
             raise BusError(f"cannot open MAVLink endpoint {connection_string!r}: {type(error).__name__}: {error}") from error
         self._connection = connection

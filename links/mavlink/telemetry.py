@@ -16,6 +16,9 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
 
 from links.errors import LinkConfigError
 from links.mavlink.endpoint import MAVLINK, MavlinkEndpoint
@@ -93,3 +96,16 @@ class TelemetryPublisher:
         for name in sent:
             self.sent[name] += 1
         return sent
+
+
+def vehicle_state(position: Any, attitude: Any) -> np.ndarray:
+    """x = [N, E, psi, u, v, r] from a vehicle's LOCAL_POSITION_NED and ATTITUDE (the inverse of what is sent).
+
+    The NED velocity (vx, vy) is rotated by -yaw into the body frame; the
+    messages carry float32, so the state is float32-exact.
+    """
+    psi = float(attitude.yaw)
+    c, s = math.cos(psi), math.sin(psi)
+    u = c * position.vx + s * position.vy
+    v = -s * position.vx + c * position.vy
+    return np.array([position.x, position.y, psi, u, v, float(attitude.yawspeed)])
