@@ -137,7 +137,7 @@ class ArduSubPlant:
             if link.target_system is not None:
                 self.disarm_acknowledged[name] = link.disarm()
                 self.log(f"{name}: MANUAL_CONTROL neutral, disarm "
-                         + ("acknowledged" if self.disarm_acknowledged[name] else "not acknowledged"))
+                         + ("confirmed" if self.disarm_acknowledged[name] else "NOT confirmed by the autopilot"))
 
     # -- what the watchdog reads ----------------------------------------------------
     def silent_for(self, name: str) -> tuple[float | None, float | None]:

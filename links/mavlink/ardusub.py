@@ -183,17 +183,24 @@ class ArduSubLink:
                            f"({RESULT_NAMES.get(result, result)}){said}")
         self._wait(lambda: self.armed, timeout_s, "acknowledged arming but its HEARTBEAT does not say armed")
 
-    def disarm(self, timeout_s: float = 0.5) -> bool:
-        """Neutral MANUAL_CONTROL and ARM_DISARM param1 = 0; wait briefly for the acknowledgement."""
+    def disarm(self, timeout_s: float = 1.0) -> bool:
+        """Neutral MANUAL_CONTROL and ARM_DISARM param1 = 0; True once acknowledged and a HEARTBEAT says disarmed.
+
+        Waits at most ``timeout_s`` (a stop must not hang on a vehicle that went away).
+        """
         if self.target_system is None:
             return False
         self.endpoint.send_neutral(self.target_system)
         self._acks.pop(ARM_DISARM, None)
         self._command(ARM_DISARM, 0.0)
         deadline = self.clock() + timeout_s
-        while ARM_DISARM not in self._acks and self.clock() < deadline:
+
+        def confirmed() -> bool:
+            return self._acks.get(ARM_DISARM) == MAVLINK.MAV_RESULT_ACCEPTED and not self.armed
+
+        while not confirmed() and self.clock() < deadline:
             self.poll(timeout_s=0.02)
-        return self._acks.get(ARM_DISARM) == MAVLINK.MAV_RESULT_ACCEPTED
+        return confirmed()
 
     def _command(self, command: int, param1: float = 0.0, param2: float = 0.0) -> None:
         message = self.endpoint.mav.command_long_encode(self.target_system, MAVLINK.MAV_COMP_ID_AUTOPILOT1, command, 0,
