@@ -118,7 +118,7 @@ def test_telemetry_read_by_pymavlink_client(isolated_mavutil: None) -> None:
         with MavlinkEndpoint(f"udpout:{LOOPBACK}:{port}", source_system=7) as vehicle:
             publisher = TelemetryPublisher(vehicle, rate_hz=10.0)
             eta, nu = [4.0, 3.0, 1.5 * math.pi], [1.0, 0.5, -0.2]  # psi = 270 deg -> yaw -90 deg
-            assert publisher.update(2_500_000_000, eta, nu) == ["HEARTBEAT", "LOCAL_POSITION_NED", "ATTITUDE"]
+            assert publisher.update(2_500_000_000, eta, nu) == ["HEARTBEAT", "SYS_STATUS", "LOCAL_POSITION_NED", "ATTITUDE"]
             heartbeat = client.recv_match(type="HEARTBEAT", blocking=True, timeout=2.0)
             position = client.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=2.0)
             attitude = client.recv_match(type="ATTITUDE", blocking=True, timeout=2.0)
@@ -167,10 +167,10 @@ def test_publisher_schedule_on_virtual_time(udp_listener: tuple[socket.socket, i
         expected = sorted({math.ceil(round(i * 1e9 / 3) / step_ns) * step_ns for i in range(31)})
         assert state_times == expected
         # a long gap sends once, not a burst
-        assert publisher.update(20 * 10**9, [0, 0, 0], [0, 0, 0]) == ["HEARTBEAT", "LOCAL_POSITION_NED", "ATTITUDE"]
+        assert publisher.update(20 * 10**9, [0, 0, 0], [0, 0, 0]) == ["HEARTBEAT", "SYS_STATUS", "LOCAL_POSITION_NED", "ATTITUDE"]
         assert publisher.update(20 * 10**9 + step_ns, [0, 0, 0], [0, 0, 0]) == []
         # time going backwards (a new run) restarts the schedule
-        assert publisher.update(0, [0, 0, 0], [0, 0, 0]) == ["HEARTBEAT", "LOCAL_POSITION_NED", "ATTITUDE"]
+        assert publisher.update(0, [0, 0, 0], [0, 0, 0]) == ["HEARTBEAT", "SYS_STATUS", "LOCAL_POSITION_NED", "ATTITUDE"]
         total = sum(publisher.sent.values())
     frames = parse_frames(read_datagrams(listener, total))
     assert [m.get_type() for m in frames].count("HEARTBEAT") == publisher.sent["HEARTBEAT"] == 13
@@ -181,7 +181,7 @@ def test_one_endpoint_several_vehicles(udp_listener: tuple[socket.socket, int]) 
     with MavlinkEndpoint(f"udpout:{LOOPBACK}:{port}", source_system=1) as shared:
         for vehicle_id in (1, 2):
             TelemetryPublisher(shared, system_id=vehicle_id).update(0, [vehicle_id, 0, 0], [0, 0, 0])
-    frames = parse_frames(read_datagrams(listener, 6))
+    frames = parse_frames(read_datagrams(listener, 8))
     positions = {m.get_srcSystem(): m.x for m in frames if m.get_type() == "LOCAL_POSITION_NED"}
     assert positions == {1: 1.0, 2: 2.0}
 
@@ -299,10 +299,10 @@ def test_tlog_readable_by_mavutil(tmp_path: Path, udp_listener: tuple[socket.soc
     while (message := reader.recv_match()) is not None:
         messages.append(message)
     reader.close()
-    assert [m.get_type() for m in messages] == ["HEARTBEAT", "LOCAL_POSITION_NED", "ATTITUDE", "MANUAL_CONTROL"]
-    assert [round(m._timestamp, 3) for m in messages] == [1_800_000_000.0, 1_800_000_000.1, 1_800_000_000.2, 1_800_000_000.3]
-    assert messages[1].x == 1.0 and messages[3].z == 500
-    assert len(read_datagrams(listener, 4)) == 4
+    assert [m.get_type() for m in messages] == ["HEARTBEAT", "SYS_STATUS", "LOCAL_POSITION_NED", "ATTITUDE", "MANUAL_CONTROL"]
+    assert [round(m._timestamp, 3) for m in messages] == [1_800_000_000.0 + 0.1 * k for k in range(5)]
+    assert messages[2].x == 1.0 and messages[4].z == 500
+    assert len(read_datagrams(listener, 5)) == 5
 
 
 def test_tlog_writer_records_received_frames_too(tmp_path: Path) -> None:

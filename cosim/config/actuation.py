@@ -127,12 +127,28 @@ class ActuationConfig(StrictModel):
         return _check_esc_indices(value)
 
 
+class GeodeticOriginConfig(StrictModel):
+    """Where the scenario's north = east = 0 is on the Earth (WGS-84)."""
+
+    lat: float = Field(..., ge=-90, le=90, description="Latitude [deg].")
+    lon: float = Field(..., ge=-180, le=180, description="Longitude [deg].")
+    alt_m: float = Field(0.0, description="Altitude of the vehicles' plane above mean sea level [m] (negative: below).")
+
+
 class TelemetryConfig(StrictModel):
-    """MAVLink telemetry out: HEARTBEAT (MAV_TYPE_SUBMARINE), LOCAL_POSITION_NED, ATTITUDE per vehicle."""
+    """MAVLink telemetry out per vehicle: HEARTBEAT (MAV_TYPE_SUBMARINE), SYS_STATUS, LOCAL_POSITION_NED, ATTITUDE.
+
+    With ``origin`` also GLOBAL_POSITION_INT (a ground station's map); with
+    ``named_values`` also NAMED_VALUE_FLOAT ``DOCK_DIST`` (distance between the
+    docking pair [m]) and ``BRG_VIOL`` (this vehicle's worst camera bearing
+    outside its cone now [deg]).
+    """
 
     connection: str = Field("udpout:127.0.0.1:14550", description="A mavutil connection string.")
     rate_hz: float = Field(10.0, gt=0)
     heartbeat_rate_hz: float = Field(1.0, gt=0)
+    origin: GeodeticOriginConfig | None = Field(None, description="Geodetic origin: GLOBAL_POSITION_INT is sent (off when null).")
+    named_values: bool = Field(False, description="Send NAMED_VALUE_FLOAT DOCK_DIST and BRG_VIOL.")
 
     @field_validator("connection")
     @classmethod

@@ -91,7 +91,7 @@ def load_hil_config(path: str | Path, duration_s: float | None = None) -> tuple[
     """Read and validate a HIL config and the scenario it references.
 
     The scenario gets the HIL file's ``overrides`` (applied in order), its
-    ``actuation`` section, and the duration (``--duration`` over the file's
+    ``actuation`` and ``telemetry`` sections, and the duration (``--duration`` over the file's
     ``duration_s`` over the scenario's). Errors name the file and the field.
     """
     path = Path(path)
@@ -105,6 +105,8 @@ def load_hil_config(path: str | Path, duration_s: float | None = None) -> tuple[
     scenario_path = resolve_scenario_path(scenario_ref)
     scenario = apply_overrides(read_yaml(scenario_path), hil.overrides)
     scenario["actuation"] = hil.actuation.model_dump(mode="json")
+    if hil.telemetry is not None:
+        scenario["telemetry"] = hil.telemetry.model_dump(mode="json")
     check_duration(duration_s)
     duration = duration_s if duration_s is not None else hil.duration_s
     if duration is not None:

@@ -155,8 +155,8 @@ class HilRun:
         names = [v.name for v in cfg.vehicles]
         if act.mode == "dronecan":
             self.can_writer = open_can_writer(out / f"can.{hil.runtime.can_log}")
-        if hil.telemetry is not None:
-            self.observers.append(TelemetryObserver(hil.telemetry, names, out / "telemetry.tlog",
+        if cfg.telemetry is not None:
+            self.observers.append(TelemetryObserver(cfg, out / "telemetry.tlog",
                                                     on_failure=lambda text: self.events(f"telemetry send failed: {text}")))
         if act.mode == "mavlink" and act.mavlink.autopilots:
             self.plant = ArduSubPlant(cfg, out, self.events)

@@ -198,7 +198,7 @@ class ControlLoop:
     watchdog : Watchdog, optional
         Stop rules; default none.
     observers : iterable of callables
-        Called after every recorded step with ``(t_ns, states)`` (telemetry).
+        Called after every recorded step with its :class:`StepRecord` (telemetry).
     """
 
     def __init__(self, controller: Controller, plant: LoopPlant, period_ns: int, pacer: Pacer | None = None,
@@ -225,7 +225,7 @@ class ControlLoop:
         record = StepRecord(k, t_ns, states, taus, commands, self.controller.row_fields(), step_wall, solve_times, timing)
         self.recorder.append(record)
         for observer in self.observers:
-            observer(t_ns, states)
+            observer(record)
         return record
 
     def run(self, steps: int, progress: Callable[[int, int], None] | None = None) -> LoopOutcome:

@@ -59,7 +59,7 @@ def run_scenario(cfg: ScenarioConfig, out_dir: Path, fmu_paths: dict, progress=N
     observers = []
     if cfg.telemetry is not None:
         out_dir.mkdir(parents=True, exist_ok=True)  # the .tlog is written as the run goes
-        observers.append(TelemetryObserver(cfg.telemetry, [v.name for v in cfg.vehicles], out_dir / "telemetry.tlog"))
+        observers.append(TelemetryObserver(cfg, out_dir / "telemetry.tlog"))
     try:
         with open_local_plant(cfg, fmu_paths) as plant:
             loop = scenario_loop(cfg, plant, observers=observers)

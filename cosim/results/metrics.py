@@ -68,6 +68,30 @@ def camera_range(ts: dict[str, np.ndarray], problem: DockingProblem, cam) -> np.
     return np.linalg.norm(target - observer, axis=1)
 
 
+def bearing_violations_deg(ts: dict[str, np.ndarray], problem: DockingProblem, dock_radius_m: float) -> dict[str, np.ndarray]:
+    """Angle [deg] by which every camera's target is outside its cone, along the record (0 inside).
+
+    Within the dock radius the vehicles are in contact: the bearing between two
+    (nearly) coincident points is meaningless and is not scored.
+    """
+    bearings = camera_bearings(ts, problem)
+    out = {}
+    for cam in problem.cameras:
+        over = np.maximum(0.0, np.abs(bearings[cam.name]) - cam.alpha_rad)
+        over[camera_range(ts, problem, cam) < dock_radius_m] = 0.0
+        out[cam.name] = np.rad2deg(over)
+    return out
+
+
+def docking_distance(ts: dict[str, np.ndarray], problem: DockingProblem) -> np.ndarray:
+    """Distance [m] between the docking pair (the first edge, else the first two vehicles), along the record."""
+    names = problem.names
+    if len(names) < 2:
+        return np.full(len(ts["time_s"]), np.inf)
+    a, b = problem.edges[0] if problem.edges else names[:2]
+    return np.linalg.norm(pose(ts, a)[:, :2] - pose(ts, b)[:, :2], axis=1)
+
+
 def stage_cost_17(ts: dict[str, np.ndarray], problem: DockingProblem) -> np.ndarray:
     """Stage cost (17) at every recorded step: Laplacian pose term + nu^T W nu + u^T R u."""
     mpc = problem.mpc
@@ -114,25 +138,19 @@ def compute_metrics(
     """
     t = np.asarray(ts["time_s"])
     names = problem.names
-    dist = np.full(len(t), np.inf)
+    dist = docking_distance(ts, problem)
     rel_speed = np.full(len(t), np.inf)
     if len(names) >= 2:
         a, b = problem.edges[0] if problem.edges else names[:2]
-        dist = np.linalg.norm(pose(ts, a)[:, :2] - pose(ts, b)[:, :2], axis=1)
         rel_speed = np.linalg.norm(ned_velocity(ts, a) - ned_velocity(ts, b), axis=1)
     t_dock = docking_time(t, dist, rel_speed, dock_radius_m, dock_speed_mps, dock_hold_s)
 
     dt = float(np.median(np.diff(t))) if len(t) > 1 else problem.mpc.dt
     violation_deg = {}
     violation_time = {}
-    bearings = camera_bearings(ts, problem)
-    for cam in problem.cameras:
-        over = np.maximum(0.0, np.abs(bearings[cam.name]) - cam.alpha_rad)
-        # Within the dock radius the vehicles are in contact: the bearing between two
-        # (nearly) coincident points is meaningless and is not scored.
-        over[camera_range(ts, problem, cam) < dock_radius_m] = 0.0
-        violation_deg[cam.name] = float(np.rad2deg(over.max())) if over.size else 0.0
-        violation_time[cam.name] = float(np.count_nonzero(over > 0) * dt)
+    for name, over in bearing_violations_deg(ts, problem, dock_radius_m).items():
+        violation_deg[name] = float(over.max()) if over.size else 0.0
+        violation_time[name] = float(np.count_nonzero(over > 0) * dt)
 
     target_dist = {}
     for obj in problem.objects:

@@ -278,6 +278,46 @@ class MavlinkEndpoint:
         )
         return self.send(message, source_system)
 
+    def send_global_position_int(
+        self, time_boot_ms: int, lat_deg: float, lon_deg: float, alt_m: float, eta: Sequence[float],
+        nu: Sequence[float], source_system: int | None = None,
+    ) -> bytes:
+        """GLOBAL_POSITION_INT at (lat, lon), ``alt_m`` above MSL (relative altitude 0), NED velocity, heading psi."""
+        psi = float(eta[2])
+        u, v = float(nu[0]), float(nu[1])
+        cos_psi, sin_psi = math.cos(psi), math.sin(psi)
+        message = self.mav.global_position_int_encode(
+            int(time_boot_ms) % _UINT32,
+            int(round(lat_deg * 1e7)),
+            int(round(lon_deg * 1e7)),
+            int(round(alt_m * 1000)),
+            0,
+            int(round(100 * (u * cos_psi - v * sin_psi))),
+            int(round(100 * (u * sin_psi + v * cos_psi))),
+            0,
+            int(round(math.degrees(psi) * 100)) % 36000,
+        )
+        return self.send(message, source_system)
+
+    def send_sys_status(self, load: float | None, source_system: int | None = None) -> bytes:
+        """SYS_STATUS: ``load`` (fraction of the control period the controller computed, None: unknown); no battery data."""
+        load_permille = 0 if load is None else int(min(max(round(1000 * load), 0), 1000))
+        message = self.mav.sys_status_encode(0, 0, 0, load_permille, 65535, -1, -1, 0, 0, 0, 0, 0, 0)
+        return self.send(message, source_system)
+
+    def send_named_value_float(self, time_boot_ms: int, name: str, value: float, source_system: int | None = None) -> bytes:
+        """NAMED_VALUE_FLOAT ``name`` (at most 10 characters) = ``value``.
+
+        Raises
+        ------
+        LinkConfigError
+            If the name does not fit.
+        """
+        if not 1 <= len(name) <= 10:
+            raise LinkConfigError(f"NAMED_VALUE_FLOAT name must have 1..10 characters, got {name!r}")
+        message = self.mav.named_value_float_encode(int(time_boot_ms) % _UINT32, name.encode(), float(value))
+        return self.send(message, source_system)
+
     # -- commands
     def send_manual_control_fields(self, fields: ManualControlFields, target_system: int = 1) -> bytes:
         """MANUAL_CONTROL with the given axes (each clamped to its valid range)."""
