@@ -272,3 +272,9 @@ def test_hil_with_an_autopilot_that_never_sends_a_heartbeat(tmp_path, fmu_paths)
     with pytest.raises(BusError, match=f"v1: no HEARTBEAT from an autopilot on '{connection}' within 0.5 s"):
         run_hil(hil, cfg, tmp_path / "silent", fmu_paths)
     assert [m for m in tlog_messages(tmp_path / "silent" / "commands_v1.tlog")] == []  # nothing sent
+
+
+def test_shipped_ardusub_configs_validate() -> None:
+    for name in ("ardusub_emulated", "ardusub_bluerov2"):
+        hil, cfg = load_hil_config(CONFIGS / f"{name}.yaml")
+        assert cfg.actuation.mode == "mavlink" and set(cfg.actuation.mavlink.autopilots) == {"v1", "v2"}
