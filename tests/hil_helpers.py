@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import time
 import uuid
 from pathlib import Path
 
@@ -30,3 +31,15 @@ def cosim(*args: str, **kw) -> subprocess.Popen:
     """``python -m cosim.cli ARGS`` from the repository root, output (both streams) in one text pipe."""
     return subprocess.Popen([sys.executable, "-m", "cosim.cli", *args], cwd=REPO, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, **kw)
+
+
+def wait_until_running(out_dir: Path, timeout_s: float = 90.0) -> str:
+    """Poll ``out_dir/hil.log`` until the run reports it is running (bounded); return the log's text."""
+    log = out_dir / "hil.log"
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        text = log.read_text() if log.exists() else ""
+        if "running" in text:
+            return text
+        time.sleep(0.2)
+    raise AssertionError(f"the HIL run never started; {log}:\n{log.read_text() if log.exists() else '(none)'}")

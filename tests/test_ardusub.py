@@ -17,7 +17,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 import yaml
-from hil_helpers import CONFIGS, cosim
+from hil_helpers import CONFIGS, cosim, wait_until_running
 from pymavlink import mavutil
 
 from cosim.config.hil import load_hil_config
@@ -230,10 +230,7 @@ def test_hil_against_the_autopilot_emulator_arm_manual_dock_disarm_on_sigint(tmp
     path, _ = ardusub_config(tmp_path)
     out = tmp_path / "ardusub"
     proc = cosim("hil", str(path), "--duration", "60", "--out", str(out))
-    log = out / "hil.log"
-    deadline = time.monotonic() + 90
-    while time.monotonic() < deadline and "running" not in (log.read_text() if log.exists() else ""):
-        time.sleep(0.2)
+    wait_until_running(out)
     time.sleep(3.0)
     proc.send_signal(signal.SIGINT)
     text, _ = proc.communicate(timeout=60)

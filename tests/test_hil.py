@@ -22,7 +22,7 @@ import pyarrow.parquet as pq
 import pytest
 import yaml
 from dronecan.transport import Frame, Transfer
-from hil_helpers import CONFIGS, bench_config, cosim
+from hil_helpers import CONFIGS, bench_config, cosim, wait_until_running
 
 from cosim.config.hil import load_hil_config
 from cosim.errors import ConfigError
@@ -79,15 +79,7 @@ def test_killed_emulator_fires_the_watchdog(tmp_path):
     out = tmp_path / "kill"
     proc = cosim("hil", str(bench_config(tmp_path)), "--duration", "60", "--out", str(out))
     log = out / "hil.log"
-    deadline = time.monotonic() + 60
-    pid = None
-    while time.monotonic() < deadline:
-        text = log.read_text() if log.exists() else ""
-        if "running" in text:
-            pid = int(text.split("spawned esc-emulator pid ")[1].split(":")[0])
-            break
-        time.sleep(0.2)
-    assert pid is not None, "the run never started"
+    pid = int(wait_until_running(out).split("spawned esc-emulator pid ")[1].split(":")[0])
     time.sleep(1.5)
     os.kill(pid, signal.SIGKILL)  # a real signal to the real child process
     text, _ = proc.communicate(timeout=60)

@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 import yaml
 from dronecan.transport import Frame, Transfer
-from hil_helpers import bench_config, cosim
+from hil_helpers import bench_config, cosim, wait_until_running
 
 from cosim.config.hil import load_hil_config
 from cosim.hil.runtime import emulator_command
@@ -156,10 +156,7 @@ def test_a_silent_esc_fires_the_watchdog_within_one_period(tmp_path):
     out = tmp_path / "silent"
     try:
         proc = cosim("hil", str(path), "--duration", "40", "--out", str(out))
-        log = out / "hil.log"
-        deadline = time.monotonic() + 90
-        while time.monotonic() < deadline and "running" not in (log.read_text() if log.exists() else ""):
-            time.sleep(0.2)
+        wait_until_running(out)
         time.sleep(1.5)
         emulator.send_signal(signal.SIGKILL)
         text, _ = proc.communicate(timeout=60)

@@ -86,7 +86,9 @@ class MavlinkActuation(StrictModel):
         description="cosim hil: vehicle name -> the connection to its ArduSub autopilot, as mavutil takes it "
                     "(udpin:0.0.0.0:14550, udpout:192.168.2.2:14550, tcp:127.0.0.1:5760, /dev/ttyACM0,115200).",
     )
-    heartbeat_timeout_s: float = Field(10.0, gt=0, description="Wait this long for each autopilot's HEARTBEAT.")
+    heartbeat_timeout_s: float = Field(
+        10.0, gt=0, description="Wait this long for each autopilot's HEARTBEAT (a spawned emulator: emulator.startup_timeout_s).",
+    )
     command_timeout_s: float = Field(5.0, gt=0, description="Wait this long for the mode change and arming to be confirmed.")
     state_rate_hz: float = Field(50.0, gt=0, description="ATTITUDE and LOCAL_POSITION_NED rate asked of each autopilot.")
 

@@ -74,6 +74,8 @@ MODE_OPERATIONAL, MODE_INITIALIZATION, MODE_OFFLINE = 0, 1, 7
 ARMED, DISARMED = 255, 0
 """``uavcan.equipment.safety.ArmingStatus`` values STATUS_FULLY_ARMED and STATUS_DISARMED."""
 
+NODE_STATUS_PERIOD_S = NODE_STATUS().MAX_BROADCASTING_PERIOD_MS / 1000
+"""NodeStatus period: DroneCAN's longest allowed, 1 s."""
 NODE_NAME_MAX = 80
 """Length limit of ``GetNodeInfo.Response.name``."""
 
@@ -226,8 +228,6 @@ class DroneCanNode:
         are always taken.
     accept_anonymous : bool
         Also take anonymous frames (a dynamic node-ID allocation server needs them).
-    node_status_period_s : float
-        NodeStatus period (1 s: DroneCAN's MAX_BROADCASTING_PERIOD_MS).
     clock : callable
         Monotonic seconds stamped on received frames.
 
@@ -239,8 +239,7 @@ class DroneCanNode:
 
     def __init__(self, bus, name: str, node_id: int | None = None, unique_id: bytes | None = None,
                  software_version: tuple[int, int] = (0, 1), message_types: Iterable[int] | None = (),
-                 accept_anonymous: bool = False, node_status_period_s: float = 1.0,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 accept_anonymous: bool = False, clock: Callable[[], float] = time.monotonic) -> None:
         if node_id is not None and not 1 <= int(node_id) <= 127:
             raise LinkConfigError(f"DroneCAN node_id must be in 1..127, got {node_id}")
         self.name = name
@@ -249,7 +248,7 @@ class DroneCanNode:
         self.counters = ReceiveCounters()
         self.driver = NodeDriver(bus, lambda: self.node.node_id or 0, clock=clock)
         self.node = Node(self.driver, node_id=None if node_id is None else int(node_id),
-                         node_status_interval=node_status_period_s, node_info=info)
+                         node_status_interval=NODE_STATUS_PERIOD_S, node_info=info)
         self.node._transfer_manager = ReassemblingTransferManager(TransferReassembler(
             None if message_types is None else set(message_types), self.counters, clock=clock, accept_services=True, accept_anonymous=accept_anonymous))
         self.node.periodic(1.0, self.node._transfer_manager.remove_inactive_transfers)
