@@ -54,6 +54,14 @@ def pair():
     vehicle.close()
 
 
+def deliver(autopilot: ArduSubEmulator, count: int) -> None:
+    """Hand the autopilot the next ``count`` messages sent to it, waiting for each (bounded)."""
+    for _ in range(count):
+        message = autopilot.endpoint.recv(timeout_s=2.0)
+        assert message is not None, "a message sent over loopback never arrived"
+        autopilot.handle(message)
+
+
 def received(endpoint: MavlinkEndpoint, kind, timeout_s: float = 1.0) -> list:
     """Every message of ``kind`` (a name or a list) that arrives within ``timeout_s`` of the last one."""
     out = []
@@ -104,8 +112,7 @@ def test_emulator_arming_check_modes_and_pilot_input(pair) -> None:
     assert received(gcs, "HEARTBEAT")[0].custom_mode == 0  # boots in STABILIZE
     arm = gcs.mav.command_long_encode(1, 1, ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
     gcs.send(arm)
-    time.sleep(0.05)  # the datagram crosses loopback
-    autopilot.poll()
+    deliver(autopilot, 1)
     assert not autopilot.armed  # pre-arm check: no GCS heartbeat yet
     refusal = received(gcs, ["STATUSTEXT", "COMMAND_ACK"])
     assert [m.get_type() for m in refusal] == ["STATUSTEXT", "COMMAND_ACK"]
@@ -114,20 +121,17 @@ def test_emulator_arming_check_modes_and_pilot_input(pair) -> None:
     gcs.send(gcs.mav.set_mode_encode(1, MAVLINK.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 42))  # not an ArduSub mode
     gcs.send(arm)
     gcs.send_manual_control([0.5, 0.0, 0.0], target_system=1)
-    time.sleep(0.05)
-    autopilot.poll()
+    deliver(autopilot, 4)
     assert autopilot.armed and autopilot.mode == 0
     assert np.all(autopilot.pilot_axes() == 0)  # armed, but STABILIZE: the emulator holds neutral
     gcs.send(gcs.mav.set_mode_encode(1, MAVLINK.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MODE_MANUAL))
     gcs.send_manual_control([0.5, -0.25, 1.0], target_system=1)
-    time.sleep(0.05)
-    autopilot.poll()
+    deliver(autopilot, 2)
     np.testing.assert_allclose(autopilot.pilot_axes(), [0.5, -0.25, 1.0])
     vehicle_port = vehicle._connection.port.getsockname()[1]  # the autopilot's own socket
     with MavlinkEndpoint(f"udpout:127.0.0.1:{vehicle_port}", source_system=200) as other:
         other.send_manual_control([-1.0, -1.0, -1.0], target_system=1)  # not SYSID_MYGCS: ignored
-        time.sleep(0.05)
-        autopilot.poll()
+        deliver(autopilot, 1)
     np.testing.assert_allclose(autopilot.pilot_axes(), [0.5, -0.25, 1.0])
     assert "Unknown mode 42" in [m.text for m in received(gcs, "STATUSTEXT")]
 
@@ -141,8 +145,7 @@ def test_emulator_pilot_input_failsafe_disarms_after_fs_pilot_timeout(pair) -> N
     gcs.send_gcs_heartbeat()
     gcs.send(gcs.mav.set_mode_encode(1, MAVLINK.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MODE_MANUAL))
     gcs.send(gcs.mav.command_long_encode(1, 1, ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
-    time.sleep(0.05)
-    autopilot.poll()
+    deliver(autopilot, 3)
     assert autopilot.armed
     clock.now += 0.99
     autopilot.check_failsafes()
