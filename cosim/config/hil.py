@@ -28,7 +28,9 @@ class EmulatorConfig(StrictModel):
     state_port: int = Field(14570, ge=1024, le=65535, description="UDP port the emulator sends vehicle state to.")
     step_s: float = Field(0.005, gt=0, description="Real-time step of the emulator's plant loop [s].")
     state_rate_hz: float = Field(100.0, gt=0, description="Rate of LOCAL_POSITION_NED + ATTITUDE back to the controller.")
-    startup_timeout_s: float = Field(30.0, gt=0, description="Wait this long for the first vehicle state.")
+    startup_timeout_s: float = Field(30.0, gt=0, description="Wait this long for the first vehicle state (and every ESC node).")
+    dynamic_node_id: bool = Field(False, description="The emulator's ESC nodes ask for their node ID by dynamic allocation.")
+    require_arming: bool = Field(False, description="The emulator's ESCs give no thrust until ArmingStatus says FULLY_ARMED.")
 
 
 class RuntimeConfig(StrictModel):
@@ -46,6 +48,15 @@ class RuntimeConfig(StrictModel):
         description="SCHED_FIFO priority for the controller and the emulator child (Linux; needs CAP_SYS_NICE; else a warning).",
     )
     required_on_time_fraction: float = Field(0.99, ge=0, le=1, description="Documented bench criterion (reported).")
+    esc_timeout_s: float = Field(
+        2.0, gt=0,
+        description="Watchdog (DroneCAN bus): an ESC node whose NodeStatus, or (with actuation.esc_status) esc.Status, "
+                    "is silent this long stops the run.",
+    )
+    bus_check_s: float = Field(
+        2.0, ge=0,
+        description="DroneCAN bus: listen this long, sending nothing, for node-ID clashes before the controller's nodes go live.",
+    )
 
 
 class HilConfig(StrictModel):
@@ -63,9 +74,15 @@ class HilConfig(StrictModel):
     def _consistent(self) -> HilConfig:
         if self.actuation.mode == "direct":
             raise ValueError("actuation.mode: a HIL run needs a command path, 'dronecan' or 'mavlink', got 'direct'")
-        if self.emulator.spawn and self.actuation.mode != "dronecan":
-            raise ValueError("emulator.spawn: the ESC emulator speaks DroneCAN; set actuation.mode: dronecan")
-        if self.emulator.spawn and self.actuation.bus.interface == "virtual":
+        autopilots = self.actuation.mavlink.autopilots
+        if self.emulator.spawn and self.actuation.mode == "mavlink":
+            if not autopilots:
+                raise ValueError("emulator.spawn: with actuation.mode: mavlink the emulator is the autopilots'; "
+                                 "set actuation.mavlink.autopilots (udpin:127.0.0.1:PORT per vehicle)")
+            not_udpin = {n: c for n, c in autopilots.items() if not c.startswith("udpin:")}
+            if not_udpin:
+                raise ValueError(f"emulator.spawn: the autopilot emulator sends to udpin connections; got {not_udpin}")
+        if self.emulator.spawn and self.actuation.mode == "dronecan" and self.actuation.bus.interface == "virtual":
             raise ValueError("emulator.spawn: a 'virtual' bus does not cross processes; use udp_multicast (or a real bus)")
         return self
 
@@ -74,7 +91,7 @@ def load_hil_config(path: str | Path, duration_s: float | None = None) -> tuple[
     """Read and validate a HIL config and the scenario it references.
 
     The scenario gets the HIL file's ``overrides`` (applied in order), its
-    ``actuation`` section, and the duration (``--duration`` over the file's
+    ``actuation`` and ``telemetry`` sections, and the duration (``--duration`` over the file's
     ``duration_s`` over the scenario's). Errors name the file and the field.
     """
     path = Path(path)
@@ -88,8 +105,16 @@ def load_hil_config(path: str | Path, duration_s: float | None = None) -> tuple[
     scenario_path = resolve_scenario_path(scenario_ref)
     scenario = apply_overrides(read_yaml(scenario_path), hil.overrides)
     scenario["actuation"] = hil.actuation.model_dump(mode="json")
+    if hil.telemetry is not None:
+        scenario["telemetry"] = hil.telemetry.model_dump(mode="json")
     check_duration(duration_s)
     duration = duration_s if duration_s is not None else hil.duration_s
     if duration is not None:
         scenario["duration_s"] = duration
-    return hil, validate_scenario(scenario, f"{path} -> {scenario_path}")
+    cfg = validate_scenario(scenario, f"{path} -> {scenario_path}")
+    autopilots = hil.actuation.mavlink.autopilots
+    names = [v.name for v in cfg.vehicles]
+    if autopilots and set(autopilots) != set(names):
+        raise ConfigError(f"{path}: actuation.mavlink.autopilots: expected one connection for each vehicle {names}, "
+                          f"got {sorted(autopilots)}")
+    return hil, cfg
