@@ -272,6 +272,7 @@ def test_cli_simulate_takes_fmpy_options_and_todays_aliases(built_fmus, tmp_path
     (["--stop-time", "0.1", "--start-time", "0.2"], "before the start time"),
     (["--output-interval", "0"], "at least 1 ns"),
     (["--method", "newton"], "master method"),
+    (["--relative-tolerance", "-1e-6"], "--relative-tolerance: must be a positive number"),
     (["--stoptime", "1"], "unknown option"),
 ])
 def test_cli_simulate_bad_options_exit_2_naming_them(built_fmus, tmp_path, arguments, expected):

@@ -157,6 +157,8 @@ def simulate_command(
         None, "--output-variables", help="Variables to record (repeatable, or comma-separated; default: the outputs)."),
     input_file: Optional[Path] = typer.Option(None, "--input-file", help="CSV input as FMPy reads it (time first)."),
     method: str = typer.Option("gauss-seidel", "--method", help="Connection order of an SSP: gauss-seidel or jacobi."),
+    relative_tolerance: Optional[float] = typer.Option(
+        None, "--relative-tolerance", help="For the FMU's internal solver (default: the DefaultExperiment's)."),
 ) -> None:
     """Simulate one FMU or an SSP through the cosim master, like fmpy simulate, and write the rows as CSV.
 
@@ -167,7 +169,7 @@ def simulate_command(
     try:
         values = {**parse_start_values(list(context.args)), **parse_assignments(assignments)}
         options = SimulationOptions(start_time, stop_time, output_interval, values, split_names(output_variables),
-                                    input_file, method)
+                                    input_file, method, relative_tolerance)
         result = simulate(path, options)
     except PROJECT_ERRORS as error:
         raise _fail(error) from None

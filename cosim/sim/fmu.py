@@ -517,15 +517,19 @@ class FMUInstance:
                                f"(causality {variable.causality}, variability {variable.variability}, "
                                f"initial {variable.initial})")
 
-    def enter_initialization_mode(self, start_ns: int = 0, stop_ns: int | None = None) -> None:
-        """Start initialization at ``start_ns`` (FMI 2.0: setupExperiment first); deferred start values are set."""
+    def enter_initialization_mode(self, start_ns: int = 0, stop_ns: int | None = None,
+                                  tolerance: float | None = None) -> None:
+        """Start initialization at ``start_ns`` (FMI 2.0: setupExperiment first); deferred start values are set.
+
+        ``stop_ns`` and ``tolerance`` (relative, for an FMU's internal solver) are handed over when given.
+        """
         stop = to_s(stop_ns) if stop_ns is not None else None
         try:
             if self.fmi_version == "2.0":
-                self._fmu.setupExperiment(startTime=to_s(start_ns), stopTime=stop)
+                self._fmu.setupExperiment(tolerance=tolerance, startTime=to_s(start_ns), stopTime=stop)
                 self._fmu.enterInitializationMode()
             else:
-                self._fmu.enterInitializationMode(startTime=to_s(start_ns), stopTime=stop)
+                self._fmu.enterInitializationMode(tolerance=tolerance, startTime=to_s(start_ns), stopTime=stop)
         except Exception as error:
             raise self._failure("initialization", error, start_ns) from error
         self._time_ns = start_ns

@@ -686,7 +686,7 @@ class System:
         return order
 
     def setup(self, start_ns: int = 0, stop_ns: int | None = None,
-              initial_inputs: Callable[[System], None] | None = None) -> None:
+              initial_inputs: Callable[[System], None] | None = None, tolerance: float | None = None) -> None:
         """Sort, batch the connections, initialize every instance at ``start_ns`` and propagate outputs.
 
         Parameters
@@ -699,6 +699,8 @@ class System:
             ``initial_inputs(system)`` runs while every FMU is in initialization
             mode, to write inputs the initial outputs depend on (FMPy applies its
             input signal there).
+        tolerance : float, optional
+            Relative tolerance handed to the FMUs (for their internal solvers).
 
         Raises
         ------
@@ -717,7 +719,7 @@ class System:
         period = self.algorithm.step_ns
         offsets = sorted({k * m.step_ns for m in order for k in range(decimation(period, m.step_ns, f"instance {m.name!r}"))})
         self._schedule = [(offset, [m for m in order if offset % m.step_ns == 0]) for offset in offsets]
-        self._initialize(order, start_ns, stop_ns, initial_inputs)
+        self._initialize(order, (start_ns, stop_ns, tolerance), initial_inputs)
         self._time_ns = start_ns
         self._initialized = True
         # Initial outputs flow along the connections, so t = start is consistent.
@@ -736,9 +738,14 @@ class System:
                 pairs_by_key.setdefault(key, []).append((connection.source_variable, connection.destination_variable))
         return [_Transfer(self._members[source], member, pairs) for (source, _, _), pairs in pairs_by_key.items()]
 
-    def _initialize(self, order: list[_Member], start_ns: int, stop_ns: int | None,
+    def _initialize(self, order: list[_Member], experiment: tuple[int, int | None, float | None],
                     initial_inputs: Callable[[System], None] | None) -> None:
-        """Every instance through initialization (FMUs: enter all, write the initial inputs, exit all)."""
+        """Every instance through initialization (FMUs: enter all, write the initial inputs, exit all).
+
+        ``experiment`` is ``(start_ns, stop_ns, tolerance)``.
+        """
+        start_ns = experiment[0]
+
         def failed(member: _Member, error: FMUError) -> FMUError:
             return FMUError(f"instance {member.name!r} failed to initialize at t = {to_s(start_ns):.9g} s: {error}")
 
@@ -746,7 +753,7 @@ class System:
         for member in order:
             try:
                 if isinstance(member.slave, FMUInstance):
-                    member.slave.enter_initialization_mode(start_ns, stop_ns)
+                    member.slave.enter_initialization_mode(*experiment)
                 else:
                     member.slave.setup(start_ns)
             except FMUError as error:

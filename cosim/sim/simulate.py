@@ -4,7 +4,8 @@ The experiment follows :func:`fmpy.simulate_fmu` for co-simulation, so that the
 same command gives the same rows (DESIGN section 9):
 
 - start and stop time default to the model's DefaultExperiment (0 and start
-  + 1 s without one); the output interval to the FMU's
+  + 1 s without one), and so does the relative tolerance handed to the FMU;
+  the output interval to the FMU's
   ``fixedInternalStepSize``, else the DefaultExperiment's ``stepSize`` (doubled
   until at most 1000 intervals), else :func:`fmpy.util.auto_interval`; for an
   SSP, FMPy's ``simulate_ssp`` defaults (stop 1 s, interval stop / 100);
@@ -83,6 +84,8 @@ class SimulationOptions:
         A CSV file of inputs (FMPy's format).
     method : str
         The master's connection order for an SSP (``gauss-seidel`` or ``jacobi``).
+    relative_tolerance : float, optional
+        Handed to the FMU for its internal solver (None: the DefaultExperiment's, if any).
     """
 
     start_time: float | None = None
@@ -92,6 +95,7 @@ class SimulationOptions:
     output_variables: list[str] | None = None
     input_file: Path | None = None
     method: str = GAUSS_SEIDEL
+    relative_tolerance: float | None = None
 
 
 @dataclass
@@ -116,6 +120,17 @@ class SimulationResult:
     error: str | None = None
 
 
+@dataclass(frozen=True)
+class _DefaultExperiment:
+    """What a model says about its experiment (None: it does not say)."""
+
+    start_time: float | None = None
+    stop_time: float | None = None
+    interval: float | None = None
+    tolerance: float | None = None
+    variable_steps: bool = True  # canHandleVariableCommunicationStepSize
+
+
 @dataclass
 class _Model:
     """A model to simulate: its variables as the experiment needs them."""
@@ -124,11 +139,8 @@ class _Model:
     qualified: dict[str, list[str]]    # name -> the master's qualified names (several for an SSP input fan-out)
     outputs: list[str]                 # default recording, in column order
     column_order: Sequence[str]
-    start_time: float | None
-    stop_time: float | None
-    interval: float | None
-    variable_steps: bool
     versions: dict[str, str]           # name -> the FMI version of the FMU it belongs to
+    experiment: _DefaultExperiment
     is_ssp: bool = False
 
 
@@ -154,15 +166,17 @@ def simulate(path: str | Path, options: SimulationOptions = SimulationOptions())
 def _fmu_model(description) -> _Model:
     version = "2.0" if description.fmiVersion == "2.0" else "3.0"
     variables = {v.name: v for v in description.modelVariables}
-    outputs = [v.name for v in description.modelVariables if v.causality == "output"]
+    recordable = [v for v in description.modelVariables if fmi_type(v.type, version) is not None]  # not Clocks
+    outputs = [v.name for v in recordable if v.causality == "output"]
     if not outputs:
-        outputs = [v.name for v in description.modelVariables if v.name != "time"][:5]
-    experiment, cs = description.defaultExperiment, description.coSimulation
-    interval = getattr(cs, "fixedInternalStepSize", None) or (experiment.stepSize if experiment else None)
+        outputs = [v.name for v in recordable if v.name != "time"][:5]
+    ex, cs = description.defaultExperiment, description.coSimulation
+    interval = getattr(cs, "fixedInternalStepSize", None) or (ex.stepSize if ex else None)
+    experiment = _DefaultExperiment(_float(ex and ex.startTime), _float(ex and ex.stopTime), _float(interval),
+                                    _float(ex and ex.tolerance), bool(cs.canHandleVariableCommunicationStepSize))
     return _Model(variables, {n: [f"{FMU_INSTANCE}.{n}"] for n in variables}, outputs,
-                  FMI2_COLUMN_ORDER if version == "2.0" else FMI3_COLUMN_ORDER,
-                  _float(experiment.startTime) if experiment else None, _float(experiment.stopTime) if experiment else None,
-                  _float(interval), bool(cs.canHandleVariableCommunicationStepSize), dict.fromkeys(variables, version))
+                  FMI2_COLUMN_ORDER if version == "2.0" else FMI3_COLUMN_ORDER, dict.fromkeys(variables, version),
+                  experiment)
 
 
 def _float(value) -> float | None:
@@ -202,22 +216,23 @@ def _ssp_model(ssp) -> _Model:
                 outputs.append(key)
     all_fmi2 = {c.fmi_version for c in ssp.components.values()} == {"2.0"}
     order = FMI2_COLUMN_ORDER if all_fmi2 else FMI3_COLUMN_ORDER + ("Real", "Integer")
-    return _Model(variables, qualified, outputs, order, ssp.start_time, ssp.stop_time, None, True, versions, is_ssp=True)
+    return _Model(variables, qualified, outputs, order, versions, _DefaultExperiment(ssp.start_time, ssp.stop_time),
+                  is_ssp=True)
 
 
 def _experiment(model: _Model, options: SimulationOptions) -> tuple[int, int, int]:
     """(start, stop, interval) [ns] from the options and the model's defaults (FMPy's rules)."""
-    ssp = model.is_ssp
-    start = options.start_time if options.start_time is not None else (model.start_time or 0.0)
+    ssp, defaults = model.is_ssp, model.experiment
+    start = options.start_time if options.start_time is not None else (defaults.start_time or 0.0)
     if options.stop_time is not None:
         stop = options.stop_time
     else:
-        stop = model.stop_time if model.stop_time is not None else (1.0 if ssp else start + 1.0)
+        stop = defaults.stop_time if defaults.stop_time is not None else (1.0 if ssp else start + 1.0)
     interval = options.output_interval
     if interval is None and ssp:
         interval = stop * 1e-2
-    elif interval is None and model.interval is not None:
-        interval = model.interval
+    elif interval is None and defaults.interval is not None:
+        interval = defaults.interval
         while (stop - start) / interval > MAX_DEFAULT_INTERVALS:
             interval *= 2
     elif interval is None:
@@ -229,6 +244,9 @@ def _experiment(model: _Model, options: SimulationOptions) -> tuple[int, int, in
         raise ConfigError(f"--stop-time: {stop} s is before the start time {start} s")
     if to_ns(interval) <= 0:
         raise ConfigError(f"--output-interval: must be at least 1 ns, got {interval!r} s")
+    tolerance = options.relative_tolerance
+    if tolerance is not None and not (math.isfinite(tolerance) and tolerance > 0):
+        raise ConfigError(f"--relative-tolerance: must be a positive number, got {tolerance!r}")
     return to_ns(start), to_ns(stop), to_ns(interval)
 
 
@@ -256,7 +274,9 @@ def _run(model: _Model, options: SimulationOptions, add) -> SimulationResult:
         add(system, interval_ns, values)
         inputs = InputSignals(signals, model, system) if signals is not None else None
         recorder = TimeSeriesRecorder(system, [model.qualified[n][0] for n in names])
-        system.setup(start_ns, stop_ns, (lambda s: inputs.apply(start_ns, after_event=False)) if inputs else None)
+        tolerance = options.relative_tolerance if options.relative_tolerance is not None else model.experiment.tolerance
+        system.setup(start_ns, stop_ns, (lambda s: inputs.apply(start_ns, after_event=False)) if inputs else None,
+                     tolerance)
         recorder.sample_now(system)
         system.add_observer(recorder)
         error = _step(system, model, inputs, start_ns, stop_ns, interval_ns)
@@ -273,10 +293,10 @@ def _step(system: System, model: _Model, inputs, start_ns: int, stop_ns: int, in
             regular = start_ns + (k + 1) * interval_ns
             point = regular
             event = inputs.next_event_ns(t_ns) if inputs is not None else None
-            if model.variable_steps and event is not None and event < point:
+            if model.experiment.variable_steps and event is not None and event < point:
                 point = event
             if point > stop_ns:
-                if not model.variable_steps:
+                if not model.experiment.variable_steps:
                     break
                 point = stop_ns
             if inputs is not None:
