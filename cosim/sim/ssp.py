@@ -167,14 +167,15 @@ class SspSystem:
     def add_to(self, system, step_ns: int, prefix: str = "", parameters: Mapping[str, Any] | None = None) -> None:
         """Add every component (instance ``prefix + name``, step ``step_ns``) and connection to ``system``.
 
-        ``parameters`` (``"<component>.<variable>"`` -> value) override the
-        SSD's bindings. Connections are type-checked by the master.
+        ``parameters`` (``"<component>.<variable>"``, or a system input
+        connector for every input it drives -> value) override the SSD's
+        bindings. Connections are type-checked by the master.
         """
         extra: dict[str, dict[str, Any]] = {}
         for qualified, value in (parameters or {}).items():
-            (target,) = self.resolve(qualified, "input")
-            component, _, variable = target.partition(".")
-            extra.setdefault(component, {})[variable] = value
+            for target in self.resolve(qualified, "input"):
+                component, _, variable = target.partition(".")
+                extra.setdefault(component, {})[variable] = value
         for component in self.components.values():
             values = {**component.parameters, **extra.get(component.name, {})}
             system.add_fmu(prefix + component.name, component.fmu_path, step_ns, parameters=values)

@@ -18,8 +18,8 @@ names things (as FMPy's ``fmi2`` / ``fmi3`` modules do):
   Binaries are Python lists, converted at each call.
 - :func:`connection_problem`: whether an output of one type may drive an input
   of another. Allowed: the same type (FMI 2.0 Real = FMI 3.0 Float64, Integer =
-  Int32, either Boolean), any integer type to a float type (FMI's "Integer to
-  Real", as SSP and OMSimulator allow it), Float32 to Float64 (a widening);
+  Int32, either Boolean), any integer type to a float type ("Integer to
+  Real": every integer has a float value), Float32 to Float64 (a widening);
   the shapes must be equal. Anything else is an error naming both types.
 - :func:`convert_value`: a Python value (or the text of a start value) as the
   type of a variable, with an error naming the variable and the type.
