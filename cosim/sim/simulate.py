@@ -29,9 +29,10 @@ same command gives the same rows (DESIGN section 9):
 
 Differences kept on purpose: time is the master's integer-nanosecond clock (a
 communication point is exact where FMPy accumulates floats; they differ by
-~1e-16 s), and the CSV (:func:`write_csv`) writes every float with the digits
-that round-trip, Booleans as 1/0 (so ``fmpy.util.read_csv`` reads the file
-back as an input), Strings quoted and Binaries as hex.
+~1e-16 s; an interval that is not a whole number of ns is rounded to one),
+and the CSV (:func:`write_csv`) writes every float with the digits that
+round-trip, Booleans as 1/0 (so ``fmpy.util.read_csv`` reads the file back
+as an input), Strings quoted and Binaries as hex.
 """
 
 from __future__ import annotations
