@@ -267,3 +267,35 @@ def test_fmu_error_mid_run_keeps_observer_rows(built_fmus, version):
     np.testing.assert_allclose(rows[:, 0], [0.05, 0.1, 0.15, 0.2])
     assert np.all(np.isfinite(rows)) and np.all(np.diff(rows[:, 1]) > 0)
     system.close()
+
+
+def test_variable_step_needs_instances_on_the_master_step():
+    log: list = []
+    system = System(FixedStepAlgorithm(MS))
+    system.add_instance("sink", MockIntegrator("sink", log), MS)
+    system.add_instance("source", MockIntegrator("source", log), MS)
+    system.connect("source.y -> sink.u")
+    system.setup(0)
+    seen = []
+    system.add_observer(lambda t_ns, _: seen.append(t_ns))
+    system.step_variable(to_ns(0.0015))
+    system.step()
+    assert seen == [to_ns(0.0015), to_ns(0.0025)]
+    assert [(entry[0], entry[1], entry[2]) for entry in log if entry[1] != "setup"] == [
+        ("source", 0, to_ns(0.0015)), ("sink", 0, to_ns(0.0015)), ("source", to_ns(0.0015), MS), ("sink", to_ns(0.0015), MS)]
+    with pytest.raises(ConfigError, match="positive integer"):
+        system.step_variable(0)
+    decimated, _ = chain()  # master step 4 ms, instances 1 ms
+    with pytest.raises(ConfigError, match=r"step_variable: instances \['sink', 'source'\] step with their own step"):
+        decimated.step_variable(MS)
+
+
+def test_an_fmi2_error_message_reaches_the_instance_that_logged_it(built_fmus):
+    """FMPy's logger proxy keeps one logger per process: the first of two FMI 2.0 instances still gets its message."""
+    with System(FixedStepAlgorithm(to_ns(0.05))) as system:
+        for name in ("first", "second"):
+            system.add_fmu(name, built_fmus["Vehicle3DOF"]["2.0"], to_ns(0.05))
+        system.setup(0)
+        system.set_inputs({"first.tau_Y": math.inf})
+        with pytest.raises(FMUError, match=r"'first'.*fmi2DoStep returned Error: tau_Y is not finite \(inf\)"):
+            system.advance()

@@ -80,10 +80,8 @@ from cosim.sim.variables import (
     variable_shape,
 )
 
-try:
-    from fmpy.logging import (
-        addLoggerProxy,  # formats the variadic FMI 2.0 messages (a compiled helper)
-    )
+try:  # FMPy's compiled helper that formats the variadic FMI 2.0 messages
+    from fmpy.logging import addLoggerProxy
 except ImportError:  # without it the messages are passed on unformatted
     addLoggerProxy = None
 
