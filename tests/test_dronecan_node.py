@@ -31,7 +31,7 @@ from links.dronecan.stack import (
     NodeDriver,
     ReassemblingTransferManager,
 )
-from links.dronecan.transfer import TransferReassembler, transfer_to_messages
+from links.dronecan.transfer import ArrivalClock, TransferReassembler, transfer_to_messages
 from links.errors import BusError
 
 GET_NODE_INFO = dronecan.uavcan.protocol.GetNodeInfo
@@ -229,6 +229,24 @@ def test_one_node_with_jitter_and_a_restart_is_no_clash() -> None:
         t += 1.0
         assert detector.observe(20, k, t, transfer_id=k) is None
     assert detector.clashes == {}
+
+
+def test_frames_read_late_keep_their_arrival_times_in_order() -> None:
+    """A reader that drains its socket seconds late (a slow start) sees when each frame came, never time going back.
+
+    This was a false node-ID clash on a loaded machine: a NodeStatus that had
+    waited longer than the trusted age was stamped "now", the next one (1 s
+    newer) its real arrival, 0.8 s earlier.
+    """
+    now = [1000.0]
+    arrival = ArrivalClock(lambda: now[0])
+    wall = time.time()
+    stamps = [arrival(can.Message(timestamp=wall - waited)) for waited in (4.0, 3.0, 2.0)]
+    assert stamps == pytest.approx([996.0, 997.0, 998.0], abs=0.05)
+    assert arrival(can.Message(timestamp=wall - 3600.0)) == pytest.approx(1000.0, abs=0.05)  # wall clock stepped
+    assert arrival(can.Message(timestamp=wall - 0.5)) >= 1000.0 - 1e-9  # never before the frame before it
+    detector = ClashDetector()
+    assert [detector.observe(20, uptime, t, uptime) for uptime, t in zip((1, 2, 3), stamps)] == [None] * 3
 
 
 @pytest.mark.parametrize(

@@ -52,7 +52,7 @@ from dronecan.transport import Frame
 from links.dronecan.transfer import (
     ReceiveCounters,
     TransferReassembler,
-    arrival_monotonic,
+    ArrivalClock,
     is_data_frame,
     transfer_to_messages,
 )
@@ -133,7 +133,7 @@ class NodeDriver(AbstractDriver):
         self.bus = bus
         self._own_node_id = own_node_id
         self.send_timeout_s = send_timeout_s
-        self._clock = clock
+        self._arrival = ArrivalClock(clock)
         self._received: deque[CANFrame] = deque()
         self.frames_sent = 0
 
@@ -145,7 +145,7 @@ class NodeDriver(AbstractDriver):
         if own and message.arbitration_id & 0x7F == own:
             return  # our own broadcast, request or response, looped back
         self._received.append(CANFrame(message.arbitration_id, bytearray(message.data), True,
-                                       ts_monotonic=arrival_monotonic(message, self._clock),
+                                       ts_monotonic=self._arrival(message),
                                        ts_real=message.timestamp or time.time()))
 
     def receive(self, timeout: float | None = None) -> CANFrame | None:

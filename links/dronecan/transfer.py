@@ -66,21 +66,35 @@ def frame_from_message(message: can.Message, ts_monotonic: float | None = None) 
     )
 
 
-MAX_QUEUE_AGE_S = 1.0
-"""A frame's bus timestamp is trusted as its arrival time only if it is this recent (else: now)."""
+MAX_QUEUE_AGE_S = 30.0
+"""A frame's bus timestamp is trusted as its arrival time only if it is this recent (else: now).
+
+Beyond it the wall clock has probably been stepped (NTP), and the stamp says nothing.
+"""
 
 
-def arrival_monotonic(message: can.Message, clock: Callable[[], float] = time.monotonic) -> float:
-    """When ``message`` arrived, on ``clock``: now, less the time it waited since its bus timestamp.
+class ArrivalClock:
+    """When each received frame arrived, on a monotonic ``clock``, never earlier than the frame before it.
 
     python-can stamps a received frame with the wall clock (the kernel's receive
     time on ``udp_multicast`` and ``socketcan``); a reader that drains its
-    socket once per control step would otherwise see every frame up to one
-    period late.
+    socket once per control step, or late after a slow start, would otherwise
+    see every waiting frame arrive at once. A frame is stamped now, less the
+    time it waited since its bus timestamp. Frames of one socket arrive in
+    order, so the stamps are kept non-decreasing: a frame whose bus timestamp
+    cannot be trusted (stamped "now") must not make the next ones go back in time.
     """
-    now = clock()
-    waited = time.time() - (message.timestamp or 0.0)
-    return now - waited if 0.0 <= waited <= MAX_QUEUE_AGE_S else now
+
+    def __init__(self, clock: Callable[[], float] = time.monotonic) -> None:
+        self._clock = clock
+        self._last = float("-inf")
+
+    def __call__(self, message: can.Message) -> float:
+        now = self._clock()
+        waited = time.time() - (message.timestamp or 0.0)
+        stamp = now - waited if 0.0 <= waited <= MAX_QUEUE_AGE_S else now
+        self._last = max(self._last, stamp)
+        return self._last
 
 
 def is_data_frame(message: can.Message) -> bool:
@@ -204,6 +218,7 @@ class TransferReassembler:
         self.accept_services = accept_services
         self.accept_anonymous = accept_anonymous
         self._clock = clock
+        self._arrival = ArrivalClock(clock)
         self._partial: dict[tuple[int, int], _PartialTransfer] = {}
 
     def push(self, message: can.Message) -> Transfer | None:
@@ -212,7 +227,7 @@ class TransferReassembler:
         if not is_data_frame(message):
             self.counters.malformed_frames += 1
             return None
-        frames = self.collect(frame_from_message(message, arrival_monotonic(message, self._clock)))
+        frames = self.collect(frame_from_message(message, self._arrival(message)))
         return None if frames is None else self.decode(frames)
 
     def accepts(self, header: FrameHeader) -> bool:
