@@ -11,10 +11,14 @@
 a small problem (N = 10, L = 4, the IPOPT reference: no code generation for
 the solver) and the given ``--set`` overrides on the virtual clock; it returns
 the recorded columns (without the wall-time ``step_ms``) and the loop.
+
+``corrupted(path, member)`` copies a zip archive (an FMU, an SSP) with bytes of one member's compressed data
+zeroed, so that its CRC check fails.
 """
 
 from __future__ import annotations
 
+import zipfile
 from pathlib import Path
 
 import pytest
@@ -52,3 +56,20 @@ def small_closed_loop(fmu_paths):
         return {k: v for k, v in loop.recorder.arrays().items() if k != "step_ms"}, loop
 
     return run
+
+
+@pytest.fixture
+def corrupted(tmp_path):
+    """``corrupted(path, member) -> Path``: a copy of the archive whose ``member`` fails its CRC check."""
+
+    def copy(path: Path, member: str) -> Path:
+        with zipfile.ZipFile(path) as archive:
+            info = archive.getinfo(member)
+        start = info.header_offset + 30 + len(info.filename.encode()) + len(info.extra)  # the member's data
+        data = bytearray(Path(path).read_bytes())
+        data[start:start + min(64, info.compress_size)] = bytes(min(64, info.compress_size))
+        out = tmp_path / f"corrupt{Path(path).suffix}"
+        out.write_bytes(bytes(data))
+        return out
+
+    return copy
