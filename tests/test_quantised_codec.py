@@ -9,7 +9,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from links.errors import EncodingRangeError, LinkConfigError
+import links.negotiation.codec as codec
+from links.errors import EncodingRangeError, LinkConfigError, LinkError
 from links.negotiation.codec import (
     Encoding,
     NegotiationDecoder,
@@ -122,3 +123,40 @@ def test_default_layout_is_a_centimetre_and_a_tenth_of_a_degree():
 def test_a_quantised_layout_that_cannot_hold_its_field_is_a_config_error(spec, field):
     with pytest.raises(LinkConfigError, match=field.replace(".", r"\.")):
         Encoding.parse(spec, "network.encoding")
+
+
+def _anchor_replaced(value: float):
+    def tamper(payload: bytes) -> bytes:
+        return np.array([value, 3.0, -0.2], dtype="<f4").tobytes() + payload[12:]
+    return tamper
+
+
+def _padding_set(payload: bytes) -> bytes:
+    return payload[:-1] + bytes([payload[-1] | 0x80])
+
+
+@pytest.mark.parametrize("tamper", [_anchor_replaced(math.nan), _anchor_replaced(math.inf),
+                                    _anchor_replaced(-3.0e38), _padding_set],
+                         ids=["nan", "inf", "out_of_range", "padding"])
+def test_a_signed_frame_whose_quantised_fields_are_not_a_plan_is_dropped_never_decoded(monkeypatch, tamper):
+    # A sender holding the key but putting bytes no encoder of this layout makes (a faulty node):
+    # the signature is good, the content is not, and the decoder drops the frame as invalid_content.
+    encoding = Encoding.parse("quantised:6")
+    eta = np.tile([4.0, 3.0, -0.2], (30, 1))
+    honest = codec.encode_payload
+    monkeypatch.setattr(codec, "encode_payload", lambda message, enc: tamper(honest(message, enc)))
+    encoded = NegotiationEncoder(1, KEY, encoding=encoding).encode(WireMessage(1, 5, 0, eta, eta), 0)
+    decoder = NegotiationDecoder(KEY, encoding=encoding)
+    assert decoder.decode(encoded.frames[0]) == []
+    assert decoder.rejected["invalid_content"] == 1 and decoder.messages_decoded == 0
+    with pytest.raises(LinkError):
+        decode_payload(tamper(honest(WireMessage(1, 5, 0, eta, eta), encoding)), encoding, 30)
+
+
+def test_a_nan_in_a_float32_plan_is_dropped_never_decoded():
+    eta = np.tile([4.0, 3.0, -0.2], (30, 1))
+    eta[7, 1] = math.nan
+    encoded = NegotiationEncoder(1, KEY, encoding="paper").encode(WireMessage(1, 5, 0, eta, eta), 0)
+    decoder = NegotiationDecoder(KEY)
+    assert [decoder.decode(frame) for frame in encoded.frames] == [[]] * len(encoded.frames)
+    assert decoder.rejected["invalid_content"] == 1 and decoder.messages_decoded == 0

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Mapping, Optional
+from typing import Any, Mapping
 
 import numpy as np
 
@@ -34,6 +34,8 @@ from links.errors import EncodingRangeError, LinkConfigError
 
 MAX_FIELD_BITS = 32
 ANCHOR_BYTES = 12
+MAX_ANCHOR_MAGNITUDE = 1.0e7
+"""Largest anchor coordinate a decoder accepts (m or rad): beyond it float32 cannot hold a centimetre."""
 
 
 @dataclass(frozen=True)
@@ -151,13 +153,28 @@ class QuantisedLayout:
                 offset += bits
         return anchor.astype("<f4").tobytes() + packed.to_bytes(math.ceil(offset / 8), "little")
 
-    def decode(self, payload: bytes, knots_sent: int) -> Optional[tuple[np.ndarray, np.ndarray]]:
-        """The sent knots (eta, theta), float64 (M, 3); ``None`` if the payload has the wrong size."""
+    def decode(self, payload: bytes, knots_sent: int) -> tuple[np.ndarray, np.ndarray]:
+        """The sent knots (eta, theta), float64 (M, 3).
+
+        Raises
+        ------
+        links.errors.EncodingRangeError
+            A payload this layout cannot have produced: the wrong size, an
+            anchor coordinate that is NaN, infinite or beyond
+            :data:`MAX_ANCHOR_MAGNITUDE`, or padding bits set after the last field.
+            The receiver drops such a frame; it never reaches an agent.
+        """
         if len(payload) != self.payload_bytes(knots_sent):
-            return None
+            raise EncodingRangeError(f"quantised payload: {len(payload)} bytes, the layout needs "
+                                     f"{self.payload_bytes(knots_sent)} for {knots_sent} knots")
         anchor = np.frombuffer(payload[:ANCHOR_BYTES], dtype="<f4").astype(np.float64)
+        if not np.all(np.isfinite(anchor)) or np.any(np.abs(anchor) > MAX_ANCHOR_MAGNITUDE):
+            raise EncodingRangeError(f"quantised payload: anchor pose {anchor.tolist()} is not finite or beyond "
+                                     f"+-{MAX_ANCHOR_MAGNITUDE:g}")
         packed = int.from_bytes(payload[ANCHOR_BYTES:], "little")
         rows = 2 * knots_sent - 1
+        if packed >> (rows * self.knot_bits()):
+            raise EncodingRangeError("quantised payload: padding bits after the last field are set")
         values = np.empty((rows, 3))
         offset = 0
         for row in range(rows):
