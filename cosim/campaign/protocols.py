@@ -53,7 +53,7 @@ def pareto_front(points: list[tuple[float, float]]) -> list[tuple[float, float]]
 
 def draw_pareto(path: Path, df: pd.DataFrame, group: str, hue: str | None, order) -> None:
     """t_dock against the wire rate, a point per run, a Pareto front per ``group`` value."""
-    fig, ax = plt.subplots(figsize=(9, 5.5), dpi=110)
+    fig, ax = plt.subplots(figsize=(10.5, 5.5), dpi=110)
     groups, hues = order(df, group), (order(df, hue) if hue else [None])
     markers = "osD^v<>pX*h"
     colours = plt.get_cmap("tab10")
@@ -74,7 +74,11 @@ def draw_pareto(path: Path, df: pd.DataFrame, group: str, hue: str | None, order
         docked = sel[sel["success"] > 0]
         front = pareto_front(list(zip(docked[WIRE_RATE].astype(float), docked["t_dock_s"].astype(float))))
         if front:
-            ax.step([p[0] for p in front], [p[1] for p in front], where="post", color=colour, lw=1.5, label=str(gv))
+            # the staircase runs on to the group's largest wire rate, so that a front of one point is a line too
+            xs = [p[0] for p in front] + [max(float(sel[WIRE_RATE].max()), front[-1][0]) * 1.15]
+            ys = [p[1] for p in front] + [front[-1][1]]
+            ax.step(xs, ys, where="post", color=colour, lw=1.5, label=str(gv))
+            ax.scatter([p[0] for p in front], [p[1] for p in front], s=70, facecolors="none", edgecolors=colour, lw=1.2)
         else:
             ax.plot([], [], color=colour, lw=1.5, label=f"{gv} (never docked)")
     for hi, hv in enumerate(hues):
@@ -87,7 +91,7 @@ def draw_pareto(path: Path, df: pd.DataFrame, group: str, hue: str | None, order
     ax.set_ylabel("t_dock [s]")
     ax.set_title(f"docking time against wire rate; Pareto front per {group}", fontsize=10)
     ax.grid(True, alpha=0.3, which="both")
-    ax.legend(fontsize=7, ncol=2, loc="lower left")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)  # outside: no point hidden
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
@@ -114,14 +118,17 @@ def draw_data_age(path: Path, df: pd.DataFrame, ages: dict[str, np.ndarray], gro
     cols = min(3, len(groups))
     rows = -(-len(groups) // cols)
     fig, axs = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.2 * rows), dpi=110, squeeze=False)
+    colours, styles = plt.get_cmap("tab10"), ("-", "--", "-.", ":")
     for ax, gv in zip(axs.flat, groups):
-        for hv in hues:
+        for hi, hv in enumerate(hues):  # one colour per hue in every panel, also where a hue has no data
+            ax.plot([], [], color=colours(hi % 10), ls=styles[hi % len(styles)], label=str(hv) if hv is not None else None)
             sel = df[(df[group] == gv) & ((df[hue] == hv) if hv is not None else True)]
             pooled = [ages[r] for r in sel["run_id"] if r in ages and ages[r].size]
             if not pooled:
                 continue
             values = np.sort(np.concatenate(pooled))
-            ax.step(values, np.arange(1, len(values) + 1) / len(values), where="post", label=str(hv) if hv is not None else None)
+            ax.step(values, np.arange(1, len(values) + 1) / len(values), where="post", color=colours(hi % 10),
+                    ls=styles[hi % len(styles)])
         ax.set_xscale("log")
         ax.set_title(str(gv), fontsize=9)
         ax.set_xlabel("data age [ms] (log)")
