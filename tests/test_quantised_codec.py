@@ -152,11 +152,3 @@ def test_a_signed_frame_whose_quantised_fields_are_not_a_plan_is_dropped_never_d
     with pytest.raises(LinkError):
         decode_payload(tamper(honest(WireMessage(1, 5, 0, eta, eta), encoding)), encoding, 30)
 
-
-def test_a_nan_in_a_float32_plan_is_dropped_never_decoded():
-    eta = np.tile([4.0, 3.0, -0.2], (30, 1))
-    eta[7, 1] = math.nan
-    encoded = NegotiationEncoder(1, KEY, encoding="paper").encode(WireMessage(1, 5, 0, eta, eta), 0)
-    decoder = NegotiationDecoder(KEY)
-    assert [decoder.decode(frame) for frame in encoded.frames] == [[]] * len(encoded.frames)
-    assert decoder.rejected["invalid_content"] == 1 and decoder.messages_decoded == 0

@@ -306,10 +306,12 @@ def decode_payload(payload: bytes, encoding: Encoding, horizon_knots: int) -> tu
     Raises
     ------
     links.errors.LinkError
-        If the payload size does not match the encoding and K, a value is
-        NaN or infinite, or a quantised payload is one its layout cannot
-        produce (:meth:`QuantisedLayout.decode`): a plan that must never
-        reach an agent.
+        If the payload size does not match the encoding and K, or a
+        quantised payload is one its layout cannot produce (a NaN, infinite
+        or out-of-range anchor, padding bits set:
+        :meth:`~links.negotiation.quantise.QuantisedLayout.decode`): a plan
+        that must never reach an agent. The float encodings carry any
+        float32 / float64 bit for bit.
     """
     expected = encoding.payload_bytes(horizon_knots)
     if len(payload) != expected:
@@ -318,18 +320,13 @@ def decode_payload(payload: bytes, encoding: Encoding, horizon_knots: int) -> tu
         dtype = _WHOLE_TRAJECTORY_DTYPES[encoding.name]
         out_dtype = np.float64 if encoding.name == "float64" else np.float32
         values = np.frombuffer(payload, dtype=dtype).reshape(2, horizon_knots, 3).astype(out_dtype)
-        eta, theta = values[0].copy(), values[1].copy()
-    else:
-        indices = knot_indices(horizon_knots, encoding.knots)
-        if encoding.name == "quantised":
-            sent = np.stack(encoding.layout.decode(payload, len(indices)))
-            eta, theta = _interpolated(sent, indices, horizon_knots, np.float64)
-        else:
-            sent = np.frombuffer(payload, dtype="<f4").reshape(2, len(indices), 3)
-            eta, theta = _interpolated(sent, indices, horizon_knots, np.float32)
-    if not (np.all(np.isfinite(eta)) and np.all(np.isfinite(theta))):
-        raise LinkError(f"payload in {encoding} holds a value that is NaN or infinite")
-    return eta, theta
+        return values[0].copy(), values[1].copy()
+    indices = knot_indices(horizon_knots, encoding.knots)
+    if encoding.name == "quantised":
+        sent = np.stack(encoding.layout.decode(payload, len(indices)))
+        return _interpolated(sent, indices, horizon_knots, np.float64)
+    sent = np.frombuffer(payload, dtype="<f4").reshape(2, len(indices), 3)
+    return _interpolated(sent, indices, horizon_knots, np.float32)
 
 
 def _interpolated(sent: np.ndarray, indices: np.ndarray, horizon_knots: int, dtype) -> tuple[np.ndarray, np.ndarray]:
