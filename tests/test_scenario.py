@@ -104,7 +104,7 @@ def test_bad_scenario_input_names_the_field(override, expected):
 
 
 def test_unknown_scenario_lists_the_shipped_ones():
-    with pytest.raises(ConfigError, match="shipped scenarios: docking, docking_mismatch, paper_table1"):
+    with pytest.raises(ConfigError, match="shipped scenarios: docking, docking_acoustic, docking_mismatch, paper_table1"):
         load_scenario("dockign")
 
 
@@ -119,7 +119,7 @@ def test_cli_run_writes_outputs_and_bad_input_exits_2(tmp_path):
     assert "controller.N" in bad.output
     assert not (tmp_path / "bad").exists()  # nothing written before the config is valid
     unknown = runner.invoke(app, ["run", "nosuch"])
-    assert unknown.exit_code == 2 and "docking, docking_mismatch" in unknown.output
+    assert unknown.exit_code == 2 and "docking, docking_acoustic, docking_mismatch, paper_table1" in unknown.output
 
 
 def test_telemetry_reaches_a_ground_station_on_loopback(tmp_path, fmu_paths):
