@@ -1,12 +1,7 @@
 # Which negotiation docks over which modem, and what it costs on the wire: modem presets from
-# ideal to the WHOI Micro-Modem x protocol settings x Bernoulli fragment loss, one seed.
-# 5 x 5 x 3 = 75 runs of 65 s simulated (2 x the ideal-link t_dock of `docking`, and the
+# ideal to the WHOI Micro-Modem x protocol settings x Bernoulli fragment loss x seeds.
+# 5 x 5 x 4 x 2 = 200 runs of 65 s simulated (2 x the ideal-link t_dock of `docking`, and the
 # 1 s hold) on the `docking_acoustic` scenario (the `docking` geometry and tuning).
-#
-# Cut from the issue's 5 x 5 x 4 x 2 = 200 runs (10 % loss and the second seed dropped) so that
-# it finishes in an hour on the shared 2-core machine: the 200-run grid ran at about a run a
-# minute there (docs/links.md). For the full grid, add `{kind: bernoulli, p: 0.10}` back to
-# network.loss and seed: [0, 1].
 #
 #   cosim campaign acoustic_protocols --out results/acoustic -j 2
 #   cosim report results/acoustic
@@ -17,7 +12,7 @@ description: >
   Modem preset (ideal, optical BlueComm 200, acoustic 0.5 Mbit/s at 60 m, EvoLogics S2C R 13.9 kbit/s,
   WHOI Micro-Modem 5.4 kbit/s) x protocol (the paper's L = 15 rounds; the delay-tolerant negotiation over
   TDMA as docking_acoustic ships it; the same with unscaled dual steps; with event-triggered sending; over
-  CSMA instead of TDMA) x Bernoulli fragment loss (0, 3, 30 %), seed 0, docking_acoustic scenario, 65 s.
+  CSMA instead of TDMA) x Bernoulli fragment loss (0, 3, 10, 30 %) x 2 seeds, docking_acoustic scenario, 65 s.
 base: docking_acoustic
 set:
   duration_s: 65
@@ -47,6 +42,7 @@ sweep:
       values:
         - {kind: none}
         - {kind: bernoulli, p: 0.03}
+        - {kind: bernoulli, p: 0.10}
         - {kind: bernoulli, p: 0.30}
-      labels: [no loss, 3 %, 30 %]
-    seed: [0]
+      labels: [no loss, 3 %, 10 %, 30 %]
+    seed: [0, 1]
