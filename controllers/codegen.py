@@ -16,7 +16,7 @@ import hashlib
 import os
 import subprocess
 import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import casadi as ca
@@ -37,10 +37,24 @@ class Codegen:
         ``casadi_copy``, ...) are global functions, which ``-fPIC`` makes
         interposable and so never inlined: ``-fno-semantic-interposition``
         lets gcc inline them (what -O3 and that flag gain: ``docs/fast-backend.md``).
+    ldflags : tuple of str
+        Linker flags after the source (libraries a generated solver calls,
+        e.g. FATROP's or HPIPM's from CasADi's own wheel: :meth:`linking`).
     """
 
     cache_dir: Path = Path(tempfile.gettempdir()) / "dock_cosim_codegen"
     cflags: tuple[str, ...] = ("-O3", "-march=native", "-fno-semantic-interposition", "-fno-plt")
+    ldflags: tuple[str, ...] = ()
+
+    def linking(self, *libraries: str) -> "Codegen":
+        """These settings plus CasADi's headers and the given libraries of CasADi's wheel (``"fatrop"``, ``"hpipm"``, ...).
+
+        Generated code of a CasADi solver plugin calls the solver's own
+        library, which the casadi package ships next to its headers.
+        """
+        root = Path(ca.__file__).parent
+        return replace(self, cflags=(*self.cflags, f"-I{root / 'include'}"),
+                       ldflags=(*self.ldflags, f"-L{root}", *(f"-l{lib}" for lib in libraries), f"-Wl,-rpath,{root}"))
 
 
 def compile_function(fun: ca.Function, tag: str, codegen: Codegen):
@@ -60,7 +74,8 @@ def compile_function(fun: ca.Function, tag: str, codegen: Codegen):
         raise ValueError(f"codegen: {fun.name()} has sparse arguments {sparse}; densify them")
     generator.add(fun)
     text = generator.dump()
-    key = hashlib.sha1((text + ca.__version__ + " ".join(codegen.cflags)).encode()).hexdigest()[:16]
+    flags = " ".join(codegen.cflags) + (" | " + " ".join(codegen.ldflags) if codegen.ldflags else "")
+    key = hashlib.sha1((text + ca.__version__ + flags).encode()).hexdigest()[:16]
     c_path = cache / f"{tag}_{key}.c"
     so_path = cache / f"{tag}_{key}.so"
     if so_path.exists():
@@ -69,7 +84,7 @@ def compile_function(fun: ca.Function, tag: str, codegen: Codegen):
     c_tmp.write_text(text)
     os.replace(c_tmp, c_path)  # atomic: another process may be compiling the same source
     tmp = so_path.with_suffix(f".{os.getpid()}.{id(fun)}.tmp.so")
-    cmd = ["gcc", *codegen.cflags, "-fPIC", "-shared", "-o", str(tmp), str(c_path), "-lm"]
+    cmd = ["gcc", *codegen.cflags, "-fPIC", "-shared", "-o", str(tmp), str(c_path), *codegen.ldflags, "-lm"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     proc.dock_tmp = tmp  # type: ignore[attr-defined]
     return so_path, proc

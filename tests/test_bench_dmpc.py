@@ -10,19 +10,30 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 
-from benchmarks.dmpc import FAST, REFERENCE, ScalingSpec, _json_default, bench_dmpc
+from benchmarks.dmpc import (
+    FAST,
+    REFERENCE,
+    PeerComparison,
+    ScalingSpec,
+    _json_default,
+    bench_dmpc,
+)
+
+PEER = "sqp_qrqp"
 
 
-def test_bench_reports_speedup_agreement_and_scaling(built_fmus):
+def test_bench_reports_speedup_agreement_peers_scaling_and_the_floor(built_fmus):
     lines: list[str] = []
     res = bench_dmpc(scenarios=("docking",), duration_s=0.3, backends=(REFERENCE, FAST), fast_repeats=2,
-                     scaling=ScalingSpec(ns=(2, 3), steps=2, backends=(FAST,)), log=lines.append)
+                     scaling=ScalingSpec(ns=(2, 3), steps=2, backends=(FAST,)), peers=PeerComparison((PEER,), 0.15),
+                     log=lines.append)
     s = res["scenarios"]["docking"]
     assert s["runs"] == {REFERENCE: 1, FAST: 2}
-    # the second fast run happened during the reference's closed loop (it logs when it is done)
+    # the second fast run and the peer's happened during the reference's closed loop (each run logs when it is done)
     done = [line.split(":")[1].strip().split(" run ")[0] for line in lines if line.startswith("docking:")]
-    assert done == [FAST, FAST, REFERENCE], lines
+    assert done == [FAST, FAST, f"{PEER} (peer window)", REFERENCE], lines
     ref, fast = s["backends"][REFERENCE], s["backends"][FAST]
     assert ref["speedup"] == 1.0 and ref["max_traj_diff_m"] == 0.0
     # the speedup is the ratio of the two medians of run medians, nothing else
@@ -41,7 +52,26 @@ def test_bench_reports_speedup_agreement_and_scaling(built_fmus):
     for row in line["rows"]:  # every solve is a sensitivity step or at least one Newton iteration
         assert 0.0 <= row["sensitivity_share"] <= 1.0
         assert row["newton_iters_per_solve"] >= 1.0 - row["sensitivity_share"] - 1e-12
+    # the peer's row: over its window, against the same first steps of the reference's and the fast backend's runs
+    window = s["peer_window"]
+    peer = window["rows"][PEER]
+    assert window["best_peer"] == PEER and peer["steps"] == 3 and peer["window_s"] == 0.15
+    assert 0 < peer["fast_step_ms_p50"] < peer["step_ms_p50"]  # (qrqp's SQP against one Newton solve and sensitivity steps)
+    assert peer["fast_speedup"] == peer["step_ms_p50"] / peer["fast_step_ms_p50"] == window["fast_speedup_over_best"]
+    assert peer["speedup"] == peer["reference_step_ms_p50"] / peer["step_ms_p50"]
+    assert peer["within_tolerance"] and peer["max_traj_diff_m"] < 1e-6 and peer["backend_ipopt_fallbacks"] == 0
+    assert res["summary"]["docking"]["best_peer"] == PEER
+    # the floor: a Riccati sweep's flops at the measured rates, against the fast backend's round
+    floor = res["floor"]
+    assert floor["sweep_flops"] > 0 and floor["floor_us"] == floor["sweep_flops"] / (floor["peak_gflops"] * 1e3)
+    assert floor["fast_round_us"]["docking"] == fast["step_ms_p50"] / fast["solves_per_step"] * 1e3
     json.loads(json.dumps(res, default=_json_default))  # what --json writes
+
+
+def test_a_peer_window_longer_than_the_closed_loop_is_refused_before_anything_runs():
+    with pytest.raises(ValueError, match="peer window 1 s is longer than the closed loop of 0.5 s"):
+        bench_dmpc(scenarios=("docking",), duration_s=0.5, peers=PeerComparison((PEER,), 1.0), scaling=None,
+                   floor=False)
 
 
 def test_bench_refuses_an_unknown_scaling_backend_before_running_anything():

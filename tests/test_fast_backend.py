@@ -15,7 +15,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from controllers.backends import BACKENDS, make_solver
+from controllers.backends import BACKENDS, SAFETY_NET, make_solver
 from controllers.backends.newton_kkt import NewtonKktSolver
 from controllers.errors import ControllerConfigError
 from controllers.ocp import local_problem
@@ -265,6 +265,47 @@ def test_line_search_keeps_on_the_newton_path_where_full_steps_lose_it(solvers, 
     np.testing.assert_allclose(res.w, ref.w, atol=1e-5, rtol=0)
 
 
+def test_a_solve_newton_misses_is_finished_on_the_path_from_the_solvers_last_solution(solvers, problem):
+    """The continuation: a large dual jump (sigma 60) from a round the solver itself solved, full Newton steps.
+
+    Without the line search the jump loses the Newton path on many seeds; the
+    continuation follows the solution from the last round's parameters to the
+    new ones and finishes most of those solves, at the KKT point, without the
+    safety net (the continuation switched off: a minimum step above the whole way).
+    """
+    nlp, _, _ = solvers["v1"]
+    follows, gives_up = NewtonKktSolver(nlp, line_search=False), NewtonKktSolver(nlp, line_search=False)
+    gives_up.CONTINUATION_MIN_STEP = 2.0
+    for seed in range(12):
+        rng = np.random.default_rng(seed)
+        p_prev, w0 = random_case(nlp, problem, "v1", rng)
+        p = p_prev.copy()
+        p[6:] += rng.normal(0, 60.0, p.size - 6)
+        for solver in (follows, gives_up):
+            first = solver.solve(p_prev, w0, None)
+            res = solver.solve(p, first.w, first.lam_g)
+            assert res.success
+            if solver is follows and not res.status.startswith("fallback"):
+                assert_kkt_point(nlp, res, p, f"continuation, seed {seed}")
+    assert gives_up.stats["continuations"] == 0 and follows.stats["continuations"] > 0
+    assert gives_up.safety_net_solves >= 3, gives_up.safety_net_solves
+    assert follows.safety_net_solves <= gives_up.safety_net_solves - 3, (follows.safety_net_solves, gives_up.safety_net_solves)
+
+
+def test_the_registry_gives_the_newton_backends_fatrop_as_their_safety_net(solvers, problem):
+    """A solve neither Newton nor the continuation finishes goes to FATROP, which solves it: no IPOPT solve."""
+    nlp, ipopt, _ = solvers["v2"]
+    one_iteration = NewtonKktSolver(nlp, max_iter=1, safety_net=SAFETY_NET)  # (a fresh solver: no continuation)
+    p, prev, ref = next_round(nlp, ipopt, problem, "v2", np.random.default_rng(0), sigma=60.0)
+    res = one_iteration.solve(p, prev.w, prev.lam_g)
+    assert res.status == "fallback_fatrop:Solve_Succeeded", res.status
+    assert one_iteration.safety_net_solves == 1 and one_iteration.fallbacks == 0
+    assert_kkt_point(nlp, res, p, "fatrop safety net")
+    np.testing.assert_allclose(res.w, ref.w, atol=1e-5, rtol=0)
+    for backend in ("newton_kkt", "newton_rti", "newton_sens", FAST):
+        assert make_solver(nlp, backend)._fallback.name == "fatrop"
+
+
 def test_sensitivity_step_is_the_first_order_move_of_the_optimum(solvers, problem):
     """``newton_sens``: after a Newton solve in a round of a step, the next intermediate round is its sensitivity step.
 
@@ -324,6 +365,25 @@ def test_inexact_rounds_follow_the_exact_rounds_over_a_degraded_link(fmu_paths, 
     assert diff.max() < 1e-4, diff.max()
 
 
+def _line_of_vehicles(built_fmus, n: int, duration_s: float):
+    """``cosim bench scaling``'s line of ``n`` vehicles (LOS cameras), run for ``duration_s``: the finished loop."""
+    from benchmarks.dmpc import scaling_config
+    from cosim.config.scenario import validate_scenario
+
+    data = scaling_config(n, "line", cameras=True)
+    data["controller"] = dict(data["controller"], backend=FAST)
+    data["duration_s"] = duration_s
+    cfg = validate_scenario(data, f"<line of {n}>")
+    fmus = {model: versions[cfg.plant.fmi_version] for model, versions in built_fmus.items()}
+    with open_local_plant(cfg, fmus) as plant:
+        loop = scenario_loop(cfg, plant)
+        outcome = loop.run(cfg.control_steps())
+    assert outcome.error is None
+    solves = sum(a.counters.solves for a in loop.controller.agents.values())
+    assert solves == n * round(duration_s / cfg.controller.dt) * cfg.controller.L
+    return loop, solves
+
+
 def test_a_long_saturated_manoeuvre_stays_on_the_newton_path(built_fmus):
     """Eight vehicles 3 m apart on a line graph (21 m end to end, LOS cameras), 3 s: ``cosim bench``'s scaling case, run longer.
 
@@ -331,24 +391,23 @@ def test_a_long_saturated_manoeuvre_stays_on_the_newton_path(built_fmus):
     wind up (max |dual| ~700); far from the solution the Lagrangian Hessian is
     indefinite (large dynamics multipliers) and full steps overshoot. Without
     the convexified Riccati step and the line search (and with 20 iterations)
-    149 of the 7 200 solves went to IPOPT (2.1 %); with them none does.
+    149 of the 7 200 solves went to IPOPT (2.1 %); with them none leaves the
+    Newton path and its continuation.
     """
-    from benchmarks.dmpc import scaling_config
-    from cosim.config.scenario import validate_scenario
-
-    data = scaling_config(8, "line", cameras=True)
-    data["controller"] = dict(data["controller"], backend=FAST)
-    data["duration_s"] = 3.0
-    cfg = validate_scenario(data, "<line of 8>")
-    fmus = {model: versions[cfg.plant.fmi_version] for model, versions in built_fmus.items()}
-    with open_local_plant(cfg, fmus) as plant:
-        loop = scenario_loop(cfg, plant)
-        outcome = loop.run(cfg.control_steps())
-    assert outcome.error is None
-    solves = sum(a.counters.solves for a in loop.controller.agents.values())
+    loop, solves = _line_of_vehicles(built_fmus, 8, 3.0)
     fallbacks = sum(a.solver.fallbacks for a in loop.controller.agents.values())
-    assert solves == 8 * round(3.0 / cfg.controller.dt) * cfg.controller.L
-    assert fallbacks <= 0.01 * solves, f"{fallbacks} of {solves} solves went to IPOPT"
+    safety_net = sum(a.solver.safety_net_solves for a in loop.controller.agents.values())
+    assert fallbacks == 0 and safety_net == 0, f"{safety_net} of {solves} solves went to the safety net, {fallbacks} to IPOPT"
+
+
+@pytest.mark.slow
+def test_sixteen_vehicles_on_a_line_need_no_ipopt(built_fmus):
+    """The issue's case: 16 vehicles (45 m end to end), 60 steps, 14 400 solves; before the continuation 63-66 went to IPOPT."""
+    loop, solves = _line_of_vehicles(built_fmus, 16, 3.0)
+    agents = loop.controller.agents.values()
+    assert sum(a.solver.fallbacks for a in agents) == 0
+    assert sum(a.solver.safety_net_solves for a in agents) <= 0.001 * solves
+    assert sum(a.solver.stats["continuations"] for a in agents) > 0  # (the case still needs the continuation)
 
 
 def test_convexified_block_is_the_block_itself_when_positive_definite_and_positive_definite_otherwise():

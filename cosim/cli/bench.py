@@ -1,8 +1,8 @@
 """``cosim bench``: benchmarks that print ratios measured side by side in one run.
 
 ``cosim bench [--json FILE]`` alone is the DMPC benchmark (fast backend against
-the IPOPT reference, plus scaling in the number of vehicles); the subcommands
-are the other benchmarks.
+the IPOPT reference and its peers, scaling in the number of vehicles, the
+floor); the subcommands are the other benchmarks.
 """
 
 from __future__ import annotations
@@ -13,7 +13,13 @@ from typing import Optional
 import typer
 
 from benchmarks.campaign import bench_campaign_command
-from benchmarks.dmpc import SCALING_BACKENDS, bench_dmpc_command, bench_scaling_command
+from benchmarks.dmpc import (
+    PEER_BACKENDS,
+    SCALING_BACKENDS,
+    PeerComparison,
+    bench_dmpc_command,
+    bench_scaling_command,
+)
 from benchmarks.master import bench_master_command
 from benchmarks.network import bench_network_command
 
@@ -28,10 +34,15 @@ def bench_callback(
     quick: bool = typer.Option(False, "--quick", help="Short runs (3 s simulated, n <= 8)."),
     scaling_backend: list[str] = typer.Option(list(SCALING_BACKENDS), "--scaling-backend",
                                               help="Backend of the scaling table (repeat the option for several)."),
+    peer: list[str] = typer.Option(list(PEER_BACKENDS), "--peer", help="Peer backend (repeat the option for several)."),
+    peer_window: float = typer.Option(PeerComparison.window_s, "--peer-window", min=0.1,
+                                      help="Simulated seconds of the peers' closed loops."),
+    no_peers: bool = typer.Option(False, "--no-peers", help="Leave the peers out."),
 ) -> None:
     """Without a subcommand: the DMPC benchmark (same as ``cosim bench dmpc``)."""
     if context.invoked_subcommand is None:
-        bench_dmpc_command(json=json, duration=duration, quick=quick, scaling_backend=scaling_backend)
+        bench_dmpc_command(json=json, duration=duration, quick=quick, scaling_backend=scaling_backend, peer=peer,
+                           peer_window=peer_window, no_peers=no_peers)
 
 
 bench_app.command("dmpc")(bench_dmpc_command)

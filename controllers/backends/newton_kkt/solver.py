@@ -13,10 +13,11 @@ import math
 import time
 from collections import deque
 from dataclasses import replace
+from typing import Callable
 
 import numpy as np
 
-from controllers.backends.base import NlpResult
+from controllers.backends.base import Fallback, NlpResult, NlpSolver
 from controllers.backends.ipopt import IpoptSolver
 from controllers.backends.newton_kkt.compiled import CompiledSteps, compile_steps
 from controllers.backends.newton_kkt.description import reduced_problem, stage_structure
@@ -36,6 +37,10 @@ class NewtonKktSolver:
     options : NewtonKktOptions, optional
         The settings; keyword arguments override single fields
         (``NewtonKktSolver(nlp, rti=True, sensitivity=True)``).
+    safety_net : (str, callable)
+        Name and constructor (``make(nlp)``) of the solver a solve goes to when
+        neither Newton nor the continuation finishes it: IPOPT by default; the
+        registry gives ``fast`` FATROP (:mod:`controllers.backends`).
     **settings
         Fields of :class:`NewtonKktOptions`.
 
@@ -44,9 +49,12 @@ class NewtonKktSolver:
     options : NewtonKktOptions
         The settings in use.
     fallbacks : int
-        Solves handed to IPOPT.
+        Solves that went to IPOPT (as the safety net, or as the safety net's own fallback).
+    safety_net_solves : int
+        Solves handed to the safety net.
     stats : dict
-        Counters: Newton iterations on each path, sensitivity steps, line-search trials.
+        Counters: Newton iterations on each path, sensitivity steps, line-search trials,
+        continuations and the solves along their paths.
 
     Raises
     ------
@@ -58,13 +66,16 @@ class NewtonKktSolver:
     LINE_SEARCH_TRIALS = 12
     #: Accepted iterates whose largest KKT error a full step must stay below (Grippo-Lampariello-Lucidi).
     LINE_SEARCH_MEMORY = 4
+    #: Smallest step of the continuation, as a fraction of the way from the last solution's parameters.
+    CONTINUATION_MIN_STEP = 1.0 / 1024
 
     @staticmethod
     def handles(nlp: Nlp) -> bool:
         """Whether ``nlp`` is an agent's local problem (blocks U, X, Theta)."""
         return {"U", "X", "Theta"} <= nlp.layout.keys()
 
-    def __init__(self, nlp: Nlp, options: NewtonKktOptions | None = None, **settings) -> None:
+    def __init__(self, nlp: Nlp, options: NewtonKktOptions | None = None,
+                 safety_net: tuple[str, Callable[[Nlp], NlpSolver]] = ("ipopt", IpoptSolver), **settings) -> None:
         if not self.handles(nlp):
             raise ControllerConfigError(
                 "controller.backend: newton_kkt (fast) solves the distributed local problem (25) only; "
@@ -73,18 +84,32 @@ class NewtonKktSolver:
         self.options = replace(options or NewtonKktOptions(), **settings)
         self.nlp = nlp
         self.problem = reduced_problem(nlp)
-        self.fallbacks = 0
-        self.stats = {"fast_iters": 0, "general_iters": 0, "sensitivity_steps": 0, "line_search_trials": 0}
-        self._fallback: IpoptSolver | None = None  # made at the first fallback
+        self.stats = {"fast_iters": 0, "general_iters": 0, "sensitivity_steps": 0, "line_search_trials": 0,
+                      "continuations": 0, "continuation_solves": 0}
+        self._fallback = Fallback(nlp, safety_net[1], safety_net[0])
         # lam_g of our last result (its identity tells a warm start from our own solution), and the active set
         # predicted there
         self._last_lam_g = None
         self._last_masks = None
         # x0 of the factorization in the sensitivity step's buffer (bytes; None: none valid), see _solve_fast
         self._factor_x0 = None
+        # The last accepted solution, where a continuation starts: its w and lam_g (the result's own arrays),
+        # masks, and a copy of its parameters (the agent reuses its parameter vector); w None: none yet.
+        self._origin_w = self._origin_lam_g = self._origin_masks = None
+        self._origin_p = np.zeros(nlp.p.shape[0])
         stages = stage_structure(self.problem) if self.options.riccati else None
         self._steps: CompiledSteps | None = compile_steps(stages, self.options) if stages is not None else None
         self._general = GeneralKktPath(self.problem, self.options) if stages is None else None
+
+    @property
+    def fallbacks(self) -> int:
+        """Solves that went to IPOPT: as the safety net, or as the safety net's own fallback."""
+        return self._fallback.ipopt_solves
+
+    @property
+    def safety_net_solves(self) -> int:
+        """Solves handed to the safety net (neither Newton nor the continuation finished them)."""
+        return self._fallback.count
 
     @property
     def tol(self) -> float:
@@ -144,6 +169,9 @@ class NewtonKktSolver:
         # (a cold start is never left inexact: it may be far from any optimum)
         ok, it, err = self._iterate(fn, p, opts.rti_max_error if (one_step and own) else opts.tol)
         self.stats["fast_iters"] += it
+        if not ok:
+            ok, k, err = self._continuation(fn, p)
+            it += k
         if ok:
             return self._accepted(fn, p, err, it, start)
         self._last_lam_g = None
@@ -164,15 +192,17 @@ class NewtonKktSolver:
         else:
             self._initial_masks(y, lam_g0, inp)
 
-    def _iterate(self, fn, p: np.ndarray, accept: float) -> tuple[bool, int, float]:
+    def _iterate(self, fn, p: np.ndarray, accept: float, line_search: bool | None = None) -> tuple[bool, int, float]:
         """Newton iterations until the KKT error is at most ``accept``: ``(converged, iterations, error)``.
 
         ``accept`` is the first iteration's threshold (``rti_max_error`` for a
         real-time step); a step that misses it converges on to ``tol``.
+        ``line_search`` None: as ``options.line_search``.
         """
         inp, out = fn.inp, fn.out
         lay = self._steps.layout.newton
-        tol, line_search = self.options.tol, self.options.line_search
+        tol = self.options.tol
+        line_search = self.options.line_search if line_search is None else line_search
         y_lg, masks, next_masks, state = lay.y_lam_g, lay.masks, lay.next_masks, lay.state
         ok = False
         it = 0
@@ -222,8 +252,57 @@ class NewtonKktSolver:
         else:  # a solve without factors moved on from the last factorization: it no longer applies
             self._factor_x0 = None
         status = "Solve_Succeeded" if err <= self.options.tol else "Real_Time_Iteration"
-        return NlpResult(out[lay.w].copy(), lam_g, float(out[lay.objective]), True, status, it,
-                         time.perf_counter() - start, float(err))
+        w = out[lay.w].copy()
+        self._keep_origin(w, lam_g, p)
+        return NlpResult(w, lam_g, float(out[lay.objective]), True, status, it, time.perf_counter() - start, float(err))
+
+    def _keep_origin(self, w: np.ndarray, lam_g: np.ndarray, p: np.ndarray) -> None:
+        """Remember an accepted solution as the start of a later continuation (references, and a copy of ``p``)."""
+        self._origin_w, self._origin_lam_g, self._origin_masks = w, lam_g, self._last_masks
+        self._origin_p[:] = p
+
+    def _continuation(self, fn, p: np.ndarray) -> tuple[bool, int, float]:
+        """Follow the solution from the last accepted one's parameters to ``p``: ``(converged, iterations, error)``.
+
+        A Newton solve that does not converge from its warm start (a large
+        dual jump: the new optimum is far, the inputs flip between their
+        bounds on many knots, and the semismooth Newton steps wander) is
+        retried along the path ``p(t) = p_last + t (p - p_last)``: each solve
+        starts from the solution at the previous ``t``, where Newton converges
+        fast, and the step in ``t`` doubles after a success and halves after a
+        failure (path following, as in parametric NLP solvers); it gives up
+        when the step falls below :attr:`CONTINUATION_MIN_STEP`. Only a solve
+        that would otherwise go to the safety net takes it. The solves along
+        the path take full Newton steps: they start next to their solution,
+        where the line search only holds them back (on the sixteen-vehicle
+        line it made the path fail; ``docs/fast-backend.md``).
+        """
+        t, dt, total, err = 0.0, 0.5, 0, math.inf
+        if self._origin_w is None or dt < self.CONTINUATION_MIN_STEP:  # (no solution to start from; or switched off)
+            return False, 0, math.inf
+        lay = self._steps.layout.newton
+        inp, out = fn.inp, fn.out
+        p0 = self._origin_p.copy()
+        point = (np.asarray(self._origin_w).take(self.problem.ymap), self._origin_lam_g, self._origin_masks)
+        self.stats["continuations"] += 1
+        while dt >= self.CONTINUATION_MIN_STEP:
+            t_try = min(1.0, t + dt)
+            p_t = p if t_try == 1.0 else p0 + t_try * (p - p0)
+            inp[lay.y], inp[lay.lam_g], inp[lay.masks] = point
+            inp[lay.p] = p_t
+            ok, k, err = self._iterate(fn, p_t, self.options.tol, line_search=False)
+            self.stats["fast_iters"] += k
+            self.stats["continuation_solves"] += 1
+            total += k
+            if not ok:
+                dt /= 2
+                continue
+            if t_try == 1.0:
+                return True, total, err
+            t = t_try
+            point = (out[lay.y].copy(), out[lay.lam_g].copy(), out[lay.next_masks].copy())
+            dt = min(2 * dt, 1.0 - t)
+        return False, total, err
 
     def _backtrack(self, p, cur, cur_err, inp, out):
         """A shorter step along the Newton direction that lowers the KKT error; ``(err, point)`` or None.
@@ -271,8 +350,10 @@ class NewtonKktSolver:
         s_in[lay.carry] = out[lay.out_carry]  # the next round moves on from here, from this p
         self.stats["sensitivity_steps"] += 1
         self._last_lam_g = lam_g = out[lay.out_lam_g].copy()
+        w = out[lay.out_w].copy()
+        self._keep_origin(w, lam_g, p)
         # (positional: a keyword call costs as much as the rest of this line; fields in NlpResult's order)
-        return NlpResult(out[lay.out_w].copy(), lam_g, float(out[lay.out_objective]), True, "Sensitivity_Step", 1,
+        return NlpResult(w, lam_g, float(out[lay.out_objective]), True, "Sensitivity_Step", 1,
                          time.perf_counter() - start)
 
     def _initial_masks(self, y, lam_g0, inp) -> None:
@@ -297,12 +378,5 @@ class NewtonKktSolver:
     # -- the safety net --------------------------------------------------------
 
     def _ipopt(self, p, w0, lam_g0, start, it) -> NlpResult:
-        """Hand the solve to IPOPT from the same warm start (counted in ``fallbacks``)."""
-        self.fallbacks += 1
-        if self._fallback is None:
-            self._fallback = IpoptSolver(self.nlp)
-        res = self._fallback.solve(p, w0, lam_g0)
-        res.status = f"fallback_ipopt:{res.status}"
-        res.iterations += it
-        res.solve_time_s = time.perf_counter() - start
-        return res
+        """Hand the solve to the safety net (IPOPT by default) from the same warm start, counted."""
+        return self._fallback.solve(p, w0, lam_g0, start, it)
