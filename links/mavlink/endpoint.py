@@ -49,7 +49,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink_common
 
 from links.errors import BusError, LinkConfigError
-from links.mavlink.connection import ConnectionAddress
+from links.mavlink.connection import SerialAddress, parse_connection
 from links.mavlink.manual_control import (
     MANUAL_CONTROL_SCALE,
     NEUTRAL,
@@ -78,7 +78,8 @@ class MavlinkEndpoint:
     ----------
     connection_string : str
         ``udpout:HOST:PORT`` (send to a ground station), ``udpin:HOST:PORT``
-        (listen), ``udpbcast:...``, ``tcp:HOST:PORT`` (connect), ``tcpin:...``.
+        (listen), ``udpbcast:...``, ``tcp:HOST:PORT`` (connect), ``tcpin:...``,
+        or a serial port ``/dev/ttyACM0,115200`` (see :mod:`links.mavlink.connection`).
     source_system : int
         MAVLink system id of this end, 1..255 (a vehicle id for telemetry, 255
         for a ground station sending MANUAL_CONTROL).
@@ -93,7 +94,8 @@ class MavlinkEndpoint:
     ------
     BusError
         If the connection string is malformed, the host does not resolve, a
-        ``tcp`` peer refuses the connection or a listening port cannot be bound.
+        ``tcp`` peer refuses the connection, a listening port cannot be bound
+        or a serial device does not exist.
         Nothing has been sent when this is raised.
     LinkConfigError
         If a system or component id is out of range.
@@ -111,18 +113,25 @@ class MavlinkEndpoint:
             raise LinkConfigError(f"MAVLink source_system must be in 1..255, got {source_system}")
         if not 0 <= int(source_component) <= 255:
             raise LinkConfigError(f"MAVLink source_component must be in 0..255, got {source_component}")
-        self.address = ConnectionAddress.parse(connection_string)
+        self.address = parse_connection(connection_string)
         self.source_system = int(source_system)
         self.source_component = int(source_component)
         try:
-            connection = mavutil.mavlink_connection(
-                self.address.connection_string,
-                source_system=self.source_system,
-                source_component=self.source_component,
-                autoreconnect=False,
-                retries=0,
-                reconnect_delay=0.0,
-            )
+            if isinstance(self.address, SerialAddress):
+                self.address.check_exists()
+                connection = mavutil.mavlink_connection(
+                    self.address.device, baud=self.address.baud, source_system=self.source_system,
+                    source_component=self.source_component, autoreconnect=False,
+                )
+            else:
+                connection = mavutil.mavlink_connection(
+                    self.address.connection_string,
+                    source_system=self.source_system,
+                    source_component=self.source_component,
+                    autoreconnect=False,
+                    retries=0,
+                    reconnect_delay=0.0,
+                )
         except (OSError, ValueError) as error:
             raise BusError(f"cannot open MAVLink endpoint {connection_string!r}: {type(error).__name__}: {error}") from error
         self._connection = connection
@@ -267,6 +276,46 @@ class MavlinkEndpoint:
         message = self.mav.attitude_encode(
             int(time_boot_ms) % _UINT32, 0.0, 0.0, _wrap_angle(float(eta[2])), 0.0, 0.0, float(nu[2])
         )
+        return self.send(message, source_system)
+
+    def send_global_position_int(
+        self, time_boot_ms: int, lat_deg: float, lon_deg: float, alt_m: float, eta: Sequence[float],
+        nu: Sequence[float], source_system: int | None = None,
+    ) -> bytes:
+        """GLOBAL_POSITION_INT at (lat, lon), ``alt_m`` above MSL (relative altitude 0), NED velocity, heading psi."""
+        psi = float(eta[2])
+        u, v = float(nu[0]), float(nu[1])
+        cos_psi, sin_psi = math.cos(psi), math.sin(psi)
+        message = self.mav.global_position_int_encode(
+            int(time_boot_ms) % _UINT32,
+            int(round(lat_deg * 1e7)),
+            int(round(lon_deg * 1e7)),
+            int(round(alt_m * 1000)),
+            0,
+            int(round(100 * (u * cos_psi - v * sin_psi))),
+            int(round(100 * (u * sin_psi + v * cos_psi))),
+            0,
+            int(round(math.degrees(psi) * 100)) % 36000,
+        )
+        return self.send(message, source_system)
+
+    def send_sys_status(self, load: float | None, source_system: int | None = None) -> bytes:
+        """SYS_STATUS: ``load`` (fraction of the control period the controller computed, None: unknown); no battery data."""
+        load_permille = 0 if load is None else int(min(max(round(1000 * load), 0), 1000))
+        message = self.mav.sys_status_encode(0, 0, 0, load_permille, 65535, -1, -1, 0, 0, 0, 0, 0, 0)
+        return self.send(message, source_system)
+
+    def send_named_value_float(self, time_boot_ms: int, name: str, value: float, source_system: int | None = None) -> bytes:
+        """NAMED_VALUE_FLOAT ``name`` (at most 10 characters) = ``value``.
+
+        Raises
+        ------
+        LinkConfigError
+            If the name does not fit.
+        """
+        if not 1 <= len(name) <= 10:
+            raise LinkConfigError(f"NAMED_VALUE_FLOAT name must have 1..10 characters, got {name!r}")
+        message = self.mav.named_value_float_encode(int(time_boot_ms) % _UINT32, name.encode(), float(value))
         return self.send(message, source_system)
 
     # -- commands
