@@ -59,7 +59,8 @@ REFERENCE = "ipopt"
 SCALING_BACKENDS = (FAST,)
 # The fast backend's peers (controllers.backends.peers), compared over a shorter closed loop (PeerComparison)
 PEER_BACKENDS = ("fatrop", "sqp_hpipm", "sqp_qpoases", "sqp_qrqp", "sqp_qrqp_rti")
-# (the peers whose step takes 0.2-0.6 s: HPIPM in CasADi's interface, qpOASES on the condensed Hessian)
+# (the peers about as slow per step as the reference: HPIPM in CasADi's interface, qpOASES on the condensed
+# Hessian; they run the shorter PeerComparison.slow_window_s)
 SLOW_PEERS = ("sqp_hpipm", "sqp_qpoases")
 
 

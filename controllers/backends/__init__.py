@@ -20,7 +20,7 @@ from controllers.ocp import Nlp
 
 #: The Newton backends' safety net: FATROP, the Riccati interior-point peer, evaluated by CasADi (no compiler
 #: run in the middle of a closed loop); its own safety net is IPOPT. On the scaling line it finishes the solves
-#: the Newton path and its continuation do not, where IPOPT took ten times as long (docs/fast-backend.md).
+#: the Newton path and its continuation do not (docs/fast-backend.md).
 SAFETY_NET = ("fatrop", partial(PeerSolver, spec=replace(PEERS["fatrop"], libraries=None), name="fatrop"))
 
 BACKENDS = {

@@ -34,9 +34,9 @@ from controllers.backends.peers.solver import PeerSolver, PeerSpec
 #: sqpmethod's settings shared by the SQP peers: converge as tightly as the reference, silently.
 _SQP = {"print_header": False, "print_iteration": False, "print_status": False, "tol_pr": 1e-9, "tol_du": 1e-9,
         "max_iter": 50}
-#: HPIPM's residual tolerances (stationarity, equalities, inequalities, complementarity): its defaults stop at
-#: a KKT error of about 1e-6, which the acceptance test refuses; at 1e-9 it iterates twice as long for
-#: nothing the closed loop sees (docs/performance.md).
+#: HPIPM's residual tolerances (stationarity, equalities, inequalities, complementarity): with its defaults
+#: most solves miss the acceptance test's KKT tolerance; 1e-9 costs more time and passes no more of them
+#: (docs/performance.md).
 _HPIPM_TOL = {"res_g_max": 1e-8, "res_b_max": 1e-8, "res_d_max": 1e-8, "res_m_max": 1e-8}
 #: One SQP iteration from the last point (acados' SQP_RTI), for the rounds before a step's last.
 _RTI = {"max_iter": 1, "min_iter": 1}

@@ -40,7 +40,7 @@ from controllers.errors import ControllerConfigError
 from controllers.ocp import Nlp
 
 #: gcc flags of the generated peers: -O1, not the fast backend's -O3. A generated solver is long straight-line
-#: code (derivatives over the whole horizon) that -O3 compiles three times as long for a few per cent
+#: code (derivatives over the whole horizon) that -O3 compiles over twice as long for a slightly faster solve
 #: (docs/performance.md); the solver's own factorizations are in its library, compiled already.
 PEER_CODEGEN = Codegen(cflags=("-O1", "-march=native"))
 
