@@ -25,7 +25,7 @@ setup: $(STAMP) $(FMUS)
 fmus: $(FMUS)
 
 run: setup
-	$(BIN)/cosim run docking --out results/docking
+	$(BIN)/cosim run docking --out results/docking --overwrite
 
 test: setup
 	$(BIN)/lint-imports

@@ -14,7 +14,9 @@ import casadi as ca
 import numpy as np
 
 STATE_NAMES = ("N", "E", "psi", "u", "v", "r")
+STATE_UNITS = ("m", "m", "rad", "m/s", "m/s", "rad/s")
 INPUT_NAMES = ("tau_X", "tau_Y", "tau_N")
+INPUT_UNITS = ("N", "N", "N m")
 NX = len(STATE_NAMES)
 NU = len(INPUT_NAMES)
 

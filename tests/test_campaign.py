@@ -6,7 +6,6 @@ Runs are tiny (0.5 s simulated, N = 5; about 1 s each with the FMU load).
 from __future__ import annotations
 
 import json
-import math
 import os
 import signal
 import subprocess
@@ -22,6 +21,7 @@ from cosim.campaign.spec import campaign_from_dict, load_campaign
 from cosim.campaign.store import TIMING_COLUMNS, comparable, read_runs
 from cosim.config.scenario import load_scenario
 from cosim.errors import ConfigError
+from links.mavlink.connection import free_ports
 
 COSIM = str(Path(sys.executable).with_name("cosim"))
 TINY = {"duration_s": 0.5, "controller.N": 5, "controller.backend": "ipopt"}
@@ -85,13 +85,14 @@ def test_cli_rejects_an_invalid_campaign_and_writes_nothing(tmp_path):
     path.write_text(json.dumps(tiny_campaign(sweep={"axes": {"controller.N": [5, -1]}})))
     proc = subprocess.run([COSIM, "campaign", str(path), "--out", str(tmp_path / "out")], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2
-    assert "controller.N = -1" in proc.stdout
+    assert "controller.N = -1" in proc.stderr  # errors go to stderr
     assert not (tmp_path / "out").exists()
 
 
 # -- running: local processes, failures, Dask ---------------------------------------------
 
-FAILING = {"plant.vehicle.D": [math.inf, 30.0, 1.0]}  # valid config; the FMU refuses a non-finite damping
+# A valid config whose run raises before its first step: nobody listens on the telemetry port.
+FAILING = {"telemetry": {"connection": f"tcp:127.0.0.1:{free_ports('127.0.0.1', kind='tcp')[0]}"}}
 
 
 @pytest.fixture(scope="module")
@@ -108,9 +109,9 @@ def test_a_failing_run_is_recorded_with_its_error_and_the_campaign_goes_on(local
     assert (result.total, result.ran, result.failed, result.interrupted) == (5, 5, 1, False)
     df = read_runs(out)
     assert sorted(df["run_id"]) == sorted(c.run_id for c in campaign.cases)
-    bad = df[df["plant.vehicle.D"].notna()] if "plant.vehicle.D" in df else df[df["case"] == 4]
+    bad = df[df["case"] == 4]
     assert list(bad["status"]) == ["failed"]
-    assert "FMUError" in bad["error"].iloc[0] and "initialize" in bad["error"].iloc[0]
+    assert "BusError" in bad["error"].iloc[0] and "tcp:127.0.0.1" in bad["error"].iloc[0]
     good = df[df["case"] < 4]
     assert (good["status"] == "ok").all() and good["error"].isna().all()
     assert good["solves"].gt(0).all() and good["final_distance_m"].gt(5).all()

@@ -254,7 +254,7 @@ def make_executor(jobs: int | None = None, dask_local: int | None = None, schedu
     if dask_local is not None or scheduler is not None:
         if dask_local is not None and scheduler is not None:
             raise ConfigError("--dask-local and --scheduler exclude each other")
-        return DaskExecutor(dask_local, scheduler)
+        return DaskExecutor(dask_local, scheduler, dashboard=True)
     return LocalExecutor(jobs)
 
 

@@ -33,7 +33,6 @@ from cosim.campaign.executors import LocalExecutor, WorkerLost
 from cosim.campaign.spec import Campaign, Case
 from cosim.campaign.store import (
     MANIFEST,
-    FolderLock,
     commit_run,
     is_finished,
     metrics_row,
@@ -43,7 +42,12 @@ from cosim.campaign.store import (
 )
 from cosim.campaign.worker import execute_case, failure_payload
 from cosim.errors import ConfigError, CosimError
-from cosim.results.files import write_json_atomic
+from cosim.results.files import (
+    FolderLock,
+    ensure_writable_folder,
+    remove_stale_temp_files,
+    write_json_atomic,
+)
 from cosim.sim.fmus import build_fmus
 
 
@@ -80,7 +84,7 @@ def run_campaign(
     jobs: int | None = None,
     resume: bool = False,
     retry_failed: bool = False,
-    figures: bool | None = None,
+    overwrite: bool = False,
     progress: Progress | None = None,
 ) -> CampaignResult:
     """Run every case of ``campaign`` into ``out_dir`` (see the module docstring).
@@ -93,8 +97,8 @@ def run_campaign(
         Continue a campaign in ``out_dir``: finished runs are kept, the others run.
     retry_failed : bool
         With ``resume``, also rerun the cases recorded as failed.
-    figures : bool, optional
-        Per-run PNG figures; default the campaign's ``figures``.
+    overwrite : bool
+        Clear a previous campaign's folder first (not with ``resume``).
     progress : callable, optional
         ``progress(finished, failed, total, running)`` after each change.
 
@@ -102,12 +106,15 @@ def run_campaign(
     the result then has ``interrupted=True``.
     """
     out_dir = Path(out_dir)
-    prepare_out_dir(campaign, out_dir, resume)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    run = _CampaignRun(campaign, out_dir, campaign.spec.figures if figures is None else figures, progress)
+    if retry_failed and not resume:
+        raise ConfigError("--retry-failed reruns the failed runs of a campaign being resumed: it needs --resume")
+    ensure_writable_folder(out_dir)
+    run = _CampaignRun(campaign, out_dir, campaign.spec.figures, progress)
     start = time.perf_counter()
-    with FolderLock(out_dir):
+    with FolderLock(out_dir, "campaign"):
+        prepare_out_dir(campaign, out_dir, resume, overwrite)
         shutil.rmtree(out_dir / "runs" / ".staging", ignore_errors=True)
+        remove_stale_temp_files(out_dir)  # (a parent killed mid-write leaves its temp file; the lock says it is gone)
         write_json_atomic(out_dir / MANIFEST, campaign.manifest())
         todo = run.scan_finished(retry_failed)
         write_runs_table(out_dir, run.rows)

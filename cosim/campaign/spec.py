@@ -27,6 +27,7 @@ is the resolved :class:`~cosim.config.scenario.ScenarioConfig`'s ``run_id()``.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import itertools
 import json
 from dataclasses import dataclass, field
@@ -138,6 +139,10 @@ class Campaign:
     @property
     def name(self) -> str:
         return self.spec.name
+
+    def without_figures(self) -> Campaign:
+        """This campaign with no per-run PNG figures (the runs and their ids are the same)."""
+        return dataclasses.replace(self, spec=self.spec.model_copy(update={"figures": False}))
 
     def manifest(self) -> dict:
         return {

@@ -15,7 +15,6 @@ lock (``flock`` on ``.lock``) keeps two parents off one folder.
 
 from __future__ import annotations
 
-import fcntl
 import json
 import os
 import shutil
@@ -25,10 +24,17 @@ from typing import Any
 
 import pandas as pd
 import pyarrow as pa
+import pyarrow.dataset as ds
+import pyarrow.parquet as pq
 
 from cosim.campaign.spec import Campaign, Case
 from cosim.errors import ConfigError
-from cosim.results.files import write_parquet_atomic
+from cosim.results.files import (
+    LOCK_FILE,
+    apply_umask,
+    clear_run_folder,
+    write_parquet_atomic,
+)
 
 MANIFEST = "campaign.json"
 
@@ -126,6 +132,7 @@ def commit_run(out_dir: Path, run_id: str, files: dict[str, bytes]) -> dict:
             target.write_bytes(data)
         if final.exists():  # an unfinished folder (not made by this module): replace it
             shutil.rmtree(final)
+        apply_umask(staging, directory=True)  # (mkdtemp makes it private)
         os.rename(staging, final)
     finally:
         if staging.exists():
@@ -139,35 +146,22 @@ def write_runs_table(out_dir: Path, rows: dict[int, dict]) -> Path:
     return path
 
 
-class FolderLock:
-    """An exclusive ``flock`` on ``DIR/.lock`` (released by the kernel if the parent dies)."""
+def prepare_out_dir(campaign: Campaign, out_dir: Path, resume: bool, overwrite: bool = False) -> None:
+    """Check ``out_dir`` against the campaign: fresh (or cleared with ``overwrite``), or the same campaign to resume.
 
-    def __init__(self, out_dir: Path) -> None:
-        self.path = Path(out_dir) / ".lock"
-        self.fd: int | None = None
-
-    def __enter__(self) -> "FolderLock":
-        self.fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
-        try:
-            fcntl.flock(self.fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            os.close(self.fd)
-            raise ConfigError(f"{self.path.parent}: another campaign is running in this folder") from None
-        return self
-
-    def __exit__(self, *exc) -> None:
-        if self.fd is not None:
-            fcntl.flock(self.fd, fcntl.LOCK_UN)
-            os.close(self.fd)
-
-
-def prepare_out_dir(campaign: Campaign, out_dir: Path, resume: bool) -> None:
-    """Check ``out_dir`` against the campaign (fresh, or the same campaign to resume)."""
+    Call it holding the folder's :class:`~cosim.results.files.FolderLock`.
+    """
     out_dir = Path(out_dir)
     manifest = out_dir / MANIFEST
+    if overwrite:
+        if resume:
+            raise ConfigError("--overwrite and --resume exclude each other: one clears the folder, the other continues it")
+        clear_run_folder(out_dir)
+        return
     if manifest.is_file():
         if not resume:
-            raise ConfigError(f"{out_dir}: already holds a campaign ({MANIFEST}); pass --resume to continue it, or choose another --out")
+            raise ConfigError(f"{out_dir}: already holds a campaign ({MANIFEST}); pass --resume to continue it, "
+                              "--overwrite to start again, or choose another --out")
         try:
             old = json.loads(manifest.read_text())
         except json.JSONDecodeError as exc:
@@ -181,6 +175,21 @@ def prepare_out_dir(campaign: Campaign, out_dir: Path, resume: bool) -> None:
                 "resume it with the same campaign file, or choose another --out")
     elif (out_dir / "runs").is_dir() and any((out_dir / "runs").iterdir()) and not resume:
         raise ConfigError(f"{out_dir}: has a runs/ folder but no {MANIFEST}; choose another --out")
+    elif not resume and any(p.name != LOCK_FILE for p in out_dir.iterdir()):
+        raise ConfigError(f"{out_dir}: not empty and not a campaign folder; choose another --out")
+
+
+def timeseries_dataset(out_dir: Path):
+    """Every finished run's ``timeseries.parquet`` as one ``pyarrow.dataset`` (its swept values are columns).
+
+    Runs with other signals (another number of vehicles) are read with the union
+    of their columns, missing ones null.
+    """
+    files = sorted(str(p) for p in Path(out_dir).glob("runs/*/timeseries.parquet"))
+    if not files:
+        raise ConfigError(f"{out_dir}: no run has a timeseries.parquet yet")
+    schema = pa.unify_schemas([pq.read_schema(f) for f in files], promote_options="permissive")
+    return ds.dataset(files, schema=schema, format="parquet")
 
 
 def read_runs(out_dir: Path):
@@ -188,7 +197,11 @@ def read_runs(out_dir: Path):
     path = Path(out_dir) / RUNS_TABLE
     if not path.is_file():
         raise ConfigError(f"{out_dir}: no {RUNS_TABLE}; run `cosim campaign ... --out {out_dir}` first")
-    return pd.read_parquet(path)
+    try:
+        return pd.read_parquet(path)
+    except (OSError, pa.ArrowException, ValueError) as exc:
+        raise ConfigError(f"{path}: not a readable Parquet file ({type(exc).__name__}: {exc}); "
+                          f"rebuild it with `cosim campaign ... --resume --out {out_dir}`") from None
 
 
 def read_manifest(out_dir: Path) -> dict:

@@ -13,9 +13,12 @@ import time
 import traceback
 from pathlib import Path
 
+import pyarrow as pa
+import pyarrow.parquet as pq
+
 from cosim.config.scenario import validate_scenario
 from cosim.loop.run import run_scenario
-from cosim.results.files import jsonable, write_json_atomic
+from cosim.results.files import jsonable, write_json_atomic, write_parquet_atomic
 from cosim.sim.fmus import locate_fmus
 
 _FMU_CACHE: dict[str, dict] = {}
@@ -38,6 +41,7 @@ def execute_case(task: dict) -> dict:
             if version not in _FMU_CACHE:
                 _FMU_CACHE[version] = locate_fmus(version)
             metrics = run_scenario(cfg, tmp, _FMU_CACHE[version], figures=task.get("figures", True))
+            tag_timeseries(tmp / "timeseries.parquet", task)
         except Exception as exc:  # noqa: BLE001 - a failed run is recorded, never raised
             metrics = failure_metrics(task, exc)
         metrics["campaign"] = {"case": task["case"], "values": task["values"], "run_wall_s": time.perf_counter() - start}
@@ -45,6 +49,24 @@ def execute_case(task: dict) -> dict:
         return {"run_id": task["run_id"], "files": {str(p.relative_to(tmp)): p.read_bytes() for p in sorted(tmp.rglob("*")) if p.is_file()}}
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def tag_timeseries(path: Path, task: dict) -> None:
+    """Add the case's identity and swept values to its timeseries as constant columns.
+
+    Then one query over every run's ``timeseries.parquet`` (:func:`cosim.campaign.store.timeseries_dataset`,
+    or DuckDB's ``read_parquet('runs/*/timeseries.parquet')``) can group by the swept values.
+    A swept path that is also a recorded column is prefixed ``param.``.
+    """
+    if not path.is_file():
+        return
+    table = pq.read_table(path)
+    rows = table.num_rows
+    constants = {"run_id": task["run_id"], "case": task["case"], **task["values"]}
+    for name, value in constants.items():
+        column = name if name not in table.column_names else f"param.{name}"
+        table = table.append_column(column, pa.array([value] * rows))
+    write_parquet_atomic(path, table, task["run_id"])
 
 
 def failure_metrics(task: dict, exc: BaseException) -> dict:

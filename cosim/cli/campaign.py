@@ -7,6 +7,7 @@ imports, the report 0.6 s for matplotlib and pandas; ``python -X importtime``).
 
 from __future__ import annotations
 
+import importlib.util
 from pathlib import Path
 from typing import Optional
 
@@ -22,14 +23,10 @@ from rich.progress import (
     TimeRemainingColumn,
 )
 
-from cosim.errors import PROJECT_ERRORS
+from cosim.cli.common import fail
+from cosim.errors import PROJECT_ERRORS, ConfigError
 
 console = Console()
-
-
-def _fail(exc: Exception) -> None:
-    console.print(f"[red]error:[/red] {escape(str(exc))}", highlight=False)
-    raise typer.Exit(2) from None
 
 
 def campaign_command(
@@ -42,6 +39,7 @@ def campaign_command(
     retry_failed: bool = typer.Option(False, "--retry-failed", help="With --resume, also rerun the runs recorded as failed."),
     set_: list[str] = typer.Option([], "--set", help="Extra fixed override for every case: dotted.path=YAML_VALUE (repeatable)."),
     no_figures: bool = typer.Option(False, "--no-figures", help="Skip each run's PNG figures."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Clear a previous campaign in --out and start again."),
     dry_run: bool = typer.Option(False, "--dry-run", help="Validate and list the cases; run nothing."),
 ) -> None:
     """Run every case of a campaign; write DIR/runs.parquet and DIR/runs/<id>/.
@@ -56,8 +54,12 @@ def campaign_command(
 
     try:
         spec = load_campaign(campaign, set_)
+        if retry_failed and not resume:
+            raise ConfigError("--retry-failed reruns the failed runs of a campaign being resumed: it needs --resume")
     except PROJECT_ERRORS as exc:
-        _fail(exc)
+        raise fail(exc) from None
+    if no_figures:
+        spec = spec.without_figures()
     out_dir = out or Path("results") / "campaigns" / spec.name
     axes = ", ".join(f"{p} ({len(v)})" for p, v in spec.axes.items())
     console.print(f"campaign [bold]{escape(spec.name)}[/bold]: {len(spec.cases)} runs over {escape(axes)} -> {out_dir}", highlight=False)
@@ -72,14 +74,17 @@ def campaign_command(
             from cosim.campaign.executors import make_executor
 
             executor = make_executor(jobs, dask_local, scheduler)
-            console.print(f"Dask: {executor.workers} worker thread(s)", highlight=False)
+            link = executor.dashboard_link
+            if link and importlib.util.find_spec("bokeh") is None:  # distributed serves the dashboard with bokeh only
+                link += " (install bokeh to see it)"
+            console.print(f"Dask: {executor.workers} worker thread(s)" + (f"; dashboard {link}" if link else ""), highlight=False)
         else:
             from cosim.campaign.executors import LocalExecutor, default_jobs
 
             executor = LocalExecutor(jobs if jobs is not None else default_jobs())
             console.print(f"local: {executor.workers} worker process(es)", highlight=False)
     except PROJECT_ERRORS as exc:
-        _fail(exc)
+        raise fail(exc) from None
 
     columns = (TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
                TextColumn("[red]{task.fields[failed]} failed[/red]"), TextColumn("{task.fields[running]} running"),
@@ -92,10 +97,10 @@ def campaign_command(
                 progress.update(task, completed=finished, total=total, failed=failed, running=running)
 
             result = run_campaign(spec, out_dir, executor, resume=resume, retry_failed=retry_failed,
-                                  figures=False if no_figures else None, progress=tick)
+                                  overwrite=overwrite, progress=tick)
     except PROJECT_ERRORS as exc:
         executor.close(cancel=True)
-        _fail(exc)
+        raise fail(exc) from None
     finally:
         try:
             executor.close()
@@ -127,5 +132,5 @@ def report_command(
     try:
         path = write_report(directory, x=x, y=y, line=line, worst=worst)
     except PROJECT_ERRORS as exc:
-        _fail(exc)
+        raise fail(exc) from None
     console.print(f"wrote {path} and {directory}/figures/", highlight=False)

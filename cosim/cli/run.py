@@ -22,6 +22,7 @@ from rich.progress import (
 )
 from rich.table import Table
 
+from cosim.cli.common import fail
 from cosim.config.base import SCENARIO_PACKAGE, shipped_names
 from cosim.errors import PROJECT_ERRORS
 
@@ -37,7 +38,7 @@ SUMMARY_KEYS = (
     ("closed_loop_cost", "closed-loop cost (17)"),
     ("solve_ms_p50", "solve p50 [ms]"),
     ("step_ms_p50", "step p50 [ms]"),
-    ("realtime_factor", "realtime factor"),
+    ("realtime_factor", "realtime factor (simulated s / controller wall s)"),
     ("solver_fallbacks", "solver fallbacks"),
     ("stale_rounds", "stale rounds"),
 )
@@ -63,26 +64,7 @@ def summary_table(metrics: dict, title: str) -> Table:
     return table
 
 
-def run_command(
-    scenario: str = typer.Argument("docking", help=f"A shipped scenario ({', '.join(shipped_names(SCENARIO_PACKAGE))}) or a YAML path."),
-    out: Optional[Path] = typer.Option(None, "--out", help="Output folder (default results/<scenario>-<run id>)."),
-    duration: Optional[float] = typer.Option(None, "--duration", help="Simulated seconds (overrides duration_s)."),
-    set_: list[str] = typer.Option([], "--set", help="Override a field: dotted.path=YAML_VALUE (repeatable)."),
-    no_figures: bool = typer.Option(False, "--no-figures", help="Skip the PNG figures."),
-) -> None:
-    """Run one scenario: plant FMUs <-> DMPC agents through the master."""
-    from cosim.config.scenario import load_scenario
-    from cosim.loop.run import run_scenario
-    from cosim.sim.fmus import locate_fmus
-
-    try:
-        cfg = load_scenario(scenario, set_, duration)
-        fmus = locate_fmus(cfg.plant.fmi_version)
-    except PROJECT_ERRORS as exc:
-        console.print(f"[red]error:[/red] {exc}", highlight=False)
-        raise typer.Exit(2) from None
-    out_dir = out or Path("results") / f"{cfg.name}-{cfg.run_id()}"
-    console.print(f"scenario [bold]{cfg.name}[/bold] ({cfg.controller.mode}, backend {cfg.controller.backend}), run id {cfg.run_id()} -> {out_dir}")
+def _run_with_progress(run_scenario, cfg, out_dir: Path, fmus: dict, figures: bool) -> dict:
     with Progress(TextColumn("simulating"), BarColumn(), TextColumn("{task.completed}/{task.total} steps"),
                   TimeElapsedColumn(), TimeRemainingColumn(), console=console, transient=True) as progress:
         task = progress.add_task("run", total=None)
@@ -90,11 +72,33 @@ def run_command(
         def tick(done: int, total: int) -> None:
             progress.update(task, completed=done, total=total)
 
-        try:
-            metrics = run_scenario(cfg, out_dir, fmus, progress=tick, figures=not no_figures)
-        except PROJECT_ERRORS as exc:
-            console.print(f"[red]error:[/red] {exc}", highlight=False)
-            raise typer.Exit(2) from None
+        return run_scenario(cfg, out_dir, fmus, progress=tick, figures=figures)
+
+
+def run_command(
+    scenario: str = typer.Argument("docking", help=f"A shipped scenario ({', '.join(shipped_names(SCENARIO_PACKAGE))}) or a YAML path."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Output folder (default results/<scenario>-<run id>)."),
+    duration: Optional[float] = typer.Option(None, "--duration", help="Simulated seconds (overrides duration_s)."),
+    set_: list[str] = typer.Option([], "--set", help="Override a field: dotted.path=YAML_VALUE (repeatable)."),
+    no_figures: bool = typer.Option(False, "--no-figures", help="Skip the PNG figures."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace a previous run's files in --out (default: refuse a non-empty folder)."),
+) -> None:
+    """Run one scenario: plant FMUs <-> DMPC agents through the master."""
+    from cosim.config.scenario import load_scenario
+    from cosim.loop.run import run_scenario
+    from cosim.results.files import OutputFolder
+    from cosim.sim.fmus import locate_fmus
+
+    try:
+        cfg = load_scenario(scenario, set_, duration)
+        fmus = locate_fmus(cfg.plant.fmi_version)
+        out_dir = out or Path("results") / f"{cfg.name}-{cfg.run_id()}"
+        with OutputFolder(out_dir, overwrite):
+            console.print(f"scenario [bold]{cfg.name}[/bold] ({cfg.controller.mode}, backend {cfg.controller.backend}), "
+                          f"run id {cfg.run_id()} -> {out_dir}")
+            metrics = _run_with_progress(run_scenario, cfg, out_dir, fmus, not no_figures)
+    except PROJECT_ERRORS as exc:
+        raise fail(exc) from None
     console.print(summary_table(metrics, f"{cfg.name} — {cfg.controller.mode}"))
     if metrics.get("error"):
         console.print(f"[red]run stopped:[/red] {metrics['error']} (recorded data kept in {out_dir})", highlight=False)

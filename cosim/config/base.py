@@ -9,6 +9,7 @@ expected; nothing is written before a config is valid.
 
 from __future__ import annotations
 
+import difflib
 from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, TypeVar
@@ -21,20 +22,48 @@ from links.errors import format_validation_error
 
 
 class StrictModel(BaseModel):
-    """Frozen; an unknown field is an error (a misspelt key never passes silently)."""
+    """Frozen; an unknown field is an error (a misspelt key never passes silently); every number is finite.
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    (NaN and infinity pass YAML as ``.nan`` / ``.inf``; no field of a scenario,
+    HIL or campaign file means anything with them.)
+    """
+
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 Model = TypeVar("Model", bound=BaseModel)
 
 
 def validate(model: type[Model], data: Any, source: str) -> Model:
-    """``model`` validated from ``data``; errors name ``source``, the field path and the problem."""
+    """``model`` validated from ``data``; errors name ``source``, the field path and the problem.
+
+    An unknown field gets the nearest known ones as a suggestion.
+    """
     try:
         return model.model_validate(data)
     except ValidationError as exc:
-        raise ConfigError(format_validation_error(exc, source)) from None
+        message = format_validation_error(exc, source)
+        hints = [hint for err in exc.errors() if err["type"] == "extra_forbidden" if (hint := _field_hint(model, err["loc"]))]
+        raise ConfigError("\n".join([message, *hints])) from None
+
+
+def _field_hint(model: type[BaseModel], loc: tuple) -> str | None:
+    """'did you mean ...' for an unknown field at ``loc`` of ``model`` (None if nothing is close)."""
+    fields: dict = model.model_fields
+    for part in loc[:-1]:
+        field = fields.get(part) if isinstance(part, str) else None
+        if field is None:
+            continue  # a list index or a named list item: the same model below it
+        inner = [a for a in getattr(field.annotation, "__args__", ()) if isinstance(a, type)] + [field.annotation]
+        sub = next((t for t in inner if isinstance(t, type) and issubclass(t, BaseModel)), None)
+        if sub is None:
+            return None
+        fields = sub.model_fields
+    close = difflib.get_close_matches(str(loc[-1]), list(fields), n=3, cutoff=0.6)
+    if not close:
+        return None
+    where = ".".join(str(p) for p in loc)
+    return f"  {where}: did you mean {' or '.join(repr(c) for c in close)}?"
 
 
 def sized(n: int, meaning: str, lower: float | None = None, strict: bool = False):
@@ -77,14 +106,20 @@ def resolve_named_file(name_or_path: str | Path, package: str, kind: str) -> Pat
         return path
     shipped = shipped_names(package)
     if str(name_or_path) not in shipped:
-        raise ConfigError(f"unknown {kind} {str(name_or_path)!r}; shipped {kind}s: {', '.join(shipped)}")
+        close = difflib.get_close_matches(str(name_or_path), shipped, n=1)
+        hint = f"did you mean {close[0]!r}? " if close else ""
+        raise ConfigError(f"unknown {kind} {str(name_or_path)!r}; {hint}shipped {kind}s: {', '.join(shipped)}")
     return Path(str(resources.files(package) / f"{name_or_path}.yaml"))
 
 
 def read_yaml(path: Path) -> dict:
     """A YAML mapping from ``path``; a parse error names the file and line."""
     try:
-        data = yaml.safe_load(Path(path).read_text())
+        data = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not a UTF-8 text file (byte {exc.start}: {exc.reason})") from None
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read: {exc.strerror}") from None
     except yaml.YAMLError as exc:
         raise ConfigError(f"{path}: invalid YAML: {exc}") from None
     if not isinstance(data, dict):

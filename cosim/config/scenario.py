@@ -205,6 +205,9 @@ class ScenarioConfig(StrictModel):
         ratio = self.controller.dt / self.plant.step_s
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
             raise ValueError(f"plant.step_s: {self.plant.step_s} s does not divide controller.dt = {self.controller.dt} s")
+        if self.control_steps() < 1:
+            raise ValueError(f"duration_s: {self.duration_s:g} s is shorter than one control period "
+                             f"(controller.dt = {self.controller.dt:g} s): the run would have no step")
         return self
 
     def _check_network(self, vehicles: set[str]) -> None:

@@ -369,7 +369,7 @@ class HilRun:
             metrics["emulator_exit_code"] = child_code
         if loop is not None and rows:
             metrics.update({k: v for k, v in loop_metrics(cfg, loop).items() if k not in metrics})
-            write_parquet_atomic(self.out_dir / "timeseries.parquet", columns_to_table(loop.recorder.columns))
+            write_parquet_atomic(self.out_dir / "timeseries.parquet", columns_to_table(loop.recorder.columns), cfg.run_id())
         metrics["logs"] = self._logs()
         metrics["config"] = cfg.model_dump(mode="json")
         write_json_atomic(self.out_dir / "metrics.json", metrics)

@@ -81,10 +81,10 @@ def run_scenario(cfg: ScenarioConfig, out_dir: Path, fmu_paths: dict, progress=N
         metrics["telemetry_failures"] = observers[0].failures
     metrics["config"] = cfg.model_dump(mode="json")
     if rec.rows:
-        write_parquet_atomic(out_dir / "timeseries.parquet", columns_to_table(rec.columns))
+        write_parquet_atomic(out_dir / "timeseries.parquet", columns_to_table(rec.columns), cfg.run_id())
     events = transport.events_table()
     if events is not None:
-        write_parquet_atomic(out_dir / "events.parquet", events)
+        write_parquet_atomic(out_dir / "events.parquet", events, cfg.run_id())
     write_json_atomic(out_dir / "metrics.json", metrics)
     if figures and rec.rows:
         node_names = {i: n for n, i in cfg.vehicle_ids().items()}

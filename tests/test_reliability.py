@@ -1,0 +1,184 @@
+"""Hostile and careless use (issue 17): each numbered case reproduced, then held.
+
+Every test here first reproduced its failure on the code before the fix (a
+traceback, a lost file, a silently accepted value) and asserts the behaviour
+a user should get: a one-line error and exit status 2 before anything runs,
+or nothing recorded lost.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import stat
+
+import pyarrow.parquet as pq
+import pytest
+from typer.testing import CliRunner
+
+from cosim.campaign.runner import run_campaign
+from cosim.campaign.spec import campaign_from_dict
+from cosim.campaign.store import timeseries_dataset
+from cosim.cli.app import app
+from cosim.config.scenario import load_scenario
+from cosim.errors import ConfigError
+from cosim.results.files import OutputFolder, current_umask
+
+runner = CliRunner()
+SHORT = ["--duration", "0.1", "--no-figures", "--set", "controller.N=5", "--set", "controller.backend=ipopt"]
+
+
+def cosim(*args: str):
+    result = runner.invoke(app, list(args))
+    return result.exit_code, result.stdout, result.stderr
+
+
+def one_line_error(stderr: str) -> str:
+    lines = [line for line in stderr.splitlines() if line.strip()]
+    assert lines and lines[0].startswith("error: "), stderr
+    assert "Traceback" not in stderr
+    return lines[0]
+
+
+# -- 5: non-finite numbers ---------------------------------------------------------
+
+
+@pytest.mark.parametrize("override", ["controller.dt=.inf", "duration_s=.inf", "controller.kappa=.nan",
+                                      "vehicles.v1.x0=[.nan,0,0,0,0,0]", "plant.vehicle.current_ne=[.inf,0]"])
+def test_non_finite_values_are_config_errors_naming_the_field(override):
+    field = override.split("=")[0].replace("vehicles.v1", "vehicles.0")
+    with pytest.raises(ConfigError, match="finite number") as info:
+        load_scenario("docking", [override])
+    assert field.split(".")[0] in str(info.value)
+
+
+def test_run_with_an_infinite_duration_exits_2_before_running(tmp_path):
+    code, _, err = cosim("run", "docking", "--set", "duration_s=.inf", "--out", str(tmp_path / "out"))
+    assert code == 2 and "duration_s" in one_line_error(err)
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_campaign_with_an_infinite_value_is_refused_before_anything_runs(tmp_path):
+    spec = {"name": "inf", "base": "docking", "set": {"duration_s": 0.1}, "sweep": {"axes": {"controller.dt": [0.05, float("inf")]}}}
+    with pytest.raises(ConfigError, match="controller.dt = inf.*finite"):
+        campaign_from_dict(spec)
+
+
+# -- 6, 8: output folders ----------------------------------------------------------
+
+
+def test_an_existing_file_as_out_is_refused_before_the_run(tmp_path):
+    target = tmp_path / "a_file"
+    target.write_text("keep me")
+    code, _, err = cosim("run", "docking", *SHORT, "--out", str(target))
+    assert code == 2 and "not a folder" in one_line_error(err)
+    assert target.read_text() == "keep me"
+
+
+def test_a_run_folder_holds_one_run(tmp_path):
+    out = tmp_path / "run"
+    assert cosim("run", "docking", *SHORT, "--out", str(out), "--set", "network.preset=ideal")[0] == 0
+    assert (out / "events.parquet").exists()
+    code, _, err = cosim("run", "docking", *SHORT, "--out", str(out))
+    assert code == 2 and "--overwrite" in one_line_error(err)
+    assert (out / "events.parquet").exists()  # refused: nothing touched
+    assert cosim("run", "docking", *SHORT, "--out", str(out), "--overwrite")[0] == 0
+    assert not (out / "events.parquet").exists()  # the previous run's files are gone, not mixed in
+    assert json.loads((out / "metrics.json").read_text())["config"]["network"]["preset"] is None
+
+
+def test_overwrite_clears_only_a_run_folder(tmp_path):
+    (tmp_path / "notes.txt").write_text("mine")
+    with pytest.raises(ConfigError, match="not a run folder"):
+        with OutputFolder(tmp_path, overwrite=True):
+            pass
+    assert (tmp_path / "notes.txt").read_text() == "mine"
+
+
+def test_one_writer_per_output_folder(tmp_path):
+    with OutputFolder(tmp_path / "out"):
+        with pytest.raises(ConfigError, match="another run is writing"):
+            with OutputFolder(tmp_path / "out"):
+                pass
+
+
+# -- 7: one-line errors where tracebacks were --------------------------------------
+
+
+def test_a_scenario_file_that_is_not_utf8_is_a_one_line_error(tmp_path):
+    path = tmp_path / "latin1.yaml"
+    path.write_bytes("name: caf\xe9\n".encode("latin-1"))
+    code, _, err = cosim("run", str(path))
+    assert code == 2 and "not a UTF-8 text file" in one_line_error(err)
+
+
+def test_report_on_a_corrupted_runs_table_is_a_one_line_error(tmp_path):
+    (tmp_path / "campaign.json").write_text(json.dumps({"name": "x", "axes": [], "cases": []}))
+    (tmp_path / "runs.parquet").write_bytes(b"PAR1 this is not parquet")
+    code, _, err = cosim("report", str(tmp_path))
+    assert code == 2 and "runs.parquet" in one_line_error(err)
+
+
+# -- 9, 10: validation gaps ---------------------------------------------------------
+
+
+def test_a_duration_shorter_than_one_control_period_is_refused(tmp_path):
+    code, _, err = cosim("run", "docking", "--duration", "0.01", "--out", str(tmp_path / "out"))
+    assert code == 2 and "shorter than one control period" in one_line_error(err)
+    assert not (tmp_path / "out").exists()
+
+
+def test_retry_failed_needs_resume(tmp_path):
+    code, _, err = cosim("campaign", "smoke", "--retry-failed", "--out", str(tmp_path / "out"))
+    assert code == 2 and "--resume" in one_line_error(err)
+
+
+# -- 12 and results: modes, metadata, one dataset -------------------------------------
+
+
+def test_results_follow_the_umask_and_carry_run_id_and_units(tmp_path):
+    out = tmp_path / "run"
+    assert cosim("run", "docking", *SHORT, "--out", str(out), "--set", "network.preset=ideal")[0] == 0
+    expected = 0o666 & ~current_umask()
+    for name in ("metrics.json", "timeseries.parquet", "events.parquet"):
+        assert stat.S_IMODE(os.stat(out / name).st_mode) == expected, name
+    run_id = json.loads((out / "metrics.json").read_text())["run_id"]
+    for name in ("timeseries.parquet", "events.parquet"):
+        schema = pq.read_schema(out / name)
+        assert schema.metadata[b"run_id"].decode() == run_id
+    schema = pq.read_schema(out / "timeseries.parquet")
+    units = json.loads(schema.metadata[b"units"])
+    assert units["v1.N"] == "m" and units["v1.psi"] == "rad" and units["v2.tau_N"] == "N m" and units["time_s"] == "s"
+    assert schema.field("v1.r").metadata[b"unit"] == b"rad/s"
+    assert pq.read_schema(out / "events.parquet").field("time_ns").metadata[b"unit"] == b"ns"
+
+
+def test_one_dataset_reads_every_run_of_a_campaign_with_its_swept_values(tmp_path, built_fmus):
+    spec = {"name": "ds", "base": "docking", "figures": False,
+            "set": {"duration_s": 0.1, "controller.N": 5, "controller.backend": "ipopt"},
+            "sweep": {"axes": {"controller.L": [1, 2]}}}
+    campaign = campaign_from_dict(spec)
+    run_campaign(campaign, tmp_path / "c", jobs=1)
+    table = timeseries_dataset(tmp_path / "c").to_table()
+    assert sorted(set(table["controller.L"].to_pylist())) == [1, 2]
+    assert set(table["run_id"].to_pylist()) == {c.run_id for c in campaign.cases}
+    assert table.num_rows == 2 * 2  # two steps per run
+    mode = stat.S_IMODE(os.stat(tmp_path / "c" / "runs" / campaign.cases[0].run_id).st_mode)
+    assert mode == 0o777 & ~current_umask()
+
+
+# -- the CLI a user expects --------------------------------------------------------------
+
+
+def test_version_help_units_suggestions_and_schema(tmp_path):
+    code, out, _ = cosim("--version")
+    assert code == 0 and out.startswith("cosim (dock-cosim) ")
+    code, out, _ = cosim("fmu", "simulate", "--help")
+    assert "Stop time [s]" in out  # units in brackets survive the help formatter
+    code, _, err = cosim("run", "docking", "--set", "controller.bakend=ipopt")
+    assert code == 2 and "did you mean 'backend'" in err
+    code, _, err = cosim("run", "dockign")
+    assert code == 2 and "did you mean 'docking'" in one_line_error(err)
+    code, _, _ = cosim("config", "schema", "scenario", "--out", str(tmp_path / "s.json"))
+    schema = json.loads((tmp_path / "s.json").read_text())
+    assert code == 0 and "controller" in schema["properties"] and schema["additionalProperties"] is False
