@@ -10,7 +10,12 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import stat
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import pyarrow.parquet as pq
 import pytest
@@ -23,6 +28,8 @@ from cosim.cli.app import app
 from cosim.config.scenario import load_scenario
 from cosim.errors import ConfigError
 from cosim.results.files import OutputFolder, current_umask
+from links.mavlink.connection import free_ports
+from links.mavlink.endpoint import MavlinkEndpoint
 
 runner = CliRunner()
 SHORT = ["--duration", "0.1", "--no-figures", "--set", "controller.N=5", "--set", "controller.backend=ipopt"]
@@ -182,3 +189,33 @@ def test_version_help_units_suggestions_and_schema(tmp_path):
     code, _, _ = cosim("config", "schema", "scenario", "--out", str(tmp_path / "s.json"))
     schema = json.loads((tmp_path / "s.json").read_text())
     assert code == 0 and "controller" in schema["properties"] and schema["additionalProperties"] is False
+
+
+# -- 1, 2: signals ---------------------------------------------------------------------
+
+COSIM = str(Path(sys.executable).with_name("cosim"))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("signals", [(signal.SIGINT,), (signal.SIGTERM,), (signal.SIGINT, signal.SIGINT)])
+def test_a_signal_stops_a_run_as_interrupted_and_a_second_never_loses_the_record(tmp_path, signals):
+    """IPOPT's solves take most of the step: the signal lands in one (CasADi swallowed it before)."""
+    port = free_ports("127.0.0.1")[0]
+    out = tmp_path / "run"
+    with MavlinkEndpoint(f"udpin:127.0.0.1:{port}", source_system=254) as gcs:
+        proc = subprocess.Popen([COSIM, "run", "paper_table1", "--duration", "60", "--no-figures", "--out", str(out),
+                                 "--set", "controller.backend=ipopt",
+                                 "--set", f"telemetry={{connection: 'udpout:127.0.0.1:{port}'}}"],
+                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        # telemetry comes from inside the control loop: once it arrives, the loop is running
+        first = gcs.recv(["LOCAL_POSITION_NED"], timeout_s=60)
+        assert first is not None, "the run never reached its control loop"
+        for sig in signals:
+            proc.send_signal(sig)
+            time.sleep(0.05)
+        text, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 130, text
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["status"] == "interrupted" and "interrupted" in metrics["error"], metrics["error"]
+    steps = pq.read_table(out / "timeseries.parquet").num_rows
+    assert 0 < steps < 1200  # it stopped early, and what ran is recorded

@@ -51,6 +51,7 @@ def campaign_command(
     """
     from cosim.campaign.runner import run_campaign
     from cosim.campaign.spec import load_campaign
+    from cosim.loop.shutdown import Shutdown
 
     try:
         spec = load_campaign(campaign, set_)
@@ -90,7 +91,8 @@ def campaign_command(
                TextColumn("[red]{task.fields[failed]} failed[/red]"), TextColumn("{task.fields[running]} running"),
                TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn())
     try:
-        with Progress(*columns, console=console) as progress:
+        # (SIGTERM stops a campaign like Ctrl-C: workers cancelled, the finished runs and the table kept)
+        with Shutdown(), Progress(*columns, console=console) as progress:
             task = progress.add_task("runs", total=len(spec.cases), failed=0, running=0)
 
             def tick(finished: int, failed: int, total: int, running: int) -> None:

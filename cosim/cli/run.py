@@ -64,7 +64,9 @@ def summary_table(metrics: dict, title: str) -> Table:
     return table
 
 
-def _run_with_progress(run_scenario, cfg, out_dir: Path, fmus: dict, figures: bool) -> dict:
+def _run_with_progress(cfg, out_dir: Path, fmus: dict, figures: bool, shutdown) -> dict:
+    from cosim.loop.run import run_scenario
+
     with Progress(TextColumn("simulating"), BarColumn(), TextColumn("{task.completed}/{task.total} steps"),
                   TimeElapsedColumn(), TimeRemainingColumn(), console=console, transient=True) as progress:
         task = progress.add_task("run", total=None)
@@ -72,7 +74,7 @@ def _run_with_progress(run_scenario, cfg, out_dir: Path, fmus: dict, figures: bo
         def tick(done: int, total: int) -> None:
             progress.update(task, completed=done, total=total)
 
-        return run_scenario(cfg, out_dir, fmus, progress=tick, figures=figures)
+        return run_scenario(cfg, out_dir, fmus, progress=tick, figures=figures, shutdown=shutdown)
 
 
 def run_command(
@@ -85,7 +87,7 @@ def run_command(
 ) -> None:
     """Run one scenario: plant FMUs <-> DMPC agents through the master."""
     from cosim.config.scenario import load_scenario
-    from cosim.loop.run import run_scenario
+    from cosim.loop.shutdown import EXIT_SIGNAL, Shutdown
     from cosim.results.files import OutputFolder
     from cosim.sim.fmus import locate_fmus
 
@@ -93,14 +95,16 @@ def run_command(
         cfg = load_scenario(scenario, set_, duration)
         fmus = locate_fmus(cfg.plant.fmi_version)
         out_dir = out or Path("results") / f"{cfg.name}-{cfg.run_id()}"
-        with OutputFolder(out_dir, overwrite):
+        with OutputFolder(out_dir, overwrite), Shutdown() as shutdown:
             console.print(f"scenario [bold]{cfg.name}[/bold] ({cfg.controller.mode}, backend {cfg.controller.backend}), "
                           f"run id {cfg.run_id()} -> {out_dir}")
-            metrics = _run_with_progress(run_scenario, cfg, out_dir, fmus, not no_figures)
+            metrics = _run_with_progress(cfg, out_dir, fmus, not no_figures, shutdown)
     except PROJECT_ERRORS as exc:
         raise fail(exc) from None
+    except KeyboardInterrupt:  # before the loop started, or while drawing the figures (the data is written)
+        raise fail("interrupted", EXIT_SIGNAL) from None
     console.print(summary_table(metrics, f"{cfg.name} — {cfg.controller.mode}"))
     if metrics.get("error"):
         console.print(f"[red]run stopped:[/red] {metrics['error']} (recorded data kept in {out_dir})", highlight=False)
-        raise typer.Exit(1)
+        raise typer.Exit(EXIT_SIGNAL if metrics["status"] == "interrupted" else 1)
     console.print(f"wrote {out_dir}/metrics.json, timeseries.parquet, figures/")

@@ -199,11 +199,18 @@ class ControlLoop:
         Stop rules; default none.
     observers : iterable of callables
         Called after every recorded step with ``(t_ns, states)`` (telemetry).
+    interrupted : callable, optional
+        True once a stop was asked for (:class:`cosim.loop.shutdown.Shutdown`). A
+        solver library may swallow the ``KeyboardInterrupt`` of a signal that
+        lands in a solve (CasADi's IPOPT turns it into a failed solve): the
+        step's commands are then not applied and the run ends interrupted.
     """
 
     def __init__(self, controller: Controller, plant: LoopPlant, period_ns: int, pacer: Pacer | None = None,
-                 watchdog: Watchdog | None = None, observers: Iterable[Callable] = ()) -> None:
+                 watchdog: Watchdog | None = None, observers: Iterable[Callable] = (),
+                 interrupted: Callable[[], bool] = lambda: False) -> None:
         self.controller = controller
+        self.interrupted = interrupted
         self.plant = plant
         self.period_ns = period_ns
         self.pacer = pacer or VirtualPacer()
@@ -219,6 +226,8 @@ class ControlLoop:
         start = time.perf_counter()
         taus = self.controller.control(k, t_ns, states)
         step_wall = time.perf_counter() - start
+        if self.interrupted():
+            raise KeyboardInterrupt  # (a solve in this step may have been cut short: its commands are not applied)
         commands = self.plant.apply(t_ns, taus)
         timing = self.pacer.sent(k)
         solve_times = [s for c, n0 in zip(counters, n_solves) for s in c.solve_times_s[n0:]]

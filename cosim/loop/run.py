@@ -16,10 +16,11 @@ from pathlib import Path
 
 from cosim.clock import to_ns
 from cosim.config.scenario import ScenarioConfig
-from cosim.loop.control_loop import ControlLoop, Pacer, Watchdog
+from cosim.loop.control_loop import ControlLoop, LoopOutcome, Pacer, Watchdog
 from cosim.loop.controller import Controller
 from cosim.loop.plants import open_local_plant
 from cosim.loop.problem import build_problem
+from cosim.loop.shutdown import Shutdown
 from cosim.loop.telemetry import TelemetryObserver
 from cosim.loop.transports import Transport
 from cosim.results.figures import run_figures
@@ -32,10 +33,12 @@ from cosim.results.metrics import compute_metrics
 
 
 def scenario_loop(cfg: ScenarioConfig, plant, transport: Transport | None = None, pacer: Pacer | None = None,
-                  watchdog: Watchdog | None = None, observers: Iterable[Callable] = ()) -> ControlLoop:
+                  watchdog: Watchdog | None = None, observers: Iterable[Callable] = (),
+                  shutdown: Shutdown | None = None) -> ControlLoop:
     """The control loop of a scenario around ``plant`` (the controller and transport the config asks for)."""
     controller = Controller(cfg, build_problem(cfg), transport)
-    return ControlLoop(controller, plant, to_ns(cfg.controller.dt), pacer, watchdog, observers)
+    interrupted = (lambda: shutdown.requested) if shutdown is not None and shutdown.mode == "raise" else (lambda: False)
+    return ControlLoop(controller, plant, to_ns(cfg.controller.dt), pacer, watchdog, observers, interrupted)
 
 
 def loop_metrics(cfg: ScenarioConfig, loop: ControlLoop) -> dict:
@@ -50,11 +53,16 @@ def loop_metrics(cfg: ScenarioConfig, loop: ControlLoop) -> dict:
     return out
 
 
-def run_scenario(cfg: ScenarioConfig, out_dir: Path, fmu_paths: dict, progress=None, figures: bool = True) -> dict:
+def run_scenario(cfg: ScenarioConfig, out_dir: Path, fmu_paths: dict, progress=None, figures: bool = True,
+                 shutdown: Shutdown | None = None) -> dict:
     """Run one scenario and write its outputs into ``out_dir``.
 
+    A first signal (``shutdown``, see :mod:`cosim.loop.shutdown`; without one,
+    Ctrl-C) ends the loop; what it recorded is written all the same, with
+    status ``interrupted``, and no later signal interrupts the writing.
     Returns the metrics dict (also written to ``out_dir/metrics.json``).
     """
+    shutdown = shutdown or Shutdown()  # (not entered: no handlers of its own, only the protected writes)
     out_dir = Path(out_dir)
     observers = []
     if cfg.telemetry is not None:
@@ -62,21 +70,39 @@ def run_scenario(cfg: ScenarioConfig, out_dir: Path, fmu_paths: dict, progress=N
         observers.append(TelemetryObserver(cfg.telemetry, [v.name for v in cfg.vehicles], out_dir / "telemetry.tlog"))
     try:
         with open_local_plant(cfg, fmu_paths) as plant:
-            loop = scenario_loop(cfg, plant, observers=observers)
+            loop = scenario_loop(cfg, plant, observers=observers, shutdown=shutdown)
             wall_start = time.perf_counter()
             outcome = loop.run(cfg.control_steps(), progress)
-            wall = time.perf_counter() - wall_start
-            plant_metrics = plant.metrics()  # thruster path: frames_sent, decoded commands, ...
+            with shutdown.protected():
+                wall = time.perf_counter() - wall_start
+                plant_metrics = plant.metrics()  # thruster path: frames_sent, decoded commands, ...
     finally:
-        for observer in observers:
-            observer.close()
+        with shutdown.protected():
+            for observer in observers:
+                observer.close()
+    with shutdown.protected():
+        metrics, events = _write_results(cfg, out_dir, loop, outcome, plant_metrics | {"wall_time_s": wall}, observers)
+    shutdown.data_safe()
+    if figures and loop.recorder.rows:
+        node_names = {i: n for n, i in cfg.vehicle_ids().items()}
+        run_figures(loop.recorder.arrays(), loop.controller.problem, out_dir / "figures", cfg.metrics.dock_radius_m,
+                    events, node_names)
+    return metrics
+
+
+def run_status(outcome: LoopOutcome) -> str:
+    """``ok``, ``interrupted`` (a signal or Ctrl-C) or ``failed`` (an error stopped the loop)."""
+    return "interrupted" if outcome.interrupted else ("failed" if outcome.error else "ok")
+
+
+def _write_results(cfg: ScenarioConfig, out_dir: Path, loop: ControlLoop, outcome: LoopOutcome, extra: dict,
+                   observers: list) -> tuple[dict, object]:
+    """metrics.json, timeseries.parquet and (with a network) events.parquet of a finished loop; the metrics and events."""
     rec, transport = loop.recorder, loop.controller.transport
-    metrics: dict = {"run_id": cfg.run_id(), "scenario": cfg.name, "status": "failed" if outcome.error else "ok",
-                     "error": outcome.error}
+    metrics: dict = {"run_id": cfg.run_id(), "scenario": cfg.name, "status": run_status(outcome), "error": outcome.error}
     metrics.update(loop_metrics(cfg, loop))
-    metrics.update(plant_metrics)
+    metrics.update(extra)
     metrics.update(transport.communication_metrics(max(rec.rows, 1) * cfg.controller.dt))
-    metrics["wall_time_s"] = wall
     if observers:
         metrics["telemetry_failures"] = observers[0].failures
     metrics["config"] = cfg.model_dump(mode="json")
@@ -86,7 +112,4 @@ def run_scenario(cfg: ScenarioConfig, out_dir: Path, fmu_paths: dict, progress=N
     if events is not None:
         write_parquet_atomic(out_dir / "events.parquet", events, cfg.run_id())
     write_json_atomic(out_dir / "metrics.json", metrics)
-    if figures and rec.rows:
-        node_names = {i: n for n, i in cfg.vehicle_ids().items()}
-        run_figures(rec.arrays(), loop.controller.problem, out_dir / "figures", cfg.metrics.dock_radius_m, events, node_names)
-    return metrics
+    return metrics, events
