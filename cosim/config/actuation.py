@@ -37,7 +37,7 @@ from cosim.config.base import StrictModel
 from links.dronecan.bus import CanBusConfig
 from links.dronecan.node import check_esc_indices
 from links.errors import BusError
-from links.mavlink.connection import ConnectionAddress
+from links.mavlink.connection import parse_connection
 
 
 def _check_esc_indices(value: list[int]) -> list[int]:
@@ -57,8 +57,23 @@ class VehicleActuation(StrictModel):
         return None if value is None else _check_esc_indices(value)
 
 
+def _check_connection(value: str) -> str:
+    try:
+        parse_connection(value)
+    except BusError as error:
+        raise ValueError(str(error)) from None
+    return value
+
+
 class MavlinkActuation(StrictModel):
-    """``actuation.mode: mavlink``: MANUAL_CONTROL per vehicle over a loopback UDP pair."""
+    """``actuation.mode: mavlink``: MANUAL_CONTROL per vehicle.
+
+    Without ``autopilots`` (simulation, and ``cosim hil`` in process) each
+    vehicle is an ArduSub-like decoder on a loopback UDP pair. With
+    ``autopilots`` (``cosim hil`` only) each vehicle is an ArduSub autopilot at
+    a mavutil connection string: the controller is its ground station (see
+    :mod:`cosim.hil.ardusub`).
+    """
 
     host: str = "127.0.0.1"
     base_port: int | None = Field(
@@ -66,6 +81,28 @@ class MavlinkActuation(StrictModel):
         description="Vehicle k listens on base_port + k; default: free ports picked at start (parallel runs do not collide).",
     )
     gcs_heartbeat_hz: float = Field(1.0, gt=0)
+    autopilots: dict[str, str] = Field(
+        default_factory=dict,
+        description="cosim hil: vehicle name -> the connection to its ArduSub autopilot, as mavutil takes it "
+                    "(udpin:0.0.0.0:14550, udpout:192.168.2.2:14550, tcp:127.0.0.1:5760, /dev/ttyACM0,115200).",
+    )
+    heartbeat_timeout_s: float = Field(
+        10.0, gt=0, description="Wait this long for each autopilot's HEARTBEAT (a spawned emulator: emulator.startup_timeout_s).",
+    )
+    command_timeout_s: float = Field(5.0, gt=0, description="Wait this long for the mode change and arming to be confirmed.")
+    state_rate_hz: float = Field(50.0, gt=0, description="ATTITUDE and LOCAL_POSITION_NED rate asked of each autopilot.")
+
+    @field_validator("autopilots")
+    @classmethod
+    def _connections(cls, value: dict[str, str]) -> dict[str, str]:
+        for name, connection in value.items():
+            try:
+                _check_connection(connection)
+            except ValueError as error:
+                raise ValueError(f"{name}: {error}") from None
+        if len(set(value.values())) != len(value):
+            raise ValueError(f"every vehicle needs its own autopilot connection, got {value}")
+        return value
 
 
 class ActuationConfig(StrictModel):
@@ -78,6 +115,9 @@ class ActuationConfig(StrictModel):
     esc_indices: list[int] = Field(default_factory=lambda: list(range(THRUSTER_COUNT)))
     priority: int = Field(16, ge=0, le=31, description="DroneCAN transfer priority of the RawCommand frames.")
     esc_status: bool = Field(False, description="ESC endpoints answer each RawCommand with esc.Status.")
+    node_id_allocation: bool = Field(
+        False, description="cosim hil: the controller serves DroneCAN dynamic node-ID requests (ESCs without a static ID).",
+    )
     thruster_step_s: float = Field(0.001, gt=0, description="Thrusters4 FMU communication step [s].")
     thruster_time_constant_s: float | None = Field(None, ge=0, description="Override of the thruster lag (default: geometry).")
     vehicles: dict[str, VehicleActuation] = Field(default_factory=dict)
@@ -89,18 +129,30 @@ class ActuationConfig(StrictModel):
         return _check_esc_indices(value)
 
 
+class GeodeticOriginConfig(StrictModel):
+    """Where the scenario's north = east = 0 is on the Earth (WGS-84)."""
+
+    lat: float = Field(..., ge=-90, le=90, description="Latitude [deg].")
+    lon: float = Field(..., ge=-180, le=180, description="Longitude [deg].")
+    alt_m: float = Field(0.0, description="Altitude of the vehicles' plane above mean sea level [m] (negative: below).")
+
+
 class TelemetryConfig(StrictModel):
-    """MAVLink telemetry out: HEARTBEAT (MAV_TYPE_SUBMARINE), LOCAL_POSITION_NED, ATTITUDE per vehicle."""
+    """MAVLink telemetry out per vehicle: HEARTBEAT (MAV_TYPE_SUBMARINE), SYS_STATUS, LOCAL_POSITION_NED, ATTITUDE.
+
+    With ``origin`` also GLOBAL_POSITION_INT (a ground station's map); with
+    ``named_values`` also NAMED_VALUE_FLOAT ``DOCK_DIST`` (distance between the
+    docking pair [m]) and ``BRG_VIOL`` (this vehicle's worst camera bearing
+    outside its cone now [deg]).
+    """
 
     connection: str = Field("udpout:127.0.0.1:14550", description="A mavutil connection string.")
     rate_hz: float = Field(10.0, gt=0)
     heartbeat_rate_hz: float = Field(1.0, gt=0)
+    origin: GeodeticOriginConfig | None = Field(None, description="Geodetic origin: GLOBAL_POSITION_INT is sent (off when null).")
+    named_values: bool = Field(False, description="Send NAMED_VALUE_FLOAT DOCK_DIST and BRG_VIOL.")
 
     @field_validator("connection")
     @classmethod
     def _parse(cls, value: str) -> str:
-        try:
-            ConnectionAddress.parse(value)
-        except BusError as error:
-            raise ValueError(str(error)) from None
-        return value
+        return _check_connection(value)

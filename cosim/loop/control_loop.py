@@ -198,7 +198,7 @@ class ControlLoop:
     watchdog : Watchdog, optional
         Stop rules; default none.
     observers : iterable of callables
-        Called after every recorded step with ``(t_ns, states)`` (telemetry).
+        Called after every recorded step with its :class:`StepRecord` (telemetry).
     interrupted : callable, optional
         True once a stop was asked for (:class:`cosim.loop.shutdown.Shutdown`). A
         solver library may swallow the ``KeyboardInterrupt`` of a signal that
@@ -234,7 +234,7 @@ class ControlLoop:
         record = StepRecord(k, t_ns, states, taus, commands, self.controller.row_fields(), step_wall, solve_times, timing)
         self.recorder.append(record)
         for observer in self.observers:
-            observer(t_ns, states)
+            observer(record)
         return record
 
     def run(self, steps: int, progress: Callable[[int, int], None] | None = None) -> LoopOutcome:
