@@ -22,6 +22,10 @@ class FMUError(CosimError):
     """An FMU could not be loaded, or returned Error/Discard/Fatal while running."""
 
 
+class Interrupted(CosimError):
+    """A signal ended a command before its work began (nothing was sent or written)."""
+
+
 PROJECT_ERRORS = (CosimError, LinksError, ControllerError)
 """Every package's error base: what a command turns into a one-line error."""
 

@@ -33,13 +33,17 @@ def cosim(*args: str, **kw) -> subprocess.Popen:
                             stderr=subprocess.STDOUT, text=True, **kw)
 
 
-def wait_until_running(out_dir: Path, timeout_s: float = 90.0) -> str:
-    """Poll ``out_dir/hil.log`` until the run reports it is running (bounded); return the log's text."""
+def wait_until_running(out_dir: Path, timeout_s: float = 90.0, marker: str = "running") -> str:
+    """Poll ``out_dir/hil.log`` until ``marker`` is in it (bounded); return the log's text.
+
+    A remote plant logs ``running`` once its first state arrived; an in-process
+    one starts its loop right after logging its ``warm-up`` step.
+    """
     log = out_dir / "hil.log"
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         text = log.read_text() if log.exists() else ""
-        if "running" in text:
+        if marker in text:
             return text
         time.sleep(0.2)
     raise AssertionError(f"the HIL run never started; {log}:\n{log.read_text() if log.exists() else '(none)'}")

@@ -219,3 +219,90 @@ def test_a_signal_stops_a_run_as_interrupted_and_a_second_never_loses_the_record
     assert metrics["status"] == "interrupted" and "interrupted" in metrics["error"], metrics["error"]
     steps = pq.read_table(out / "timeseries.parquet").num_rows
     assert 0 < steps < 1200  # it stopped early, and what ran is recorded
+
+
+# -- HIL: 1 (second signal), 3 (two runs on one machine), 4 (a stray datagram) ---------------
+
+sys.path.insert(0, str(Path(__file__).parent))
+from hil_helpers import CONFIGS, bench_config, wait_until_running  # noqa: E402
+from hil_helpers import cosim as cosim_process  # noqa: E402
+
+
+@pytest.mark.slow
+def test_a_second_signal_during_the_hil_stop_never_loses_the_record(tmp_path):
+    out = tmp_path / "sil"
+    proc = cosim_process("hil", str(CONFIGS / "sil_virtual.yaml"), "--duration", "30", "--out", str(out))
+    wait_until_running(out, marker="warm-up")
+    time.sleep(0.5)  # a few control steps
+    proc.send_signal(signal.SIGINT)
+    time.sleep(0.2)  # the second lands while the run stops and writes (the reproduction)
+    proc.send_signal(signal.SIGINT)
+    text, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 130, text
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["stop_reason"] == "received SIGINT" and metrics["zero_command_sent"]
+    assert pq.read_table(out / "timeseries.parquet").num_rows == metrics["steps"] > 0
+
+
+def test_a_claimed_bus_is_refused_to_a_second_run_and_auto_moves_beside_it(tmp_path):
+    from cosim.config.hil import load_hil_config
+    from cosim.hil.isolation import claim_instance
+
+    hil, cfg = load_hil_config(bench_config(tmp_path))
+    code = ("import sys, time; from cosim.hil.isolation import ResourceClaim; "
+            "c = ResourceClaim(sys.argv[1:]); c.acquire(); print('held', flush=True); time.sleep(60)")
+    from cosim.hil.isolation import shared_resources
+
+    holder = subprocess.Popen([sys.executable, "-c", code, *shared_resources(hil, cfg)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        with pytest.raises(ConfigError, match=rf"is in use by another run \(pid {holder.pid}\).*--instance"):
+            claim_instance(hil, cfg, 0)
+        moved_hil, moved_cfg, claim, k = claim_instance(hil, cfg, "auto")
+        with claim:
+            assert k == 1
+            assert moved_cfg.actuation.bus.options["port"] == cfg.actuation.bus.options["port"] + 1
+            assert moved_hil.emulator.state_port == hil.emulator.state_port + 1
+            assert moved_hil.actuation == moved_cfg.actuation  # the emulator child gets the same bus
+    finally:
+        holder.kill()
+        holder.wait()
+
+
+@pytest.mark.slow
+def test_two_hil_benches_on_one_machine_each_obey_only_their_own_controller(tmp_path):
+    config = bench_config(tmp_path)
+    first = cosim_process("hil", str(config), "--duration", "20", "--out", str(tmp_path / "a"))
+    wait_until_running(tmp_path / "a")
+    refused = cosim_process("hil", str(config), "--duration", "4", "--out", str(tmp_path / "refused"))
+    text, _ = refused.communicate(timeout=60)
+    assert refused.returncode == 2 and "in use by another run" in text, text
+    second = cosim_process("hil", str(config), "--duration", "4", "--instance", "auto", "--out", str(tmp_path / "b"))
+    outputs = [p.communicate(timeout=120)[0] for p in (first, second)]
+    for name, proc, output in (("a", first, outputs[0]), ("b", second, outputs[1])):
+        assert proc.returncode == 0, output
+        metrics = json.loads((tmp_path / name / "metrics.json").read_text())
+        decoded = (tmp_path / name / "esc_emulator.log").read_text()
+        # the emulator decoded exactly the RawCommands its own controller sent (none of the other run's)
+        assert f"{metrics['commands_sent']} RawCommands decoded" in decoded, (name, metrics["commands_sent"], decoded[-400:])
+    assert json.loads((tmp_path / "b" / "metrics.json").read_text())["instance"] == 1  # it ran beside the first
+
+
+@pytest.mark.slow
+def test_a_stray_datagram_on_the_multicast_group_is_counted_and_dropped(tmp_path):
+    import socket
+
+    import yaml
+
+    config = bench_config(tmp_path)
+    bus = yaml.safe_load(config.read_text())["actuation"]["bus"]
+    out = tmp_path / "noise"
+    proc = cosim_process("hil", str(config), "--duration", "3", "--out", str(out))
+    wait_until_running(out)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM, socket.IPPROTO_UDP) as sender:
+        sender.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, 1)
+        sender.sendto(b"not a CAN frame \xff\x00", (bus["channel"], bus["options"]["port"]))
+    text, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 0, text
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["frames_malformed"] >= 1 and metrics["emulator_exit_code"] == 0

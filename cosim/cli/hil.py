@@ -15,20 +15,29 @@ import yaml
 from rich.console import Console
 from rich.markup import escape
 
-from cosim.errors import PROJECT_ERRORS, ConfigError
+from cosim.cli.common import fail
+from cosim.errors import PROJECT_ERRORS, ConfigError, Interrupted
 
 console = Console(stderr=True)
 
 
-def _fail(exc: Exception) -> typer.Exit:
-    console.print(f"[red]error:[/red] {escape(str(exc))}", highlight=False)
-    return typer.Exit(2)
+def _instance(value: str) -> int | str:
+    if value == "auto":
+        return value
+    try:
+        return int(value)
+    except ValueError:
+        raise typer.BadParameter(f"{value!r}: a number >= 0 or 'auto'", param_hint="--instance") from None
 
 
 def hil_command(
     config: Path = typer.Argument(..., help="A HIL config YAML (see hil_configs/)."),
     duration: Optional[float] = typer.Option(None, "--duration", help="Wall-clock seconds to run (overrides the config)."),
     out: Optional[Path] = typer.Option(None, "--out", help="Output folder (default results/hil-<config>-<run id>)."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace a previous run's files in --out."),
+    instance: str = typer.Option("0", "--instance",
+                                 help="Run beside other runs on this machine: K moves the multicast port and state port "
+                                      "by K (node IDs by 16 K on a real CAN interface); auto takes the first free K."),
 ) -> None:
     """Run the control loop paced to the wall clock against a thruster bus.
 
@@ -38,24 +47,31 @@ def hil_command(
     bus/endpoint/autopilot could not be opened or started (no command was sent).
     """
     from cosim.config.hil import load_hil_config
-    from cosim.hil.runtime import exit_code, run_hil
+    from cosim.hil.isolation import claim_instance
+    from cosim.hil.runtime import EXIT_SIGNAL, exit_code, run_hil
+    from cosim.results.files import OutputFolder
     from cosim.sim.fmus import locate_fmus
 
     try:
         hil, cfg = load_hil_config(config, duration)
         fmus = locate_fmus(cfg.plant.fmi_version)
+        hil, cfg, claim, k = claim_instance(hil, cfg, _instance(instance))
     except PROJECT_ERRORS as exc:
-        raise _fail(exc) from None
+        raise fail(exc) from None
     out_dir = out or Path("results") / f"hil-{config.stem}-{cfg.run_id()}"
     bus = cfg.actuation.bus
     where = f"{bus.interface}:{bus.channel}" if cfg.actuation.mode == "dronecan" else "MAVLink MANUAL_CONTROL"
     console.print(f"HIL [bold]{escape(config.name)}[/bold]: scenario {cfg.name}, {cfg.controller.mode} "
-                  f"(backend {cfg.controller.backend}, N={cfg.controller.N}), {cfg.duration_s:g} s on {escape(where)} -> {out_dir}",
-                  highlight=False)
+                  f"(backend {cfg.controller.backend}, N={cfg.controller.N}), {cfg.duration_s:g} s on {escape(where)} "
+                  f"(instance {k}) -> {out_dir}", highlight=False)
     try:
-        metrics = run_hil(hil, cfg, out_dir, fmus, echo=lambda text: console.print(escape(text), highlight=False))
+        with claim, OutputFolder(out_dir, overwrite):
+            metrics = run_hil(hil, cfg, out_dir, fmus, echo=lambda text: console.print(escape(text), highlight=False),
+                              instance=k)
+    except Interrupted as exc:
+        raise fail(exc, EXIT_SIGNAL) from None
     except PROJECT_ERRORS as exc:
-        raise _fail(exc) from None
+        raise fail(exc) from None
     on_time = metrics.get("on_time_fraction")
     console.print(
         f"steps {metrics['steps']}/{metrics['steps_planned']}, deadline misses {metrics['deadline_misses']}"
@@ -116,7 +132,7 @@ def esc_emulator_command(
         options = EmulatorOptions(state_out, step, state_rate, duration, command_timeout, dynamic_node_id, require_arming)
         run_emulator(cfg, fmus, bus, options, should_stop)
     except PROJECT_ERRORS as exc:
-        raise _fail(exc) from None
+        raise fail(exc) from None
 
 
 def autopilot_emulator_command(
@@ -152,4 +168,4 @@ def autopilot_emulator_command(
                                        fs_gcs_enable=fs_gcs_enable, initial_mode=initial_mode).check()
         run_autopilot_emulator(cfg, fmus, connection, AutopilotEmulatorOptions(step, duration, parameters), should_stop)
     except PROJECT_ERRORS as exc:
-        raise _fail(exc) from None
+        raise fail(exc) from None

@@ -49,8 +49,9 @@ import yaml
 from cosim.clock import to_s
 from cosim.config.hil import HilConfig
 from cosim.config.scenario import ScenarioConfig
-from cosim.errors import PROJECT_ERRORS
+from cosim.errors import PROJECT_ERRORS, Interrupted
 from cosim.hil.ardusub import ArduSubPlant
+from cosim.hil.isolation import shared_resources
 from cosim.hil.pacing import WallClockPacer, percentile
 from cosim.hil.priority import set_priority
 from cosim.hil.remote import RemotePlant, StateReceiver
@@ -58,6 +59,7 @@ from cosim.loop.actuation import DroneCanController
 from cosim.loop.control_loop import ControlLoop, LoopOutcome, StepRecord, Watchdog
 from cosim.loop.plants import open_local_plant
 from cosim.loop.run import loop_metrics, scenario_loop
+from cosim.loop.shutdown import EXIT_SIGNAL, Shutdown
 from cosim.loop.telemetry import TelemetryObserver
 from cosim.results.files import (
     columns_to_table,
@@ -72,7 +74,6 @@ AUTOPILOT_HEARTBEAT_TIMEOUT_S = 3.0
 """An autopilot whose 1 Hz HEARTBEAT is silent this long is lost (three missed, as DroneCAN's offline timeout)."""
 EXIT_OK = 0
 EXIT_WATCHDOG = 3
-EXIT_SIGNAL = 130
 
 
 class EventLog:
@@ -136,7 +137,8 @@ class HilRun:
         self.stop_reason: str | None = None
         self.watchdog_fired = False
         self.error: str | None = None
-        self.signal_received: int | None = None
+        self.shutdown = Shutdown("flag")
+        self.instance = 0
         self.zero_command_sent = False
         self.started = False
         self.child: subprocess.Popen | None = None
@@ -191,14 +193,17 @@ class HilRun:
         receiver = self.plant.receiver
         deadline = time.monotonic() + self.hil.emulator.startup_timeout_s
         while not receiver.complete():
-            self._check_child("sending a vehicle state")
+            self._check_start("sending a vehicle state")
             if time.monotonic() > deadline:
                 raise BusError(f"no vehicle state (MAVLink LOCAL_POSITION_NED + ATTITUDE) on "
                                f"{receiver.endpoint.connection_string} within {self.hil.emulator.startup_timeout_s} s")
             self.plant.controller_side.poll()
             receiver.poll(0.05)
 
-    def _check_child(self, before: str) -> None:
+    def _check_start(self, before: str) -> None:
+        """While starting: a signal, or the emulator child gone, ends the start (nothing was sent)."""
+        if self.shutdown.requested:
+            raise Interrupted(f"{self.shutdown.first_signal} received before {before}")
         if self.child is not None and self.child.poll() is not None:
             raise BusError(f"{self.child_name} exited with code {self.child.returncode} before {before}; "
                            f"see {self.child_log_path}:\n{self._child_tail()}")
@@ -223,7 +228,7 @@ class HilRun:
         deadline = time.monotonic() + timeout
         missing = list(nodes.layout)
         while missing:
-            self._check_child("its ESC nodes came up")
+            self._check_start("its ESC nodes came up")
             controller.poll()
             missing = [b for b in nodes.layout if nodes.esc_silent_for(b) is None]
             if missing and time.monotonic() > deadline:
@@ -249,7 +254,7 @@ class HilRun:
         period_ms = self.cfg.controller.dt * 1e3
 
         def signalled(k: int, t_ns: int) -> str | None:
-            return None if self.signal_received is None else f"received {signal.Signals(self.signal_received).name}"
+            return None if not self.shutdown.requested else f"received {self.shutdown.first_signal}"
 
         def child_exited(k: int, t_ns: int) -> str | None:
             if self.child is None or self.child.poll() is None:
@@ -321,19 +326,6 @@ class HilRun:
         return esc_silent
 
     # -- the run ----------------------------------------------------------------
-    def _install_signals(self) -> dict:
-        previous = {}
-
-        def handler(signum, frame):  # noqa: ARG001
-            self.signal_received = signum
-
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            try:
-                previous[sig] = signal.signal(sig, handler)
-            except ValueError:  # not the main thread
-                pass
-        return previous
-
     def _stop(self, reason: str, watchdog: bool) -> None:
         if self.stop_reason is None:
             self.stop_reason = reason
@@ -345,7 +337,7 @@ class HilRun:
         hil = self.hil
         set_priority(hil.runtime.nice, self.events, hil.runtime.realtime_priority)
         self._open()
-        pacer = WallClockPacer(self.cfg.controller.dt, lambda: self.signal_received is not None,
+        pacer = WallClockPacer(self.cfg.controller.dt, lambda: self.shutdown.requested,
                                on_start=lambda: setattr(self.frames, "epoch_s", time.time()))
         loop = scenario_loop(self.cfg, self.plant, pacer=pacer, watchdog=self._watchdog(pacer), observers=self.observers)
         if hil.emulator.spawn:
@@ -392,29 +384,37 @@ class HilRun:
             self._stop("interrupted", watchdog=True)
 
     def run(self) -> dict:
+        """Start, run the loop, stop (zero thrust first), write everything.
+
+        SIGINT and SIGTERM are this run's from the first line to the last
+        write (:class:`~cosim.loop.shutdown.Shutdown` in ``flag`` mode): the
+        first ends the loop before its next step, later ones never interrupt
+        the stop or the writing.
+        """
         self.out_dir.mkdir(parents=True, exist_ok=True)
         self.events = EventLog(self.out_dir / "hil.log", self.echo)
-        previous_signals = self._install_signals()
-        loop, outcome = None, None
-        try:
+        if self.instance:
+            self.events(f"instance {self.instance}: {', '.join(shared_resources(self.hil, self.cfg)) or 'no shared resource'}")
+        with self.shutdown:
+            loop = None
             try:
-                loop = self._start()
-            except PROJECT_ERRORS as exc:
-                self.error = str(exc)
-                self._stop(f"could not start: {exc}", watchdog=False)
-                raise
-            self.started = True
-            outcome = loop.run(self.cfg.control_steps())
-            self._ended(outcome)
-        finally:
-            if self.stop_reason is None:
-                self._stop("interrupted", watchdog=True)
-            self._send_zero()
-            child_code = self._stop_child()
-            plant_metrics = self._close()
-            for sig, handler in previous_signals.items():
-                signal.signal(sig, handler)
-        return self._finish(loop, plant_metrics, child_code)
+                try:
+                    loop = self._start()
+                except PROJECT_ERRORS as exc:
+                    self.error = str(exc)
+                    self._stop(f"could not start: {exc}", watchdog=False)
+                    raise
+                self.started = True
+                self._ended(loop.run(self.cfg.control_steps()))
+            finally:
+                if self.stop_reason is None:
+                    self._stop("interrupted", watchdog=True)
+                self._send_zero()
+                child_code = self._stop_child()
+                plant_metrics = self._close()
+            metrics = self._finish(loop, plant_metrics, child_code)
+            self.shutdown.data_safe()
+            return metrics
 
     # -- stopping -------------------------------------------------------------
     def _send_zero(self) -> None:
@@ -466,6 +466,7 @@ class HilRun:
             "watchdog_fired": self.watchdog_fired,
             "zero_command_sent": self.zero_command_sent,
             "steps_planned": cfg.control_steps(),
+            "instance": self.instance,
             "steps": rows,
         }
         if loop is not None:
@@ -503,9 +504,15 @@ class HilRun:
         return logs
 
 
-def run_hil(hil: HilConfig, cfg: ScenarioConfig, out_dir: Path, fmu_paths: dict, echo=None) -> dict:
-    """Run one HIL session; returns the metrics (also in ``out_dir/metrics.json``)."""
-    return HilRun(hil, cfg, out_dir, fmu_paths, echo).run()
+def run_hil(hil: HilConfig, cfg: ScenarioConfig, out_dir: Path, fmu_paths: dict, echo=None, instance: int = 0) -> dict:
+    """Run one HIL session; returns the metrics (also in ``out_dir/metrics.json``).
+
+    ``instance``: which of this machine's instances the configs were moved to
+    (:mod:`cosim.hil.isolation`), logged and recorded.
+    """
+    run = HilRun(hil, cfg, out_dir, fmu_paths, echo)
+    run.instance = instance
+    return run.run()
 
 
 def exit_code(metrics: dict) -> int:

@@ -30,8 +30,8 @@ from cosim.sim.buses import (
     bus_options,
     open_can,
     shutdown_all,
-    waiting_frames,
 )
+from links.dronecan.bus import waiting_frames
 from links.dronecan.esc import EscStatusMonitor, RawCommandSender
 from links.mavlink.endpoint import MavlinkEndpoint
 
@@ -164,6 +164,7 @@ class DroneCanController:
         self.status_monitor = EscStatusMonitor()
         self.nodes = None if node_log is None else ControllerNodes(layout, self.buses, act.node_id_allocation, node_log)
         self.frames_received = 0
+        self.frames_malformed = 0  # datagrams on the bus that were no CAN frame (dropped)
         self._sent_anything = False
 
     def go_live(self) -> None:
@@ -209,7 +210,7 @@ class DroneCanController:
         another node's (which the bus check reports).
         """
         for channel, bus in self._raw.items():
-            for message in waiting_frames(bus, bus.channel_info):
+            for message in waiting_frames(bus, bus.channel_info, self._count_malformed):
                 if self._sent_anything and message.is_extended_id and message.arbitration_id & 0x7F in self._own_nodes:
                     continue
                 self.frames_received += 1
@@ -220,9 +221,12 @@ class DroneCanController:
                 if self.nodes is not None:
                     self.nodes.push(channel, message)
 
+    def _count_malformed(self) -> None:
+        self.frames_malformed += 1
+
     def metrics(self) -> dict:
         frames = sum(getattr(bus, "frames", getattr(bus, "frames_sent", 0)) for bus in self.buses.values())
-        out = {"frames_sent": frames, "frames_received": self.frames_received,
+        out = {"frames_sent": frames, "frames_received": self.frames_received, "frames_malformed": self.frames_malformed,
                "commands_sent": self.command_path.transfers_sent,
                "esc_status_received": self.status_monitor.counters.transfers}
         bits = sum(getattr(bus, "bits", 0) for bus in self.buses.values())

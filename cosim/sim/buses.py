@@ -27,7 +27,7 @@ from __future__ import annotations
 import itertools
 import time
 import uuid
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import can
@@ -37,7 +37,6 @@ from cosim.config.actuation import ActuationConfig
 from cosim.errors import ConfigError
 from links.dronecan.bus import CanBusConfig, load_can_bus_config, open_bus
 from links.dronecan.timing import can_frame_bits
-from links.errors import BusError
 
 _virtual_names = itertools.count()
 
@@ -238,21 +237,6 @@ def bus_options(interface: str, frames) -> dict:
     if interface != "virtual":
         return {}
     return {**(frames.bus_options if frames is not None else {}), "receive_own_messages": False}
-
-
-def waiting_frames(bus: can.BusABC, who: str) -> Iterator[can.Message]:
-    """Every frame waiting on ``bus`` now (non-blocking reads until none is left).
-
-    A receive failure is a :class:`~links.errors.BusError` naming ``who``.
-    """
-    while True:
-        try:
-            message = bus.recv(timeout=0.0)
-        except (can.CanError, OSError) as exc:
-            raise BusError(f"{who}: CAN receive failed: {exc}") from exc
-        if message is None:
-            return
-        yield message
 
 
 def shutdown_all(buses) -> None:

@@ -23,9 +23,10 @@ import numpy as np
 from controllers.allocation import ThrustAllocator
 from controllers.thrusters import THRUSTER_COUNT
 from cosim.errors import ConfigError
-from cosim.sim.buses import bus_options, open_can, shutdown_all, waiting_frames
+from cosim.sim.buses import bus_options, open_can, shutdown_all
 from cosim.sim.fmu import VariableBlock
 from links.dronecan.allocation import AllocationClient
+from links.dronecan.bus import waiting_frames
 from links.dronecan.esc import ArmingListener, EscEndpoint
 from links.dronecan.stack import (
     ALLOCATION_DTID,
@@ -134,7 +135,7 @@ class EscSlave(_CommandSlave):
         self.raw_history: list[tuple[int, tuple[int, ...]]] = []
 
     def _poll(self) -> None:
-        for message in waiting_frames(self.endpoint.bus, self.name):
+        for message in waiting_frames(self.endpoint.bus, self.name, self.endpoint.count_malformed):
             if self.node is not None:
                 self.node.push(message)
             sample = self.endpoint.handle_message(message)

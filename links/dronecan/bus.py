@@ -28,7 +28,8 @@ Interfaces
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import time
+from collections.abc import Callable, Iterator, Mapping
 from typing import TYPE_CHECKING, Any
 
 from pydantic import (
@@ -195,3 +196,33 @@ def open_bus(config: CanBusConfig | Mapping[str, Any], source: str = "can bus co
             f"cannot open CAN bus interface={config.interface!r} channel={config.channel!r}: "
             f"{type(error).__name__}: {error}"
         ) from error
+
+
+def receive(bus: can.BusABC, timeout_s: float, who: str, on_malformed: Callable[[], None] | None = None) -> can.Message | None:
+    """The next frame on ``bus`` within ``timeout_s`` (seconds, as python-can takes them), or None.
+
+    A datagram that is not a CAN frame (python-can's ``udp_multicast`` cannot
+    unpack it: noise on the group, another program's traffic) is counted with
+    ``on_malformed`` and dropped, as a node drops a corrupted frame, and the
+    wait goes on. A failure of the bus itself is a :class:`~links.errors.BusError`
+    naming ``who``.
+    """
+    import can  # at first use, like the interface check (see there)
+
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            return bus.recv(timeout=max(0.0, deadline - time.monotonic()))
+        except can.CanOperationError as error:
+            if error.__cause__ is None or isinstance(error.__cause__, OSError):  # the bus, not the data
+                raise BusError(f"{who}: CAN receive failed: {error}") from error
+            if on_malformed is not None:
+                on_malformed()
+        except (can.CanError, OSError) as error:
+            raise BusError(f"{who}: CAN receive failed: {error}") from error
+
+
+def waiting_frames(bus: can.BusABC, who: str, on_malformed: Callable[[], None] | None = None) -> Iterator[can.Message]:
+    """Every frame waiting on ``bus`` now (non-blocking :func:`receive` until none is left)."""
+    while (message := receive(bus, 0.0, who, on_malformed)) is not None:
+        yield message

@@ -27,6 +27,7 @@ import can
 import dronecan
 import numpy as np
 
+from links.dronecan.bus import receive
 from links.dronecan.node import (
     DEFAULT_ESC_INDICES,
     DEFAULT_PRIORITY,
@@ -81,13 +82,6 @@ def _send_frames(bus: can.BusABC, messages: list[can.Message], timeout_s: float,
             bus.send(message, timeout=timeout_s)
     except (can.CanError, OSError) as error:
         raise BusError(f"{what} send failed on {bus.channel_info}: {error}") from error
-
-
-def _receive(bus: can.BusABC, timeout_s: float) -> can.Message | None:
-    try:
-        return bus.recv(timeout=timeout_s)
-    except (can.CanError, OSError) as error:
-        raise BusError(f"CAN receive failed on {bus.channel_info}: {error}") from error
 
 
 # ------------------------------------------------------------------- sending
@@ -296,6 +290,10 @@ class EscEndpoint:
         self.latest: EscCommandSample | None = None
         self._status_transfer_id = 0
 
+    def count_malformed(self) -> None:
+        """One more datagram on the bus that was no CAN frame."""
+        self.counters.malformed_frames += 1
+
     def handle_message(self, message: can.Message) -> EscCommandSample | None:
         """Process one received frame; return the new sample if it completed a RawCommand."""
         transfer = self._reassembler.push(message)
@@ -335,7 +333,7 @@ class EscEndpoint:
         decoded = 0
         wait = timeout_s
         for _ in range(max_frames):
-            message = _receive(self.bus, wait)
+            message = receive(self.bus, wait, self.bus.channel_info, self.count_malformed)
             if message is None:
                 break
             wait = 0.0
@@ -350,7 +348,7 @@ class EscEndpoint:
             remaining = deadline - time.monotonic()
             if remaining < 0:
                 return None
-            message = _receive(self.bus, max(remaining, 0.0))
+            message = receive(self.bus, max(remaining, 0.0), self.bus.channel_info, self.count_malformed)
             if message is None:
                 return None
             sample = self.handle_message(message)

@@ -27,10 +27,10 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-import can
 import dronecan
 from dronecan.app.node_monitor import NodeMonitor
 
+from links.dronecan.bus import receive
 from links.dronecan.stack import HEALTH_NAMES, MODE_NAMES, NODE_STATUS, DroneCanNode
 from links.errors import BusError
 
@@ -153,6 +153,7 @@ class BusMonitor:
         self.on_clash = on_clash
         self.clashes = ClashDetector()
         self.last_seen: dict[int, float] = {}
+        self.malformed_frames = 0  # datagrams on the bus that were no CAN frame
         self.rates_counter = MessageRates()
         self._unique_ids: dict[int, bytes] = {}
         self.node_monitor = NodeMonitor(node.node)
@@ -160,6 +161,10 @@ class BusMonitor:
         self.node_monitor.add_update_handler(self._on_update)
         if count_rates:
             node.node.add_transfer_hook(self._on_transfer)
+
+    def count_malformed(self) -> None:
+        """One more datagram on the bus that was no CAN frame."""
+        self.malformed_frames += 1
 
     def _on_status(self, event) -> None:
         node_id = event.transfer.source_node_id
@@ -250,13 +255,10 @@ def watch_bus(bus, node_id: int | None, listen_first_s: float, duration_s: float
     start = time.monotonic()
     next_refresh = start + refresh_s
     while not should_stop() and (duration_s is None or time.monotonic() - start < duration_s):
-        try:
-            message = bus.recv(timeout=0.02)  # seconds, as python-can takes it
-        except (can.CanError, OSError, ValueError) as error:
-            raise BusError(f"CAN receive failed on {bus.channel_info}: {error}") from error
+        message = receive(bus, 0.02, bus.channel_info, monitor.count_malformed)
         while message is not None:
             node.push(message)
-            message = bus.recv(timeout=0.0)
+            message = receive(bus, 0.0, bus.channel_info, monitor.count_malformed)
         if node_id is not None and node.node_id is None and time.monotonic() - start >= listen_first_s:
             if node_id in monitor.last_seen:
                 raise BusError(f"node ID {node_id} is already used on the bus; give the monitor another --node-id")
