@@ -271,16 +271,26 @@ def test_a_claimed_bus_is_refused_to_a_second_run_and_auto_moves_beside_it(tmp_p
 
 @pytest.mark.slow
 def test_two_hil_benches_on_one_machine_each_obey_only_their_own_controller(tmp_path):
-    config = bench_config(tmp_path)
-    first = cosim_process("hil", str(config), "--duration", "20", "--out", str(tmp_path / "a"))
+    import yaml
+
+    # Two benches on two shared cores: a light controller, no real-time priority (which would let one run
+    # starve the other's emulator) and watchdogs that tolerate a loaded machine. What is tested is that
+    # neither emulator obeys the other run.
+    config = bench_config(tmp_path, realtime_priority=None, state_timeout_s=5.0, max_consecutive_misses=100_000)
+    data = yaml.safe_load(config.read_text())
+    data["overrides"] += ["controller.N=10", "controller.L=3"]
+    config.write_text(yaml.safe_dump(data))
+    first = cosim_process("hil", str(config), "--duration", "300", "--out", str(tmp_path / "a"))  # (stopped below)
     wait_until_running(tmp_path / "a")
-    refused = cosim_process("hil", str(config), "--duration", "4", "--out", str(tmp_path / "refused"))
-    text, _ = refused.communicate(timeout=60)
+    refused = cosim_process("hil", str(config), "--duration", "3", "--out", str(tmp_path / "refused"))
+    text, _ = refused.communicate(timeout=120)
     assert refused.returncode == 2 and "in use by another run" in text, text
-    second = cosim_process("hil", str(config), "--duration", "4", "--instance", "auto", "--out", str(tmp_path / "b"))
-    outputs = [p.communicate(timeout=120)[0] for p in (first, second)]
-    for name, proc, output in (("a", first, outputs[0]), ("b", second, outputs[1])):
-        assert proc.returncode == 0, output
+    second = cosim_process("hil", str(config), "--duration", "3", "--instance", "auto", "--out", str(tmp_path / "b"))
+    second_output, _ = second.communicate(timeout=300)
+    first.send_signal(signal.SIGINT)
+    first_output, _ = first.communicate(timeout=120)
+    for name, proc, output, code in (("a", first, first_output, 130), ("b", second, second_output, 0)):
+        assert proc.returncode == code, output
         metrics = json.loads((tmp_path / name / "metrics.json").read_text())
         decoded = (tmp_path / name / "esc_emulator.log").read_text()
         # the emulator decoded exactly the RawCommands its own controller sent (none of the other run's)
@@ -294,7 +304,7 @@ def test_a_stray_datagram_on_the_multicast_group_is_counted_and_dropped(tmp_path
 
     import yaml
 
-    config = bench_config(tmp_path)
+    config = bench_config(tmp_path, state_timeout_s=2.0)  # (the test is about the datagram, not the machine's load)
     bus = yaml.safe_load(config.read_text())["actuation"]["bus"]
     out = tmp_path / "noise"
     proc = cosim_process("hil", str(config), "--duration", "3", "--out", str(out))

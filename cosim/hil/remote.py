@@ -18,7 +18,7 @@ import numpy as np
 from cosim.loop.actuation import DroneCanController
 from links.errors import BusError
 from links.mavlink.endpoint import MavlinkEndpoint
-from links.mavlink.telemetry import vehicle_state
+from links.mavlink.telemetry import usable_state_message, vehicle_state
 
 
 class StateReceiver:
@@ -36,6 +36,7 @@ class StateReceiver:
         self._att: dict[int, object] = {}
         self.last_rx: float | None = None
         self.received = 0
+        self.rejected = 0
         self.error: str | None = None
         self._lock = threading.Lock()
         self._stop = threading.Event()
@@ -50,6 +51,9 @@ class StateReceiver:
                 self.error = str(exc)
                 return
             if message is None:
+                continue
+            if not usable_state_message(message):
+                self.rejected += 1  # (a non-finite position or attitude; the last good one stands)
                 continue
             system = message.get_srcSystem()
             with self._lock:
@@ -114,6 +118,7 @@ class RemotePlant:
     def metrics(self) -> dict:
         out = self.controller_side.metrics()
         out["state_messages_received"] = self.receiver.received
+        out["state_messages_rejected"] = self.receiver.rejected
         return out
 
     def close(self) -> None:

@@ -37,6 +37,7 @@ from links.dronecan.node import (
 from links.dronecan.stack import ARMED, ARMING_STATUS, DroneCanNode
 from links.dronecan.transfer import (
     TRANSFER_ID_MODULO,
+    TRANSFER_ID_TIMEOUT_S,
     ReceiveCounters,
     TransferReassembler,
     transfer_to_messages,
@@ -289,10 +290,29 @@ class EscEndpoint:
         self._reassembler = TransferReassembler({RAW_COMMAND_DTID}, self.counters, clock=clock)
         self.latest: EscCommandSample | None = None
         self._status_transfer_id = 0
+        self._last_command: dict[int, tuple[int, float]] = {}  # source node -> (transfer id, when)
 
     def count_malformed(self) -> None:
         """One more datagram on the bus that was no CAN frame."""
         self.counters.malformed_frames += 1
+
+    def _is_stale(self, transfer) -> bool:
+        """A command that repeats or is older than its source's last one (a replay of a recent frame).
+
+        Within the transfer-id timeout, the source's last accepted transfer id
+        again, or one more than half the 5-bit window behind it, is old (as
+        libuavcan's receivers judge it). (DroneCAN carries
+        no authentication: a replay of a command 16 or more transfers old looks
+        like a new one; see docs/reliability.md.)
+        """
+        now = self._clock()
+        last = self._last_command.get(transfer.source_node_id)
+        if last is not None and now - last[1] < TRANSFER_ID_TIMEOUT_S:
+            distance = (transfer.transfer_id - last[0]) % TRANSFER_ID_MODULO
+            if distance == 0 or distance > TRANSFER_ID_MODULO // 2:
+                return True
+        self._last_command[transfer.source_node_id] = (transfer.transfer_id, now)
+        return False
 
     def handle_message(self, message: can.Message) -> EscCommandSample | None:
         """Process one received frame; return the new sample if it completed a RawCommand."""
@@ -301,6 +321,9 @@ class EscEndpoint:
             return None
         if self.accept_from is not None and transfer.source_node_id != self.accept_from:
             self.counters.wrong_type += 1
+            return None
+        if self._is_stale(transfer):
+            self.counters.stale_transfers += 1
             return None
         try:
             raw = tuple(int(v) for v in transfer.payload.cmd)
@@ -415,6 +438,9 @@ class EscStatusMonitor:
             "esc_index": int(payload.esc_index),
             "source_node_id": int(transfer.source_node_id),
         }
+        if not all(math.isfinite(fields[k]) for k in ("voltage", "current", "temperature")):
+            self.counters.non_finite += 1  # (float16 on the wire can say NaN or inf: never a reading)
+            return None
         self.latest[fields["esc_index"]] = fields
         self.last_seen[fields["source_node_id"]] = transfer.ts_monotonic
         return fields

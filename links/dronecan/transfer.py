@@ -151,6 +151,18 @@ class ReceiveCounters:
     """Partial transfers dropped because their next frame never came."""
     short_commands: int = 0
     """RawCommands too short to cover all of our ESC indices (missing ones read as 0)."""
+    stale_transfers: int = 0
+    """Commands older than their source's last one (a replay), dropped."""
+    non_finite: int = 0
+    """Transfers whose floating-point fields were NaN or infinite (dropped by their reader)."""
+    duplicate_transfers: int = 0
+    """Transfers dropped as repeats of their stream's last one (same bytes and transfer id), within the transfer-id timeout."""
+
+
+TRANSFER_ID_TIMEOUT_S = 2.0
+"""DroneCAN v0's transfer-id timeout: a repeat of a stream's last transfer id within it is a duplicate."""
+STREAM_ID_MASK = (1 << 24) - 1
+"""The 29-bit identifier without its 5 priority bits: a transfer stream (data type, source, destination)."""
 
 
 @dataclass
@@ -186,7 +198,12 @@ class TransferReassembler:
     priority; for a service also the destination) and the 5-bit transfer id, as
     in the DroneCAN v0 specification. A start-of-transfer frame always
     restarts its key. The multi-frame CRC is checked by ``Transfer.from_frames``
-    with the data type's signature CRC.
+    with the data type's signature CRC. A completed transfer that repeats the
+    last one of its stream (data type, source, destination: the identifier
+    without its priority) byte for byte, transfer id included, within
+    ``TRANSFER_ID_TIMEOUT_S``, is a replayed or duplicated frame and is
+    dropped (the specification's receivers drop a repeated transfer id; the
+    bytes are compared too, so two nodes that clash on one ID stay visible).
     """
 
     def __init__(
@@ -205,6 +222,7 @@ class TransferReassembler:
         self.accept_anonymous = accept_anonymous
         self._clock = clock
         self._partial: dict[tuple[int, int], _PartialTransfer] = {}
+        self._last_transfer: dict[int, tuple[bytes, float]] = {}  # stream -> (its last transfer's bytes, when)
 
     def push(self, message: can.Message) -> Transfer | None:
         """Feed one frame; return the decoded transfer it completes, if any. Never raises."""
@@ -261,13 +279,21 @@ class TransferReassembler:
         return partial.frames
 
     def decode(self, frames: list[Frame]) -> Transfer | None:
-        """The transfer made of ``frames`` (from :meth:`collect`), or None (counted) if it does not decode."""
+        """The transfer made of ``frames`` (from :meth:`collect`), or None (counted) if it does not decode or is a repeat."""
+        stream = frames[-1].message_id & STREAM_ID_MASK
+        content = b"".join(bytes(f.bytes) for f in frames)  # (its tail bytes carry the transfer id)
+        now = self._clock()
+        last = self._last_transfer.get(stream)
+        if last is not None and last[0] == content and now - last[1] < TRANSFER_ID_TIMEOUT_S:
+            self.counters.duplicate_transfers += 1
+            return None
         transfer = Transfer()
         try:
             transfer.from_frames(frames)
         except (TransferError, ValueError, IndexError, KeyError, TypeError, AttributeError):
             self.counters.bad_transfers += 1
             return None
+        self._last_transfer[stream] = (content, now)  # (only a transfer that decoded: a corrupt one may come again)
         self.counters.transfers += 1
         return transfer
 

@@ -38,7 +38,7 @@ import numpy as np
 from links.errors import BusError, LinkConfigError
 from links.mavlink.endpoint import GCS_SYSTEM_ID, MAVLINK, MavlinkEndpoint
 from links.mavlink.manual_control import decode_axes
-from links.mavlink.telemetry import vehicle_state
+from links.mavlink.telemetry import usable_state_message, vehicle_state
 
 ARDUSUB_MODES = {0: "STABILIZE", 1: "ACRO", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED", 7: "CIRCLE", 9: "SURFACE",
                  16: "POSHOLD", 19: "MANUAL", 20: "MOTOR_DETECT", 21: "SURFTRAK"}
@@ -85,6 +85,7 @@ class ArduSubLink:
         self.last_state_s: float | None = None
         self.status_texts: list[str] = []
         self._position = self._attitude = None
+        self.rejected_states = 0
         self._acks: dict[int, int] = {}
 
     @property
@@ -103,6 +104,9 @@ class ArduSubLink:
     def _handle(self, message: Any) -> None:
         kind = message.get_type()
         if self.target_system is not None and message.get_srcSystem() != self.target_system:
+            return
+        if not usable_state_message(message):
+            self.rejected_states += 1  # (a non-finite position or attitude; the last good one stands)
             return
         if kind == "HEARTBEAT":
             if message.type == MAVLINK.MAV_TYPE_GCS or message.autopilot == MAVLINK.MAV_AUTOPILOT_INVALID:

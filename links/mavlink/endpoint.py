@@ -39,7 +39,9 @@ Every frame sent or received can be logged to a ``.tlog``
 from __future__ import annotations
 
 import math
+import struct
 import time
+from collections import Counter, deque
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -63,6 +65,8 @@ MAVLINK = mavlink_common
 """The MAVLink message set used by this module (MAVLink 2, ``common`` dialect)."""
 
 GCS_SYSTEM_ID = 255
+REPLAY_WINDOW_S = 2.0
+"""How long after a sender's last frame a sequence number far behind it is a replay (as DroneCAN's transfer-id timeout)."""
 _UINT32 = 2**32
 
 
@@ -138,11 +142,16 @@ class MavlinkEndpoint:
         self.mav = MAVLINK.MAVLink(connection, srcSystem=self.source_system, srcComponent=self.source_component)
         self.mav.robust_parsing = True
         connection.mav = self.mav
+        self._datagram_messages: deque = deque()
+        if isinstance(connection, mavutil.mavudp):
+            connection.recv_msg = self._recv_datagram
         connection.first_byte = False  # no protocol auto-switch (it would write os.environ)
         connection.WIRE_PROTOCOL_VERSION = MAVLINK.WIRE_PROTOCOL_VERSION
         self.tlog = TlogWriter(tlog_path, clock=tlog_clock) if tlog_path is not None else None
         self.messages_sent = 0
         self.messages_received = 0
+        self.rejected: Counter[str] = Counter()
+        self._last_frame: dict[tuple[int, int], tuple[bytes, int, float]] = {}  # (system, component) -> last accepted
         self._start_monotonic = time.monotonic()
 
     # -- lifecycle
@@ -206,8 +215,15 @@ class MavlinkEndpoint:
     def recv(self, types: str | Sequence[str] | None = None, timeout_s: float = 0.0) -> Any | None:
         """Next message (of ``types`` if given) within ``timeout_s``, else None.
 
-        ``timeout_s = 0`` reads what has already arrived without waiting.
-        ``BAD_DATA`` (unparseable bytes) is never returned.
+        ``timeout_s = 0`` reads what has already arrived without waiting. Never
+        returned, and counted in :attr:`rejected` by reason: bytes that do not
+        parse (``bad_data``: a broken frame or CRC), bytes that make pymavlink
+        raise (``unparseable``), an exact repeat of the last frame from the
+        same system and component (``duplicate``: a duplicated or replayed
+        datagram), and, within ``REPLAY_WINDOW_S`` of that sender's last frame,
+        one whose sequence number is more than half the 8-bit window behind it
+        (``stale``: a replay of a recent frame). MAVLink without signing has no
+        authentication, so an older replay is indistinguishable from new data.
         """
         connection = self._require_open()
         wanted = None if types is None else ([types] if isinstance(types, str) else list(types))
@@ -221,14 +237,60 @@ class MavlinkEndpoint:
                                                 timeout=remaining if remaining > 0 else None)
             except OSError as error:
                 raise BusError(f"MAVLink receive failed on {self.connection_string!r}: {error}") from error
+            except (ValueError, TypeError, IndexError, KeyError, struct.error, UnicodeDecodeError, mavutil.mavlink.MAVError):
+                self.rejected["unparseable"] += 1  # (hostile bytes can make pymavlink raise instead of BAD_DATA)
+                continue
             if message is None:
                 return None
             if message.get_type() == "BAD_DATA":
+                self.rejected["bad_data"] += 1
+                continue
+            verdict = self._replay_verdict(message)
+            if verdict is not None:
+                self.rejected[verdict] += 1
                 continue
             self.messages_received += 1
             if self.tlog is not None:
                 self.tlog.write(message.get_msgbuf())
             return message
+
+    def _recv_datagram(self) -> Any | None:
+        """mavutil's ``recv_msg`` for UDP, one datagram at a time: every frame in it, nothing carried over.
+
+        pymavlink parses UDP as a byte stream, so a datagram of noise that ends
+        in what looks like the start of a frame would swallow the next, genuine
+        datagram. Over UDP a frame never spans two datagrams: what a datagram
+        leaves unparsed is dropped (the parser starts afresh), and a datagram
+        without a whole frame comes back as ``BAD_DATA``.
+        """
+        connection = self._connection
+        if not self._datagram_messages:
+            connection.pre_message()
+            data = connection.recv()
+            if not data:
+                return None
+            messages = self.mav.parse_buffer(data) or []
+            # (the generated parser's own state: reset as its constructor sets it)
+            self.mav.buf, self.mav.buf_index = bytearray(), 0
+            self.mav.expected_length = MAVLINK.HEADER_LEN_V1 + 2
+            self.mav.have_prefix_error = False
+            self._datagram_messages.extend(messages or [MAVLINK.MAVLink_bad_data(bytes(data), "no whole frame")])
+        message = self._datagram_messages.popleft()
+        if message.get_type() != "BAD_DATA":
+            connection.post_message(message)
+        return message
+
+    def _replay_verdict(self, message: Any) -> str | None:
+        """``duplicate`` or ``stale`` for a replayed frame (see :meth:`recv`), else None (the frame is then the sender's last)."""
+        source = (message.get_srcSystem(), message.get_srcComponent())
+        frame, seq, now = bytes(message.get_msgbuf()), message.get_seq(), time.monotonic()
+        last = self._last_frame.get(source)
+        if last is not None and last[0] == frame:
+            return "duplicate"
+        if last is not None and now - last[2] < REPLAY_WINDOW_S and (seq - last[1]) % 256 > 128:
+            return "stale"
+        self._last_frame[source] = (frame, seq, now)
+        return None
 
     # -- telemetry
     def send_heartbeat(

@@ -121,6 +121,16 @@ class TelemetryPublisher:
         return sent
 
 
+STATE_FIELDS = {"LOCAL_POSITION_NED": ("x", "y", "vx", "vy"), "ATTITUDE": ("yaw", "yawspeed")}
+"""The fields of the two messages a vehicle state is made of (:func:`vehicle_state`)."""
+
+
+def usable_state_message(message: Any) -> bool:
+    """False for a LOCAL_POSITION_NED or ATTITUDE whose state fields are not all finite (a NaN must not reach a controller)."""
+    fields = STATE_FIELDS.get(message.get_type(), ())
+    return all(math.isfinite(getattr(message, name)) for name in fields)
+
+
 def vehicle_state(position: Any, attitude: Any) -> np.ndarray:
     """x = [N, E, psi, u, v, r] from a vehicle's LOCAL_POSITION_NED and ATTITUDE (the inverse of what is sent).
 
