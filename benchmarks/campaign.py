@@ -30,6 +30,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
+from cosim.console import fail, positive
 from cosim.errors import PROJECT_ERRORS
 
 console = Console()
@@ -121,10 +122,10 @@ def _memory(runs: int, jobs: int, root: Path) -> dict:
 
 
 def bench_campaign_command(
-    runs: int = typer.Option(8, "--runs", help="Cases in the throughput campaign."),
-    duration: float = typer.Option(3.0, "--duration", help="Simulated seconds per run (about 1 s of work each with -j 1)."),
-    repeats: int = typer.Option(1, "--repeats", help="Interleaved repetitions of (-j 1, -j 2); medians are compared."),
-    memory_runs: int = typer.Option(0, "--memory-runs", help="Also run a campaign of this many one-step runs (-j 2) and report the parent's peak RSS (e.g. 1000)."),
+    runs: int = typer.Option(8, "--runs", min=1, help="Cases in the throughput campaign."),
+    duration: float = typer.Option(3.0, "--duration", callback=positive, help="Simulated seconds per run (about 1 s of work each with -j 1)."),
+    repeats: int = typer.Option(1, "--repeats", min=1, help="Interleaved repetitions of (-j 1, -j 2); medians are compared."),
+    memory_runs: int = typer.Option(0, "--memory-runs", min=0, help="Also run a campaign of this many one-step runs (-j 2) and report the parent's peak RSS (e.g. 1000)."),
     skip_throughput: bool = typer.Option(False, "--skip-throughput", help="Only the memory measurement."),
 ) -> None:
     """Runs per minute with -j 2 against -j 1 (goal >= 1.7x), and the parent's memory over a long campaign."""
@@ -174,5 +175,4 @@ def bench_campaign_command(
         finally:
             shutil.rmtree(root, ignore_errors=True)
     except PROJECT_ERRORS as exc:
-        console.print(f"[red]error:[/red] {exc}", highlight=False)
-        raise typer.Exit(2) from None
+        raise fail(exc) from None

@@ -36,6 +36,7 @@ import numpy as np
 import typer
 
 from cosim.clock import to_ns
+from cosim.console import fail, positive
 from cosim.errors import PROJECT_ERRORS, ConfigError
 
 INPUTS = {"tau_X": 2.0, "tau_Y": -1.0, "tau_N": 0.3, "current_N": 0.1, "current_E": -0.05}
@@ -222,9 +223,9 @@ def _print_row(label: str, result: dict) -> None:
 
 
 def bench_master_command(
-    steps: int = typer.Option(5000, "--steps", help="FMU steps per run."),
-    step: float = typer.Option(0.001, "--step", help="Communication step, s."),
-    repetitions: int = typer.Option(5, "--repetitions", help="Interleaved runs per side (median reported)."),
+    steps: int = typer.Option(5000, "--steps", min=1, help="FMU steps per run."),
+    step: float = typer.Option(0.001, "--step", callback=positive, help="Communication step, s."),
+    repetitions: int = typer.Option(5, "--repetitions", min=1, help="Interleaved runs per side (median reported)."),
     fmi_version: str = typer.Option("2.0", "--fmi-version", help="FMI version of the Float64 vehicle: 2.0 or 3.0."),
     fmu: Path = typer.Option(None, "--fmu", help="Vehicle3DOF FMU (default: the built one)."),
     skip_mixed: bool = typer.Option(False, "--skip-mixed", help="Only the Float64 vehicle row."),
@@ -235,8 +236,7 @@ def bench_master_command(
         if not skip_mixed:
             rows["mixed"] = bench_master_mixed(step=step, steps=steps, repetitions=repetitions)
     except PROJECT_ERRORS as error:
-        typer.echo(f"error: {error}", err=True)
-        raise typer.Exit(code=2) from None
+        raise fail(error) from None
     _print_row("Float64 vehicle", rows["float64"])
     if "mixed" in rows:
         _print_row("mixed types", rows["mixed"])

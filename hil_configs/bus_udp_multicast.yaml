@@ -6,9 +6,9 @@
 scenario: docking
 overrides:
   # The paper's distributed MPC (N = 30, L = 15 rounds, 30 solves a step) on the
-  # code-generated Newton-KKT backend: step p50 ~9 ms, p99 ~14 ms against the
-  # 50 ms period here (IPOPT takes 100-450 ms a step). Without that backend, use
-  # [controller.mode=centralized, controller.N=10] (IPOPT, p99 ~40 ms; see docs/hil.md).
+  # code-generated Newton-KKT backend, which fits the 50 ms period here; IPOPT does
+  # not (step times: docs/performance.md). Without that backend, use
+  # [controller.mode=centralized, controller.N=10] (IPOPT; see docs/hil.md).
   - controller.backend=fast
 duration_s: 10
 actuation:
@@ -31,8 +31,7 @@ emulator:
 runtime:
   # A HIL runtime asks for the CPU first: SCHED_FIFO priority 10 for the controller and
   # the emulator child (needs root / CAP_SYS_NICE; otherwise a warning in hil.log and the
-  # default priority). Without it, on 2 cores shared with compilers and other runs
-  # (load average 7), IPOPT steps stretched to 60-80 ms and the bench missed 1.5-2.5 %.
+  # default priority). Deadline misses with and without it: docs/hil.md.
   realtime_priority: 10
   max_consecutive_misses: 5
   state_timeout_s: 0.5

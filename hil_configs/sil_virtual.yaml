@@ -6,9 +6,9 @@
 scenario: docking
 overrides:
   # The paper's distributed MPC (N = 30, L = 15 rounds, 30 solves a step) on the
-  # code-generated Newton-KKT backend: step p50 ~9 ms, p99 ~14 ms against the
-  # 50 ms period here (IPOPT takes 100-450 ms a step). Without that backend, use
-  # [controller.mode=centralized, controller.N=10] (IPOPT, p99 ~40 ms; see docs/hil.md).
+  # code-generated Newton-KKT backend, which fits the 50 ms period here; IPOPT does
+  # not (step times: docs/performance.md). Without that backend, use
+  # [controller.mode=centralized, controller.N=10] (IPOPT; see docs/hil.md).
   - controller.backend=fast
 duration_s: 30
 actuation:

@@ -25,7 +25,12 @@ import can
 import dronecan
 import numpy as np
 
-from links.dronecan.esc import ESC_STATUS_DTID, RAW_COMMAND_DTID, EscEndpoint, EscStatusMonitor
+from links.dronecan.esc import (
+    ESC_STATUS_DTID,
+    RAW_COMMAND_DTID,
+    EscEndpoint,
+    EscStatusMonitor,
+)
 from links.dronecan.transfer import transfer_to_messages
 from links.mavlink.connection import free_ports
 from links.mavlink.endpoint import GCS_SYSTEM_ID, MAVLINK, MavlinkEndpoint

@@ -316,3 +316,146 @@ def test_a_stray_datagram_on_the_multicast_group_is_counted_and_dropped(tmp_path
     assert proc.returncode == 0, text
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["frames_malformed"] >= 1 and metrics["emulator_exit_code"] == 0
+
+
+# -- scratch folders of killed processes ---------------------------------------------
+
+_HOLD_A_SCRATCH_FOLDER = """
+import sys
+from cosim.scratch import ScratchFolder
+folder = ScratchFolder("test")
+print(folder.path, flush=True)
+sys.stdin.read()
+"""
+
+
+def _process_holding_a_scratch_folder() -> tuple[subprocess.Popen, Path]:
+    proc = subprocess.Popen([sys.executable, "-c", _HOLD_A_SCRATCH_FOLDER], stdin=subprocess.PIPE,
+                            stdout=subprocess.PIPE, text=True)
+    return proc, Path(proc.stdout.readline().strip())
+
+
+def test_the_scratch_folder_of_a_killed_process_is_swept_and_a_live_one_is_kept():
+    from cosim.scratch import sweep_orphans
+
+    killed, killed_folder = _process_holding_a_scratch_folder()
+    alive, alive_folder = _process_holding_a_scratch_folder()
+    try:
+        killed.kill()  # SIGKILL: no finalizer, no atexit
+        killed.wait(timeout=10)
+        assert killed_folder.is_dir()
+        removed = sweep_orphans(killed_folder.parent)
+        assert killed_folder in removed and not killed_folder.exists()
+        assert alive_folder.is_dir() and alive_folder not in removed
+    finally:
+        alive.communicate("", timeout=10)
+    assert not alive_folder.exists()  # its owner's exit deleted it
+
+
+def test_an_fmu_instance_leaves_no_folder_behind(fmu_paths):
+    from cosim.sim.fmu import FMUInstance
+
+    fmu = FMUInstance(fmu_paths["Vehicle3DOF"])
+    folder = fmu._unzip_dir
+    assert (folder / "modelDescription.xml").is_file()
+    fmu.close()
+    assert not folder.exists()
+
+
+# -- every numeric option of every command -------------------------------------------
+
+#: What each command needs besides the option under test to get as far as its option checks.
+_REQUIRED_ARGUMENTS = {
+    "hil": ["hil_configs/sil_virtual.yaml"], "fmu simulate": ["fmus/build/Vehicle3DOF-fmi2.fmu"],
+    "fmu export-ssp": ["out.ssp"], "campaign": ["smoke"], "report": ["."],
+    "autopilot-emulator": ["--connection", "udpout:127.0.0.1:9", "--connection", "udpout:127.0.0.1:9"],
+    "esc-emulator": ["--interface", "virtual", "--channel", "numeric-options"],
+    "can monitor": ["--interface", "virtual", "--channel", "numeric-options"],
+}
+#: Options whose value may be negative, and what it means then.
+_NEGATIVE_ALLOWED = {"--nice": "a higher priority (needs CAP_SYS_NICE)", "--start-time": "an FMU that starts before 0"}
+
+
+def _numeric_options():
+    import typer.main
+
+    def walk(command, path):
+        for name, sub in getattr(command, "commands", {}).items():
+            yield from walk(sub, [*path, name])
+        for param in getattr(command, "params", []) if not getattr(command, "commands", None) else []:
+            if type(param).__name__ != "TyperOption" or param.is_flag:
+                continue
+            if _is_number(param.type_descriptor.annotation):
+                yield " ".join(path), param.opts[0]
+
+    return sorted(set(walk(typer.main.get_command(app), [])))
+
+
+def _is_number(annotation) -> bool:
+    """``int``, ``float`` or an optional one (a list of numbers is checked by its items' type too)."""
+    import typing
+
+    if annotation in (int, float):
+        return True
+    return any(_is_number(arg) for arg in typing.get_args(annotation) if arg is not type(None))
+
+
+class _Hung(Exception):
+    pass
+
+
+def _invoke_or_hang(args: list[str], seconds: int = 20):
+    """CliRunner.invoke, stopped by SIGALRM if the command starts working instead of refusing."""
+    def alarm(*_):
+        raise _Hung(" ".join(args))
+    previous = signal.signal(signal.SIGALRM, alarm)
+    signal.alarm(seconds)
+    try:
+        return CliRunner().invoke(app, args)
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, previous)
+
+
+def test_numeric_options_are_discovered():
+    options = _numeric_options()
+    assert ("esc-emulator", "--step") in options and ("bench master", "--step") in options and len(options) > 20
+
+
+@pytest.mark.parametrize("value", ["nan", "inf", "-1"])
+@pytest.mark.parametrize(("command", "option"), _numeric_options())
+def test_every_numeric_option_refuses_a_meaningless_value_before_working(command, option, value, tmp_path,
+                                                                         monkeypatch, built_fmus):
+    if value == "-1" and option in _NEGATIVE_ALLOWED:
+        pytest.skip(f"{option} -1: {_NEGATIVE_ALLOWED[option]}")
+    monkeypatch.chdir(tmp_path)
+    root = Path(__file__).resolve().parents[1]
+    needed = [str(root / a) if a.startswith(("hil_configs/", "fmus/")) else a
+              for a in _REQUIRED_ARGUMENTS.get(command, [])]
+    result = _invoke_or_hang([*command.split(), *needed, option, value])
+    assert not isinstance(result.exception, _Hung), f"{command} {option} {value}: started working"
+    assert result.exit_code == 2, (result.exit_code, result.output, result.exception)
+    assert option in result.output
+    assert "Traceback" not in result.output
+
+
+def test_fmu_commands_check_their_files_before_working(tmp_path, fmu_paths):
+    truncated = tmp_path / "truncated.fmu"
+    truncated.write_bytes(fmu_paths["Vehicle3DOF"].read_bytes()[:3000])
+    a_file = tmp_path / "a-file"
+    a_file.write_text("")
+    cases = {
+        ("fmu", "validate", str(truncated)): "not a zip archive",
+        ("fmu", "simulate", str(fmu_paths["Vehicle3DOF"]), "--out", str(tmp_path)): "is a folder",
+        ("fmu", "simulate", str(fmu_paths["Vehicle3DOF"]), "--out", str(a_file / "x.csv")): "is not a folder",
+        ("fmu", "build", "--out", str(a_file)): "is not a folder",
+    }
+    for args, problem in cases.items():
+        result = CliRunner().invoke(app, list(args))
+        assert result.exit_code == 2 and problem in result.output, (args, result.output)
+        assert len(result.output.strip().splitlines()) == 1
+    written = tmp_path / "rows.csv"
+    result = CliRunner().invoke(app, ["fmu", "simulate", str(fmu_paths["Vehicle3DOF"]), "--stop-time", "0.1",
+                                      "--out", str(written)])
+    assert result.exit_code == 0 and written.read_text().startswith('"time"')
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a-file", "rows.csv", "truncated.fmu"]  # no temp file left

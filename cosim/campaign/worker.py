@@ -7,8 +7,6 @@ writes into the campaign folder (:mod:`cosim.campaign.store` commits them).
 from __future__ import annotations
 
 import json
-import shutil
-import tempfile
 import time
 import traceback
 from pathlib import Path
@@ -19,6 +17,7 @@ import pyarrow.parquet as pq
 from cosim.config.scenario import validate_scenario
 from cosim.loop.run import run_scenario
 from cosim.results.files import jsonable, write_json_atomic, write_parquet_atomic
+from cosim.scratch import ScratchFolder
 from cosim.sim.fmus import locate_fmus
 
 _FMU_CACHE: dict[str, dict] = {}
@@ -33,7 +32,9 @@ def execute_case(task: dict) -> dict:
     here: the parent commits the returned files atomically.
     """
     start = time.perf_counter()
-    tmp = Path(tempfile.mkdtemp(prefix=f"cosim-run-{task['run_id']}-"))
+    scratch = ScratchFolder(f"run-{task['run_id']}")
+    tmp = scratch.path / "run"  # (beside the scratch folder's lock file, not over it)
+    tmp.mkdir()
     try:
         try:
             cfg = validate_scenario(task["config"], f"run {task['run_id']}")
@@ -48,7 +49,7 @@ def execute_case(task: dict) -> dict:
         write_json_atomic(tmp / "metrics.json", metrics)
         return {"run_id": task["run_id"], "files": {str(p.relative_to(tmp)): p.read_bytes() for p in sorted(tmp.rglob("*")) if p.is_file()}}
     finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+        scratch.close()
 
 
 def tag_timeseries(path: Path, task: dict) -> None:

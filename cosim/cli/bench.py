@@ -16,6 +16,7 @@ from benchmarks.campaign import bench_campaign_command
 from benchmarks.dmpc import SCALING_BACKENDS, bench_dmpc_command, bench_scaling_command
 from benchmarks.master import bench_master_command
 from benchmarks.network import bench_network_command
+from cosim.console import positive
 
 bench_app = typer.Typer(invoke_without_command=True, help="Benchmarks (ratios measured side by side).")
 
@@ -24,7 +25,7 @@ bench_app = typer.Typer(invoke_without_command=True, help="Benchmarks (ratios me
 def bench_callback(
     context: typer.Context,
     json: Optional[Path] = typer.Option(None, "--json", help="Write the DMPC results as JSON to this file."),
-    duration: float = typer.Option(20.0, "--duration", help="Simulated seconds per closed loop."),
+    duration: float = typer.Option(20.0, "--duration", callback=positive, help="Simulated seconds per closed loop."),
     quick: bool = typer.Option(False, "--quick", help="Short runs (3 s simulated, n <= 8)."),
     scaling_backend: list[str] = typer.Option(list(SCALING_BACKENDS), "--scaling-backend",
                                               help="Backend of the scaling table (repeat the option for several)."),

@@ -23,7 +23,7 @@ from rich.progress import (
     TimeRemainingColumn,
 )
 
-from cosim.cli.common import fail
+from cosim.console import fail
 from cosim.errors import PROJECT_ERRORS, ConfigError
 
 console = Console()
@@ -126,7 +126,7 @@ def report_command(
     y: Optional[str] = typer.Option(None, "--y", help="Heatmap y axis (default the second axis)."),
     line: Optional[str] = typer.Option(None, "--line", help="Line-plot x axis: a swept path or a metric column (default: a latency axis, "
                                        "else mean_delivery_latency_ms if present, else the third axis)."),
-    worst: int = typer.Option(10, "--worst", help="Rows in the worst-cases table."),
+    worst: int = typer.Option(10, "--worst", min=0, help="Rows in the worst-cases table."),
 ) -> None:
     """Write DIR/report.md with figures under DIR/figures."""
     from cosim.campaign.report import write_report

@@ -21,6 +21,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from cosim.cli.hil import bus_options_from_cli
+from cosim.console import fail, non_negative
 from cosim.errors import PROJECT_ERRORS
 
 console = Console(stderr=True)
@@ -52,12 +53,12 @@ def _tables(monitor) -> Table:
 def monitor_command(
     interface: str = typer.Option(..., "--interface", help="python-can interface (socketcan, slcan, pcan, udp_multicast, ...)."),
     channel: str = typer.Option(..., "--channel", help="python-can channel (can0, /dev/ttyACM0, a multicast group, ...)."),
-    bitrate: int = typer.Option(1_000_000, "--bitrate", help="Bit rate in bit/s (slcan, pcan)."),
+    bitrate: int = typer.Option(1_000_000, "--bitrate", min=1, help="Bit rate in bit/s (slcan, pcan)."),
     option: list[str] = typer.Option([], "--option", help="Extra can.Bus keyword: KEY=YAML_VALUE (e.g. port=43113)."),
     node_id: int = typer.Option(127, "--node-id", min=1, max=127, help="The monitor's node ID (asks GetNodeInfo)."),
     passive: bool = typer.Option(False, "--passive", help="Never transmit (no node ID, names stay unknown)."),
-    listen_first: float = typer.Option(2.0, "--listen-first", min=0, help="Listen this long, sending nothing, first [s]."),
-    duration: Optional[float] = typer.Option(None, "--duration", min=0, help="Stop after this many seconds (default: Ctrl-C)."),
+    listen_first: float = typer.Option(2.0, "--listen-first", callback=non_negative, help="Listen this long, sending nothing, first [s]."),
+    duration: Optional[float] = typer.Option(None, "--duration", callback=non_negative, help="Stop after this many seconds (default: Ctrl-C)."),
 ) -> None:
     """A live table of the DroneCAN nodes on a bus and their message rates; node-ID clashes are reported."""
     from cosim.config.base import validate
@@ -75,8 +76,7 @@ def monitor_command(
                                          "options": bus_options_from_cli(option)}, "can monitor")
         bus = open_bus(config, source="can monitor")
     except PROJECT_ERRORS as exc:
-        console.print(f"[red]error:[/red] {escape(str(exc))}", highlight=False)
-        raise typer.Exit(2) from None
+        raise fail(exc) from None
     console.print(f"DroneCAN bus {escape(interface)}:{escape(channel)}: listening"
                   + ("" if passive else f" ({listen_first:g} s without sending, then as node {node_id})"), highlight=False)
     live = Live(console=console, auto_refresh=False) if console.is_terminal else None
@@ -94,8 +94,7 @@ def monitor_command(
     except KeyboardInterrupt:
         pass
     except PROJECT_ERRORS as exc:
-        console.print(f"[red]error:[/red] {escape(str(exc))}", highlight=False)
-        raise typer.Exit(2) from None
+        raise fail(exc) from None
     finally:
         if live is not None:
             live.stop()

@@ -8,7 +8,7 @@ from typing import Optional
 
 import typer
 
-from cosim.cli.common import fail
+from cosim.console import fail
 from cosim.errors import PROJECT_ERRORS
 
 config_app = typer.Typer(no_args_is_help=True, help="Config files: their JSON Schema.")

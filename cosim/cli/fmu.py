@@ -27,6 +27,7 @@ from typing import Optional
 
 import typer
 
+from cosim.console import fail, positive
 from cosim.errors import PROJECT_ERRORS, ConfigError, FMUError
 
 fmu_app = typer.Typer(no_args_is_help=True, help="Build, inspect, validate and simulate FMUs and SSPs.")
@@ -74,23 +75,21 @@ def parse_start_values(tokens: list[str]) -> dict[str, str]:
     return values
 
 
-def _fail(error: Exception) -> typer.Exit:
-    typer.echo(f"error: {error}", err=True)
-    return typer.Exit(code=2)
-
-
 @fmu_app.command("build")
 def build_command(
     out: Path = typer.Option(None, "--out", help="Output folder (default: fmus/build)."),
     force: bool = typer.Option(False, "--force", help="Rebuild even if up to date."),
 ) -> None:
     """Build every FMU of fmus/ for FMI 2.0 and 3.0."""
+    from cosim.results.files import ensure_writable_folder
     from cosim.sim.fmus import build_fmus
 
     try:
+        if out is not None:
+            ensure_writable_folder(out)
         paths = build_fmus(out.resolve() if out else None, force=force)
     except PROJECT_ERRORS as error:
-        raise _fail(error) from None
+        raise fail(error) from None
     for versions in paths.values():
         for path in versions.values():
             typer.echo(str(path))
@@ -103,6 +102,7 @@ def validate_command(
     """Validate FMUs with FMPy; print every problem; exit 1 if there is any."""
     from fmpy.validation import validate_fmu
 
+    from cosim.sim.fmu import archive_members
     from cosim.sim.fmus import FMUS_DIR
 
     try:
@@ -111,10 +111,9 @@ def validate_command(
             if not fmus:
                 raise ConfigError(f"no FMUs in {FMUS_DIR / 'build'}; run 'cosim fmu build' first")
         for path in fmus:
-            if not path.is_file():
-                raise FMUError(f"FMU file not found: {path}")
+            archive_members(path, "FMU", FMUError)  # missing, or not a zip: one line before FMPy sees it
     except PROJECT_ERRORS as error:
-        raise _fail(error) from None
+        raise fail(error) from None
     total = 0
     for path in fmus:
         problems = validate_fmu(str(path))
@@ -137,7 +136,7 @@ def info_command(
     try:
         text = ssp_info(path) if path.suffix.lower() == ".ssp" else fmu_info(path, causality or DEFAULT_CAUSALITIES)
     except PROJECT_ERRORS as error:
-        raise _fail(error) from None
+        raise fail(error) from None
     typer.echo(text)
 
 
@@ -164,15 +163,18 @@ def simulate_command(
 
     Start values: --start-values NAME VALUE [NAME VALUE ...] (as fmpy simulate takes them) or --set NAME=VALUE.
     """
+    from cosim.results.files import check_writable_file
     from cosim.sim.simulate import SimulationOptions, simulate, write_csv
 
     try:
+        if output_file is not None:
+            check_writable_file(output_file, "--output-file")
         values = {**parse_start_values(list(context.args)), **parse_assignments(assignments)}
         options = SimulationOptions(start_time, stop_time, output_interval, values, split_names(output_variables),
                                     input_file, method, relative_tolerance)
         result = simulate(path, options)
     except PROJECT_ERRORS as error:
-        raise _fail(error) from None
+        raise fail(error) from None
     rows, columns = len(result.times_s), len(result.names)
     if output_file is not None:
         write_csv(output_file, result)
@@ -190,7 +192,7 @@ def export_ssp_command(
     scenario: str = typer.Option("docking", "--scenario", help="Scenario whose plant parameters the system takes."),
     vehicle: Optional[str] = typer.Option(None, "--vehicle", help="Vehicle whose x0 the system starts at (default: the first)."),
     fmi_version: str = typer.Option("2.0", "--fmi-version", help="FMI version of the FMUs (fmpy.ssp runs 2.0 only)."),
-    stop_time: Optional[float] = typer.Option(None, "--stop-time", help="DefaultExperiment stop time to write, s."),
+    stop_time: Optional[float] = typer.Option(None, "--stop-time", callback=positive, help="DefaultExperiment stop time to write, s."),
 ) -> None:
     """Write the shipped vehicle system (Thrusters4 -> Vehicle3DOF with its parameters) as an SSP."""
     from cosim.config.scenario import load_scenario
@@ -205,5 +207,5 @@ def export_ssp_command(
         cfg = load_scenario(scenario)
         written = export_vehicle_ssp(cfg, vehicle or cfg.vehicles[0].name, locate_fmus(fmi_version), out, stop_time)
     except PROJECT_ERRORS as error:
-        raise _fail(error) from None
+        raise fail(error) from None
     typer.echo(f"wrote {written}")

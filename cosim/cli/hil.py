@@ -15,7 +15,7 @@ import yaml
 from rich.console import Console
 from rich.markup import escape
 
-from cosim.cli.common import fail
+from cosim.console import fail, positive, within
 from cosim.errors import PROJECT_ERRORS, ConfigError, Interrupted
 
 console = Console(stderr=True)
@@ -32,7 +32,7 @@ def _instance(value: str) -> int | str:
 
 def hil_command(
     config: Path = typer.Argument(..., help="A HIL config YAML (see hil_configs/)."),
-    duration: Optional[float] = typer.Option(None, "--duration", help="Wall-clock seconds to run (overrides the config)."),
+    duration: Optional[float] = typer.Option(None, "--duration", callback=positive, help="Wall-clock seconds to run (overrides the config)."),
     out: Optional[Path] = typer.Option(None, "--out", help="Output folder (default results/hil-<config>-<run id>)."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace a previous run's files in --out."),
     instance: str = typer.Option("0", "--instance",
@@ -99,18 +99,18 @@ def bus_options_from_cli(items: list[str]) -> dict:
 def esc_emulator_command(
     interface: str = typer.Option(..., "--interface", help="python-can interface (udp_multicast, socketcan, virtual, ...)."),
     channel: str = typer.Option(..., "--channel", help="python-can channel (multicast group, can0, ...)."),
-    bitrate: int = typer.Option(1_000_000, "--bitrate", help="Bit rate [bit/s] (slcan, pcan)."),
+    bitrate: int = typer.Option(1_000_000, "--bitrate", min=1, help="Bit rate [bit/s] (slcan, pcan)."),
     option: list[str] = typer.Option([], "--option", help="Extra can.Bus keyword: KEY=YAML_VALUE (e.g. port=43113)."),
     scenario: str = typer.Option("docking", "--scenario", help="Scenario (name or path) for vehicle parameters and x0."),
     set_: list[str] = typer.Option([], "--set", help="Scenario override dotted.path=VALUE (repeatable)."),
     state_out: str = typer.Option("udpout:127.0.0.1:14570", "--state-out", help="mavutil connection string for the vehicle state."),
-    step: float = typer.Option(0.005, "--step", help="Real-time plant step [s]."),
-    state_rate: float = typer.Option(100.0, "--state-rate", help="LOCAL_POSITION_NED + ATTITUDE rate [Hz]."),
+    step: float = typer.Option(0.005, "--step", callback=positive, help="Real-time plant step [s]."),
+    state_rate: float = typer.Option(100.0, "--state-rate", callback=positive, help="LOCAL_POSITION_NED + ATTITUDE rate [Hz]."),
     status: bool = typer.Option(False, "--status", help="Answer RawCommand with esc.Status."),
-    duration: Optional[float] = typer.Option(None, "--duration", help="Stop after this many seconds (default: until SIGTERM)."),
-    nice: Optional[int] = typer.Option(None, "--nice", help="Nice value of this process (negative needs CAP_SYS_NICE)."),
-    realtime_priority: Optional[int] = typer.Option(None, "--realtime-priority", help="SCHED_FIFO priority 1..99 (needs CAP_SYS_NICE)."),
-    command_timeout: float = typer.Option(0.5, "--command-timeout", help="ESC failsafe: zero thrust after this long without RawCommand [s]."),
+    duration: Optional[float] = typer.Option(None, "--duration", callback=positive, help="Stop after this many seconds (default: until SIGTERM)."),
+    nice: Optional[int] = typer.Option(None, "--nice", min=-20, max=19, help="Nice value of this process (negative needs CAP_SYS_NICE)."),
+    realtime_priority: Optional[int] = typer.Option(None, "--realtime-priority", min=1, max=99, help="SCHED_FIFO priority 1..99 (needs CAP_SYS_NICE)."),
+    command_timeout: float = typer.Option(0.5, "--command-timeout", callback=positive, help="ESC failsafe: zero thrust after this long without RawCommand [s]."),
     dynamic_node_id: bool = typer.Option(False, "--dynamic-node-id", help="ESC nodes start anonymous and request esc_node_id + k by dynamic allocation."),
     require_arming: bool = typer.Option(False, "--require-arming", help="No thrust until the controller node's ArmingStatus says FULLY_ARMED."),
 ) -> None:
@@ -139,14 +139,14 @@ def autopilot_emulator_command(
     connection: list[str] = typer.Option(..., "--connection", help="Per vehicle in scenario order: its MAVLink connection (e.g. udpout:127.0.0.1:14551)."),
     scenario: str = typer.Option("docking", "--scenario", help="Scenario (name or path) for vehicle parameters and x0."),
     set_: list[str] = typer.Option([], "--set", help="Scenario override dotted.path=VALUE (repeatable)."),
-    step: float = typer.Option(0.005, "--step", help="Real-time plant step [s]."),
-    duration: Optional[float] = typer.Option(None, "--duration", help="Stop after this many seconds (default: until SIGTERM)."),
-    fs_pilot_input: int = typer.Option(2, "--fs-pilot-input", help="ArduSub FS_PILOT_INPUT: 0 disabled, 1 warn, 2 disarm."),
-    fs_pilot_timeout: float = typer.Option(3.0, "--fs-pilot-timeout", help="ArduSub FS_PILOT_TIMEOUT (0.1-3 s)."),
-    fs_gcs_enable: int = typer.Option(2, "--fs-gcs-enable", help="ArduSub FS_GCS_ENABLE: 0 disabled, 1 warn, 2 disarm."),
-    initial_mode: int = typer.Option(0, "--initial-mode", help="ArduSub mode number at start (0 STABILIZE, 19 MANUAL)."),
-    nice: Optional[int] = typer.Option(None, "--nice", help="Nice value of this process (negative needs CAP_SYS_NICE)."),
-    realtime_priority: Optional[int] = typer.Option(None, "--realtime-priority", help="SCHED_FIFO priority 1..99 (needs CAP_SYS_NICE)."),
+    step: float = typer.Option(0.005, "--step", callback=positive, help="Real-time plant step [s]."),
+    duration: Optional[float] = typer.Option(None, "--duration", callback=positive, help="Stop after this many seconds (default: until SIGTERM)."),
+    fs_pilot_input: int = typer.Option(2, "--fs-pilot-input", min=0, max=2, help="ArduSub FS_PILOT_INPUT: 0 disabled, 1 warn, 2 disarm."),
+    fs_pilot_timeout: float = typer.Option(3.0, "--fs-pilot-timeout", callback=within(0.1, 3.0), help="ArduSub FS_PILOT_TIMEOUT (0.1-3 s)."),
+    fs_gcs_enable: int = typer.Option(2, "--fs-gcs-enable", min=0, max=2, help="ArduSub FS_GCS_ENABLE: 0 disabled, 1 warn, 2 disarm."),
+    initial_mode: int = typer.Option(0, "--initial-mode", min=0, help="ArduSub mode number at start (0 STABILIZE, 19 MANUAL)."),
+    nice: Optional[int] = typer.Option(None, "--nice", min=-20, max=19, help="Nice value of this process (negative needs CAP_SYS_NICE)."),
+    realtime_priority: Optional[int] = typer.Option(None, "--realtime-priority", min=1, max=99, help="SCHED_FIFO priority 1..99 (needs CAP_SYS_NICE)."),
 ) -> None:
     """Emulate ArduSub autopilots (not ArduSub: the MAVLink behaviour cosim hil relies on) plus their plant."""
     from cosim.config.scenario import load_scenario

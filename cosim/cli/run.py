@@ -22,8 +22,8 @@ from rich.progress import (
 )
 from rich.table import Table
 
-from cosim.cli.common import fail
 from cosim.config.base import SCENARIO_PACKAGE, shipped_names
+from cosim.console import fail
 from cosim.errors import PROJECT_ERRORS
 
 console = Console()

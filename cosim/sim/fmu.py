@@ -43,8 +43,6 @@ import ctypes
 import functools
 import itertools
 import logging
-import shutil
-import tempfile
 import weakref
 import zipfile
 import zlib
@@ -69,6 +67,7 @@ from fmpy.model_description import read_model_description
 
 from cosim.clock import to_s
 from cosim.errors import FMUError
+from cosim.scratch import ScratchFolder
 from cosim.sim.variables import (
     BINARY,
     FmiType,
@@ -133,14 +132,14 @@ def archive_members(path: Path, kind: str, error: type[Exception]) -> set[str]:
         raise error(f"{path}: corrupt {kind} archive: {problem}") from None
 
 
-def extract_archive(path: Path, kind: str, error: type[Exception]) -> Path:
-    """Extract a zip archive into a new temporary folder (``error`` naming the file if a member is damaged)."""
-    folder = Path(tempfile.mkdtemp(prefix=f"cosim-{kind.lower()}-"))
+def extract_archive(path: Path, kind: str, error: type[Exception]) -> ScratchFolder:
+    """Extract a zip archive into a new scratch folder (``error`` naming the file if a member is damaged)."""
+    folder = ScratchFolder(kind.lower())
     try:
         with zipfile.ZipFile(path) as archive:
-            archive.extractall(folder)
+            archive.extractall(folder.path)
     except (*CORRUPT_ARCHIVE, OSError) as problem:
-        shutil.rmtree(folder, ignore_errors=True)
+        folder.close()
         raise error(f"{path}: corrupt {kind} archive: {problem}") from None
     return folder
 
@@ -192,7 +191,7 @@ def settable_in_initialization(variable) -> bool:
 class FMUInstance:
     """One co-simulation instance of an FMI 2.0 or FMI 3.0 FMU.
 
-    The FMU is extracted to a private temporary folder and instantiated at
+    The FMU is extracted to a private :class:`~cosim.scratch.ScratchFolder` and instantiated at
     construction; start values and parameters may then be set until :meth:`setup`.
 
     Parameters
@@ -228,8 +227,9 @@ class FMUInstance:
         self._in_initialization = False
         self._deferred_start_values: dict[str, Any] = {}
         self._time_ns = 0
-        self._unzip_dir = extract_archive(self.path, "FMU", FMUError)
-        self._cleanup = weakref.finalize(self, shutil.rmtree, str(self._unzip_dir), True)
+        self._extracted = extract_archive(self.path, "FMU", FMUError)
+        self._unzip_dir = self._extracted.path
+        self._cleanup = self._extracted.close
         try:
             self._instantiate(logging_on)
         except FMUError:

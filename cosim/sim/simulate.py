@@ -49,6 +49,7 @@ from fmpy.util import auto_interval
 
 from cosim.clock import to_ns, to_s
 from cosim.errors import ConfigError, FMUError
+from cosim.results.files import write_text_atomic
 from cosim.sim.fmu import read_fmu_description
 from cosim.sim.master import (
     GAUSS_SEIDEL,
@@ -464,11 +465,8 @@ def csv_cell(value: Any) -> str:
 def write_csv(path: str | Path, result: SimulationResult) -> Path:
     """Write a result as CSV (FMPy's layout: quoted names, ``time`` first), atomically."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     lines = [",".join(f'"{name}"' for name in ["time", *result.names])]
     for row, t in enumerate(result.times_s):
         lines.append(",".join([repr(float(t)), *(csv_cell(result.columns[name][row]) for name in result.names)]))
-    partial = path.with_name(path.name + ".partial")
-    partial.write_text("\n".join(lines) + "\n")
-    partial.replace(path)
+    write_text_atomic(path, "\n".join(lines) + "\n")
     return path

@@ -33,8 +33,6 @@ connector is its bare name. Parameter bindings on the system name variables
 
 from __future__ import annotations
 
-import shutil
-import weakref
 import zipfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -46,6 +44,7 @@ from fmpy.ssp.ssd import read_ssd
 from lxml import etree
 
 from cosim.errors import ConfigError, FMUError
+from cosim.scratch import ScratchFolder
 from cosim.sim.fmu import archive_members, extract_archive, read_fmu_description
 from cosim.sim.variables import (
     BINARY,
@@ -129,10 +128,10 @@ class SspSystem:
         The SSD's DefaultExperiment.
     """
 
-    def __init__(self, path: Path, unzip_dir: Path) -> None:
+    def __init__(self, path: Path, extracted: ScratchFolder) -> None:
         self.path = path
-        self.unzip_dir = unzip_dir
-        self._cleanup = weakref.finalize(self, shutil.rmtree, str(unzip_dir), True)
+        self.unzip_dir = extracted.path
+        self._cleanup = extracted.close
         self.name = ""
         self.connectors: dict[str, SspConnector] = {}
         self.components: dict[str, SspComponent] = {}
@@ -196,7 +195,7 @@ class SspSystem:
 # ------------------------------------------------------------------ reading
 
 
-def _open_archive(path: Path) -> Path:
+def _open_archive(path: Path) -> ScratchFolder:
     if SSD_NAME not in archive_members(path, "SSP", ConfigError):
         raise ConfigError(f"{path}: not an SSP (no {SSD_NAME} in the archive)")
     return extract_archive(path, "SSP", ConfigError)
@@ -278,8 +277,7 @@ def read_ssp(path: str | Path) -> SspSystem:
         A component's FMU is not a usable co-simulation FMU.
     """
     path = Path(path)
-    unzip_dir = _open_archive(path)
-    ssp = SspSystem(path, unzip_dir)
+    ssp = SspSystem(path, _open_archive(path))
     try:
         _read_into(ssp)
     except BaseException:
