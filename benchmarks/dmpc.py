@@ -50,6 +50,8 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
+from cosim.console import positive
+
 FAST = "fast"
 EXACT = "newton_kkt"  # the fast backend's exact variant (every round to tol), for comparison
 RTI = "newton_rti"  # one Newton step per intermediate round (the default before newton_sens)
@@ -306,7 +308,7 @@ def _fmt(v, spec: str = ".4g") -> str:
 
 def bench_dmpc_command(
     json: Optional[Path] = typer.Option(None, "--json", help="Write the results as JSON to this file."),
-    duration: float = typer.Option(20.0, "--duration", help="Simulated seconds per closed loop."),
+    duration: float = typer.Option(20.0, "--duration", callback=positive, help="Simulated seconds per closed loop."),
     quick: bool = typer.Option(False, "--quick", help="Short runs (3 s simulated, one fast repeat, n <= 8)."),
     scaling_backend: list[str] = typer.Option(list(SCALING_BACKENDS), "--scaling-backend",
                                               help="Backend of the scaling table (repeat the option for several)."),

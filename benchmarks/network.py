@@ -23,6 +23,7 @@ from rich.console import Console
 from rich.table import Table
 
 from cosim.clock import NS_PER_S
+from cosim.console import positive
 
 PRESET = "acoustic_paper_60m"
 MESSAGE_BYTES = 776
@@ -61,7 +62,7 @@ def stream(duration_s: float, queue_limit_messages, seed: int = 0) -> dict:
 
 
 def bench_network_command(
-    duration: float = typer.Option(60.0, "--duration", help="Simulated seconds of streaming."),
+    duration: float = typer.Option(60.0, "--duration", callback=positive, help="Simulated seconds of streaming."),
 ) -> None:
     """Modem network cost over time on an overloaded acoustic link: finite vs unbounded driver queue."""
     console = Console()

@@ -15,10 +15,14 @@ import stat
 import subprocess
 import sys
 import time
+import typing
 from pathlib import Path
 
 import pyarrow.parquet as pq
 import pytest
+import typer.main
+from hil_helpers import CONFIGS, bench_config, wait_until_running
+from hil_helpers import cosim as cosim_process
 from typer.testing import CliRunner
 
 from cosim.campaign.runner import run_campaign
@@ -223,9 +227,6 @@ def test_a_signal_stops_a_run_as_interrupted_and_a_second_never_loses_the_record
 
 # -- HIL: 1 (second signal), 3 (two runs on one machine), 4 (a stray datagram) ---------------
 
-sys.path.insert(0, str(Path(__file__).parent))
-from hil_helpers import CONFIGS, bench_config, wait_until_running  # noqa: E402
-from hil_helpers import cosim as cosim_process  # noqa: E402
 
 
 @pytest.mark.slow
@@ -374,11 +375,22 @@ _REQUIRED_ARGUMENTS = {
 }
 #: Options whose value may be negative, and what it means then.
 _NEGATIVE_ALLOWED = {"--nice": "a higher priority (needs CAP_SYS_NICE)", "--start-time": "an FMU that starts before 0"}
+#: Options whose value may be 0, and what it means then (every other number option refuses 0).
+_ZERO_MEANS = {
+    ("autopilot-emulator", "--nice"): "the default priority", ("esc-emulator", "--nice"): "the default priority",
+    ("autopilot-emulator", "--fs-pilot-input"): "ArduSub's FS_PILOT_INPUT 0: failsafe disabled",
+    ("autopilot-emulator", "--fs-gcs-enable"): "ArduSub's FS_GCS_ENABLE 0: failsafe disabled",
+    ("autopilot-emulator", "--initial-mode"): "ArduSub custom mode 0: STABILIZE",
+    ("bench campaign", "--memory-runs"): "no memory measurement",
+    ("can monitor", "--listen-first"): "send at once",
+    ("can monitor", "--duration"): "one table, then stop",
+    ("fmu simulate", "--start-time"): "the default start",
+    ("fmu simulate", "--stop-time"): "initialisation only: one row at the start time",
+    ("report", "--worst"): "no worst runs listed",
+}
 
 
 def _numeric_options():
-    import typer.main
-
     def walk(command, path):
         for name, sub in getattr(command, "commands", {}).items():
             yield from walk(sub, [*path, name])
@@ -393,8 +405,6 @@ def _numeric_options():
 
 def _is_number(annotation) -> bool:
     """``int``, ``float`` or an optional one (a list of numbers is checked by its items' type too)."""
-    import typing
-
     if annotation in (int, float):
         return True
     return any(_is_number(arg) for arg in typing.get_args(annotation) if arg is not type(None))
@@ -422,12 +432,14 @@ def test_numeric_options_are_discovered():
     assert ("esc-emulator", "--step") in options and ("bench master", "--step") in options and len(options) > 20
 
 
-@pytest.mark.parametrize("value", ["nan", "inf", "-1"])
+@pytest.mark.parametrize("value", ["nan", "inf", "-1", "0"])
 @pytest.mark.parametrize(("command", "option"), _numeric_options())
 def test_every_numeric_option_refuses_a_meaningless_value_before_working(command, option, value, tmp_path,
                                                                          monkeypatch, built_fmus):
     if value == "-1" and option in _NEGATIVE_ALLOWED:
         pytest.skip(f"{option} -1: {_NEGATIVE_ALLOWED[option]}")
+    if value == "0" and (command, option) in _ZERO_MEANS:
+        pytest.skip(f"{command} {option} 0: {_ZERO_MEANS[command, option]}")
     monkeypatch.chdir(tmp_path)
     root = Path(__file__).resolve().parents[1]
     needed = [str(root / a) if a.startswith(("hil_configs/", "fmus/")) else a
