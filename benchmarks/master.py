@@ -224,7 +224,7 @@ def _print_row(label: str, result: dict) -> None:
 
 def bench_master_command(
     steps: int = typer.Option(5000, "--steps", min=1, help="FMU steps per run."),
-    step: float = typer.Option(0.001, "--step", callback=positive, help="Communication step, s."),
+    step: float = typer.Option(0.001, "--step", callback=positive, help="Communication step [s]."),
     repetitions: int = typer.Option(5, "--repetitions", min=1, help="Interleaved runs per side (median reported)."),
     fmi_version: str = typer.Option("2.0", "--fmi-version", help="FMI version of the Float64 vehicle: 2.0 or 3.0."),
     fmu: Path = typer.Option(None, "--fmu", help="Vehicle3DOF FMU (default: the built one)."),

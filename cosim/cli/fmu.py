@@ -144,10 +144,10 @@ def info_command(
 def simulate_command(
     context: typer.Context,
     path: Path = typer.Argument(..., help="The .fmu file, or an .ssp system."),
-    start_time: Optional[float] = typer.Option(None, "--start-time", help="Start time, s (default: the DefaultExperiment, else 0)."),
-    stop_time: Optional[float] = typer.Option(None, "--stop-time", help="Stop time, s (default: the DefaultExperiment, else start + 1)."),
+    start_time: Optional[float] = typer.Option(None, "--start-time", help="Start time [s] (default: the DefaultExperiment, else 0)."),
+    stop_time: Optional[float] = typer.Option(None, "--stop-time", help="Stop time [s] (default: the DefaultExperiment, else start + 1)."),
     output_interval: Optional[float] = typer.Option(
-        None, "--output-interval", "--step", help="Communication and output interval, s (default: as FMPy picks it)."),
+        None, "--output-interval", "--step", help="Communication and output interval [s] (default: as FMPy picks it)."),
     output_file: Optional[Path] = typer.Option(None, "--output-file", "--out", help="CSV file to write."),
     assignments: Optional[list[str]] = typer.Option(
         None, "--set", help="NAME=VALUE start value (repeatable); FMPy's --start-values NAME VALUE [NAME VALUE ...] "
@@ -192,7 +192,7 @@ def export_ssp_command(
     scenario: str = typer.Option("docking", "--scenario", help="Scenario whose plant parameters the system takes."),
     vehicle: Optional[str] = typer.Option(None, "--vehicle", help="Vehicle whose x0 the system starts at (default: the first)."),
     fmi_version: str = typer.Option("2.0", "--fmi-version", help="FMI version of the FMUs (fmpy.ssp runs 2.0 only)."),
-    stop_time: Optional[float] = typer.Option(None, "--stop-time", callback=positive, help="DefaultExperiment stop time to write, s."),
+    stop_time: Optional[float] = typer.Option(None, "--stop-time", callback=positive, help="DefaultExperiment stop time to write [s]."),
 ) -> None:
     """Write the shipped vehicle system (Thrusters4 -> Vehicle3DOF with its parameters) as an SSP."""
     from cosim.config.scenario import load_scenario
