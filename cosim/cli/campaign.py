@@ -69,24 +69,7 @@ def campaign_command(
             values = ", ".join(f"{p}={v}" for p, v in case.values.items())
             console.print(f"  {case.index:4d}  {case.run_id}  {escape(values)}", highlight=False)
         return
-    executor = None
-    try:
-        if dask_local is not None or scheduler is not None:
-            from cosim.campaign.executors import make_executor
-
-            executor = make_executor(jobs, dask_local, scheduler)
-            link = executor.dashboard_link
-            if link and importlib.util.find_spec("bokeh") is None:  # distributed serves the dashboard with bokeh only
-                link += " (install bokeh to see it)"
-            console.print(f"Dask: {executor.workers} worker thread(s)" + (f"; dashboard {link}" if link else ""), highlight=False)
-        else:
-            from cosim.campaign.executors import LocalExecutor, default_jobs
-
-            executor = LocalExecutor(jobs if jobs is not None else default_jobs())
-            console.print(f"local: {executor.workers} worker process(es)", highlight=False)
-    except PROJECT_ERRORS as exc:
-        raise fail(exc) from None
-
+    executor = _open_executor(jobs, dask_local, scheduler)
     columns = (TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
                TextColumn("[red]{task.fields[failed]} failed[/red]"), TextColumn("{task.fields[running]} running"),
                TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn())
@@ -118,6 +101,27 @@ def campaign_command(
     console.print(f"report: cosim report {out_dir}", highlight=False)
     if result.failed:
         raise typer.Exit(1)
+
+
+def _open_executor(jobs: Optional[int], dask_local: Optional[int], scheduler: Optional[str]):
+    """The executor the options ask for (Dask if --dask-local or --scheduler, else local processes), announced."""
+    try:
+        if dask_local is not None or scheduler is not None:
+            from cosim.campaign.executors import make_executor
+
+            executor = make_executor(jobs, dask_local, scheduler)
+            link = executor.dashboard_link
+            if link and importlib.util.find_spec("bokeh") is None:  # distributed serves the dashboard with bokeh only
+                link += " (install bokeh to see it)"
+            console.print(f"Dask: {executor.workers} worker thread(s)" + (f"; dashboard {link}" if link else ""), highlight=False)
+            return executor
+        from cosim.campaign.executors import LocalExecutor, default_jobs
+
+        executor = LocalExecutor(jobs if jobs is not None else default_jobs())
+        console.print(f"local: {executor.workers} worker process(es)", highlight=False)
+        return executor
+    except PROJECT_ERRORS as exc:
+        raise fail(exc) from None
 
 
 def report_command(
