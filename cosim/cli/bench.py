@@ -36,7 +36,7 @@ def bench_callback(
     scaling_backend: list[str] = typer.Option(list(SCALING_BACKENDS), "--scaling-backend",
                                               help="Backend of the scaling table (repeat the option for several)."),
     peer: list[str] = typer.Option(list(PEER_BACKENDS), "--peer", help="Peer backend (repeat the option for several)."),
-    peer_window: float = typer.Option(PeerComparison.window_s, "--peer-window", min=0.1,
+    peer_window: float = typer.Option(PeerComparison.window_s, "--peer-window", min=0.1, callback=positive,
                                       help="Simulated seconds of the peers' closed loops."),
     no_peers: bool = typer.Option(False, "--no-peers", help="Leave the peers out."),
 ) -> None:
