@@ -25,6 +25,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
+from cosim.console import fail, positive
 from cosim.errors import PROJECT_ERRORS
 
 console = Console()
@@ -57,8 +58,8 @@ def time_case(case, duration: float) -> float:
 
 
 def bench_protocols_command(
-    duration: float = typer.Option(10.0, "--duration", help="Simulated seconds per case."),
-    repeats: int = typer.Option(1, "--repeats", help="Interleaved repetitions of every case."),
+    duration: float = typer.Option(10.0, "--duration", callback=positive, help="Simulated seconds per case."),
+    repeats: int = typer.Option(1, "--repeats", min=1, help="Interleaved repetitions of every case."),
 ) -> None:
     """Wall time per simulated second: acoustic_protocols' delay-tolerant cases against comms_degradation (goal <= 1.5x)."""
     from cosim.sim.fmus import build_fmus
@@ -78,8 +79,7 @@ def bench_protocols_command(
                 label = ", ".join(str(v) for k, v in case.values.items() if k not in ("seed", "network.loss"))
                 per_case.setdefault((name, label), []).append(seconds)
     except PROJECT_ERRORS as exc:
-        console.print(f"[red]error:[/red] {exc}", highlight=False)
-        raise typer.Exit(2) from None
+        raise fail(exc) from None
     table = Table(title=f"wall time per simulated second, {duration:g} s per case, {repeats} repeat(s), interleaved")
     for column in ("campaign", "case", "wall / simulated s"):
         table.add_column(column, justify="right" if column != "case" else "left")
