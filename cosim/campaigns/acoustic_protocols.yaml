@@ -6,7 +6,8 @@
 #   cosim campaign acoustic_protocols --out results/acoustic -j 2
 #   cosim report results/acoustic
 #
-# The report of that run, and how long it took: docs/acoustic_protocols/report.md, docs/links.md.
+# The report of that run: docs/acoustic_protocols/report.md. How long it took (51 min with -j 2 on the
+# shared 2-core machine, in two parts with --resume) and what it shows: docs/links.md.
 name: acoustic_protocols
 description: >
   Modem preset (ideal, optical BlueComm 200, acoustic 0.5 Mbit/s at 60 m, EvoLogics S2C R 13.9 kbit/s,
