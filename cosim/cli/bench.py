@@ -22,6 +22,7 @@ from benchmarks.dmpc import (
 )
 from benchmarks.master import bench_master_command
 from benchmarks.network import bench_network_command
+from benchmarks.protocols import bench_protocols_command
 from cosim.console import positive
 
 bench_app = typer.Typer(invoke_without_command=True, help="Benchmarks (ratios measured side by side).")
@@ -51,3 +52,4 @@ bench_app.command("scaling")(bench_scaling_command)
 bench_app.command("master")(bench_master_command)
 bench_app.command("campaign")(bench_campaign_command)
 bench_app.command("network")(bench_network_command)
+bench_app.command("protocols")(bench_protocols_command)

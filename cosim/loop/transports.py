@@ -16,6 +16,7 @@ import pyarrow as pa
 from controllers.agent import NegotiationMessage
 from controllers.problem import DockingProblem
 from cosim.config.scenario import ScenarioConfig
+from links.errors import EncodingRangeError
 from links.modem.events import EVENTS_SCHEMA
 from links.modem.network import Network, SharedMedium
 from links.modem.presets import resolve_link
@@ -30,7 +31,9 @@ from links.negotiation.codec import (
 class Transport(Protocol):
     """Moves :class:`NegotiationMessage` objects on the virtual clock."""
 
-    def send(self, t_ns: int, message: NegotiationMessage) -> None: ...
+    def send(self, t_ns: int, message: NegotiationMessage) -> bool:
+        """Hand ``message`` to the link at ``t_ns``; False if it could not be sent (and was counted)."""
+        ...
 
     def deliveries_until(self, t_ns: int) -> list[tuple[str, NegotiationMessage]]:
         """(receiver, message) pairs delivered at or before ``t_ns``, in arrival order."""
@@ -63,11 +66,12 @@ class InProcessTransport:
     def update_positions(self, states: dict[str, np.ndarray]) -> None:
         """Ranges do not matter to an ideal link."""
 
-    def send(self, t_ns: int, message: NegotiationMessage) -> None:
+    def send(self, t_ns: int, message: NegotiationMessage) -> bool:
         for receiver in self.neighbours[message.sender]:
             self.messages_sent += 1
             self._queue.append((t_ns, receiver, message))
             self.payload_bits_sent[message.sender] += self.payload_bits_per_message
+        return True
 
     def deliveries_until(self, t_ns: int) -> list[tuple[str, NegotiationMessage]]:
         due = [(r, m) for (t, r, m) in self._queue if t <= t_ns]
@@ -81,6 +85,7 @@ class InProcessTransport:
         return {
             "payload_bits_per_s": {n: b / duration_s for n, b in self.payload_bits_sent.items()},
             "wire_bits_per_s": None,
+            "channel_utilization": None,
             "messages_sent": self.messages_sent,
             "messages_delivered": self.messages_delivered,
             "messages_dropped": 0,
@@ -129,31 +134,35 @@ class NetworkTransport:
         Vehicle name -> node id (also the MAVLink system id).
     neighbours : dict
         Vehicle name -> neighbour names: who a message is addressed to.
-    encoding, key : str
-        Payload encoding and signing key of the scenario.
+    encoding : str or mapping
+        Payload encoding of the scenario (:meth:`links.negotiation.codec.Encoding.parse`).
+    key : str
+        Signing key of the scenario.
     positions : VehiclePositions
         The ``position_of`` the network was built with; :meth:`update_positions`
         refreshes it, and the network reads ranges from it at send time.
     """
 
-    def __init__(self, network, node_ids: dict[str, int], neighbours: dict[str, tuple[str, ...]], encoding: str, key: str,
+    def __init__(self, network, node_ids: dict[str, int], neighbours: dict[str, tuple[str, ...]], encoding, key: str,
                  positions: VehiclePositions) -> None:
         self.network = network
         self.node_ids = node_ids
         self.names = {i: n for n, i in node_ids.items()}
         self.neighbours = neighbours
         self.encoders = {n: NegotiationEncoder(i, key, encoding=encoding) for n, i in node_ids.items()}
-        self.decoders = {n: NegotiationDecoder(key) for n in node_ids}
+        self.decoders = {n: NegotiationDecoder(key, encoding=encoding) for n in node_ids}
         self.positions = positions
         self.payload_bits_sent = dict.fromkeys(node_ids, 0)
         self.rejected_events: list[dict] = []
         self.latencies_ns: list[int] = []
+        self.unencodable = 0  # plans outside the quantised encoding's ranges, not sent
 
     def update_positions(self, states: dict[str, np.ndarray]) -> None:
         """Vehicle positions for ranges (held over the control period)."""
         self.positions.update(states)
 
-    def send(self, t_ns: int, message: NegotiationMessage) -> None:
+    def send(self, t_ns: int, message: NegotiationMessage) -> bool:
+        """Encode and offer ``message``; a plan outside the quantised encoding's ranges is not sent (counted, logged)."""
         src = message.sender
         wire = WireMessage(self.node_ids[src], message.step, message.round, message.eta, message.theta)
         receivers = [self.node_ids[j] for j in self.neighbours[src]]
@@ -161,9 +170,16 @@ class NetworkTransport:
             (c for c in (self.network.link(self.node_ids[src], r).fragment_capacity_bytes for r in receivers) if c is not None),
             default=None,
         )
-        encoded = self.encoders[src].encode(wire, t_ns, max_frame_bytes=capacity)
+        try:
+            encoded = self.encoders[src].encode(wire, t_ns, max_frame_bytes=capacity)
+        except EncodingRangeError:
+            self.unencodable += 1
+            self.rejected_events.append({"time_ns": t_ns, "src": self.node_ids[src], "event": "unencodable",
+                                         "cause": "out_of_range"})
+            return False
         self.payload_bits_sent[src] += encoded.payload_bits * len(receivers)
         self.network.offer(t_ns, self.node_ids[src], tuple(receivers), list(encoded.frames), encoded.message_id)
+        return True
 
     def deliveries_until(self, t_ns: int) -> list[tuple[str, NegotiationMessage]]:
         out = []
@@ -188,9 +204,14 @@ class NetworkTransport:
     def communication_metrics(self, duration_s: float) -> dict:
         """DESIGN section 7 communication figures: rates per vehicle, counts, latency."""
         counters = self.network.counters
-        on_air = self.network.wire_bits_transmitted(int(round(duration_s * 1e9)))
+        duration_ns = int(round(duration_s * 1e9))
+        on_air = self.network.wire_bits_transmitted(duration_ns)
         wire = {n: on_air.get(i, 0.0) / duration_s for n, i in self.node_ids.items()}
+        usage = self.network.channel_usage(duration_ns)
         return {
+            "channel_utilization": usage.utilization,
+            "max_concurrent_transmissions": usage.max_concurrent,
+            "medium_peak_bits_per_s": usage.peak_bits_per_s,
             "payload_bits_per_s": {n: b / duration_s for n, b in self.payload_bits_sent.items()},
             "wire_bits_per_s": wire,
             "messages_sent": counters.messages_offered,
@@ -198,11 +219,13 @@ class NetworkTransport:
             "messages_dropped": counters.messages_dropped,
             "messages_dropped_by_cause": dict(counters.drops_by_cause),
             "frames_rejected": self.frames_rejected(),
+            "messages_unencodable": self.unencodable,
             "mean_delivery_latency_ms": float(np.mean(self.latencies_ns)) / 1e6 if self.latencies_ns else None,
         }
 
     def events_table(self):
-        """The network's events, plus one ``rejected`` row per frame the decoders refused."""
+        """The network's events, plus one ``rejected`` row per frame the decoders refused and one
+        ``unencodable`` row per plan outside the encoding's ranges."""
         table = self.network.events_table()
         if not self.rejected_events:
             return table
@@ -223,14 +246,12 @@ def make_transport(cfg: ScenarioConfig, problem: DockingProblem) -> Transport:
         bits = 8 * Encoding.parse(net.encoding).payload_bytes(cfg.controller.N)
         return InProcessTransport(neighbours, payload_bits_per_message=bits)
     ids = cfg.vehicle_ids()
-    base = resolve_link(net.preset, net.link_overrides(), path="network")
     positions = VehiclePositions(ids)
+    mac = net.medium_access(ids, problem.edges, cfg.controller.N)
     if net.topology == "shared_medium":
-        network = Network(medium=SharedMedium(base, tuple(ids.values())), seed=cfg.seed, position_of=positions)
+        base = resolve_link(net.preset, net.link_overrides(), path="network")
+        network = Network(medium=SharedMedium(base, tuple(ids.values())), seed=cfg.seed, position_of=positions, mac=mac)
     else:
-        links = {}
-        for i, j in problem.edges:
-            for src, dst in ((i, j), (j, i)):
-                links[(ids[src], ids[dst])] = resolve_link(base, net.edges.get(f"{src}->{dst}"), path=f"network.edges.{src}->{dst}")
-        network = Network(links, seed=cfg.seed, position_of=positions)
+        links = {(ids[src], ids[dst]): params for (src, dst), params in net.links(problem.edges).items()}
+        network = Network(links, seed=cfg.seed, position_of=positions, mac=mac)
     return NetworkTransport(network, ids, neighbours, net.encoding, net.key, positions)
