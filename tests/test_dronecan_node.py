@@ -31,7 +31,11 @@ from links.dronecan.stack import (
     NodeDriver,
     ReassemblingTransferManager,
 )
-from links.dronecan.transfer import ArrivalClock, TransferReassembler, transfer_to_messages
+from links.dronecan.transfer import (
+    ArrivalClock,
+    TransferReassembler,
+    transfer_to_messages,
+)
 from links.errors import BusError
 
 GET_NODE_INFO = dronecan.uavcan.protocol.GetNodeInfo

@@ -50,9 +50,9 @@ from dronecan.node import Node
 from dronecan.transport import Frame
 
 from links.dronecan.transfer import (
+    ArrivalClock,
     ReceiveCounters,
     TransferReassembler,
-    ArrivalClock,
     is_data_frame,
     transfer_to_messages,
 )
