@@ -12,6 +12,7 @@ from links.modem.network import Network, fully_connected
 from links.modem.presets import get_preset
 from links.negotiation.codec import (
     MAX_FRAME_BYTES,
+    MAX_PLAN_MAGNITUDE,
     MIN_FRAME_BYTES,
     Encoding,
     NegotiationDecoder,
@@ -59,7 +60,7 @@ def test_paper_payload_bits_for_thirty_knots_is_5760():
 
 def test_paper_round_trip_is_bit_exact_float32():
     message = make_message(knots=30)
-    special = np.array([0.0, -0.0, np.inf, -np.inf, 1e-45, 3.4e38, np.float32(np.pi), -1e-30, 12345.678])
+    special = np.array([0.0, -0.0, 1e-45, -MAX_PLAN_MAGNITUDE, MAX_PLAN_MAGNITUDE, np.float32(np.pi), -1e-30, 12345.678])
     eta = message.eta.copy()
     eta.flat[: len(special)] = special
     message = WireMessage(1, 7, 3, eta, message.theta)
@@ -68,6 +69,24 @@ def test_paper_round_trip_is_bit_exact_float32():
     assert np.array_equal(as_float32_bits(decoded.eta), as_float32_bits(message.eta))
     assert np.array_equal(as_float32_bits(decoded.theta), as_float32_bits(message.theta))
     assert (decoded.sender_id, decoded.step, decoded.round) == (1, 7, 3)
+
+
+@pytest.mark.parametrize("encoding", ["paper", "float16", "float64", "knots:6"])
+@pytest.mark.parametrize("value", [np.nan, np.inf, -np.inf, 2 * MAX_PLAN_MAGNITUDE], ids=["nan", "inf", "-inf", "beyond"])
+def test_a_key_holders_plan_that_is_not_one_is_dropped_never_applied(encoding, value):
+    """A faulty node holding the key signs a plan with a NaN, an infinity or a position 20,000 km away."""
+    message = make_message(knots=30)
+    eta = message.eta.copy()
+    eta[0 if encoding.startswith("knots") else 17, 1] = value  # (knot 0 is always sent)
+    frames = NegotiationEncoder(1, KEY, encoding=encoding).encode(WireMessage(1, 7, 3, eta, message.theta), 0).frames
+    decoder = NegotiationDecoder(KEY)
+    assert decode_all(decoder, frames) == []
+    assert decoder.rejected["invalid_content"] == 1 and decoder.messages_decoded == 0
+
+
+def test_decode_takes_bytes_only():
+    with pytest.raises(TypeError, match="got int"):
+        NegotiationDecoder(KEY).decode(5)  # bytes(5) would be five zero bytes
 
 
 def test_float16_is_within_half_precision():

@@ -119,6 +119,9 @@ def test_a_solve_longer_than_the_period_delays_the_next_step(fmu_paths):
         (["network.preset=ideal", "network.loss={kind: bernoulli, p: 1.5}"], "network.loss"),
         (["network.preset=ideal", "network.loss={kind: gilbert_elliott, p: 0.1, r: -0.2}"], "network.loss"),
         (["network.preset=ideal", "network.mtu_bytes=10", "network.frame_overhead_bytes=20"], "network.mtu_bytes"),
+        # fragments smaller than the smallest signed frame, or more than 255 of them: refused before t = 0
+        (["network.preset=optical_bluecomm200", "network.mtu_bytes=60"], "network.mtu_bytes: 60"),
+        (["network.preset=optical_bluecomm200", "network.mtu_bytes=83"], "needs 720 frames of at most 41 bytes"),
         (["network.preset=ideal", "network.encoding=zip"], "network.encoding"),
         (["network.bitrate_bps=1000"], "network.preset"),
         (["network.preset=ideal", "network.edges={v1->v9: {bitrate_bps: 10}}"], "network.edges"),

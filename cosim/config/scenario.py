@@ -33,7 +33,7 @@ from cosim.config.base import (
 )
 from cosim.config.plant import PlantConfig, PlantModel, without_unset_user_plants
 from cosim.errors import ConfigError
-from links.errors import LinksError
+from links.errors import LinkConfigError, LinkError, LinksError
 from links.modem.mac import MediumAccess, TdmaSchedule, parse_mac_config, resolve_mac
 from links.modem.model import LinkParams
 from links.modem.presets import resolve_link
@@ -150,7 +150,11 @@ class NetworkConfig(BaseModel):
             else list(self.links(edges).values())
         resolved = []
         for params in every_link:
-            frames = frame_sizes(self.encoding, horizon_knots, params.fragment_capacity_bytes)
+            try:
+                frames = frame_sizes(self.encoding, horizon_knots, params.fragment_capacity_bytes)
+            except LinkError as exc:  # the link's MTU cannot carry the messages: say which field sets it
+                raise LinkConfigError(f"network.mtu_bytes: {params.mtu_bytes} (frame_overhead_bytes "
+                                      f"{params.frame_overhead_bytes}) cannot carry {self.encoding} messages: {exc}") from None
             wire = [size + params.frame_overhead_bytes for size in frames]
             resolved.append(resolve_mac(self.mac, params, vehicles, wire, shared, path="network.mac"))
         tdma = [mac for mac in resolved if isinstance(mac, TdmaSchedule)]

@@ -77,6 +77,7 @@ from links.negotiation.dialect import load_dialect
 from links.negotiation.quantise import (
     DEFAULT_HEADING,
     DEFAULT_POSITION,
+    MAX_ANCHOR_MAGNITUDE,
     QuantisedField,
     QuantisedLayout,
 )
@@ -306,12 +307,12 @@ def decode_payload(payload: bytes, encoding: Encoding, horizon_knots: int) -> tu
     Raises
     ------
     links.errors.LinkError
-        If the payload size does not match the encoding and K, or a
-        quantised payload is one its layout cannot produce (a NaN, infinite
-        or out-of-range anchor, padding bits set:
-        :meth:`~links.negotiation.quantise.QuantisedLayout.decode`): a plan
-        that must never reach an agent. The float encodings carry any
-        float32 / float64 bit for bit.
+        If the payload size does not match the encoding and K, or the payload
+        is not a plan: a NaN or infinite value, or one beyond the declared
+        range of every field, :data:`MAX_PLAN_MAGNITUDE` (in any encoding), a
+        quantised payload its layout cannot produce (padding bits set:
+        :meth:`~links.negotiation.quantise.QuantisedLayout.decode`). Such a
+        payload comes only from a faulty key holder and must never reach an agent.
     """
     expected = encoding.payload_bytes(horizon_knots)
     if len(payload) != expected:
@@ -320,13 +321,27 @@ def decode_payload(payload: bytes, encoding: Encoding, horizon_knots: int) -> tu
         dtype = _WHOLE_TRAJECTORY_DTYPES[encoding.name]
         out_dtype = np.float64 if encoding.name == "float64" else np.float32
         values = np.frombuffer(payload, dtype=dtype).reshape(2, horizon_knots, 3).astype(out_dtype)
-        return values[0].copy(), values[1].copy()
+        return _plan(values[0].copy(), values[1].copy(), encoding)
     indices = knot_indices(horizon_knots, encoding.knots)
     if encoding.name == "quantised":
         sent = np.stack(encoding.layout.decode(payload, len(indices)))
-        return _interpolated(sent, indices, horizon_knots, np.float64)
+        return _plan(*_interpolated(sent, indices, horizon_knots, np.float64), encoding)
     sent = np.frombuffer(payload, dtype="<f4").reshape(2, len(indices), 3)
-    return _interpolated(sent, indices, horizon_knots, np.float32)
+    return _plan(*_interpolated(sent, indices, horizon_knots, np.float32), encoding)
+
+
+MAX_PLAN_MAGNITUDE = MAX_ANCHOR_MAGNITUDE
+"""Declared range of every field of a received plan (N, E in m, psi in rad): beyond it float32 cannot hold a centimetre."""
+
+
+def _plan(eta: np.ndarray, theta: np.ndarray, encoding: Encoding) -> tuple[np.ndarray, np.ndarray]:
+    """``eta``, ``theta`` if every value is finite and within :data:`MAX_PLAN_MAGNITUDE`, else LinkError."""
+    with np.errstate(invalid="ignore"):
+        bad = ~(np.abs(eta) <= MAX_PLAN_MAGNITUDE) | ~(np.abs(theta) <= MAX_PLAN_MAGNITUDE)  # NaN compares False
+    if bad.any():
+        raise LinkError(f"{encoding} payload is not a plan: {int(bad.sum())} value(s) NaN, infinite or beyond "
+                        f"+-{MAX_PLAN_MAGNITUDE:g}")
+    return eta, theta
 
 
 def _interpolated(sent: np.ndarray, indices: np.ndarray, horizon_knots: int, dtype) -> tuple[np.ndarray, np.ndarray]:
@@ -388,13 +403,30 @@ def frame_sizes(encoding: Union[str, Mapping, Encoding], horizon_knots: int,
     What a TDMA slot must carry (:func:`links.modem.mac.tdma_schedule`): the
     same split into frames as :meth:`NegotiationEncoder.encode` makes.
     """
+    payload = Encoding.parse(encoding).payload_bytes(horizon_knots)
+    chunk = fragment_data_bytes(max_frame_bytes, payload)
+    pieces = [min(chunk, payload - start) for start in range(0, payload, chunk)] or [0]
+    return [FRAME_OVERHEAD_BYTES + FRAGMENT_FIELDS_BYTES + piece for piece in pieces]
+
+
+def fragment_data_bytes(max_frame_bytes: Optional[int], payload_bytes: int) -> int:
+    """Payload bytes per fragment when frames may have at most ``max_frame_bytes`` (None: the MAVLink limit).
+
+    Raises
+    ------
+    links.errors.LinkError
+        If the limit is below the smallest signed DMPC frame, or a payload of
+        ``payload_bytes`` would need more than :data:`MAX_FRAGMENTS` frames.
+    """
     frame_limit = MAX_FRAME_BYTES if max_frame_bytes is None else min(int(max_frame_bytes), MAX_FRAME_BYTES)
     if frame_limit < MIN_FRAME_BYTES:
         raise LinkError(f"max_frame_bytes {max_frame_bytes} is below the smallest signed DMPC frame ({MIN_FRAME_BYTES} bytes)")
     chunk = frame_limit - FRAME_OVERHEAD_BYTES - FRAGMENT_FIELDS_BYTES
-    payload = Encoding.parse(encoding).payload_bytes(horizon_knots)
-    pieces = [min(chunk, payload - start) for start in range(0, payload, chunk)] or [0]
-    return [FRAME_OVERHEAD_BYTES + FRAGMENT_FIELDS_BYTES + piece for piece in pieces]
+    needed = -(-payload_bytes // chunk)
+    if needed > MAX_FRAGMENTS:
+        raise LinkError(f"a message of {payload_bytes} bytes needs {needed} frames of at most {frame_limit} bytes; "
+                        f"a message may have {MAX_FRAGMENTS}")
+    return chunk
 
 
 class NegotiationEncoder:
@@ -463,18 +495,9 @@ class NegotiationEncoder:
         """
         if message.sender_id != self._sender_id:
             raise LinkError(f"encoder of vehicle {self._sender_id} got a message from {message.sender_id}")
-        frame_limit = MAX_FRAME_BYTES if max_frame_bytes is None else min(int(max_frame_bytes), MAX_FRAME_BYTES)
-        if frame_limit < MIN_FRAME_BYTES:
-            raise LinkError(
-                f"max_frame_bytes {max_frame_bytes} is below the smallest signed DMPC frame ({MIN_FRAME_BYTES} bytes)"
-            )
-        chunk = frame_limit - FRAME_OVERHEAD_BYTES - FRAGMENT_FIELDS_BYTES
         payload = encode_payload(message, self._encoding)
+        chunk = fragment_data_bytes(max_frame_bytes, len(payload))
         pieces = [payload[i : i + chunk] for i in range(0, len(payload), chunk)] or [b""]
-        if len(pieces) > MAX_FRAGMENTS:
-            raise LinkError(
-                f"message needs {len(pieces)} frames of at most {frame_limit} bytes; a message may have {MAX_FRAGMENTS}"
-            )
         signing = self._mav.signing
         signing.timestamp = max(signing.timestamp, self._timestamp_base + int(t_ns) // NS_PER_SIGNING_UNIT)
         message_id = self._next_message_id
@@ -577,13 +600,16 @@ class NegotiationDecoder:
         -------
         list of WireMessage
             Messages completed by these frames (usually zero or one). Never raises
-            for bad input: rejections are counted in :attr:`rejected`.
+            for bad bytes: rejections are counted in :attr:`rejected`.
+
+        Raises
+        ------
+        TypeError
+            If ``frame_bytes`` is not bytes-like (``bytes(5)`` would be five zero bytes).
         """
-        try:
-            buffer = bytes(frame_bytes)
-        except (TypeError, ValueError):
-            self._rejected["malformed"] += 1
-            return []
+        if not isinstance(frame_bytes, (bytes, bytearray, memoryview)):
+            raise TypeError(f"decode() takes the bytes the network delivered, got {type(frame_bytes).__name__}")
+        buffer = bytes(frame_bytes)
         completed: list[WireMessage] = []
         position = 0
         while position < len(buffer):
