@@ -31,6 +31,8 @@ from cosim.campaign.store import timeseries_dataset
 from cosim.cli.app import app
 from cosim.config.scenario import load_scenario
 from cosim.errors import ConfigError
+from cosim.loop.plants import open_local_plant
+from cosim.loop.run import scenario_loop
 from cosim.results.files import OutputFolder, current_umask
 from links.mavlink.connection import free_ports
 from links.mavlink.endpoint import MavlinkEndpoint
@@ -223,6 +225,20 @@ def test_a_signal_stops_a_run_as_interrupted_and_a_second_never_loses_the_record
     assert metrics["status"] == "interrupted" and "interrupted" in metrics["error"], metrics["error"]
     steps = pq.read_table(out / "timeseries.parquet").num_rows
     assert 0 < steps < 1200  # it stopped early, and what ran is recorded
+
+
+def test_a_signal_that_lands_in_the_progress_display_still_records_the_run(fmu_paths):
+    """Found under load: a Ctrl-C raised inside the progress callback escaped the loop, and nothing was written."""
+    cfg = load_scenario("docking", ["controller.N=10", "controller.L=4"], duration_s=1.0)
+
+    def progress(done: int, total: int) -> None:
+        if done == 3:
+            raise KeyboardInterrupt
+
+    with open_local_plant(cfg, fmu_paths) as plant:
+        loop = scenario_loop(cfg, plant)
+        outcome = loop.run(cfg.control_steps(), progress)
+    assert outcome.interrupted and outcome.steps == 3 and loop.recorder.rows == 3
 
 
 # -- HIL: 1 (second signal), 3 (two runs on one machine), 4 (a stray datagram) ---------------

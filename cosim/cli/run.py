@@ -98,18 +98,27 @@ def run_command(
     from cosim.results.files import OutputFolder
     from cosim.sim.fmus import locate_fmus
 
-    try:
-        cfg = load_scenario(scenario, set_, duration)
-        fmus = locate_fmus(cfg.plant.fmi_version)
-        out_dir = out or Path("results") / f"{cfg.name}-{cfg.run_id()}"
-        with OutputFolder(out_dir, overwrite), Shutdown() as shutdown:
-            console.print(f"scenario [bold]{cfg.name}[/bold] ({cfg.controller.mode}, backend {cfg.controller.backend}), "
-                          f"run id {cfg.run_id()} -> {out_dir}")
-            metrics = _run_with_progress(cfg, out_dir, fmus, not no_figures, shutdown)
-    except PROJECT_ERRORS as exc:
-        raise fail(exc) from None
-    except KeyboardInterrupt:  # before the loop started, or while drawing the figures (the data is written)
-        raise fail("interrupted", EXIT_SIGNAL) from None
+    # The whole command inside one Shutdown: a signal after the run (while the summary prints) is counted, not fatal.
+    with Shutdown() as shutdown:
+        try:
+            cfg = load_scenario(scenario, set_, duration)
+            fmus = locate_fmus(cfg.plant.fmi_version)
+            out_dir = out or Path("results") / f"{cfg.name}-{cfg.run_id()}"
+            with OutputFolder(out_dir, overwrite):
+                console.print(f"scenario [bold]{cfg.name}[/bold] ({cfg.controller.mode}, backend {cfg.controller.backend}), "
+                              f"run id {cfg.run_id()} -> {out_dir}")
+                metrics = _run_with_progress(cfg, out_dir, fmus, not no_figures, shutdown)
+            _print_outcome(metrics, cfg, out_dir)
+        except PROJECT_ERRORS as exc:
+            raise fail(exc) from None
+        except KeyboardInterrupt:  # before the loop started, or after the data was written (figures, summary)
+            raise fail("interrupted", EXIT_SIGNAL) from None
+
+
+def _print_outcome(metrics: dict, cfg, out_dir: Path) -> None:
+    """The summary table, and the exit status: 130 if interrupted, 1 if an error stopped the run."""
+    from cosim.loop.shutdown import EXIT_SIGNAL
+
     console.print(summary_table(metrics, f"{cfg.name} — {cfg.controller.mode}"))
     if metrics.get("error"):
         console.print(f"[red]run stopped:[/red] {metrics['error']} (recorded data kept in {out_dir})", highlight=False)

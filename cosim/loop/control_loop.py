@@ -257,12 +257,12 @@ class ControlLoop:
                     outcome.stop_reason = reason
                     break
                 self.plant.advance_to(t_ns + self.period_ns)
+                if progress is not None:  # (inside the try: a signal may land in the progress display too)
+                    progress(k + 1, steps)
             except PROJECT_ERRORS as exc:
                 outcome.error, outcome.exception, outcome.failed_at_ns = f"t={to_s(t_ns):.3f} s: {exc}", exc, t_ns
                 break
             except KeyboardInterrupt:
                 outcome.error, outcome.interrupted = f"t={to_s(t_ns):.3f} s: interrupted", True
                 break
-            if progress is not None:
-                progress(k + 1, steps)
         return outcome
