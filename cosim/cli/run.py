@@ -25,6 +25,10 @@ from rich.table import Table
 from cosim.config.base import SCENARIO_PACKAGE, shipped_names
 from cosim.console import fail
 from cosim.errors import PROJECT_ERRORS
+from cosim.loop.shutdown import (  # (signal and threading only: no start-up cost)
+    EXIT_SIGNAL,
+    Shutdown,
+)
 
 console = Console()
 
@@ -94,7 +98,6 @@ def run_command(
 ) -> None:
     """Run one scenario: plant FMUs <-> DMPC agents through the master."""
     from cosim.config.scenario import load_scenario
-    from cosim.loop.shutdown import EXIT_SIGNAL, Shutdown
     from cosim.results.files import OutputFolder
     from cosim.sim.fmus import locate_fmus
 
@@ -117,10 +120,9 @@ def run_command(
 
 def _print_outcome(metrics: dict, cfg, out_dir: Path) -> None:
     """The summary table, and the exit status: 130 if interrupted, 1 if an error stopped the run."""
-    from cosim.loop.shutdown import EXIT_SIGNAL
-
     console.print(summary_table(metrics, f"{cfg.name} — {cfg.controller.mode}"))
     if metrics.get("error"):
         console.print(f"[red]run stopped:[/red] {metrics['error']} (recorded data kept in {out_dir})", highlight=False)
         raise typer.Exit(EXIT_SIGNAL if metrics["status"] == "interrupted" else 1)
-    console.print(f"wrote {out_dir}/metrics.json, timeseries.parquet, figures/")
+    figures = ", figures/" if (out_dir / "figures").is_dir() else ""
+    console.print(f"wrote {out_dir}/metrics.json, timeseries.parquet{figures}")

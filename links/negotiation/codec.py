@@ -77,7 +77,6 @@ from links.negotiation.dialect import load_dialect
 from links.negotiation.quantise import (
     DEFAULT_HEADING,
     DEFAULT_POSITION,
-    MAX_ANCHOR_MAGNITUDE,
     QuantisedField,
     QuantisedLayout,
 )
@@ -330,7 +329,7 @@ def decode_payload(payload: bytes, encoding: Encoding, horizon_knots: int) -> tu
     return _plan(*_interpolated(sent, indices, horizon_knots, np.float32), encoding)
 
 
-MAX_PLAN_MAGNITUDE = MAX_ANCHOR_MAGNITUDE
+MAX_PLAN_MAGNITUDE = 1.0e7
 """Declared range of every field of a received plan (N, E in m, psi in rad): beyond it float32 cannot hold a centimetre."""
 
 

@@ -34,8 +34,6 @@ from links.errors import EncodingRangeError, LinkConfigError
 
 MAX_FIELD_BITS = 32
 ANCHOR_BYTES = 12
-MAX_ANCHOR_MAGNITUDE = 1.0e7
-"""Largest anchor coordinate a decoder accepts (m or rad): beyond it float32 cannot hold a centimetre."""
 
 
 @dataclass(frozen=True)
@@ -159,18 +157,16 @@ class QuantisedLayout:
         Raises
         ------
         links.errors.EncodingRangeError
-            A payload this layout cannot have produced: the wrong size, an
-            anchor coordinate that is NaN, infinite or beyond
-            :data:`MAX_ANCHOR_MAGNITUDE`, or padding bits set after the last field.
+            A payload this layout cannot have produced: the wrong size, or
+            padding bits set after the last field. (A NaN, infinite or
+            out-of-range value, the anchor's included, is the codec's check of
+            every decoded plan: ``links.negotiation.codec.MAX_PLAN_MAGNITUDE``.)
             The receiver drops such a frame; it never reaches an agent.
         """
         if len(payload) != self.payload_bytes(knots_sent):
             raise EncodingRangeError(f"quantised payload: {len(payload)} bytes, the layout needs "
                                      f"{self.payload_bytes(knots_sent)} for {knots_sent} knots")
         anchor = np.frombuffer(payload[:ANCHOR_BYTES], dtype="<f4").astype(np.float64)
-        if not np.all(np.isfinite(anchor)) or np.any(np.abs(anchor) > MAX_ANCHOR_MAGNITUDE):
-            raise EncodingRangeError(f"quantised payload: anchor pose {anchor.tolist()} is not finite or beyond "
-                                     f"+-{MAX_ANCHOR_MAGNITUDE:g}")
         packed = int.from_bytes(payload[ANCHOR_BYTES:], "little")
         rows = 2 * knots_sent - 1
         if packed >> (rows * self.knot_bits()):
