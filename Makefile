@@ -16,7 +16,7 @@ $(STAMP): pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install --quiet -e '.[dask,test]'
 	touch $(STAMP)
 
-$(FMUS): $(STAMP) $(shell find fmus -path fmus/build -prune -o -type f \( -name '*.c' -o -name '*.h' -o -name '*.xml' -o -name '*.py' \) -print)
+$(FMUS): $(STAMP) $(shell find fmus -path fmus/build -prune -o -type f \( -name '*.c' -o -name '*.h' -o -name '*.xml' \) -print) cosim/fmi/build.py
 	$(BIN)/cosim fmu build
 	touch $(FMUS)
 

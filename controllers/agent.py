@@ -17,7 +17,7 @@ Duals carry over to the next step (line 6). A round whose neighbour message is
 not the one of this very round uses the newest one the agent holds, shifted to
 the current step, and is counted as stale.
 
-A delay-tolerant negotiation (``cosim.loop.negotiation``) uses the same agent
+A delay-tolerant negotiation (``cosim.negotiation.protocols``) uses the same agent
 differently: it solves every round from the prices the agent holds
 (:meth:`DmpcAgent.solve_round`), tells the agent which plan it actually
 transmitted (:meth:`DmpcAgent.transmitted`; :meth:`DmpcAgent.plan_change`

@@ -24,9 +24,9 @@ from pathlib import Path
 import pytest
 
 from cosim.config.scenario import load_scenario
-from cosim.loop.plants import open_local_plant
-from cosim.loop.run import scenario_loop
-from cosim.sim.fmus import build_fmus
+from cosim.loop.session import scenario_loop
+from cosim.plant.local import open_local_plant
+from cosim.plant.shipped import build_fmus
 
 SMALL_DOCKING = ["controller.N=10", "controller.L=4", "controller.backend=ipopt"]
 

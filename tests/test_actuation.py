@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 from dronecan.transport import Frame, Transfer
 
+from cosim.actuation.buses import open_can, vehicle_buses
 from cosim.config.scenario import load_scenario
 from cosim.errors import ConfigError
-from cosim.loop.plants import open_local_plant
-from cosim.loop.run import scenario_loop
-from cosim.sim.buses import open_can, vehicle_buses
-from cosim.sim.plant import ThrusterPlant, VehiclePlant
+from cosim.loop.session import scenario_loop
+from cosim.plant.fmu_plant import ThrusterPlant, VehiclePlant
+from cosim.plant.local import open_local_plant
 from links.dronecan.bus import CanBusConfig
 from links.dronecan.esc import INT14_MAX, RAW_COMMAND_DTID, quantize
 from links.dronecan.timing import can_frame_bits
@@ -186,7 +186,7 @@ def test_opening_a_missing_socketcan_bus_names_it():
 
 def test_esc_slave_decodes_and_times_out_like_an_esc():
     """Real-time ESC side: a RawCommand acts at the next step; silence for the timeout -> zero thrust."""
-    from cosim.sim.esc import EscSlave
+    from cosim.actuation.esc import EscSlave
     from links.dronecan.esc import EscEndpoint, RawCommandSender
 
     channel = f"test-esc-{uuid.uuid4().hex}"

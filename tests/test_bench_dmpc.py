@@ -12,7 +12,7 @@ import json
 import numpy as np
 import pytest
 
-from benchmarks.dmpc import (
+from cosim.bench.dmpc import (
     FAST,
     REFERENCE,
     PeerComparison,

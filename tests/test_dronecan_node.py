@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 from dronecan.transport import Frame, Transfer, TransferManager
 
-from cosim.loop.nodes import ControllerNodes
-from cosim.sim.buses import VehicleBus
-from cosim.sim.esc import EscSlave
+from cosim.actuation.buses import VehicleBus
+from cosim.actuation.esc import EscSlave
+from cosim.actuation.nodes import ControllerNodes
 from links.dronecan.allocation import UnservedAllocationRequests
 from links.dronecan.esc import ArmingListener, EscEndpoint, RawCommandSender
 from links.dronecan.monitor import ClashDetector, MessageRates

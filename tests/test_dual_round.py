@@ -7,8 +7,8 @@ import pytest
 
 from controllers.dual_round import DualRound
 from controllers.duals import los_linear_cost, update_consensus_dual, update_los_dual
+from cosim.config.problem import build_problem
 from cosim.config.scenario import load_scenario
-from cosim.loop.problem import build_problem
 
 
 def reference(name, problem, cameras, edges, own, heard_data, lam, mu, update):

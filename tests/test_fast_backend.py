@@ -6,7 +6,7 @@
   hard object constraints, also when they are active) and v2;
 * the same short closed loop on the FMU plant, to 1 cm.
 
-No timing assertions: speed is what ``benchmarks.dmpc`` measures.
+No timing assertions: speed is what ``cosim.bench.dmpc`` measures.
 """
 
 from __future__ import annotations
@@ -19,10 +19,10 @@ from controllers.backends import BACKENDS, SAFETY_NET, make_solver
 from controllers.backends.newton_kkt import NewtonKktSolver
 from controllers.errors import ControllerConfigError
 from controllers.ocp import local_problem
+from cosim.config.problem import build_problem
 from cosim.config.scenario import load_scenario
-from cosim.loop.plants import open_local_plant
-from cosim.loop.problem import build_problem
-from cosim.loop.run import scenario_loop
+from cosim.loop.session import scenario_loop
+from cosim.plant.local import open_local_plant
 from cosim.results.metrics import positions
 
 FAST = "fast"
@@ -367,7 +367,7 @@ def test_inexact_rounds_follow_the_exact_rounds_over_a_degraded_link(fmu_paths, 
 
 def _line_of_vehicles(built_fmus, n: int, duration_s: float):
     """``cosim bench scaling``'s line of ``n`` vehicles (LOS cameras), run for ``duration_s``: the finished loop."""
-    from benchmarks.dmpc import scaling_config
+    from cosim.bench.dmpc import scaling_config
     from cosim.config.scenario import validate_scenario
 
     data = scaling_config(n, "line", cameras=True)

@@ -1,4 +1,4 @@
-"""The floor of ``cosim bench`` (``benchmarks.floor``): flops counted exactly, and the sweep they count solves the LQ problem.
+"""The floor of ``cosim bench`` (``cosim.bench.floor``): flops counted exactly, and the sweep they count solves the LQ problem.
 
 The sweep is checked against an independent solution of the same LQ problem:
 its KKT system, assembled and solved densely with numpy. No timing assertions.
@@ -10,7 +10,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from benchmarks.floor import flops, riccati_stages, riccati_sweep, stable_lq_data
+from cosim.bench.floor import flops, riccati_stages, riccati_sweep, stable_lq_data
 
 
 def test_flops_counts_the_arithmetic_of_an_sx_function_and_nothing_else():

@@ -15,9 +15,9 @@ from typer.testing import CliRunner
 from cosim.cli.app import app
 from cosim.clock import to_ns
 from cosim.errors import ConfigError, FMUError
-from cosim.sim.fmu import FMUInstance
-from cosim.sim.master import FixedStepAlgorithm, System
-from cosim.sim.simulate import SimulationOptions, read_input_file, simulate, write_csv
+from cosim.fmi.fmu import FMUInstance
+from cosim.fmi.master import FixedStepAlgorithm, System
+from cosim.fmi.simulate import SimulationOptions, read_input_file, simulate, write_csv
 
 runner = CliRunner()
 VERSIONS = ("2.0", "3.0")

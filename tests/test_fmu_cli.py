@@ -10,7 +10,7 @@ import pytest
 from fmpy import read_model_description
 from typer.testing import CliRunner
 
-from benchmarks.master import bench_master
+from cosim.bench.master import bench_master
 from cosim.cli.app import app
 
 runner = CliRunner()

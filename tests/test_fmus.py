@@ -15,7 +15,7 @@ from controllers.model import STATE_NAMES, VehicleParameters, rk4_step
 from controllers.thrusters import DEFAULT_GEOMETRY
 from cosim.clock import to_ns
 from cosim.errors import FMUError
-from cosim.sim.fmu import FMUInstance
+from cosim.fmi.fmu import FMUInstance
 
 VERSIONS = ("2.0", "3.0")
 MODELS = ("Vehicle3DOF", "Thrusters4")

@@ -13,8 +13,8 @@ from controllers.model import STATE_NAMES, VehicleParameters, rk4_step
 from controllers.thrusters import DEFAULT_GEOMETRY
 from cosim.clock import to_ns
 from cosim.errors import ConfigError, FMUError
-from cosim.sim.fmu import FMUInstance, VariableBlock
-from cosim.sim.master import (
+from cosim.fmi.fmu import FMUInstance, VariableBlock
+from cosim.fmi.master import (
     JACOBI,
     Connection,
     FixedStepAlgorithm,

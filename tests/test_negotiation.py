@@ -8,10 +8,10 @@ import pytest
 
 from controllers.agent import DmpcAgent
 from cosim.config.base import read_yaml
+from cosim.config.problem import build_problem
 from cosim.config.scenario import load_scenario, resolve_scenario_path
 from cosim.errors import ConfigError
-from cosim.loop.problem import build_problem
-from cosim.loop.run import run_scenario
+from cosim.loop.session import run_scenario
 from cosim.results.metrics import positions
 
 

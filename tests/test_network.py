@@ -383,7 +383,7 @@ def test_busy_intervals_find_every_overlap_a_scan_finds():
 
 def test_bench_network_stream_piles_up_an_overload_without_a_queue_limit():
     """The stream of ``cosim bench network``: its figures are there (no timing assertion)."""
-    from benchmarks.network import stream
+    from cosim.bench.network import stream
 
     bounded, unbounded = stream(2.0, "preset"), stream(2.0, None)
     assert len(bounded["wall_s_per_tenth"]) == len(unbounded["wall_s_per_tenth"]) == 10

@@ -11,9 +11,9 @@ import pytest
 from cosim.clock import to_ns
 from cosim.config.scenario import load_scenario
 from cosim.errors import ConfigError
-from cosim.loop.plants import open_local_plant
-from cosim.loop.run import run_scenario, scenario_loop
-from cosim.loop.transports import make_transport
+from cosim.loop.session import run_scenario, scenario_loop
+from cosim.negotiation.transports import make_transport
+from cosim.plant.local import open_local_plant
 from links.negotiation.codec import NegotiationEncoder, WireMessage
 
 # Link tests, not solver tests: the reference backend, no code generation for these shapes.
@@ -134,7 +134,7 @@ def test_bad_network_input_names_the_field(override, expected):
 
 def test_per_edge_overrides_reach_the_links():
     cfg = load_scenario("docking", ["network.preset=acoustic_evologics_s2c_r", "network.edges={v1->v2: {bitrate_bps: 2000}}"])
-    from cosim.loop.problem import build_problem
+    from cosim.config.problem import build_problem
 
     transport = make_transport(cfg, build_problem(cfg))
     assert transport.network.link(1, 2).bitrate_bps == 2000

@@ -3,7 +3,7 @@
 Most tests run on the docking problem with a horizon of 6 knots
 (``controller.N=6``), so that each generated peer compiles in a second or
 two; the forms are checked on the full horizon. No timing assertions: speed
-is what ``benchmarks.dmpc`` measures.
+is what ``cosim.bench.dmpc`` measures.
 """
 
 from __future__ import annotations
@@ -22,8 +22,8 @@ from controllers.backends.peers.forms import condensed_form, stage_form
 from controllers.backends.peers.solver import nlp_kkt_function
 from controllers.errors import ControllerConfigError
 from controllers.ocp import centralized_problem, local_problem
+from cosim.config.problem import build_problem
 from cosim.config.scenario import load_scenario
-from cosim.loop.problem import build_problem
 
 SHORT = ["controller.N=6"]
 

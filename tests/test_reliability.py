@@ -31,8 +31,8 @@ from cosim.campaign.store import timeseries_dataset
 from cosim.cli.app import app
 from cosim.config.scenario import load_scenario
 from cosim.errors import ConfigError
-from cosim.loop.plants import open_local_plant
-from cosim.loop.run import scenario_loop
+from cosim.loop.session import scenario_loop
+from cosim.plant.local import open_local_plant
 from cosim.results.files import OutputFolder, current_umask
 from links.mavlink.connection import free_ports
 from links.mavlink.endpoint import MavlinkEndpoint
@@ -370,7 +370,7 @@ def test_the_scratch_folder_of_a_killed_process_is_swept_and_a_live_one_is_kept(
 
 
 def test_an_fmu_instance_leaves_no_folder_behind(fmu_paths):
-    from cosim.sim.fmu import FMUInstance
+    from cosim.fmi.fmu import FMUInstance
 
     fmu = FMUInstance(fmu_paths["Vehicle3DOF"])
     folder = fmu._unzip_dir

@@ -13,8 +13,8 @@ from typer.testing import CliRunner
 from cosim.cli.app import app
 from cosim.config.scenario import load_scenario
 from cosim.errors import ConfigError
-from cosim.loop.plants import open_local_plant
-from cosim.loop.run import run_scenario, scenario_loop
+from cosim.loop.session import run_scenario, scenario_loop
+from cosim.plant.local import open_local_plant
 
 
 def gap(ts) -> np.ndarray:
@@ -98,7 +98,7 @@ def test_bad_scenario_input_names_the_field(override, expected):
         # The backend name is checked where backends are known: before any step runs.
         from controllers.backends import make_solver
         from controllers.ocp import local_problem
-        from cosim.loop.problem import build_problem
+        from cosim.config.problem import build_problem
 
         make_solver(local_problem(build_problem(cfg), "v1"), cfg.controller.backend)
 

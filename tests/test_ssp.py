@@ -16,10 +16,10 @@ from cosim.cli.app import app
 from cosim.clock import to_ns
 from cosim.config.scenario import load_scenario
 from cosim.errors import ConfigError
-from cosim.sim.master import JACOBI, FixedStepAlgorithm, System, TimeSeriesRecorder
-from cosim.sim.plant_models import export_vehicle_ssp
-from cosim.sim.simulate import SimulationOptions, simulate
-from cosim.sim.ssp import ComponentSpec, read_ssp, write_ssp
+from cosim.fmi.master import JACOBI, FixedStepAlgorithm, System, TimeSeriesRecorder
+from cosim.fmi.simulate import SimulationOptions, simulate
+from cosim.fmi.ssp import ComponentSpec, read_ssp, write_ssp
+from cosim.plant.models import export_vehicle_ssp
 
 runner = CliRunner()
 STEP = 2.0**-7  # exact in binary: FMPy's float clock and ours meet exactly

@@ -16,10 +16,10 @@ from cosim.clock import to_ns
 from cosim.config.plant import without_unset_user_plants
 from cosim.config.scenario import config_hash, load_scenario
 from cosim.errors import ConfigError, FMUError
-from cosim.loop.plants import open_local_plant
-from cosim.loop.run import run_scenario, scenario_loop
-from cosim.sim.fmu import FMUInstance
-from cosim.sim.plant_models import export_vehicle_ssp
+from cosim.fmi.fmu import FMUInstance
+from cosim.loop.session import run_scenario, scenario_loop
+from cosim.plant.local import open_local_plant
+from cosim.plant.models import export_vehicle_ssp
 
 FOSSEN_STATES = ("north", "east", "yaw", "surge_velocity", "sway_velocity", "yaw_rate")
 FOSSEN_FORCES = ("force_surge", "force_sway", "moment_yaw")

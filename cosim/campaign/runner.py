@@ -42,13 +42,13 @@ from cosim.campaign.store import (
 )
 from cosim.campaign.worker import execute_case, failure_payload
 from cosim.errors import ConfigError, CosimError
+from cosim.plant.shipped import build_fmus
 from cosim.results.files import (
     FolderLock,
     ensure_writable_folder,
     remove_stale_temp_files,
     write_json_atomic,
 )
-from cosim.sim.fmus import build_fmus
 
 
 @dataclass

@@ -33,8 +33,8 @@ from cosim.results.files import (
     LOCK_FILE,
     apply_umask,
     clear_run_folder,
-    write_parquet_atomic,
 )
+from cosim.results.tables import write_parquet_atomic
 
 MANIFEST = "campaign.json"
 

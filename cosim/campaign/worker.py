@@ -15,10 +15,11 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from cosim.config.scenario import validate_scenario
-from cosim.loop.run import run_scenario
-from cosim.results.files import jsonable, write_json_atomic, write_parquet_atomic
+from cosim.loop.session import run_scenario
+from cosim.plant.shipped import locate_fmus
+from cosim.results.files import jsonable, write_json_atomic
+from cosim.results.tables import write_parquet_atomic
 from cosim.scratch import ScratchFolder
-from cosim.sim.fmus import locate_fmus
 
 _FMU_CACHE: dict[str, dict] = {}
 

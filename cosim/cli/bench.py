@@ -12,17 +12,17 @@ from typing import Optional
 
 import typer
 
-from benchmarks.campaign import bench_campaign_command
-from benchmarks.dmpc import (
+from cosim.bench.campaign import bench_campaign_command
+from cosim.bench.dmpc import (
     PEER_BACKENDS,
     SCALING_BACKENDS,
     PeerComparison,
     bench_dmpc_command,
     bench_scaling_command,
 )
-from benchmarks.master import bench_master_command
-from benchmarks.network import bench_network_command
-from benchmarks.protocols import bench_protocols_command
+from cosim.bench.master import bench_master_command
+from cosim.bench.network import bench_network_command
+from cosim.bench.protocols import bench_protocols_command
 from cosim.console import positive
 
 bench_app = typer.Typer(invoke_without_command=True, help="Benchmarks (ratios measured side by side).")

@@ -6,8 +6,8 @@
   problem and exits 1 if there is any.
 - ``info``: what an FMU (or an SSP) holds, like ``fmpy info``.
 - ``simulate``: steps ONE FMU, or an SSP system, through the project's master
-  (:class:`cosim.sim.master.System`) with ``fmpy simulate``'s options and
-  defaults (:mod:`cosim.sim.simulate`) and writes the recorded variables as
+  (:class:`cosim.fmi.master.System`) with ``fmpy simulate``'s options and
+  defaults (:mod:`cosim.fmi.simulate`) and writes the recorded variables as
   CSV, ``time`` first. Today's names stay as aliases: ``--step`` for
   ``--output-interval``, ``--out`` for ``--output-file``, ``--set NAME=VALUE``
   next to ``--start-values NAME VALUE``.
@@ -81,8 +81,8 @@ def build_command(
     force: bool = typer.Option(False, "--force", help="Rebuild even if up to date."),
 ) -> None:
     """Build every FMU of fmus/ for FMI 2.0 and 3.0."""
+    from cosim.plant.shipped import build_fmus
     from cosim.results.files import ensure_writable_folder
-    from cosim.sim.fmus import build_fmus
 
     try:
         if out is not None:
@@ -102,14 +102,14 @@ def validate_command(
     """Validate FMUs with FMPy; print every problem; exit 1 if there is any."""
     from fmpy.validation import validate_fmu
 
-    from cosim.sim.fmu import archive_members
-    from cosim.sim.fmus import FMUS_DIR
+    from cosim.fmi.build import DEFAULT_OUT_DIR
+    from cosim.fmi.fmu import archive_members
 
     try:
         if not fmus:
-            fmus = sorted((FMUS_DIR / "build").glob("*.fmu"))
+            fmus = sorted(DEFAULT_OUT_DIR.glob("*.fmu"))
             if not fmus:
-                raise ConfigError(f"no FMUs in {FMUS_DIR / 'build'}; run 'cosim fmu build' first")
+                raise ConfigError(f"no FMUs in {DEFAULT_OUT_DIR}; run 'cosim fmu build' first")
         for path in fmus:
             archive_members(path, "FMU", FMUError)  # missing, or not a zip: one line before FMPy sees it
     except PROJECT_ERRORS as error:
@@ -131,7 +131,7 @@ def info_command(
     causality: list[str] = typer.Option(None, "--causality", help="List only these causalities (repeatable)."),
 ) -> None:
     """Print the model information, default experiment and variables of an FMU (or an SSP's structure)."""
-    from cosim.sim.info import DEFAULT_CAUSALITIES, fmu_info, ssp_info
+    from cosim.fmi.info import DEFAULT_CAUSALITIES, fmu_info, ssp_info
 
     try:
         text = ssp_info(path) if path.suffix.lower() == ".ssp" else fmu_info(path, causality or DEFAULT_CAUSALITIES)
@@ -163,8 +163,8 @@ def simulate_command(
 
     Start values: --start-values NAME VALUE [NAME VALUE ...] (as fmpy simulate takes them) or --set NAME=VALUE.
     """
+    from cosim.fmi.simulate import SimulationOptions, simulate, write_csv
     from cosim.results.files import check_writable_file
-    from cosim.sim.simulate import SimulationOptions, simulate, write_csv
 
     try:
         if output_file is not None:
@@ -196,8 +196,8 @@ def export_ssp_command(
 ) -> None:
     """Write the shipped vehicle system (Thrusters4 -> Vehicle3DOF with its parameters) as an SSP."""
     from cosim.config.scenario import load_scenario
-    from cosim.sim.fmus import locate_fmus
-    from cosim.sim.plant_models import export_vehicle_ssp
+    from cosim.plant.models import export_vehicle_ssp
+    from cosim.plant.shipped import locate_fmus
 
     try:
         if out.suffix.lower() != ".ssp":

@@ -49,8 +49,8 @@ def hil_command(
     from cosim.config.hil import load_hil_config
     from cosim.hil.isolation import claim_instance
     from cosim.hil.runtime import EXIT_SIGNAL, exit_code, run_hil
+    from cosim.plant.shipped import locate_fmus
     from cosim.results.files import OutputFolder
-    from cosim.sim.fmus import locate_fmus
 
     try:
         hil, cfg = load_hil_config(config, duration)
@@ -117,9 +117,13 @@ def esc_emulator_command(
     """Act as the ESCs plus plant on a CAN bus, in a separate process."""
     from cosim.config.base import validate
     from cosim.config.scenario import load_scenario
-    from cosim.hil.emulator import EmulatorOptions, install_stop_handlers, run_emulator
     from cosim.hil.priority import set_priority
-    from cosim.sim.fmus import locate_fmus
+    from cosim.plant.esc_emulator import (
+        EmulatorOptions,
+        install_stop_handlers,
+        run_emulator,
+    )
+    from cosim.plant.shipped import locate_fmus
     from links.dronecan.bus import CanBusConfig
 
     should_stop = install_stop_handlers()
@@ -150,13 +154,13 @@ def autopilot_emulator_command(
 ) -> None:
     """Emulate ArduSub autopilots (not ArduSub: the MAVLink behaviour cosim hil relies on) plus their plant."""
     from cosim.config.scenario import load_scenario
-    from cosim.hil.autopilot_emulator import (
+    from cosim.hil.priority import set_priority
+    from cosim.plant.autopilot_emulator import (
         AutopilotEmulatorOptions,
         run_autopilot_emulator,
     )
-    from cosim.hil.emulator import install_stop_handlers
-    from cosim.hil.priority import set_priority
-    from cosim.sim.fmus import locate_fmus
+    from cosim.plant.esc_emulator import install_stop_handlers
+    from cosim.plant.shipped import locate_fmus
     from links.mavlink.ardusub import ArduSubParameters
 
     should_stop = install_stop_handlers()

@@ -76,7 +76,7 @@ def summary_table(metrics: dict, title: str) -> Table:
 
 
 def _run_with_progress(cfg, out_dir: Path, fmus: dict, figures: bool, shutdown) -> dict:
-    from cosim.loop.run import run_scenario
+    from cosim.loop.session import run_scenario
 
     with Progress(TextColumn("simulating"), BarColumn(), TextColumn("{task.completed}/{task.total} steps"),
                   TimeElapsedColumn(), TimeRemainingColumn(), console=console, transient=True) as progress:
@@ -98,8 +98,8 @@ def run_command(
 ) -> None:
     """Run one scenario: plant FMUs <-> DMPC agents through the master."""
     from cosim.config.scenario import load_scenario
+    from cosim.plant.shipped import locate_fmus
     from cosim.results.files import OutputFolder
-    from cosim.sim.fmus import locate_fmus
 
     # The whole command inside one Shutdown: a signal after the run (while the summary prints) is counted, not fatal.
     with Shutdown() as shutdown:

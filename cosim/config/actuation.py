@@ -72,7 +72,7 @@ class MavlinkActuation(StrictModel):
     vehicle is an ArduSub-like decoder on a loopback UDP pair. With
     ``autopilots`` (``cosim hil`` only) each vehicle is an ArduSub autopilot at
     a mavutil connection string: the controller is its ground station (see
-    :mod:`cosim.hil.ardusub`).
+    :mod:`cosim.plant.ardusub`).
     """
 
     host: str = "127.0.0.1"

@@ -16,7 +16,7 @@ for one (``vehicles[i].plant``)::
 
 The controllers keep the project's model (``plant.vehicle``): a mismatch
 between the two is what such a scenario measures. This module checks the
-shape of the section; :mod:`cosim.sim.plant_models` checks the mapping
+shape of the section; :mod:`cosim.plant.models` checks the mapping
 against the FMU's model description before anything runs.
 """
 

@@ -162,7 +162,7 @@ class NetworkConfig(BaseModel):
 
 
 class NegotiationConfig(StrictModel):
-    """Which negotiation protocol the agents run (:mod:`cosim.loop.negotiation`).
+    """Which negotiation protocol the agents run (:mod:`cosim.negotiation.protocols`).
 
     ``paper``: Algorithm 1, ``controller.L`` rounds per control step, a send and
     a dual step every round. ``delay_tolerant``: ``rounds_per_step`` rounds;

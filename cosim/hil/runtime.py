@@ -6,12 +6,12 @@ wall time (:class:`~cosim.hil.pacing.WallClockPacer`) and sends its commands as
 real frames:
 
 * **in process** (``sil_virtual.yaml``): the bus is python-can ``virtual`` and
-  the plant (:func:`~cosim.loop.plants.open_local_plant` on the wall clock)
+  the plant (:func:`~cosim.plant.local.open_local_plant` on the wall clock)
   runs in this process; a frame's arrival is its wall-clock time since the run
   start, so the controller's computation time acts on the plant.
 * **remote plant** (``bus_udp_multicast.yaml``, ``socketcan_can0.yaml``): the
   commands go out on the configured bus and the state comes back over MAVLink
-  (:class:`~cosim.hil.remote.RemotePlant`), from ``cosim esc-emulator``
+  (:class:`~cosim.plant.remote.RemotePlant`), from ``cosim esc-emulator``
   (spawned as a child process when ``emulator.spawn: true``, stopped at the
   end) or from a real vehicle's navigation.
 
@@ -46,27 +46,24 @@ from pathlib import Path
 
 import yaml
 
+from cosim.actuation.buses import WallFrames, open_can_writer, vehicle_buses
+from cosim.actuation.commands import DroneCanController
 from cosim.clock import to_s
 from cosim.config.hil import HilConfig
 from cosim.config.scenario import ScenarioConfig
 from cosim.errors import PROJECT_ERRORS, Interrupted
-from cosim.hil.ardusub import ArduSubPlant
 from cosim.hil.isolation import shared_resources
 from cosim.hil.pacing import WallClockPacer, percentile
 from cosim.hil.priority import set_priority
-from cosim.hil.remote import RemotePlant, StateReceiver
-from cosim.loop.actuation import DroneCanController
 from cosim.loop.control_loop import ControlLoop, LoopOutcome, StepRecord, Watchdog
-from cosim.loop.plants import open_local_plant
-from cosim.loop.run import loop_metrics, scenario_loop
+from cosim.loop.session import loop_metrics, scenario_loop
 from cosim.loop.shutdown import EXIT_SIGNAL, Shutdown
 from cosim.loop.telemetry import TelemetryObserver
-from cosim.results.files import (
-    columns_to_table,
-    write_json_atomic,
-    write_parquet_atomic,
-)
-from cosim.sim.buses import WallFrames, open_can_writer, vehicle_buses
+from cosim.plant.ardusub import ArduSubPlant
+from cosim.plant.local import open_local_plant
+from cosim.plant.remote import RemotePlant, StateReceiver
+from cosim.results.files import write_json_atomic
+from cosim.results.tables import columns_to_table, write_parquet_atomic
 from links.errors import BusError
 from links.mavlink.tlog import TlogWriter
 

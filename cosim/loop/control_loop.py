@@ -35,7 +35,7 @@ import numpy as np
 from controllers.model import INPUT_NAMES, STATE_NAMES
 from cosim.clock import to_s
 from cosim.errors import PROJECT_ERRORS
-from cosim.loop.controller import Controller
+from cosim.negotiation.controller import Controller
 
 
 class LoopPlant(Protocol):

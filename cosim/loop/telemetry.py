@@ -20,9 +20,9 @@ from pathlib import Path
 import numpy as np
 
 from controllers.model import STATE_NAMES
+from cosim.config.problem import build_problem
 from cosim.config.scenario import ScenarioConfig
 from cosim.loop.control_loop import StepRecord
-from cosim.loop.problem import build_problem
 from cosim.results.metrics import bearing_violations_deg, docking_distance
 from links.errors import BusError
 from links.mavlink.endpoint import MavlinkEndpoint

@@ -1,4 +1,4 @@
-"""Run outputs on disk: claimed folders, atomic writes, file modes that follow the umask, Parquet metadata.
+"""Run outputs on disk: claimed folders, atomic writes, file modes that follow the umask.
 
 Every write is atomic (a temp file in the same folder, then rename): a reader,
 or a campaign resuming after ``kill -9``, sees either the old file or the
@@ -9,9 +9,7 @@ An output folder holds one run (or one campaign): :class:`OutputFolder`
 claims it before any work starts (writable, empty or cleared with
 ``overwrite``, locked against a second writer).
 
-Every Parquet file carries, in its schema metadata, the ``run_id`` (when it
-belongs to one run) and each column's unit (also as the field's ``unit``
-metadata), inferred from the column names (:func:`column_unit`).
+Parquet files with units and run ids: :mod:`cosim.results.tables`.
 """
 
 from __future__ import annotations
@@ -32,7 +30,6 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from controllers.model import INPUT_NAMES, INPUT_UNITS, STATE_NAMES, STATE_UNITS
 from cosim.errors import ConfigError
 
 LOCK_FILE = ".lock"
@@ -87,56 +84,6 @@ def write_text_atomic(path: Path, text: str) -> None:
 def write_json_atomic(path: Path, data: Any) -> None:
     """JSON with sorted keys; NaN/inf become null (JSON has no such numbers)."""
     write_text_atomic(path, json.dumps(jsonable(data), indent=2, sort_keys=True) + "\n")
-
-
-def write_parquet_atomic(path: Path, table: pa.Table, run_id: str | None = None) -> None:
-    """``table`` as Parquet, with units (and ``run_id``, if given) in its schema metadata."""
-    annotated = with_metadata(table, run_id)
-    write_atomic(path, lambda tmp: pq.write_table(annotated, tmp))
-
-
-def columns_to_table(columns: dict[str, list | np.ndarray]) -> pa.Table:
-    """A table from named columns of equal length (in insertion order)."""
-    return pa.table({k: np.asarray(v) for k, v in columns.items()})
-
-
-# -- units -----------------------------------------------------------------------
-
-_SIGNAL_UNITS = dict(zip(STATE_NAMES + INPUT_NAMES, STATE_UNITS + INPUT_UNITS))
-_SUFFIX_UNITS = (
-    ("_bits_per_s", "bit/s"), ("_bps", "bit/s"), ("_mps", "m/s"), ("_deg", "deg"), ("_rad", "rad"),
-    ("_bytes", "byte"), ("_ns", "ns"), ("_ms", "ms"), ("_s", "s"), ("_m", "m"), ("_hz", "Hz"),
-)
-
-
-def column_unit(name: str) -> str:
-    """The unit of a result column from its name: a vehicle signal (``v1.psi``: rad), or a unit suffix.
-
-    ``<vehicle>.cmd<k>`` are normalized thruster commands (1); counts and flags
-    (``stale_rounds``, ``deadline_miss``) are ``count`` / ``bool``; prices
-    (duals) and unlabelled names are dimensionless (``1``).
-    """
-    signal = name.rsplit(".", 1)[-1]
-    if signal in _SIGNAL_UNITS:
-        return _SIGNAL_UNITS[signal]
-    if re.fullmatch(r"cmd\d+", signal):
-        return "1"
-    if signal in ("stale_rounds", "fallbacks", "steps", "solves", "case") or signal.startswith(("messages_", "frames_")):
-        return "count"
-    if signal in ("deadline_miss", "docked"):
-        return "bool"
-    return next((unit for suffix, unit in _SUFFIX_UNITS if signal.endswith(suffix)), "1")
-
-
-def with_metadata(table: pa.Table, run_id: str | None = None) -> pa.Table:
-    """``table`` with each field's ``unit`` and the schema's ``units`` (and ``run_id``) metadata."""
-    units = {f.name: column_unit(f.name) for f in table.schema}
-    fields = [f.with_metadata({**(f.metadata or {}), b"unit": units[f.name].encode()}) for f in table.schema]
-    metadata = dict(table.schema.metadata or {})
-    metadata[b"units"] = json.dumps(units, sort_keys=True).encode()
-    if run_id is not None:
-        metadata[b"run_id"] = run_id.encode()
-    return pa.Table.from_arrays(table.columns, schema=pa.schema(fields, metadata=metadata))
 
 
 # -- output folders --------------------------------------------------------------

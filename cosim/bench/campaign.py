@@ -1,0 +1,178 @@
+"""``cosim bench campaign``: campaign throughput ``-j 2`` vs ``-j 1``, and the parent's memory.
+
+Throughput: the same small campaign (``--runs`` cases of the docking scenario,
+``--duration`` simulated seconds each) runs with 1 and with 2 local worker
+processes, side by side in one invocation and interleaved (1, 2, 1, 2, ... for
+``--repeats``), into separate temp folders. Each side's worker pool is started
+and warmed (CasADi and FMPy imported) before its clock starts, so the figure is
+the steady-state runs per minute; the pool start-up is printed too. The figure
+to watch is the ratio (goal >= 1.7x on two cores).
+
+Memory (``--memory-runs N``): a campaign of N one-control-step runs with ``-j 2``
+while a thread samples this (the parent) process's RSS; prints the peak (goal
+< 500 MB for N = 1000).
+
+The library is imported inside the functions that use it: ``cosim --help``
+imports this module to list the command (``python -X importtime``).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import statistics
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from cosim.console import fail, positive
+from cosim.errors import PROJECT_ERRORS
+
+console = Console()
+
+
+def _warm(_: int) -> float:
+    """Import what a run needs (in a worker), and hold the worker a moment so each gets one."""
+    start = time.perf_counter()
+    import cosim.loop.session  # noqa: F401  (CasADi, FMPy)
+    from cosim.plant.shipped import locate_fmus
+
+    locate_fmus("2.0")
+    time.sleep(0.3)
+    return time.perf_counter() - start
+
+
+def bench_campaign_spec(runs: int, duration: float, N: int = 10, L: int = 3) -> dict:
+    """A campaign of ``runs`` distinct cases (seeds) of the docking scenario."""
+    return {
+        "name": f"bench-{runs}",
+        "base": "docking",
+        "set": {"duration_s": duration, "controller.N": N, "controller.L": L, "controller.backend": "ipopt"},
+        "figures": False,
+        "sweep": {"mode": "grid", "axes": {"seed": list(range(runs))}},
+    }
+
+
+def _timed_side(campaign, jobs: int, root: Path, tag: str) -> tuple[float, float, int, float]:
+    """(pool start-up s, campaign wall s, failed runs, median run wall s) for one side."""
+    from cosim.campaign.executors import LocalExecutor
+    from cosim.campaign.runner import run_campaign
+    from cosim.campaign.store import read_runs
+
+    out = root / tag
+    start = time.perf_counter()
+    executor = LocalExecutor(jobs)
+    try:
+        warm = [executor.submit(_warm, k) for k in range(jobs)]
+        for f in warm:
+            f.result()
+        startup = time.perf_counter() - start
+        t0 = time.perf_counter()
+        result = run_campaign(campaign, out, executor)
+        wall = time.perf_counter() - t0
+        run_wall = float(read_runs(out)["run_wall_s"].median())
+    finally:
+        executor.close()
+        shutil.rmtree(out, ignore_errors=True)
+    return startup, wall, result.failed, run_wall
+
+
+def _memory(runs: int, jobs: int, root: Path) -> dict:
+    import psutil
+
+    from cosim.campaign.runner import run_campaign
+    from cosim.campaign.spec import campaign_from_dict
+
+    me = psutil.Process()
+    base_rss = me.memory_info().rss
+    campaign = campaign_from_dict(bench_campaign_spec(runs, 0.05, N=2, L=1), "<bench memory>")
+    samples: list[int] = [me.memory_info().rss]
+    stop = threading.Event()
+
+    def sample() -> None:
+        while not stop.is_set():
+            samples.append(me.memory_info().rss)
+            stop.wait(0.2)
+
+    thread = threading.Thread(target=sample, daemon=True)
+    done = {"n": 0}
+
+    def tick(finished: int, failed: int, total: int, running: int) -> None:
+        if finished - done["n"] >= max(1, total // 20) or finished == total:
+            done["n"] = finished
+            console.print(f"  memory run: {finished}/{total} runs, parent RSS {me.memory_info().rss / 2**20:.0f} MB", highlight=False)
+
+    thread.start()
+    start = time.perf_counter()
+    try:
+        result = run_campaign(campaign, root / "memory", jobs=jobs, progress=tick)
+    finally:
+        stop.set()
+        thread.join()
+        shutil.rmtree(root / "memory", ignore_errors=True)
+    wall = time.perf_counter() - start
+    samples.append(me.memory_info().rss)
+    return {"runs": runs, "failed": result.failed, "wall_s": wall, "base_mb": base_rss / 2**20,
+            "peak_mb": max(samples) / 2**20, "end_mb": samples[-1] / 2**20}
+
+
+def bench_campaign_command(
+    runs: int = typer.Option(8, "--runs", min=1, help="Cases in the throughput campaign."),
+    duration: float = typer.Option(3.0, "--duration", callback=positive, help="Simulated seconds per run (about 1 s of work each with -j 1)."),
+    repeats: int = typer.Option(1, "--repeats", min=1, help="Interleaved repetitions of (-j 1, -j 2); medians are compared."),
+    memory_runs: int = typer.Option(0, "--memory-runs", min=0, help="Also run a campaign of this many one-step runs (-j 2) and report the parent's peak RSS (e.g. 1000)."),
+    skip_throughput: bool = typer.Option(False, "--skip-throughput", help="Only the memory measurement."),
+) -> None:
+    """Runs per minute with -j 2 against -j 1 (goal >= 1.7x), and the parent's memory over a long campaign."""
+    from cosim.campaign.spec import campaign_from_dict
+    from cosim.plant.shipped import build_fmus
+
+    try:
+        build_fmus()
+        root = Path(tempfile.mkdtemp(prefix="cosim-bench-campaign-"))
+        try:
+            if not skip_throughput:
+                campaign = campaign_from_dict(bench_campaign_spec(runs, duration), "<bench>")
+                results: dict[int, list[tuple[float, float, int]]] = {1: [], 2: []}
+                for rep in range(repeats):
+                    order = (1, 2) if rep % 2 == 0 else (2, 1)
+                    for jobs in order:
+                        load = os.getloadavg()[0]
+                        side = _timed_side(campaign, jobs, root, f"j{jobs}-{rep}")
+                        results[jobs].append(side)
+                        console.print(f"  -j {jobs}: {runs} runs in {side[1]:.1f} s (one run {side[3]:.2f} s median, pool start-up "
+                                      f"{side[0]:.1f} s, {side[2]} failed; load average before: {load:.1f} on {os.cpu_count()} CPUs)",
+                                      highlight=False)
+                table = Table(title=f"campaign throughput: {runs} runs x {duration:g} s simulated (docking, N=10, L=3, ipopt)")
+                for col in ("executor", "pool start-up [s]", "one run [s]", "campaign wall [s]", "runs / min"):
+                    table.add_column(col, justify="right")
+                rate = {}
+                for jobs in (1, 2):
+                    wall = statistics.median(r[1] for r in results[jobs])
+                    rate[jobs] = runs / wall * 60
+                    table.add_row(f"-j {jobs}", f"{statistics.median(r[0] for r in results[jobs]):.2f}",
+                                  f"{statistics.median(r[3] for r in results[jobs]):.2f}", f"{wall:.2f}", f"{rate[jobs]:.1f}")
+                console.print(table)
+                ratio = rate[2] / rate[1]
+                verdict = "meets" if ratio >= 1.7 else "BELOW"
+                console.print(f"ratio (-j 2 / -j 1 runs per minute): [bold]{ratio:.2f}x[/bold] ({verdict} the 1.7x goal)", highlight=False)
+                slowdown = statistics.median(r[3] for r in results[2]) / statistics.median(r[3] for r in results[1])
+                console.print(f"one run takes {slowdown:.2f}x as long with -j 2 as with -j 1: near 1 means the cores were free and the "
+                              "ratio is the executor's; near 2 means the two workers shared one core's worth of CPU "
+                              "(other load on the machine), and no executor can do better", highlight=False)
+            if memory_runs:
+                m = _memory(memory_runs, 2, root)
+                verdict = "under" if m["peak_mb"] < 500 else "OVER"
+                console.print(
+                    f"memory: {m['runs']} runs ({m['failed']} failed) in {m['wall_s']:.0f} s with -j 2; parent RSS "
+                    f"start {m['base_mb']:.0f} MB, peak [bold]{m['peak_mb']:.0f} MB[/bold], end {m['end_mb']:.0f} MB "
+                    f"({verdict} the 500 MB goal)", highlight=False)
+        finally:
+            shutil.rmtree(root, ignore_errors=True)
+    except PROJECT_ERRORS as exc:
+        raise fail(exc) from None

@@ -1,0 +1,110 @@
+"""The scenario's controllers behind one call: every vehicle's tau for one control step.
+
+``distributed``: a :class:`~controllers.agent.DmpcAgent` per vehicle, negotiating
+through a transport (:mod:`cosim.negotiation.transports`) with the protocol the
+scenario's ``negotiation`` section selects (:mod:`cosim.negotiation.protocols`: the
+paper's L rounds spread over the control period, Algorithm 1 and DESIGN
+section 4, or the delay-tolerant protocol). ``centralized``: one
+:class:`~controllers.centralized.CentralizedMpc` (18).
+
+Call sequence: :meth:`Controller.ready` once, then :meth:`Controller.control`
+once per control step, with increasing steps.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from controllers.agent import AgentCounters, DmpcAgent
+from controllers.centralized import CentralizedMpc
+from controllers.problem import DockingProblem
+from cosim.clock import to_ns
+from cosim.config.scenario import ScenarioConfig
+from cosim.negotiation.protocols import make_protocol
+from cosim.negotiation.transports import Transport, make_transport
+
+
+class Controller:
+    """Every vehicle's controller of one scenario.
+
+    Parameters
+    ----------
+    cfg : ScenarioConfig
+        The validated scenario (controller and network sections).
+    problem : DockingProblem
+        Its declarative problem (:func:`cosim.config.problem.build_problem`).
+    transport : Transport, optional
+        What carries negotiation messages; default the one the config asks for.
+    """
+
+    def __init__(self, cfg: ScenarioConfig, problem: DockingProblem, transport: Transport | None = None) -> None:
+        self.problem = problem
+        self.period_ns = to_ns(cfg.controller.dt)
+        if cfg.controller.mode == "distributed":
+            scaled = cfg.negotiation.protocol != "paper"
+            self.agents = {n: DmpcAgent(problem, n, cfg.controller.backend, scaled) for n in problem.names}
+            self.central = None
+        else:
+            self.agents = {}
+            self.central = CentralizedMpc(problem, cfg.controller.backend)
+        self.transport = transport or make_transport(cfg, problem)
+        self.protocol = make_protocol(cfg.negotiation, self.agents, self.transport, self.period_ns, cfg.controller.L,
+                                      cfg.network.charge_solver_time)
+
+    @property
+    def rounds_skipped(self) -> int:
+        """Rounds that would have started past their control period (with charged solver time)."""
+        return self.protocol.counters()["rounds_skipped"]
+
+    @property
+    def solver_counters(self) -> list[AgentCounters]:
+        """The counters of every solver (one per agent, or the centralized one)."""
+        return [a.counters for a in self.agents.values()] or [self.central.counters]
+
+    def ready(self) -> None:
+        """Finish the one-off work (code compilation) before the first step; idempotent.
+
+        So that no solve time (which ``network.charge_solver_time`` puts on the
+        virtual clock, and a HIL deadline counts) includes a compiler run.
+        """
+        for agent in self.agents.values():
+            agent.ready()
+        if self.central is not None:
+            self.central.solver.ready()
+
+    def control(self, step: int, t_ns: int, states: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """The inputs of every vehicle for control step ``step`` at ``t_ns`` from the measured states."""
+        self.transport.update_positions(states)
+        if self.central is not None:
+            return self.central.control(step, states)
+        for name, agent in self.agents.items():
+            agent.begin_step(step, states[name])
+        self.protocol.negotiate(step, t_ns)
+        return {n: a.control() for n, a in self.agents.items()}
+
+    def row_fields(self) -> dict[str, float]:
+        """Per agent, for the step's record: max |dual| per camera and edge, stale rounds and fallbacks so far,
+        the age of the neighbour data its last solve used (ms; NaN before any) and its dual steps so far."""
+        row: dict[str, float] = {}
+        ages = self.protocol.latest_data_age_ns if self.agents else {}
+        for name, agent in self.agents.items():
+            row.update({f"{name}.{k}": v for k, v in agent.dual_norms().items()})
+            row[f"{name}.stale_rounds"] = agent.counters.stale_rounds
+            row[f"{name}.fallbacks"] = agent.counters.fallbacks
+            row[f"{name}.data_age_ms"] = float("nan") if ages[name] is None else ages[name] / 1e6
+            row[f"{name}.dual_updates"] = agent.counters.dual_updates
+        return row
+
+    def counters(self) -> dict:
+        """Solver counters summed over agents (or the centralized solver)."""
+        solvers = self.solver_counters
+        return {
+            "solves": sum(c.solves for c in solvers),
+            "solver_fallbacks": sum(c.fallbacks for c in solvers),
+            "stale_rounds": sum(c.stale_rounds for c in solvers),
+            **self.protocol.counters(),
+        }
+
+    def negotiation_metrics(self, duration_s: float) -> dict:
+        """Data ages and dual update rates of the negotiation (empty for the centralized controller)."""
+        return self.protocol.metrics(duration_s) if self.agents else {}

@@ -1,0 +1,242 @@
+"""Negotiation protocols: how the agents' solves, messages and dual steps are placed in time.
+
+A protocol drives the :class:`~controllers.agent.DmpcAgent` objects of one
+scenario through one control period, over a transport
+(:mod:`cosim.negotiation.transports`). Both protocols here cut the period into
+rounds of ``dt / L``; in round r every agent solves its local problem (25) at
+the round's start, and everything the transport delivered by the next round's
+start is handed to the receivers before the round closes with dual steps
+(27)-(28). They differ in what is sent and when the duals step
+(``negotiation.protocol``, selected in the scenario):
+
+``paper`` (:class:`PaperRounds`)
+    Algorithm 1: ``controller.L`` rounds per step; every agent sends every
+    round; every round closes with a dual step from the newest data held,
+    fresh or stale (DESIGN section 4).
+``delay_tolerant`` (:class:`DelayTolerant`)
+    For links whose exchange takes many control periods (Wengle & Varagnolo
+    2024: asynchronous broadcast; Gilbertson et al. 2013: packetized plans):
+    ``negotiation.rounds_per_step`` rounds; every round each agent solves from
+    the prices it holds and the neighbours' newest plans shifted to now; it
+    sends only when its send rule says so (a minimum period, and with
+    ``send_threshold_m`` only when its plan moved that far since it last
+    transmitted, or a keep-alive period passed); a round closes with a dual
+    step only for the neighbours whose data is fresh, its step sizes scaled
+    with the rounds since that neighbour's data last stepped (``elapsed``, or a
+    fixed factor). A round of the negotiation, one exchange, may so span many
+    control periods. With a send every round on the ideal link it is
+    Algorithm 1 with ``L = rounds_per_step``, to the last bit (a test checks it).
+
+Both record, at every solve, the age of each neighbour's data the solve used,
+from the moment it was sent (``data_age_ms_p50`` / ``_p99``), and count dual
+steps that used neighbour data (``dual_updates_per_s``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Protocol
+
+import numpy as np
+
+from controllers.agent import DmpcAgent, NegotiationMessage
+from cosim.clock import to_ns
+from cosim.config.scenario import NegotiationConfig
+from cosim.negotiation.transports import Transport
+
+
+class NegotiationProtocol(Protocol):
+    """One control period of negotiation among every agent (after their ``begin_step``)."""
+
+    #: Per agent: the age of the oldest neighbour plan its latest solve used (ns), None before any.
+    latest_data_age_ns: dict[str, int | None]
+
+    def negotiate(self, step: int, t_ns: int) -> None: ...
+
+    def counters(self) -> dict:
+        """Totals for metrics.json (``rounds_skipped``, ...)."""
+        ...
+
+    def metrics(self, duration_s: float) -> dict:
+        """Rates and distributions over a run of ``duration_s`` (``data_age_ms_p50``, ...)."""
+        ...
+
+
+class _Rounds:
+    """What both protocols share: rounds spread over the period, sends, deliveries, data ages.
+
+    Round r of a step at ``t`` starts at ``t + r * dt / L``. A message is usable
+    in the round's closing dual step only if the transport delivered it by the
+    start of round r + 1. With ``charge_solver_time`` each agent sends when its
+    solve is done (start + measured solve time) and a round cannot start before
+    every agent has finished; rounds that would start past the control period
+    are skipped (and counted).
+    """
+
+    def __init__(self, agents: Mapping[str, DmpcAgent], transport: Transport, period_ns: int, rounds: int,
+                 charge_solver_time: bool) -> None:
+        self.agents = agents
+        self.transport = transport
+        self.period_ns = period_ns
+        self.rounds = rounds
+        self.charge_solver_time = charge_solver_time
+        self.rounds_skipped = 0
+        self._busy_until_ns = 0  # last solve end with charged solver time
+        self._step = 0
+        self._sent_ns: dict[tuple[str, int, int], int] = {}
+        self.data_ages_ns: list[int] = []
+        #: Per agent: the age of the oldest neighbour plan its latest solve used (ns), None before any.
+        self.latest_data_age_ns: dict[str, int | None] = dict.fromkeys(agents)
+
+    def negotiate(self, step: int, t_ns: int) -> None:
+        """The step's rounds: solve and send, deliver, close with dual steps."""
+        self._step = step
+        L = self.rounds
+        end_ns = t_ns + self.period_ns
+        # (with charged solver time a step cannot start before the last send of the one before:
+        # an agent that overran the period is still busy)
+        round_start = max(t_ns, self._busy_until_ns) if self.charge_solver_time else t_ns
+        for r in range(L):
+            last_send_ns = self._send_round(r, round_start)
+            next_start = max(t_ns + self.period_ns * (r + 1) // L, last_send_ns)
+            for receiver, message in self.transport.deliveries_until(min(next_start, end_ns)):
+                self._receive(receiver, message)
+            self._close_round(r)
+            if next_start >= end_ns and r < L - 1:
+                self.rounds_skipped += L - 1 - r
+                break
+            round_start = next_start
+
+    def _send_round(self, r: int, round_start: int) -> int:
+        """Every agent solves round ``r``; those whose send rule says so send. Returns when the last solve ended."""
+        last = r == self.rounds - 1
+        if not self.charge_solver_time:  # every agent sends at the round's start, in agent order
+            for agent in self.agents.values():
+                self._record_data_ages(agent, round_start)
+                message = agent.solve_round(r, last)
+                if self._wants_to_send(agent, message, r):
+                    self._send(round_start, agent, message)
+            return round_start
+        outgoing = []
+        for agent in self.agents.values():
+            self._record_data_ages(agent, round_start)
+            n_solves = len(agent.counters.solve_times_s)
+            message = agent.solve_round(r, last)
+            done_ns = round_start + to_ns(agent.counters.solve_times_s[n_solves])
+            outgoing.append((done_ns, agent, message, self._wants_to_send(agent, message, r)))
+        outgoing.sort(key=lambda item: item[0])  # (stable: agents that finish together go in order)
+        for done_ns, agent, message, send in outgoing:
+            if send:
+                self._send(done_ns, agent, message)
+        self._busy_until_ns = outgoing[-1][0]
+        return self._busy_until_ns
+
+    def _send(self, t_ns: int, agent: DmpcAgent, message: NegotiationMessage) -> None:
+        if self.transport.send(t_ns, message):
+            self._sent_ns[(message.sender, message.step, message.round)] = t_ns
+            agent.transmitted(message)
+
+    def _record_data_ages(self, agent: DmpcAgent, solve_ns: int) -> None:
+        """The age of every neighbour plan ``agent`` holds, at a solve that uses it."""
+        oldest = None
+        for message in agent.inbox.values():
+            sent = self._sent_ns.get((message.sender, message.step, message.round))
+            if sent is not None:
+                self.data_ages_ns.append(solve_ns - sent)
+                oldest = solve_ns - sent if oldest is None else max(oldest, solve_ns - sent)
+        self.latest_data_age_ns[agent.name] = oldest
+
+    def _receive(self, receiver: str, message: NegotiationMessage) -> None:
+        self.agents[receiver].receive(message)
+
+    def _wants_to_send(self, agent: DmpcAgent, message: NegotiationMessage, r: int) -> bool:
+        raise NotImplementedError
+
+    def _close_round(self, r: int) -> None:
+        raise NotImplementedError
+
+    def counters(self) -> dict:
+        return {"rounds_skipped": self.rounds_skipped}
+
+    def metrics(self, duration_s: float) -> dict:
+        ages_ms = np.asarray(self.data_ages_ns, dtype=float) / 1e6
+        return {
+            "data_age_ms_p50": float(np.percentile(ages_ms, 50)) if ages_ms.size else None,
+            "data_age_ms_p99": float(np.percentile(ages_ms, 99)) if ages_ms.size else None,
+            "data_age_ms_max": float(ages_ms.max()) if ages_ms.size else None,
+            "dual_updates_per_s": {n: a.counters.dual_updates / duration_s for n, a in self.agents.items()},
+            "messages_transmitted": {n: sum(1 for key in self._sent_ns if key[0] == n) for n in self.agents},
+        }
+
+
+class PaperRounds(_Rounds):
+    """Algorithm 1: every agent sends every round; every round closes with a dual step (fresh or stale data)."""
+
+    def _wants_to_send(self, agent: DmpcAgent, message: NegotiationMessage, r: int) -> bool:
+        return True
+
+    def _close_round(self, r: int) -> None:
+        for agent in self.agents.values():
+            agent.update_duals()
+
+
+class DelayTolerant(_Rounds):
+    """Solve every round from held prices; send by rule; step the duals only with fresh neighbour data.
+
+    Parameters
+    ----------
+    agents, transport, period_ns, charge_solver_time
+        As for the paper's rounds.
+    config : NegotiationConfig
+        ``rounds_per_step``, the send rule and the dual step rule.
+    """
+
+    def __init__(self, agents: Mapping[str, DmpcAgent], transport: Transport, period_ns: int, config: NegotiationConfig,
+                 charge_solver_time: bool) -> None:
+        super().__init__(agents, transport, period_ns, config.rounds_per_step, charge_solver_time)
+        self.config = config
+        self._last_sent_round: dict[str, int] = {}
+        # (receiver, sender) -> global round of the last dual step with the sender's data
+        self._last_step_round: dict[tuple[str, str], int] = {}
+
+    def _global_round(self, r: int) -> int:
+        return self._step * self.rounds + r
+
+    def _wants_to_send(self, agent: DmpcAgent, message: NegotiationMessage, r: int) -> bool:
+        cfg = self.config
+        now = self._global_round(r)
+        last = self._last_sent_round.get(agent.name)
+        if last is not None and now - last < cfg.send_period_rounds:
+            return False
+        keepalive_due = last is None or (cfg.keepalive_rounds is not None and now - last >= cfg.keepalive_rounds)
+        if cfg.send_threshold_m is not None and not keepalive_due and agent.plan_change() <= cfg.send_threshold_m:
+            return False
+        self._last_sent_round[agent.name] = now
+        return True
+
+    def _close_round(self, r: int) -> None:
+        now = self._global_round(r)
+        for agent in self.agents.values():
+            if not agent.fresh:
+                continue
+            scales = {j: self._step_scale(agent.name, j, now) for j in agent.fresh}
+            agent.update_duals_with_fresh_data(scales, self.config.own_plan)
+            for j in scales:
+                self._last_step_round[(agent.name, j)] = now
+
+    def _step_scale(self, receiver: str, sender: str, now: int) -> float:
+        """kappa and gamma multiplier for a step with ``sender``'s fresh data."""
+        cfg = self.config
+        if cfg.dual_step_scale == "fixed":
+            return cfg.dual_step_gain
+        last = self._last_step_round.get((receiver, sender))
+        elapsed = 1 if last is None else now - last  # (the first step with its data: unscaled)
+        return cfg.dual_step_gain * min(elapsed, cfg.max_dual_step_scale)
+
+
+def make_protocol(config: NegotiationConfig, agents: Mapping[str, DmpcAgent], transport: Transport, period_ns: int,
+                  paper_rounds: int, charge_solver_time: bool) -> NegotiationProtocol:
+    """The protocol the scenario's ``negotiation`` section selects."""
+    if config.protocol == "paper":
+        return PaperRounds(agents, transport, period_ns, paper_rounds, charge_solver_time)
+    return DelayTolerant(agents, transport, period_ns, config, charge_solver_time)

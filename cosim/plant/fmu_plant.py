@@ -1,0 +1,176 @@
+"""The vehicle plants of a scenario: a small FMU system per vehicle in one master.
+
+Each vehicle's plant is a :class:`~cosim.plant.models.VehicleModel`: the
+shipped ``Vehicle3DOF`` by default, or a user's FMU or SSP with its mapping
+(checked before anything is instantiated, :mod:`cosim.plant.models`).
+
+:class:`VehiclePlant` (``direct`` actuation): the controller's generalized
+forces go straight to each plant's force inputs; a plant that takes thruster
+commands gets the commands of :class:`controllers.allocation.ThrustAllocator`
+(the default thruster geometry) instead.
+
+:class:`ThrusterPlant` (the thruster path): per vehicle a command slave (see
+:mod:`cosim.actuation.esc`) drives a ``Thrusters4`` FMU (``cmd1..cmd4``), which
+drives the plant's force inputs; a plant that takes thruster commands is driven
+by the command slave directly. The plant only knows the slaves' outputs: who
+sends the frames the slaves decode is not its business.
+
+The master's step is the control period (or a few milliseconds in the
+real-time emulator); each FMU has its own communication step
+(``plant.step_s``, ``actuation.thruster_step_s``), which must divide it.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from controllers.allocation import ThrustAllocator
+from controllers.model import INPUT_NAMES, STATE_NAMES
+from controllers.thrusters import THRUSTER_COUNT
+from cosim.actuation.esc import COMMAND_OUTPUTS
+from cosim.clock import to_ns
+from cosim.config.scenario import ScenarioConfig
+from cosim.errors import ConfigError
+from cosim.fmi.master import FixedStepAlgorithm, System
+from cosim.plant.models import (
+    VehicleModel,
+    resolve_vehicle_models,
+    thruster_parameters,
+)
+
+
+class _Plant:
+    """What both plants share: one master, every vehicle's plant model, its state outputs, the current."""
+
+    def __init__(self, cfg: ScenarioConfig, fmu_paths: dict[str, Path], master_step_ns: int) -> None:
+        self.names = [v.name for v in cfg.vehicles]
+        self.models: dict[str, VehicleModel] = resolve_vehicle_models(cfg, fmu_paths)
+        self.system = System(FixedStepAlgorithm(master_step_ns))
+
+    def _finish_setup(self, cfg: ScenarioConfig) -> None:
+        self.system.setup(0)
+        self._state = self.system.output_reader([f"{n}.{s}" for n in self.names for s in self.models[n].states])
+        current = cfg.plant.vehicle.current_ne
+        if any(current):
+            self.system.set_inputs({f"{n}.{name}": value for n in self.names
+                                    for name, value in zip(self.models[n].current, current)})
+
+    def _add_vehicle(self, cfg: ScenarioConfig, vehicle) -> None:
+        self.models[vehicle.name].add_to(self.system, f"{vehicle.name}.", to_ns(cfg.plant.step_s))
+
+    @property
+    def time_ns(self) -> int:
+        return self.system.time_ns
+
+    def states(self) -> dict[str, np.ndarray]:
+        x = self._state.read().reshape(len(self.names), len(STATE_NAMES))
+        return {n: x[k].copy() for k, n in enumerate(self.names)}
+
+    def advance_to(self, t_ns: int) -> None:
+        self.system.step_until(t_ns)
+
+    def close(self) -> None:
+        try:
+            self.system.close()
+        finally:
+            for model in self.models.values():
+                model.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class VehiclePlant(_Plant):
+    """Every vehicle's plant in one :class:`~cosim.fmi.master.System`, tau (or its thruster commands) as inputs.
+
+    Parameters
+    ----------
+    cfg : ScenarioConfig
+        The validated scenario.
+    fmu_paths : dict
+        Model name -> built ``.fmu`` path (see :func:`cosim.plant.shipped.locate_fmus`).
+    """
+
+    def __init__(self, cfg: ScenarioConfig, fmu_paths: dict[str, Path]) -> None:
+        super().__init__(cfg, fmu_paths, to_ns(cfg.controller.dt))
+        try:
+            for v in cfg.vehicles:
+                self._add_vehicle(cfg, v)
+            self._finish_setup(cfg)
+            self._tau = self.system.input_writer([f"{n}.{s}" for n in self.names
+                                                  for s in self.models[n].forces or self.models[n].commands])
+            self._allocator = ThrustAllocator() if any(self.models[n].commands for n in self.names) else None
+        except BaseException:
+            self.close()
+            raise
+
+    def set_tau(self, taus: dict[str, np.ndarray]) -> None:
+        parts = []
+        for n in self.names:
+            tau = np.asarray(taus[n], dtype=float)
+            parts.append(tau if self.models[n].forces else self._allocator.allocate(tau))
+        self._tau.write(np.concatenate(parts))
+
+
+class ThrusterPlant(_Plant):
+    """Per vehicle ``command slave -> Thrusters4 -> plant`` (or ``command slave -> plant``) in one master.
+
+    Parameters
+    ----------
+    cfg : ScenarioConfig
+        The validated scenario (``plant`` and ``actuation`` sections).
+    fmu_paths : dict
+        Model name -> built ``.fmu`` path (needs ``Vehicle3DOF`` and ``Thrusters4``).
+    slaves : dict
+        Vehicle name -> a master slave with outputs ``cmd1..cmd4`` (:mod:`cosim.actuation.esc`).
+    master_step_ns : int, optional
+        Master step (default the control period); the real-time emulator uses a few ms.
+    """
+
+    def __init__(self, cfg: ScenarioConfig, fmu_paths: dict[str, Path], slaves: dict, master_step_ns: int | None = None) -> None:
+        act = cfg.actuation
+        master = to_ns(cfg.controller.dt) if master_step_ns is None else int(master_step_ns)
+        thruster_ns = to_ns(act.thruster_step_s)
+        for what, period in (("controller.dt", to_ns(cfg.controller.dt)), ("the master step", master)):
+            if period % thruster_ns:
+                raise ConfigError(f"actuation.thruster_step_s: {act.thruster_step_s} s does not divide {what} = {period / 1e9} s")
+        if "Thrusters4" not in fmu_paths:
+            raise ConfigError("actuation.mode: the thruster path needs the Thrusters4 FMU (see cosim fmu build)")
+        super().__init__(cfg, fmu_paths, master)
+        self.slaves = slaves
+        try:
+            commands = []
+            for v in cfg.vehicles:
+                commands += self._wire_vehicle(cfg, fmu_paths, v, thruster_ns)
+            self._finish_setup(cfg)
+            self._cmd_inputs = self.system.output_reader(commands)
+        except BaseException:
+            self.close()
+            raise
+
+    def _wire_vehicle(self, cfg: ScenarioConfig, fmu_paths: dict[str, Path], vehicle, thruster_ns: int) -> list[str]:
+        """Add one vehicle's slave, thrusters and plant; returns the qualified names of its command inputs."""
+        n, model = vehicle.name, self.models[vehicle.name]
+        self.system.add_instance(f"{n}.esc", self.slaves[n], thruster_ns)
+        if model.commands is not None:
+            self._add_vehicle(cfg, vehicle)
+            for output, command in zip(COMMAND_OUTPUTS, model.commands):
+                self.system.connect(f"{n}.esc.{output}", f"{n}.{command}")
+            return [f"{n}.{command}" for command in model.commands]
+        self.system.add_fmu(f"{n}.thrusters", fmu_paths["Thrusters4"], thruster_ns,
+                            thruster_parameters(time_constant_s=cfg.actuation.thruster_time_constant_s))
+        self._add_vehicle(cfg, vehicle)
+        self.system.connect_by_name(f"{n}.esc", f"{n}.thrusters", COMMAND_OUTPUTS)
+        for force, target in zip(INPUT_NAMES, model.forces):
+            self.system.connect(f"{n}.thrusters.{force}", f"{n}.{target}")
+        return [f"{n}.thrusters.{c}" for c in COMMAND_OUTPUTS]
+
+    def thruster_inputs(self) -> dict[str, np.ndarray]:
+        """The ``cmd1..cmd4`` inputs the thruster FMUs (or command-driven plants) hold now."""
+        x = self._cmd_inputs.read().reshape(len(self.names), THRUSTER_COUNT)
+        return {n: x[k].copy() for k, n in enumerate(self.names)}
