@@ -145,7 +145,7 @@ def start_emulator(hil_path: Path, tmp_path: Path) -> subprocess.Popen:
     hil, cfg = load_hil_config(hil_path)
     scenario_json = tmp_path / "scenario.json"
     scenario_json.write_text(json.dumps(cfg.model_dump(mode="json")))
-    return subprocess.Popen(emulator_command(hil, scenario_json), cwd=REPO, stdout=subprocess.DEVNULL,
+    return subprocess.Popen(emulator_command(hil, cfg, scenario_json), cwd=REPO, stdout=subprocess.DEVNULL,
                             stderr=subprocess.STDOUT, env=dict(os.environ, PYTHONUNBUFFERED="1"))
 
 

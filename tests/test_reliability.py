@@ -280,7 +280,7 @@ def test_a_claimed_bus_is_refused_to_a_second_run_and_auto_moves_beside_it(tmp_p
             assert k == 1
             assert moved_cfg.actuation.bus.options["port"] == cfg.actuation.bus.options["port"] + 1
             assert moved_hil.emulator.state_port == hil.emulator.state_port + 1
-            assert moved_hil.actuation == moved_cfg.actuation  # the emulator child gets the same bus
+            assert not hasattr(moved_hil, "actuation")  # one copy: the emulator child reads the scenario's bus
     finally:
         holder.kill()
         holder.wait()

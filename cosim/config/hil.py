@@ -59,16 +59,25 @@ class RuntimeConfig(StrictModel):
     )
 
 
-class HilConfig(StrictModel):
-    """A ``hil_configs/*.yaml`` file."""
+class HilSettings(StrictModel):
+    """What a HIL run takes from its file beside the scenario: the emulator and the runtime.
+
+    The file's ``actuation`` and ``telemetry`` sections go into the scenario
+    (:func:`load_hil_config`), which is then the one place they are read.
+    """
+
+    emulator: EmulatorConfig = EmulatorConfig()
+    runtime: RuntimeConfig = RuntimeConfig()
+
+
+class HilConfig(HilSettings):
+    """A ``hil_configs/*.yaml`` file: the HIL settings and the scenario sections it sets."""
 
     scenario: str = Field("docking", description="A shipped scenario name or a YAML path.")
     overrides: list[str] = Field(default_factory=list, description="`dotted.path=VALUE` items applied to the scenario.")
     duration_s: float | None = Field(None, gt=0)
     actuation: ActuationConfig = ActuationConfig(mode="dronecan")
     telemetry: TelemetryConfig | None = None
-    emulator: EmulatorConfig = EmulatorConfig()
-    runtime: RuntimeConfig = RuntimeConfig()
 
     @model_validator(mode="after")
     def _consistent(self) -> HilConfig:
@@ -87,12 +96,13 @@ class HilConfig(StrictModel):
         return self
 
 
-def load_hil_config(path: str | Path, duration_s: float | None = None) -> tuple[HilConfig, ScenarioConfig]:
+def load_hil_config(path: str | Path, duration_s: float | None = None) -> tuple[HilSettings, ScenarioConfig]:
     """Read and validate a HIL config and the scenario it references.
 
     The scenario gets the HIL file's ``overrides`` (applied in order), its
     ``actuation`` and ``telemetry`` sections, and the duration (``--duration`` over the file's
     ``duration_s`` over the scenario's). Errors name the file and the field.
+    Returns the HIL settings and the scenario, which alone holds the actuation.
     """
     path = Path(path)
     if not path.is_file():
@@ -117,4 +127,4 @@ def load_hil_config(path: str | Path, duration_s: float | None = None) -> tuple[
     if autopilots and set(autopilots) != set(names):
         raise ConfigError(f"{path}: actuation.mavlink.autopilots: expected one connection for each vehicle {names}, "
                           f"got {sorted(autopilots)}")
-    return hil, cfg
+    return HilSettings(emulator=hil.emulator, runtime=hil.runtime), cfg

@@ -21,7 +21,7 @@ import re
 import tempfile
 from pathlib import Path
 
-from cosim.config.hil import HilConfig
+from cosim.config.hil import HilSettings
 from cosim.config.scenario import ScenarioConfig
 from cosim.errors import ConfigError
 
@@ -34,7 +34,7 @@ AUTO_INSTANCES = 50
 LOCK_DIR = Path(tempfile.gettempdir()) / "dock-cosim-locks"
 
 
-def shared_resources(hil: HilConfig, cfg: ScenarioConfig) -> list[str]:
+def shared_resources(hil: HilSettings, cfg: ScenarioConfig) -> list[str]:
     """The machine-wide resources a run takes (``virtual`` buses are private to a process: none)."""
     out = []
     act = cfg.actuation
@@ -49,7 +49,7 @@ def shared_resources(hil: HilConfig, cfg: ScenarioConfig) -> list[str]:
     return out
 
 
-def at_instance(hil: HilConfig, cfg: ScenarioConfig, instance: int) -> tuple[HilConfig, ScenarioConfig]:
+def at_instance(hil: HilSettings, cfg: ScenarioConfig, instance: int) -> tuple[HilSettings, ScenarioConfig]:
     """The run moved to instance ``instance`` (0: as configured); see the module docstring."""
     if instance < 0:
         raise ConfigError(f"--instance: a number >= 0 or 'auto', got {instance}")
@@ -68,7 +68,7 @@ def at_instance(hil: HilConfig, cfg: ScenarioConfig, instance: int) -> tuple[Hil
     port = hil.emulator.state_port + instance
     if port > 65535:
         raise ConfigError(f"--instance {instance}: the state port {port} would pass 65535")
-    hil = hil.model_copy(update={"emulator": hil.emulator.model_copy(update={"state_port": port}), "actuation": act})
+    hil = hil.model_copy(update={"emulator": hil.emulator.model_copy(update={"state_port": port})})
     return hil, cfg.model_copy(update={"actuation": act})
 
 
@@ -119,7 +119,7 @@ class ResourceClaim:
         self.release()
 
 
-def claim_instance(hil: HilConfig, cfg: ScenarioConfig, instance: int | str) -> tuple[HilConfig, ScenarioConfig, ResourceClaim, int]:
+def claim_instance(hil: HilSettings, cfg: ScenarioConfig, instance: int | str) -> tuple[HilSettings, ScenarioConfig, ResourceClaim, int]:
     """The run at ``instance`` (a number, or ``"auto"``: the first free one) with its resources claimed.
 
     Returns the moved configs, the claim (held; a ``with`` block around the run releases it) and the instance.

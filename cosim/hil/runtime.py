@@ -49,7 +49,7 @@ import yaml
 from cosim.actuation.buses import WallFrames, open_can_writer, vehicle_buses
 from cosim.actuation.commands import DroneCanController
 from cosim.clock import to_s
-from cosim.config.hil import HilConfig
+from cosim.config.hil import HilSettings
 from cosim.config.scenario import ScenarioConfig
 from cosim.errors import PROJECT_ERRORS, Interrupted
 from cosim.hil.isolation import shared_resources
@@ -92,26 +92,27 @@ class EventLog:
         self._file.close()
 
 
-def emulator_command(hil: HilConfig, scenario_json: Path, names: list[str] | None = None) -> list[str]:
+def emulator_command(hil: HilSettings, cfg: ScenarioConfig, scenario_json: Path) -> list[str]:
     """The emulator's command line: ``cosim esc-emulator`` (DroneCAN) or ``cosim autopilot-emulator`` (MAVLink).
 
-    ``names``: the scenario's vehicles in order (the autopilot emulator takes one connection per vehicle).
+    ``cfg``: the scenario (its actuation; the autopilot emulator takes one connection per vehicle, in order).
     """
-    if hil.actuation.mode == "mavlink":
+    act = cfg.actuation
+    if act.mode == "mavlink":
         cmd = [sys.executable, "-m", "cosim.cli", "autopilot-emulator", "--scenario", str(scenario_json),
                "--step", str(hil.emulator.step_s)]
-        for name in names or []:
-            host, port = hil.actuation.mavlink.autopilots[name].split(":")[1:]
+        for name in (v.name for v in cfg.vehicles):
+            host, port = act.mavlink.autopilots[name].split(":")[1:]
             cmd += ["--connection", f"udpout:{'127.0.0.1' if host == '0.0.0.0' else host}:{port}"]
     else:
-        bus = hil.actuation.bus
+        bus = act.bus
         cmd = [sys.executable, "-m", "cosim.cli", "esc-emulator", "--interface", bus.interface, "--channel",
                str(bus.channel), "--bitrate", str(bus.bitrate), "--scenario", str(scenario_json),
                "--state-out", f"udpout:127.0.0.1:{hil.emulator.state_port}",
                "--step", str(hil.emulator.step_s), "--state-rate", str(hil.emulator.state_rate_hz)]
         for key, value in bus.options.items():
             cmd += ["--option", f"{key}={yaml.safe_dump(value, default_flow_style=True).strip().removesuffix('...').strip()}"]
-        for flag, on in (("--status", hil.actuation.esc_status), ("--dynamic-node-id", hil.emulator.dynamic_node_id),
+        for flag, on in (("--status", act.esc_status), ("--dynamic-node-id", hil.emulator.dynamic_node_id),
                          ("--require-arming", hil.emulator.require_arming)):
             if on:
                 cmd.append(flag)
@@ -125,7 +126,7 @@ def emulator_command(hil: HilConfig, scenario_json: Path, names: list[str] | Non
 class HilRun:
     """One HIL run (see the module docstring). Use :func:`run_hil`."""
 
-    def __init__(self, hil: HilConfig, cfg: ScenarioConfig, out_dir: Path, fmu_paths: dict, echo=None) -> None:
+    def __init__(self, hil: HilSettings, cfg: ScenarioConfig, out_dir: Path, fmu_paths: dict, echo=None) -> None:
         self.hil = hil
         self.cfg = cfg
         self.out_dir = Path(out_dir)
@@ -178,7 +179,7 @@ class HilRun:
     def _spawn(self) -> None:
         scenario_json = self.out_dir / "scenario.json"
         write_json_atomic(scenario_json, self.cfg.model_dump(mode="json"))
-        cmd = emulator_command(self.hil, scenario_json, [v.name for v in self.cfg.vehicles])
+        cmd = emulator_command(self.hil, self.cfg, scenario_json)
         log_file = open(self.child_log_path, "wb")  # noqa: SIM115 - handed to the child
         env = dict(os.environ)
         env.setdefault("PYTHONUNBUFFERED", "1")
@@ -501,7 +502,7 @@ class HilRun:
         return logs
 
 
-def run_hil(hil: HilConfig, cfg: ScenarioConfig, out_dir: Path, fmu_paths: dict, echo=None, instance: int = 0) -> dict:
+def run_hil(hil: HilSettings, cfg: ScenarioConfig, out_dir: Path, fmu_paths: dict, echo=None, instance: int = 0) -> dict:
     """Run one HIL session; returns the metrics (also in ``out_dir/metrics.json``).
 
     ``instance``: which of this machine's instances the configs were moved to
