@@ -79,7 +79,7 @@ def metrics_row(metrics: dict, case: Case) -> dict[str, Any]:
     for key, value in metric_values.items():
         if key not in row:
             row[key] = value
-    row["run_wall_s"] = (metrics.get("campaign") or {}).get("run_wall_s")
+    row["run_wall_s"] = metrics.get("run_wall_s", (metrics.get("campaign") or {}).get("run_wall_s"))
     return row
 
 

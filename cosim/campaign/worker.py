@@ -9,16 +9,11 @@ from __future__ import annotations
 import json
 import time
 import traceback
-from pathlib import Path
-
-import pyarrow as pa
-import pyarrow.parquet as pq
 
 from cosim.config.scenario import validate_scenario
-from cosim.loop.session import run_scenario
+from cosim.loop.session import RunTags, run_scenario
 from cosim.plant.shipped import locate_fmus
 from cosim.results.files import jsonable, write_json_atomic
-from cosim.results.tables import write_parquet_atomic
 from cosim.scratch import ScratchFolder
 
 _FMU_CACHE: dict[str, dict] = {}
@@ -42,33 +37,25 @@ def execute_case(task: dict) -> dict:
             version = cfg.plant.fmi_version
             if version not in _FMU_CACHE:
                 _FMU_CACHE[version] = locate_fmus(version)
-            metrics = run_scenario(cfg, tmp, _FMU_CACHE[version], figures=task.get("figures", True))
-            tag_timeseries(tmp / "timeseries.parquet", task)
+            run_scenario(cfg, tmp, _FMU_CACHE[version], figures=task.get("figures", True), tags=case_tags(task))
         except Exception as exc:  # noqa: BLE001 - a failed run is recorded, never raised
             metrics = failure_metrics(task, exc)
-        metrics["campaign"] = {"case": task["case"], "values": task["values"], "run_wall_s": time.perf_counter() - start}
-        write_json_atomic(tmp / "metrics.json", metrics)
+            metrics.update(case_tags(task).metrics)
+            metrics["run_wall_s"] = time.perf_counter() - start
+            write_json_atomic(tmp / "metrics.json", metrics)
         return {"run_id": task["run_id"], "files": {str(p.relative_to(tmp)): p.read_bytes() for p in sorted(tmp.rglob("*")) if p.is_file()}}
     finally:
         scratch.close()
 
 
-def tag_timeseries(path: Path, task: dict) -> None:
-    """Add the case's identity and swept values to its timeseries as constant columns.
+def case_tags(task: dict) -> RunTags:
+    """A case's fields in ``metrics.json`` and its identity and swept values as constant timeseries columns.
 
     Then one query over every run's ``timeseries.parquet`` (:func:`cosim.campaign.store.timeseries_dataset`,
     or DuckDB's ``read_parquet('runs/*/timeseries.parquet')``) can group by the swept values.
-    A swept path that is also a recorded column is prefixed ``param.``.
     """
-    if not path.is_file():
-        return
-    table = pq.read_table(path)
-    rows = table.num_rows
-    constants = {"run_id": task["run_id"], "case": task["case"], **task["values"]}
-    for name, value in constants.items():
-        column = name if name not in table.column_names else f"param.{name}"
-        table = table.append_column(column, pa.array([value] * rows))
-    write_parquet_atomic(path, table, task["run_id"])
+    return RunTags(metrics={"campaign": {"case": task["case"], "values": task["values"]}},
+                   columns={"run_id": task["run_id"], "case": task["case"], **task["values"]})
 
 
 def failure_metrics(task: dict, exc: BaseException) -> dict:
@@ -86,5 +73,6 @@ def failure_payload(task: dict, exc: BaseException, why: str) -> dict:
     metrics = failure_metrics(task, exc)
     if why:
         metrics["error"] = f"{why}: {metrics['error']}"
-    metrics["campaign"] = {"case": task["case"], "values": task["values"], "run_wall_s": None}
+    metrics.update(case_tags(task).metrics)
+    metrics["run_wall_s"] = None
     return {"run_id": task["run_id"], "files": {"metrics.json": (json.dumps(jsonable(metrics), indent=2, sort_keys=True) + "\n").encode()}}

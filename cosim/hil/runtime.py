@@ -28,7 +28,9 @@ Outputs (``--out``)
 -------------------
 ``timeseries.parquet`` (the loop's record: states, tau, the allocator's
 commands ``<v>.cmd1..4``, duals, step/latency times, deadline flags),
-``metrics.json``, ``can.asc`` (or ``can.blf``; every frame sent and received by
+``metrics.json`` and, over a modem network, ``events.parquet`` (the run
+session's one writer, :func:`~cosim.loop.session.write_run_records`, as for
+``cosim run``), ``can.asc`` (or ``can.blf``; every frame sent and received by
 the controller process, python-can format), ``telemetry.tlog`` (telemetry out,
 when configured), ``vehicle_state.tlog`` (state in, remote plant),
 ``commands_<port>.tlog`` (MAVLink command path), ``esc_emulator.log`` (child's
@@ -51,19 +53,20 @@ from cosim.actuation.commands import DroneCanController
 from cosim.clock import to_s
 from cosim.config.hil import HilSettings
 from cosim.config.scenario import ScenarioConfig
+from cosim.config.spec import resolve_run
 from cosim.errors import PROJECT_ERRORS, Interrupted
 from cosim.hil.isolation import shared_resources
 from cosim.hil.pacing import WallClockPacer, percentile
 from cosim.hil.priority import set_priority
 from cosim.loop.control_loop import ControlLoop, LoopOutcome, StepRecord, Watchdog
-from cosim.loop.session import loop_metrics, scenario_loop
+from cosim.loop.session import RunRecords, scenario_loop, write_run_records
 from cosim.loop.shutdown import EXIT_SIGNAL, Shutdown
-from cosim.loop.telemetry import TelemetryObserver
+from cosim.loop.telemetry import telemetry_observer
+from cosim.negotiation.transports import NetworkTransport
 from cosim.plant.ardusub import ArduSubPlant
 from cosim.plant.local import open_local_plant
 from cosim.plant.remote import RemotePlant, StateReceiver
 from cosim.results.files import write_json_atomic
-from cosim.results.tables import columns_to_table, write_parquet_atomic
 from links.errors import BusError
 from links.mavlink.tlog import TlogWriter
 
@@ -129,6 +132,7 @@ class HilRun:
     def __init__(self, hil: HilSettings, cfg: ScenarioConfig, out_dir: Path, fmu_paths: dict, echo=None) -> None:
         self.hil = hil
         self.cfg = cfg
+        self.spec = resolve_run(cfg)
         self.out_dir = Path(out_dir)
         self.fmu_paths = fmu_paths
         self.echo = echo
@@ -147,6 +151,7 @@ class HilRun:
         self.can_writer = None
         self.observers: list = []
         self.events: EventLog | None = None
+        self.session_start = time.perf_counter()
 
     # -- building everything before the first command -----------------------
     def _open(self) -> None:
@@ -156,8 +161,8 @@ class HilRun:
         if act.mode == "dronecan":
             self.can_writer = open_can_writer(out / f"can.{hil.runtime.can_log}")
         if cfg.telemetry is not None:
-            self.observers.append(TelemetryObserver(cfg, out / "telemetry.tlog",
-                                                    on_failure=lambda text: self.events(f"telemetry send failed: {text}")))
+            self.observers.append(telemetry_observer(self.spec, out / "telemetry.tlog",
+                                                     on_failure=lambda text: self.events(f"telemetry send failed: {text}")))
         if act.mode == "mavlink" and act.mavlink.autopilots:
             self.plant = ArduSubPlant(cfg, out, self.events)
             return
@@ -337,7 +342,7 @@ class HilRun:
         self._open()
         pacer = WallClockPacer(self.cfg.controller.dt, lambda: self.shutdown.requested,
                                on_start=lambda: setattr(self.frames, "epoch_s", time.time()))
-        loop = scenario_loop(self.cfg, self.plant, pacer=pacer, watchdog=self._watchdog(pacer), observers=self.observers)
+        loop = scenario_loop(self.spec, self.plant, pacer=pacer, watchdog=self._watchdog(pacer), observers=self.observers)
         if hil.emulator.spawn:
             self._spawn()
         if isinstance(self.plant, ArduSubPlant):
@@ -359,8 +364,14 @@ class HilRun:
 
         The first solve of a run is the slowest (no warm start); a real vehicle
         would do it before arming. The controller then starts warm-started from it.
+        Over a modem network only the compilation is done ahead (see below).
         """
         loop.controller.ready()
+        if isinstance(loop.controller.transport, NetworkTransport):
+            # A modem network's clock starts at the first step: a warm-up exchange would be
+            # messages sent before t = 0, which the network (rightly) refuses to take back.
+            self.events("warm-up control step skipped: the negotiation runs over a modem network")
+            return
         start = time.perf_counter()
         loop.controller.control(0, 0, self.plant.states())
         self.events(f"warm-up control step: {1e3 * (time.perf_counter() - start):.0f} ms (not sent)")
@@ -389,6 +400,7 @@ class HilRun:
         first ends the loop before its next step, later ones never interrupt
         the stop or the writing.
         """
+        self.session_start = time.perf_counter()
         self.out_dir.mkdir(parents=True, exist_ok=True)
         self.events = EventLog(self.out_dir / "hil.log", self.echo)
         if self.instance:
@@ -454,12 +466,23 @@ class HilRun:
         return metrics
 
     def _finish(self, loop: ControlLoop | None, plant_metrics: dict, child_code: int | None) -> dict:
+        """Every record, through the run session's one writer, with HIL's own fields."""
         cfg = self.cfg
         rows = loop.recorder.rows if loop is not None else 0
-        metrics: dict = {
-            "run_id": cfg.run_id(), "scenario": cfg.name, "mode": "hil",
-            "status": "ok" if not self.watchdog_fired and self.error is None else "stopped",
-            "error": self.error,
+        status = "ok" if not self.watchdog_fired and self.error is None else "stopped"
+        metrics = write_run_records(RunRecords(cfg, self.out_dir, loop, status, self.error),
+                                    self._hil_fields(loop, rows, plant_metrics, child_code),
+                                    session_start=self.session_start)[0]
+        misses = metrics.get("deadline_misses", 0)
+        self.events(f"wrote {self.out_dir / 'metrics.json'} ({rows} steps, {misses} deadline misses)")
+        self.events.close()
+        return metrics
+
+    def _hil_fields(self, loop: ControlLoop | None, rows: int, plant_metrics: dict, child_code: int | None) -> dict:
+        """What a HIL run records beside the common fields: mode, stop, pacing, the bus, the plant's counters, logs."""
+        cfg = self.cfg
+        fields: dict = {
+            "mode": "hil",
             "stop_reason": self.stop_reason,
             "watchdog_fired": self.watchdog_fired,
             "zero_command_sent": self.zero_command_sent,
@@ -468,27 +491,18 @@ class HilRun:
             "steps": rows,
         }
         if loop is not None:
-            metrics.update(loop.pacer.metrics(rows))
-        metrics["required_on_time_fraction"] = self.hil.runtime.required_on_time_fraction
-        if loop is not None:
-            metrics["step_ms_p99"] = percentile([1e3 * s for s in loop.recorder.step_times_s], 99)
-        metrics["controller"] = {"mode": cfg.controller.mode, "backend": cfg.controller.backend, "N": cfg.controller.N,
-                                 "L": cfg.controller.L}
-        metrics["actuation_mode"] = cfg.actuation.mode
-        metrics["bus"] = cfg.actuation.bus.model_dump(mode="json") if cfg.actuation.mode == "dronecan" else None
-        metrics.update(plant_metrics)
+            fields.update(loop.pacer.metrics(rows))
+            fields["step_ms_p99"] = percentile([1e3 * s for s in loop.recorder.step_times_s], 99)
+        fields["required_on_time_fraction"] = self.hil.runtime.required_on_time_fraction
+        fields["controller"] = {"mode": cfg.controller.mode, "backend": cfg.controller.backend, "N": cfg.controller.N,
+                                "L": cfg.controller.L}
+        fields["actuation_mode"] = cfg.actuation.mode
+        fields["bus"] = cfg.actuation.bus.model_dump(mode="json") if cfg.actuation.mode == "dronecan" else None
+        fields.update(plant_metrics)
         if self.child is not None:
-            metrics["emulator_exit_code"] = child_code
-        if loop is not None and rows:
-            metrics.update({k: v for k, v in loop_metrics(cfg, loop).items() if k not in metrics})
-            write_parquet_atomic(self.out_dir / "timeseries.parquet", columns_to_table(loop.recorder.columns), cfg.run_id())
-        metrics["logs"] = self._logs()
-        metrics["config"] = cfg.model_dump(mode="json")
-        write_json_atomic(self.out_dir / "metrics.json", metrics)
-        misses = metrics.get("deadline_misses", 0)
-        self.events(f"wrote {self.out_dir / 'metrics.json'} ({rows} steps, {misses} deadline misses)")
-        self.events.close()
-        return metrics
+            fields["emulator_exit_code"] = child_code
+        fields["logs"] = self._logs()
+        return fields
 
     def _logs(self) -> dict:
         logs: dict = {"hil_log": "hil.log"}

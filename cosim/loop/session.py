@@ -1,27 +1,33 @@
-"""``cosim run``'s job as a library call: one scenario's control loop on the virtual clock, its files written.
+"""The one run session: a scenario's control loop built, run, and every record written.
 
 :func:`scenario_loop` builds the loop of a config (problem, controller,
-transport); :func:`loop_metrics` scores what it recorded; :func:`run_scenario`
-does both around the plant the config asks for and writes
-``timeseries.parquet``, ``events.parquet``, ``metrics.json`` and the figures.
-A failure mid-run (an FMU error) stops the run, and what was recorded up to
-then is still written, with the error in ``metrics.json``.
+transport) around a plant and a pacer; :func:`loop_metrics` scores what it
+recorded; :func:`write_run_records` is the one writer of ``metrics.json``,
+``timeseries.parquet`` and ``events.parquet``, for ``cosim run``, a campaign
+case (:func:`run_scenario`, virtual clock) and ``cosim hil`` (wall clock,
+:mod:`cosim.hil.runtime`). They differ only in the pacer, the plant and the
+extra fields they hand the writer. A failure mid-run (an FMU error) stops the
+run, and what was recorded up to then is still written, with the error in
+``metrics.json``.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
 from pathlib import Path
 
+import pyarrow as pa
+
 from cosim.clock import to_ns
-from cosim.config.problem import build_problem
 from cosim.config.scenario import ScenarioConfig
+from cosim.config.spec import RunSpec, resolve_run
 from cosim.loop.control_loop import ControlLoop, LoopOutcome, Pacer, Watchdog
 from cosim.loop.shutdown import Shutdown
-from cosim.loop.telemetry import TelemetryObserver
+from cosim.loop.telemetry import telemetry_observer
 from cosim.negotiation.controller import Controller
-from cosim.negotiation.transports import Transport
+from cosim.negotiation.transports import Transport, make_transport
 from cosim.plant.local import open_local_plant
 from cosim.results.figures import run_figures
 from cosim.results.files import write_json_atomic
@@ -29,13 +35,20 @@ from cosim.results.metrics import compute_metrics
 from cosim.results.tables import columns_to_table, write_parquet_atomic
 
 
-def scenario_loop(cfg: ScenarioConfig, plant, transport: Transport | None = None, pacer: Pacer | None = None,
+def scenario_loop(cfg: ScenarioConfig | RunSpec, plant, transport: Transport | None = None, pacer: Pacer | None = None,
                   watchdog: Watchdog | None = None, observers: Iterable[Callable] = (),
                   shutdown: Shutdown | None = None) -> ControlLoop:
-    """The control loop of a scenario around ``plant`` (the controller and transport the config asks for)."""
-    controller = Controller(cfg, build_problem(cfg), transport)
+    """The control loop of a scenario around ``plant`` (the controller and transport the config asks for).
+
+    ``cfg``: the validated scenario, or its :class:`~cosim.config.spec.RunSpec` when the caller
+    resolved it already (so the docking problem is built once per run).
+    """
+    spec = cfg if isinstance(cfg, RunSpec) else resolve_run(cfg)
+    cfg = spec.cfg
+    transport = transport or make_transport(cfg, spec.problem)
+    controller = Controller(spec.controller, spec.negotiation, spec.problem, transport)
     interrupted = (lambda: shutdown.requested) if shutdown is not None and shutdown.mode == "raise" else (lambda: False)
-    return ControlLoop(controller, plant, to_ns(cfg.controller.dt), pacer, watchdog, observers, interrupted)
+    return ControlLoop(controller, plant, spec.controller.period_ns, pacer, watchdog, observers, interrupted)
 
 
 def loop_metrics(cfg: ScenarioConfig, loop: ControlLoop) -> dict:
@@ -52,23 +65,26 @@ def loop_metrics(cfg: ScenarioConfig, loop: ControlLoop) -> dict:
 
 
 def run_scenario(cfg: ScenarioConfig, out_dir: Path, fmu_paths: dict, progress=None, figures: bool = True,
-                 shutdown: Shutdown | None = None) -> dict:
-    """Run one scenario and write its outputs into ``out_dir``.
+                 shutdown: Shutdown | None = None, tags: RunTags | None = None) -> dict:
+    """Run one scenario on the virtual clock and write its outputs into ``out_dir``.
 
     A first signal (``shutdown``, see :mod:`cosim.loop.shutdown`; without one,
     Ctrl-C) ends the loop; what it recorded is written all the same, with
     status ``interrupted``, and no later signal interrupts the writing.
+    ``tags``: a campaign's fields and constant columns, written with the records.
     Returns the metrics dict (also written to ``out_dir/metrics.json``).
     """
+    session_start = time.perf_counter()
     shutdown = shutdown or Shutdown()  # (not entered: no handlers of its own, only the protected writes)
     out_dir = Path(out_dir)
+    spec = resolve_run(cfg)
     observers = []
     if cfg.telemetry is not None:
         out_dir.mkdir(parents=True, exist_ok=True)  # the .tlog is written as the run goes
-        observers.append(TelemetryObserver(cfg, out_dir / "telemetry.tlog"))
+        observers.append(telemetry_observer(spec, out_dir / "telemetry.tlog"))
     try:
         with open_local_plant(cfg, fmu_paths) as plant:
-            loop = scenario_loop(cfg, plant, observers=observers, shutdown=shutdown)
+            loop = scenario_loop(spec, plant, observers=observers, shutdown=shutdown)
             wall_start = time.perf_counter()
             outcome = loop.run(cfg.control_steps(), progress)
             with shutdown.protected():
@@ -78,8 +94,12 @@ def run_scenario(cfg: ScenarioConfig, out_dir: Path, fmu_paths: dict, progress=N
         with shutdown.protected():
             for observer in observers:
                 observer.close()
+    extra = plant_metrics | {"wall_time_s": wall}
+    if observers:
+        extra["telemetry_failures"] = observers[0].failures
     with shutdown.protected():
-        metrics, events = _write_results(cfg, out_dir, loop, outcome, plant_metrics | {"wall_time_s": wall}, observers)
+        metrics, events = write_run_records(RunRecords(cfg, out_dir, loop, run_status(outcome), outcome.error),
+                                            extra, tags, session_start)
     shutdown.data_safe()
     if figures and loop.recorder.rows:
         node_names = {i: n for n, i in cfg.vehicle_ids().items()}
@@ -93,21 +113,75 @@ def run_status(outcome: LoopOutcome) -> str:
     return "interrupted" if outcome.interrupted else ("failed" if outcome.error else "ok")
 
 
-def _write_results(cfg: ScenarioConfig, out_dir: Path, loop: ControlLoop, outcome: LoopOutcome, extra: dict,
-                   observers: list) -> tuple[dict, object]:
-    """metrics.json, timeseries.parquet and (with a network) events.parquet of a finished loop; the metrics and events."""
-    rec, transport = loop.recorder, loop.controller.transport
-    metrics: dict = {"run_id": cfg.run_id(), "scenario": cfg.name, "status": run_status(outcome), "error": outcome.error}
-    metrics.update(loop_metrics(cfg, loop))
+@dataclass(frozen=True)
+class RunTags:
+    """What a campaign (or a tuning) adds to a run's records.
+
+    ``metrics``: fields added to ``metrics.json`` (e.g. ``{"campaign": {"case": 3, "values": ...}}``);
+    ``columns``: constant columns added to every row of ``timeseries.parquet`` (the case's identity
+    and swept values, so one query over every run's table can group by them). A column whose name
+    is already recorded is prefixed ``param.``.
+    """
+
+    metrics: dict = field(default_factory=dict)
+    columns: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class RunRecords:
+    """The records one run session writes: whose (``cfg``), where, what the loop recorded and how it ended.
+
+    ``loop`` is ``None`` when the run never started (a HIL start that failed): then only ``metrics.json``.
+    """
+
+    cfg: ScenarioConfig
+    out_dir: Path
+    loop: ControlLoop | None
+    status: str
+    error: str | None
+
+
+def write_run_records(records: RunRecords, extra: dict, tags: RunTags | None = None,
+                      session_start: float | None = None) -> tuple[dict, object]:
+    """Write ``metrics.json``, ``timeseries.parquet`` and (with a modem network) ``events.parquet``.
+
+    The one writer of a run's records, for ``cosim run``, a campaign case and
+    ``cosim hil`` alike: the same common fields (run id, status, error, the
+    docking and communication metrics, the resolved config), then ``extra``
+    (the caller's own fields: the plant's counters, HIL's stop reason and
+    timing; they win over a common field of the same name), then the tags.
+    Returns the metrics and the events table (``None`` without a network).
+    """
+    cfg, loop, out_dir = records.cfg, records.loop, records.out_dir
+    run_id = cfg.run_id()
+    metrics: dict = {"run_id": run_id, "scenario": cfg.name, "status": records.status, "error": records.error}
+    events = None
+    rows = loop.recorder.rows if loop is not None else 0
+    if loop is not None:
+        metrics.update(loop_metrics(cfg, loop))
+        transport = loop.controller.transport
+        metrics.update(transport.communication_metrics(max(rows, 1) * cfg.controller.dt))
+        events = transport.events_table()
     metrics.update(extra)
-    metrics.update(transport.communication_metrics(max(rec.rows, 1) * cfg.controller.dt))
-    if observers:
-        metrics["telemetry_failures"] = observers[0].failures
+    if tags is not None:
+        metrics.update(tags.metrics)
+    if session_start is not None:
+        metrics["run_wall_s"] = time.perf_counter() - session_start
     metrics["config"] = cfg.model_dump(mode="json")
-    if rec.rows:
-        write_parquet_atomic(out_dir / "timeseries.parquet", columns_to_table(rec.columns), cfg.run_id())
-    events = transport.events_table()
+    if rows:
+        table = columns_to_table(loop.recorder.columns)
+        write_parquet_atomic(out_dir / "timeseries.parquet", _with_constants(table, tags), run_id)
     if events is not None:
-        write_parquet_atomic(out_dir / "events.parquet", events, cfg.run_id())
+        write_parquet_atomic(out_dir / "events.parquet", events, run_id)
     write_json_atomic(out_dir / "metrics.json", metrics)
     return metrics, events
+
+
+def _with_constants(table, tags: RunTags | None):
+    """``table`` with the tags' constant columns appended (``param.`` before a name already recorded)."""
+    if tags is None:
+        return table
+    for name, value in tags.columns.items():
+        column = name if name not in table.column_names else f"param.{name}"
+        table = table.append_column(column, pa.array([value] * table.num_rows))
+    return table

@@ -14,14 +14,15 @@ run faster than real time sends faster), wall time in ``cosim hil``.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
 
 from controllers.model import STATE_NAMES
-from cosim.config.problem import build_problem
-from cosim.config.scenario import ScenarioConfig
+from controllers.problem import DockingProblem
+from cosim.config.actuation import TelemetryConfig
+from cosim.config.spec import RunSpec
 from cosim.loop.control_loop import StepRecord
 from cosim.results.metrics import bearing_violations_deg, docking_distance
 from links.errors import BusError
@@ -35,23 +36,32 @@ class TelemetryObserver:
 
     Parameters
     ----------
-    cfg : ScenarioConfig
-        Its ``telemetry`` section (connection, rates, origin, named values), vehicles, period and docking problem.
+    telemetry : TelemetryConfig
+        Connection, rates, origin, named values.
+    names : sequence of str
+        The vehicles, in scenario order (system id k + 1).
+    period_s : float
+        The control period (the SYS_STATUS load is the step time over it).
+    problem : DockingProblem, optional
+        The run's docking problem, for the named values (``telemetry.named_values``).
+    dock_radius_m : float
+        The docking criterion's radius (the bearing violations ignore the last metres as the metrics do).
     tlog_path : Path
         Where the sent frames are logged.
     on_failure : callable, optional
         Told each failed send (text); the run goes on either way.
     """
 
-    def __init__(self, cfg: ScenarioConfig, tlog_path: Path, on_failure: Callable[[str], None] | None = None) -> None:
-        telemetry = cfg.telemetry
+    def __init__(self, telemetry: TelemetryConfig, names: Sequence[str], period_s: float,
+                 problem: DockingProblem | None, dock_radius_m: float, tlog_path: Path,
+                 on_failure: Callable[[str], None] | None = None) -> None:
         self.on_failure = on_failure
-        self.names = [v.name for v in cfg.vehicles]
-        self.period_s = cfg.controller.dt
+        self.names = list(names)
+        self.period_s = period_s
         origin = telemetry.origin
         geodetic = None if origin is None else GeodeticOrigin(origin.lat, origin.lon, origin.alt_m)
-        self.problem = build_problem(cfg) if telemetry.named_values else None
-        self.dock_radius_m = cfg.metrics.dock_radius_m
+        self.problem = problem if telemetry.named_values else None
+        self.dock_radius_m = dock_radius_m
         self.endpoint = MavlinkEndpoint(telemetry.connection, source_system=1, tlog_path=tlog_path)
         self.publishers = [
             TelemetryPublisher(self.endpoint, telemetry.rate_hz, telemetry.heartbeat_rate_hz, system_id=k + 1,
@@ -90,3 +100,10 @@ class TelemetryObserver:
 
     def close(self) -> None:
         self.endpoint.close()
+
+
+def telemetry_observer(spec: RunSpec, tlog_path: Path, on_failure: Callable[[str], None] | None = None) -> TelemetryObserver:
+    """The telemetry observer of a resolved run (its ``telemetry`` section, vehicles, period, problem)."""
+    cfg = spec.cfg
+    return TelemetryObserver(cfg.telemetry, [v.name for v in cfg.vehicles], cfg.controller.dt, spec.problem,
+                             cfg.metrics.dock_radius_m, tlog_path, on_failure)

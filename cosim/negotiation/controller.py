@@ -18,10 +18,9 @@ import numpy as np
 from controllers.agent import AgentCounters, DmpcAgent
 from controllers.centralized import CentralizedMpc
 from controllers.problem import DockingProblem
-from cosim.clock import to_ns
-from cosim.config.scenario import ScenarioConfig
+from cosim.config.spec import ControllerSpec, NegotiationSpec
 from cosim.negotiation.protocols import make_protocol
-from cosim.negotiation.transports import Transport, make_transport
+from cosim.negotiation.transports import Transport
 
 
 class Controller:
@@ -29,27 +28,30 @@ class Controller:
 
     Parameters
     ----------
-    cfg : ScenarioConfig
-        The validated scenario (controller and network sections).
+    controller : ControllerSpec
+        Distributed or centralized, the solver backend, the control period.
+    negotiation : NegotiationSpec
+        The protocol the agents run and its settings (distributed only).
     problem : DockingProblem
-        Its declarative problem (:func:`cosim.config.problem.build_problem`).
-    transport : Transport, optional
-        What carries negotiation messages; default the one the config asks for.
+        The declarative docking problem (:func:`cosim.config.spec.resolve_run`).
+    transport : Transport
+        What carries negotiation messages (:func:`cosim.negotiation.transports.make_transport`).
     """
 
-    def __init__(self, cfg: ScenarioConfig, problem: DockingProblem, transport: Transport | None = None) -> None:
+    def __init__(self, controller: ControllerSpec, negotiation: NegotiationSpec, problem: DockingProblem,
+                 transport: Transport) -> None:
         self.problem = problem
-        self.period_ns = to_ns(cfg.controller.dt)
-        if cfg.controller.mode == "distributed":
-            scaled = cfg.negotiation.protocol != "paper"
-            self.agents = {n: DmpcAgent(problem, n, cfg.controller.backend, scaled) for n in problem.names}
+        self.period_ns = controller.period_ns
+        if controller.mode == "distributed":
+            scaled = negotiation.scaled_dual_steps
+            self.agents = {n: DmpcAgent(problem, n, controller.backend, scaled) for n in problem.names}
             self.central = None
         else:
             self.agents = {}
-            self.central = CentralizedMpc(problem, cfg.controller.backend)
-        self.transport = transport or make_transport(cfg, problem)
-        self.protocol = make_protocol(cfg.negotiation, self.agents, self.transport, self.period_ns, cfg.controller.L,
-                                      cfg.network.charge_solver_time)
+            self.central = CentralizedMpc(problem, controller.backend)
+        self.transport = transport
+        self.protocol = make_protocol(negotiation.settings, self.agents, self.transport, self.period_ns,
+                                      negotiation.paper_rounds, negotiation.charge_solver_time)
 
     @property
     def rounds_skipped(self) -> int:
