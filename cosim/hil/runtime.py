@@ -6,7 +6,7 @@ wall time (:class:`~cosim.hil.pacing.WallClockPacer`) and sends its commands as
 real frames:
 
 * **in process** (``sil_virtual.yaml``): the bus is python-can ``virtual`` and
-  the plant (:func:`~cosim.plant.local.open_local_plant` on the wall clock)
+  the plant (:func:`~cosim.plant.open.open_plant` on the wall clock)
   runs in this process; a frame's arrival is its wall-clock time since the run
   start, so the controller's computation time acts on the plant.
 * **remote plant** (``bus_udp_multicast.yaml``, ``socketcan_can0.yaml``): the
@@ -48,8 +48,7 @@ from pathlib import Path
 
 import yaml
 
-from cosim.actuation.buses import WallFrames, open_can_writer, vehicle_buses
-from cosim.actuation.commands import DroneCanController
+from cosim.actuation.buses import WallFrames, open_can_writer
 from cosim.clock import to_s
 from cosim.config.hil import HilSettings
 from cosim.config.scenario import ScenarioConfig
@@ -63,12 +62,9 @@ from cosim.loop.session import RunRecords, scenario_loop, write_run_records
 from cosim.loop.shutdown import EXIT_SIGNAL, Shutdown
 from cosim.loop.telemetry import telemetry_observer
 from cosim.negotiation.transports import NetworkTransport
-from cosim.plant.ardusub import ArduSubPlant
-from cosim.plant.local import open_local_plant
-from cosim.plant.remote import RemotePlant, StateReceiver
+from cosim.plant.open import ArduSubPlant, RemotePlant, WallClockSite, open_plant
 from cosim.results.files import write_json_atomic
 from links.errors import BusError
-from links.mavlink.tlog import TlogWriter
 
 AUTOPILOT_HEARTBEAT_TIMEOUT_S = 3.0
 """An autopilot whose 1 Hz HEARTBEAT is silent this long is lost (three missed, as DroneCAN's offline timeout)."""
@@ -156,30 +152,13 @@ class HilRun:
     # -- building everything before the first command -----------------------
     def _open(self) -> None:
         hil, cfg, out = self.hil, self.cfg, self.out_dir
-        act = cfg.actuation
-        names = [v.name for v in cfg.vehicles]
-        if act.mode == "dronecan":
+        if cfg.actuation.mode == "dronecan":
             self.can_writer = open_can_writer(out / f"can.{hil.runtime.can_log}")
         if cfg.telemetry is not None:
             self.observers.append(telemetry_observer(self.spec, out / "telemetry.tlog",
                                                      on_failure=lambda text: self.events(f"telemetry send failed: {text}")))
-        if act.mode == "mavlink" and act.mavlink.autopilots:
-            self.plant = ArduSubPlant(cfg, out, self.events)
-            return
-        if act.mode == "mavlink" or act.bus.interface == "virtual":
-            self.plant = open_local_plant(cfg, self.fmu_paths, self.frames, can_log=self.can_writer)
-            for endpoint in getattr(self.plant.controller_side, "endpoints", {}).values():
-                if endpoint.tlog is None:
-                    endpoint.tlog = TlogWriter(out / f"commands_{endpoint.address.label}.tlog")
-            return
-        controller = DroneCanController(act, vehicle_buses(act, names), self.frames, self.can_writer,
-                                        node_log=lambda text: self.events(f"DroneCAN: {text}"))
-        try:
-            receiver = StateReceiver(f"udpin:127.0.0.1:{hil.emulator.state_port}", names, out / "vehicle_state.tlog")
-        except BaseException:
-            controller.close()
-            raise
-        self.plant = RemotePlant(controller, receiver)
+        site = WallClockSite(self.frames, out, self.events, self.can_writer, hil.emulator.state_port)
+        self.plant = open_plant(cfg, self.fmu_paths, site)
 
     def _spawn(self) -> None:
         scenario_json = self.out_dir / "scenario.json"

@@ -20,7 +20,6 @@ from pathlib import Path
 
 import pyarrow as pa
 
-from cosim.clock import to_ns
 from cosim.config.scenario import ScenarioConfig
 from cosim.config.spec import RunSpec, resolve_run
 from cosim.loop.control_loop import ControlLoop, LoopOutcome, Pacer, Watchdog
@@ -28,7 +27,7 @@ from cosim.loop.shutdown import Shutdown
 from cosim.loop.telemetry import telemetry_observer
 from cosim.negotiation.controller import Controller
 from cosim.negotiation.transports import Transport, make_transport
-from cosim.plant.local import open_local_plant
+from cosim.plant.open import open_plant
 from cosim.results.figures import run_figures
 from cosim.results.files import write_json_atomic
 from cosim.results.metrics import compute_metrics
@@ -83,7 +82,7 @@ def run_scenario(cfg: ScenarioConfig, out_dir: Path, fmu_paths: dict, progress=N
         out_dir.mkdir(parents=True, exist_ok=True)  # the .tlog is written as the run goes
         observers.append(telemetry_observer(spec, out_dir / "telemetry.tlog"))
     try:
-        with open_local_plant(cfg, fmu_paths) as plant:
+        with open_plant(cfg, fmu_paths) as plant:
             loop = scenario_loop(spec, plant, observers=observers, shutdown=shutdown)
             wall_start = time.perf_counter()
             outcome = loop.run(cfg.control_steps(), progress)
