@@ -1,11 +1,28 @@
 """Medium access control (MAC): when a node's modem may put its next queued message on the air.
 
-The network (:mod:`links.modem.network`) asks the MAC each time a transmitter
-has a message at the head of its queue (an *attempt*). The MAC knows sizes,
-times and (for carrier sense) what the node hears; it knows nothing about what
-the bytes mean. Anchors: UnetStack's MAC service (TDMA and ALOHA without a
-reservation handshake, ``AlohaACS``: ALOHA with carrier sensing) and the
-binary exponential back-off of IEEE 802.15.4 CSMA-CA.
+Each MAC kind is one *rule*: a frozen object holding its parameters (what a
+config gives, resolved against the links and the largest message) whose
+:meth:`~MediumAccess.open` gives one network its running MAC (a
+:class:`MacAgent`: the slot bookkeeping, back-off counters and random stream
+are the agent's own). The network (:mod:`links.modem.network`) keeps the
+medium, the queues, propagation, loss and the event log, and asks the agent
+
+- at each *attempt* (a transmitter is free and has a message at the head of
+  its queue): :meth:`MacAgent.attempt` answers transmit now, wait (the network
+  logs the wait as a ``defer`` / ``backoff`` row and attempts again then) or
+  drop (with a cause); for carrier sense the agent asks the network what a node
+  hears (the ``carrier_busy`` it was opened with);
+- when a message goes on the air: :meth:`MacAgent.on_air` answers by when its
+  receptions must end (else they are lost, ``outside_slot``) and which MAC rows
+  to log (a TDMA ``slot``).
+
+So a new MAC is one rule and one agent in this module (its kind added to the
+registry below if a config should name it); any object with the attributes of
+:class:`MediumAccess` plugs into :class:`~links.modem.network.Network` as it is.
+The MAC knows sizes, times and (for carrier sense) what the node hears; it
+knows nothing about what the bytes mean. Anchors: UnetStack's MAC service (TDMA
+and ALOHA without a reservation handshake, ``AlohaACS``: ALOHA with carrier
+sensing) and the binary exponential back-off of IEEE 802.15.4 CSMA-CA.
 
 Kinds (``kind`` field of the config):
 
@@ -47,10 +64,11 @@ seeded with ``[seed, node, 0, 1]``: a stream distinct from every link's
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
-from typing import Annotated, Any, Literal, Optional, Union
+from collections.abc import Callable, Hashable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Annotated, Any, ClassVar, Literal, NamedTuple, Optional, Protocol, Union, runtime_checkable
 
+import numpy as np
 from pydantic import Field, ValidationError, model_validator
 
 from links.clock import to_ns
@@ -58,18 +76,200 @@ from links.errors import LinkConfigError, format_validation_error
 from links.modem.airtime import airtime_ns, propagation_ns
 from links.modem.model import LinkParams, NonNegativeFinite, PositiveFinite, _Frozen
 
-#: MACs whose rules are about a channel every member hears.
-NEEDS_SHARED_MEDIUM = ("aloha", "csma")
+CarrierBusy = Callable[[int, int], bool]
+"""``carrier_busy(node, t_ns)``: does ``node`` hear a transmission at ``t_ns``? (The network answers.)"""
 
 
-class NoMac(_Frozen):
+# ---------------------------------------------------------------------- what the network asks
+
+
+@dataclass
+class Attempt:
+    """The message at the head of a transmitter's queue, as its MAC sees it.
+
+    Attributes
+    ----------
+    src
+        Transmitting node.
+    wire_sizes
+        Wire bytes of each fragment (overheads included), sent back to back.
+    bitrate_bps
+        The link's bitrate.
+    state
+        The MAC's own per-message state (e.g. back-offs so far); ``None`` until it sets one.
+    """
+
+    src: int
+    wire_sizes: Sequence[int]
+    bitrate_bps: float
+    state: Any = None
+
+    @property
+    def airtime_ns(self) -> int:
+        """Air time of the whole message."""
+        return airtime_ns(self.wire_sizes, self.bitrate_bps)
+
+
+class MacDecision(NamedTuple):
+    """A MAC's answer to an attempt: transmit now (:data:`TRANSMIT`), wait, or drop.
+
+    Attributes
+    ----------
+    wait_ns
+        > 0: attempt again this much later (logged as an ``event`` row with ``cause``).
+    event
+        The row a wait is logged as (``defer``, ``backoff``).
+    cause
+        The wait's cause, or with ``drop`` the drop cause.
+    drop
+        Drop the message (cause ``cause``).
+    """
+
+    wait_ns: int = 0
+    event: Optional[str] = None
+    cause: Optional[str] = None
+    drop: bool = False
+
+
+TRANSMIT = MacDecision()
+"""Put the message on the air now."""
+
+
+def wait_or_transmit(wait_ns: int, event: str, cause: str) -> MacDecision:
+    """Wait ``wait_ns`` (logged as ``event`` with ``cause``), or transmit now if it is 0."""
+    return MacDecision(wait_ns, event, cause) if wait_ns else TRANSMIT
+
+
+def drop_message(cause: str) -> MacDecision:
+    """Drop the message with ``cause`` (one of the rule's ``drop_causes``)."""
+    return MacDecision(cause=cause, drop=True)
+
+
+class MacEvent(NamedTuple):
+    """A MAC row about a node, not about one message (``slot``): at ``t_ns``, with ``delay_ns``."""
+
+    t_ns: int
+    event: str
+    delay_ns: Optional[int] = None
+
+
+class OnAir(NamedTuple):
+    """A MAC's answer when a message goes on the air.
+
+    Attributes
+    ----------
+    rx_deadline_ns
+        Receptions ending after this are lost (``outside_slot``); ``None``: no deadline.
+    events
+        MAC rows to log about the transmitting node (before its fragment rows).
+    """
+
+    rx_deadline_ns: Optional[int] = None
+    events: tuple[MacEvent, ...] = ()
+
+
+NO_DEADLINE = OnAir()
+
+
+@runtime_checkable
+class MacAgent(Protocol):
+    """One network's running MAC: its state, and the answers the network asks for.
+
+    Call sequence: :meth:`attempt` at each attempt, in time order; after a
+    :data:`TRANSMIT`, :meth:`on_air` once for that message at the same time.
+    """
+
+    def attempt(self, message: Attempt, t_ns: int) -> MacDecision:
+        """May ``message`` go on the air at ``t_ns`` (its transmitter is free)?"""
+        ...
+
+    def on_air(self, transmitter: Hashable, src: int, start_ns: int) -> OnAir:
+        """``src``'s ``transmitter`` (a link or a node) puts a message on the air at ``start_ns``."""
+        ...
+
+
+@runtime_checkable
+class MediumAccess(Protocol):
+    """A MAC rule: what :class:`links.modem.network.Network` takes as ``mac``.
+
+    Attributes
+    ----------
+    kind
+        Its name (in events and errors).
+    needs_shared_medium
+        Whether it arbitrates a channel every node hears (then directed links are an error).
+    drop_causes
+        The drop causes its agent may give (counted by the network).
+    """
+
+    kind: str
+    needs_shared_medium: ClassVar[bool]
+    drop_causes: ClassVar[tuple[str, ...]]
+
+    def open(self, seed: int, senders: Sequence[int], carrier_busy: CarrierBusy) -> MacAgent:
+        """The running MAC of one network whose transmitting nodes are ``senders``.
+
+        Raises
+        ------
+        links.errors.LinkConfigError
+            If the rule cannot serve those senders (a TDMA node without a slot).
+        """
+        ...
+
+
+class NodeStreams:
+    """One random generator per node, seeded with ``[seed, node, 0, 1]`` (made when first asked for)."""
+
+    def __init__(self, seed: int) -> None:
+        self._seed = seed
+        self._rngs: dict[int, np.random.Generator] = {}
+
+    def __call__(self, node: int) -> np.random.Generator:
+        rng = self._rngs.get(node)
+        if rng is None:
+            rng = self._rngs[node] = np.random.default_rng([self._seed, node, 0, 1])
+        return rng
+
+
+class _ConfigIsTheRule:
+    """A config that needs no resolving: it is its own rule."""
+
+    def rule(self, params: LinkParams, node_ids: Mapping[str, int], message_fragments_wire_bytes: Sequence[int],
+             path: str = "mac") -> MediumAccess:
+        """The rule of this config for that link and largest message: the config itself."""
+        return self  # type: ignore[return-value]
+
+
+# ---------------------------------------------------------------------- none
+
+
+class NoMac(_ConfigIsTheRule, _Frozen):
     """Transmit whenever the transmitter is free."""
 
     kind: Literal["none"] = "none"
+    needs_shared_medium: ClassVar[bool] = False
+    drop_causes: ClassVar[tuple[str, ...]] = ()
+
+    def open(self, seed: int, senders: Sequence[int], carrier_busy: CarrierBusy) -> MacAgent:
+        """An agent that always answers transmit."""
+        return _Immediate()
+
+
+class _Immediate:
+    def attempt(self, message: Attempt, t_ns: int) -> MacDecision:
+        return TRANSMIT
+
+    def on_air(self, transmitter: Hashable, src: int, start_ns: int) -> OnAir:
+        return NO_DEADLINE
+
+
+# ---------------------------------------------------------------------- TDMA
 
 
 class TdmaConfig(_Frozen):
     """TDMA as configured: who owns which slot, the range the guard covers, the slot length.
+
+    Resolved into a :class:`TdmaSchedule` (the rule) by :func:`tdma_schedule`.
 
     Attributes
     ----------
@@ -93,6 +293,7 @@ class TdmaConfig(_Frozen):
     max_range_m: PositiveFinite = 100.0
     slot_ms: Optional[PositiveFinite] = None
     cycle_quantum_ms: Optional[PositiveFinite] = None
+    needs_shared_medium: ClassVar[bool] = False
 
     @model_validator(mode="after")
     def _one_slot_rule(self) -> "TdmaConfig":
@@ -100,65 +301,15 @@ class TdmaConfig(_Frozen):
             raise ValueError("cycle_quantum_ms sizes the slot: give it or slot_ms, not both")
         return self
 
-
-class AlohaMac(_Frozen):
-    """Pure ALOHA with an optional uniform random delay before each message."""
-
-    kind: Literal["aloha"] = "aloha"
-    max_delay_ms: NonNegativeFinite = 0.0
-
-
-class CsmaMac(_Frozen):
-    """Carrier sense with binary exponential random back-off (IEEE 802.15.4 CSMA-CA defaults, a 10 ms unit)."""
-
-    kind: Literal["csma"] = "csma"
-    backoff_ms: PositiveFinite = 10.0
-    min_exponent: Annotated[int, Field(ge=0, le=16)] = 3
-    max_exponent: Annotated[int, Field(ge=0, le=16)] = 5
-    max_backoffs: Annotated[int, Field(ge=0)] = 4
-
-    @model_validator(mode="after")
-    def _exponents_ordered(self) -> "CsmaMac":
-        if self.max_exponent < self.min_exponent:
-            raise ValueError(f"max_exponent ({self.max_exponent}) must be >= min_exponent ({self.min_exponent})")
-        return self
-
-    def backoff_ns(self, busy_so_far: int, uniform: float) -> int:
-        """The wait before the next carrier sense after ``busy_so_far`` busy channels, for a draw in [0, 1)."""
-        exponent = min(self.min_exponent + busy_so_far, self.max_exponent)
-        return to_ns(uniform * 2**exponent * self.backoff_ms / 1000.0)
-
-
-MacConfig = Union[NoMac, TdmaConfig, AlohaMac, CsmaMac]
-_MAC_MODELS = {"none": NoMac, "tdma": TdmaConfig, "aloha": AlohaMac, "csma": CsmaMac}
-MAC_KINDS = tuple(_MAC_MODELS)
-
-
-def parse_mac_config(data: Any, path: str = "mac") -> MacConfig:
-    """A MAC config from a kind name (``"tdma"``) or a mapping with a ``kind``.
-
-    Raises
-    ------
-    links.errors.LinkConfigError
-        Unknown kind (the message lists the known ones) or an invalid field, named ``path.field``.
-    """
-    if isinstance(data, (NoMac, TdmaConfig, AlohaMac, CsmaMac)):
-        return data
-    if isinstance(data, str):
-        data = {"kind": data}
-    if not isinstance(data, Mapping):
-        raise LinkConfigError(f"{path}: expected a MAC kind ({', '.join(MAC_KINDS)}) or a mapping with a kind, got {data!r}")
-    if data.get("kind", "none") not in MAC_KINDS:
-        raise LinkConfigError(f"{path}.kind: unknown MAC {data.get('kind')!r}; known: {', '.join(MAC_KINDS)}")
-    try:
-        return _MAC_MODELS[data.get("kind", "none")].model_validate(dict(data))
-    except ValidationError as error:
-        raise LinkConfigError(format_validation_error(error, prefix=path)) from error
+    def rule(self, params: LinkParams, node_ids: Mapping[str, int], message_fragments_wire_bytes: Sequence[int],
+             path: str = "mac") -> "TdmaSchedule":
+        """The cycle for that link and largest message (:func:`tdma_schedule`)."""
+        return tdma_schedule(self, params, node_ids, message_fragments_wire_bytes, path)
 
 
 @dataclass(frozen=True)
 class TdmaSchedule:
-    """A resolved TDMA cycle on the virtual clock.
+    """The TDMA rule: a resolved cycle on the virtual clock.
 
     Attributes
     ----------
@@ -174,6 +325,8 @@ class TdmaSchedule:
     guard_ns: int = 0
     turnaround_ns: int = 0
     kind: str = "tdma"
+    needs_shared_medium: ClassVar[bool] = False
+    drop_causes: ClassVar[tuple[str, ...]] = ("slot_overrun", "outside_slot")
 
     def __post_init__(self) -> None:
         if not self.schedule or any(isinstance(n, bool) or not isinstance(n, int) or n < 0 for n in self.schedule):
@@ -192,6 +345,13 @@ class TdmaSchedule:
     def cycle_ns(self) -> int:
         """Length of one cycle (every slot once)."""
         return len(self.schedule) * self.slot_ns
+
+    def open(self, seed: int, senders: Sequence[int], carrier_busy: CarrierBusy) -> MacAgent:
+        """The cycle's agent; every sender must own a slot."""
+        without = [node for node in senders if node not in self.schedule]
+        if without:
+            raise LinkConfigError(f"mac.schedule: nodes {without} own no TDMA slot and could never transmit")
+        return _TdmaAgent(self)
 
     def transmit_start(self, node: int, t_ns: int, message_airtime_ns: int) -> Optional[int]:
         """The earliest time at or after ``t_ns`` at which ``node`` may send a message of that air time.
@@ -220,8 +380,154 @@ class TdmaSchedule:
         return self.slot_start(transmit_start_ns) + self.window_ns + self.guard_ns
 
 
-MediumAccess = Union[NoMac, TdmaSchedule, AlohaMac, CsmaMac]
-"""What :class:`links.modem.network.Network` takes as ``mac``."""
+class _TdmaAgent:
+    """Waits for the sender's slot; logs a ``slot`` row when a transmitter first uses a slot."""
+
+    def __init__(self, rule: TdmaSchedule) -> None:
+        self._rule = rule
+        self._last_slot_ns: dict[Hashable, int] = {}  # per transmitter: the slot it last transmitted in
+
+    def attempt(self, message: Attempt, t_ns: int) -> MacDecision:
+        start = self._rule.transmit_start(message.src, t_ns, message.airtime_ns)
+        if start is None:
+            return drop_message("slot_overrun")
+        return wait_or_transmit(start - t_ns, "defer", "tdma_slot")
+
+    def on_air(self, transmitter: Hashable, src: int, start_ns: int) -> OnAir:
+        slot = self._rule.slot_start(start_ns)
+        events: tuple[MacEvent, ...] = ()
+        if slot != self._last_slot_ns.get(transmitter, -1):
+            self._last_slot_ns[transmitter] = slot
+            events = (MacEvent(slot, "slot", self._rule.slot_ns),)
+        return OnAir(self._rule.reception_deadline_ns(start_ns), events)
+
+
+# ---------------------------------------------------------------------- ALOHA
+
+
+class AlohaMac(_ConfigIsTheRule, _Frozen):
+    """Pure ALOHA with an optional uniform random delay before each message."""
+
+    kind: Literal["aloha"] = "aloha"
+    max_delay_ms: NonNegativeFinite = 0.0
+    needs_shared_medium: ClassVar[bool] = True
+    drop_causes: ClassVar[tuple[str, ...]] = ()
+
+    def open(self, seed: int, senders: Sequence[int], carrier_busy: CarrierBusy) -> MacAgent:
+        """The agent: one delay per message from the sender's stream."""
+        return _AlohaAgent(self, NodeStreams(seed))
+
+
+class _AlohaAgent:
+    def __init__(self, rule: AlohaMac, streams: NodeStreams) -> None:
+        self._rule = rule
+        self._streams = streams
+
+    def attempt(self, message: Attempt, t_ns: int) -> MacDecision:
+        if self._rule.max_delay_ms <= 0 or message.state is not None:
+            return TRANSMIT
+        message.state = "delayed"
+        delay_ms = self._streams(message.src).uniform(0.0, self._rule.max_delay_ms)
+        return wait_or_transmit(to_ns(delay_ms / 1000.0), "backoff", "aloha_delay")
+
+    def on_air(self, transmitter: Hashable, src: int, start_ns: int) -> OnAir:
+        return NO_DEADLINE
+
+
+# ---------------------------------------------------------------------- CSMA
+
+
+class CsmaMac(_ConfigIsTheRule, _Frozen):
+    """Carrier sense with binary exponential random back-off (IEEE 802.15.4 CSMA-CA defaults, a 10 ms unit)."""
+
+    kind: Literal["csma"] = "csma"
+    backoff_ms: PositiveFinite = 10.0
+    min_exponent: Annotated[int, Field(ge=0, le=16)] = 3
+    max_exponent: Annotated[int, Field(ge=0, le=16)] = 5
+    max_backoffs: Annotated[int, Field(ge=0)] = 4
+    needs_shared_medium: ClassVar[bool] = True
+    drop_causes: ClassVar[tuple[str, ...]] = ("channel_busy",)
+
+    @model_validator(mode="after")
+    def _exponents_ordered(self) -> "CsmaMac":
+        if self.max_exponent < self.min_exponent:
+            raise ValueError(f"max_exponent ({self.max_exponent}) must be >= min_exponent ({self.min_exponent})")
+        return self
+
+    def backoff_ns(self, busy_so_far: int, uniform: float) -> int:
+        """The wait before the next carrier sense after ``busy_so_far`` busy channels, for a draw in [0, 1)."""
+        exponent = min(self.min_exponent + busy_so_far, self.max_exponent)
+        return to_ns(uniform * 2**exponent * self.backoff_ms / 1000.0)
+
+    def open(self, seed: int, senders: Sequence[int], carrier_busy: CarrierBusy) -> MacAgent:
+        """The agent: back-offs from the sender's stream, carrier sense from the network."""
+        return _CsmaAgent(self, NodeStreams(seed), carrier_busy)
+
+
+@dataclass
+class _CsmaProgress:
+    """One message's CSMA-CA so far."""
+
+    busy_channels: int = 0
+
+
+class _CsmaAgent:
+    def __init__(self, rule: CsmaMac, streams: NodeStreams, carrier_busy: CarrierBusy) -> None:
+        self._rule = rule
+        self._streams = streams
+        self._carrier_busy = carrier_busy
+
+    def attempt(self, message: Attempt, t_ns: int) -> MacDecision:
+        """A back-off before the first carrier sense, then transmit on an idle channel, back off on a busy
+        one, give up (``channel_busy``) after ``max_backoffs`` busy channels."""
+        rng = self._streams(message.src)
+        if message.state is None:  # the random back-off before the first carrier sense
+            message.state = _CsmaProgress()
+            wait = self._rule.backoff_ns(0, rng.random())
+            if wait:
+                return MacDecision(wait, "backoff", "random_backoff")
+        if not self._carrier_busy(message.src, t_ns):
+            return TRANSMIT
+        progress = message.state
+        if progress.busy_channels >= self._rule.max_backoffs:
+            return drop_message("channel_busy")
+        progress.busy_channels += 1
+        return MacDecision(max(1, self._rule.backoff_ns(progress.busy_channels, rng.random())), "backoff", "channel_busy")
+
+    def on_air(self, transmitter: Hashable, src: int, start_ns: int) -> OnAir:
+        return NO_DEADLINE
+
+
+# ---------------------------------------------------------------------- from a config
+
+
+MacConfig = Union[NoMac, TdmaConfig, AlohaMac, CsmaMac]
+_MAC_MODELS = {"none": NoMac, "tdma": TdmaConfig, "aloha": AlohaMac, "csma": CsmaMac}
+MAC_KINDS = tuple(_MAC_MODELS)
+NEEDS_SHARED_MEDIUM = tuple(kind for kind, model in _MAC_MODELS.items() if model.needs_shared_medium)
+"""MACs whose rules are about a channel every member hears."""
+
+
+def parse_mac_config(data: Any, path: str = "mac") -> MacConfig:
+    """A MAC config from a kind name (``"tdma"``) or a mapping with a ``kind``.
+
+    Raises
+    ------
+    links.errors.LinkConfigError
+        Unknown kind (the message lists the known ones) or an invalid field, named ``path.field``.
+    """
+    if isinstance(data, tuple(_MAC_MODELS.values())):
+        return data
+    if isinstance(data, str):
+        data = {"kind": data}
+    if not isinstance(data, Mapping):
+        raise LinkConfigError(f"{path}: expected a MAC kind ({', '.join(MAC_KINDS)}) or a mapping with a kind, got {data!r}")
+    if data.get("kind", "none") not in MAC_KINDS:
+        raise LinkConfigError(f"{path}.kind: unknown MAC {data.get('kind')!r}; known: {', '.join(MAC_KINDS)}")
+    try:
+        return _MAC_MODELS[data.get("kind", "none")].model_validate(dict(data))
+    except ValidationError as error:
+        raise LinkConfigError(format_validation_error(error, prefix=path)) from error
 
 
 def tdma_schedule(config: TdmaConfig, params: LinkParams, node_ids: Mapping[str, int],
@@ -285,9 +591,7 @@ def resolve_mac(config: Any, params: LinkParams, node_ids: Mapping[str, int],
         TDMA that cannot carry the message (see :func:`tdma_schedule`).
     """
     mac = parse_mac_config(config, path)
-    if mac.kind in NEEDS_SHARED_MEDIUM and not shared_medium:
+    if mac.needs_shared_medium and not shared_medium:
         raise LinkConfigError(f"{path}: {mac.kind} arbitrates a channel every node hears; it needs "
                               "topology shared_medium, not per_edge")
-    if isinstance(mac, TdmaConfig):
-        return tdma_schedule(mac, params, node_ids, message_fragments_wire_bytes, path)
-    return mac
+    return mac.rule(params, node_ids, message_fragments_wire_bytes, path)

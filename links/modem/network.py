@@ -92,16 +92,9 @@ import pyarrow as pa
 
 from links.clock import NS_PER_S, to_ns
 from links.errors import LinkConfigError, LinkError
-from links.modem.airtime import airtime_ns, propagation_ns, serialization_ns
+from links.modem.airtime import propagation_ns, serialization_ns
 from links.modem.events import DROP_CAUSES, EventLog, MessageTag
-from links.modem.mac import (
-    NEEDS_SHARED_MEDIUM,
-    AlohaMac,
-    CsmaMac,
-    MediumAccess,
-    NoMac,
-    TdmaSchedule,
-)
+from links.modem.mac import Attempt, MediumAccess, NoMac
 from links.modem.model import (
     BernoulliLoss,
     ExponentialJitter,
@@ -237,8 +230,7 @@ class _Queued:
     tag: MessageTag
     orders: tuple[int, ...]  # per destination: its place among offers (ties between deliveries)
     ranges: dict  # node -> range at the offer time, for every node that hears the transmission
-    backoffs: int = 0
-    delayed: bool = False
+    attempt: Attempt  # what the MAC sees of it (and its per-message MAC state)
 
     @property
     def wire_total(self) -> int:
@@ -278,7 +270,6 @@ class _Transmitter:
     on_air_bytes: int = 0
     queue: deque = field(default_factory=deque)  # of _Queued, oldest first
     attempt_pending: bool = False
-    last_slot_ns: int = -1
 
 
 class ChannelUsage(NamedTuple):
@@ -349,6 +340,14 @@ def _ms_to_ns(milliseconds: float) -> int:
     return to_ns(milliseconds / 1000.0)
 
 
+def _check_mac(mac: object, shared_medium: bool) -> MediumAccess:
+    if not isinstance(mac, MediumAccess):
+        raise LinkConfigError(f"mac: expected a medium access rule of links.modem.mac, got {type(mac).__name__}")
+    if mac.needs_shared_medium and not shared_medium:
+        raise LinkConfigError(f"mac: {mac.kind} needs a shared medium (Network(medium=...)), not directed links")
+    return mac
+
+
 class Network:
     """Emulated modems between nodes, advanced by offers and delivery queries.
 
@@ -364,7 +363,10 @@ class Network:
         ``position_of(node, t_ns) -> (north, east[, down])`` in metres; ranges are
         Euclidean distances. ``None`` puts every node at the origin.
     mac
-        Medium access (:mod:`links.modem.mac`); default none.
+        Medium access: a rule of :mod:`links.modem.mac` or any object with the
+        attributes of :class:`links.modem.mac.MediumAccess`; default none. The
+        network opens it once (its agent holds the MAC's state) and asks the
+        agent at every attempt and every transmission start.
 
     Raises
     ------
@@ -407,8 +409,8 @@ class Network:
         else:
             assert medium is not None
             self._links = MappingProxyType(fully_connected(medium.nodes, medium.params))
-        self._mac = self._check_mac(mac)
-        self._mac_rngs: dict[NodeId, np.random.Generator] = {}
+        self._mac = _check_mac(mac, shared_medium=medium is not None)
+        self._mac_agent = mac.open(self._seed, sorted({src for src, _ in self._links}), self.carrier_busy)
         self._pairs: dict[tuple[NodeId, NodeId], _PairState] = {}
         self._transmitters: dict[object, _Transmitter] = {}
         # Transmission attempts due: (time, offer order of the head message, sequence, transmitter key).
@@ -428,7 +430,7 @@ class Network:
         self._watermark_ns = 0
         self._offered = 0
         self._delivered = 0
-        self._drops = dict.fromkeys(DROP_CAUSES, 0)
+        self._drops = dict.fromkeys(DROP_CAUSES + tuple(c for c in mac.drop_causes if c not in DROP_CAUSES), 0)
         self._wire_bits: dict[NodeId, int] = {}
         self._air_time: list[tuple[NodeId, int, int, int]] = []  # (src, start, end, bits) per fragment
         self._payload_bits_sent: dict[NodeId, int] = {}
@@ -474,18 +476,6 @@ class Network:
         if shared_medium:
             return cls(medium=SharedMedium(params, tuple(nodes)), seed=seed, position_of=position_of, mac=mac)
         return cls(fully_connected(nodes, params), seed=seed, position_of=position_of, mac=mac)
-
-    def _check_mac(self, mac: MediumAccess) -> MediumAccess:
-        if not isinstance(mac, (NoMac, TdmaSchedule, AlohaMac, CsmaMac)):
-            raise LinkConfigError(f"mac: expected a medium access rule of links.modem.mac, got {type(mac).__name__}")
-        if mac.kind in NEEDS_SHARED_MEDIUM and self._medium is None:
-            raise LinkConfigError(f"mac: {mac.kind} needs a shared medium (Network(medium=...)), not directed links")
-        if isinstance(mac, TdmaSchedule):
-            senders = sorted({src for src, _ in self._links})
-            without = [node for node in senders if node not in mac.schedule]
-            if without:
-                raise LinkConfigError(f"mac.schedule: nodes {without} own no TDMA slot and could never transmit")
-        return mac
 
     @property
     def mac(self) -> MediumAccess:
@@ -721,7 +711,8 @@ class Network:
         ranges = {node: self._range_m(src, node, t_ns) for node in hearers if node != src}
         orders = tuple(range(self._order, self._order + len(destinations)))
         self._order += len(destinations)
-        queued = _Queued(t_ns, src, destinations, params, pieces, wire_sizes, message_id, kind, tag, orders, ranges)
+        queued = _Queued(t_ns, src, destinations, params, pieces, wire_sizes, message_id, kind, tag, orders, ranges,
+                         Attempt(src, wire_sizes, params.bitrate_bps))
         transmitter.queue.insert(place, queued)
         self._payload_bits_sent[src] = self._payload_bits_sent.get(src, 0) + 8 * payload_bytes * len(destinations)
         if not transmitter.attempt_pending:
@@ -758,23 +749,19 @@ class Network:
             transmitter.attempt_pending = False
             self._attempt(transmitter, when)
 
-    def _mac_rng(self, node: NodeId) -> np.random.Generator:
-        rng = self._mac_rngs.get(node)
-        if rng is None:
-            rng = self._mac_rngs[node] = np.random.default_rng([self._seed, node, 0, 1])
-        return rng
-
     def _attempt(self, transmitter: _Transmitter, s_ns: int) -> None:
         """The head of the queue at ``s_ns``: put it on the air, make it wait, or drop it (the MAC decides)."""
         while transmitter.queue:
             head = transmitter.queue[0]
-            wait = self._mac_wait(head, s_ns)
-            if isinstance(wait, str):  # a drop cause
+            decision = self._mac_agent.attempt(head.attempt, s_ns)
+            if decision.drop:
                 transmitter.queue.popleft()
-                self._drop(s_ns, head.tag, head.destinations, wait)
+                self._drop(s_ns, head.tag, head.destinations, decision.cause)
                 continue
-            if wait:
-                self._schedule_attempt(transmitter, s_ns + wait)
+            if decision.wait_ns:
+                self._events.mac(s_ns, decision.event, head.src, head.tag, cause=decision.cause,
+                                 delay_ns=decision.wait_ns)
+                self._schedule_attempt(transmitter, s_ns + decision.wait_ns)
                 return
             transmitter.queue.popleft()
             self._start_transmission(transmitter, head, s_ns)
@@ -782,46 +769,8 @@ class Network:
                 self._schedule_attempt(transmitter, transmitter.free_at_ns)
             return
 
-    def _mac_wait(self, head: _Queued, s_ns: int) -> Union[int, str]:
-        """How long ``head`` must wait before its next attempt (0: transmit now; a wait is logged), or a drop cause."""
-        mac = self._mac
-        if isinstance(mac, TdmaSchedule):
-            start = mac.transmit_start(head.src, s_ns, airtime_ns(head.wire_sizes, head.params.bitrate_bps))
-            if start is None:
-                return "slot_overrun"
-            wait, event, cause = start - s_ns, "defer", "tdma_slot"
-        elif isinstance(mac, AlohaMac) and mac.max_delay_ms > 0 and not head.delayed:
-            head.delayed = True
-            wait, event, cause = _ms_to_ns(self._mac_rng(head.src).uniform(0.0, mac.max_delay_ms)), "backoff", "aloha_delay"
-        elif isinstance(mac, CsmaMac):
-            wait, cause = self._csma_wait(mac, head, s_ns)
-            if wait is None:
-                return cause
-            event = "backoff"
-        else:
-            return 0
-        if wait:
-            self._events.mac(s_ns, event, head.src, head.tag, cause=cause, delay_ns=wait)
-        return wait
-
-    def _csma_wait(self, mac: CsmaMac, head: _Queued, s_ns: int) -> tuple[Optional[int], Optional[str]]:
-        """CSMA-CA at an attempt: ``(wait, cause)`` of a back-off, ``(0, None)`` to transmit now, or
-        ``(None, "channel_busy")`` to give up."""
-        rng = self._mac_rng(head.src)
-        if not head.delayed:  # the random back-off before the first carrier sense
-            head.delayed = True
-            wait = mac.backoff_ns(0, rng.random())
-            if wait:
-                return wait, "random_backoff"
-        if not self._channel_busy(head.src, s_ns):
-            return 0, None
-        if head.backoffs >= mac.max_backoffs:
-            return None, "channel_busy"
-        head.backoffs += 1
-        return max(1, mac.backoff_ns(head.backoffs, rng.random())), "channel_busy"
-
-    def _channel_busy(self, node: NodeId, t_ns: int) -> bool:
-        """Carrier sense: does ``node`` hear a transmission at ``t_ns``?"""
+    def carrier_busy(self, node: NodeId, t_ns: int) -> bool:
+        """Carrier sense: does ``node`` hear a transmission at ``t_ns``? (What a MAC asks.)"""
         arrivals = self._arrivals.get(node)
         if arrivals is None:
             return False
@@ -842,13 +791,9 @@ class Network:
         self._wire_bits[src] = self._wire_bits.get(src, 0) + 8 * message.wire_total
         self._air_time.extend((src, tx_start, tx_end, 8 * size)
                               for (tx_start, tx_end, _), size in zip(schedule, message.wire_sizes))
-        rx_deadline = None
-        if isinstance(self._mac, TdmaSchedule):
-            slot = self._mac.slot_start(start_ns)
-            if slot != transmitter.last_slot_ns:
-                transmitter.last_slot_ns = slot
-                self._events.mac(slot, "slot", src, delay_ns=self._mac.slot_ns)
-            rx_deadline = self._mac.reception_deadline_ns(start_ns)
+        on_air = self._mac_agent.on_air(transmitter.key, src, start_ns)
+        for event in on_air.events:
+            self._events.mac(event.t_ns, event.event, src, delay_ns=event.delay_ns)
         for index, ((tx_start, _tx_end, _tid), size) in enumerate(zip(schedule, message.wire_sizes)):
             self._events.fragment(tx_start, "fragment", message.tag, index, len(message.pieces[index]), size)
         if params.half_duplex:
@@ -863,7 +808,7 @@ class Network:
                 for tx_start, tx_end, tid in schedule:
                     arrivals.add(tx_start + delay, tx_end + delay, tid)
         for node, order in zip(message.destinations, message.orders):
-            self._schedule_reception(message, schedule, node, order, rx_deadline)
+            self._schedule_reception(message, schedule, node, order, on_air.rx_deadline_ns)
 
     def _schedule_reception(self, message: _Queued, schedule: list[tuple[int, int, int]], dst: NodeId, order: int,
                             rx_deadline_ns: Optional[int]) -> None:
