@@ -134,8 +134,6 @@ def test_bad_network_input_names_the_field(override, expected):
 
 def test_per_edge_overrides_reach_the_links():
     cfg = load_scenario("docking", ["network.preset=acoustic_evologics_s2c_r", "network.edges={v1->v2: {bitrate_bps: 2000}}"])
-    from cosim.config.problem import build_problem
-
-    transport = make_transport(cfg, build_problem(cfg))
+    transport = make_transport(cfg.resolved_network(), {"v1": ("v2",), "v2": ("v1",)}, cfg.seed)
     assert transport.network.link(1, 2).bitrate_bps == 2000
     assert transport.network.link(2, 1).bitrate_bps == 13_900

@@ -11,10 +11,11 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any, Literal, Optional, Union
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, field_validator, model_validator
 
 from controllers.backends import check_backend
 from cosim.config.actuation import ActuationConfig, TelemetryConfig
@@ -34,7 +35,7 @@ from cosim.config.base import (
 from cosim.config.plant import PlantConfig, PlantModel, without_unset_user_plants
 from cosim.errors import ConfigError
 from links.errors import LinkConfigError, LinkError, LinksError
-from links.modem.mac import MediumAccess, TdmaSchedule, parse_mac_config, resolve_mac
+from links.modem.mac import MediumAccess, NoMac, TdmaSchedule, parse_mac_config, resolve_mac
 from links.modem.model import LinkParams
 from links.modem.presets import resolve_link
 from links.negotiation.codec import Encoding, frame_sizes
@@ -136,29 +137,83 @@ class NetworkConfig(BaseModel):
                 out[(src, dst)] = resolve_link(base, self.edges.get(f"{src}->{dst}"), path=f"network.edges.{src}->{dst}")
         return out
 
-    def medium_access(self, vehicles: dict[str, int], edges: list[tuple[str, str]], horizon_knots: int) -> MediumAccess:
-        """The network's MAC, a TDMA cycle sized for the largest message on the slowest link.
+    def resolve(self, node_ids: dict[str, int], edges: list[tuple[str, str]], horizon_knots: int) -> "ResolvedNetwork":
+        """This section resolved against the vehicles, the graph and the horizon (see :class:`ResolvedNetwork`).
 
         Raises
         ------
-        links.errors.LinkConfigError
-            Naming ``network.mac``: a random-access MAC on a ``per_edge``
-            network, a TDMA slot too short for one message plus guard and turnaround.
+        links.errors.LinksError
+            Naming the field: an invalid encoding, link or MAC; an MTU that
+            cannot carry the messages; a random-access MAC on a ``per_edge``
+            network; a TDMA slot too short for one message plus guard and turnaround.
         """
+        payload = Encoding.parse(self.encoding, "network.encoding").payload_bytes(horizon_knots)
+        if self.preset is None:
+            return ResolvedNetwork(dict(node_ids), self.encoding, self.key, payload, ideal=True)
         shared = self.topology == "shared_medium"
-        every_link = [resolve_link(self.preset, self.link_overrides(), path="network")] if shared \
-            else list(self.links(edges).values())
-        resolved = []
-        for params in every_link:
-            try:
-                frames = frame_sizes(self.encoding, horizon_knots, params.fragment_capacity_bytes)
-            except LinkError as exc:  # the link's MTU cannot carry the messages: say which field sets it
-                raise LinkConfigError(f"network.mtu_bytes: {params.mtu_bytes} (frame_overhead_bytes "
-                                      f"{params.frame_overhead_bytes}) cannot carry {self.encoding} messages: {exc}") from None
-            wire = [size + params.frame_overhead_bytes for size in frames]
-            resolved.append(resolve_mac(self.mac, params, vehicles, wire, shared, path="network.mac"))
-        tdma = [mac for mac in resolved if isinstance(mac, TdmaSchedule)]
-        return max(tdma, key=lambda mac: mac.slot_ns) if tdma else resolved[0]
+        base = resolve_link(self.preset, self.link_overrides(), path="network")
+        links = {pair: base for i, j in edges for pair in ((i, j), (j, i))} if shared else self.links(edges)
+        channels = [base] if shared or not links else list(links.values())  # what the MAC must serve
+        wire = [self._message_wire_bytes(params, horizon_knots) for params in channels]
+        rules = [resolve_mac(self.mac, params, node_ids, sizes, shared, path="network.mac")
+                 for params, sizes in zip(channels, wire)]
+        tdma = [rule for rule in rules if isinstance(rule, TdmaSchedule)]
+        return ResolvedNetwork(dict(node_ids), self.encoding, self.key, payload, ideal=False, links=links,
+                               shared_medium=base if shared else None,
+                               mac=max(tdma, key=lambda rule: rule.slot_ns) if tdma else rules[0],
+                               message_wire_bytes=max(wire, key=sum))
+
+    def _message_wire_bytes(self, params: LinkParams, horizon_knots: int) -> tuple[int, ...]:
+        """Wire bytes of each fragment of one negotiation message on a link with ``params``."""
+        try:
+            frames = frame_sizes(self.encoding, horizon_knots, params.fragment_capacity_bytes)
+        except LinkError as exc:  # the link's MTU cannot carry the messages: say which field sets it
+            raise LinkConfigError(f"network.mtu_bytes: {params.mtu_bytes} (frame_overhead_bytes "
+                                  f"{params.frame_overhead_bytes}) cannot carry {self.encoding} messages: {exc}") from None
+        return tuple(size + params.frame_overhead_bytes for size in frames)
+
+
+@dataclass(frozen=True)
+class ResolvedNetwork:
+    """The ``network`` section resolved once, from the validated scenario: what a transport is built from.
+
+    Made by :meth:`NetworkConfig.resolve` during validation (its errors are
+    the scenario's); :meth:`ScenarioConfig.resolved_network` hands it out, and
+    :func:`cosim.negotiation.transports.make_transport` consumes it.
+
+    Attributes
+    ----------
+    node_ids
+        Vehicle name -> network node id (also the MAVLink system id).
+    encoding, key
+        The payload encoding and signing key, as configured.
+    payload_bytes
+        Payload of one negotiation message in that encoding.
+    links
+        Every directed link of the graph ``(src, dst)`` by vehicle name; empty
+        for the ideal in-process link (``preset: null``).
+    shared_medium
+        With ``topology: shared_medium``: the one channel's parameters (every
+        vehicle a member); else ``None``.
+    mac
+        The MAC rule (:mod:`links.modem.mac`), a TDMA cycle sized for the
+        largest message on the slowest link.
+    message_wire_bytes
+        Wire bytes of each fragment of one message (overheads included), on
+        the link where it is largest; empty for the ideal link.
+    ideal
+        The ideal in-process link of Algorithm 1 (``preset: null``): no modem network.
+    """
+
+    node_ids: dict[str, int]
+    encoding: Union[str, dict[str, Any]]
+    key: str
+    payload_bytes: int
+    ideal: bool
+    links: dict[tuple[str, str], LinkParams] = field(default_factory=dict)
+    shared_medium: Optional[LinkParams] = None
+    mac: MediumAccess = NoMac()
+    message_wire_bytes: tuple[int, ...] = ()
 
 
 class NegotiationConfig(StrictModel):
@@ -224,6 +279,7 @@ class ScenarioConfig(StrictModel):
     actuation: ActuationConfig = ActuationConfig()
     telemetry: Optional[TelemetryConfig] = Field(None, description="MAVLink telemetry out for a ground station (off when null).")
     metrics: MetricsConfig = MetricsConfig()
+    _resolved_network: Optional[tuple[tuple, ResolvedNetwork]] = PrivateAttr(None)
 
     @field_validator("vehicles")
     @classmethod
@@ -272,6 +328,7 @@ class ScenarioConfig(StrictModel):
         return self
 
     def _check_network(self, vehicles: set[str]) -> None:
+        """Check the network section's fields against the scenario, then resolve it (once) and keep the result."""
         net = self.network
         try:
             Encoding.parse(net.encoding, "network.encoding")
@@ -281,16 +338,34 @@ class ScenarioConfig(StrictModel):
                 extra += ["mac"] if mac.kind != "none" else []
                 if extra:
                     raise ValueError(f"network.preset: link parameters {extra} need a preset to apply to (e.g. ideal)")
-                return
             for edge in net.edges:
                 src, arrow, dst = edge.partition("->")
                 if not arrow or src not in vehicles or dst not in vehicles or not _adjacent(self.graph.edges, src, dst):
                     raise ValueError(f"network.edges: {edge!r} must be 'SRC->DST' for an edge of graph.edges")
                 if net.topology == "shared_medium":
                     raise ValueError("network.edges: per-edge overrides need topology per_edge")
-            net.medium_access(self.vehicle_ids(), self.graph.edges, self.controller.N)
+            self._resolved_network = (self._network_sources(), self._resolve_network())
         except LinksError as exc:
             raise ValueError(str(exc)) from None
+
+    def _network_sources(self) -> tuple:
+        """The sections the resolved network is made from (a copy with any of them replaced resolves again)."""
+        return (self.network, self.vehicles, self.graph, self.controller)
+
+    def _resolve_network(self) -> ResolvedNetwork:
+        return self.network.resolve(self.vehicle_ids(), self.graph.edges, self.controller.N)
+
+    def resolved_network(self) -> ResolvedNetwork:
+        """The network section resolved against the vehicles, the graph and the horizon (during validation).
+
+        A copy made with ``model_copy(update=...)`` that replaced one of those
+        sections resolves it again (unchecked: validate a changed config instead).
+        """
+        cached = self._resolved_network
+        sources = self._network_sources()
+        if cached is None or any(held is not now for held, now in zip(cached[0], sources)):
+            cached = self._resolved_network = (sources, self._resolve_network())
+        return cached[1]
 
     def vehicle_ids(self) -> dict[str, int]:
         """Vehicle name -> its id, 1, 2, ... in scenario order: network node id and MAVLink system id."""

@@ -47,7 +47,8 @@ class Controller:
         else:
             self.agents = {}
             self.central = CentralizedMpc(problem, cfg.controller.backend)
-        self.transport = transport or make_transport(cfg, problem)
+        self.transport = transport or make_transport(
+            cfg.resolved_network(), {n: problem.neighbours(n) for n in problem.names}, cfg.seed)
         self.protocol = make_protocol(cfg.negotiation, self.agents, self.transport, self.period_ns, cfg.controller.L,
                                       cfg.network.charge_solver_time)
 

@@ -8,20 +8,18 @@ see a transport; transports never see an optimization problem.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Protocol
 
 import numpy as np
 import pyarrow as pa
 
 from controllers.agent import NegotiationMessage
-from controllers.problem import DockingProblem
-from cosim.config.scenario import ScenarioConfig
+from cosim.config.scenario import ResolvedNetwork
 from links.errors import EncodingRangeError
 from links.modem.events import EVENTS_SCHEMA
 from links.modem.network import Network, SharedMedium
-from links.modem.presets import resolve_link
 from links.negotiation.codec import (
-    Encoding,
     NegotiationDecoder,
     NegotiationEncoder,
     WireMessage,
@@ -238,20 +236,27 @@ class NetworkTransport:
         return merged.take(pa.compute.sort_indices(merged, [("time_ns", "ascending")]))
 
 
-def make_transport(cfg: ScenarioConfig, problem: DockingProblem) -> Transport:
-    """The ideal in-process link (``network.preset: null``) or the emulated modem network."""
-    net = cfg.network
-    neighbours = {n: problem.neighbours(n) for n in problem.names}
-    if net.preset is None:
-        bits = 8 * Encoding.parse(net.encoding).payload_bytes(cfg.controller.N)
-        return InProcessTransport(neighbours, payload_bits_per_message=bits)
-    ids = cfg.vehicle_ids()
+def make_transport(network: ResolvedNetwork, neighbours: Mapping[str, tuple[str, ...]], seed: int) -> Transport:
+    """The ideal in-process link (``network.preset: null``) or the emulated modem network.
+
+    Parameters
+    ----------
+    network
+        The scenario's resolved network (:meth:`cosim.config.scenario.ScenarioConfig.resolved_network`).
+    neighbours
+        Vehicle name -> neighbour names: who a vehicle's messages are addressed to.
+    seed
+        The scenario's seed (the network's random streams).
+    """
+    neighbours = dict(neighbours)
+    if network.ideal:
+        return InProcessTransport(neighbours, payload_bits_per_message=8 * network.payload_bytes)
+    ids = dict(network.node_ids)
     positions = VehiclePositions(ids)
-    mac = net.medium_access(ids, problem.edges, cfg.controller.N)
-    if net.topology == "shared_medium":
-        base = resolve_link(net.preset, net.link_overrides(), path="network")
-        network = Network(medium=SharedMedium(base, tuple(ids.values())), seed=cfg.seed, position_of=positions, mac=mac)
+    if network.shared_medium is not None:
+        medium = SharedMedium(network.shared_medium, tuple(ids.values()))
+        modems = Network(medium=medium, seed=seed, position_of=positions, mac=network.mac)
     else:
-        links = {(ids[src], ids[dst]): params for (src, dst), params in net.links(problem.edges).items()}
-        network = Network(links, seed=cfg.seed, position_of=positions, mac=mac)
-    return NetworkTransport(network, ids, neighbours, net.encoding, net.key, positions)
+        links = {(ids[src], ids[dst]): params for (src, dst), params in network.links.items()}
+        modems = Network(links, seed=seed, position_of=positions, mac=network.mac)
+    return NetworkTransport(modems, ids, neighbours, network.encoding, network.key, positions)
