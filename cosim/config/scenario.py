@@ -155,7 +155,8 @@ class NetworkConfig(BaseModel):
         links = {pair: base for i, j in edges for pair in ((i, j), (j, i))} if shared else self.links(edges)
         channels = [base] if shared or not links else list(links.values())  # what the MAC must serve
         wire = [self._message_wire_bytes(params, horizon_knots) for params in channels]
-        rules = [resolve_mac(self.mac, params, node_ids, sizes, shared, path="network.mac")
+        config = parse_mac_config(self.mac, "network.mac")
+        rules = [resolve_mac(config, params, node_ids, sizes, shared, path="network.mac")
                  for params, sizes in zip(channels, wire)]
         tdma = [rule for rule in rules if isinstance(rule, TdmaSchedule)]
         return ResolvedNetwork(dict(node_ids), self.encoding, self.key, payload, ideal=False, links=links,

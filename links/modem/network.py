@@ -15,10 +15,12 @@ Timeline of one message offered at ``t`` on link ``src -> dst``
    one would take it past ``queue_limit_bytes`` wire bytes, the new message is
    dropped (``queue_overflow``).
 1b. **Medium access.** When a message reaches the head of the queue and the
-   transmitter is free (an *attempt*), the MAC (:mod:`links.modem.mac`) starts
-   it now, makes it wait (a TDMA slot, an ALOHA delay, a CSMA back-off; logged
-   as ``defer`` / ``backoff`` events, and the attempt is repeated then), or drops
-   it (``slot_overrun``, ``channel_busy``). Attempts are processed in time order
+   transmitter is free (an *attempt*), the network asks the MAC's agent
+   (:mod:`links.modem.mac`; the network never looks at the MAC's kind), which
+   starts it now, makes it wait (a TDMA slot, an ALOHA delay, a CSMA back-off;
+   logged as ``defer`` / ``backoff`` events, and the attempt is repeated then),
+   or drops it (``slot_overrun``, ``channel_busy``). When it goes on the air the
+   agent gives its reception deadline (TDMA: the slot) and any ``slot`` row. Attempts are processed in time order
    as offers and delivery queries advance the clock, so a queued message can be
    replaced until the moment it goes on the air, and carrier sense hears every
    transmission started before it. Without a MAC (``none``) a message starts as
