@@ -20,11 +20,11 @@ Timeline of one message offered at ``t`` on link ``src -> dst``
    starts it now, makes it wait (a TDMA slot, an ALOHA delay, a CSMA back-off;
    logged as ``defer`` / ``backoff`` events, and the attempt is repeated then),
    or drops it (``slot_overrun``, ``channel_busy``). When it goes on the air the
-   agent gives its reception deadline (TDMA: the slot) and any ``slot`` row. Attempts are processed in time order
-   as offers and delivery queries advance the clock, so a queued message can be
-   replaced until the moment it goes on the air, and carrier sense hears every
-   transmission started before it. Without a MAC (``none``) a message starts as
-   soon as the transmitter is free.
+   agent gives its reception deadline (TDMA: the slot) and any ``slot`` row.
+   Attempts are processed in time order as offers and delivery queries advance
+   the clock, so a queued message can be replaced until the moment it goes on
+   the air, and carrier sense hears every transmission started before it.
+   Without a MAC (``none``) a message starts as soon as the transmitter is free.
 2. **Fragmentation.** A ``bytes`` payload is cut into fragments of at most
    ``fragment_capacity_bytes`` (``mtu_bytes - frame_overhead_bytes``); a list
    of fragments (e.g. MAVLink frames from :mod:`links.negotiation.codec`) is sent one
