@@ -1,8 +1,10 @@
 """A validated scenario resolved once into what the run's components take (issue 21: config resolved once).
 
 :func:`resolve_run` builds, from one :class:`~cosim.config.scenario.ScenarioConfig`,
-the docking problem (the controllers' declarative statement), the controller's
-settings and the negotiation's settings, which the config spreads over three
+the docking problem (the controllers' declarative statement), the network
+(links, MAC, frame sizes: :meth:`~cosim.config.scenario.ScenarioConfig.resolved_network`,
+made once during validation), the controller's settings and the negotiation's
+settings, which the config spreads over three
 sections (``negotiation``, ``controller.L`` for the paper's rounds and
 ``network.charge_solver_time``). Components take the narrow part they use
 (do-mpc's settings object per block), never the whole config; the config
@@ -16,7 +18,7 @@ from dataclasses import dataclass
 from controllers.problem import DockingProblem
 from cosim.clock import to_ns
 from cosim.config.problem import build_problem
-from cosim.config.scenario import NegotiationConfig, ScenarioConfig
+from cosim.config.scenario import NegotiationConfig, ResolvedNetwork, ScenarioConfig
 
 
 @dataclass(frozen=True)
@@ -60,6 +62,11 @@ class RunSpec:
     problem: DockingProblem
     controller: ControllerSpec
     negotiation: NegotiationSpec
+    network: ResolvedNetwork
+
+    def neighbours(self) -> dict[str, tuple[str, ...]]:
+        """Vehicle name -> the neighbours its negotiation messages are addressed to."""
+        return {n: self.problem.neighbours(n) for n in self.problem.names}
 
 
 def resolve_run(cfg: ScenarioConfig) -> RunSpec:
@@ -71,4 +78,5 @@ def resolve_run(cfg: ScenarioConfig) -> RunSpec:
         controller=ControllerSpec(mode=c.mode, backend=c.backend, period_ns=to_ns(c.dt)),
         negotiation=NegotiationSpec(settings=cfg.negotiation, paper_rounds=c.L,
                                     charge_solver_time=cfg.network.charge_solver_time),
+        network=cfg.resolved_network(),
     )

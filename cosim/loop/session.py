@@ -44,7 +44,7 @@ def scenario_loop(cfg: ScenarioConfig | RunSpec, plant, transport: Transport | N
     """
     spec = cfg if isinstance(cfg, RunSpec) else resolve_run(cfg)
     cfg = spec.cfg
-    transport = transport or make_transport(cfg, spec.problem)
+    transport = transport or make_transport(spec.network, spec.neighbours(), cfg.seed)
     controller = Controller(spec.controller, spec.negotiation, spec.problem, transport)
     interrupted = (lambda: shutdown.requested) if shutdown is not None and shutdown.mode == "raise" else (lambda: False)
     return ControlLoop(controller, plant, spec.controller.period_ns, pacer, watchdog, observers, interrupted)
