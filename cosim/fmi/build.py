@@ -76,8 +76,8 @@ def _fmi_header_dir() -> Path:
     return Path(fmpy.__file__).resolve().parent / "c-code"
 
 
-def _input_files(model_name: str, fmi_version: str) -> list[Path]:
-    model_dir = FMUS_DIR / MODELS[model_name]
+def _input_files(model_name: str, fmi_version: str, model_dir: Path | None = None) -> list[Path]:
+    model_dir = model_dir or FMUS_DIR / MODELS[model_name]
     description, wrapper, _ = FMI_VERSIONS[fmi_version]
     files = [model_dir / "config.h", model_dir / "model.c", model_dir / description, Path(__file__).resolve()]
     if fmi_version == "3.0":
@@ -86,17 +86,18 @@ def _input_files(model_name: str, fmi_version: str) -> list[Path]:
     return files
 
 
-def is_up_to_date(model_name: str, fmi_version: str, out_dir: Path | str = DEFAULT_OUT_DIR) -> bool:
+def is_up_to_date(model_name: str, fmi_version: str, out_dir: Path | str = DEFAULT_OUT_DIR,
+                  model_dir: Path | None = None) -> bool:
     """Whether the FMU exists and is newer than every file it is built from."""
     target = fmu_path(model_name, fmi_version, out_dir)
     if not target.is_file():
         return False
     built = target.stat().st_mtime
-    return all(path.stat().st_mtime <= built for path in _input_files(model_name, fmi_version))
+    return all(path.stat().st_mtime <= built for path in _input_files(model_name, fmi_version, model_dir))
 
 
-def _assemble(model_name: str, fmi_version: str, unzip_dir: Path) -> None:
-    model_dir = FMUS_DIR / MODELS[model_name]
+def _assemble(model_name: str, fmi_version: str, unzip_dir: Path, model_dir: Path | None = None) -> None:
+    model_dir = model_dir or FMUS_DIR / MODELS[model_name]
     description, wrapper, _ = FMI_VERSIONS[fmi_version]
     sources = unzip_dir / "sources"
     sources.mkdir(parents=True)
@@ -125,7 +126,8 @@ def _zip(unzip_dir: Path, target: Path) -> None:
 
 
 def build_fmu(
-    model_name: str, fmi_version: str, out_dir: Path | str = DEFAULT_OUT_DIR, force: bool = False, quiet: bool = True
+    model_name: str, fmi_version: str, out_dir: Path | str = DEFAULT_OUT_DIR, force: bool = False, quiet: bool = True,
+    model_dir: Path | str | None = None,
 ) -> Path:
     """Build one FMU.
 
@@ -141,6 +143,9 @@ def build_fmu(
         Rebuild even when the FMU is up to date.
     quiet : bool
         Hide the CMake / compiler output (it is included in the error on failure).
+    model_dir : path, optional
+        A model folder outside ``fmus/`` (same layout; ``model_name`` is then its model identifier),
+        e.g. the tests' fault-injecting FMU.
 
     Returns
     -------
@@ -152,19 +157,20 @@ def build_fmu(
     FMUBuildError
         Unknown model or version, or CMake / the compiler failed.
     """
-    if model_name not in MODELS:
+    model_dir = Path(model_dir).resolve() if model_dir is not None else None
+    if model_dir is None and model_name not in MODELS:
         raise FMUBuildError(f"unknown model {model_name!r}; known: {', '.join(MODELS)}")
     if fmi_version not in FMI_VERSIONS:
         raise FMUBuildError(f"unknown FMI version {fmi_version!r}; known: {', '.join(FMI_VERSIONS)}")
     target = fmu_path(model_name, fmi_version, out_dir)
-    if not force and is_up_to_date(model_name, fmi_version, out_dir):
+    if not force and is_up_to_date(model_name, fmi_version, out_dir, model_dir):
         return target
     with tempfile.TemporaryDirectory(prefix=f"{model_name}-fmi{fmi_version[0]}-") as temp:
         temp_dir = Path(temp).resolve()
         unzip_dir = temp_dir / "fmu"
         cmake_dir = temp_dir / "cmake"
         cmake_dir.mkdir()
-        _assemble(model_name, fmi_version, unzip_dir)
+        _assemble(model_name, fmi_version, unzip_dir, model_dir)
         try:
             if quiet:
                 _build_quietly(build_platform_binary, unzip_dir, cmake_dir)
