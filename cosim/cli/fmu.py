@@ -2,8 +2,11 @@
 
 - ``build``: compile every FMU of ``fmus/`` in FMI 2.0 and 3.0 (skips the ones
   that are up to date).
-- ``validate``: :func:`fmpy.validation.validate_fmu` on each FMU; prints every
-  problem and exits 1 if there is any.
+- ``validate``: :func:`fmpy.validation.validate_fmu` on each FMU, then loads
+  and instantiates it in a child process (:func:`cosim.fmi.proxy.check_loads`:
+  a binary that crashes at load, e.g. a truncated ``.so`` that dies of SIGBUS,
+  is a problem, not the end of the command); prints every problem and exits 1
+  if there is any.
 - ``info``: what an FMU (or an SSP) holds, like ``fmpy info``.
 - ``simulate``: steps ONE FMU, or an SSP system, through the project's master
   (:class:`cosim.fmi.master.System`) with ``fmpy simulate``'s options and
@@ -99,11 +102,12 @@ def build_command(
 def validate_command(
     fmus: list[Path] = typer.Argument(None, help="FMU files (default: every .fmu in fmus/build)."),
 ) -> None:
-    """Validate FMUs with FMPy; print every problem; exit 1 if there is any."""
+    """Validate FMUs with FMPy and load each in a child process; print every problem; exit 1 if there is any."""
     from fmpy.validation import validate_fmu
 
     from cosim.fmi.build import DEFAULT_OUT_DIR
     from cosim.fmi.fmu import archive_members
+    from cosim.fmi.proxy import check_loads
 
     try:
         if not fmus:
@@ -117,6 +121,9 @@ def validate_command(
     total = 0
     for path in fmus:
         problems = validate_fmu(str(path))
+        if not problems:  # (a model description FMPy refuses is not worth loading)
+            loading = check_loads(path)
+            problems = [loading] if loading else []
         total += len(problems)
         typer.echo(f"{path}: {'OK' if not problems else f'{len(problems)} problem(s)'}")
         for problem in problems:

@@ -120,16 +120,21 @@ class PlantModel(StrictModel):
 
 
 USER_PLANT_FIELDS = ("fmu", "ssp", "mapping", "parameters")
+#: Plant fields that change where a run executes, not what it computes: never part of the run id.
+EXECUTION_FIELDS = ("isolation",)
 
 
 def without_unset_user_plants(resolved: dict) -> dict:
     """A resolved scenario (``model_dump(mode="json")``) without the user-plant fields left at their defaults.
 
     The run id hashes this form, so a scenario without a user's plant keeps the
-    id it had before ``plant.fmu`` / ``plant.ssp`` / ``vehicles[i].plant`` existed.
+    id it had before ``plant.fmu`` / ``plant.ssp`` / ``vehicles[i].plant`` existed;
+    ``plant.isolation`` (:data:`EXECUTION_FIELDS`) is left out too: the same run in
+    or out of process computes the same numbers.
     """
     out = dict(resolved)
-    plant = {k: v for k, v in out.get("plant", {}).items() if not (k in USER_PLANT_FIELDS and not v)}
+    plant = {k: v for k, v in out.get("plant", {}).items()
+             if not (k in USER_PLANT_FIELDS and not v) and k not in EXECUTION_FIELDS}
     out["plant"] = plant
     out["vehicles"] = [{k: v for k, v in vehicle.items() if not (k == "plant" and v is None)}
                        for vehicle in out.get("vehicles", [])]
@@ -151,5 +156,9 @@ class PlantConfig(PlantModel):
     """The plant FMUs and how the master steps them (``fmu`` / ``ssp``: a user's plant for every vehicle)."""
 
     fmi_version: Literal["2.0", "3.0"] = "2.0"
+    isolation: Literal["auto", "in_process", "process"] = Field(
+        "auto", description="Where the plant FMUs run: auto (a user's FMU or SSP in a child process, the shipped "
+                            "FMUs in this one), in_process (all here: fastest, but a native crash or a hang of an "
+                            "FMU ends or wedges the run) or process (all in child processes).")
     step_s: float = Field(0.005, gt=0, description="FMU communication step [s]; must divide controller.dt.")
     vehicle: VehiclePlantConfig = VehiclePlantConfig()

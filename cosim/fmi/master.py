@@ -97,6 +97,7 @@ import numpy as np
 from cosim.clock import decimation, to_s
 from cosim.errors import ConfigError, FMUError
 from cosim.fmi.fmu import FMUInstance
+from cosim.fmi.proxy import IN_PROCESS, open_instance
 from cosim.fmi.variables import (
     FLOAT64,
     FmiType,
@@ -422,6 +423,8 @@ class System:
 
     def __init__(self, algorithm: FixedStepAlgorithm) -> None:
         self.algorithm = algorithm
+        #: Where :meth:`add_fmu` loads an FMU by default: ``"in_process"`` or ``"process"`` (a child process).
+        self.fmu_isolation = IN_PROCESS
         self._members: dict[str, _Member] = {}
         self._connections: list[Connection] = []
         self._driven_inputs: dict[tuple[str, str], Connection] = {}
@@ -489,13 +492,18 @@ class System:
 
     def add_fmu(
         self, name: str, path: str | Path, step_ns: int, parameters: Mapping[str, Any] | None = None,
-        logging_on: bool = False,
+        logging_on: bool = False, isolation: str | None = None,
     ) -> FMUInstance:
-        """Load an FMU as instance ``name`` (see :meth:`add_instance`), optionally setting parameters."""
+        """Load an FMU as instance ``name`` (see :meth:`add_instance`), optionally setting parameters.
+
+        ``isolation`` ``"in_process"`` loads it here, ``"process"`` in a child process
+        (:class:`~cosim.fmi.proxy.ProxyFMUInstance`: a native crash or a hang of the FMU
+        cannot end the master); default :attr:`fmu_isolation`.
+        """
         if name in self._members:
             raise ConfigError(f"instance {name!r}: instance names must be unique and non-empty")
         decimation(self.algorithm.step_ns, step_ns, what=f"instance {name!r}")
-        fmu = FMUInstance(path, name, logging_on=logging_on)
+        fmu = open_instance(path, name, logging_on, isolation or self.fmu_isolation)
         try:
             if parameters:
                 fmu.set_parameters(parameters)

@@ -310,7 +310,7 @@ def check_loads(path: str | Path) -> str | None:
     (SIGBUS) is reported, not suffered.
     """
     try:
-        ProxyFMUInstance(path, "validate").close()
+        ProxyFMUInstance(path).close()
     except FMUError as error:
         return str(error)
     return None

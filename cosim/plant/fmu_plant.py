@@ -48,6 +48,8 @@ class _Plant:
         self.names = [v.name for v in cfg.vehicles]
         self.models: dict[str, VehicleModel] = resolve_vehicle_models(cfg, fmu_paths)
         self.system = System(FixedStepAlgorithm(master_step_ns))
+        # The shipped FMUs around a vehicle (the thrusters) leave the process only when asked for all.
+        self.system.fmu_isolation = "process" if cfg.plant.isolation == "process" else "in_process"
 
     def _finish_setup(self, cfg: ScenarioConfig) -> None:
         self.system.setup(0)

@@ -89,14 +89,19 @@ class VehicleModel:
     current: tuple[str, ...] | None
     ssp: SspSystem | None = None
     start_values: dict[str, Any] = field(default_factory=dict)
+    isolation: str = "in_process"
 
     def add_to(self, system, prefix: str, step_ns: int) -> None:
-        """Instantiate the components in ``system`` as ``prefix + component``."""
-        if self.ssp is not None:
-            self.ssp.add_to(system, step_ns, prefix, self.start_values)
-            return
-        for name, path, parameters in self.fmus:
-            system.add_fmu(prefix + name, path, step_ns, parameters)
+        """Instantiate the components in ``system`` as ``prefix + component`` (in or out of process: :attr:`isolation`)."""
+        previous, system.fmu_isolation = system.fmu_isolation, self.isolation
+        try:
+            if self.ssp is not None:
+                self.ssp.add_to(system, step_ns, prefix, self.start_values)
+                return
+            for name, path, parameters in self.fmus:
+                system.add_fmu(prefix + name, path, step_ns, parameters)
+        finally:
+            system.fmu_isolation = previous
 
     def close(self) -> None:
         if self.ssp is not None:
@@ -156,11 +161,26 @@ def resolve_vehicle_models(cfg: ScenarioConfig, fmu_paths: Mapping[str, Path]) -
                 models[vehicle.name] = _user_model(cfg, vehicle, cfg.plant, fmu_paths, "plant")
             else:
                 models[vehicle.name] = shipped_vehicle_model(cfg, vehicle, fmu_paths)
+            source = vehicle.plant if vehicle.plant is not None else cfg.plant
+            third_party = source.user_plant and not (source.ssp is None and source.fmu in fmu_paths)
+            models[vehicle.name].isolation = plant_isolation(cfg.plant.isolation, third_party)
     except BaseException:
         for model in models.values():
             model.close()
         raise
     return models
+
+
+def plant_isolation(setting: str, third_party: bool) -> str:
+    """Where a vehicle's plant FMUs run (``plant.isolation``): ``auto`` puts a user's .fmu file or SSP in a child process.
+
+    The shipped FMUs (also when named as ``plant.fmu``, e.g. ``FossenVehicle``)
+    are the project's own, tested, and fast in process; a third-party binary
+    may crash or hang, which only a child process contains.
+    """
+    if setting == "auto":
+        return "process" if third_party else "in_process"
+    return setting
 
 
 class _Checker:

@@ -2,11 +2,12 @@
  * model.c -- Faulty: the Vehicle3DOF model (fmus/vehicle3dof) with a fault
  * injected into doStep once comp->time >= fault_time, chosen by `mode`:
  * 0 none, 1 segfault (a write through a null pointer), 2 abort(), 3 exit(3),
- * 4 hang (doStep never returns). Built by the tests only (tests/test_fmu_proxy.py).
+ * 4 hang (doStep never returns; it says so on stderr first, for the tests to wait on). Built by the tests only (tests/test_fmu_proxy.py).
  */
 
 
 #include <math.h>
+#include <stdio.h>
 #include <stdlib.h>
 #include <unistd.h>
 
@@ -131,6 +132,8 @@ static void injectFault(const ModelInstance *comp) {
     case 3:
         exit(3);
     case 4:
+        fputs("Faulty: doStep hangs\n", stderr);
+        fflush(stderr);
         for (;;) {
             pause();
         }
