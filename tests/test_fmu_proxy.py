@@ -241,3 +241,57 @@ def test_a_hanging_plant_is_ended_by_a_signal_with_its_record_written(faulty_fmu
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["status"] == "interrupted"
     assert pq.read_table(out / "timeseries.parquet").num_rows >= 3
+
+
+# ------------------------------------------------------------------ campaigns: --run-timeout
+
+
+def hanging_campaign(fmu: Path, isolation: str) -> dict:
+    """One case whose plant hangs in its first doStep (fault_time 0)."""
+    overrides = dict(item.split("=", 1) for item in faulty_plant(fmu, 4, 0.0, isolation))
+    return {"name": "hang", "base": "docking", "figures": False,
+            "set": {"duration_s": 0.5, "controller.N": 5, "controller.L": 2, "controller.backend": "ipopt"},
+            "cases": [{key: yaml_value(value) for key, value in overrides.items()}]}
+
+
+def yaml_value(text: str):
+    import yaml
+
+    return yaml.safe_load(text)
+
+
+def test_cosim_campaign_run_timeout_records_a_hanging_run_as_timeout(faulty_fmu, tmp_path):
+    import yaml
+
+    spec = tmp_path / "hang.yaml"
+    spec.write_text(yaml.safe_dump(hanging_campaign(faulty_fmu, "process")))
+    out = tmp_path / "out"
+    result = subprocess.run(cosim_command("campaign", str(spec), "--out", str(out), "-j", "1", "--run-timeout", "3"),
+                            capture_output=True, text=True, env=child_env(), timeout=300)
+    assert result.returncode == 1, result.stdout + result.stderr
+    (run,) = (out / "runs").iterdir()
+    metrics = json.loads((run / "metrics.json").read_text())
+    assert metrics["status"] == "timeout", metrics.get("error")
+    assert metrics["error"].startswith("run timeout: stopped after 3 s")
+    table = pq.read_table(out / "runs.parquet").to_pydict()
+    assert table["status"] == ["timeout"]
+
+
+def test_a_run_stuck_where_no_signal_reaches_is_ended_by_the_parent(faulty_fmu, tmp_path, monkeypatch):
+    from cosim.campaign import runner
+    from cosim.campaign.spec import campaign_from_dict
+
+    monkeypatch.setattr(runner, "STUCK_GRACE_S", 0.0)
+    campaign = campaign_from_dict(hanging_campaign(faulty_fmu, "in_process"))  # hangs in C, in the worker itself
+    result = runner.run_campaign(campaign, tmp_path / "out", jobs=1, run_timeout_s=1.0)
+    assert (result.ran, result.failed) == (1, 1)
+    (run,) = (tmp_path / "out" / "runs").iterdir()
+    metrics = json.loads((run / "metrics.json").read_text())
+    assert metrics["status"] == "timeout" and "stuck in a call no signal ends" in metrics["error"]
+
+
+def test_a_run_timeout_must_be_a_positive_number_of_seconds(tmp_path):
+    result = subprocess.run(cosim_command("campaign", "smoke", "--out", str(tmp_path / "out"), "--run-timeout", "0"),
+                            capture_output=True, text=True, env=child_env(), timeout=120)
+    assert result.returncode == 2 and "--run-timeout" in result.stderr
+    assert not (tmp_path / "out").exists()

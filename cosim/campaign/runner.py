@@ -40,7 +40,7 @@ from cosim.campaign.store import (
     run_dir,
     write_runs_table,
 )
-from cosim.campaign.worker import execute_case, failure_payload
+from cosim.campaign.worker import execute_case, failure_payload, timeout_message
 from cosim.errors import ConfigError, CosimError
 from cosim.plant.shipped import build_fmus
 from cosim.results.files import (
@@ -74,6 +74,9 @@ Progress = Callable[[int, int, int, int], None]  # (finished, failed, total, run
 TABLE_EVERY_S = 1.0
 #: A case whose worker died is tried this many times before it is recorded as failed.
 MAX_ATTEMPTS = 3
+#: With a run timeout T, a run its worker has not returned after ``2 T + STUCK_GRACE_S`` is recorded as
+#: ``timeout`` by the parent, which ends the worker (stuck in native code no signal reaches) [s].
+STUCK_GRACE_S = 30.0
 
 
 def run_campaign(
@@ -86,6 +89,7 @@ def run_campaign(
     retry_failed: bool = False,
     overwrite: bool = False,
     progress: Progress | None = None,
+    run_timeout_s: float | None = None,
 ) -> CampaignResult:
     """Run every case of ``campaign`` into ``out_dir`` (see the module docstring).
 
@@ -101,6 +105,11 @@ def run_campaign(
         Clear a previous campaign's folder first (not with ``resume``).
     progress : callable, optional
         ``progress(finished, failed, total, running)`` after each change.
+    run_timeout_s : float, optional
+        Stop a run after this many seconds: its worker ends it and writes what it
+        recorded, status ``timeout``; a worker that cannot (stuck in native code)
+        is ended by the parent after ``2 run_timeout_s + STUCK_GRACE_S`` and the run
+        recorded as ``timeout`` (the other runs of that worker pool are run again, not charged).
 
     KeyboardInterrupt stops the workers, keeps what finished and writes the table;
     the result then has ``interrupted=True``.
@@ -108,8 +117,11 @@ def run_campaign(
     out_dir = Path(out_dir)
     if retry_failed and not resume:
         raise ConfigError("--retry-failed reruns the failed runs of a campaign being resumed: it needs --resume")
+    if run_timeout_s is not None and not 0 < run_timeout_s < float("inf"):
+        raise ConfigError(f"--run-timeout: must be a positive number of seconds, got {run_timeout_s}")
     ensure_writable_folder(out_dir)
     run = _CampaignRun(campaign, out_dir, campaign.spec.figures, progress)
+    run.run_timeout_s = run_timeout_s
     start = time.perf_counter()
     with FolderLock(out_dir, "campaign"):
         prepare_out_dir(campaign, out_dir, resume, overwrite)
@@ -138,6 +150,8 @@ class _CampaignRun:
         self.rows: dict[int, dict] = {}
         self.inflight: dict[Any, Case] = {}
         self.attempts: dict[int, int] = {}
+        self.run_timeout_s: float | None = None
+        self.running_since: dict[Any, float] = {}  # future -> when it was first seen running (the stuck check)
 
     def report(self, running: int | None = None) -> None:
         if self.progress is not None:
@@ -172,7 +186,7 @@ class _CampaignRun:
 
     def _task(self, case: Case) -> dict:
         return {"run_id": case.run_id, "case": case.index, "values": case.values, "config": case.config,
-                "figures": self.figures}
+                "figures": self.figures, "run_timeout_s": self.run_timeout_s}
 
     def execute(self, todo: deque[Case], executor, own_executor: bool) -> None:
         """Run ``todo`` on ``executor``, committing each run as it finishes."""
@@ -186,6 +200,7 @@ class _CampaignRun:
                     self.inflight[executor.submit(execute_case, self._task(case))] = case
                 done = executor.wait(list(self.inflight), timeout=0.5)
                 todo.extendleft(reversed(self._collect(done, executor)))
+                todo.extendleft(reversed(self._end_stuck(executor)))
                 if done:
                     self.report()
                     if time.monotonic() - last_table >= TABLE_EVERY_S:
@@ -226,6 +241,42 @@ class _CampaignRun:
             self.inflight.clear()
             executor.restart()
         return lost
+
+
+    def _end_stuck(self, executor) -> list[Case]:
+        """Record the runs past ``2 T + STUCK_GRACE_S`` as ``timeout`` and end their workers; the cases to run again.
+
+        Ending a local worker restarts the pool, so the other runs in flight are
+        run again (not charged an attempt: they did nothing wrong). On Dask the
+        task is cancelled; a worker thread stuck in native code stays busy.
+        """
+        if self.run_timeout_s is None:
+            return []
+        now, limit = time.monotonic(), 2 * self.run_timeout_s + STUCK_GRACE_S
+        for future in [f for f in self.running_since if f not in self.inflight]:
+            del self.running_since[future]
+        stuck = []
+        for future in self.inflight:
+            if future.running() or future.done():
+                started = self.running_since.setdefault(future, now)
+                if now - started > limit:
+                    stuck.append(future)
+        if not stuck:
+            return []
+        for future in stuck:
+            case = self.inflight.pop(future)
+            self.running_since.pop(future, None)
+            payload = failure_payload(self._task(case), TimeoutError(f"its worker did not return within {limit:g} s"),
+                                      timeout_message(self.run_timeout_s, "stuck in a call no signal ends"), "timeout")
+            self._record(case, commit_run(self.out_dir, case.run_id, payload["files"]), ran=True)
+            future.cancel()
+        if getattr(executor, "name", "") != "local":
+            return []
+        again = list(self.inflight.values())
+        self.inflight.clear()
+        self.running_since.clear()
+        executor.restart()
+        return again
 
 
 def _prebuild_fmus() -> None:

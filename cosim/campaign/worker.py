@@ -6,7 +6,10 @@ writes into the campaign folder (:mod:`cosim.campaign.store` commits them).
 
 from __future__ import annotations
 
+import contextlib
 import json
+import signal
+import threading
 import time
 import traceback
 from pathlib import Path
@@ -16,6 +19,7 @@ import pyarrow.parquet as pq
 
 from cosim.config.scenario import validate_scenario
 from cosim.loop.session import run_scenario
+from cosim.loop.shutdown import Shutdown
 from cosim.plant.shipped import locate_fmus
 from cosim.results.files import jsonable, write_json_atomic
 from cosim.results.tables import write_parquet_atomic
@@ -29,28 +33,77 @@ def execute_case(task: dict) -> dict:
 
     Runs in a worker (a local process or a Dask worker). Whatever the run raises
     is recorded in its ``metrics.json`` (status ``failed``, the error text and the
-    traceback); the campaign goes on. Nothing is written into the campaign folder
-    here: the parent commits the returned files atomically.
+    traceback); the campaign goes on. A run longer than ``task["run_timeout_s"]``
+    is stopped (:func:`run_timer`) with what it recorded written, status ``timeout``.
+    Nothing is written into the campaign folder here: the parent commits the
+    returned files atomically.
     """
     start = time.perf_counter()
     scratch = ScratchFolder(f"run-{task['run_id']}")
     tmp = scratch.path / "run"  # (beside the scratch folder's lock file, not over it)
     tmp.mkdir()
+    timeout_s = task.get("run_timeout_s")
     try:
-        try:
-            cfg = validate_scenario(task["config"], f"run {task['run_id']}")
-            version = cfg.plant.fmi_version
-            if version not in _FMU_CACHE:
-                _FMU_CACHE[version] = locate_fmus(version)
-            metrics = run_scenario(cfg, tmp, _FMU_CACHE[version], figures=task.get("figures", True))
-            tag_timeseries(tmp / "timeseries.parquet", task)
-        except Exception as exc:  # noqa: BLE001 - a failed run is recorded, never raised
-            metrics = failure_metrics(task, exc)
+        with run_timer(timeout_s) as shutdown:
+            try:
+                cfg = validate_scenario(task["config"], f"run {task['run_id']}")
+                version = cfg.plant.fmi_version
+                if version not in _FMU_CACHE:
+                    _FMU_CACHE[version] = locate_fmus(version)
+                metrics = run_scenario(cfg, tmp, _FMU_CACHE[version], figures=task.get("figures", True),
+                                       shutdown=shutdown)
+                with shutdown.protected():  # (the timer firing now counts, it does not raise)
+                    tag_timeseries(tmp / "timeseries.parquet", task)
+            except KeyboardInterrupt as exc:  # the timer fired outside the control loop (setup, a solver's build)
+                metrics = failure_metrics(task, exc)
+                metrics["error"] = "before the control loop ran"
+            except Exception as exc:  # noqa: BLE001 - a failed run is recorded, never raised
+                metrics = failure_metrics(task, exc)
+        if shutdown.requested and metrics.get("status") != "ok":  # (a run that finished stays ok)
+            metrics["status"] = "timeout"
+            metrics["error"] = timeout_message(timeout_s, metrics.get("error"))
         metrics["campaign"] = {"case": task["case"], "values": task["values"], "run_wall_s": time.perf_counter() - start}
         write_json_atomic(tmp / "metrics.json", metrics)
         return {"run_id": task["run_id"], "files": {str(p.relative_to(tmp)): p.read_bytes() for p in sorted(tmp.rglob("*")) if p.is_file()}}
     finally:
         scratch.close()
+
+
+def timeout_message(timeout_s: float, error: str | None) -> str:
+    """The error text of a run its timeout stopped (where it was, when the loop knew)."""
+    where = f" ({error})" if error else ""
+    return f"run timeout: stopped after {timeout_s:g} s{where}"
+
+
+@contextlib.contextmanager
+def run_timer(timeout_s: float | None):
+    """A :class:`~cosim.loop.shutdown.Shutdown` that a timer trips after ``timeout_s`` seconds (None: never).
+
+    In a process's main thread (the local workers) the timer is SIGALRM, whose
+    handler raises wherever Python is waiting, also in an out-of-process FMU's
+    call (:mod:`cosim.fmi.proxy`); elsewhere (a Dask worker's thread) it only
+    flags the stop, which the control loop sees before its next step.
+    """
+    shutdown = Shutdown()
+    if timeout_s is None:
+        yield shutdown
+        return
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGALRM, lambda signum, frame: shutdown.request(signum))
+        signal.setitimer(signal.ITIMER_REAL, timeout_s)
+        try:
+            yield shutdown
+        finally:
+            signal.setitimer(signal.ITIMER_REAL, 0)
+            signal.signal(signal.SIGALRM, previous)
+        return
+    timer = threading.Timer(timeout_s, shutdown.signals.append, (signal.SIGALRM,))
+    timer.daemon = True
+    timer.start()
+    try:
+        yield shutdown
+    finally:
+        timer.cancel()
 
 
 def tag_timeseries(path: Path, task: dict) -> None:
@@ -82,8 +135,10 @@ def failure_metrics(task: dict, exc: BaseException) -> dict:
     }
 
 
-def failure_payload(task: dict, exc: BaseException, why: str) -> dict:
+def failure_payload(task: dict, exc: BaseException, why: str, status: str = "failed") -> dict:
+    """The files of a run the parent records itself (its worker died, or is stuck past its timeout)."""
     metrics = failure_metrics(task, exc)
+    metrics["status"] = status
     if why:
         metrics["error"] = f"{why}: {metrics['error']}"
     metrics["campaign"] = {"case": task["case"], "values": task["values"], "run_wall_s": None}

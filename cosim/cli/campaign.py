@@ -41,6 +41,9 @@ def campaign_command(
     no_figures: bool = typer.Option(False, "--no-figures", help="Skip each run's PNG figures."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Clear a previous campaign in --out and start again."),
     dry_run: bool = typer.Option(False, "--dry-run", help="Validate and list the cases; run nothing."),
+    run_timeout: Optional[float] = typer.Option(None, "--run-timeout", metavar="S",
+                                                help="Stop a run after S seconds and record it as status timeout "
+                                                     "(what it recorded is kept)."),
 ) -> None:
     """Run every case of a campaign; write DIR/runs.parquet and DIR/runs/<id>/.
 
@@ -57,6 +60,8 @@ def campaign_command(
         spec = load_campaign(campaign, set_)
         if retry_failed and not resume:
             raise ConfigError("--retry-failed reruns the failed runs of a campaign being resumed: it needs --resume")
+        if run_timeout is not None and not 0 < run_timeout < float("inf"):
+            raise ConfigError(f"--run-timeout: must be a positive number of seconds, got {run_timeout}")
     except PROJECT_ERRORS as exc:
         raise fail(exc) from None
     if no_figures:
@@ -82,7 +87,7 @@ def campaign_command(
                 progress.update(task, completed=finished, total=total, failed=failed, running=running)
 
             result = run_campaign(spec, out_dir, executor, resume=resume, retry_failed=retry_failed,
-                                  overwrite=overwrite, progress=tick)
+                                  overwrite=overwrite, progress=tick, run_timeout_s=run_timeout)
     except PROJECT_ERRORS as exc:
         executor.close(cancel=True)
         raise fail(exc) from None

@@ -63,6 +63,10 @@ class Shutdown:
         if len(self.signals) == 1 and self.mode == "raise" and not self._protected:
             raise KeyboardInterrupt
 
+    def request(self, signum: int) -> None:
+        """Ask for a stop as the signal ``signum`` would (e.g. SIGALRM of a run timeout, from its handler)."""
+        self._handle(signum, None)
+
     @contextlib.contextmanager
     def protected(self):
         """While results are written: no signal raises (they are counted, the third exits after :meth:`data_safe`)."""
