@@ -58,6 +58,8 @@ ITEM = struct.Struct("<I")
 
 OPEN, BLOCK, READ, WRITE, SET, ENTER_INIT, EXIT_INIT, DO_STEP, TERMINATE, FREE = range(1, 11)
 OK, ERROR = 0, 1
+#: Bytes read at once for a reply (a larger reply takes more reads).
+REPLY_BUFFER = 1 << 16
 #: How long closing waits for the child to free the instance before it is killed [s].
 CLOSE_TIMEOUT_S = 5.0
 #: Isolation modes of an FMU instance (``System.add_fmu``).
@@ -124,6 +126,7 @@ class ProxyFMUInstance(FMUInstance):
             child_end.close()
         self._socket = parent_end
         self._header = bytearray(HEADER.size)
+        self._buffer = bytearray(REPLY_BUFFER)
 
     def _receive_exactly(self, view: memoryview) -> bool:
         """Fill ``view`` from the socket; False at end of stream (the child is gone)."""
@@ -142,23 +145,36 @@ class ProxyFMUInstance(FMUInstance):
         self._check_usable(action, time_ns)
         try:
             self._send(operation, payload)
-            if not self._receive_exactly(memoryview(self._header)):
-                raise self._died(action, time_ns)
-            status, length = HEADER.unpack(self._header)
-            reply = bytearray(length)
-            if length and not self._receive_exactly(memoryview(reply)):
-                raise self._died(action, time_ns)
+            status, reply = self._receive_reply()
         except OSError:
             raise self._died(action, time_ns) from None
-        except FMUError:
-            raise
+        except EOFError:
+            raise self._died(action, time_ns) from None
         except BaseException:  # a signal (Ctrl-C, SIGTERM, a run timeout) while the FMU works: stop it
             self._broken = f"{action} was interrupted"
             self._kill()
             raise
         if status == ERROR:
             raise FMUError(reply.decode("utf-8", errors="replace"))
-        return bytes(reply)
+        return reply
+
+    def _receive_reply(self) -> tuple[int, bytes]:
+        """One reply: (status, payload); most arrive in one read (EOFError: the child is gone)."""
+        count = self._socket.recv_into(self._buffer)
+        while count < HEADER.size:
+            more = self._socket.recv_into(memoryview(self._buffer)[count:])
+            if more == 0:
+                raise EOFError
+            count += more
+        status, length = HEADER.unpack_from(self._buffer)
+        end = HEADER.size + length
+        if count >= end:
+            return status, bytes(self._buffer[HEADER.size:end])
+        reply = bytearray(length)
+        reply[:count - HEADER.size] = self._buffer[HEADER.size:count]
+        if not self._receive_exactly(memoryview(reply)[count - HEADER.size:]):
+            raise EOFError
+        return status, bytes(reply)
 
     def _check_usable(self, action: str, time_ns: int | None) -> None:
         if self._broken is not None:
@@ -370,27 +386,28 @@ class _Server:
         self.instance: FMUInstance | None = None
         self.blocks: dict[int, VariableBlock] = {}
         self.pending_error: str | None = None  # a failed WRITE, reported as the next reply
-        self.header = bytearray(HEADER.size)
 
-    def _receive(self, size: int) -> bytearray | None:
-        buffer = bytearray(size)
-        view = memoryview(buffer)
-        while view:
-            count = self.connection.recv_into(view)
+    def _messages(self):
+        """The parent's messages as ``(operation, payload)``, several per read when they arrive together."""
+        pending = bytearray()
+        buffer = bytearray(REPLY_BUFFER)
+        while True:
+            count = self.connection.recv_into(buffer)
             if count == 0:
-                return None
-            view = view[count:]
-        return buffer
+                return
+            pending += memoryview(buffer)[:count]
+            offset = 0
+            while len(pending) - offset >= HEADER.size:
+                operation, length = HEADER.unpack_from(pending, offset)
+                end = offset + HEADER.size + length
+                if len(pending) < end:
+                    break
+                yield operation, bytes(pending[offset + HEADER.size:end])
+                offset = end
+            del pending[:offset]
 
     def serve(self) -> None:
-        while True:
-            header = self._receive(HEADER.size)
-            if header is None:
-                return
-            operation, length = HEADER.unpack(header)
-            payload = self._receive(length) if length else b""
-            if payload is None:
-                return
+        for operation, payload in self._messages():
             if operation == WRITE:
                 self._write(payload)
                 continue
