@@ -295,3 +295,23 @@ def test_a_run_timeout_must_be_a_positive_number_of_seconds(tmp_path):
                             capture_output=True, text=True, env=child_env(), timeout=120)
     assert result.returncode == 2 and "--run-timeout" in result.stderr
     assert not (tmp_path / "out").exists()
+
+
+def test_the_fmus_process_dies_with_its_parent(built_fmus):
+    code = ("import sys; from cosim.fmi.proxy import ProxyFMUInstance; "
+            f"p = ProxyFMUInstance({str(built_fmus['Vehicle3DOF']['2.0'])!r}); print(p.pid, flush=True); sys.stdin.read()")
+    parent = subprocess.Popen([sys.executable, "-c", code], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+                              env=child_env())
+    try:
+        child_pid = int(parent.stdout.readline())
+        watch = os.pidfd_open(child_pid)
+    finally:
+        parent.kill()
+        parent.wait(timeout=60)
+    import select
+
+    try:
+        ready, _, _ = select.select([watch], [], [], 60)  # readable once the child has ended
+        assert ready, "the FMU's process outlived its parent"
+    finally:
+        os.close(watch)

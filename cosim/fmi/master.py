@@ -70,6 +70,10 @@ Errors
 An FMU failure mid-run raises :class:`~cosim.errors.FMUError` naming the
 instance and the time; the system then refuses to step further. Observers have
 already received every completed master step.
+An FMU added with ``isolation="process"`` (:meth:`System.add_fmu`,
+:mod:`cosim.fmi.proxy`) runs in a child process: a native crash in it is such
+an FMUError too (naming the call and how the process ended), and a call that
+hangs can be ended by a signal.
 
 Example::
 

@@ -16,7 +16,7 @@ holds the real :class:`~cosim.fmi.fmu.FMUInstance`:
   a socket read, where a signal handler runs: the first SIGINT / SIGTERM of
   :mod:`cosim.loop.shutdown` (or a campaign's run timeout) raises there, the
   child is killed, and the run's record is written;
-- the child ignores SIGINT (the parent decides) and dies with the parent
+- the child ignores SIGINT and SIGTERM (the parent decides) and dies with the parent
   (``PR_SET_PDEATHSIG``, and it exits when the socket closes).
 
 Protocol
@@ -471,7 +471,9 @@ class _Server:
 
 
 def _die_with_parent() -> None:
+    """Leave SIGINT / SIGTERM to the parent (a terminal's Ctrl-C reaches the whole group); die with it."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     try:
         import ctypes
 
