@@ -315,3 +315,16 @@ def test_the_fmus_process_dies_with_its_parent(built_fmus):
         assert ready, "the FMU's process outlived its parent"
     finally:
         os.close(watch)
+
+
+def test_cosim_fmu_simulate_of_a_segfaulting_fmu_writes_the_rows_before_and_says_why(faulty_fmu, tmp_path):
+    out = tmp_path / "rows.csv"
+    result = subprocess.run(cosim_command("fmu", "simulate", str(faulty_fmu), "--set", "mode=1", "--set", "fault_time=0.2",
+                                          "--stop-time", "1", "--output-interval", "0.1", "--output-file", str(out)),
+                            capture_output=True, text=True, env=child_env(), timeout=120)
+    assert result.returncode == 1, result.stdout + result.stderr
+    (error,) = result.stderr.splitlines()
+    assert "Faulty-fmi2.fmu" in error and "doStep at t = 0.2 s" in error and "SIGSEGV" in error
+    rows = out.read_text().splitlines()
+    assert rows[0].startswith('"time"') or rows[0].startswith("time")
+    assert len(rows) == 1 + 3  # the header, then t = 0, 0.1, 0.2

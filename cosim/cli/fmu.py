@@ -147,6 +147,24 @@ def info_command(
     typer.echo(text)
 
 
+def simulation_isolation(setting: str, path: Path) -> str:
+    """``--isolation``: ``auto`` runs the project's own built FMUs (``fmus/build``) in process, anything else out.
+
+    Raises
+    ------
+    ConfigError
+        Not one of auto, in_process, process.
+    """
+    from cosim.fmi.build import DEFAULT_OUT_DIR
+
+    if setting not in ("auto", "in_process", "process"):
+        raise ConfigError(f"--isolation: expected auto, in_process or process, got {setting!r}")
+    if setting != "auto":
+        return setting
+    own = path.suffix.lower() == ".fmu" and path.resolve().parent == DEFAULT_OUT_DIR.resolve()
+    return "in_process" if own else "process"
+
+
 @fmu_app.command("simulate", context_settings={"allow_extra_args": True, "ignore_unknown_options": True})
 def simulate_command(
     context: typer.Context,
@@ -165,6 +183,10 @@ def simulate_command(
     method: str = typer.Option("gauss-seidel", "--method", help="Connection order of an SSP: gauss-seidel or jacobi."),
     relative_tolerance: Optional[float] = typer.Option(
         None, "--relative-tolerance", help="For the FMU's internal solver (default: the DefaultExperiment's)."),
+    isolation: str = typer.Option(
+        "auto", "--isolation", metavar="auto|in_process|process",
+        help="Where the FMUs run: in a child process (a crash or hang of the FMU cannot take the command with it), "
+             "in this one, or auto: the project's built FMUs here, any other in a child process."),
 ) -> None:
     """Simulate one FMU or an SSP through the cosim master, like fmpy simulate, and write the rows as CSV.
 
@@ -178,7 +200,7 @@ def simulate_command(
             check_writable_file(output_file, "--output-file")
         values = {**parse_start_values(list(context.args)), **parse_assignments(assignments)}
         options = SimulationOptions(start_time, stop_time, output_interval, values, split_names(output_variables),
-                                    input_file, method, relative_tolerance)
+                                    input_file, method, relative_tolerance, simulation_isolation(isolation, path))
         result = simulate(path, options)
     except PROJECT_ERRORS as error:
         raise fail(error) from None

@@ -88,6 +88,8 @@ class SimulationOptions:
         The master's connection order for an SSP (``gauss-seidel`` or ``jacobi``).
     relative_tolerance : float, optional
         Handed to the FMU for its internal solver (None: the DefaultExperiment's, if any).
+    isolation : str
+        ``in_process`` or ``process`` (every FMU in a child process: :mod:`cosim.fmi.proxy`).
     """
 
     start_time: float | None = None
@@ -98,6 +100,7 @@ class SimulationOptions:
     input_file: Path | None = None
     method: str = GAUSS_SEIDEL
     relative_tolerance: float | None = None
+    isolation: str = "in_process"
 
 
 @dataclass
@@ -273,6 +276,7 @@ def _run(model: _Model, options: SimulationOptions, add) -> SimulationResult:
     signals = read_input_file(options.input_file) if options.input_file is not None else None
     values = _start_values(model, options.start_values)
     with System(FixedStepAlgorithm(interval_ns, options.method)) as system:
+        system.fmu_isolation = options.isolation
         add(system, interval_ns, values)
         inputs = InputSignals(signals, model, system) if signals is not None else None
         recorder = TimeSeriesRecorder(system, [model.qualified[n][0] for n in names])
