@@ -328,3 +328,22 @@ def test_cosim_fmu_simulate_of_a_segfaulting_fmu_writes_the_rows_before_and_says
     rows = out.read_text().splitlines()
     assert rows[0].startswith('"time"') or rows[0].startswith("time")
     assert len(rows) == 1 + 3  # the header, then t = 0, 0.1, 0.2
+
+
+def test_cosim_fmu_simulate_of_a_hanging_fmu_is_ended_by_sigterm_with_the_rows_written(faulty_fmu, tmp_path):
+    out = tmp_path / "rows.csv"
+    process = subprocess.Popen(cosim_command("fmu", "simulate", str(faulty_fmu), "--set", "mode=4", "--set",
+                                             "fault_time=0.2", "--stop-time", "1", "--output-interval", "0.1",
+                                             "--output-file", str(out)),
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=child_env())
+    try:
+        seen = wait_for_line(process.stderr, "Faulty: doStep hangs")
+        assert seen and "doStep hangs" in seen[-1], "".join(seen)
+        process.send_signal(signal.SIGTERM)
+        stdout, stderr = process.communicate(timeout=120)
+    finally:
+        if process.poll() is None:
+            process.kill()
+    assert process.returncode == 130, stdout + stderr
+    assert "interrupted at t = 0.2 s" in stderr
+    assert len(out.read_text().splitlines()) == 1 + 3

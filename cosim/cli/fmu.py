@@ -18,7 +18,8 @@
   a scenario's parameters) as an ``.ssp`` that ``fmpy.ssp`` reads.
 
 Errors print one line (no traceback) and exit with code 2; an FMU that fails
-mid-run exits 1 after the rows recorded so far are written. The FMU and SSP
+mid-run exits 1 after the rows recorded so far are written; SIGINT or SIGTERM
+during ``simulate`` (also in a hanging out-of-process FMU) writes them and exits 130. The FMU and SSP
 machinery (FMPy, lxml, the master) is imported inside the commands:
 ``cosim --help`` imports this module to list them (``python -X importtime``).
 """
@@ -193,26 +194,33 @@ def simulate_command(
     Start values: --start-values NAME VALUE [NAME VALUE ...] (as fmpy simulate takes them) or --set NAME=VALUE.
     """
     from cosim.fmi.simulate import SimulationOptions, simulate, write_csv
+    from cosim.loop.shutdown import EXIT_SIGNAL, Shutdown
     from cosim.results.files import check_writable_file
 
-    try:
-        if output_file is not None:
-            check_writable_file(output_file, "--output-file")
-        values = {**parse_start_values(list(context.args)), **parse_assignments(assignments)}
-        options = SimulationOptions(start_time, stop_time, output_interval, values, split_names(output_variables),
-                                    input_file, method, relative_tolerance, simulation_isolation(isolation, path))
-        result = simulate(path, options)
-    except PROJECT_ERRORS as error:
-        raise fail(error) from None
-    rows, columns = len(result.times_s), len(result.names)
-    if output_file is not None:
-        write_csv(output_file, result)
-        typer.echo(f"wrote {output_file} ({rows} rows, {columns} variables)")
-    else:
-        typer.echo(f"{rows} rows, {columns} variables (no --output-file: nothing written)")
+    # SIGINT and SIGTERM stop the stepping (also a hanging out-of-process FMU); the rows before are written.
+    with Shutdown() as shutdown:
+        try:
+            if output_file is not None:
+                check_writable_file(output_file, "--output-file")
+            values = {**parse_start_values(list(context.args)), **parse_assignments(assignments)}
+            options = SimulationOptions(start_time, stop_time, output_interval, values, split_names(output_variables),
+                                        input_file, method, relative_tolerance, simulation_isolation(isolation, path))
+            result = simulate(path, options)
+        except PROJECT_ERRORS as error:
+            raise fail(error) from None
+        except KeyboardInterrupt:  # before the stepping began (loading, initialization)
+            raise fail("interrupted", EXIT_SIGNAL) from None
+        rows, columns = len(result.times_s), len(result.names)
+        with shutdown.protected():
+            if output_file is not None:
+                write_csv(output_file, result)
+                typer.echo(f"wrote {output_file} ({rows} rows, {columns} variables)")
+            else:
+                typer.echo(f"{rows} rows, {columns} variables (no --output-file: nothing written)")
+        shutdown.data_safe()
     if result.error:
         typer.echo(f"error: the run stopped at t = {result.times_s[-1]:.9g} s: {result.error}", err=True)
-        raise typer.Exit(code=1)
+        raise typer.Exit(code=EXIT_SIGNAL if result.interrupted else 1)
 
 
 @fmu_app.command("export-ssp")

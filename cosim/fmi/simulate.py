@@ -116,13 +116,16 @@ class SimulationResult:
     columns : dict
         Name -> values over the rows (see :meth:`cosim.fmi.master.TimeSeriesRecorder.columns`).
     error : str, optional
-        Why the run stopped early (an FMU error), None if it completed.
+        Why the run stopped early (an FMU error, or an interruption), None if it completed.
+    interrupted : bool
+        Ctrl-C (KeyboardInterrupt) stopped the run; the rows are the ones before it.
     """
 
     names: list[str]
     times_s: np.ndarray
     columns: dict[str, Any]
     error: str | None = None
+    interrupted: bool = False
 
 
 @dataclass(frozen=True)
@@ -285,10 +288,14 @@ def _run(model: _Model, options: SimulationOptions, add) -> SimulationResult:
                      tolerance)
         recorder.sample_now(system)
         system.add_observer(recorder)
-        error = _step(system, model, inputs, start_ns, stop_ns, interval_ns)
+        interrupted = False
+        try:
+            error = _step(system, model, inputs, start_ns, stop_ns, interval_ns)
+        except KeyboardInterrupt:  # (also inside an out-of-process FMU's call: cosim.fmi.proxy)
+            error, interrupted = f"interrupted at t = {to_s(system.time_ns):.9g} s", True
         columns = recorder.columns()
         return SimulationResult(names, np.asarray(recorder.times_ns, dtype=float) / 1e9,
-                                {n: columns[model.qualified[n][0]] for n in names}, error)
+                                {n: columns[model.qualified[n][0]] for n in names}, error, interrupted)
 
 
 def _step(system: System, model: _Model, inputs, start_ns: int, stop_ns: int, interval_ns: int) -> str | None:
