@@ -347,3 +347,20 @@ def test_cosim_fmu_simulate_of_a_hanging_fmu_is_ended_by_sigterm_with_the_rows_w
     assert process.returncode == 130, stdout + stderr
     assert "interrupted at t = 0.2 s" in stderr
     assert len(out.read_text().splitlines()) == 1 + 3
+
+
+def test_a_campaign_case_whose_plant_segfaults_fails_alone_with_the_reason(faulty_fmu, tmp_path):
+    from cosim.campaign.runner import run_campaign
+    from cosim.campaign.spec import campaign_from_dict
+
+    overrides = {key: yaml_value(value) for key, value in (item.split("=", 1) for item in faulty_plant(faulty_fmu, 1, 0.2))}
+    spec = {"name": "crash", "base": "docking", "figures": False,
+            "set": {"duration_s": 0.5, "controller.N": 5, "controller.L": 2, "controller.backend": "ipopt", **overrides},
+            "cases": [{"plant.parameters": {"mode": 1, "fault_time": 0.2}}, {"plant.parameters": {"mode": 0}}]}
+    result = run_campaign(campaign_from_dict(spec), tmp_path / "out", jobs=2)
+    assert (result.ran, result.failed) == (2, 1)
+    table = pq.read_table(tmp_path / "out" / "runs.parquet").to_pydict()
+    by_case = dict(zip(table["case"], zip(table["status"], table["error"])))
+    assert by_case[1] == ("ok", None)
+    status, error = by_case[0]
+    assert status == "failed" and "SIGSEGV" in error and "doStep" in error and "WorkerLost" not in error
