@@ -146,9 +146,7 @@ class ProxyFMUInstance(FMUInstance):
         try:
             self._send(operation, payload)
             status, reply = self._receive_reply()
-        except OSError:
-            raise self._died(action, time_ns) from None
-        except EOFError:
+        except (OSError, EOFError):  # the child is gone
             raise self._died(action, time_ns) from None
         except BaseException:  # a signal (Ctrl-C, SIGTERM, a run timeout) while the FMU works: stop it
             self._broken = f"{action} was interrupted"
@@ -229,6 +227,10 @@ class ProxyFMUInstance(FMUInstance):
             self._send(WRITE, prefix + pack_values(block))
         except OSError:
             raise self._died(action, self._time_ns) from None
+        except BaseException:  # a signal mid-message: the stream is no longer in step
+            self._broken = f"{action} was interrupted"
+            self._kill()
+            raise
 
     def read(self, block: VariableBlock):
         """Fill ``block.values`` from the FMU and return it (no copy)."""
