@@ -364,3 +364,22 @@ def test_a_campaign_case_whose_plant_segfaults_fails_alone_with_the_reason(fault
     assert by_case[1] == ("ok", None)
     status, error = by_case[0]
     assert status == "failed" and "SIGSEGV" in error and "doStep" in error and "WorkerLost" not in error
+
+
+def test_a_stop_check_ends_a_hanging_call_where_signals_only_set_a_flag(faulty_fmu):
+    from cosim.fmi.proxy import set_stop_check
+
+    remote = ProxyFMUInstance(faulty_fmu, "v1.vehicle")
+    previous = None
+    try:
+        remote.set_parameters({"mode": 4, "fault_time": 0.0})
+        remote.setup(0)
+        previous = set_stop_check(lambda: True)  # (as a flag set by a signal handler; asked while a call waits)
+        with pytest.raises(FMUError, match=r"'v1.vehicle'.*doStep at t = 0 s stopped: a stop was asked for"):
+            remote.do_step(0, to_ns(0.05))
+        assert remote._process.poll() is not None  # the hung child is gone
+        with pytest.raises(FMUError, match="refused: the FMU's process was stopped"):
+            remote.do_step(0, to_ns(0.05))
+    finally:
+        set_stop_check(previous)
+        remote.close()

@@ -15,7 +15,8 @@ holds the real :class:`~cosim.fmi.fmu.FMUInstance`:
 - a call that never returns (a hanging ``doStep``) leaves the parent waiting in
   a socket read, where a signal handler runs: the first SIGINT / SIGTERM of
   :mod:`cosim.loop.shutdown` (or a campaign's run timeout) raises there, the
-  child is killed, and the run's record is written;
+  child is killed, and the run's record is written; a process whose handlers
+  only set a flag registers it with :func:`set_stop_check`;
 - the child ignores SIGINT and SIGTERM (the parent decides) and dies with the parent
   (``PR_SET_PDEATHSIG``, and it exits when the socket closes).
 
@@ -38,12 +39,14 @@ from __future__ import annotations
 
 import os
 import pickle
+import select
 import signal
 import socket
 import struct
 import subprocess
 import sys
 from pathlib import Path
+from collections.abc import Callable
 from typing import Any
 
 from cosim.clock import to_s
@@ -62,9 +65,32 @@ OK, ERROR = 0, 1
 REPLY_BUFFER = 1 << 16
 #: How long closing waits for the child to free the instance before it is killed [s].
 CLOSE_TIMEOUT_S = 5.0
+#: How often a wait for the child asks the stop check (:func:`set_stop_check`) [s].
+STOP_POLL_S = 0.1
 #: Isolation modes of an FMU instance (``System.add_fmu``).
 IN_PROCESS, PROCESS = "in_process", "process"
 ISOLATIONS = (IN_PROCESS, PROCESS)
+
+
+_stop_check: Callable[[], bool] | None = None
+
+
+def set_stop_check(check: Callable[[], bool] | None) -> Callable[[], bool] | None:
+    """Make every wait for an FMU's process also end when ``check()`` says so; returns the previous check.
+
+    For a process whose signal handlers only set a flag (the HIL emulators'):
+    a signal handler that raises needs none. While a call waits, ``check`` is
+    asked every :data:`STOP_POLL_S`; once it is true, the child is killed and
+    the call raises :class:`~cosim.errors.FMUError` (``... stopped: a stop was
+    asked for while the FMU was in doStep``). A call that answers is never cut.
+    """
+    global _stop_check
+    previous, _stop_check = _stop_check, check
+    return previous
+
+
+class _StopAsked(Exception):
+    """The stop check said stop while a call was waiting for the child."""
 
 
 class ProxyFMUInstance(FMUInstance):
@@ -148,6 +174,11 @@ class ProxyFMUInstance(FMUInstance):
             status, reply = self._receive_reply()
         except (OSError, EOFError):  # the child is gone
             raise self._died(action, time_ns) from None
+        except _StopAsked:
+            self._broken = f"a stop was asked for during {action}"
+            self._kill()
+            raise FMUError(f"{self._owner()}: {action}{_when(time_ns)} stopped: a stop was asked for while the FMU "
+                           "was in the call (its process was killed)") from None
         except BaseException:  # a signal (Ctrl-C, SIGTERM, a run timeout) while the FMU works: stop it
             self._broken = f"{action} was interrupted"
             self._kill()
@@ -158,6 +189,11 @@ class ProxyFMUInstance(FMUInstance):
 
     def _receive_reply(self) -> tuple[int, bytes]:
         """One reply: (status, payload); most arrive in one read (EOFError: the child is gone)."""
+        check = _stop_check
+        if check is not None:
+            while not select.select([self._socket], [], [], STOP_POLL_S)[0]:
+                if check():
+                    raise _StopAsked
         count = self._socket.recv_into(self._buffer)
         while count < HEADER.size:
             more = self._socket.recv_into(memoryview(self._buffer)[count:])
@@ -504,4 +540,4 @@ if __name__ == "__main__":
 
 
 __all__ = ["IN_PROCESS", "ISOLATIONS", "PROCESS", "ProxyFMUInstance", "check_loads", "describe_exit",
-           "open_instance"]
+           "open_instance", "set_stop_check"]

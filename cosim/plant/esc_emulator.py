@@ -44,6 +44,7 @@ from cosim.actuation.buses import shutdown_all, vehicle_buses
 from cosim.actuation.esc import EscNodeOptions, open_esc_slaves
 from cosim.clock import to_ns
 from cosim.config.scenario import ScenarioConfig
+from cosim.fmi.proxy import set_stop_check
 from cosim.plant.fmu_plant import ThrusterPlant
 from links.dronecan.bus import CanBusConfig
 from links.mavlink.endpoint import MavlinkEndpoint
@@ -113,6 +114,20 @@ def run_emulator(cfg: ScenarioConfig, fmu_paths: dict, bus: CanBusConfig, option
 
 def run_in_real_time(plant: ThrusterPlant, step_s: float, duration_s: float | None, tick: Callable[[int], None],
                      should_stop: Callable[[], bool], log: Callable[[str], None], who: str) -> dict:
+    """:func:`_run_in_real_time`, with ``should_stop`` also ending a wait for an out-of-process FMU.
+
+    The stop handlers only set a flag, so a plant FMU that hangs in a child
+    process (:mod:`cosim.fmi.proxy`) is killed once the flag is up.
+    """
+    previous = set_stop_check(should_stop)
+    try:
+        return _run_in_real_time(plant, step_s, duration_s, tick, should_stop, log, who)
+    finally:
+        set_stop_check(previous)
+
+
+def _run_in_real_time(plant: ThrusterPlant, step_s: float, duration_s: float | None, tick: Callable[[int], None],
+                      should_stop: Callable[[], bool], log: Callable[[str], None], who: str) -> dict:
     """Step ``plant`` against the wall clock in ``step_s`` steps, calling ``tick(t_ns)`` before each step.
 
     The one real-time loop of the emulators (``cosim esc-emulator``,
