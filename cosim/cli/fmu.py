@@ -2,8 +2,11 @@
 
 - ``build``: compile every FMU of ``fmus/`` in FMI 2.0 and 3.0 (skips the ones
   that are up to date).
-- ``validate``: :func:`fmpy.validation.validate_fmu` on each FMU; prints every
-  problem and exits 1 if there is any.
+- ``validate``: :func:`fmpy.validation.validate_fmu` on each FMU, then loads
+  and instantiates it in a child process (:func:`cosim.fmi.proxy.check_loads`:
+  a binary that crashes at load, e.g. a truncated ``.so`` that dies of SIGBUS,
+  is a problem, not the end of the command); prints every problem and exits 1
+  if there is any.
 - ``info``: what an FMU (or an SSP) holds, like ``fmpy info``.
 - ``simulate``: steps ONE FMU, or an SSP system, through the project's master
   (:class:`cosim.fmi.master.System`) with ``fmpy simulate``'s options and
@@ -15,7 +18,8 @@
   a scenario's parameters) as an ``.ssp`` that ``fmpy.ssp`` reads.
 
 Errors print one line (no traceback) and exit with code 2; an FMU that fails
-mid-run exits 1 after the rows recorded so far are written. The FMU and SSP
+mid-run exits 1 after the rows recorded so far are written; SIGINT or SIGTERM
+during ``simulate`` (also in a hanging out-of-process FMU) writes them and exits 130. The FMU and SSP
 machinery (FMPy, lxml, the master) is imported inside the commands:
 ``cosim --help`` imports this module to list them (``python -X importtime``).
 """
@@ -99,11 +103,12 @@ def build_command(
 def validate_command(
     fmus: list[Path] = typer.Argument(None, help="FMU files (default: every .fmu in fmus/build)."),
 ) -> None:
-    """Validate FMUs with FMPy; print every problem; exit 1 if there is any."""
+    """Validate FMUs with FMPy and load each in a child process; print every problem; exit 1 if there is any."""
     from fmpy.validation import validate_fmu
 
     from cosim.fmi.build import DEFAULT_OUT_DIR
     from cosim.fmi.fmu import archive_members
+    from cosim.fmi.proxy import check_loads
 
     try:
         if not fmus:
@@ -117,6 +122,9 @@ def validate_command(
     total = 0
     for path in fmus:
         problems = validate_fmu(str(path))
+        if not problems:  # (a model description FMPy refuses is not worth loading)
+            loading = check_loads(path)
+            problems = [loading] if loading else []
         total += len(problems)
         typer.echo(f"{path}: {'OK' if not problems else f'{len(problems)} problem(s)'}")
         for problem in problems:
@@ -140,6 +148,24 @@ def info_command(
     typer.echo(text)
 
 
+def simulation_isolation(setting: str, path: Path) -> str:
+    """``--isolation``: ``auto`` runs the project's own built FMUs (``fmus/build``) in process, anything else out.
+
+    Raises
+    ------
+    ConfigError
+        Not one of auto, in_process, process.
+    """
+    from cosim.fmi.build import DEFAULT_OUT_DIR
+
+    if setting not in ("auto", "in_process", "process"):
+        raise ConfigError(f"--isolation: expected auto, in_process or process, got {setting!r}")
+    if setting != "auto":
+        return setting
+    own = path.suffix.lower() == ".fmu" and path.resolve().parent == DEFAULT_OUT_DIR.resolve()
+    return "in_process" if own else "process"
+
+
 @fmu_app.command("simulate", context_settings={"allow_extra_args": True, "ignore_unknown_options": True})
 def simulate_command(
     context: typer.Context,
@@ -158,32 +184,43 @@ def simulate_command(
     method: str = typer.Option("gauss-seidel", "--method", help="Connection order of an SSP: gauss-seidel or jacobi."),
     relative_tolerance: Optional[float] = typer.Option(
         None, "--relative-tolerance", help="For the FMU's internal solver (default: the DefaultExperiment's)."),
+    isolation: str = typer.Option(
+        "auto", "--isolation", metavar="auto|in_process|process",
+        help="Where the FMUs run: in a child process (a crash or hang of the FMU cannot take the command with it), "
+             "in this one, or auto: the project's built FMUs here, any other in a child process."),
 ) -> None:
     """Simulate one FMU or an SSP through the cosim master, like fmpy simulate, and write the rows as CSV.
 
     Start values: --start-values NAME VALUE [NAME VALUE ...] (as fmpy simulate takes them) or --set NAME=VALUE.
     """
     from cosim.fmi.simulate import SimulationOptions, simulate, write_csv
+    from cosim.loop.shutdown import EXIT_SIGNAL, Shutdown
     from cosim.results.files import check_writable_file
 
-    try:
-        if output_file is not None:
-            check_writable_file(output_file, "--output-file")
-        values = {**parse_start_values(list(context.args)), **parse_assignments(assignments)}
-        options = SimulationOptions(start_time, stop_time, output_interval, values, split_names(output_variables),
-                                    input_file, method, relative_tolerance)
-        result = simulate(path, options)
-    except PROJECT_ERRORS as error:
-        raise fail(error) from None
-    rows, columns = len(result.times_s), len(result.names)
-    if output_file is not None:
-        write_csv(output_file, result)
-        typer.echo(f"wrote {output_file} ({rows} rows, {columns} variables)")
-    else:
-        typer.echo(f"{rows} rows, {columns} variables (no --output-file: nothing written)")
+    # SIGINT and SIGTERM stop the stepping (also a hanging out-of-process FMU); the rows before are written.
+    with Shutdown() as shutdown:
+        try:
+            if output_file is not None:
+                check_writable_file(output_file, "--output-file")
+            values = {**parse_start_values(list(context.args)), **parse_assignments(assignments)}
+            options = SimulationOptions(start_time, stop_time, output_interval, values, split_names(output_variables),
+                                        input_file, method, relative_tolerance, simulation_isolation(isolation, path))
+            result = simulate(path, options)
+        except PROJECT_ERRORS as error:
+            raise fail(error) from None
+        except KeyboardInterrupt:  # before the stepping began (loading, initialization)
+            raise fail("interrupted", EXIT_SIGNAL) from None
+        rows, columns = len(result.times_s), len(result.names)
+        with shutdown.protected():
+            if output_file is not None:
+                write_csv(output_file, result)
+                typer.echo(f"wrote {output_file} ({rows} rows, {columns} variables)")
+            else:
+                typer.echo(f"{rows} rows, {columns} variables (no --output-file: nothing written)")
+        shutdown.data_safe()
     if result.error:
         typer.echo(f"error: the run stopped at t = {result.times_s[-1]:.9g} s: {result.error}", err=True)
-        raise typer.Exit(code=1)
+        raise typer.Exit(code=EXIT_SIGNAL if result.interrupted else 1)
 
 
 @fmu_app.command("export-ssp")

@@ -97,14 +97,22 @@ def run_scenario(cfg: ScenarioConfig, out_dir: Path, fmu_paths: dict, progress=N
     if observers:
         extra["telemetry_failures"] = observers[0].failures
     with shutdown.protected():
-        metrics, events = write_run_records(RunRecords(cfg, out_dir, loop, run_status(outcome), outcome.error),
-                                            extra, tags, session_start)
+        status, error = run_status(outcome), outcome.error
+        if outcome.interrupted and tags is not None and tags.timeout_s is not None and shutdown.first_signal == "SIGALRM":
+            status, error = "timeout", timeout_message(tags.timeout_s, error)
+        metrics, events = write_run_records(RunRecords(cfg, out_dir, loop, status, error), extra, tags, session_start)
     shutdown.data_safe()
     if figures and loop.recorder.rows:
         node_names = {i: n for n, i in cfg.vehicle_ids().items()}
         run_figures(loop.recorder.arrays(), loop.controller.problem, out_dir / "figures", cfg.metrics.dock_radius_m,
                     events, node_names)
     return metrics
+
+
+def timeout_message(timeout_s: float, error: str | None) -> str:
+    """The error text of a run its timeout stopped (where it was, when the loop knew)."""
+    where = f" ({error})" if error else ""
+    return f"run timeout: stopped after {timeout_s:g} s{where}"
 
 
 def run_status(outcome: LoopOutcome) -> str:
@@ -119,11 +127,13 @@ class RunTags:
     ``metrics``: fields added to ``metrics.json`` (e.g. ``{"campaign": {"case": 3, "values": ...}}``);
     ``columns``: constant columns added to every row of ``timeseries.parquet`` (the case's identity
     and swept values, so one query over every run's table can group by them). A column whose name
-    is already recorded is prefixed ``param.``.
+    is already recorded is prefixed ``param.``. ``timeout_s``: the case's run timeout; a run its
+    timer (SIGALRM through the run's :class:`~cosim.loop.shutdown.Shutdown`) stopped is ``timeout``.
     """
 
     metrics: dict = field(default_factory=dict)
     columns: dict = field(default_factory=dict)
+    timeout_s: float | None = None
 
 
 @dataclass(frozen=True)
