@@ -4,12 +4,16 @@ An extracted FMU or SSP, and a campaign run's working folder, live in a
 :class:`ScratchFolder` under the system temp folder. Closing it (or dropping
 the last reference) deletes it. A process killed with SIGKILL (a campaign
 worker stopped by Dask, the OOM killer) deletes nothing, so each folder holds
-an exclusive ``flock`` on a lock file inside it for its owner's lifetime; the
-kernel drops the lock when the owner dies, whatever killed it. The first
-scratch folder a process makes sweeps the temp folder and deletes every
-``cosim-*`` folder of this user whose lock it can take: its owner is gone.
-The lock, not a process id, decides, so a folder of a live process in another
-PID namespace sharing ``/tmp`` is never taken for an orphan. (libcosim keeps
+an exclusive lock (:class:`cosim.ownership.ExclusiveLock`) on a lock file inside
+it for its owner's lifetime; the kernel drops the lock when the owner dies,
+whatever killed it. Each folder is also marked as the project's own
+(:data:`MARKER`, written before the lock is taken). The first scratch folder a
+process makes sweeps the temp folder and deletes only the ``cosim-*`` folders
+of this user that carry that marker and whose lock it can take: their owner is
+gone. A folder without the marker (a user's ``cosim-notes``) is never touched,
+however old; a name prefix or a lock file name proves nothing. The lock, not a
+process id, decides, so a folder of a live process in another PID namespace
+sharing ``/tmp`` is never taken for an orphan. (libcosim keeps
 its extracted FMUs in a file cache for the same reason; a cache would keep
 one copy per FMU, but an FMU may write into its own folder, so each instance
 keeps a private one, as FMPy does.)
@@ -17,19 +21,19 @@ keeps a private one, as FMPy does.)
 
 from __future__ import annotations
 
-import fcntl
 import os
 import shutil
 import tempfile
-import time
 import weakref
 from pathlib import Path
 
+from cosim.ownership import ExclusiveLock, is_locked_elsewhere, read_marker, write_marker
+
 PREFIX = "cosim-"
 LOCK_NAME = ".cosim-owner.lock"
-#: A ``cosim-*`` folder with no lock file (made by an older version, or caught
-#: between its creation and its lock) is left alone until it is this old.
-UNLOCKED_GRACE_S = 3600.0
+#: The file marking a scratch folder as made by this project (:func:`cosim.ownership.write_marker`).
+MARKER = ".cosim-scratch"
+MARKER_KIND = "scratch"
 
 _swept = False
 
@@ -46,8 +50,8 @@ class ScratchFolder:
     def __init__(self, kind: str) -> None:
         sweep_orphans_once()
         self.path = Path(tempfile.mkdtemp(prefix=f"{PREFIX}{kind}-"))
-        lock = os.open(self.path / LOCK_NAME, os.O_CREAT | os.O_RDWR, 0o600)
-        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)  # a new file: nobody else holds it
+        lock = ExclusiveLock(self.path / LOCK_NAME, f"{self.path}: held by another process").acquire()  # new: free
+        write_marker(self.path / MARKER, MARKER_KIND, what=kind)
         self._finalizer = weakref.finalize(self, _remove, str(self.path), lock)
 
     def close(self) -> None:
@@ -61,9 +65,9 @@ class ScratchFolder:
         self.close()
 
 
-def _remove(path: str, lock: int) -> None:
+def _remove(path: str, lock: ExclusiveLock) -> None:
     shutil.rmtree(path, ignore_errors=True)
-    os.close(lock)
+    lock.release()
 
 
 def sweep_orphans_once() -> None:
@@ -75,7 +79,7 @@ def sweep_orphans_once() -> None:
 
 
 def sweep_orphans(root: Path) -> list[Path]:
-    """Delete the ``cosim-*`` folders under ``root`` that this user owns and no live process holds.
+    """Delete the marked ``cosim-*`` scratch folders under ``root`` that this user owns and no live process holds.
 
     Returns
     -------
@@ -95,19 +99,13 @@ def sweep_orphans(root: Path) -> list[Path]:
 
 
 def _is_orphan(folder: Path) -> bool:
+    """A scratch folder of this user, marked as ours, whose owner's lock is free."""
     try:
         if folder.is_symlink() or not folder.is_dir() or folder.stat().st_uid != os.getuid():
             return False
-        lock_path = folder / LOCK_NAME
-        if not lock_path.exists():
-            return time.time() - folder.stat().st_mtime > UNLOCKED_GRACE_S
-        lock = os.open(lock_path, os.O_RDWR)
     except OSError:
         return False
-    try:
-        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError:
-        return False  # held: its owner is alive
-    finally:
-        os.close(lock)  # (closing drops a lock just taken; the folder is deleted next)
-    return True
+    marker = read_marker(folder / MARKER, (MARKER_KIND,))
+    if marker is None or marker.get("uid") != os.getuid():
+        return False
+    return is_locked_elsewhere(folder / LOCK_NAME) is False

@@ -29,10 +29,14 @@ import pyarrow.parquet as pq
 
 from cosim.campaign.spec import Campaign, Case
 from cosim.errors import ConfigError
+from cosim.ownership import write_marker
 from cosim.results.files import (
     LOCK_FILE,
+    RUN_MARKER,
     apply_umask,
     clear_run_folder,
+    mark_run_folder,
+    run_folder_marker,
 )
 from cosim.results.tables import write_parquet_atomic
 
@@ -126,6 +130,8 @@ def commit_run(out_dir: Path, run_id: str, files: dict[str, bytes]) -> dict:
     staging_root.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f"{run_id}-", dir=staging_root))
     try:
+        # the marker first: a staging folder a kill left behind is still known as ours
+        write_marker(staging / RUN_MARKER, "run", run_id=run_id, files=sorted(files))
         for rel, data in files.items():
             target = staging / rel
             target.parent.mkdir(parents=True, exist_ok=True)
@@ -149,34 +155,49 @@ def write_runs_table(out_dir: Path, rows: dict[int, dict]) -> Path:
 def prepare_out_dir(campaign: Campaign, out_dir: Path, resume: bool, overwrite: bool = False) -> None:
     """Check ``out_dir`` against the campaign: fresh (or cleared with ``overwrite``), or the same campaign to resume.
 
+    A folder is continued (``resume``) or cleared (``overwrite``) only if it
+    carries this project's campaign marker (:data:`~cosim.results.files.RUN_MARKER`);
+    a fresh campaign needs an empty folder. On return the folder is marked.
     Call it holding the folder's :class:`~cosim.results.files.FolderLock`.
     """
     out_dir = Path(out_dir)
     manifest = out_dir / MANIFEST
+    content = [p for p in out_dir.iterdir() if p.name not in (LOCK_FILE, RUN_MARKER)]
     if overwrite:
         if resume:
             raise ConfigError("--overwrite and --resume exclude each other: one clears the folder, the other continues it")
         clear_run_folder(out_dir)
+    elif content:
+        _check_resumable(campaign, out_dir, resume, manifest)
         return
-    if manifest.is_file():
-        if not resume:
+    mark_run_folder(out_dir, "campaign", name=campaign.name)
+
+
+def _check_resumable(campaign: Campaign, out_dir: Path, resume: bool, manifest: Path) -> None:
+    """A non-empty ``out_dir``: refused unless ``resume`` and it is this campaign's marked folder."""
+    if not resume:
+        if manifest.is_file():
             raise ConfigError(f"{out_dir}: already holds a campaign ({MANIFEST}); pass --resume to continue it, "
                               "--overwrite to start again, or choose another --out")
-        try:
-            old = json.loads(manifest.read_text())
-        except json.JSONDecodeError as exc:
-            raise ConfigError(f"{manifest}: unreadable manifest: {exc}") from None
-        old_ids = [c["run_id"] for c in old.get("cases", [])]
-        new_ids = [c.run_id for c in campaign.cases]
-        if old_ids != new_ids:
-            raise ConfigError(
-                f"{out_dir}: holds campaign {old.get('name')!r} with other cases "
-                f"({len(set(old_ids) - set(new_ids))} not in this campaign, {len(set(new_ids) - set(old_ids))} new); "
-                "resume it with the same campaign file, or choose another --out")
-    elif (out_dir / "runs").is_dir() and any((out_dir / "runs").iterdir()) and not resume:
-        raise ConfigError(f"{out_dir}: has a runs/ folder but no {MANIFEST}; choose another --out")
-    elif not resume and any(p.name != LOCK_FILE for p in out_dir.iterdir()):
         raise ConfigError(f"{out_dir}: not empty and not a campaign folder; choose another --out")
+    if run_folder_marker(out_dir, ("campaign",)) is None:
+        raise ConfigError(f"--resume {out_dir}: not a campaign folder of dock-cosim (no {RUN_MARKER} campaign "
+                          "marker); refusing to continue in it; choose another --out")
+    if not manifest.is_file():
+        return  # (killed before its manifest was written: start it again in place)
+    try:
+        old = json.loads(manifest.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{manifest}: unreadable manifest: {exc}") from None
+    if not isinstance(old, dict) or not isinstance(old.get("cases", []), list):
+        raise ConfigError(f"{manifest}: not a campaign manifest")
+    old_ids = [c.get("run_id") if isinstance(c, dict) else None for c in old.get("cases", [])]
+    new_ids = [c.run_id for c in campaign.cases]
+    if old_ids != new_ids:
+        raise ConfigError(
+            f"{out_dir}: holds campaign {old.get('name')!r} with other cases "
+            f"({len(set(old_ids) - set(new_ids))} not in this campaign, {len(set(new_ids) - set(old_ids))} new); "
+            "resume it with the same campaign file, or choose another --out")
 
 
 def timeseries_dataset(out_dir: Path):

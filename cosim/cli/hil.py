@@ -65,7 +65,7 @@ def hil_command(
                   f"(backend {cfg.controller.backend}, N={cfg.controller.N}), {cfg.duration_s:g} s on {escape(where)} "
                   f"(instance {k}) -> {out_dir}", highlight=False)
     try:
-        with claim, OutputFolder(out_dir, overwrite):
+        with claim, OutputFolder(out_dir, overwrite, kind="hil", run_id=cfg.run_id()):
             metrics = run_hil(hil, cfg, out_dir, fmus, echo=lambda text: console.print(escape(text), highlight=False),
                               instance=k)
     except Interrupted as exc:

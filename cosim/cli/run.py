@@ -107,7 +107,7 @@ def run_command(
             cfg = load_scenario(scenario, set_, duration)
             fmus = locate_fmus(cfg.plant.fmi_version)
             out_dir = out or Path("results") / f"{cfg.name}-{cfg.run_id()}"
-            with OutputFolder(out_dir, overwrite):
+            with OutputFolder(out_dir, overwrite, kind="run", run_id=cfg.run_id()):
                 console.print(f"scenario [bold]{cfg.name}[/bold] ({cfg.controller.mode}, backend {cfg.controller.backend}), "
                               f"run id {cfg.run_id()} -> {out_dir}")
                 metrics = _run_with_progress(cfg, out_dir, fmus, not no_figures, shutdown)
