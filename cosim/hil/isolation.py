@@ -3,9 +3,11 @@
 A run's shared resources (:func:`shared_resources`: a ``udp_multicast``
 group and port, a real CAN interface, the UDP port the vehicle state comes
 back on) are claimed machine-wide before anything is opened
-(:class:`ResourceClaim`: one ``flock`` file per resource under the temp
-directory, released by the kernel when the run's process dies). A run that
-would share one is refused with a message naming it and the process holding it.
+(:class:`ResourceClaim`: one :class:`cosim.ownership.MachineClaim` per resource,
+an abstract UNIX socket whose name derives from the resource, so every process
+of the machine sees it whoever runs it and whatever ``$TMPDIR`` says; the
+kernel frees it when the run's process dies). A run that would share one is
+refused with a message naming it and the process holding it.
 
 ``cosim hil --instance K`` moves a run to its own resources
 (:func:`at_instance`): the multicast port + K, the state port + K, and on a
@@ -15,15 +17,10 @@ takes the first K whose resources are free, and the run logs which.
 
 from __future__ import annotations
 
-import fcntl
-import os
-import re
-import tempfile
-from pathlib import Path
-
 from cosim.config.hil import HilSettings
 from cosim.config.scenario import ScenarioConfig
 from cosim.errors import ConfigError
+from cosim.ownership import LockHeld, MachineClaim, holder_pid
 
 #: python-can's default port of the ``udp_multicast`` interface.
 UDP_MULTICAST_PORT = 43113
@@ -31,7 +28,6 @@ UDP_MULTICAST_PORT = 43113
 NODE_ID_STRIDE = 16
 #: ``--instance auto`` tries instances 0 .. AUTO_INSTANCES - 1.
 AUTO_INSTANCES = 50
-LOCK_DIR = Path(tempfile.gettempdir()) / "dock-cosim-locks"
 
 
 def shared_resources(hil: HilSettings, cfg: ScenarioConfig) -> list[str]:
@@ -77,39 +73,30 @@ class ResourceClaim:
 
     def __init__(self, resources: list[str]) -> None:
         self.resources = resources
-        self._fds: list[int] = []
-
-    @staticmethod
-    def _path(resource: str) -> Path:
-        return LOCK_DIR / (re.sub(r"[^A-Za-z0-9.+-]+", "_", resource) + ".lock")
+        self._claims: list[MachineClaim] = []
 
     def acquire(self) -> None:
         """Claim every resource, or none (a ConfigError names the one held elsewhere)."""
-        if self._fds:
+        if self._claims:
             return
-        LOCK_DIR.mkdir(parents=True, exist_ok=True)
         try:
             for resource in self.resources:
-                fd = os.open(self._path(resource), os.O_RDWR | os.O_CREAT, 0o666)
+                claim = MachineClaim(f"hil {resource}")
                 try:
-                    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-                except BlockingIOError:
-                    holder = os.read(fd, 32).decode(errors="replace").strip() or "?"
-                    os.close(fd)
+                    claim.acquire()
+                except LockHeld:
+                    holder = holder_pid(claim.resource) or "?"
                     raise ConfigError(f"{resource} is in use by another run (pid {holder}); "
                                       "pass --instance K (or --instance auto) to run beside it") from None
-                os.ftruncate(fd, 0)
-                os.write(fd, str(os.getpid()).encode())
-                self._fds.append(fd)
+                self._claims.append(claim)
         except BaseException:
             self.release()
             raise
 
     def release(self) -> None:
-        for fd in self._fds:
-            fcntl.flock(fd, fcntl.LOCK_UN)
-            os.close(fd)
-        self._fds = []
+        for claim in self._claims:
+            claim.release()
+        self._claims = []
 
     def __enter__(self) -> ResourceClaim:
         self.acquire()
