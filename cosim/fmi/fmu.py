@@ -109,6 +109,43 @@ _KEPT_MESSAGES = 20
 #: What reading a damaged zip archive raises (zipfile checks every member's CRC as it reads it).
 CORRUPT_ARCHIVE = (zipfile.BadZipFile, zlib.error, EOFError)
 
+#: Zip-bomb limits, checked on the declared sizes of every member before anything is read or
+#: extracted (``zipfile`` never inflates a member past its declared size, so they bound the disk used).
+MAX_MEMBER_BYTES = 2**30
+#: The whole archive, extracted.
+MAX_ARCHIVE_BYTES = 4 * 2**30
+MAX_MEMBERS = 20_000
+#: Uncompressed / compressed size of one member above :data:`RATIO_CHECK_BYTES` (deflate reaches ~1000;
+#: shared libraries and XML compress 3 to 20 times).
+MAX_COMPRESSION_RATIO = 200
+RATIO_CHECK_BYTES = 2**20
+
+
+def check_archive_limits(archive: zipfile.ZipFile, path: Path, kind: str, error: type[Exception]) -> None:
+    """Refuse a zip bomb: a member too large, too compressed, or too many or too large members in all.
+
+    Raises
+    ------
+    error
+        Naming the archive, the member and the limit it passes.
+    """
+    members = archive.infolist()
+    if len(members) > MAX_MEMBERS:
+        raise error(f"{path}: {kind} archive has {len(members)} members, more than the limit of {MAX_MEMBERS}")
+    total = 0
+    for info in members:
+        size = info.file_size
+        if size > MAX_MEMBER_BYTES:
+            raise error(f"{path}: {kind} member {info.filename!r} would extract to {size} bytes, "
+                        f"more than the limit of {MAX_MEMBER_BYTES} bytes per member (a zip bomb?); not extracted")
+        if size > RATIO_CHECK_BYTES and size > MAX_COMPRESSION_RATIO * max(info.compress_size, 1):
+            raise error(f"{path}: {kind} member {info.filename!r} is compressed {size / max(info.compress_size, 1):.0f} "
+                        f"to 1, more than the limit of {MAX_COMPRESSION_RATIO} to 1 (a zip bomb?); not extracted")
+        total += size
+        if total > MAX_ARCHIVE_BYTES:
+            raise error(f"{path}: {kind} archive would extract to more than {MAX_ARCHIVE_BYTES} bytes "
+                        f"(the limit; passed at member {info.filename!r}); not extracted")
+
 
 def archive_members(path: Path, kind: str, error: type[Exception]) -> set[str]:
     """The member names of a zip archive (an FMU or an SSP) after checking it exists and is a zip.
@@ -127,13 +164,22 @@ def archive_members(path: Path, kind: str, error: type[Exception]) -> set[str]:
         raise error(f"{path}: not an {kind} (not a zip archive)")
     try:
         with zipfile.ZipFile(path) as archive:
+            check_archive_limits(archive, path, kind, error)
             return set(archive.namelist())
     except (*CORRUPT_ARCHIVE, OSError) as problem:
         raise error(f"{path}: corrupt {kind} archive: {problem}") from None
 
 
 def extract_archive(path: Path, kind: str, error: type[Exception]) -> ScratchFolder:
-    """Extract a zip archive into a new scratch folder (``error`` naming the file if a member is damaged)."""
+    """Extract a zip archive into a new scratch folder (``error`` naming the file if a member is damaged).
+
+    The archive is checked against the zip-bomb limits (:func:`check_archive_limits`) before anything is extracted.
+    """
+    try:
+        with zipfile.ZipFile(path) as archive:
+            check_archive_limits(archive, path, kind, error)
+    except (*CORRUPT_ARCHIVE, OSError) as problem:
+        raise error(f"{path}: corrupt {kind} archive: {problem}") from None
     folder = ScratchFolder(kind.lower())
     try:
         with zipfile.ZipFile(path) as archive:
@@ -141,6 +187,9 @@ def extract_archive(path: Path, kind: str, error: type[Exception]) -> ScratchFol
     except (*CORRUPT_ARCHIVE, OSError) as problem:
         folder.close()
         raise error(f"{path}: corrupt {kind} archive: {problem}") from None
+    except BaseException:
+        folder.close()
+        raise
     return folder
 
 

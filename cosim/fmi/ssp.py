@@ -33,11 +33,13 @@ connector is its bare name. Parameter bindings on the system name variables
 
 from __future__ import annotations
 
+import re
 import zipfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 from typing import Any
+from urllib.parse import unquote
 from xml.sax.saxutils import quoteattr
 
 from fmpy.ssp.ssd import read_ssd
@@ -242,6 +244,33 @@ def _parse_parameter(entry, where: str) -> tuple[str, str, Any]:
     raise ConfigError(f"{where}: parameter {name!r} has no value of a known type ({', '.join(SSP_TYPES)})")
 
 
+def member_path(unzip_dir: Path, source: str | None, what: str) -> Path:
+    """The file a ``source`` of the archive names, which must lie inside the archive.
+
+    A source is a relative reference into the ``.ssp``: an absolute path, a URI
+    with a scheme (``file:``, ``http:``) or a path through ``..`` is refused
+    (also one that would come back inside: the archive's member names have no ``..``).
+
+    Raises
+    ------
+    ConfigError
+        ``what`` (e.g. ``"component 'v1': its source"``) and the source, in one line.
+    """
+    if not source:
+        raise ConfigError(f"{what} is missing or empty")
+    text = unquote(source)
+    outside = (PurePosixPath(text).is_absolute() or "\\" in text or re.match(r"^[A-Za-z][A-Za-z0-9+.-]*:", text)
+               or "\0" in text or ".." in PurePosixPath(text).parts)
+    root = Path(unzip_dir).resolve()
+    if not outside:
+        target = (root / text).resolve()
+        outside = target != root and root not in target.parents
+    if outside:
+        raise ConfigError(f"{what} {source!r} lies outside the archive (an absolute path, a URI or a path "
+                          "through '..'); a source must be a relative path inside the .ssp, without '..'")
+    return root / text
+
+
 def _binding_values(binding, unzip_dir: Path, where: str) -> list[tuple[str, str, Any]]:
     """Every (name, type, value) of one ParameterBinding: from its ``.ssv`` source or inline, prefix applied."""
     if binding.find("ssd:ParameterMapping", NS) is not None:
@@ -249,7 +278,7 @@ def _binding_values(binding, unzip_dir: Path, where: str) -> list[tuple[str, str
     source = binding.get("source")
     prefix = binding.get("prefix") or ""
     if source is not None:
-        file = unzip_dir / source
+        file = member_path(unzip_dir, source, f"{where}: parameter source")
         if not file.is_file():
             raise ConfigError(f"{where}: parameter source {source!r} is not in the archive")
         try:
@@ -333,7 +362,7 @@ def _component(ssp: SspSystem, element, where: str) -> SspComponent:
     kind = element.get("type") or FMU_MIME_TYPE
     if kind != FMU_MIME_TYPE:
         raise ConfigError(f"{where}: component {name!r} is of type {kind!r}; only FMUs ({FMU_MIME_TYPE}) are supported")
-    fmu_path = ssp.unzip_dir / source
+    fmu_path = member_path(ssp.unzip_dir, source, f"{where}: component {name!r}: its source")
     if not fmu_path.is_file():
         raise ConfigError(f"{where}: component {name!r}: its source {source!r} is not in the archive")
     try:
