@@ -7,6 +7,14 @@ starts gcc in the background (cached on disk by content hash),
 preallocated buffers (a few microseconds of Python per call), and
 :class:`VmFunction` evaluates the same function in CasADi's virtual machine
 with the same calling convention, where no compiler is wanted.
+
+The cache (:func:`default_cache_dir`) is the user's own: ``$XDG_CACHE_HOME/dock-cosim/codegen``
+(else ``~/.cache/dock-cosim/codegen``), created 0700. A library is loaded
+(executed) only if it and its folder belong to this user and nobody else may
+write them (:func:`check_private`): a folder in a shared temp directory could
+be planted by another user of the machine. The cache is bounded
+(:data:`MAX_CACHE_BYTES`): after each compile the least recently used of our own
+files go first.
 """
 
 from __future__ import annotations
@@ -14,13 +22,98 @@ from __future__ import annotations
 import ctypes
 import hashlib
 import os
+import re
+import stat
 import subprocess
-import tempfile
+import time
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 import casadi as ca
 import numpy as np
+
+from controllers.errors import CodegenCacheError
+
+#: The cache's size bound; past it the least recently used generated files are deleted.
+MAX_CACHE_BYTES = 1 << 30
+#: A file used this recently is never evicted (another process may be about to load it).
+EVICT_MIN_AGE_S = 600.0
+#: The names this module writes: ``<tag>_<16 hex>.c`` / ``.so`` (and their temp files).
+CACHE_FILE = re.compile(r"^[A-Za-z0-9_]+_[0-9a-f]{16}(\.[0-9]+\.[0-9]+\.tmp)?\.(c|so)$")
+
+
+def default_cache_dir() -> Path:
+    """``$XDG_CACHE_HOME/dock-cosim/codegen`` (an absolute ``XDG_CACHE_HOME``), else ``~/.cache/dock-cosim/codegen``."""
+    xdg = os.environ.get("XDG_CACHE_HOME", "")
+    base = Path(xdg) if xdg and os.path.isabs(xdg) else Path.home() / ".cache"
+    return base / "dock-cosim" / "codegen"
+
+
+def check_private(path: Path, what: str) -> None:
+    """``path`` (not followed if a symlink) is this user's and neither group- nor world-writable.
+
+    Raises
+    ------
+    CodegenCacheError
+        Naming ``what``, the path and the problem.
+    """
+    info = os.lstat(path)
+    if stat.S_ISLNK(info.st_mode):
+        raise CodegenCacheError(f"codegen cache: {what} {path} is a symlink; refusing to use it")
+    if info.st_uid != os.geteuid():
+        raise CodegenCacheError(f"codegen cache: {what} {path} belongs to uid {info.st_uid}, not to this user "
+                                f"(uid {os.geteuid()}); refusing to use it (delete it, or set XDG_CACHE_HOME)")
+    if info.st_mode & 0o022:
+        raise CodegenCacheError(f"codegen cache: {what} {path} is writable by others (mode {stat.S_IMODE(info.st_mode):o}); "
+                                f"refusing to use it (chmod go-w it, or delete it)")
+
+
+def prepare_cache(folder: Path) -> Path:
+    """The cache ``folder``, created 0700 where missing and checked with :func:`check_private`."""
+    folder = Path(folder)
+    missing = []
+    probe = folder
+    while not os.path.lexists(probe) and probe != probe.parent:
+        missing.append(probe)
+        probe = probe.parent
+    for path in reversed(missing):
+        try:
+            os.mkdir(path, 0o700)
+        except FileExistsError:  # (made by another process meanwhile: checked below)
+            continue
+        os.chmod(path, 0o700)  # (mkdir's mode passes through the umask)
+    if not folder.is_dir():
+        raise CodegenCacheError(f"codegen cache: {folder} is not a folder")
+    check_private(folder, "folder")
+    return folder
+
+
+def evict(folder: Path, max_bytes: int = MAX_CACHE_BYTES, keep: tuple[Path, ...] = ()) -> list[Path]:
+    """Delete the least recently used generated files of this user in ``folder`` until it holds ``max_bytes``.
+
+    Only regular files this module names (:data:`CACHE_FILE`) and this user owns are counted and
+    deleted; files used in the last :data:`EVICT_MIN_AGE_S` and ``keep`` stay. Returns what was deleted.
+    """
+    ours = []
+    with os.scandir(folder) as entries:
+        for entry in entries:
+            if not CACHE_FILE.match(entry.name) or not entry.is_file(follow_symlinks=False):
+                continue
+            info = entry.stat(follow_symlinks=False)
+            if info.st_uid == os.geteuid():
+                ours.append((info.st_mtime, info.st_size, Path(entry.path)))
+    total = sum(size for _, size, _ in ours)
+    removed = []
+    now = time.time()
+    for mtime, size, path in sorted(ours):
+        if total <= max_bytes:
+            break
+        if path in keep or now - mtime < EVICT_MIN_AGE_S:
+            continue
+        path.unlink(missing_ok=True)
+        total -= size
+        removed.append(path)
+    return removed
 
 
 @dataclass(frozen=True)
@@ -29,9 +122,10 @@ class Codegen:
 
     Parameters
     ----------
-    cache_dir : Path
+    cache_dir : Path, optional
         Cache of generated sources and shared libraries, keyed by a hash of the
-        source, the CasADi version and the flags (shared by processes: writes are atomic).
+        source, the CasADi version and the flags (shared by this user's processes:
+        writes are atomic). Default :func:`default_cache_dir`, read when compiling.
     cflags : tuple of str
         gcc flags. CasADi's generated helpers (``casadi_sq``, ``casadi_fmax``,
         ``casadi_copy``, ...) are global functions, which ``-fPIC`` makes
@@ -42,7 +136,7 @@ class Codegen:
         e.g. FATROP's or HPIPM's from CasADi's own wheel: :meth:`linking`).
     """
 
-    cache_dir: Path = Path(tempfile.gettempdir()) / "dock_cosim_codegen"
+    cache_dir: Path | None = None
     cflags: tuple[str, ...] = ("-O3", "-march=native", "-fno-semantic-interposition", "-fno-plt")
     ldflags: tuple[str, ...] = ()
 
@@ -64,8 +158,7 @@ def compile_function(fun: ca.Function, tag: str, codegen: Codegen):
     The compiler runs in the background so that the agents of one closed loop
     compile side by side; :class:`CFunction` waits for it at the first call.
     """
-    cache = Path(codegen.cache_dir)
-    cache.mkdir(parents=True, exist_ok=True)
+    cache = prepare_cache(Path(codegen.cache_dir) if codegen.cache_dir is not None else default_cache_dir())
     generator = ca.CodeGenerator(f"{tag}.c", {"with_header": False, "verbose": False})
     # CFunction's buffers are plain arrays: a sparse argument would be read compressed.
     sparse = [fun.name_in(i) for i in range(fun.n_in()) if not fun.sparsity_in(i).is_dense()]
@@ -78,10 +171,13 @@ def compile_function(fun: ca.Function, tag: str, codegen: Codegen):
     key = hashlib.sha1((text + ca.__version__ + flags).encode()).hexdigest()[:16]
     c_path = cache / f"{tag}_{key}.c"
     so_path = cache / f"{tag}_{key}.so"
-    if so_path.exists():
+    if os.path.lexists(so_path):
+        check_private(so_path, "library")
         return so_path, None
     c_tmp = c_path.with_suffix(f".{os.getpid()}.{id(fun)}.tmp.c")
-    c_tmp.write_text(text)
+    fd = os.open(c_tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o600)
+    with os.fdopen(fd, "w") as fh:
+        fh.write(text)
     os.replace(c_tmp, c_path)  # atomic: another process may be compiling the same source
     tmp = so_path.with_suffix(f".{os.getpid()}.{id(fun)}.tmp.so")
     cmd = ["gcc", *codegen.cflags, "-fPIC", "-shared", "-o", str(tmp), str(c_path), *codegen.ldflags, "-lm"]
@@ -100,8 +196,10 @@ def wait_compiled(so_path: Path, proc) -> Path:
     log, _ = proc.communicate()
     if proc.returncode != 0:
         raise RuntimeError(f"codegen: gcc failed for {so_path.name}: {log.decode(errors='replace')[-2000:]}")
+    os.chmod(proc.dock_tmp, 0o700)  # (gcc's mode follows the umask, which may leave it group-writable)
     os.replace(proc.dock_tmp, so_path)
     proc.dock_done = True
+    evict(so_path.parent, keep=(so_path, so_path.with_suffix(".c")))
     return so_path
 
 
@@ -124,6 +222,12 @@ class CFunction:
     def _load(self) -> None:
         so_path = wait_compiled(*self._compiled)
         name = self._name
+        check_private(so_path.parent, "folder")
+        check_private(so_path, "library")
+        try:
+            os.utime(so_path)  # used now: the last to be evicted
+        except OSError:
+            pass
         self._lib = ctypes.CDLL(str(so_path))
         f = getattr(self._lib, name)
         work = getattr(self._lib, f"{name}_work")

@@ -19,3 +19,7 @@ class ControllerConfigError(ControllerError, ValueError):
 
 class SolverError(ControllerError):
     """An optimization backend failed in a way the agent cannot fall back from."""
+
+
+class CodegenCacheError(ControllerError):
+    """The compiled-solver cache folder or a library in it is not safely this user's; the message names it."""
