@@ -138,6 +138,10 @@ class _CampaignRun:
         self.rows: dict[int, dict] = {}
         self.inflight: dict[Any, Case] = {}
         self.attempts: dict[int, int] = {}
+        #: Cases in flight when a local pool broke: any of them may have crashed it, so none is charged;
+        #: each is run again alone (:meth:`_submit`), where a crash can only be its own.
+        self.suspects: deque[Case] = deque()
+        self.isolated: Case | None = None
 
     def report(self, running: int | None = None) -> None:
         if self.progress is not None:
@@ -180,10 +184,8 @@ class _CampaignRun:
         window = max(2, 2 * executor.workers)
         self.report()
         try:
-            while todo or self.inflight:
-                while todo and len(self.inflight) < window:
-                    case = todo.popleft()
-                    self.inflight[executor.submit(execute_case, self._task(case))] = case
+            while todo or self.inflight or self.suspects:
+                self._submit(todo, executor, window)
                 done = executor.wait(list(self.inflight), timeout=0.5)
                 todo.extendleft(reversed(self._collect(done, executor)))
                 if done:
@@ -204,26 +206,49 @@ class _CampaignRun:
             except OSError:
                 pass
 
+    def _submit(self, todo: deque[Case], executor, window: int) -> None:
+        """Fill the workers: with suspects of a broken pool, one of them alone at a time; else up to ``window``."""
+        if self.suspects:
+            if not self.inflight:
+                self.isolated = self.suspects.popleft()
+                self.inflight[executor.submit(execute_case, self._task(self.isolated))] = self.isolated
+            return
+        while todo and len(self.inflight) < window:
+            case = todo.popleft()
+            self.inflight[executor.submit(execute_case, self._task(case))] = case
+
     def _collect(self, done, executor) -> list[Case]:
-        """Commit the finished runs; the cases to run again (their worker died, or the pool broke)."""
+        """Commit the finished runs; the cases to run again (their worker died).
+
+        A broken local pool fails every case in flight, and cannot tell which
+        one crashed it: those become suspects, uncharged, each run again alone.
+        Only a case whose worker died while it ran alone (or a Dask task its
+        scheduler gave up on) is charged an attempt.
+        """
         lost: list[Case] = []
         for fut in done:
             case = self.inflight.pop(fut)
+            alone, self.isolated = case is self.isolated, (None if case is self.isolated else self.isolated)
             task = self._task(case)
             try:
                 payload = executor.result(fut)
             except WorkerLost as exc:
+                if executor.broken and not alone:
+                    self.suspects.append(case)  # (not charged: any case in flight may have broken the pool)
+                    continue
                 self.attempts[case.index] = self.attempts.get(case.index, 0) + 1
                 if self.attempts[case.index] < MAX_ATTEMPTS:
-                    lost.append(case)
+                    (self.suspects if executor.broken else lost).append(case)
                     continue
-                payload = failure_payload(task, exc, "the worker running it died")
+                payload = failure_payload(task, exc, f"the worker running it died ({MAX_ATTEMPTS} times, running alone)"
+                                          if executor.broken else "the worker running it died")
             except Exception as exc:  # noqa: BLE001 - recorded as a failed run
                 payload = failure_payload(task, exc, "")
             self._record(case, commit_run(self.out_dir, case.run_id, payload["files"]), ran=True)
-        if lost and executor.broken:
-            lost.extend(self.inflight.values())
+        if executor.broken:
+            self.suspects.extend(self.inflight.values())
             self.inflight.clear()
+            self.isolated = None
             executor.restart()
         return lost
 

@@ -131,7 +131,8 @@ def commit_run(out_dir: Path, run_id: str, files: dict[str, bytes]) -> dict:
     staging = Path(tempfile.mkdtemp(prefix=f"{run_id}-", dir=staging_root))
     try:
         # the marker first: a staging folder a kill left behind is still known as ours
-        write_marker(staging / RUN_MARKER, "run", run_id=run_id, files=sorted(files))
+        folders = {f"{parent.as_posix()}/" for rel in files for parent in Path(rel).parents if parent != Path(".")}
+        write_marker(staging / RUN_MARKER, "run", run_id=run_id, files=sorted({*files, *folders}))
         for rel, data in files.items():
             target = staging / rel
             target.parent.mkdir(parents=True, exist_ok=True)
