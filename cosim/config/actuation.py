@@ -30,7 +30,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import Field, field_validator
+from pydantic import Field, StrictInt, field_validator
 
 from controllers.thrusters import THRUSTER_COUNT
 from cosim.config.base import StrictModel
@@ -86,6 +86,14 @@ class MavlinkActuation(StrictModel):
         description="cosim hil: vehicle name -> the connection to its ArduSub autopilot, as mavutil takes it "
                     "(udpin:0.0.0.0:14550, udpout:192.168.2.2:14550, tcp:127.0.0.1:5760, /dev/ttyACM0,115200).",
     )
+    system_ids: dict[str, StrictInt] = Field(
+        default_factory=dict,
+        description="cosim hil: vehicle name -> its autopilot's MAVLink system id (ArduSub SYSID_THISMAV, 1..254); "
+                    "default vehicle k (from 0) is k + 1, as the emulator. Each vehicle is bound to it: another "
+                    "system's autopilot on the port is refused, never armed or commanded.",
+    )
+    autopilot_component: int = Field(1, ge=1, le=255,
+                                     description="The autopilot's MAVLink component id (MAV_COMP_ID_AUTOPILOT1 = 1).")
     heartbeat_timeout_s: float = Field(
         10.0, gt=0, description="Wait this long for each autopilot's HEARTBEAT (a spawned emulator: emulator.startup_timeout_s).",
     )
@@ -103,6 +111,19 @@ class MavlinkActuation(StrictModel):
         if len(set(value.values())) != len(value):
             raise ValueError(f"every vehicle needs its own autopilot connection, got {value}")
         return value
+
+    @field_validator("system_ids")
+    @classmethod
+    def _system_ids(cls, value: dict[str, int]) -> dict[str, int]:
+        for name, system in value.items():
+            if isinstance(system, bool) or not 1 <= system <= 254:
+                raise ValueError(f"{name}: a MAVLink system id of an autopilot is 1..254 (255 is the ground station), "
+                                 f"got {system}")
+        return value
+
+    def system_id(self, names: list[str], name: str) -> int:
+        """The autopilot system id vehicle ``name`` is bound to (``system_ids``, else its index + 1)."""
+        return self.system_ids.get(name, names.index(name) + 1)
 
 
 class ActuationConfig(StrictModel):

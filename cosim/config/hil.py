@@ -127,4 +127,7 @@ def load_hil_config(path: str | Path, duration_s: float | None = None) -> tuple[
     if autopilots and set(autopilots) != set(names):
         raise ConfigError(f"{path}: actuation.mavlink.autopilots: expected one connection for each vehicle {names}, "
                           f"got {sorted(autopilots)}")
+    unknown = sorted(set(hil.actuation.mavlink.system_ids) - set(names))
+    if unknown:
+        raise ConfigError(f"{path}: actuation.mavlink.system_ids: no vehicle named {', '.join(unknown)} (vehicles {names})")
     return HilSettings(emulator=hil.emulator, runtime=hil.runtime), cfg

@@ -5,7 +5,10 @@
 the first command, per vehicle (:meth:`ArduSubPlant.start`):
 
 1. wait for the autopilot's HEARTBEAT (``actuation.mavlink.heartbeat_timeout_s``;
-   nothing is sent before it, and a timeout names the connection);
+   nothing is sent before it, and a timeout names the connection). Each vehicle
+   is bound to its autopilot's system id (``actuation.mavlink.system_ids``, default
+   vehicle k is k + 1) and component (``autopilot_component``): another
+   autopilot heartbeating on the port is logged and refused, never armed or driven;
 2. send the ground-station HEARTBEAT (system 255, ArduSub's SYSID_MYGCS; then
    at ``gcs_heartbeat_hz``), ask for ATTITUDE and LOCAL_POSITION_NED at
    ``state_rate_hz`` (MAV_CMD_SET_MESSAGE_INTERVAL) and wait for both;
@@ -69,7 +72,9 @@ class ArduSubPlant:
             for endpoint in endpoints.values():
                 endpoint.close()
             raise
-        self.links = {name: ArduSubLink(endpoint, name, log) for name, endpoint in endpoints.items()}
+        self.links = {name: ArduSubLink(endpoint, name, log, system_id=m.system_id(self.names, name),
+                                        component_id=m.autopilot_component)
+                      for name, endpoint in endpoints.items()}
         self.mapping = TauNormalization(tuple(cfg.controller.tau_max))
         self.controller_side: MavlinkController | None = None
         self.armed_by_us = False
@@ -150,6 +155,8 @@ class ArduSubPlant:
     def metrics(self) -> dict:
         out = self.controller_side.metrics() if self.controller_side is not None else {}
         out["autopilot_status_texts"] = {n: link.status_texts for n, link in self.links.items()}
+        out["foreign_autopilots"] = {n: {f"{s}.{c}": k for (s, c), k in link.foreign_heartbeats.items()}
+                                     for n, link in self.links.items() if link.foreign_heartbeats}
         out["disarm_acknowledged"] = self.disarm_acknowledged
         return out
 

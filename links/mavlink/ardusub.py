@@ -70,15 +70,31 @@ class ArduSubLink:
         Told the vehicle's STATUSTEXT and the protocol steps.
     clock : callable
         Monotonic seconds.
+    system_id, component_id : int
+        The vehicle's autopilot (ArduSub's ``SYSID_THISMAV``, and ``MAV_COMP_ID_AUTOPILOT1``). The link is
+        bound to it: frames of any other system are ignored, another autopilot's HEARTBEAT is reported (once
+        per system, :attr:`foreign_heartbeats`), and nothing is ever sent to another system, so a foreign
+        autopilot on the port is never armed or driven. This binds by id only; anyone on the link can claim
+        an id, and MAVLink 2 signing is what proves who sent a frame (``docs/hil.md``).
     """
 
     def __init__(self, endpoint: MavlinkEndpoint, name: str, log: Callable[[str], None] = lambda text: None,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic, *, system_id: int = 1,
+                 component_id: int = MAVLINK.MAV_COMP_ID_AUTOPILOT1) -> None:
+        if not 1 <= int(system_id) <= 254:
+            raise LinkConfigError(f"{name}: an autopilot's MAVLink system id must be in 1..254, got {system_id}")
+        if not 1 <= int(component_id) <= 255:
+            raise LinkConfigError(f"{name}: an autopilot's MAVLink component id must be in 1..255, got {component_id}")
         self.endpoint = endpoint
         self.name = name
         self.log = log
         self.clock = clock
+        self.system_id = int(system_id)
+        self.component_id = int(component_id)
+        #: Set once the bound autopilot's HEARTBEAT arrived (``system_id``; ``None`` before).
         self.target_system: int | None = None
+        #: HEARTBEATs of other autopilots heard on this port: (system, component) -> count.
+        self.foreign_heartbeats: dict[tuple[int, int], int] = {}
         self.armed = False
         self.mode: int | None = None
         self.last_heartbeat_s: float | None = None
@@ -101,18 +117,36 @@ class ArduSubLink:
             count += 1
         return count
 
+    def _is_autopilot_heartbeat(self, message: Any) -> bool:
+        return (message.get_type() == "HEARTBEAT" and message.type != MAVLINK.MAV_TYPE_GCS
+                and message.autopilot != MAVLINK.MAV_AUTOPILOT_INVALID)
+
+    def _foreign(self, message: Any) -> None:
+        """A frame of another system, or another component's: ignored; another autopilot's HEARTBEAT reported once."""
+        if not self._is_autopilot_heartbeat(message):
+            return
+        key = (message.get_srcSystem(), message.get_srcComponent())
+        self.foreign_heartbeats[key] = self.foreign_heartbeats.get(key, 0) + 1
+        if self.foreign_heartbeats[key] == 1 and key[0] != self.system_id:
+            self.log(f"{self.name}: ignoring autopilot system {key[0]} (component {key[1]}) on {self.connection}: "
+                     f"this vehicle is system {self.system_id} (actuation.mavlink.system_ids); "
+                     "it is never armed or commanded")
+
     def _handle(self, message: Any) -> None:
         kind = message.get_type()
-        if self.target_system is not None and message.get_srcSystem() != self.target_system:
+        if message.get_srcSystem() != self.system_id:
+            self._foreign(message)
+            return
+        if kind in ("HEARTBEAT", "COMMAND_ACK") and message.get_srcComponent() != self.component_id:
+            self._foreign(message)  # (a camera or gimbal of the vehicle: not its autopilot)
             return
         if not usable_state_message(message):
             self.rejected_states += 1  # (a non-finite position or attitude; the last good one stands)
             return
         if kind == "HEARTBEAT":
-            if message.type == MAVLINK.MAV_TYPE_GCS or message.autopilot == MAVLINK.MAV_AUTOPILOT_INVALID:
+            if not self._is_autopilot_heartbeat(message):
                 return
-            if self.target_system is None:
-                self.target_system = message.get_srcSystem()
+            self.target_system = self.system_id
             self.armed = bool(message.base_mode & MAVLINK.MAV_MODE_FLAG_SAFETY_ARMED)
             self.mode = int(message.custom_mode)
             self.last_heartbeat_s = self.clock()
@@ -145,6 +179,11 @@ class ArduSubLink:
         deadline = self.clock() + timeout_s
         while self.last_heartbeat_s is None:
             if self.clock() > deadline:
+                if self.foreign_heartbeats:
+                    heard = ", ".join(f"system {s} component {c}" for s, c in sorted(self.foreign_heartbeats))
+                    raise BusError(f"{self.name}: no HEARTBEAT from autopilot system {self.system_id} component "
+                                   f"{self.component_id} on {self.connection!r} within {timeout_s:g} s; heard only {heard}, "
+                                   "which is refused (set actuation.mavlink.system_ids if that is this vehicle)")
                 raise BusError(f"{self.name}: no HEARTBEAT from an autopilot on {self.connection!r} within {timeout_s:g} s "
                                "(actuation.mavlink.heartbeat_timeout_s); is the vehicle on and sending to this address?")
             self.poll(timeout_s=0.05)
@@ -164,7 +203,7 @@ class ArduSubLink:
         BusError
             If the vehicle does not report the mode within ``timeout_s``.
         """
-        message = self.endpoint.mav.set_mode_encode(self.target_system, MAVLINK.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, int(mode))
+        message = self.endpoint.mav.set_mode_encode(self._bound(), MAVLINK.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, int(mode))
         self.endpoint.send(message)
         self._wait(lambda: self.mode == mode, timeout_s,
                    f"did not enter {mode_name(mode)} (still {mode_name(self.mode)})")
@@ -207,7 +246,7 @@ class ArduSubLink:
         return confirmed()
 
     def _command(self, command: int, param1: float = 0.0, param2: float = 0.0) -> None:
-        message = self.endpoint.mav.command_long_encode(self.target_system, MAVLINK.MAV_COMP_ID_AUTOPILOT1, command, 0,
+        message = self.endpoint.mav.command_long_encode(self._bound(), self.component_id, command, 0,
                                                         param1, param2, 0, 0, 0, 0, 0)
         self.endpoint.send(message)
 
@@ -219,12 +258,19 @@ class ArduSubLink:
             self.poll(timeout_s=0.02)
 
     # -- commanding -----------------------------------------------------------
+    def _bound(self) -> int:
+        """The system every command goes to: the bound autopilot's, once its HEARTBEAT came (else a BusError)."""
+        if self.target_system != self.system_id:
+            raise BusError(f"{self.name}: no HEARTBEAT yet from autopilot system {self.system_id} on "
+                           f"{self.connection!r}; nothing is sent before it")
+        return self.system_id
+
     def send_axes(self, axes: np.ndarray) -> Any:
         """MANUAL_CONTROL for normalized (x, y, r), z neutral; the fields sent."""
-        return self.endpoint.send_manual_control(axes, self.target_system)
+        return self.endpoint.send_manual_control(axes, self._bound())
 
     def send_neutral(self) -> Any:
-        return self.endpoint.send_neutral(self.target_system)
+        return self.endpoint.send_neutral(self._bound())
 
     def send_gcs_heartbeat(self) -> None:
         self.endpoint.send_gcs_heartbeat()
