@@ -1,31 +1,20 @@
-"""Local north/east offsets <-> latitude and longitude around a geodetic origin (WGS-84).
+"""Local north/east offsets <-> latitude and longitude around a geodetic origin (WGS-84), by pymap3d.
 
 A ground station draws a vehicle on its map from GLOBAL_POSITION_INT; the
-simulation knows positions in metres north and east of its origin. Over the
-hundreds of metres of a docking scene the local tangent plane is exact to well
-under a millimetre: ``lat = lat0 + N / M(lat0)``, ``lon = lon0 + E / (R_N(lat0) cos lat0)``
-with the WGS-84 meridional radius of curvature ``M`` and prime-vertical radius
-``R_N``.
+simulation knows positions in metres north and east of its origin, in the
+origin's local tangent plane (NED, down = 0). The conversion is pymap3d's
+``ned2geodetic`` / ``geodetic2ned`` (exact WGS-84 through ECEF). It replaced a
+first-order formula (``lat = lat0 + N / M(lat0)``, ``lon = lon0 + E / (R_N cos lat0)``),
+which is off by 3 cm at 300 m north and east of an origin at 63.4 deg N and
+35 cm at 1 km (it ignores the meridians' convergence): more than the 1 mm a
+docking scene needs (docs/reliability.md, H).
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
-WGS84_A = 6378137.0
-"""Semi-major axis [m]."""
-WGS84_F = 1 / 298.257223563
-WGS84_E2 = WGS84_F * (2 - WGS84_F)
-"""First eccentricity squared."""
-
-
-def radii_of_curvature(lat_deg: float) -> tuple[float, float]:
-    """(meridional M, prime vertical R_N) radii of curvature [m] of WGS-84 at latitude ``lat_deg``."""
-    s = math.sin(math.radians(lat_deg))
-    w = 1.0 - WGS84_E2 * s * s
-    return WGS84_A * (1.0 - WGS84_E2) / w**1.5, WGS84_A / math.sqrt(w)
-
+import pymap3d
 
 @dataclass(frozen=True)
 class GeodeticOrigin:
@@ -36,15 +25,11 @@ class GeodeticOrigin:
     alt_m: float = 0.0
 
     def to_geodetic(self, north_m: float, east_m: float) -> tuple[float, float]:
-        """(lat, lon) [deg] of a point ``north_m``, ``east_m`` from the origin."""
-        meridional, prime_vertical = radii_of_curvature(self.lat_deg)
-        lat = self.lat_deg + math.degrees(north_m / meridional)
-        lon = self.lon_deg + math.degrees(east_m / (prime_vertical * math.cos(math.radians(self.lat_deg))))
-        return lat, (lon + 180.0) % 360.0 - 180.0
+        """(lat, lon) [deg] of the point ``north_m``, ``east_m`` from the origin in its tangent plane."""
+        lat, lon, _ = pymap3d.ned2geodetic(north_m, east_m, 0.0, self.lat_deg, self.lon_deg, self.alt_m)
+        return float(lat), (float(lon) + 180.0) % 360.0 - 180.0
 
     def to_local(self, lat_deg: float, lon_deg: float) -> tuple[float, float]:
-        """(north, east) [m] of a point from the origin (the inverse of :meth:`to_geodetic`)."""
-        meridional, prime_vertical = radii_of_curvature(self.lat_deg)
-        dlon = (lon_deg - self.lon_deg + 180.0) % 360.0 - 180.0
-        return (math.radians(lat_deg - self.lat_deg) * meridional,
-                math.radians(dlon) * prime_vertical * math.cos(math.radians(self.lat_deg)))
+        """(north, east) [m] of a point at the origin's altitude (the inverse of :meth:`to_geodetic`)."""
+        north, east, _ = pymap3d.geodetic2ned(lat_deg, lon_deg, self.alt_m, self.lat_deg, self.lon_deg, self.alt_m)
+        return float(north), float(east)
