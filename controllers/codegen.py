@@ -81,6 +81,9 @@ def prepare_cache(folder: Path) -> Path:
             os.mkdir(path, 0o700)
         except FileExistsError:  # (made by another process meanwhile: checked below)
             continue
+        except OSError as error:
+            raise CodegenCacheError(f"codegen cache: cannot create {path}: {error.strerror} "
+                                    "(set XDG_CACHE_HOME to a folder of yours)") from None
         os.chmod(path, 0o700)  # (mkdir's mode passes through the umask)
     if not folder.is_dir():
         raise CodegenCacheError(f"codegen cache: {folder} is not a folder")

@@ -43,7 +43,7 @@ RUN_OUTPUTS: dict[str, tuple[str, ...]] = {
     "run": ("metrics.json", "timeseries.parquet", "events.parquet", "telemetry.tlog", "figures/", "figures/*.png",
             ".*.tmp", "figures/.*.tmp"),
     "hil": ("metrics.json", "timeseries.parquet", "events.parquet", "scenario.json", "hil.log", "can.asc", "can.blf",
-            "telemetry.tlog", "vehicle_state.tlog", "autopilot_emulator.log", "esc_emulator.log",
+            "telemetry.tlog", "vehicle_state.tlog", "commands_*.tlog", "autopilot_emulator.log", "esc_emulator.log",
             "figures/", "figures/*.png", ".*.tmp", "figures/.*.tmp"),
     "campaign": ("campaign.json", "runs.parquet", "report.md", "runs/", "runs/.staging/", "runs/.staging/*/",
                  "figures/", "figures/*.png", ".*.tmp", "figures/.*.tmp"),
