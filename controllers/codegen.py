@@ -68,8 +68,12 @@ def check_private(path: Path, what: str) -> None:
                                 f"refusing to use it (chmod go-w it, or delete it)")
 
 
-def prepare_cache(folder: Path) -> Path:
-    """The cache ``folder``, created 0700 where missing and checked with :func:`check_private`."""
+def prepare_cache(folder: Path, check_parent: bool = False) -> Path:
+    """The cache ``folder``, created 0700 where missing and checked with :func:`check_private`.
+
+    With ``check_parent`` its parent is checked too (``dock-cosim/`` of the default
+    layout: whoever may write the parent may swap the folder).
+    """
     folder = Path(folder)
     missing = []
     probe = folder
@@ -87,6 +91,8 @@ def prepare_cache(folder: Path) -> Path:
         os.chmod(path, 0o700)  # (mkdir's mode passes through the umask)
     if not folder.is_dir():
         raise CodegenCacheError(f"codegen cache: {folder} is not a folder")
+    if check_parent:
+        check_private(folder.parent, "folder")
     check_private(folder, "folder")
     return folder
 
@@ -161,7 +167,10 @@ def compile_function(fun: ca.Function, tag: str, codegen: Codegen):
     The compiler runs in the background so that the agents of one closed loop
     compile side by side; :class:`CFunction` waits for it at the first call.
     """
-    cache = prepare_cache(Path(codegen.cache_dir) if codegen.cache_dir is not None else default_cache_dir())
+    if codegen.cache_dir is None:
+        cache = prepare_cache(default_cache_dir(), check_parent=True)
+    else:
+        cache = prepare_cache(Path(codegen.cache_dir))
     generator = ca.CodeGenerator(f"{tag}.c", {"with_header": False, "verbose": False})
     # CFunction's buffers are plain arrays: a sparse argument would be read compressed.
     sparse = [fun.name_in(i) for i in range(fun.n_in()) if not fun.sparsity_in(i).is_dense()]

@@ -112,3 +112,11 @@ def test_the_cache_is_bounded_and_evicts_only_our_oldest_files(tmp_path, monkeyp
     monkeypatch.setattr(codegen_module.evict, "__defaults__", (0, ()))
     call(Codegen(cache_dir=folder), tag="fresh")  # a compile evicts the old ones but never what it just made
     assert not any(p.exists() for p in ours) and list(folder.glob("fresh_*.so"))
+
+
+def test_a_dock_cosim_folder_of_another_user_is_refused(tmp_path, monkeypatch):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    (tmp_path / "dock-cosim" / "codegen").mkdir(parents=True, mode=0o700)
+    os.chown(tmp_path / "dock-cosim", OTHER_UID, OTHER_UID)  # it could swap codegen/ for its own
+    with pytest.raises(CodegenCacheError, match=rf"dock-cosim belongs to uid {OTHER_UID}"):
+        call(Codegen())
