@@ -24,6 +24,7 @@ from cosim.campaign.store import prepare_out_dir
 from cosim.cli.app import app
 from cosim.errors import ConfigError
 from cosim.results.files import RUN_MARKER, FolderLock, OutputFolder, clear_run_folder, run_folder_marker
+from cosim import scratch
 from cosim.scratch import PREFIX, ScratchFolder, sweep_orphans
 
 SHORT = ["--duration", "0.1", "--no-figures", "--set", "controller.N=5", "--set", "controller.backend=ipopt"]
@@ -255,9 +256,40 @@ def test_the_sweep_removes_a_dead_processes_scratch_folder_and_keeps_a_live_ones
     orphan = Path(dead.stdout.strip())
     assert orphan.parent == tmp_path and orphan.is_dir()
     monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    monkeypatch.setattr(scratch, "_swept", True)  # (the sweep under test is the explicit one below)
     alive = ScratchFolder("ssp")
     try:
         assert sweep_orphans(tmp_path) == [orphan]
         assert alive.path.is_dir() and alive.path.name.startswith(PREFIX)
     finally:
         alive.close()
+
+
+def a_campaign_folder(folder: Path, smoke) -> None:
+    """What a campaign leaves: its marker, manifest, table and two committed runs (one with figures)."""
+    from cosim.campaign.store import commit_run
+
+    prepare_out_dir(smoke, folder, resume=False)
+    (folder / "campaign.json").write_text("{}")
+    (folder / "runs.parquet").write_bytes(b"PAR1")
+    commit_run(folder, "aaaa", {"metrics.json": b"{}", "figures/trajectories.png": b"png"})
+    commit_run(folder, "bbbb", {"metrics.json": b"{}", "timeseries.parquet": b"PAR1"})
+
+
+def test_a_campaign_folder_is_cleared_by_its_markers(tmp_path, smoke):
+    a_campaign_folder(tmp_path, smoke)
+    assert run_folder_marker(tmp_path / "runs" / "aaaa")["files"] == ["figures/", "figures/trajectories.png", "metrics.json"]
+    prepare_out_dir(smoke, tmp_path, resume=False, overwrite=True)
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".cosim-run"]
+
+
+@pytest.mark.parametrize("planted", ["runs/aaaa/notes.txt", "runs/notes.txt", "mydir/data.csv"])
+def test_a_users_file_in_a_campaign_folder_is_refused(tmp_path, smoke, planted):
+    a_campaign_folder(tmp_path, smoke)
+    (tmp_path / planted).parent.mkdir(parents=True, exist_ok=True)
+    (tmp_path / planted).write_text("mine")
+    if planted.startswith("mydir"):  # a forged run marker outside runs/ does not make it a run folder
+        (tmp_path / "mydir" / RUN_MARKER).write_text(json.dumps({"tool": "dock-cosim", "kind": "run", "files": ["data.csv"]}))
+    with pytest.raises(ConfigError, match="which no run wrote"):
+        prepare_out_dir(smoke, tmp_path, resume=False, overwrite=True)
+    assert (tmp_path / planted).read_text() == "mine" and (tmp_path / "runs" / "aaaa" / "metrics.json").exists()

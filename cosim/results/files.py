@@ -311,7 +311,8 @@ def _plan_removal(folder: Path, base: Path, marker: dict, option: str, files: li
                                   "refusing to clear the folder (nothing was deleted)")
             if entry.is_dir(follow_symlinks=False):
                 nested = run_folder_marker(path)
-                if nested is not None and nested.get("kind") == "run" and marker.get("kind") == "campaign":
+                if (nested is not None and nested.get("kind") == "run" and marker.get("kind") == "campaign"
+                        and rel.startswith("runs/")):  # (a campaign's runs/<id>, or runs/.staging/<id>-...)
                     _plan_removal(path, path, nested, option, files, dirs)
                     files.append(path / RUN_MARKER)
                     lock = path / LOCK_FILE
