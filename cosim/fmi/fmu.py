@@ -60,12 +60,15 @@ from fmpy.fmi2 import (
     fmi2CallbackFreeMemoryTYPE,
     fmi2CallbackFunctions,
     fmi2CallbackLoggerTYPE,
+    fmi2Discard,
+    fmi2LastSuccessfulTime,
+    fmi2Terminated,
     fmi2True,
 )
 from fmpy.fmi3 import FMU3Slave, fmi3Boolean, fmi3Float64
 from fmpy.model_description import read_model_description
 
-from cosim.clock import to_s
+from cosim.clock import to_ns, to_s
 from cosim.errors import FMUError
 from cosim.fmi.variables import (
     BINARY,
@@ -599,25 +602,40 @@ class FMUInstance:
         self.enter_initialization_mode(start_ns, stop_ns)
         self.exit_initialization_mode()
 
-    def do_step(self, t_ns: int, h_ns: int) -> None:
+    def do_step(self, t_ns: int, h_ns: int) -> bool:
         """Advance from the communication point ``t_ns`` by ``h_ns`` [ns].
+
+        Returns ``True`` when the FMU asked to end the simulation (FMI 3.0
+        ``terminateSimulation``; FMI 2.0 ``fmi2Discard`` with the
+        ``fmi2Terminated`` status, the instance then standing at its
+        ``fmi2LastSuccessfulTime``), as FMPy's co-simulation loop reads it.
+        The master decides what that means (:class:`~cosim.fmi.master.System`).
 
         Raises
         ------
         FMUError
-            The FMU returned Discard/Error/Fatal (the message carries what the
-            FMU logged) or, in FMI 3.0, asked to terminate the simulation.
+            The FMU returned Discard (without asking to terminate), Error or
+            Fatal; the message carries what the FMU logged.
         """
         try:
             if self.fmi_version == "2.0":
-                self._do_step_function(self._handle, t_ns / 1e9, h_ns / 1e9, self._no_set_prior)
-            else:
-                self._do_step_function(self._handle, t_ns / 1e9, h_ns / 1e9, True, *self._step_flags)
-                if self._terminate_requested.value:
-                    raise FMUError("the FMU requested to terminate the simulation")
+                return self._do_step_fmi2(t_ns, h_ns)
+            self._do_step_function(self._handle, t_ns / 1e9, h_ns / 1e9, True, *self._step_flags)
         except Exception as error:
             raise self._failure("doStep", error, t_ns) from error
         self._time_ns = t_ns + h_ns
+        return bool(self._terminate_requested.value)
+
+    def _do_step_fmi2(self, t_ns: int, h_ns: int) -> bool:
+        try:
+            self._do_step_function(self._handle, t_ns / 1e9, h_ns / 1e9, self._no_set_prior)
+        except FMICallException as error:
+            if error.status != fmi2Discard or not self._fmu.getBooleanStatus(fmi2Terminated):
+                raise
+            self._time_ns = to_ns(self._fmu.getRealStatus(fmi2LastSuccessfulTime))
+            return True
+        self._time_ns = t_ns + h_ns
+        return False
 
     def terminate(self) -> None:
         """End the simulation of this instance (idempotent)."""

@@ -162,8 +162,8 @@ class Slave(Protocol):
     def setup(self, start_ns: int) -> None:
         """Initialize at ``start_ns``."""
 
-    def do_step(self, t_ns: int, h_ns: int) -> None:
-        """Advance from ``t_ns`` by ``h_ns``."""
+    def do_step(self, t_ns: int, h_ns: int) -> bool | None:
+        """Advance from ``t_ns`` by ``h_ns``; a true result: the slave asks to end the simulation."""
 
     def terminate(self) -> None:
         """End the simulation."""
@@ -439,6 +439,11 @@ class System:
         self._time_ns = 0
         self._initialized = False
         self._failed: FMUError | None = None
+        #: What an instance's request to end the simulation does: ``"error"`` (an FMUError: a
+        #: plant under a controller cannot just stop) or ``"stop"`` (FMPy's rule for a plain
+        #: simulation: that step's row is recorded and the stepping ends; see :attr:`ended_by`).
+        self.on_terminate_request = "error"
+        self._ended_by: str | None = None
 
     # ------------------------------------------------------------ building
 
@@ -446,6 +451,11 @@ class System:
     def time_ns(self) -> int:
         """The current master time [ns]."""
         return self._time_ns
+
+    @property
+    def ended_by(self) -> str | None:
+        """The instance that asked to end the simulation (``on_terminate_request = "stop"``), else None."""
+        return self._ended_by
 
     @property
     def instance_names(self) -> list[str]:
@@ -788,9 +798,17 @@ class System:
         self._failed = FMUError(message)
         raise self._failed from cause
 
+    def _terminate_requested(self, name: str, t_ns: int) -> None:
+        if self.on_terminate_request == "stop":
+            self._ended_by = self._ended_by or name
+            return
+        raise FMUError(f"FMU instance {name!r}: the FMU requested to terminate the simulation at t = {to_s(t_ns):.9g} s")
+
     def _check_running(self) -> None:
         if not self._initialized:
             raise ConfigError("system: call setup() before stepping")
+        if self._ended_by is not None:
+            raise FMUError(f"system: instance {self._ended_by!r} ended the simulation; create a new system")
         if self._failed is not None:
             raise FMUError(f"system: an earlier step failed ({self._failed}); create a new system")
 
@@ -810,7 +828,8 @@ class System:
                     for transfer in member.incoming:
                         self._run_transfer(transfer, t_ns)
                 try:
-                    member.slave.do_step(t_ns, member.step_ns if fixed else length_ns)
+                    if member.slave.do_step(t_ns, member.step_ns if fixed else length_ns):
+                        self._terminate_requested(member.name, t_ns)
                 except FMUError as error:
                     self._fail(f"instance {member.name!r} failed at t = {to_s(t_ns):.9g} s: {error}", error)
         self._time_ns = start + (self.algorithm.step_ns if fixed else length_ns)

@@ -302,10 +302,18 @@ class ProxyFMUInstance(FMUInstance):
         self._in_initialization = False
         self._initialized = True
 
-    def do_step(self, t_ns: int, h_ns: int) -> None:
-        """Advance from ``t_ns`` by ``h_ns`` [ns] in the child (FMUError if the FMU refused or its process died)."""
-        self._call(DO_STEP, STEP.pack(t_ns, h_ns), "doStep", t_ns)
+    def do_step(self, t_ns: int, h_ns: int) -> bool:
+        """Advance from ``t_ns`` by ``h_ns`` [ns] in the child (FMUError if the FMU refused or its process died).
+
+        Returns whether the FMU asked to end the simulation (:meth:`FMUInstance.do_step`); the reply
+        then carries the time the instance stands at.
+        """
+        reply = self._call(DO_STEP, STEP.pack(t_ns, h_ns), "doStep", t_ns)
+        if reply:
+            self._time_ns = STEP.unpack(reply)[0]
+            return True
         self._time_ns = t_ns + h_ns
+        return False
 
     def terminate(self) -> None:
         """End the simulation of this instance (idempotent; nothing to do once the process is gone)."""
@@ -496,7 +504,8 @@ class _Server:
         elif operation == EXIT_INIT:
             instance.exit_initialization_mode()
         elif operation == DO_STEP:
-            instance.do_step(*STEP.unpack(payload))
+            if instance.do_step(*STEP.unpack(payload)):  # the FMU asked to end: tell where it stands
+                return STEP.pack(instance.time_ns, 0)
         elif operation == TERMINATE:
             instance.terminate()
         elif operation == FREE:

@@ -280,6 +280,7 @@ def _run(model: _Model, options: SimulationOptions, add) -> SimulationResult:
     values = _start_values(model, options.start_values)
     with System(FixedStepAlgorithm(interval_ns, options.method)) as system:
         system.fmu_isolation = options.isolation
+        system.on_terminate_request = "stop"  # FMPy: an FMU that asks to end the simulation ends it, row recorded
         add(system, interval_ns, values)
         inputs = InputSignals(signals, model, system) if signals is not None else None
         recorder = TimeSeriesRecorder(system, [model.qualified[n][0] for n in names])
@@ -319,6 +320,8 @@ def _step(system: System, model: _Model, inputs, start_ns: int, stop_ns: int, in
             else:
                 system.step_variable(point - t_ns)
             t_ns = point
+            if system.ended_by is not None:
+                break
             if t_ns == regular:
                 k += 1
     except FMUError as error:
