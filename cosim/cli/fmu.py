@@ -11,9 +11,11 @@
 - ``simulate``: steps ONE FMU, or an SSP system, through the project's master
   (:class:`cosim.fmi.master.System`) with ``fmpy simulate``'s options and
   defaults (:mod:`cosim.fmi.simulate`) and writes the recorded variables as
-  CSV, ``time`` first. Today's names stay as aliases: ``--step`` for
-  ``--output-interval``, ``--out`` for ``--output-file``, ``--set NAME=VALUE``
-  next to ``--start-values NAME VALUE``.
+  CSV, ``time`` first. FMPy's names and forms: ``--output-variables N E``,
+  ``--start-values NAME VALUE ...``, ``--step-size`` (its solver's step,
+  ignored for co-simulation as FMPy does), ``--fmi-logging``, ``--validate``,
+  ``--show-plot``, ``-h``; ``--out`` and ``--set NAME=VALUE`` are our own
+  short forms, and the old ``--step`` (the output interval) still works with a note.
 - ``export-ssp``: the shipped vehicle system (Thrusters4 -> Vehicle3DOF, with
   a scenario's parameters) as an ``.ssp`` that ``fmpy.ssp`` reads.
 
@@ -34,7 +36,8 @@ import typer
 from cosim.console import fail, positive
 from cosim.errors import PROJECT_ERRORS, ConfigError, FMUError
 
-fmu_app = typer.Typer(no_args_is_help=True, help="Build, inspect, validate and simulate FMUs and SSPs.")
+fmu_app = typer.Typer(no_args_is_help=True, help="Build, inspect, validate and simulate FMUs and SSPs.",
+                      context_settings={"help_option_names": ["-h", "--help"]})
 
 
 def parse_assignments(assignments: list[str] | None) -> dict[str, str]:
@@ -55,28 +58,43 @@ def split_names(items: list[str] | None) -> list[str] | None:
     return [name for item in items for name in item.replace(",", " ").split()]
 
 
-def parse_start_values(tokens: list[str]) -> dict[str, str]:
-    """FMPy's ``--start-values NAME VALUE [NAME VALUE ...]`` (repeatable) from the command's extra tokens.
+#: FMPy's options that take a list (``nargs='+'``): parsed from the command's extra tokens, in order.
+LIST_OPTIONS = ("--start-values", "--output-variables")
+
+
+def parse_list_options(tokens: list[str]) -> tuple[dict[str, str], list[str] | None]:
+    """FMPy's ``--start-values NAME VALUE [NAME VALUE ...]`` and ``--output-variables NAME [NAME ...]``.
+
+    Each may repeat; a list runs to the next token that starts with ``--`` (a
+    negative number is a value). Returns the start values and the output
+    variables (None when not given).
 
     Raises
     ------
     ConfigError
-        An odd number of items, or a token that belongs to no option.
+        An odd number of start-value items, an empty list, or a token that belongs to no option.
     """
     values: dict[str, str] = {}
+    names: list[str] | None = None
     k = 0
     while k < len(tokens):
-        if tokens[k] != "--start-values":
+        option, _, inline = tokens[k].partition("=")
+        if option not in LIST_OPTIONS:
             raise ConfigError(f"unknown option or argument {tokens[k]!r} (see cosim fmu simulate --help)")
-        items = []
+        items = [inline] if inline else []
         k += 1
         while k < len(tokens) and not tokens[k].startswith("--"):
             items.append(tokens[k])
             k += 1
-        if not items or len(items) % 2:
+        if option == "--output-variables":
+            if not items:
+                raise ConfigError("--output-variables: expected one or more variable names")
+            names = (names or []) + split_names(items)
+        elif not items or len(items) % 2:
             raise ConfigError(f"--start-values: expected NAME VALUE pairs, got {items}")
-        values.update(zip(items[::2], items[1::2]))
-    return values
+        else:
+            values.update(zip(items[::2], items[1::2]))
+    return values, names
 
 
 @fmu_app.command("build")
@@ -169,29 +187,43 @@ def simulation_isolation(setting: str, path: Path) -> str:
 @fmu_app.command("simulate", context_settings={"allow_extra_args": True, "ignore_unknown_options": True})
 def simulate_command(
     context: typer.Context,
-    path: Path = typer.Argument(..., help="The .fmu file, or an .ssp system."),
-    start_time: Optional[float] = typer.Option(None, "--start-time", help="Start time [s] (default: the DefaultExperiment, else 0)."),
-    stop_time: Optional[float] = typer.Option(None, "--stop-time", help="Stop time [s] (default: the DefaultExperiment, else start + 1)."),
+    path: Path = typer.Argument(..., metavar="FMU_OR_SSP", help="The .fmu file, or an .ssp system."),
+    start_time: Optional[float] = typer.Option(None, "--start-time", metavar="START_TIME",
+                                               help="Start time [s] (default: the DefaultExperiment, else 0)."),
+    stop_time: Optional[float] = typer.Option(None, "--stop-time", metavar="STOP_TIME",
+                                              help="Stop time [s] (default: the DefaultExperiment, else start + 1)."),
     output_interval: Optional[float] = typer.Option(
-        None, "--output-interval", "--step", help="Communication and output interval [s] (default: as FMPy picks it)."),
-    output_file: Optional[Path] = typer.Option(None, "--output-file", "--out", help="CSV file to write."),
+        None, "--output-interval", metavar="OUTPUT_INTERVAL",
+        help="Communication and output interval [s] (default: as FMPy picks it)."),
+    step_size: Optional[float] = typer.Option(
+        None, "--step-size", metavar="STEP_SIZE", callback=positive,
+        help="FMPy's step of its own solver for a model-exchange FMU; a co-simulation FMU steps with its own "
+             "solver, so FMPy ignores it there, and so does this command (it says so)."),
+    output_file: Optional[Path] = typer.Option(None, "--output-file", "--out", metavar="OUTPUT_FILE",
+                                               help="CSV file to write."),
     assignments: Optional[list[str]] = typer.Option(
-        None, "--set", help="NAME=VALUE start value (repeatable); FMPy's --start-values NAME VALUE [NAME VALUE ...] "
-                            "works too, after the FMU."),
-    output_variables: Optional[list[str]] = typer.Option(
-        None, "--output-variables", help="Variables to record (repeatable, or comma-separated; default: the outputs)."),
-    input_file: Optional[Path] = typer.Option(None, "--input-file", help="CSV input as FMPy reads it (time first)."),
-    method: str = typer.Option("gauss-seidel", "--method", help="Connection order of an SSP: gauss-seidel or jacobi."),
+        None, "--set", metavar="NAME=VALUE", help="A start value (repeatable), beside FMPy's --start-values."),
+    input_file: Optional[Path] = typer.Option(None, "--input-file", metavar="INPUT_FILE",
+                                              help="CSV input as FMPy reads it (time first)."),
+    method: str = typer.Option("gauss-seidel", "--method", metavar="METHOD",
+                               help="Connection order of an SSP: gauss-seidel or jacobi."),
     relative_tolerance: Optional[float] = typer.Option(
-        None, "--relative-tolerance", help="For the FMU's internal solver (default: the DefaultExperiment's)."),
+        None, "--relative-tolerance", metavar="RELATIVE_TOLERANCE",
+        help="For the FMU's internal solver (default: the DefaultExperiment's)."),
+    debug_logging: bool = typer.Option(False, "--debug-logging", help="Print the FMU's own log messages (loggingOn)."),
+    fmi_logging: bool = typer.Option(False, "--fmi-logging", help="Print every FMI call, its arguments and status."),
+    validate: bool = typer.Option(False, "--validate", help="Validate the FMU (fmpy.validation) before simulating."),
+    show_plot: bool = typer.Option(False, "--show-plot", help="Plot the result (saved as a PNG without a display)."),
     isolation: str = typer.Option(
-        "auto", "--isolation", metavar="auto|in_process|process",
-        help="Where the FMUs run: in a child process (a crash or hang of the FMU cannot take the command with it), "
-             "in this one, or auto: the project's built FMUs here, any other in a child process."),
+        "auto", "--isolation", metavar="ISOLATION",
+        help="Where the FMUs run: process (a child process: a crash or hang of the FMU cannot take the command "
+             "with it), in_process, or auto: the project's built FMUs here, any other in a child process."),
+    output_interval_alias: Optional[float] = typer.Option(None, "--step", hidden=True, callback=positive),
 ) -> None:
     """Simulate one FMU or an SSP through the cosim master, like fmpy simulate, and write the rows as CSV.
 
-    Start values: --start-values NAME VALUE [NAME VALUE ...] (as fmpy simulate takes them) or --set NAME=VALUE.
+    FMPy's list options work as FMPy takes them: --start-values NAME VALUE [NAME VALUE ...] and
+    --output-variables NAME [NAME ...] (default: the outputs), anywhere after the FMU.
     """
     from cosim.fmi.simulate import SimulationOptions, simulate, write_csv
     from cosim.loop.shutdown import EXIT_SIGNAL, Shutdown
@@ -202,25 +234,96 @@ def simulate_command(
         try:
             if output_file is not None:
                 check_writable_file(output_file, "--output-file")
-            values = {**parse_start_values(list(context.args)), **parse_assignments(assignments)}
-            options = SimulationOptions(start_time, stop_time, output_interval, values, split_names(output_variables),
-                                        input_file, method, relative_tolerance, simulation_isolation(isolation, path))
+            start_values, output_variables = parse_list_options(list(context.args))
+            interval = _output_interval(output_interval, output_interval_alias, step_size)
+            if validate:
+                _validate_or_fail(path)
+            options = SimulationOptions(start_time, stop_time, interval, {**start_values, **parse_assignments(assignments)},
+                                        output_variables, input_file, method, relative_tolerance,
+                                        simulation_isolation(isolation, path), debug_logging, fmi_logging)
+            if debug_logging:
+                from cosim.fmi.fmu import log_fmu_messages
+
+                log_fmu_messages()
             result = simulate(path, options)
         except PROJECT_ERRORS as error:
             raise fail(error) from None
         except KeyboardInterrupt:  # before the stepping began (loading, initialization)
             raise fail("interrupted", EXIT_SIGNAL) from None
-        rows, columns = len(result.times_s), len(result.names)
         with shutdown.protected():
-            if output_file is not None:
-                write_csv(output_file, result)
-                typer.echo(f"wrote {output_file} ({rows} rows, {columns} variables)")
-            else:
-                typer.echo(f"{rows} rows, {columns} variables (no --output-file: nothing written)")
+            _write_simulation(result, output_file, write_csv)
+            if show_plot:
+                _show_plot(result, output_file)
         shutdown.data_safe()
     if result.error:
         typer.echo(f"error: the run stopped at t = {result.times_s[-1]:.9g} s: {result.error}", err=True)
         raise typer.Exit(code=EXIT_SIGNAL if result.interrupted else 1)
+
+
+def _output_interval(output_interval: float | None, alias: float | None, step_size: float | None) -> float | None:
+    """The output interval from ``--output-interval`` (or the old ``--step``); ``--step-size`` is not it."""
+    if alias is not None:
+        if output_interval is not None:
+            raise ConfigError("--step: give the output interval once, as --output-interval")
+        typer.echo("note: --step is --output-interval (FMPy's name); FMPy's --step-size is its own solver's step",
+                   err=True)
+        output_interval = alias
+    if step_size is not None:
+        typer.echo(f"note: --step-size {step_size:g} ignored: a co-simulation FMU steps with its own solver "
+                   "(as in fmpy simulate); the communication step is --output-interval", err=True)
+    return output_interval
+
+
+def _validate_or_fail(path: Path) -> None:
+    """``--validate``: FMPy's checks of the model description; every problem, then a one-line error."""
+    if path.suffix.lower() == ".ssp":
+        from fmpy.ssp.ssd import read_ssd
+
+        try:
+            read_ssd(str(path), validate=True)
+        except Exception as error:  # noqa: BLE001 - fmpy raises plain exceptions for schema errors
+            raise ConfigError(f"{path}: the SSP is not valid: {error}") from None
+        return
+    from fmpy.validation import validate_fmu
+
+    problems = validate_fmu(str(path))
+    for problem in problems:
+        typer.echo(f"  {problem}", err=True)
+    if problems:
+        raise ConfigError(f"{path}: the FMU is not valid ({len(problems)} problem(s), above)")
+
+
+def _write_simulation(result, output_file: Path | None, write_csv) -> None:
+    rows, columns = len(result.times_s), len(result.names)
+    if output_file is not None:
+        write_csv(output_file, result)
+        typer.echo(f"wrote {output_file} ({rows} rows, {columns} variables)")
+    else:
+        typer.echo(f"{rows} rows, {columns} variables (no --output-file: nothing written)")
+
+
+def _show_plot(result, output_file: Path | None) -> None:
+    """``--show-plot``: one panel per recorded variable against time; a PNG when there is no display."""
+    import matplotlib
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    numeric = [n for n in result.names if np.asarray(result.columns[n]).dtype.kind in "biuf"]
+    figure, axes = plt.subplots(max(len(numeric), 1), 1, sharex=True, squeeze=False,
+                                figsize=(8, 1.8 * max(len(numeric), 1) + 0.6))
+    for ax, name in zip(axes[:, 0], numeric):
+        ax.plot(result.times_s, np.asarray(result.columns[name]), drawstyle="steps-post" if np.asarray(
+            result.columns[name]).dtype.kind in "biu" else "default")
+        ax.set_ylabel(name)
+        ax.grid(True, alpha=0.3)
+    axes[-1, 0].set_xlabel("time [s]")
+    if matplotlib.get_backend().lower() in ("agg", "pdf", "svg", "ps", "cairo", "template"):
+        target = (output_file.with_suffix(".png") if output_file is not None else Path("simulate.png"))
+        figure.savefig(target, dpi=100, bbox_inches="tight")
+        typer.echo(f"no display: the plot is in {target}")
+    else:
+        plt.show()
+    plt.close(figure)
 
 
 @fmu_app.command("export-ssp")

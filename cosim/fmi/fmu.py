@@ -43,6 +43,7 @@ import ctypes
 import functools
 import itertools
 import logging
+import sys
 import weakref
 import zipfile
 import zlib
@@ -240,6 +241,17 @@ def settable_in_initialization(variable) -> bool:
             or (variable.variability != "constant" and variable.initial == "exact"))
 
 
+def log_fmu_messages(stream=None) -> None:
+    """Print every message the FMUs log (``--fmi-logging``) to ``stream`` (default stderr), once per process."""
+    if any(getattr(h, "_fmu_messages", False) for h in LOGGER.handlers):
+        return
+    handler = logging.StreamHandler(stream)
+    handler._fmu_messages = True
+    handler.setFormatter(logging.Formatter("%(message)s"))
+    LOGGER.addHandler(handler)
+    LOGGER.setLevel(logging.DEBUG)
+
+
 class FMUInstance:
     """One co-simulation instance of an FMI 2.0 or FMI 3.0 FMU.
 
@@ -254,6 +266,8 @@ class FMUInstance:
         Name of the instance (default: the model identifier); used in messages.
     logging_on : bool
         Ask the FMU for debug logging (messages go to the ``cosim.fmi.fmu`` logger).
+    log_calls : bool
+        Print every FMI call with its arguments and status to stderr (FMPy's ``fmi_call_logger``).
 
     Raises
     ------
@@ -262,7 +276,8 @@ class FMUInstance:
         or cannot be instantiated.
     """
 
-    def __init__(self, path: str | Path, instance_name: str | None = None, logging_on: bool = False) -> None:
+    def __init__(self, path: str | Path, instance_name: str | None = None, logging_on: bool = False,
+                 log_calls: bool = False) -> None:
         self.path = Path(path)
         description = read_fmu_description(self.path)
         self.model_description = description
@@ -283,20 +298,22 @@ class FMUInstance:
         self._unzip_dir = self._extracted.path
         self._cleanup = self._extracted.close
         try:
-            self._instantiate(logging_on)
+            self._instantiate(logging_on, log_calls)
         except FMUError:
             self._cleanup()
             raise
 
     # ------------------------------------------------------------------ loading
 
-    def _instantiate(self, logging_on: bool) -> None:
+    def _instantiate(self, logging_on: bool, log_calls: bool = False) -> None:
         common = dict(
             guid=self.model_description.guid,
             unzipDirectory=str(self._unzip_dir),
             modelIdentifier=self.model_identifier,
             instanceName=self.name,
         )
+        if log_calls:  # FMPy's fmiCallLogger: every FMI call with its arguments and status
+            common["fmiCallLogger"] = lambda text: print(f"[FMI] {text}", file=sys.stderr, flush=True)
         try:
             if self.fmi_version == "2.0":
                 self._instantiate_fmi2(common, logging_on)

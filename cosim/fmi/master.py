@@ -506,7 +506,7 @@ class System:
 
     def add_fmu(
         self, name: str, path: str | Path, step_ns: int, parameters: Mapping[str, Any] | None = None,
-        logging_on: bool = False, isolation: str | None = None,
+        logging_on: bool = False, isolation: str | None = None, log_calls: bool = False,
     ) -> FMUInstance:
         """Load an FMU as instance ``name`` (see :meth:`add_instance`), optionally setting parameters.
 
@@ -517,7 +517,7 @@ class System:
         if name in self._members:
             raise ConfigError(f"instance {name!r}: instance names must be unique and non-empty")
         decimation(self.algorithm.step_ns, step_ns, what=f"instance {name!r}")
-        fmu = open_instance(path, name, logging_on, isolation or self.fmu_isolation)
+        fmu = open_instance(path, name, logging_on, isolation or self.fmu_isolation, log_calls)
         try:
             if parameters:
                 fmu.set_parameters(parameters)

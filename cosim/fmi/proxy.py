@@ -51,7 +51,7 @@ from typing import Any
 
 from cosim.clock import to_s
 from cosim.errors import FMUError
-from cosim.fmi.fmu import FMUInstance, read_fmu_description
+from cosim.fmi.fmu import FMUInstance, log_fmu_messages, read_fmu_description
 from cosim.fmi.variables import BINARY, STRING, VariableBlock
 
 HEADER = struct.Struct("<BI")
@@ -112,7 +112,8 @@ class ProxyFMUInstance(FMUInstance):
         loading its binary ended the child process (the message says how).
     """
 
-    def __init__(self, path: str | Path, instance_name: str | None = None, logging_on: bool = False) -> None:
+    def __init__(self, path: str | Path, instance_name: str | None = None, logging_on: bool = False,
+                 log_calls: bool = False) -> None:
         self.path = Path(path)
         description = read_fmu_description(self.path)
         self.model_description = description
@@ -132,7 +133,7 @@ class ProxyFMUInstance(FMUInstance):
         self._fmu = self  # (FMUInstance.terminate tests it; closing sets it to None)
         self._start_child()
         try:
-            self._call(OPEN, pickle.dumps((str(self.path.resolve()), self.name, logging_on)), "loading the FMU")
+            self._call(OPEN, pickle.dumps((str(self.path.resolve()), self.name, logging_on, log_calls)), "loading the FMU")
         except BaseException:
             self.close()
             raise
@@ -349,7 +350,7 @@ class ProxyFMUInstance(FMUInstance):
 
 
 def open_instance(path: str | Path, instance_name: str | None = None, logging_on: bool = False,
-                  isolation: str = IN_PROCESS) -> FMUInstance:
+                  isolation: str = IN_PROCESS, log_calls: bool = False) -> FMUInstance:
     """An :class:`~cosim.fmi.fmu.FMUInstance` in this process, or a :class:`ProxyFMUInstance` (``"process"``).
 
     Raises
@@ -358,9 +359,9 @@ def open_instance(path: str | Path, instance_name: str | None = None, logging_on
         Unknown ``isolation``, or the FMU cannot be loaded (see the classes).
     """
     if isolation == IN_PROCESS:
-        return FMUInstance(path, instance_name, logging_on)
+        return FMUInstance(path, instance_name, logging_on, log_calls)
     if isolation == PROCESS:
-        return ProxyFMUInstance(path, instance_name, logging_on)
+        return ProxyFMUInstance(path, instance_name, logging_on, log_calls)
     raise FMUError(f"FMU isolation must be one of {', '.join(ISOLATIONS)}, got {isolation!r}")
 
 
@@ -488,8 +489,10 @@ class _Server:
     def _dispatch(self, operation: int, payload: bytes) -> bytes:
         instance = self.instance
         if operation == OPEN:
-            path, name, logging_on = pickle.loads(payload)
-            self.instance = FMUInstance(path, name, logging_on)
+            path, name, logging_on, log_calls = pickle.loads(payload)
+            if logging_on:
+                log_fmu_messages()  # (to this process's stderr, which is the parent's)
+            self.instance = FMUInstance(path, name, logging_on, log_calls)
         elif operation == BLOCK:
             block_id, names = pickle.loads(payload)
             self.blocks[block_id] = instance.block(names)

@@ -89,6 +89,11 @@ class SimulationOptions:
     relative_tolerance : float, optional
         Handed to the FMU for its internal solver (None: the DefaultExperiment's, if any).
     isolation : str
+        Where the FMUs run (:mod:`cosim.fmi.proxy`): ``in_process`` or ``process``.
+    debug_logging, fmi_logging : bool
+        FMPy's ``--debug-logging`` (the FMU's own messages) and ``--fmi-logging`` (every FMI call);
+        an SSP's components are not asked.
+    isolation : str
         ``in_process`` or ``process`` (every FMU in a child process: :mod:`cosim.fmi.proxy`).
     """
 
@@ -101,6 +106,8 @@ class SimulationOptions:
     method: str = GAUSS_SEIDEL
     relative_tolerance: float | None = None
     isolation: str = "in_process"
+    debug_logging: bool = False
+    fmi_logging: bool = False
 
 
 @dataclass
@@ -168,7 +175,9 @@ def simulate(path: str | Path, options: SimulationOptions = SimulationOptions())
         with read_ssp(path) as ssp:
             return _run(_ssp_model(ssp), options, lambda system, step_ns, values: ssp.add_to(system, step_ns, "", values))
     model = _fmu_model(read_fmu_description(path))
-    return _run(model, options, lambda system, step_ns, values: system.add_fmu(FMU_INSTANCE, path, step_ns, values))
+    return _run(model, options, lambda system, step_ns, values: system.add_fmu(FMU_INSTANCE, path, step_ns, values,
+                                                                                   logging_on=options.debug_logging,
+                                                                                   log_calls=options.fmi_logging))
 
 
 def _fmu_model(description) -> _Model:
