@@ -7,7 +7,21 @@ python-can's ``CanError``: :class:`LinksError` is the base.
 
 from __future__ import annotations
 
+import reprlib
+
 from pydantic import ValidationError
+
+_short = reprlib.Repr()
+_short.maxlevel, _short.maxlist, _short.maxtuple, _short.maxdict = 3, 6, 6, 4
+_short.maxstring, _short.maxother, _short.maxlong = 60, 60, 40
+
+
+def short_repr(value) -> str:
+    """``repr(value)`` cut to a few dozen characters, in time bounded whatever the value's size.
+
+    (A value that aliases expanded to 10^9 items used to be repr'd whole into an error message.)
+    """
+    return _short.repr(value)
 
 
 class LinksError(Exception):
@@ -52,7 +66,8 @@ def format_validation_error(error: ValidationError, source: str = "", prefix: st
         message = problem["msg"].removeprefix("Value error, ")
         got = problem.get("input")
         # (a mapping is too long to repeat; a value the message already shows is not repeated)
-        shown = "" if isinstance(got, dict) or repr(got) in message else f" (got {got!r})"
+        got_text = short_repr(got)
+        shown = "" if isinstance(got, dict) or got_text in message else f" (got {got_text})"
         head = f"{source}: " if source else ""
         lines.append(f"{head}{path + ': ' if path else ''}{message}{shown}")
     return "\n".join(lines)

@@ -35,6 +35,7 @@ import copy
 import dataclasses
 import itertools
 import json
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -53,6 +54,7 @@ from cosim.config.base import (
 )
 from cosim.config.scenario import ScenarioConfig, resolve_scenario_path
 from cosim.errors import ConfigError
+from links.errors import short_repr
 
 
 class AxisSpec(StrictModel):
@@ -204,19 +206,37 @@ def _base_path(base: str, campaign_dir: Path | None) -> Path:
     return resolve_scenario_path(base)
 
 
-def load_campaign(name_or_path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Campaign:
+#: Most cases a campaign may have unless its caller raises the cap (``cosim campaign --max-cases``): each
+#: case costs about 12 ms and 80 KB to resolve before anything runs, so 10^6 cases would be hours and 80 GB.
+MAX_CASES = 5000
+
+
+def load_campaign(name_or_path: str | Path, overrides: list[str] | tuple[str, ...] = (),
+                  max_cases: int = MAX_CASES) -> Campaign:
     """Read, expand and validate a campaign file (a path or a shipped name).
 
-    ``overrides`` are extra ``dotted.path=VALUE`` items added to the campaign's ``set``.
+    ``overrides`` are extra ``dotted.path=VALUE`` items added to the campaign's ``set``; a campaign of
+    more than ``max_cases`` cases is refused before any case is built.
     """
     path = resolve_campaign_path(name_or_path)
-    return campaign_from_dict(read_yaml(path), str(path), path.parent, overrides)
+    return campaign_from_dict(read_yaml(path), str(path), path.parent, overrides, max_cases)
+
+
+def case_count(spec: CampaignSpec) -> int:
+    """How many cases ``spec`` expands to (computed from the axes' lengths, without expanding them)."""
+    lengths = [len(axis.choices) for axis in spec.sweep.axes.values()]
+    swept = (math.prod(lengths) if spec.sweep.mode == "grid" else min(lengths)) if lengths else 0
+    return swept + len(spec.cases)
 
 
 def campaign_from_dict(data: dict, source: str = "<campaign>", directory: Path | None = None,
-                       overrides: list[str] | tuple[str, ...] = ()) -> Campaign:
+                       overrides: list[str] | tuple[str, ...] = (), max_cases: int = MAX_CASES) -> Campaign:
     """Validate a campaign mapping and resolve every case (see :func:`load_campaign`)."""
     spec = validate(CampaignSpec, data, source)
+    count = case_count(spec)
+    if count > max_cases:
+        raise ConfigError(f"{source}: {count} cases, more than the cap of {max_cases} (each is resolved and "
+                          "validated before anything runs); raise it with --max-cases if you mean it")
     if overrides:
         fixed = dict(spec.set)
         for text in overrides:
@@ -302,7 +322,7 @@ def _blame(exc: ValidationError, overrides: dict[str, Any], origin: str) -> str:
         axis = next((p for p in overrides if loc == p or loc.startswith(p + ".") or p.startswith(loc + ".")), None)
         msg = err["msg"].removeprefix("Value error, ")
         got = err.get("input")
-        shown = "" if isinstance(got, dict) or err["type"] == "value_error" else f" (got {got!r})"
+        shown = "" if isinstance(got, dict) or err["type"] == "value_error" else f" (got {short_repr(got)})"
         if err["type"] == "extra_forbidden":
             msg = "no such config field"
         where = f"sweep axis {axis} = {value_label(overrides[axis])}" if axis else origin

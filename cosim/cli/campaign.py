@@ -23,7 +23,7 @@ from rich.progress import (
     TimeRemainingColumn,
 )
 
-from cosim.console import fail
+from cosim.console import fail, positive
 from cosim.errors import PROJECT_ERRORS, ConfigError
 
 console = Console()
@@ -41,6 +41,8 @@ def campaign_command(
     no_figures: bool = typer.Option(False, "--no-figures", help="Skip each run's PNG figures."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Clear a previous campaign in --out and start again."),
     dry_run: bool = typer.Option(False, "--dry-run", help="Validate and list the cases; run nothing."),
+    max_cases: int = typer.Option(5000, "--max-cases", callback=positive,
+                                  help="Refuse a campaign of more cases than this (each is validated before anything runs)."),
 ) -> None:
     """Run every case of a campaign; write DIR/runs.parquet and DIR/runs/<id>/.
 
@@ -54,7 +56,7 @@ def campaign_command(
     from cosim.loop.shutdown import Shutdown
 
     try:
-        spec = load_campaign(campaign, set_)
+        spec = load_campaign(campaign, set_, max_cases)
         if retry_failed and not resume:
             raise ConfigError("--retry-failed reruns the failed runs of a campaign being resumed: it needs --resume")
     except PROJECT_ERRORS as exc:

@@ -33,7 +33,7 @@ from typing import Literal
 from pydantic import Field, field_validator
 
 from controllers.thrusters import THRUSTER_COUNT
-from cosim.config.base import StrictModel
+from cosim.config.base import Float, Int, StepSeconds, StrictModel
 from links.dronecan.bus import CanBusConfig
 from links.dronecan.node import check_esc_indices
 from links.errors import BusError
@@ -48,7 +48,7 @@ def _check_esc_indices(value: list[int]) -> list[int]:
 class VehicleActuation(StrictModel):
     """Per-vehicle overrides of the bus layout."""
 
-    esc_indices: list[int] | None = None
+    esc_indices: list[Int] | None = None
     channel: str | int | None = Field(None, description="This vehicle's own bus channel instead of the shared one.")
 
     @field_validator("esc_indices")
@@ -76,21 +76,21 @@ class MavlinkActuation(StrictModel):
     """
 
     host: str = "127.0.0.1"
-    base_port: int | None = Field(
+    base_port: Int | None = Field(
         None, ge=1024, le=65000,
         description="Vehicle k listens on base_port + k; default: free ports picked at start (parallel runs do not collide).",
     )
-    gcs_heartbeat_hz: float = Field(1.0, gt=0)
+    gcs_heartbeat_hz: Float = Field(1.0, gt=0)
     autopilots: dict[str, str] = Field(
         default_factory=dict,
         description="cosim hil: vehicle name -> the connection to its ArduSub autopilot, as mavutil takes it "
                     "(udpin:0.0.0.0:14550, udpout:192.168.2.2:14550, tcp:127.0.0.1:5760, /dev/ttyACM0,115200).",
     )
-    heartbeat_timeout_s: float = Field(
+    heartbeat_timeout_s: Float = Field(
         10.0, gt=0, description="Wait this long for each autopilot's HEARTBEAT (a spawned emulator: emulator.startup_timeout_s).",
     )
-    command_timeout_s: float = Field(5.0, gt=0, description="Wait this long for the mode change and arming to be confirmed.")
-    state_rate_hz: float = Field(50.0, gt=0, description="ATTITUDE and LOCAL_POSITION_NED rate asked of each autopilot.")
+    command_timeout_s: Float = Field(5.0, gt=0, description="Wait this long for the mode change and arming to be confirmed.")
+    state_rate_hz: Float = Field(50.0, gt=0, description="ATTITUDE and LOCAL_POSITION_NED rate asked of each autopilot.")
 
     @field_validator("autopilots")
     @classmethod
@@ -110,16 +110,16 @@ class ActuationConfig(StrictModel):
 
     mode: Literal["direct", "dronecan", "mavlink"] = "direct"
     bus: CanBusConfig = CanBusConfig()
-    controller_node_id: int = Field(10, ge=1, le=127, description="Node id of vehicle 0's controller (vehicle k: + k).")
-    esc_node_id: int = Field(20, ge=1, le=127, description="Node id of vehicle 0's ESC endpoint (vehicle k: + k).")
-    esc_indices: list[int] = Field(default_factory=lambda: list(range(THRUSTER_COUNT)))
-    priority: int = Field(16, ge=0, le=31, description="DroneCAN transfer priority of the RawCommand frames.")
+    controller_node_id: Int = Field(10, ge=1, le=127, description="Node id of vehicle 0's controller (vehicle k: + k).")
+    esc_node_id: Int = Field(20, ge=1, le=127, description="Node id of vehicle 0's ESC endpoint (vehicle k: + k).")
+    esc_indices: list[Int] = Field(default_factory=lambda: list(range(THRUSTER_COUNT)))
+    priority: Int = Field(16, ge=0, le=31, description="DroneCAN transfer priority of the RawCommand frames.")
     esc_status: bool = Field(False, description="ESC endpoints answer each RawCommand with esc.Status.")
     node_id_allocation: bool = Field(
         False, description="cosim hil: the controller serves DroneCAN dynamic node-ID requests (ESCs without a static ID).",
     )
-    thruster_step_s: float = Field(0.001, gt=0, description="Thrusters4 FMU communication step [s].")
-    thruster_time_constant_s: float | None = Field(None, ge=0, description="Override of the thruster lag (default: geometry).")
+    thruster_step_s: StepSeconds = Field(0.001, gt=0, description="Thrusters4 FMU communication step [s].")
+    thruster_time_constant_s: Float | None = Field(None, ge=0, description="Override of the thruster lag (default: geometry).")
     vehicles: dict[str, VehicleActuation] = Field(default_factory=dict)
     mavlink: MavlinkActuation = MavlinkActuation()
 
@@ -132,9 +132,9 @@ class ActuationConfig(StrictModel):
 class GeodeticOriginConfig(StrictModel):
     """Where the scenario's north = east = 0 is on the Earth (WGS-84)."""
 
-    lat: float = Field(..., ge=-90, le=90, description="Latitude [deg].")
-    lon: float = Field(..., ge=-180, le=180, description="Longitude [deg].")
-    alt_m: float = Field(0.0, description="Altitude of the vehicles' plane above mean sea level [m] (negative: below).")
+    lat: Float = Field(..., ge=-90, le=90, description="Latitude [deg].")
+    lon: Float = Field(..., ge=-180, le=180, description="Longitude [deg].")
+    alt_m: Float = Field(0.0, description="Altitude of the vehicles' plane above mean sea level [m] (negative: below).")
 
 
 class TelemetryConfig(StrictModel):
@@ -147,8 +147,8 @@ class TelemetryConfig(StrictModel):
     """
 
     connection: str = Field("udpout:127.0.0.1:14550", description="A mavutil connection string.")
-    rate_hz: float = Field(10.0, gt=0)
-    heartbeat_rate_hz: float = Field(1.0, gt=0)
+    rate_hz: Float = Field(10.0, gt=0)
+    heartbeat_rate_hz: Float = Field(1.0, gt=0)
     origin: GeodeticOriginConfig | None = Field(None, description="Geodetic origin: GLOBAL_POSITION_INT is sent (off when null).")
     named_values: bool = Field(False, description="Send NAMED_VALUE_FLOAT DOCK_DIST and BRG_VIOL.")
 

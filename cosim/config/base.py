@@ -10,13 +10,14 @@ expected; nothing is written before a config is valid.
 from __future__ import annotations
 
 import difflib
+import re
 from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, TypeVar
 
-import yaml
-from pydantic import AfterValidator, BaseModel, ConfigDict, ValidationError
+from pydantic import AfterValidator, BaseModel, ConfigDict, Strict, ValidationError
 
+from cosim.config.yaml_reader import MAX_FILE_BYTES, load_yaml
 from cosim.errors import ConfigError
 from links.errors import format_validation_error
 
@@ -33,18 +34,64 @@ class StrictModel(BaseModel):
 
 Model = TypeVar("Model", bound=BaseModel)
 
+#: Largest magnitude of any real number in a config file (fields may bound theirs tighter): beyond it no
+#: field means anything, and squares or products of such values overflow (``keep_within: 1e308``).
+MAX_FLOAT = 1e9
+#: Largest magnitude of any whole number in a config file (an int64 for CasADi and NumPy, exact as a float).
+MAX_INT = 2**53
+#: A number a user writes: ``1`` and ``1.5`` are accepted, ``true`` and ``"2"`` are not (pydantic would coerce
+#: them), nor any beyond +-:data:`MAX_FLOAT`.
+def _magnitude_at_most(bound: float):
+    def check(value):
+        if abs(value) > bound:
+            raise ValueError(f"{value:g} is beyond +-{bound:g}, the largest magnitude a config number may have")
+        return value
+    return AfterValidator(check)
 
-def validate(model: type[Model], data: Any, source: str) -> Model:
+
+Float = Annotated[float, Strict(), _magnitude_at_most(MAX_FLOAT)]
+#: A whole number a user writes: ``2`` is accepted, ``true``, ``2.0`` and ``"2"`` are not, nor any beyond +-:data:`MAX_INT`.
+Int = Annotated[int, Strict(), _magnitude_at_most(MAX_INT)]
+#: Shortest time step of any config (plant, thruster, emulator, control period), in seconds: the clock counts
+#: nanoseconds, and a shorter step would be billions of FMU steps per control period.
+MIN_STEP_S = 1e-6
+
+
+def _at_least_min_step(value: float) -> float:
+    if value < MIN_STEP_S:
+        raise ValueError(f"a time step of {value:g} s is shorter than {MIN_STEP_S:g} s, the shortest step accepted")
+    return value
+
+
+#: A time step in seconds: at least :data:`MIN_STEP_S`.
+StepSeconds = Annotated[Float, AfterValidator(_at_least_min_step)]
+
+
+def validate(model: type[Model], data: Any, source: str, overridden: dict[str, str] | None = None) -> Model:
     """``model`` validated from ``data``; errors name ``source``, the field path and the problem.
 
-    An unknown field gets the nearest known ones as a suggestion.
+    An unknown field gets the nearest known ones as a suggestion. ``overridden`` maps the field paths
+    that ``--set`` items gave (as :func:`apply_overrides` records them) to those items: an error in
+    such a field names the ``--set``, not the file.
     """
     try:
         return model.model_validate(data)
     except ValidationError as exc:
-        message = format_validation_error(exc, source)
+        lines = []
+        for err, line in zip(exc.errors(), format_validation_error(exc, source).splitlines()):
+            where = _overriding_item(err["loc"], overridden or {})
+            lines.append(f"{where}: {line.removeprefix(source + ': ')}" if where else line)
         hints = [hint for err in exc.errors() if err["type"] == "extra_forbidden" if (hint := _field_hint(model, err["loc"]))]
-        raise ConfigError("\n".join([message, *hints])) from None
+        raise ConfigError("\n".join([*lines, *hints])) from None
+
+
+def _overriding_item(loc: tuple, overridden: dict[str, str]) -> str | None:
+    """The ``--set`` item that gave the field at ``loc`` (or a section around it), if one did."""
+    path = ".".join(str(part) for part in loc)
+    for given in sorted(overridden, key=len, reverse=True):
+        if path == given or path.startswith(given + "."):
+            return overridden[given]
+    return None
 
 
 def _field_hint(model: type[BaseModel], loc: tuple) -> str | None:
@@ -78,7 +125,7 @@ def sized(n: int, meaning: str, lower: float | None = None, strict: bool = False
                 raise ValueError(f"every value must be {'>' if strict else '>='} {lower:g}, got {list(values)}")
         return tuple(values)
 
-    return Annotated[tuple[float, ...], AfterValidator(check)]
+    return Annotated[tuple[Float, ...], AfterValidator(check)]
 
 
 Vec3 = sized(3, "[X, Y, N]")
@@ -120,15 +167,16 @@ def resolve_named_file(name_or_path: str | Path, package: str, kind: str) -> Pat
 
 
 def read_yaml(path: Path) -> dict:
-    """A YAML mapping from ``path``; a parse error names the file and line."""
+    """A YAML mapping from ``path``; a parse error names the file and line (see :func:`load_yaml` for the limits)."""
     try:
-        data = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
+        size = Path(path).stat().st_size
+        if size > MAX_FILE_BYTES:
+            raise ConfigError(f"{path}: {size} bytes; a config file is at most {MAX_FILE_BYTES} bytes")
+        data = load_yaml(Path(path).read_text(encoding="utf-8"), str(path))
     except UnicodeDecodeError as exc:
         raise ConfigError(f"{path}: not a UTF-8 text file (byte {exc.start}: {exc.reason})") from None
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read: {exc.strerror}") from None
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: invalid YAML: {exc}") from None
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: expected a mapping at the top level, got {type(data).__name__}")
     return data
@@ -145,23 +193,25 @@ def parse_override(text: str) -> tuple[str, Any]:
     key = key.strip()
     if not key:
         raise ConfigError(f"--set {text!r}: empty field path")
-    try:
-        value = yaml.safe_load(raw)
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"--set {key}: value {raw!r} is not valid YAML: {exc}") from None
-    return key, value
+    return key, load_yaml(raw, f"--set {key}")
 
 
-def apply_overrides(data: dict, overrides: list[str] | tuple[str, ...]) -> dict:
-    """Apply ``dotted.path=YAML_VALUE`` items to ``data`` in order, in place; returns ``data``."""
+def apply_overrides(data: dict, overrides: list[str] | tuple[str, ...], applied: dict[str, str] | None = None) -> dict:
+    """Apply ``dotted.path=YAML_VALUE`` items to ``data`` in order, in place; returns ``data``.
+
+    ``applied``, if given, gets each field path set (list items by index, as validation errors name
+    them) -> ``--set ITEM``, for :func:`validate`.
+    """
     for text in overrides:
         key, value = parse_override(text)
-        apply_override(data, key, value)
+        path = apply_override(data, key, value)
+        if applied is not None:
+            applied[path] = f"--set {key}"
     return data
 
 
-def apply_override(data: dict, dotted: str, value: Any) -> None:
-    """Set ``dotted`` in a nested dict/list structure, in place.
+def apply_override(data: dict, dotted: str, value: Any) -> str:
+    """Set ``dotted`` in a nested dict/list structure, in place; the path set, list items by index.
 
     A path segment selects a mapping key, a list index, or (for lists of
     mappings with a ``name``) the item of that name: ``vehicles.v1.x0``.
@@ -169,19 +219,22 @@ def apply_override(data: dict, dotted: str, value: Any) -> None:
     """
     parts = dotted.split(".")
     node: Any = data
+    resolved: list[str] = []
     for depth, part in enumerate(parts):
         last = depth == len(parts) - 1
         where = ".".join(parts[: depth + 1])
         if isinstance(node, list):
             index = _list_index(node, part, where)
+            resolved.append(str(index % len(node)))
             if last:
                 node[index] = value
-                return
+                return ".".join(resolved)
             node = node[index]
         elif isinstance(node, dict):
+            resolved.append(part)
             if last:
                 node[part] = value
-                return
+                return ".".join(resolved)
             if part not in node or node[part] is None:
                 node[part] = {}
             node = node[part]

@@ -11,7 +11,7 @@ from typing import Literal
 from pydantic import Field, model_validator
 
 from cosim.config.actuation import ActuationConfig, TelemetryConfig
-from cosim.config.base import StrictModel, apply_overrides, read_yaml, validate
+from cosim.config.base import Float, Int, StepSeconds, StrictModel, apply_overrides, read_yaml, validate
 from cosim.config.scenario import (
     ScenarioConfig,
     check_duration,
@@ -25,10 +25,10 @@ class EmulatorConfig(StrictModel):
     """The ESC + plant emulator child process (``cosim esc-emulator``)."""
 
     spawn: bool = Field(False, description="Spawn `cosim esc-emulator` as a child process and stop it at the end.")
-    state_port: int = Field(14570, ge=1024, le=65535, description="UDP port the emulator sends vehicle state to.")
-    step_s: float = Field(0.005, gt=0, description="Real-time step of the emulator's plant loop [s].")
-    state_rate_hz: float = Field(100.0, gt=0, description="Rate of LOCAL_POSITION_NED + ATTITUDE back to the controller.")
-    startup_timeout_s: float = Field(30.0, gt=0, description="Wait this long for the first vehicle state (and every ESC node).")
+    state_port: Int = Field(14570, ge=1024, le=65535, description="UDP port the emulator sends vehicle state to.")
+    step_s: StepSeconds = Field(0.005, gt=0, description="Real-time step of the emulator's plant loop [s].")
+    state_rate_hz: Float = Field(100.0, gt=0, description="Rate of LOCAL_POSITION_NED + ATTITUDE back to the controller.")
+    startup_timeout_s: Float = Field(30.0, gt=0, description="Wait this long for the first vehicle state (and every ESC node).")
     dynamic_node_id: bool = Field(False, description="The emulator's ESC nodes ask for their node ID by dynamic allocation.")
     require_arming: bool = Field(False, description="The emulator's ESCs give no thrust until ArmingStatus says FULLY_ARMED.")
 
@@ -36,24 +36,24 @@ class EmulatorConfig(StrictModel):
 class RuntimeConfig(StrictModel):
     """Real-time pacing and watchdog."""
 
-    max_consecutive_misses: int = Field(5, ge=1, description="Watchdog: this many consecutive deadline misses stop the run.")
-    state_timeout_s: float = Field(0.5, gt=0, description="Watchdog: no vehicle state for this long stops the run.")
+    max_consecutive_misses: Int = Field(5, ge=1, description="Watchdog: this many consecutive deadline misses stop the run.")
+    state_timeout_s: Float = Field(0.5, gt=0, description="Watchdog: no vehicle state for this long stops the run.")
     can_log: Literal["asc", "blf"] = "asc"
-    nice: int | None = Field(
+    nice: Int | None = Field(
         None, ge=-20, le=19,
         description="Nice value for the controller and the emulator child (negative needs CAP_SYS_NICE; else a warning).",
     )
-    realtime_priority: int | None = Field(
+    realtime_priority: Int | None = Field(
         None, ge=1, le=99,
         description="SCHED_FIFO priority for the controller and the emulator child (Linux; needs CAP_SYS_NICE; else a warning).",
     )
-    required_on_time_fraction: float = Field(0.99, ge=0, le=1, description="Documented bench criterion (reported).")
-    esc_timeout_s: float = Field(
+    required_on_time_fraction: Float = Field(0.99, ge=0, le=1, description="Documented bench criterion (reported).")
+    esc_timeout_s: Float = Field(
         2.0, gt=0,
         description="Watchdog (DroneCAN bus): an ESC node whose NodeStatus, or (with actuation.esc_status) esc.Status, "
                     "is silent this long stops the run.",
     )
-    bus_check_s: float = Field(
+    bus_check_s: Float = Field(
         2.0, ge=0,
         description="DroneCAN bus: listen this long, sending nothing, for node-ID clashes before the controller's nodes go live.",
     )
@@ -64,7 +64,7 @@ class HilConfig(StrictModel):
 
     scenario: str = Field("docking", description="A shipped scenario name or a YAML path.")
     overrides: list[str] = Field(default_factory=list, description="`dotted.path=VALUE` items applied to the scenario.")
-    duration_s: float | None = Field(None, gt=0)
+    duration_s: Float | None = Field(None, gt=0)
     actuation: ActuationConfig = ActuationConfig(mode="dronecan")
     telemetry: TelemetryConfig | None = None
     emulator: EmulatorConfig = EmulatorConfig()

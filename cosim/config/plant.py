@@ -27,7 +27,7 @@ from typing import Any, Literal, Optional
 
 from pydantic import Field, field_validator, model_validator
 
-from cosim.config.base import NonNegVec3, Point2, PositiveVec3, StrictModel
+from cosim.config.base import Float, Int, NonNegVec3, Point2, PositiveVec3, StepSeconds, StrictModel
 
 STATE_SIGNALS = ("N", "E", "psi", "u", "v", "r")
 FORCE_SIGNALS = ("tau_X", "tau_Y", "tau_N")
@@ -45,7 +45,7 @@ class VehiclePlantConfig(StrictModel):
     M: PositiveVec3 = (10.0, 10.0, 1.0)
     D: NonNegVec3 = (30.0, 30.0, 1.0)
     D_quad: NonNegVec3 = (0.0, 0.0, 0.0)
-    substeps: int = Field(1, ge=1)
+    substeps: Int = Field(1, ge=1)
     current_ne: Point2 = (0.0, 0.0)
 
 
@@ -151,5 +151,5 @@ class PlantConfig(PlantModel):
     """The plant FMUs and how the master steps them (``fmu`` / ``ssp``: a user's plant for every vehicle)."""
 
     fmi_version: Literal["2.0", "3.0"] = "2.0"
-    step_s: float = Field(0.005, gt=0, description="FMU communication step [s]; must divide controller.dt.")
+    step_s: StepSeconds = Field(0.005, gt=0, description="FMU communication step [s]; must divide controller.dt.")
     vehicle: VehiclePlantConfig = VehiclePlantConfig()

@@ -14,16 +14,19 @@ import math
 from pathlib import Path
 from typing import Annotated, Any, Literal, Optional, Union
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from controllers.backends import check_backend
 from cosim.config.actuation import ActuationConfig, TelemetryConfig
 from cosim.config.base import (
     SCENARIO_PACKAGE,
+    Float,
+    Int,
     NonNegVec3,
     Point2,
     PositiveVec3,
     State6,
+    StepSeconds,
     StrictModel,
     apply_overrides,
     read_yaml,
@@ -40,12 +43,32 @@ from links.modem.presets import resolve_link
 from links.negotiation.codec import Encoding, frame_sizes
 
 
+#: Bounds of a start state and of the scene (documented in docs/reliability.md). The DMPC's solvers are tuned for
+#: a docking approach of tens of metres: a start 10^6 m away (or one outside its keep_within circle) makes every
+#: solve fail and fall back to IPOPT for seconds each, a run that seems wedged.
+WORKSPACE_M = 10_000.0
+#: Largest |u|, |v| of a start state [m/s] and |r| [rad/s]; |psi| [rad].
+MAX_SPEED_MPS, MAX_YAW_RATE_RAD_S, MAX_HEADING_RAD = 20.0, 10.0, 2 * math.pi
+#: Largest horizon N and rounds L (the paper's Table I: N = 30, L = 15); CasADi builds the whole horizon.
+MAX_HORIZON, MAX_ROUNDS = 1000, 1000
+
+_STATE_BOUNDS = (("N", WORKSPACE_M, "m"), ("E", WORKSPACE_M, "m"), ("psi", MAX_HEADING_RAD, "rad"),
+                 ("u", MAX_SPEED_MPS, "m/s"), ("v", MAX_SPEED_MPS, "m/s"), ("r", MAX_YAW_RATE_RAD_S, "rad/s"))
+
+
+def _within_bounds(values: tuple[float, ...], names: tuple = _STATE_BOUNDS) -> tuple[float, ...]:
+    for value, (name, bound, unit) in zip(values, names):
+        if abs(value) > bound:
+            raise ValueError(f"{name} = {value:g} {unit} is beyond the bound +-{bound:g} {unit} of a start state")
+    return values
+
+
 class CameraConfig(StrictModel):
     """A camera on a vehicle: mount angle, half-angle, and what it must keep in view."""
 
     name: str
-    phi_deg: float = Field(description="Mount angle from the vehicle's x-axis, deg (positive to starboard).")
-    alpha_deg: float = Field(25.0, gt=0, lt=90, description="Half-angle of the visual cone, deg.")
+    phi_deg: Float = Field(description="Mount angle from the vehicle's x-axis, deg (positive to starboard).")
+    alpha_deg: Float = Field(25.0, gt=0, lt=90, description="Half-angle of the visual cone, deg.")
     target: str = Field(description="A vehicle name or an object name.")
 
 
@@ -53,7 +76,7 @@ class VehicleConfig(StrictModel):
     """One vehicle: name, initial state x0 = [N, E, psi, u, v, r], cameras, and its own plant (default: ``plant``)."""
 
     name: str
-    x0: State6
+    x0: Annotated[State6, AfterValidator(_within_bounds)]
     cameras: list[CameraConfig] = []
     plant: Optional[PlantModel] = Field(None, description="This vehicle's own FMU or SSP (overrides plant.fmu / plant.ssp).")
 
@@ -62,8 +85,8 @@ class ObjectConfig(StrictModel):
     """A fixed object (e.g. O_A) and the distance constraint (29) it imposes."""
 
     name: str
-    position: Point2
-    keep_within: dict[str, Annotated[float, Field(gt=0)]] = Field(
+    position: Annotated[Point2, AfterValidator(lambda p: _within_bounds(p, _STATE_BOUNDS[:2]))]
+    keep_within: dict[str, Annotated[Float, Field(gt=0, le=2 * WORKSPACE_M)]] = Field(
         default_factory=dict, description="vehicle name -> d_max [m]"
     )
 
@@ -79,11 +102,11 @@ class ControllerConfig(StrictModel):
 
     mode: Literal["distributed", "centralized"] = "distributed"
     backend: str = "ipopt"
-    dt: float = Field(0.05, gt=0, description="Control period [s].")
-    N: int = Field(30, ge=1, description="Horizon length.")
-    L: int = Field(15, ge=1, description="Negotiation rounds per step.")
-    kappa: float = Field(30.0, ge=0)
-    gamma: float = Field(2.0, ge=0)
+    dt: StepSeconds = Field(0.05, gt=0, description="Control period [s].")
+    N: Int = Field(30, ge=1, le=MAX_HORIZON, description="Horizon length.")
+    L: Int = Field(15, ge=1, le=MAX_ROUNDS, description="Negotiation rounds per step.")
+    kappa: Float = Field(30.0, ge=0)
+    gamma: Float = Field(2.0, ge=0)
     P: NonNegVec3 = (15.0, 15.0, 15.0)
     W: NonNegVec3 = (10.0, 10.0, 10.0)
     R: PositiveVec3 = (10.0, 10.0, 10.0)
@@ -172,18 +195,18 @@ class NegotiationConfig(StrictModel):
     """
 
     protocol: Literal["paper", "delay_tolerant"] = "paper"
-    rounds_per_step: int = Field(1, ge=1, le=255, description="Rounds (solves) per control step.")
-    send_period_rounds: int = Field(1, ge=1, description="At least this many rounds between two sends of an agent.")
-    send_threshold_m: Optional[float] = Field(
+    rounds_per_step: Int = Field(1, ge=1, le=255, description="Rounds (solves) per control step.")
+    send_period_rounds: Int = Field(1, ge=1, description="At least this many rounds between two sends of an agent.")
+    send_threshold_m: Optional[Float] = Field(
         None, gt=0, allow_inf_nan=False,
         description="Event-triggered sending: send only when the plan moved this far [m] since it was last "
                     "transmitted (or keepalive_rounds passed); null sends every send_period_rounds.")
-    keepalive_rounds: Optional[int] = Field(None, ge=1, description="With send_threshold_m: send at least this often.")
+    keepalive_rounds: Optional[Int] = Field(None, ge=1, description="With send_threshold_m: send at least this often.")
     dual_step_scale: Literal["elapsed", "fixed"] = Field(
         "elapsed", description="How a dual step's kappa and gamma are scaled: by the rounds since that neighbour's data "
                                "last stepped (elapsed, at most max_dual_step_scale), or not (fixed); times dual_step_gain.")
-    dual_step_gain: float = Field(1.0, gt=0, allow_inf_nan=False, description="Factor on the scaled dual steps.")
-    max_dual_step_scale: float = Field(20.0, ge=1, allow_inf_nan=False, description="Cap of the elapsed rounds.")
+    dual_step_gain: Float = Field(1.0, gt=0, allow_inf_nan=False, description="Factor on the scaled dual steps.")
+    max_dual_step_scale: Float = Field(20.0, ge=1, allow_inf_nan=False, description="Cap of the elapsed rounds.")
     own_plan: Literal["transmitted", "current"] = Field(
         "transmitted", description="The own side of a dual step: the plan last transmitted, or the current solution.")
 
@@ -202,9 +225,9 @@ class NegotiationConfig(StrictModel):
 class MetricsConfig(StrictModel):
     """Docking criterion of DESIGN section 7."""
 
-    dock_radius_m: float = Field(0.25, gt=0)
-    dock_speed_mps: float = Field(0.05, gt=0)
-    dock_hold_s: float = Field(1.0, ge=0)
+    dock_radius_m: Float = Field(0.25, gt=0)
+    dock_speed_mps: Float = Field(0.05, gt=0)
+    dock_hold_s: Float = Field(1.0, ge=0)
 
 
 class ScenarioConfig(StrictModel):
@@ -212,8 +235,8 @@ class ScenarioConfig(StrictModel):
 
     name: str
     description: str = ""
-    duration_s: float = Field(60.0, gt=0)
-    seed: int = 0
+    duration_s: Float = Field(60.0, gt=0)
+    seed: Int = 0
     vehicles: list[VehicleConfig] = Field(min_length=1)
     objects: list[ObjectConfig] = []
     graph: GraphConfig
@@ -258,10 +281,16 @@ class ScenarioConfig(StrictModel):
                         f"vehicles.{v.name}.cameras.{c.name}.target: {c.target!r} is not a neighbour of "
                         f"{v.name!r} in graph.edges (LOS duals travel along edges)"
                     )
+        starts = {v.name: v.x0 for v in self.vehicles}
         for o in self.objects:
-            for name in o.keep_within:
+            for name, d_max in o.keep_within.items():
                 if name not in vehicles:
                     raise ValueError(f"objects.{o.name}.keep_within: unknown vehicle {name!r}")
+                distance = math.dist(starts[name][:2], o.position)
+                if distance > d_max:
+                    raise ValueError(f"vehicles.{name}.x0: starts {distance:.4g} m from {o.name}, outside its "
+                                     f"objects.{o.name}.keep_within.{name} = {d_max:g} m (constraint (29) would be "
+                                     "infeasible from the first step)")
         self._check_network(vehicles)
         ratio = self.controller.dt / self.plant.step_s
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
@@ -354,8 +383,10 @@ def load_scenario(name_or_path: str, overrides: list[str] | tuple[str, ...] = ()
         Shortcut for ``--set duration_s=...``.
     """
     path = resolve_scenario_path(name_or_path)
-    data = apply_overrides(read_yaml(path), overrides)
+    overridden: dict[str, str] = {}
+    data = apply_overrides(read_yaml(path), overrides, overridden)
     check_duration(duration_s)
     if duration_s is not None:
         data["duration_s"] = duration_s
-    return validate_scenario(data, str(path))
+        overridden["duration_s"] = "--duration"
+    return validate(ScenarioConfig, data, str(path), overridden)
