@@ -27,13 +27,12 @@ import time
 from pathlib import Path
 
 import typer
-from rich.console import Console
 from rich.table import Table
 
-from cosim.console import fail, positive
+from cosim.console import SafeConsole, fail, positive
 from cosim.errors import PROJECT_ERRORS
 
-console = Console()
+console = SafeConsole()
 
 
 def _warm(_: int) -> float:

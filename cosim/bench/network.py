@@ -19,11 +19,10 @@ from __future__ import annotations
 import time
 
 import typer
-from rich.console import Console
 from rich.table import Table
 
 from cosim.clock import NS_PER_S
-from cosim.console import positive
+from cosim.console import SafeConsole, positive
 
 PRESET = "acoustic_paper_60m"
 MESSAGE_BYTES = 776
@@ -65,7 +64,7 @@ def bench_network_command(
     duration: float = typer.Option(60.0, "--duration", callback=positive, help="Simulated seconds of streaming."),
 ) -> None:
     """Modem network cost over time on an overloaded acoustic link: finite vs unbounded driver queue."""
-    console = Console()
+    console = SafeConsole()
     table = Table(title=f"{PRESET}, 2 x {1e9 / PERIOD_NS:.0f} messages/s of {MESSAGE_BYTES} B, {duration:g} s simulated")
     for col in ("driver queue", "wall first tenth [s]", "wall last tenth [s]", "last / first", "delivered", "in flight at end"):
         table.add_column(col, justify="right")

@@ -22,13 +22,12 @@ import statistics
 import time
 
 import typer
-from rich.console import Console
 from rich.table import Table
 
-from cosim.console import fail, positive
+from cosim.console import SafeConsole, fail, positive
 from cosim.errors import PROJECT_ERRORS
 
-console = Console()
+console = SafeConsole()
 
 
 def selected_cases(duration: float) -> dict[str, list]:

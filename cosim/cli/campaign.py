@@ -12,7 +12,6 @@ from pathlib import Path
 from typing import Optional
 
 import typer
-from rich.console import Console
 from rich.markup import escape
 from rich.progress import (
     BarColumn,
@@ -23,10 +22,11 @@ from rich.progress import (
     TimeRemainingColumn,
 )
 
-from cosim.console import fail, positive
+from cosim.config.base import folder_slug
+from cosim.console import SafeConsole, fail, positive
 from cosim.errors import PROJECT_ERRORS, ConfigError
 
-console = Console()
+console = SafeConsole()
 
 
 def campaign_command(
@@ -63,7 +63,7 @@ def campaign_command(
         raise fail(exc) from None
     if no_figures:
         spec = spec.without_figures()
-    out_dir = out or Path("results") / "campaigns" / spec.name
+    out_dir = out or Path("results") / "campaigns" / folder_slug(spec.name, "campaign")
     axes = ", ".join(f"{p} ({len(v)})" for p, v in spec.axes.items())
     console.print(f"campaign [bold]{escape(spec.name)}[/bold]: {len(spec.cases)} runs over {escape(axes)} -> {out_dir}", highlight=False)
     if dry_run:

@@ -15,16 +15,15 @@ from __future__ import annotations
 from typing import Optional
 
 import typer
-from rich.console import Console
 from rich.live import Live
 from rich.markup import escape
 from rich.table import Table
 
 from cosim.cli.hil import bus_options_from_cli
-from cosim.console import fail, non_negative
+from cosim.console import SafeConsole, fail, non_negative
 from cosim.errors import PROJECT_ERRORS
 
-console = Console(stderr=True)
+console = SafeConsole(stderr=True)
 can_app = typer.Typer(no_args_is_help=True, help="DroneCAN bus tools.")
 
 EXIT_CLASH = 3

@@ -12,13 +12,13 @@ from typing import Optional
 
 import typer
 import yaml
-from rich.console import Console
 from rich.markup import escape
 
-from cosim.console import fail, positive, within
+from cosim.config.base import folder_slug
+from cosim.console import SafeConsole, fail, positive, within
 from cosim.errors import PROJECT_ERRORS, ConfigError, Interrupted
 
-console = Console(stderr=True)
+console = SafeConsole(stderr=True)
 
 
 def _instance(value: str) -> int | str:
@@ -58,7 +58,7 @@ def hil_command(
         hil, cfg, claim, k = claim_instance(hil, cfg, _instance(instance))
     except PROJECT_ERRORS as exc:
         raise fail(exc) from None
-    out_dir = out or Path("results") / f"hil-{config.stem}-{cfg.run_id()}"
+    out_dir = out or Path("results") / f"hil-{folder_slug(config.stem, 'hil')}-{cfg.run_id()}"
     bus = cfg.actuation.bus
     where = f"{bus.interface}:{bus.channel}" if cfg.actuation.mode == "dronecan" else "MAVLink MANUAL_CONTROL"
     console.print(f"HIL [bold]{escape(config.name)}[/bold]: scenario {cfg.name}, {cfg.controller.mode} "

@@ -11,7 +11,6 @@ from pathlib import Path
 from typing import Optional
 
 import typer
-from rich.console import Console
 from rich.markup import escape
 from rich.progress import (
     BarColumn,
@@ -22,15 +21,15 @@ from rich.progress import (
 )
 from rich.table import Table
 
-from cosim.config.base import SCENARIO_PACKAGE, shipped_names
-from cosim.console import fail
+from cosim.config.base import SCENARIO_PACKAGE, folder_slug, shipped_names
+from cosim.console import SafeConsole, fail
 from cosim.errors import PROJECT_ERRORS
 from cosim.loop.shutdown import (  # (signal and threading only: no start-up cost)
     EXIT_SIGNAL,
     Shutdown,
 )
 
-console = Console()
+console = SafeConsole()
 
 SUMMARY_KEYS = (
     ("docked", "docked"),
@@ -90,7 +89,7 @@ def _run_with_progress(cfg, out_dir: Path, fmus: dict, figures: bool, shutdown) 
 
 def run_command(
     scenario: str = typer.Argument("docking", help=f"A shipped scenario ({', '.join(shipped_names(SCENARIO_PACKAGE))}) or a YAML path."),
-    out: Optional[Path] = typer.Option(None, "--out", help="Output folder (default results/<scenario>-<run id>)."),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="Output folder (default results/<scenario>-<run id>)."),
     duration: Optional[float] = typer.Option(None, "--duration", help="Simulated seconds (overrides duration_s)."),
     set_: list[str] = typer.Option([], "--set", help="Override a field: dotted.path=YAML_VALUE (repeatable)."),
     no_figures: bool = typer.Option(False, "--no-figures", help="Skip the PNG figures."),
@@ -106,10 +105,11 @@ def run_command(
         try:
             cfg = load_scenario(scenario, set_, duration)
             fmus = locate_fmus(cfg.plant.fmi_version)
-            out_dir = out or Path("results") / f"{cfg.name}-{cfg.run_id()}"
+            out_dir = out or Path("results") / f"{folder_slug(cfg.name, 'scenario')}-{cfg.run_id()}"
             with OutputFolder(out_dir, overwrite):
-                console.print(f"scenario [bold]{cfg.name}[/bold] ({cfg.controller.mode}, backend {cfg.controller.backend}), "
-                              f"run id {cfg.run_id()} -> {out_dir}")
+                console.print(f"scenario [bold]{escape(cfg.name)}[/bold] ({cfg.controller.mode}, backend "
+                              f"{escape(cfg.controller.backend)}), run id {cfg.run_id()} -> {escape(str(out_dir))}",
+                              highlight=False)
                 metrics = _run_with_progress(cfg, out_dir, fmus, not no_figures, shutdown)
             _print_outcome(metrics, cfg, out_dir)
         except PROJECT_ERRORS as exc:
@@ -120,9 +120,22 @@ def run_command(
 
 def _print_outcome(metrics: dict, cfg, out_dir: Path) -> None:
     """The summary table, and the exit status: 130 if interrupted, 1 if an error stopped the run."""
-    console.print(summary_table(metrics, f"{cfg.name} — {cfg.controller.mode}"))
+    console.print(summary_table(metrics, escape(f"{cfg.name} — {cfg.controller.mode}")))
     if metrics.get("error"):
-        console.print(f"[red]run stopped:[/red] {metrics['error']} (recorded data kept in {out_dir})", highlight=False)
+        console.print(f"[red]run stopped:[/red] {escape(str(metrics['error']))} (recorded data kept in "
+                      f"{escape(str(out_dir))})", highlight=False)
         raise typer.Exit(EXIT_SIGNAL if metrics["status"] == "interrupted" else 1)
-    figures = ", figures/" if (out_dir / "figures").is_dir() else ""
-    console.print(f"wrote {out_dir}/metrics.json, timeseries.parquet{figures}")
+    console.print(f"wrote {escape(str(out_dir))}/: {escape(', '.join(written_files(out_dir)))}", highlight=False)
+
+
+def written_files(out_dir: Path) -> list[str]:
+    """The files a run left in ``out_dir`` (its own lock file aside), a folder of figures as ``figures/ (N)``."""
+    names = []
+    for path in sorted(out_dir.iterdir()):
+        if path.name.startswith("."):
+            continue
+        if path.is_dir():
+            names.append(f"{path.name}/ ({sum(1 for p in path.rglob('*') if p.is_file())} files)")
+        else:
+            names.append(path.name)
+    return names

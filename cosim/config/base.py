@@ -63,6 +63,17 @@ def _at_least_min_step(value: float) -> float:
     return value
 
 
+def _identifier(value: str) -> str:
+    if not value or len(value) > 64 or not value.isprintable() or any(c in value for c in ". /\\=") :
+        raise ValueError("a name is 1 to 64 printable characters without '.', '/', '\\', '=' or spaces "
+                         "(it is a --set path segment, a column and a file name), got " + repr(value)[:80])
+    return value
+
+
+#: The name of a vehicle, object or camera: a ``--set`` path segment (``vehicles.v1.x0``), a column prefix.
+Identifier = Annotated[str, AfterValidator(_identifier)]
+
+
 #: A time step in seconds: at least :data:`MIN_STEP_S`.
 StepSeconds = Annotated[Float, AfterValidator(_at_least_min_step)]
 
@@ -133,6 +144,16 @@ PositiveVec3 = sized(3, "[X, Y, N]", 0.0, strict=True)
 NonNegVec3 = sized(3, "[X, Y, N]", 0.0)
 State6 = sized(6, "[N, E, psi, u, v, r]")
 Point2 = sized(2, "[N, E]")
+
+
+def folder_slug(name: str, fallback: str) -> str:
+    """``name`` as one safe folder name for a default output path (``results/<slug>``): never a path.
+
+    Anything but ASCII letters, digits, ``_`` and ``-`` becomes ``-`` (so ``/etc`` is ``etc`` and
+    ``../../root/.ssh`` is ``root-ssh``), at most 64 characters; ``fallback`` if nothing is left.
+    """
+    slug = re.sub(r"[^A-Za-z0-9_-]+", "-", name).strip("-_")[:64].strip("-_")
+    return slug or fallback
 
 
 # -- files -----------------------------------------------------------------------
@@ -243,7 +264,7 @@ def apply_override(data: dict, dotted: str, value: Any) -> str:
 
 
 def _list_index(items: list, part: str, where: str) -> int:
-    if part.lstrip("-").isdigit():
+    if re.fullmatch(r"-?[0-9]+", part):  # (ASCII digits: str.isdigit() takes '²', which int() refuses)
         index = int(part)
         if not -len(items) <= index < len(items):
             raise ConfigError(f"--set {where}: index {index} out of range (list has {len(items)} items)")

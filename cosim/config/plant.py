@@ -27,7 +27,7 @@ from typing import Any, Literal, Optional
 
 from pydantic import Field, field_validator, model_validator
 
-from cosim.config.base import Float, Int, NonNegVec3, Point2, PositiveVec3, StepSeconds, StrictModel
+from cosim.config.base import Int, NonNegVec3, Point2, PositiveVec3, StepSeconds, StrictModel
 
 STATE_SIGNALS = ("N", "E", "psi", "u", "v", "r")
 FORCE_SIGNALS = ("tau_X", "tau_Y", "tau_N")

@@ -24,6 +24,7 @@ from cosim.config.base import (
     Int,
     NonNegVec3,
     Point2,
+    Identifier,
     PositiveVec3,
     State6,
     StepSeconds,
@@ -66,16 +67,16 @@ def _within_bounds(values: tuple[float, ...], names: tuple = _STATE_BOUNDS) -> t
 class CameraConfig(StrictModel):
     """A camera on a vehicle: mount angle, half-angle, and what it must keep in view."""
 
-    name: str
+    name: Identifier
     phi_deg: Float = Field(description="Mount angle from the vehicle's x-axis, deg (positive to starboard).")
     alpha_deg: Float = Field(25.0, gt=0, lt=90, description="Half-angle of the visual cone, deg.")
-    target: str = Field(description="A vehicle name or an object name.")
+    target: Identifier = Field(description="A vehicle name or an object name.")
 
 
 class VehicleConfig(StrictModel):
     """One vehicle: name, initial state x0 = [N, E, psi, u, v, r], cameras, and its own plant (default: ``plant``)."""
 
-    name: str
+    name: Identifier
     x0: Annotated[State6, AfterValidator(_within_bounds)]
     cameras: list[CameraConfig] = []
     plant: Optional[PlantModel] = Field(None, description="This vehicle's own FMU or SSP (overrides plant.fmu / plant.ssp).")
@@ -84,7 +85,7 @@ class VehicleConfig(StrictModel):
 class ObjectConfig(StrictModel):
     """A fixed object (e.g. O_A) and the distance constraint (29) it imposes."""
 
-    name: str
+    name: Identifier
     position: Annotated[Point2, AfterValidator(lambda p: _within_bounds(p, _STATE_BOUNDS[:2]))]
     keep_within: dict[str, Annotated[Float, Field(gt=0, le=2 * WORKSPACE_M)]] = Field(
         default_factory=dict, description="vehicle name -> d_max [m]"

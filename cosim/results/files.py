@@ -119,6 +119,8 @@ def check_writable_file(path: Path, option: str = "--out") -> Path:
     path = Path(path)
     if path.is_dir():
         raise ConfigError(f"{option} {path}: is a folder; give a file name")
+    if path.exists() and not path.is_file():  # (a device such as /dev/full, a FIFO: the atomic rename would replace it)
+        raise ConfigError(f"{option} {path}: not a regular file; give a file name")
     ensure_writable_folder(path.parent, option)
     return path
 
