@@ -36,7 +36,8 @@ from cosim.campaign.protocols import (  # noqa: E402
     step_data_ages,
     with_wire_rate,
 )
-from cosim.campaign.store import read_manifest, read_runs  # noqa: E402
+from cosim.campaign.report_input import report_manifest  # noqa: E402
+from cosim.campaign.store import RUNS_TABLE, read_runs  # noqa: E402
 from cosim.errors import ConfigError  # noqa: E402
 from cosim.results.files import write_text_atomic  # noqa: E402
 
@@ -194,8 +195,8 @@ def _pick_line(df, axes: dict, used: set[str]) -> str | None:
 def write_report(directory: Path, x: str | None = None, y: str | None = None, line: str | None = None, worst: int = 10) -> Path:
     """Write ``directory/report.md`` and its figures; return the report's path."""
     directory = Path(directory)
-    manifest = read_manifest(directory)
     df = read_runs(directory)
+    manifest = report_manifest(directory, df)  # (checked: a bad campaign.json is a one-line error)
     if df.empty:
         raise ConfigError(f"{directory}: runs.parquet has no runs yet")
     axes: dict[str, list] = {a: v for a, v in manifest.get("axes", {}).items() if a in df.columns}
@@ -273,8 +274,13 @@ def _summary_lines(df, manifest: dict, axes: dict, directory: Path, x: str, y: s
         f"- heatmaps over `{x}`" + (f" x `{y}`" if y else "") + "; each cell aggregates the runs of every other axis",
         "",
     ]
-    if n < expected:
-        lines += [f"> {expected - n} runs have not finished: continue with `cosim campaign ... --resume --out {directory}`.", ""]
+    on_disk = manifest.get("finished_on_disk", 0)
+    if on_disk > n:
+        lines += [f"> {on_disk} runs are finished on disk (runs/<id>/metrics.json) but only {n} are in {RUNS_TABLE}: "
+                  f"`cosim campaign ... --resume --out {directory}` adds the missing rows.", ""]
+    if max(n, on_disk) < expected:
+        lines += [f"> {expected - max(n, on_disk)} runs have not finished: continue with "
+                  f"`cosim campaign ... --resume --out {directory}`.", ""]
     return lines
 
 

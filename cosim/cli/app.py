@@ -54,8 +54,8 @@ class OneLineErrors(TyperGroup):
             if exc.errno not in DISK_FULL:
                 raise
             where = f"{exc.filename}: " if exc.filename else ""
-            code = fail(f"{where}{exc.strerror or 'no space left on device'}: the disk is full; what was being "
-                        "written is incomplete (free space and run again)", EXIT_DISK_FULL).exit_code
+            code = fail(f"{where}{exc.strerror or 'no space left on device'}: no room to write (a full disk, a quota "
+                        "or the file-size limit); what was being written is incomplete or removed", EXIT_DISK_FULL).exit_code
         sys.exit(code if isinstance(code, int) else 0)
 
 

@@ -59,6 +59,8 @@ def campaign_command(
         spec = load_campaign(campaign, set_, max_cases)
         if retry_failed and not resume:
             raise ConfigError("--retry-failed reruns the failed runs of a campaign being resumed: it needs --resume")
+        if scheduler is not None:
+            check_scheduler_address(scheduler)
     except PROJECT_ERRORS as exc:
         raise fail(exc) from None
     if no_figures:
@@ -103,6 +105,26 @@ def campaign_command(
     console.print(f"report: cosim report {out_dir}", highlight=False)
     if result.failed:
         raise typer.Exit(1)
+
+
+#: URL schemes a Dask scheduler listens on (distributed's comm backends).
+SCHEDULER_SCHEMES = ("tcp", "tls", "ws", "wss")
+
+
+def check_scheduler_address(address: str) -> str:
+    """``--scheduler``: ``SCHEME://HOST:PORT`` with a known scheme, a host and a port 1-65535; else a ConfigError."""
+    scheme, sep, rest = address.partition("://")
+    host, colon, port = rest.rpartition(":")
+    problem = None
+    if not sep or scheme not in SCHEDULER_SCHEMES:
+        problem = f"expected {' or '.join(s + '://' for s in SCHEDULER_SCHEMES)}HOST:PORT"
+    elif not colon or not host.strip("[]"):
+        problem = "expected HOST:PORT after the scheme"
+    elif not (port.isascii() and port.isdigit() and 1 <= int(port) <= 65535):
+        problem = f"port {port!r} is not a number in 1..65535"
+    if problem:
+        raise ConfigError(f"--scheduler {address!r}: {problem} (e.g. tcp://127.0.0.1:8786)")
+    return address
 
 
 def _open_executor(jobs: Optional[int], dask_local: Optional[int], scheduler: Optional[str]):

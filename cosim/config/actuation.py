@@ -49,7 +49,7 @@ class VehicleActuation(StrictModel):
     """Per-vehicle overrides of the bus layout."""
 
     esc_indices: list[Int] | None = None
-    channel: str | int | None = Field(None, description="This vehicle's own bus channel instead of the shared one.")
+    channel: str | Int | None = Field(None, description="This vehicle's own bus channel instead of the shared one.")
 
     @field_validator("esc_indices")
     @classmethod

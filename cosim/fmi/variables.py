@@ -36,6 +36,11 @@ from typing import Any
 
 import numpy as np
 
+from cosim.errors import FMUError
+
+#: Most values one get or set of an FMU moves (every element of every array variable in it): 10^7 doubles are 80 MB.
+MAX_BLOCK_VALUES = 10_000_000
+
 FLOAT = "float"
 INTEGER = "integer"
 BOOLEAN = "boolean"
@@ -178,6 +183,10 @@ class VariableBlock:
         self.size = len(self.names)
         self.shapes = tuple(tuple(shape) for shape in shapes) if shapes is not None else ((),) * self.size
         self.count = sum(math.prod(shape) for shape in self.shapes)
+        if self.count > MAX_BLOCK_VALUES:
+            sizes = ", ".join(f"{n} {'x'.join(map(str, s))}" for n, s in zip(self.names, self.shapes) if s)
+            raise FMUError(f"variables of {self.count} values in all ({sizes}), more than {MAX_BLOCK_VALUES}: "
+                           "an array dimension beyond any memory (check the modelDescription's Dimension)")
         self.c_references = (ctypes.c_uint32 * self.size)(*self.value_references)
         self.c_values = (type_.c_type * self.count)()
         self.c_sizes = (ctypes.c_size_t * self.count)() if type_.category == BINARY else None

@@ -224,7 +224,14 @@ class ControlLoop:
         counters = self.controller.solver_counters
         n_solves = [len(c.solve_times_s) for c in counters]
         start = time.perf_counter()
-        taus = self.controller.control(k, t_ns, states)
+        try:
+            taus = self.controller.control(k, t_ns, states)
+        except SystemError:
+            # A signal's KeyboardInterrupt raised inside a CasADi callback comes back as "returned a result with
+            # an exception set" (seen in the IPOPT fallback): it is the stop that was asked for, not a fault.
+            if self.interrupted():
+                raise KeyboardInterrupt from None
+            raise
         step_wall = time.perf_counter() - start
         if self.interrupted():
             raise KeyboardInterrupt  # (a solve in this step may have been cut short: its commands are not applied)
