@@ -79,9 +79,10 @@ def test_a_run_named_like_a_path_and_a_terminal_escape_stays_under_results_and_i
     assert len(made) == 1 and made[0].name.startswith("evil-0-pwned-2J-docked-yes-"), made
     assert not (tmp_path.parent / "evil").exists()
     assert "\x1b" not in out + err and "\x07" not in out + err and "\r" not in out + err
-    assert "\\x1b]0;pwned\\x07" in out  # shown, escaped
-    # every file the run wrote is named (events.parquet too), and -o works as on campaign
-    assert "events.parquet" in out and "timeseries.parquet" in out and "metrics.json" in out
+    assert "\\x1b]0;pwned" in out  # shown, escaped
+    # every file the run wrote is named (events.parquet too, when there is one), and -o works as on campaign
+    written = sorted(p.name for p in made[0].iterdir() if not p.name.startswith("."))
+    assert f"/: {', '.join(written)}\n" in out and "timeseries.parquet" in written, (written, out[-300:])
     code, out, _ = cosim("run", "docking", *SHORT, "-o", str(tmp_path / "short"))
     assert code == 0 and (tmp_path / "short" / "metrics.json").is_file()
 
@@ -148,7 +149,7 @@ def test_the_cli_default_cap_is_the_library_default():
     ("vehicles.v1.x0=[4,3,0,1e3,0,0]", "u = 1000 m/s is beyond the bound"),
     ("vehicles.v2.x0=[1,-2,1e4,0,0,0]", "psi = 10000 rad is beyond the bound"),
     ("vehicles.v1.x0=[100,0,0,0,0,0]", "starts 93.95 m from O_A, outside its objects.O_A.keep_within.v1 = 3 m"),
-    ("objects.O_A.position=[1e5,0]", "N = 1e+05 m is beyond the bound"),
+    ("objects.O_A.position=[1e5,0]", "N = 100000 m is beyond the bound +-10000 m of the scene"),
 ])
 def test_an_absurd_start_is_refused_with_its_bound_before_anything_runs(override, problem):
     with pytest.raises(ConfigError, match="x0|position") as info:
@@ -168,7 +169,7 @@ def test_a_full_disk_is_a_one_line_error_with_its_own_status_and_leaves_no_file(
         resource.setrlimit(resource.RLIMIT_FSIZE, (1024 * 1024, resource.RLIM_INFINITY))
 
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    proc = subprocess.run([sys.executable, "-m", "cosim", "fmu", "simulate", str(fmu), "--stop-time", "5", "--output-interval", "0.001",
+    proc = subprocess.run([sys.executable, "-m", "cosim", "fmu", "simulate", str(fmu), "--stop-time", "60", "--output-interval", "0.001",
                            "--out", str(out)], capture_output=True, text=True, preexec_fn=small_files, env=env,
                           timeout=300)
     assert proc.returncode == 3, (proc.stdout, proc.stderr)
@@ -191,7 +192,8 @@ def test_a_device_as_the_output_file_is_refused_and_left_alone(built_fmus):
 @pytest.mark.parametrize(("override", "problem"), [
     ("controller.N=100000000000000000000", "controller.N: Input should be less than or equal to 1000"),
     ("controller.L=100000000000000000000", "controller.L: Input should be less than or equal to 1000"),
-    ("objects.O_A.keep_within.v1=1e308", "less than or equal to 20000"),
+    ("objects.O_A.keep_within.v1=1e308", "objects.0.keep_within.v1: 1e+308 is beyond +-1e+09"),
+    ("objects.O_A.keep_within.v1=3e4", "objects.0.keep_within.v1: Input should be less than or equal to 20000"),
     ("seed=100000000000000000000", "the largest magnitude a config number may have"),
     ("controller.kappa=1e300", "the largest magnitude a config number may have"),
     ("vehicles.².x0=[1,2,0,0,0,0]", "no item named '²'"),

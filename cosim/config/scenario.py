@@ -57,10 +57,10 @@ _STATE_BOUNDS = (("N", WORKSPACE_M, "m"), ("E", WORKSPACE_M, "m"), ("psi", MAX_H
                  ("u", MAX_SPEED_MPS, "m/s"), ("v", MAX_SPEED_MPS, "m/s"), ("r", MAX_YAW_RATE_RAD_S, "rad/s"))
 
 
-def _within_bounds(values: tuple[float, ...], names: tuple = _STATE_BOUNDS) -> tuple[float, ...]:
+def _within_bounds(values: tuple[float, ...], names: tuple = _STATE_BOUNDS, what: str = "a start state") -> tuple[float, ...]:
     for value, (name, bound, unit) in zip(values, names):
         if abs(value) > bound:
-            raise ValueError(f"{name} = {value:g} {unit} is beyond the bound +-{bound:g} {unit} of a start state")
+            raise ValueError(f"{name} = {value:g} {unit} is beyond the bound +-{bound:g} {unit} of {what}")
     return values
 
 
@@ -86,7 +86,7 @@ class ObjectConfig(StrictModel):
     """A fixed object (e.g. O_A) and the distance constraint (29) it imposes."""
 
     name: Identifier
-    position: Annotated[Point2, AfterValidator(lambda p: _within_bounds(p, _STATE_BOUNDS[:2]))]
+    position: Annotated[Point2, AfterValidator(lambda p: _within_bounds(p, _STATE_BOUNDS[:2], "the scene"))]
     keep_within: dict[str, Annotated[Float, Field(gt=0, le=2 * WORKSPACE_M)]] = Field(
         default_factory=dict, description="vehicle name -> d_max [m]"
     )
