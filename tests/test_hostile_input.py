@@ -325,6 +325,13 @@ def test_a_number_field_takes_numbers_only(override):
         load_scenario("docking", [override])
 
 
+@pytest.mark.parametrize("override", ["network.bitrate_bps=true", 'network.latency_ms="5"',
+                                      'network.edges={v1->v2: {mtu_bytes: "64"}}'])
+def test_a_link_parameter_takes_numbers_only_and_names_the_set(override):
+    with pytest.raises(ConfigError, match=r"^--set network\.\S+: .*Input should be a valid number"):
+        load_scenario("docking", ["network.preset=ideal", override])
+
+
 def test_whole_numbers_and_yaml_1_2_exponents_are_numbers():
     cfg = load_scenario("docking", ["controller.kappa=30", "controller.dt=5e-2", "plant.step_s=5E-3",
                                     "metrics.dock_hold_s=1"])

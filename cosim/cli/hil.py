@@ -11,10 +11,10 @@ from pathlib import Path
 from typing import Optional
 
 import typer
-import yaml
 from rich.markup import escape
 
 from cosim.config.base import folder_slug
+from cosim.config.yaml_reader import load_yaml
 from cosim.console import SafeConsole, fail, positive, within
 from cosim.errors import PROJECT_ERRORS, ConfigError, Interrupted
 
@@ -92,7 +92,7 @@ def bus_options_from_cli(items: list[str]) -> dict:
         if "=" not in item:
             raise ConfigError(f"--option {item!r}: expected KEY=VALUE")
         key, value = item.split("=", 1)
-        options[key.strip()] = yaml.safe_load(value)
+        options[key.strip()] = load_yaml(value, f"--option {key.strip()}")
     return options
 
 

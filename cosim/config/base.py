@@ -90,7 +90,8 @@ def validate(model: type[Model], data: Any, source: str, overridden: dict[str, s
     except ValidationError as exc:
         lines = []
         for err, line in zip(exc.errors(), format_validation_error(exc, source).splitlines()):
-            where = _overriding_item(err["loc"], overridden or {})
+            loc = err["loc"] or tuple(err["msg"].removeprefix("Value error, ").split(": ", 1)[0].split("."))
+            where = _overriding_item(loc, overridden or {})
             lines.append(f"{where}: {line.removeprefix(source + ': ')}" if where else line)
         hints = [hint for err in exc.errors() if err["type"] == "extra_forbidden" if (hint := _field_hint(model, err["loc"]))]
         raise ConfigError("\n".join([*lines, *hints])) from None
@@ -226,8 +227,8 @@ def apply_overrides(data: dict, overrides: list[str] | tuple[str, ...], applied:
     for text in overrides:
         key, value = parse_override(text)
         path = apply_override(data, key, value)
-        if applied is not None:
-            applied[path] = f"--set {key}"
+        if applied is not None:  # (a check of the whole model names a field as written: vehicles.v1.x0)
+            applied[path] = applied[key] = f"--set {key}"
     return data
 
 

@@ -303,6 +303,9 @@ class ScenarioConfig(StrictModel):
 
     def _check_network(self, vehicles: set[str]) -> None:
         net = self.network
+        _strict_link_numbers(net.link_overrides(), "network")
+        for edge, values in net.edges.items():
+            _strict_link_numbers(values, f"network.edges.{edge}")
         try:
             Encoding.parse(net.encoding, "network.encoding")
             mac = parse_mac_config(net.mac, "network.mac")
@@ -336,6 +339,21 @@ class ScenarioConfig(StrictModel):
         User-plant fields at their defaults are left out (:func:`~cosim.config.plant.without_unset_user_plants`).
         """
         return config_hash(without_unset_user_plants(self.model_dump(mode="json")))
+
+
+def _is_number(annotation) -> bool:
+    if annotation in (int, float):
+        return True
+    return any(_is_number(a) for a in getattr(annotation, "__args__", ()) if a is not type(None))
+
+
+def _strict_link_numbers(values: dict[str, Any], where: str) -> None:
+    """Link parameters given in a scenario are numbers where :class:`LinkParams` takes numbers: ``true`` is not
+    1 bit/s, ``"5"`` not 5 ms (pydantic's lax mode would coerce them)."""
+    for key, value in values.items():
+        field = LinkParams.model_fields.get(key)
+        if field is not None and _is_number(field.annotation) and isinstance(value, (bool, str)):
+            raise ValueError(f"{where}.{key}: Input should be a valid number (got {value!r})")
 
 
 def _adjacent(edges, a: str, b: str) -> bool:
