@@ -27,11 +27,16 @@ from typing import Optional
 
 import typer
 
-from cosim.console import fail, positive
+from cosim.console import fail, positive, printable
 from cosim.errors import PROJECT_ERRORS, ConfigError, FMUError
 
 fmu_app = typer.Typer(no_args_is_help=True, help="Build, inspect, validate and simulate FMUs and SSPs.")
 
+
+
+def echo(text: str, **kwargs) -> None:
+    """``typer.echo`` with control characters escaped (an FMU's names and descriptions are anyone's text)."""
+    typer.echo(printable(str(text)), **kwargs)
 
 def parse_assignments(assignments: list[str] | None) -> dict[str, str]:
     """``["NAME=VALUE", ...]`` -> ``{NAME: VALUE}`` (ConfigError on a malformed item)."""
@@ -92,7 +97,7 @@ def build_command(
         raise fail(error) from None
     for versions in paths.values():
         for path in versions.values():
-            typer.echo(str(path))
+            echo(str(path))
 
 
 @fmu_app.command("validate")
@@ -118,9 +123,9 @@ def validate_command(
     for path in fmus:
         problems = validate_fmu(str(path))
         total += len(problems)
-        typer.echo(f"{path}: {'OK' if not problems else f'{len(problems)} problem(s)'}")
+        echo(f"{path}: {'OK' if not problems else f'{len(problems)} problem(s)'}")
         for problem in problems:
-            typer.echo(f"  - {problem}")
+            echo(f"  - {problem}")
     if total:
         raise typer.Exit(code=1)
 
@@ -137,7 +142,7 @@ def info_command(
         text = ssp_info(path) if path.suffix.lower() == ".ssp" else fmu_info(path, causality or DEFAULT_CAUSALITIES)
     except PROJECT_ERRORS as error:
         raise fail(error) from None
-    typer.echo(text)
+    echo(text)
 
 
 @fmu_app.command("simulate", context_settings={"allow_extra_args": True, "ignore_unknown_options": True})
@@ -178,11 +183,11 @@ def simulate_command(
     rows, columns = len(result.times_s), len(result.names)
     if output_file is not None:
         write_csv(output_file, result)
-        typer.echo(f"wrote {output_file} ({rows} rows, {columns} variables)")
+        echo(f"wrote {output_file} ({rows} rows, {columns} variables)")
     else:
-        typer.echo(f"{rows} rows, {columns} variables (no --output-file: nothing written)")
+        echo(f"{rows} rows, {columns} variables (no --output-file: nothing written)")
     if result.error:
-        typer.echo(f"error: the run stopped at t = {result.times_s[-1]:.9g} s: {result.error}", err=True)
+        echo(f"error: the run stopped at t = {result.times_s[-1]:.9g} s: {result.error}", err=True)
         raise typer.Exit(code=1)
 
 
@@ -208,4 +213,4 @@ def export_ssp_command(
         written = export_vehicle_ssp(cfg, vehicle or cfg.vehicles[0].name, locate_fmus(fmi_version), out, stop_time)
     except PROJECT_ERRORS as error:
         raise fail(error) from None
-    typer.echo(f"wrote {written}")
+    echo(f"wrote {written}")
