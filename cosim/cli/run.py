@@ -106,7 +106,7 @@ def run_command(
             cfg = load_scenario(scenario, set_, duration)
             fmus = locate_fmus(cfg.plant.fmi_version)
             out_dir = out or Path("results") / f"{folder_slug(cfg.name, 'scenario')}-{cfg.run_id()}"
-            with OutputFolder(out_dir, overwrite):
+            with OutputFolder(out_dir, overwrite, kind="run", run_id=cfg.run_id()):
                 console.print(f"scenario [bold]{escape(cfg.name)}[/bold] ({cfg.controller.mode}, backend "
                               f"{escape(cfg.controller.backend)}), run id {cfg.run_id()} -> {escape(str(out_dir))}",
                               highlight=False)

@@ -88,6 +88,8 @@ class SimulationOptions:
         The master's connection order for an SSP (``gauss-seidel`` or ``jacobi``).
     relative_tolerance : float, optional
         Handed to the FMU for its internal solver (None: the DefaultExperiment's, if any).
+    isolation : str
+        ``in_process`` or ``process`` (every FMU in a child process: :mod:`cosim.fmi.proxy`).
     """
 
     start_time: float | None = None
@@ -98,6 +100,7 @@ class SimulationOptions:
     input_file: Path | None = None
     method: str = GAUSS_SEIDEL
     relative_tolerance: float | None = None
+    isolation: str = "in_process"
 
 
 @dataclass
@@ -113,13 +116,16 @@ class SimulationResult:
     columns : dict
         Name -> values over the rows (see :meth:`cosim.fmi.master.TimeSeriesRecorder.columns`).
     error : str, optional
-        Why the run stopped early (an FMU error), None if it completed.
+        Why the run stopped early (an FMU error, or an interruption), None if it completed.
+    interrupted : bool
+        Ctrl-C (KeyboardInterrupt) stopped the run; the rows are the ones before it.
     """
 
     names: list[str]
     times_s: np.ndarray
     columns: dict[str, Any]
     error: str | None = None
+    interrupted: bool = False
 
 
 @dataclass(frozen=True)
@@ -273,6 +279,7 @@ def _run(model: _Model, options: SimulationOptions, add) -> SimulationResult:
     signals = read_input_file(options.input_file) if options.input_file is not None else None
     values = _start_values(model, options.start_values)
     with System(FixedStepAlgorithm(interval_ns, options.method)) as system:
+        system.fmu_isolation = options.isolation
         add(system, interval_ns, values)
         inputs = InputSignals(signals, model, system) if signals is not None else None
         recorder = TimeSeriesRecorder(system, [model.qualified[n][0] for n in names])
@@ -281,10 +288,14 @@ def _run(model: _Model, options: SimulationOptions, add) -> SimulationResult:
                      tolerance)
         recorder.sample_now(system)
         system.add_observer(recorder)
-        error = _step(system, model, inputs, start_ns, stop_ns, interval_ns)
+        interrupted = False
+        try:
+            error = _step(system, model, inputs, start_ns, stop_ns, interval_ns)
+        except KeyboardInterrupt:  # (also inside an out-of-process FMU's call: cosim.fmi.proxy)
+            error, interrupted = f"interrupted at t = {to_s(system.time_ns):.9g} s", True
         columns = recorder.columns()
         return SimulationResult(names, np.asarray(recorder.times_ns, dtype=float) / 1e9,
-                                {n: columns[model.qualified[n][0]] for n in names}, error)
+                                {n: columns[model.qualified[n][0]] for n in names}, error, interrupted)
 
 
 def _step(system: System, model: _Model, inputs, start_ns: int, stop_ns: int, interval_ns: int) -> str | None:

@@ -6,7 +6,7 @@ wall time (:class:`~cosim.hil.pacing.WallClockPacer`) and sends its commands as
 real frames:
 
 * **in process** (``sil_virtual.yaml``): the bus is python-can ``virtual`` and
-  the plant (:func:`~cosim.plant.local.open_local_plant` on the wall clock)
+  the plant (:func:`~cosim.plant.open.open_plant` on the wall clock)
   runs in this process; a frame's arrival is its wall-clock time since the run
   start, so the controller's computation time acts on the plant.
 * **remote plant** (``bus_udp_multicast.yaml``, ``socketcan_can0.yaml``): the
@@ -28,7 +28,9 @@ Outputs (``--out``)
 -------------------
 ``timeseries.parquet`` (the loop's record: states, tau, the allocator's
 commands ``<v>.cmd1..4``, duals, step/latency times, deadline flags),
-``metrics.json``, ``can.asc`` (or ``can.blf``; every frame sent and received by
+``metrics.json`` and, over a modem network, ``events.parquet`` (the run
+session's one writer, :func:`~cosim.loop.session.write_run_records`, as for
+``cosim run``), ``can.asc`` (or ``can.blf``; every frame sent and received by
 the controller process, python-can format), ``telemetry.tlog`` (telemetry out,
 when configured), ``vehicle_state.tlog`` (state in, remote plant),
 ``commands_<port>.tlog`` (MAVLink command path), ``esc_emulator.log`` (child's
@@ -46,26 +48,23 @@ from pathlib import Path
 
 import yaml
 
-from cosim.actuation.buses import WallFrames, open_can_writer, vehicle_buses
-from cosim.actuation.commands import DroneCanController
+from cosim.actuation.buses import WallFrames, open_can_writer
 from cosim.clock import to_s
-from cosim.config.hil import HilConfig
+from cosim.config.hil import HilSettings
 from cosim.config.scenario import ScenarioConfig
+from cosim.config.spec import resolve_run
 from cosim.errors import PROJECT_ERRORS, Interrupted
 from cosim.hil.isolation import shared_resources
 from cosim.hil.pacing import WallClockPacer, percentile
 from cosim.hil.priority import set_priority
 from cosim.loop.control_loop import ControlLoop, LoopOutcome, StepRecord, Watchdog
-from cosim.loop.session import loop_metrics, scenario_loop
+from cosim.loop.session import RunRecords, scenario_loop, write_run_records
 from cosim.loop.shutdown import EXIT_SIGNAL, Shutdown
-from cosim.loop.telemetry import TelemetryObserver
-from cosim.plant.ardusub import ArduSubPlant
-from cosim.plant.local import open_local_plant
-from cosim.plant.remote import RemotePlant, StateReceiver
+from cosim.loop.telemetry import telemetry_observer
+from cosim.negotiation.transports import NetworkTransport
+from cosim.plant.open import ArduSubPlant, RemotePlant, WallClockSite, open_plant
 from cosim.results.files import write_json_atomic
-from cosim.results.tables import columns_to_table, write_parquet_atomic
 from links.errors import BusError
-from links.mavlink.tlog import TlogWriter
 
 AUTOPILOT_HEARTBEAT_TIMEOUT_S = 3.0
 """An autopilot whose 1 Hz HEARTBEAT is silent this long is lost (three missed, as DroneCAN's offline timeout)."""
@@ -92,26 +91,27 @@ class EventLog:
         self._file.close()
 
 
-def emulator_command(hil: HilConfig, scenario_json: Path, names: list[str] | None = None) -> list[str]:
+def emulator_command(hil: HilSettings, cfg: ScenarioConfig, scenario_json: Path) -> list[str]:
     """The emulator's command line: ``cosim esc-emulator`` (DroneCAN) or ``cosim autopilot-emulator`` (MAVLink).
 
-    ``names``: the scenario's vehicles in order (the autopilot emulator takes one connection per vehicle).
+    ``cfg``: the scenario (its actuation; the autopilot emulator takes one connection per vehicle, in order).
     """
-    if hil.actuation.mode == "mavlink":
+    act = cfg.actuation
+    if act.mode == "mavlink":
         cmd = [sys.executable, "-m", "cosim.cli", "autopilot-emulator", "--scenario", str(scenario_json),
                "--step", str(hil.emulator.step_s)]
-        for name in names or []:
-            host, port = hil.actuation.mavlink.autopilots[name].split(":")[1:]
+        for name in (v.name for v in cfg.vehicles):
+            host, port = act.mavlink.autopilots[name].split(":")[1:]
             cmd += ["--connection", f"udpout:{'127.0.0.1' if host == '0.0.0.0' else host}:{port}"]
     else:
-        bus = hil.actuation.bus
+        bus = act.bus
         cmd = [sys.executable, "-m", "cosim.cli", "esc-emulator", "--interface", bus.interface, "--channel",
                str(bus.channel), "--bitrate", str(bus.bitrate), "--scenario", str(scenario_json),
                "--state-out", f"udpout:127.0.0.1:{hil.emulator.state_port}",
                "--step", str(hil.emulator.step_s), "--state-rate", str(hil.emulator.state_rate_hz)]
         for key, value in bus.options.items():
             cmd += ["--option", f"{key}={yaml.safe_dump(value, default_flow_style=True).strip().removesuffix('...').strip()}"]
-        for flag, on in (("--status", hil.actuation.esc_status), ("--dynamic-node-id", hil.emulator.dynamic_node_id),
+        for flag, on in (("--status", act.esc_status), ("--dynamic-node-id", hil.emulator.dynamic_node_id),
                          ("--require-arming", hil.emulator.require_arming)):
             if on:
                 cmd.append(flag)
@@ -125,9 +125,10 @@ def emulator_command(hil: HilConfig, scenario_json: Path, names: list[str] | Non
 class HilRun:
     """One HIL run (see the module docstring). Use :func:`run_hil`."""
 
-    def __init__(self, hil: HilConfig, cfg: ScenarioConfig, out_dir: Path, fmu_paths: dict, echo=None) -> None:
+    def __init__(self, hil: HilSettings, cfg: ScenarioConfig, out_dir: Path, fmu_paths: dict, echo=None) -> None:
         self.hil = hil
         self.cfg = cfg
+        self.spec = resolve_run(cfg)
         self.out_dir = Path(out_dir)
         self.fmu_paths = fmu_paths
         self.echo = echo
@@ -146,39 +147,23 @@ class HilRun:
         self.can_writer = None
         self.observers: list = []
         self.events: EventLog | None = None
+        self.session_start = time.perf_counter()
 
     # -- building everything before the first command -----------------------
     def _open(self) -> None:
         hil, cfg, out = self.hil, self.cfg, self.out_dir
-        act = cfg.actuation
-        names = [v.name for v in cfg.vehicles]
-        if act.mode == "dronecan":
+        if cfg.actuation.mode == "dronecan":
             self.can_writer = open_can_writer(out / f"can.{hil.runtime.can_log}")
         if cfg.telemetry is not None:
-            self.observers.append(TelemetryObserver(cfg, out / "telemetry.tlog",
-                                                    on_failure=lambda text: self.events(f"telemetry send failed: {text}")))
-        if act.mode == "mavlink" and act.mavlink.autopilots:
-            self.plant = ArduSubPlant(cfg, out, self.events)
-            return
-        if act.mode == "mavlink" or act.bus.interface == "virtual":
-            self.plant = open_local_plant(cfg, self.fmu_paths, self.frames, can_log=self.can_writer)
-            for endpoint in getattr(self.plant.controller_side, "endpoints", {}).values():
-                if endpoint.tlog is None:
-                    endpoint.tlog = TlogWriter(out / f"commands_{endpoint.address.label}.tlog")
-            return
-        controller = DroneCanController(act, vehicle_buses(act, names), self.frames, self.can_writer,
-                                        node_log=lambda text: self.events(f"DroneCAN: {text}"))
-        try:
-            receiver = StateReceiver(f"udpin:127.0.0.1:{hil.emulator.state_port}", names, out / "vehicle_state.tlog")
-        except BaseException:
-            controller.close()
-            raise
-        self.plant = RemotePlant(controller, receiver)
+            self.observers.append(telemetry_observer(self.spec, out / "telemetry.tlog",
+                                                     on_failure=lambda text: self.events(f"telemetry send failed: {text}")))
+        site = WallClockSite(self.frames, out, self.events, self.can_writer, hil.emulator.state_port)
+        self.plant = open_plant(cfg, self.fmu_paths, site)
 
     def _spawn(self) -> None:
         scenario_json = self.out_dir / "scenario.json"
         write_json_atomic(scenario_json, self.cfg.model_dump(mode="json"))
-        cmd = emulator_command(self.hil, scenario_json, [v.name for v in self.cfg.vehicles])
+        cmd = emulator_command(self.hil, self.cfg, scenario_json)
         log_file = open(self.child_log_path, "wb")  # noqa: SIM115 - handed to the child
         env = dict(os.environ)
         env.setdefault("PYTHONUNBUFFERED", "1")
@@ -336,7 +321,7 @@ class HilRun:
         self._open()
         pacer = WallClockPacer(self.cfg.controller.dt, lambda: self.shutdown.requested,
                                on_start=lambda: setattr(self.frames, "epoch_s", time.time()))
-        loop = scenario_loop(self.cfg, self.plant, pacer=pacer, watchdog=self._watchdog(pacer), observers=self.observers)
+        loop = scenario_loop(self.spec, self.plant, pacer=pacer, watchdog=self._watchdog(pacer), observers=self.observers)
         if hil.emulator.spawn:
             self._spawn()
         if isinstance(self.plant, ArduSubPlant):
@@ -358,8 +343,14 @@ class HilRun:
 
         The first solve of a run is the slowest (no warm start); a real vehicle
         would do it before arming. The controller then starts warm-started from it.
+        Over a modem network only the compilation is done ahead (see below).
         """
         loop.controller.ready()
+        if isinstance(loop.controller.transport, NetworkTransport):
+            # A modem network's clock starts at the first step: a warm-up exchange would be
+            # messages sent before t = 0, which the network (rightly) refuses to take back.
+            self.events("warm-up control step skipped: the negotiation runs over a modem network")
+            return
         start = time.perf_counter()
         loop.controller.control(0, 0, self.plant.states())
         self.events(f"warm-up control step: {1e3 * (time.perf_counter() - start):.0f} ms (not sent)")
@@ -388,6 +379,7 @@ class HilRun:
         first ends the loop before its next step, later ones never interrupt
         the stop or the writing.
         """
+        self.session_start = time.perf_counter()
         self.out_dir.mkdir(parents=True, exist_ok=True)
         self.events = EventLog(self.out_dir / "hil.log", self.echo)
         if self.instance:
@@ -453,12 +445,23 @@ class HilRun:
         return metrics
 
     def _finish(self, loop: ControlLoop | None, plant_metrics: dict, child_code: int | None) -> dict:
+        """Every record, through the run session's one writer, with HIL's own fields."""
         cfg = self.cfg
         rows = loop.recorder.rows if loop is not None else 0
-        metrics: dict = {
-            "run_id": cfg.run_id(), "scenario": cfg.name, "mode": "hil",
-            "status": "ok" if not self.watchdog_fired and self.error is None else "stopped",
-            "error": self.error,
+        status = "ok" if not self.watchdog_fired and self.error is None else "stopped"
+        metrics = write_run_records(RunRecords(cfg, self.out_dir, loop, status, self.error),
+                                    self._hil_fields(loop, rows, plant_metrics, child_code),
+                                    session_start=self.session_start)[0]
+        misses = metrics.get("deadline_misses", 0)
+        self.events(f"wrote {self.out_dir / 'metrics.json'} ({rows} steps, {misses} deadline misses)")
+        self.events.close()
+        return metrics
+
+    def _hil_fields(self, loop: ControlLoop | None, rows: int, plant_metrics: dict, child_code: int | None) -> dict:
+        """What a HIL run records beside the common fields: mode, stop, pacing, the bus, the plant's counters, logs."""
+        cfg = self.cfg
+        fields: dict = {
+            "mode": "hil",
             "stop_reason": self.stop_reason,
             "watchdog_fired": self.watchdog_fired,
             "zero_command_sent": self.zero_command_sent,
@@ -467,27 +470,18 @@ class HilRun:
             "steps": rows,
         }
         if loop is not None:
-            metrics.update(loop.pacer.metrics(rows))
-        metrics["required_on_time_fraction"] = self.hil.runtime.required_on_time_fraction
-        if loop is not None:
-            metrics["step_ms_p99"] = percentile([1e3 * s for s in loop.recorder.step_times_s], 99)
-        metrics["controller"] = {"mode": cfg.controller.mode, "backend": cfg.controller.backend, "N": cfg.controller.N,
-                                 "L": cfg.controller.L}
-        metrics["actuation_mode"] = cfg.actuation.mode
-        metrics["bus"] = cfg.actuation.bus.model_dump(mode="json") if cfg.actuation.mode == "dronecan" else None
-        metrics.update(plant_metrics)
+            fields.update(loop.pacer.metrics(rows))
+            fields["step_ms_p99"] = percentile([1e3 * s for s in loop.recorder.step_times_s], 99)
+        fields["required_on_time_fraction"] = self.hil.runtime.required_on_time_fraction
+        fields["controller"] = {"mode": cfg.controller.mode, "backend": cfg.controller.backend, "N": cfg.controller.N,
+                                "L": cfg.controller.L}
+        fields["actuation_mode"] = cfg.actuation.mode
+        fields["bus"] = cfg.actuation.bus.model_dump(mode="json") if cfg.actuation.mode == "dronecan" else None
+        fields.update(plant_metrics)
         if self.child is not None:
-            metrics["emulator_exit_code"] = child_code
-        if loop is not None and rows:
-            metrics.update({k: v for k, v in loop_metrics(cfg, loop).items() if k not in metrics})
-            write_parquet_atomic(self.out_dir / "timeseries.parquet", columns_to_table(loop.recorder.columns), cfg.run_id())
-        metrics["logs"] = self._logs()
-        metrics["config"] = cfg.model_dump(mode="json")
-        write_json_atomic(self.out_dir / "metrics.json", metrics)
-        misses = metrics.get("deadline_misses", 0)
-        self.events(f"wrote {self.out_dir / 'metrics.json'} ({rows} steps, {misses} deadline misses)")
-        self.events.close()
-        return metrics
+            fields["emulator_exit_code"] = child_code
+        fields["logs"] = self._logs()
+        return fields
 
     def _logs(self) -> dict:
         logs: dict = {"hil_log": "hil.log"}
@@ -501,7 +495,7 @@ class HilRun:
         return logs
 
 
-def run_hil(hil: HilConfig, cfg: ScenarioConfig, out_dir: Path, fmu_paths: dict, echo=None, instance: int = 0) -> dict:
+def run_hil(hil: HilSettings, cfg: ScenarioConfig, out_dir: Path, fmu_paths: dict, echo=None, instance: int = 0) -> dict:
     """Run one HIL session; returns the metrics (also in ``out_dir/metrics.json``).
 
     ``instance``: which of this machine's instances the configs were moved to
