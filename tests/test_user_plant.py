@@ -274,7 +274,9 @@ def test_mapping_errors_name_the_field_the_fmu_and_the_variable(tmp_path, fmu_pa
     (["plant.mapping=null"], r"plant: .*a user's plant needs a mapping"),
 ], ids=["mapping-without-fmu", "fmu-and-ssp", "missing-file", "mixed-inputs", "missing-states", "no-mapping"])
 def test_plant_section_errors_are_config_errors_naming_the_file_and_field(overrides, expected):
-    with pytest.raises(ConfigError, match=rf"docking_mismatch\.yaml: {expected}"):
+    # (an error in the very field a --set gave names that --set, issue 23 E; one in the section around it the file)
+    given = overrides[0].split("=")[0].replace(".", r"\.")
+    with pytest.raises(ConfigError, match=rf"(docking_mismatch\.yaml|--set {given}): {expected}"):
         load_scenario("docking_mismatch", overrides)
 
 
