@@ -12,7 +12,6 @@ from pathlib import Path
 from typing import Optional
 
 import typer
-from rich.console import Console
 from rich.markup import escape
 from rich.progress import (
     BarColumn,
@@ -23,10 +22,11 @@ from rich.progress import (
     TimeRemainingColumn,
 )
 
-from cosim.console import fail
+from cosim.config.base import folder_slug
+from cosim.console import SafeConsole, fail, positive
 from cosim.errors import PROJECT_ERRORS, ConfigError
 
-console = Console()
+console = SafeConsole()
 
 
 def campaign_command(
@@ -41,6 +41,8 @@ def campaign_command(
     no_figures: bool = typer.Option(False, "--no-figures", help="Skip each run's PNG figures."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Clear a previous campaign in --out and start again."),
     dry_run: bool = typer.Option(False, "--dry-run", help="Validate and list the cases; run nothing."),
+    max_cases: int = typer.Option(5000, "--max-cases", callback=positive,
+                                  help="Refuse a campaign of more cases than this (each is validated before anything runs)."),
     run_timeout: Optional[float] = typer.Option(None, "--run-timeout", metavar="S",
                                                 help="Stop a run after S seconds and record it as status timeout "
                                                      "(what it recorded is kept)."),
@@ -57,16 +59,18 @@ def campaign_command(
     from cosim.loop.shutdown import Shutdown
 
     try:
-        spec = load_campaign(campaign, set_)
+        spec = load_campaign(campaign, set_, max_cases)
         if retry_failed and not resume:
             raise ConfigError("--retry-failed reruns the failed runs of a campaign being resumed: it needs --resume")
+        if scheduler is not None:
+            check_scheduler_address(scheduler)
         if run_timeout is not None and not 0 < run_timeout < float("inf"):
             raise ConfigError(f"--run-timeout: must be a positive number of seconds, got {run_timeout}")
     except PROJECT_ERRORS as exc:
         raise fail(exc) from None
     if no_figures:
         spec = spec.without_figures()
-    out_dir = out or Path("results") / "campaigns" / spec.name
+    out_dir = out or Path("results") / "campaigns" / folder_slug(spec.name, "campaign")
     axes = ", ".join(f"{p} ({len(v)})" for p, v in spec.axes.items())
     console.print(f"campaign [bold]{escape(spec.name)}[/bold]: {len(spec.cases)} runs over {escape(axes)} -> {out_dir}", highlight=False)
     if dry_run:
@@ -106,6 +110,26 @@ def campaign_command(
     console.print(f"report: cosim report {out_dir}", highlight=False)
     if result.failed:
         raise typer.Exit(1)
+
+
+#: URL schemes a Dask scheduler listens on (distributed's comm backends).
+SCHEDULER_SCHEMES = ("tcp", "tls", "ws", "wss")
+
+
+def check_scheduler_address(address: str) -> str:
+    """``--scheduler``: ``SCHEME://HOST:PORT`` with a known scheme, a host and a port 1-65535; else a ConfigError."""
+    scheme, sep, rest = address.partition("://")
+    host, colon, port = rest.rpartition(":")
+    problem = None
+    if not sep or scheme not in SCHEDULER_SCHEMES:
+        problem = f"expected {' or '.join(s + '://' for s in SCHEDULER_SCHEMES)}HOST:PORT"
+    elif not colon or not host.strip("[]"):
+        problem = "expected HOST:PORT after the scheme"
+    elif not (port.isascii() and port.isdigit() and 1 <= int(port) <= 65535):
+        problem = f"port {port!r} is not a number in 1..65535"
+    if problem:
+        raise ConfigError(f"--scheduler {address!r}: {problem} (e.g. tcp://127.0.0.1:8786)")
+    return address
 
 
 def _open_executor(jobs: Optional[int], dask_local: Optional[int], scheduler: Optional[str]):

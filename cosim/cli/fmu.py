@@ -33,12 +33,16 @@ from typing import Optional
 
 import typer
 
-from cosim.console import fail, positive
+from cosim.console import fail, positive, printable
 from cosim.errors import PROJECT_ERRORS, ConfigError, FMUError
 
 fmu_app = typer.Typer(no_args_is_help=True, help="Build, inspect, validate and simulate FMUs and SSPs.",
                       context_settings={"help_option_names": ["-h", "--help"]})
 
+
+def echo(text: str, **kwargs) -> None:
+    """``typer.echo`` with control characters escaped (an FMU's names and descriptions are anyone's text)."""
+    typer.echo(printable(str(text)), **kwargs)
 
 def parse_assignments(assignments: list[str] | None) -> dict[str, str]:
     """``["NAME=VALUE", ...]`` -> ``{NAME: VALUE}`` (ConfigError on a malformed item)."""
@@ -114,7 +118,7 @@ def build_command(
         raise fail(error) from None
     for versions in paths.values():
         for path in versions.values():
-            typer.echo(str(path))
+            echo(str(path))
 
 
 @fmu_app.command("validate")
@@ -144,9 +148,9 @@ def validate_command(
             loading = check_loads(path)
             problems = [loading] if loading else []
         total += len(problems)
-        typer.echo(f"{path}: {'OK' if not problems else f'{len(problems)} problem(s)'}")
+        echo(f"{path}: {'OK' if not problems else f'{len(problems)} problem(s)'}")
         for problem in problems:
-            typer.echo(f"  - {problem}")
+            echo(f"  - {problem}")
     if total:
         raise typer.Exit(code=1)
 
@@ -163,7 +167,7 @@ def info_command(
         text = ssp_info(path) if path.suffix.lower() == ".ssp" else fmu_info(path, causality or DEFAULT_CAUSALITIES)
     except PROJECT_ERRORS as error:
         raise fail(error) from None
-    typer.echo(text)
+    echo(text)
 
 
 def simulation_isolation(setting: str, path: Path) -> str:
@@ -256,7 +260,7 @@ def simulate_command(
                 _show_plot(result, output_file)
         shutdown.data_safe()
     if result.error:
-        typer.echo(f"error: the run stopped at t = {result.times_s[-1]:.9g} s: {result.error}", err=True)
+        echo(f"error: the run stopped at t = {result.times_s[-1]:.9g} s: {result.error}", err=True)
         raise typer.Exit(code=EXIT_SIGNAL if result.interrupted else 1)
 
 
@@ -265,11 +269,11 @@ def _output_interval(output_interval: float | None, alias: float | None, step_si
     if alias is not None:
         if output_interval is not None:
             raise ConfigError("--step: give the output interval once, as --output-interval")
-        typer.echo("note: --step is --output-interval (FMPy's name); FMPy's --step-size is its own solver's step",
+        echo("note: --step is --output-interval (FMPy's name); FMPy's --step-size is its own solver's step",
                    err=True)
         output_interval = alias
     if step_size is not None:
-        typer.echo(f"note: --step-size {step_size:g} ignored: a co-simulation FMU steps with its own solver "
+        echo(f"note: --step-size {step_size:g} ignored: a co-simulation FMU steps with its own solver "
                    "(as in fmpy simulate); the communication step is --output-interval", err=True)
     return output_interval
 
@@ -288,7 +292,7 @@ def _validate_or_fail(path: Path) -> None:
 
     problems = validate_fmu(str(path))
     for problem in problems:
-        typer.echo(f"  {problem}", err=True)
+        echo(f"  {problem}", err=True)
     if problems:
         raise ConfigError(f"{path}: the FMU is not valid ({len(problems)} problem(s), above)")
 
@@ -297,9 +301,9 @@ def _write_simulation(result, output_file: Path | None, write_csv) -> None:
     rows, columns = len(result.times_s), len(result.names)
     if output_file is not None:
         write_csv(output_file, result)
-        typer.echo(f"wrote {output_file} ({rows} rows, {columns} variables)")
+        echo(f"wrote {output_file} ({rows} rows, {columns} variables)")
     else:
-        typer.echo(f"{rows} rows, {columns} variables (no --output-file: nothing written)")
+        echo(f"{rows} rows, {columns} variables (no --output-file: nothing written)")
 
 
 def _show_plot(result, output_file: Path | None) -> None:
@@ -320,7 +324,7 @@ def _show_plot(result, output_file: Path | None) -> None:
     if matplotlib.get_backend().lower() in ("agg", "pdf", "svg", "ps", "cairo", "template"):
         target = (output_file.with_suffix(".png") if output_file is not None else Path("simulate.png"))
         figure.savefig(target, dpi=100, bbox_inches="tight")
-        typer.echo(f"no display: the plot is in {target}")
+        echo(f"no display: the plot is in {target}")
     else:
         plt.show()
     plt.close(figure)
@@ -348,4 +352,4 @@ def export_ssp_command(
         written = export_vehicle_ssp(cfg, vehicle or cfg.vehicles[0].name, locate_fmus(fmi_version), out, stop_time)
     except PROJECT_ERRORS as error:
         raise fail(error) from None
-    typer.echo(f"wrote {written}")
+    echo(f"wrote {written}")

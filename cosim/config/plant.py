@@ -27,7 +27,7 @@ from typing import Any, Literal, Optional
 
 from pydantic import Field, field_validator, model_validator
 
-from cosim.config.base import NonNegVec3, Point2, PositiveVec3, StrictModel
+from cosim.config.base import Int, NonNegVec3, Point2, PositiveVec3, StepSeconds, StrictModel
 
 STATE_SIGNALS = ("N", "E", "psi", "u", "v", "r")
 FORCE_SIGNALS = ("tau_X", "tau_Y", "tau_N")
@@ -45,7 +45,7 @@ class VehiclePlantConfig(StrictModel):
     M: PositiveVec3 = (10.0, 10.0, 1.0)
     D: NonNegVec3 = (30.0, 30.0, 1.0)
     D_quad: NonNegVec3 = (0.0, 0.0, 0.0)
-    substeps: int = Field(1, ge=1)
+    substeps: Int = Field(1, ge=1)
     current_ne: Point2 = (0.0, 0.0)
 
 
@@ -160,5 +160,5 @@ class PlantConfig(PlantModel):
         "auto", description="Where the plant FMUs run: auto (a user's FMU or SSP in a child process, the shipped "
                             "FMUs in this one), in_process (all here: fastest, but a native crash or a hang of an "
                             "FMU ends or wedges the run) or process (all in child processes).")
-    step_s: float = Field(0.005, gt=0, description="FMU communication step [s]; must divide controller.dt.")
+    step_s: StepSeconds = Field(0.005, gt=0, description="FMU communication step [s]; must divide controller.dt.")
     vehicle: VehiclePlantConfig = VehiclePlantConfig()
