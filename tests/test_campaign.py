@@ -236,7 +236,8 @@ def test_report_of_the_smoke_campaign_has_its_figures(killed_and_resumed):
     assert proc.returncode == 0, proc.stdout + proc.stderr
     report = (out / "report.md").read_text()
     pngs = sorted((out / "figures").glob("*.png"))
-    assert {p.name for p in pngs} == {"heatmap_success.png", "heatmap_t_dock.png", "heatmap_bearing.png", "lines.png"}
+    assert {p.name for p in pngs} == {"heatmap_success.png", "heatmap_within.png", "heatmap_t_dock.png", "heatmap_bearing.png",
+                                      "lines.png"}
     for png in pngs:
         data = png.read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000

@@ -4,13 +4,14 @@
   second of the busier vehicle, ``wire_bits_per_s.*``), one point per run,
   coloured by a *group* axis (the modem), marked by a *hue* axis (the
   protocol); runs that did not dock sit in a strip above the plot. The line of
-  each group is its Pareto front: the docked runs no other run of the group
-  beats in both wire rate and t_dock.
+  each group is its Pareto front: the runs docked within limits that no other
+  such run of the group beats in both wire rate and t_dock (runs that docked
+  but broke a camera or distance limit are hollow).
 - ``data_age.png``: the distribution (empirical CDF) of the age of the
   neighbour data every control step used (``<vehicle>.data_age_ms`` in each
   run's ``timeseries.parquet``), one panel per group, one line per hue,
   pooled over the other axes.
-- a table per (group, hue): runs docked, median t_dock, worst bearing
+- a table per (group, hue): runs docked, docked within limits, median t_dock, worst bearing
   violation, median wire rate and data age (the README's "which protocol docks
   on which modem, at what wire rate").
 """
@@ -66,12 +67,15 @@ def draw_pareto(path: Path, df: pd.DataFrame, group: str, hue: str | None, order
         for hi, hv in enumerate(hues):
             part = sel if hv is None else sel[sel[hue] == hv]
             docked = part[part["success"] > 0]
-            ax.scatter(docked[WIRE_RATE], docked["t_dock_s"], color=colour, marker=markers[hi % len(markers)], s=28,
-                       alpha=0.8, edgecolors="none")
+            within = docked["within"] > 0 if "within" in docked else np.zeros(len(docked), bool)
+            ax.scatter(docked.loc[within, WIRE_RATE], docked.loc[within, "t_dock_s"], color=colour,
+                       marker=markers[hi % len(markers)], s=28, alpha=0.8, edgecolors="none")
+            ax.scatter(docked.loc[~within, WIRE_RATE], docked.loc[~within, "t_dock_s"], facecolors="none",
+                       edgecolors=colour, marker=markers[hi % len(markers)], s=28, alpha=0.8)
             missed = part[part["success"] <= 0]
             ax.scatter(missed[WIRE_RATE], np.full(len(missed), strip), color=colour, marker=markers[hi % len(markers)],
                        s=28, alpha=0.35, edgecolors="none")
-        docked = sel[sel["success"] > 0]
+        docked = sel[sel["within"] > 0] if "within" in sel else sel.iloc[:0]
         front = pareto_front(list(zip(docked[WIRE_RATE].astype(float), docked["t_dock_s"].astype(float))))
         if front:
             # the staircase runs on to the group's largest wire rate, so that a front of one point is a line too
@@ -80,7 +84,7 @@ def draw_pareto(path: Path, df: pd.DataFrame, group: str, hue: str | None, order
             ax.step(xs, ys, where="post", color=colour, lw=1.5, label=str(gv))
             ax.scatter([p[0] for p in front], [p[1] for p in front], s=70, facecolors="none", edgecolors=colour, lw=1.2)
         else:
-            ax.plot([], [], color=colour, lw=1.5, label=f"{gv} (never docked)")
+            ax.plot([], [], color=colour, lw=1.5, label=f"{gv} (never docked within limits)")
     for hi, hv in enumerate(hues):
         if hv is not None:
             ax.scatter([], [], color="grey", marker=markers[hi % len(markers)], label=str(hv))
@@ -89,7 +93,8 @@ def draw_pareto(path: Path, df: pd.DataFrame, group: str, hue: str | None, order
     ax.set_xscale("log")
     ax.set_xlabel("wire rate of the busier vehicle [bit/s] (log)")
     ax.set_ylabel("t_dock [s]")
-    ax.set_title(f"docking time against wire rate; Pareto front per {group}", fontsize=10)
+    ax.set_title(f"docking time against wire rate; Pareto front of the runs within limits per {group} "
+                 "(hollow: docked, a limit broken)", fontsize=10)
     ax.grid(True, alpha=0.3, which="both")
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)  # outside: no point hidden
     fig.tight_layout()
@@ -146,8 +151,8 @@ def draw_data_age(path: Path, df: pd.DataFrame, ages: dict[str, np.ndarray], gro
 
 def protocol_table(df: pd.DataFrame, group: str, hue: str | None, order, fmt) -> list[str]:
     """Markdown rows per (group, hue): docked runs, t_dock, bearing, wire rate, data age."""
-    head = f"| {group} | {hue or ''} | docked | median t_dock [s] | worst bearing violation [deg] | median wire rate [bit/s] | median data age p50 / p99 [ms] |"
-    lines = ["## Protocols by modem", "", head, "|---|---|---|---|---|---|---|"]
+    head = f"| {group} | {hue or ''} | docked | docked within limits | median t_dock [s] | worst bearing violation [deg] | median wire rate [bit/s] | median data age p50 / p99 [ms] |"
+    lines = ["## Protocols by modem", "", head, "|---|---|---|---|---|---|---|---|"]
     for gv in order(df, group):
         for hv in (order(df, hue) if hue else [None]):
             sel = df[(df[group] == gv) & ((df[hue] == hv) if hv is not None else True)]
@@ -157,7 +162,7 @@ def protocol_table(df: pd.DataFrame, group: str, hue: str | None, order, fmt) ->
             age50 = sel["data_age_ms_p50"].median() if "data_age_ms_p50" in sel else None
             age99 = sel["data_age_ms_p99"].median() if "data_age_ms_p99" in sel else None
             lines.append(
-                f"| {fmt(gv)} | {fmt(hv)} | {len(docked)} / {len(sel)} | "
+                f"| {fmt(gv)} | {fmt(hv)} | {len(docked)} / {len(sel)} | {int((sel['within'] > 0).sum()) if 'within' in sel else '-'} / {len(sel)} | "
                 f"{fmt(docked['t_dock_s'].median() if len(docked) else None)} | {fmt(sel['max_bearing_violation_deg'].max())} | "
                 f"{fmt(sel[WIRE_RATE].median())} | {fmt(age50)} / {fmt(age99)} |")
     return lines + [""]

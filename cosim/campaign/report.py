@@ -70,6 +70,8 @@ def _prepare(df):
     ok = df["status"] == "ok"
     docked = df["docked"] if "docked" in df else None
     df["success"] = (docked.fillna(False).astype(bool) & ok).astype(float) if docked is not None else 0.0
+    within = df["within_limits"] if "within_limits" in df else None
+    df["within"] = (within.fillna(False).astype(bool) & ok).astype(float) if within is not None else 0.0
     for col in ("t_dock_s", "max_bearing_violation_deg", "final_distance_m"):
         if col not in df:
             df[col] = np.nan
@@ -80,6 +82,7 @@ def _prepare(df):
 AGGREGATES = (
     # (file stem, column, how, title, colour map)
     ("success", "success", "mean", "docking success rate", "RdYlGn"),
+    ("within", "within", "mean", "docked within limits, rate", "RdYlGn"),
     ("t_dock", "t_dock_s", "median", "median t_dock [s] (docked runs)", "viridis_r"),
     ("bearing", "max_bearing_violation_deg", "max", "worst max bearing violation [deg]", "magma_r"),
 )
@@ -244,7 +247,7 @@ def _draw_figures(df, axes: dict, fig_dir: Path, x: str, y: str | None, line: st
     for stem, column, how, title, cmap in AGGREGATES:
         data, xs, ys = _grid(df, x, y, column, how, axes)
         path = fig_dir / f"heatmap_{stem}.png"
-        _heatmap(path, data, (xs, ys), (x, y), title, cmap, (0.0, 1.0) if stem == "success" else None)
+        _heatmap(path, data, (xs, ys), (x, y), title, cmap, (0.0, 1.0) if stem in ("success", "within") else None)
         figures.append((title, path.name))
     measured = line not in axes
     hue = (y if measured else (x if line != x else y))
@@ -259,6 +262,7 @@ def _summary_lines(df, manifest: dict, axes: dict, directory: Path, x: str, y: s
     n = len(df)
     ok = int((df["status"] == "ok").sum())
     docked = int(df["success"].sum())
+    within = int(df["within"].sum())
     expected = len(manifest.get("cases", []))
     lines = [f"# Campaign report: {manifest.get('name', directory.name)}", ""]
     if manifest.get("description"):
@@ -268,7 +272,9 @@ def _summary_lines(df, manifest: dict, axes: dict, directory: Path, x: str, y: s
         source = "cosim/campaigns/" + source.rsplit("cosim/campaigns/", 1)[1]
     lines += [
         f"- base scenario: `{Path(manifest.get('base', '?')).name}`; campaign file: `{source}`",
-        f"- runs: {n} of {expected} finished; {ok} ok, {n - ok} failed; docked: {docked} ({docked / n:.0%})",
+        f"- runs: {n} of {expected} finished; {ok} ok, {n - ok} failed; docked: {docked} ({docked / n:.0%}); "
+        f"docked within limits: {within} ({within / n:.0%})",
+        failed_limit_line(df),
         "- swept axes: " + ", ".join(f"`{a}` ({len(v)} values)" for a, v in axes.items()),
         f"- heatmaps over `{x}`" + (f" x `{y}`" if y else "") + "; each cell aggregates the runs of every other axis",
         "",
@@ -278,16 +284,28 @@ def _summary_lines(df, manifest: dict, axes: dict, directory: Path, x: str, y: s
     return lines
 
 
+def failed_limit_line(df) -> str:
+    """Which limit kept the runs that are not within limits out, most often first (from ``failed_limit``)."""
+    if "failed_limit" not in df:
+        return "- limits: these runs predate the verdict `within_limits` (no `failed_limit` recorded)"
+    ok = df["status"] == "ok"
+    reasons = df.loc[ok & (df["within"] <= 0), "failed_limit"].fillna("not docked").value_counts()
+    if reasons.empty:
+        return "- every finished run docked within limits"
+    counts = ", ".join(f"{name} {count}" for name, count in reasons.items())
+    return f"- not within limits, by the limit broken first: {counts} (most often: {reasons.index[0]})"
+
+
 def _axis_lines(df, axes: dict) -> list[str]:
     lines = ["## By axis", ""]
     for a in axes:
-        lines += [f"### `{a}`", "", "| value | runs | success rate | median t_dock [s] | worst bearing violation [deg] | median final distance [m] | failed |",
-                  "|---|---|---|---|---|---|---|"]
+        lines += [f"### `{a}`", "", "| value | runs | success rate | within limits | median t_dock [s] | worst bearing violation [deg] | median final distance [m] | failed |",
+                  "|---|---|---|---|---|---|---|---|"]
         for v in _order(df, a, axes):
             sel = df[df[a] == v]
             t = sel.loc[sel["success"] > 0, "t_dock_s"].dropna()
             lines.append(
-                f"| {_fmt(v)} | {len(sel)} | {sel['success'].mean():.0%} | {_fmt(t.median() if len(t) else None)} | "
+                f"| {_fmt(v)} | {len(sel)} | {sel['success'].mean():.0%} | {sel['within'].mean():.0%} | {_fmt(t.median() if len(t) else None)} | "
                 f"{_fmt(sel['max_bearing_violation_deg'].max())} | {_fmt(sel['final_distance_m'].median())} | {int((sel['status'] != 'ok').sum())} |")
         lines.append("")
     return lines
@@ -297,7 +315,7 @@ def _worst_lines(df, names: list[str], worst: int) -> list[str]:
     ranked = df.assign(_failed=(df["status"] != "ok").astype(int), _undocked=(df["success"] <= 0).astype(int))
     ranked = ranked.sort_values(["_failed", "_undocked", "max_bearing_violation_deg", "final_distance_m"],
                                 ascending=[False, False, False, False], na_position="last").head(worst)
-    metric_cols = [c for c in ("docked", "t_dock_s", "final_distance_m", "max_bearing_violation_deg", "max_target_distance_m",
+    metric_cols = [c for c in ("docked", "within_limits", "failed_limit", "t_dock_s", "final_distance_m", "max_bearing_violation_deg", "max_target_distance_m",
                                "stale_rounds", "messages_dropped") if c in ranked]
     header = ["run id", *names, "status", *metric_cols]
     lines = [f"## Worst {len(ranked)} cases", "", "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]

@@ -34,6 +34,8 @@ console = Console()
 
 SUMMARY_KEYS = (
     ("docked", "docked"),
+    ("within_limits", "docked within limits"),
+    ("failed_limit", "not within limits because"),
     ("t_dock_s", "t_dock [s]"),
     ("final_distance_m", "final distance [m]"),
     ("min_distance_m", "min distance [m]"),
@@ -63,6 +65,13 @@ def format_value(value) -> str:
     if isinstance(value, dict):  # per vehicle
         return ", ".join(f"{key} {format_value(item)}" for key, item in value.items())
     return str(value)
+
+
+def violation_line(broken: dict) -> str:
+    """One broken limit of ``metrics.json``'s ``limit_violations``, in words."""
+    unit = "deg" if broken["limit"] == "bearing" else "m"
+    return (f"limit broken: {broken['limit']} {broken['of']}: worst {broken['worst']:.4g} {unit} > {broken['bound']:.4g} {unit}"
+            f" (by {broken['by']:.3g}), first at t={broken['first_time_s']:.2f} s")
 
 
 def summary_table(metrics: dict, title: str) -> Table:
@@ -121,6 +130,8 @@ def run_command(
 def _print_outcome(metrics: dict, cfg, out_dir: Path) -> None:
     """The summary table, and the exit status: 130 if interrupted, 1 if an error stopped the run."""
     console.print(summary_table(metrics, f"{cfg.name} — {cfg.controller.mode}"))
+    for broken in metrics.get("limit_violations") or []:
+        console.print(violation_line(broken), highlight=False, soft_wrap=True)
     if metrics.get("error"):
         console.print(f"[red]run stopped:[/red] {metrics['error']} (recorded data kept in {out_dir})", highlight=False)
         raise typer.Exit(EXIT_SIGNAL if metrics["status"] == "interrupted" else 1)

@@ -207,6 +207,17 @@ class MetricsConfig(StrictModel):
     dock_hold_s: float = Field(1.0, ge=0)
 
 
+class LimitsConfig(StrictModel):
+    """What a run must keep to count as ``within_limits`` (DESIGN section 10), beside docking."""
+
+    max_bearing_violation_deg: float = Field(
+        1.0, ge=0, allow_inf_nan=False,
+        description="Largest angle [deg] a camera's target may leave its cone by (every camera, the whole run).")
+    distance_tolerance_m: float = Field(
+        0.05, ge=0, allow_inf_nan=False,
+        description="Margin [m] on every objects.*.keep_within bound before the distance counts as broken.")
+
+
 class ScenarioConfig(StrictModel):
     """A whole closed-loop scenario."""
 
@@ -224,6 +235,7 @@ class ScenarioConfig(StrictModel):
     actuation: ActuationConfig = ActuationConfig()
     telemetry: Optional[TelemetryConfig] = Field(None, description="MAVLink telemetry out for a ground station (off when null).")
     metrics: MetricsConfig = MetricsConfig()
+    limits: LimitsConfig = LimitsConfig()
 
     @field_validator("vehicles")
     @classmethod

@@ -45,7 +45,8 @@ def loop_metrics(cfg: ScenarioConfig, loop: ControlLoop) -> dict:
     if rec.rows:
         m = cfg.metrics
         out.update(compute_metrics(rec.arrays(), loop.controller.problem, m.dock_radius_m, m.dock_speed_mps,
-                                   m.dock_hold_s, rec.solve_times_s, rec.step_times_s))
+                                   m.dock_hold_s, rec.solve_times_s, rec.step_times_s,
+                                   cfg.limits.max_bearing_violation_deg, cfg.limits.distance_tolerance_m))
     out.update(loop.controller.counters())
     out.update(loop.controller.negotiation_metrics(max(rec.rows, 1) * cfg.controller.dt))
     return out

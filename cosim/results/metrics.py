@@ -120,6 +120,8 @@ def compute_metrics(
     dock_hold_s: float,
     solve_times_s: list[float],
     step_times_s: list[float],
+    max_bearing_violation_deg: float = 1.0,
+    distance_tolerance_m: float = 0.05,
 ) -> dict:
     """The metrics.json figures of one run.
 
@@ -135,6 +137,8 @@ def compute_metrics(
         Wall time of every NLP solve (all agents).
     step_times_s : list of float
         Wall time of every control step (all agents, all rounds).
+    max_bearing_violation_deg, distance_tolerance_m : float
+        The limits of the verdict ``within_limits`` (:func:`limit_verdict`).
     """
     t = np.asarray(ts["time_s"])
     names = problem.names
@@ -148,15 +152,18 @@ def compute_metrics(
     dt = float(np.median(np.diff(t))) if len(t) > 1 else problem.mpc.dt
     violation_deg = {}
     violation_time = {}
+    broken: list[dict] = []
     for name, over in bearing_violations_deg(ts, problem, dock_radius_m).items():
         violation_deg[name] = float(over.max()) if over.size else 0.0
         violation_time[name] = float(np.count_nonzero(over > 0) * dt)
+        broken += _broken_limit("bearing", name, t, over, max_bearing_violation_deg)
 
     target_dist = {}
     for obj in problem.objects:
-        for name in obj.keep_within:
+        for name, d_max in obj.keep_within.items():
             d = np.linalg.norm(pose(ts, name)[:, :2] - np.asarray(obj.position), axis=1)
             target_dist[f"{name}->{obj.name}"] = float(d.max())
+            broken += _broken_limit("distance", f"{name}->{obj.name}", t, d, d_max + distance_tolerance_m)
 
     wall = float(np.sum(step_times_s)) if step_times_s else 0.0
     simulated = float(t[-1] - t[0] + dt) if len(t) else 0.0
@@ -176,4 +183,40 @@ def compute_metrics(
         "step_ms_p50": _percentile(np.asarray(step_times_s) * 1e3, 50),
         "realtime_factor": simulated / wall if wall > 0 else None,
         "simulated_s": simulated,
+        **limit_verdict(t_dock is not None, broken),
     }
+
+
+def _broken_limit(limit: str, what: str, t: np.ndarray, values: np.ndarray, bound: float) -> list[dict]:
+    """``[record]`` if ``values`` ever exceed ``bound`` (which limit, of what, by how much at worst, first when), else ``[]``."""
+    over = np.flatnonzero(values > bound + 1e-12)
+    if over.size == 0:
+        return []
+    worst = float(np.max(values))
+    return [{"limit": limit, "of": what, "bound": float(bound), "worst": worst, "by": worst - float(bound),
+             "first_time_s": float(t[over[0]])}]
+
+
+def limit_verdict(docked: bool, violations: list[dict]) -> dict:
+    """``within_limits``, ``limit_violations`` and ``failed_limit`` of a run (DESIGN section 10).
+
+    Parameters
+    ----------
+    docked : bool
+        Whether the run docked.
+    violations : list of dict
+        Every broken limit: ``limit`` (``bearing`` or ``distance``), ``of`` (the
+        camera or the ``vehicle->object`` pair), ``bound``, ``worst``, ``by``
+        (worst minus bound) and ``first_time_s``.
+
+    Returns
+    -------
+    dict
+        ``within_limits``: docked and no limit broken. ``limit_violations``: the
+        violations, earliest first. ``failed_limit``: why the run is not within
+        limits, in one word: the earliest broken limit (``bearing``,
+        ``distance``), else ``not docked``; None when within limits.
+    """
+    ordered = sorted(violations, key=lambda v: (v["first_time_s"], v["limit"], v["of"]))
+    failed = ordered[0]["limit"] if ordered else (None if docked else "not docked")
+    return {"within_limits": bool(docked and not ordered), "limit_violations": ordered, "failed_limit": failed}
