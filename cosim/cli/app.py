@@ -18,6 +18,7 @@ from cosim.cli.config import config_app
 from cosim.cli.fmu import fmu_app
 from cosim.cli.hil import autopilot_emulator_command, esc_emulator_command, hil_command
 from cosim.cli.run import run_command
+from cosim.cli.tune import tune_command
 
 # (rich_markup_mode=None: help texts print as written; Rich markup would eat units such as "[s]")
 app = typer.Typer(no_args_is_help=True, add_completion=False, rich_markup_mode=None,
@@ -43,6 +44,7 @@ app.add_typer(can_app, name="can")
 app.command("run")(run_command)
 app.command("campaign")(campaign_command)
 app.command("report")(report_command)
+app.command("tune")(tune_command)
 app.command("hil")(hil_command)
 app.command("esc-emulator")(esc_emulator_command)
 app.command("autopilot-emulator")(autopilot_emulator_command)

@@ -1,0 +1,151 @@
+"""Robust evaluation of a trial: its settings over K seeded loss realisations, one verdict.
+
+A trial's runs are campaign runs (:func:`cosim.campaign.worker.execute_case` on
+the campaign executors); :func:`execute_trial_run` wraps it with the optional
+per-run timeout. A trial counts (is feasible) only if every seed's run is
+``within_limits``; its t_dock is the worst seed's, its wire rate the largest
+``wire_bits_per_s`` of any vehicle in any seed.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import signal
+import threading
+from dataclasses import dataclass, field
+from typing import Any
+
+from cosim.campaign.worker import execute_case, failure_payload
+from cosim.config.scenario import validate_scenario
+from cosim.errors import ConfigError
+
+#: A run whose time ran out has this status (beside ``ok``, ``failed``, ``interrupted``).
+TIMEOUT = "timeout"
+
+
+class RunTimeout(Exception):
+    """Raised in a worker when a run exceeds ``--run-timeout`` (not a project error: the loop does not catch it)."""
+
+
+def seed_configs(data: dict, seeds: int) -> list[dict]:
+    """The validated, resolved scenarios of a trial's seeds: ``seed`` = the scenario's seed + 0, 1, ..., K - 1.
+
+    Raises
+    ------
+    cosim.errors.ConfigError
+        The trial's settings do not make a valid scenario (e.g. a random-access
+        MAC on a per-edge network); the trial is then recorded as failed.
+    """
+    cfg = validate_scenario(data, "the trial's scenario")
+    out = []
+    for k in range(seeds):
+        resolved = cfg.model_dump(mode="json")
+        resolved["seed"] = cfg.seed + k
+        out.append(validate_scenario(resolved, f"the trial's scenario (seed {cfg.seed + k})"))
+    return out
+
+
+def run_task(cfg, trial: int, seed_index: int, values: dict, timeout_s: float | None) -> dict:
+    """The campaign task of one run of a trial (no figures)."""
+    return {"run_id": cfg.run_id(), "case": trial, "values": {"trial": trial, "seed_index": seed_index, **values},
+            "config": cfg.model_dump(mode="json"), "figures": False, "timeout_s": timeout_s}
+
+
+def execute_trial_run(task: dict) -> dict:
+    """:func:`~cosim.campaign.worker.execute_case` with ``task["timeout_s"]``: a run past it has status ``timeout``.
+
+    The timeout is a ``SIGALRM`` timer in the worker, so it works where the run
+    has the worker's main thread (the local process executor); elsewhere (a
+    Dask worker's thread) the run goes without one. The alarm fires between two
+    Python steps of the run, so a single long solve finishes first.
+    """
+    timeout_s = task.get("timeout_s")
+    armed = bool(timeout_s) and threading.current_thread() is threading.main_thread()
+    if armed:
+        def expire(signum, frame):
+            raise RunTimeout(f"the run exceeded --run-timeout {timeout_s:g} s")
+        previous = signal.signal(signal.SIGALRM, expire)
+        signal.setitimer(signal.ITIMER_REAL, float(timeout_s))
+    try:
+        payload = execute_case(task)
+    except RunTimeout as exc:  # (the alarm came outside the run: while its folder was made or its files read)
+        payload = failure_payload(task, exc, "")
+    finally:
+        if armed:
+            signal.setitimer(signal.ITIMER_REAL, 0)
+            signal.signal(signal.SIGALRM, previous)
+    metrics = json.loads(payload["files"]["metrics.json"])
+    if "RunTimeout" in str(metrics.get("error") or ""):
+        metrics["status"] = TIMEOUT
+        payload["files"]["metrics.json"] = (json.dumps(metrics, indent=2, sort_keys=True) + "\n").encode()
+    return payload
+
+
+@dataclass
+class TrialOutcome:
+    """The verdict of a trial's runs: objectives, constraints (<= 0 is met) and why it failed."""
+
+    t_dock_s: float
+    wire_bits_per_s: float
+    constraints: list[float]
+    within_limits: bool
+    failed_limit: str | None
+    seeds_within: int
+    worst: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def values(self) -> list[float]:
+        return [self.t_dock_s, self.wire_bits_per_s]
+
+
+def run_within_limits(metrics: dict) -> bool:
+    """A run counts: it finished (status ok) and its verdict ``within_limits`` holds."""
+    return metrics.get("status") == "ok" and bool(metrics.get("within_limits"))
+
+
+def run_failure(metrics: dict) -> str | None:
+    """Why a run does not count: ``timeout``, ``failed``, its ``failed_limit``; None when it counts."""
+    if metrics.get("status") != "ok":
+        return metrics.get("status") or "failed"
+    return None if run_within_limits(metrics) else (metrics.get("failed_limit") or "not docked")
+
+
+def trial_outcome(runs: list[dict], duration_s: float, bearing_limit: float) -> TrialOutcome:
+    """The verdict of a trial from its runs' metrics (one per seed).
+
+    t_dock is the worst seed's; a seed that did not dock counts as
+    ``duration_s`` plus its final distance (so that the search still sees which
+    undocked trials came closer). The constraints, each met when <= 0: the
+    worst bearing violation over the limit; the worst keep-within excess over
+    its bound plus tolerance; the number of seeds that did not dock or did not
+    finish.
+    """
+    t_docks, wires, bearing, distance, bad = [], [], [], [], 0
+    for m in runs:
+        finished = m.get("status") == "ok"
+        t_dock = m.get("t_dock_s") if finished else None
+        t_docks.append(t_dock if t_dock is not None else duration_s + float(m.get("final_distance_m") or duration_s))
+        wires.append(max((v for v in (m.get("wire_bits_per_s") or {}).values() if v is not None), default=0.0))
+        bearing.append(float(m.get("max_bearing_violation_deg") or 0.0) - bearing_limit if finished else math.inf)
+        distance.append(max((v["by"] for v in m.get("limit_violations") or [] if v["limit"] == "distance"), default=0.0))
+        bad += not (finished and m.get("docked"))
+    reasons = [run_failure(m) for m in runs]
+    failing = [r for r in reasons if r]
+    worst_seed = max(range(len(runs)), key=lambda k: t_docks[k])
+    constraints = [max(bearing), max(distance), float(bad)]
+    return TrialOutcome(
+        t_dock_s=max(t_docks), wire_bits_per_s=max(wires), constraints=[c if math.isfinite(c) else 1e9 for c in constraints],
+        within_limits=not failing, failed_limit=max(set(failing), key=failing.count) if failing else None,
+        seeds_within=len(runs) - len(failing), worst={"seed_index": worst_seed, "run_id": runs[worst_seed].get("run_id")},
+    )
+
+
+def check_budget(trials: int, seeds: int, run_timeout: float | None) -> None:
+    """A budget of at least one trial of at least one seed; a positive timeout."""
+    if trials < 1:
+        raise ConfigError(f"--trials: a tuning needs at least 1 trial, got {trials}")
+    if seeds < 1:
+        raise ConfigError(f"--seeds: a trial needs at least 1 seed, got {seeds}")
+    if run_timeout is not None and not (math.isfinite(run_timeout) and run_timeout > 0):
+        raise ConfigError(f"--run-timeout: must be a positive number of seconds, got {run_timeout}")

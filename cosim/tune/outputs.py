@@ -1,0 +1,227 @@
+"""What ``cosim tune`` writes into its folder besides ``study.db`` and ``runs/``.
+
+- ``trials.parquet``: a row per trial and seed: the trial's number, state and
+  verdict, its parameters (``param.<path>``), every scalar metric of the run
+  and the run id (an invalid trial has one row with its error);
+- ``best.yaml``: the complete scenario of the fastest trial within limits, as
+  its seed-0 run ran it (``cosim run best.yaml`` reproduces that run's
+  metrics), under a comment header of its figures; not written when no trial
+  is within limits;
+- ``pareto.yaml``: every non-dominated trial within limits (t_dock against
+  wire rate), as its ``--set`` list;
+- ``report.md`` and ``figures/``: the Pareto front, the history, Optuna's
+  parameter importances and which limit stopped the failing trials.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import warnings
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import yaml  # noqa: E402
+
+from cosim.campaign.protocols import pareto_front  # noqa: E402
+from cosim.campaign.store import flatten_scalars, rows_to_table, run_dir  # noqa: E402
+from cosim.results.files import write_text_atomic  # noqa: E402
+from cosim.results.tables import write_parquet_atomic  # noqa: E402
+from cosim.tune.evaluate import run_failure  # noqa: E402
+
+FIGURES = "figures"
+
+
+def as_set(values: dict[str, Any]) -> list[str]:
+    """A trial's parameters as ``--set`` items (values in JSON, which YAML reads)."""
+    return [f"{path}={json.dumps(value)}" for path, value in values.items()]
+
+
+def finished_trials(study) -> list:
+    """The trials told with values (state COMPLETE), by number."""
+    import optuna
+
+    return [t for t in study.get_trials(deepcopy=False) if t.state == optuna.trial.TrialState.COMPLETE]
+
+
+def feasible(trials: list) -> list:
+    return [t for t in trials if t.user_attrs.get("within_limits")]
+
+
+def best_trial(study):
+    """The fastest trial within limits in every seed (ties: the lower wire rate), or None."""
+    ok = feasible(finished_trials(study))
+    return min(ok, key=lambda t: (t.values[0], t.values[1], t.number)) if ok else None
+
+
+def pareto_trials(study) -> list:
+    """The trials within limits that no other such trial beats in both t_dock and wire rate, by wire rate."""
+    ok = feasible(finished_trials(study))
+    front = set(pareto_front([(t.values[1], t.values[0]) for t in ok]))
+    return sorted([t for t in ok if (t.values[1], t.values[0]) in front], key=lambda t: (t.values[1], t.number))
+
+
+def closest_trial(study):
+    """The failing trial nearest to the limits: most seeds within, then the smallest constraint excess."""
+    trials = finished_trials(study)
+    if not trials:
+        return None
+    excess = lambda t: sum(max(0.0, c) for c in t.user_attrs.get("constraints", [math.inf]))  # noqa: E731
+    return min(trials, key=lambda t: (-t.user_attrs.get("seeds_within", 0), excess(t), t.values[0], t.number))
+
+
+def run_metrics(out_dir: Path, run_id: str) -> dict | None:
+    path = run_dir(out_dir, run_id) / "metrics.json"
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def write_trials_table(out_dir: Path, study) -> Path:
+    """``trials.parquet``: a row per trial and seed (see the module docstring)."""
+    rows = []
+    for t in study.get_trials(deepcopy=False):
+        head = {"trial": t.number, "trial_state": t.state.name, "trial_within_limits": t.user_attrs.get("within_limits"),
+                "trial_failed_limit": t.user_attrs.get("failed_limit"),
+                "trial_t_dock_s": t.values[0] if t.values else None,
+                "trial_wire_bits_per_s": t.values[1] if t.values else None, "trial_error": t.user_attrs.get("error")}
+        head.update({f"param.{path}": value for path, value in t.params.items()})
+        run_ids = t.user_attrs.get("run_ids") or [None]
+        for k, run_id in enumerate(run_ids):
+            row = dict(head, seed_index=k if run_id else None, run_id=run_id)
+            metrics = run_metrics(out_dir, run_id) if run_id else None
+            if metrics:
+                row["seed"] = (metrics.get("config") or {}).get("seed")
+                row["run_failure"] = run_failure(metrics)
+                scalars = flatten_scalars({k: v for k, v in metrics.items() if k not in ("config", "campaign", "traceback")})
+                row.update({k: v for k, v in scalars.items() if k not in row})
+            rows.append(row)
+    path = Path(out_dir) / "trials.parquet"
+    write_parquet_atomic(path, rows_to_table(rows))
+    return path
+
+
+def write_best(out_dir: Path, study, base: dict) -> Path | None:
+    """``best.yaml`` (or None, and any previous one removed, when no trial is within limits)."""
+    path = Path(out_dir) / "best.yaml"
+    best = best_trial(study)
+    if best is None:
+        path.unlink(missing_ok=True)
+        return None
+    run_id = best.user_attrs["run_ids"][0]
+    metrics = run_metrics(out_dir, run_id)
+    header = [
+        f"# cosim tune: the fastest trial within limits in every seed: trial {best.number} of {out_dir}",
+        f"# worst-seed t_dock {best.values[0]:.3f} s; wire rate {best.values[1]:.0f} bit/s per vehicle (busiest, any seed)",
+        f"# this file is its seed-0 run ({run_id}): t_dock {metrics.get('t_dock_s')} s, max bearing violation "
+        f"{metrics.get('max_bearing_violation_deg', 0.0):.3f} deg (limit {base['limits']['max_bearing_violation_deg']})",
+        "# its settings as --set: " + " ".join(as_set(best.params)),
+        "# `cosim run best.yaml` reproduces the seed-0 run's metrics.",
+    ]
+    text = "\n".join(header) + "\n" + yaml.safe_dump(metrics["config"], sort_keys=False, default_flow_style=None, width=120)
+    write_text_atomic(path, text)
+    return path
+
+
+def write_pareto(out_dir: Path, study) -> Path:
+    """``pareto.yaml``: the non-dominated trials within limits, each as its ``--set`` list."""
+    entries = [{"trial": t.number, "t_dock_s": round(t.values[0], 4), "wire_bits_per_s": round(t.values[1], 1),
+                "set": as_set(t.params)} for t in pareto_trials(study)]
+    path = Path(out_dir) / "pareto.yaml"
+    head = "# cosim tune: the trials within limits in every seed that no other beats in both t_dock and wire rate\n"
+    write_text_atomic(path, head + yaml.safe_dump({"pareto": entries}, sort_keys=False, width=200))
+    return path
+
+
+# -- figures ---------------------------------------------------------------------------------------
+
+
+def draw_pareto_figure(path: Path, study) -> None:
+    trials = finished_trials(study)
+    ok, bad = feasible(trials), [t for t in trials if not t.user_attrs.get("within_limits")]
+    fig, ax = plt.subplots(figsize=(7.5, 4.8), dpi=110)
+    ax.scatter([t.values[1] for t in bad], [t.values[0] for t in bad], facecolors="none", edgecolors="grey",
+               label="a seed not within limits")
+    ax.scatter([t.values[1] for t in ok], [t.values[0] for t in ok], color="tab:blue", label="within limits, every seed")
+    front = pareto_trials(study)
+    if front:
+        ax.step([t.values[1] for t in front], [t.values[0] for t in front], where="post", color="tab:blue", lw=1.2)
+        for t in front:
+            ax.annotate(str(t.number), (t.values[1], t.values[0]), fontsize=7, xytext=(3, 3), textcoords="offset points")
+    ax.set_xlabel("wire rate, busiest vehicle [bit/s]")
+    ax.set_ylabel("t_dock, worst seed [s] (undocked: duration + final distance)")
+    ax.set_title("trials: t_dock against wire rate; the line is the Pareto front", fontsize=10)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def draw_history(path: Path, study) -> None:
+    trials = finished_trials(study)
+    fig, ax = plt.subplots(figsize=(7.5, 4.2), dpi=110)
+    colours = ["tab:blue" if t.user_attrs.get("within_limits") else "lightgrey" for t in trials]
+    ax.scatter([t.number for t in trials], [t.values[0] for t in trials], c=colours, edgecolors="grey", lw=0.4)
+    best, xs, ys = math.inf, [], []
+    for t in trials:
+        if t.user_attrs.get("within_limits") and t.values[0] < best:
+            best = t.values[0]
+        if math.isfinite(best):
+            xs.append(t.number)
+            ys.append(best)
+    if xs:
+        ax.step(xs, ys, where="post", color="tab:blue", label="best within limits so far")
+        ax.legend(fontsize=8)
+    ax.set_xlabel("trial")
+    ax.set_ylabel("t_dock, worst seed [s]")
+    ax.set_title("optimisation history (blue: within limits in every seed)", fontsize=10)
+    ax.grid(True, alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def importances(study) -> dict[str, float]:
+    """Optuna's parameter importances for the worst-seed t_dock ({} when there are too few trials to tell)."""
+    import optuna
+
+    if len(finished_trials(study)) < 3:
+        return {}
+    try:
+        with warnings.catch_warnings():  # (few trials per regime: Optuna warns for every parameter)
+            warnings.simplefilter("ignore")
+            return dict(optuna.importance.get_param_importances(study, target=lambda t: t.values[0]))
+    except (RuntimeError, ValueError, ZeroDivisionError):
+        return {}
+
+
+def draw_importances(path: Path, found: dict[str, float]) -> None:
+    names = list(found)[::-1]
+    fig, ax = plt.subplots(figsize=(7.5, 0.8 + 0.35 * max(1, len(names))), dpi=110)
+    ax.barh(names, [found[n] for n in names], color="tab:green")
+    ax.set_xlabel("importance for t_dock (Optuna, fANOVA)")
+    ax.set_title("parameter importances", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def failure_counts(study) -> Counter:
+    """How many finished trials each reason kept out of the limits (``bearing``, ``distance``, ``not docked``, ``timeout``, ...)."""
+    return Counter(t.user_attrs.get("failed_limit") or "?" for t in finished_trials(study)
+                   if not t.user_attrs.get("within_limits"))
+
+
+def draw_failures(path: Path, counts: Counter) -> None:
+    names = [n for n, _ in counts.most_common()]
+    fig, ax = plt.subplots(figsize=(6, 3.2), dpi=110)
+    ax.bar(names, [counts[n] for n in names], color="tab:red")
+    ax.set_ylabel("failing trials")
+    ax.set_title("which limit stopped the failing trials (the most frequent over their seeds)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
