@@ -1,0 +1,293 @@
+"""``cosim tune``: the space and its refusals, the verdict of a trial, a real tiny tuning and its outputs,
+``cosim run best.yaml`` reproducing its seed-0 run, the dashboard over HTTP, resume after kill -9, the run timeout.
+
+Tunings are tiny: 2-3 trials x 1-2 seeds of 0.3 simulated seconds with N = 5 on the IPOPT reference.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+import urllib.request
+from pathlib import Path
+
+import pandas as pd
+import pytest
+import yaml
+
+from cosim.campaign.executors import LocalExecutor
+from cosim.campaign.store import TIMING_COLUMNS
+from cosim.config.scenario import load_scenario
+from cosim.errors import ConfigError
+from cosim.tune.evaluate import trial_outcome
+from cosim.tune.report import write_outputs
+from cosim.tune.space import load_space, trial_scenario
+from cosim.tune.study import TuneSettings, check_settings, load_base, run_tune
+
+optuna = pytest.importorskip("optuna")
+
+COSIM = str(Path(sys.executable).with_name("cosim"))
+TINY = ["duration_s=0.3", "controller.N=5", "controller.backend=ipopt"]
+#: A docking criterion every run meets at once: the tiny runs dock, and the limits decide.
+LOOSE = ["metrics.dock_radius_m=20", "metrics.dock_speed_mps=10", "metrics.dock_hold_s=0"]
+SPACE = {"params": {"controller.kappa": {"type": "float", "low": 10, "high": 60, "log": True},
+                    "controller.L": {"type": "int", "low": 2, "high": 4}}}
+
+
+def space_file(tmp_path: Path, data: dict, name: str = "space.yaml") -> Path:
+    path = tmp_path / name
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def settings(tmp_path: Path, **extra) -> TuneSettings:
+    base = {"scenario": "docking", "out_dir": tmp_path / "out", "trials": 2, "seeds": 1, "overrides": TINY}
+    base.update(extra)
+    return TuneSettings(**base)
+
+
+# -- the space: refusals before any run --------------------------------------------------------------
+
+
+@pytest.mark.parametrize("params, message", [
+    ({"network.preset": {"type": "choice", "values": ["acoustic_whoi_micromodem"]}}, "is the modem's"),
+    ({"network.bitrate_bps": {"type": "float", "low": 100, "high": 1000}}, "is the modem's"),
+    ({"network.loss.p": {"type": "float", "low": 0, "high": 0.1}}, "is the modem's"),
+    ({"limits.max_bearing_violation_deg": {"type": "float", "low": 1, "high": 5}}, "not a negotiation setting"),
+    ({"controller.kapa": {"type": "float", "low": 1, "high": 5}}, "unknown path"),
+    ({"network.mac.slot_width": {"type": "float", "low": 1, "high": 5}}, "unknown path"),
+    ({"controller.kappa": {"type": "float", "low": 5, "high": 5}}, "empty range"),
+    ({"controller.kappa": {"type": "float", "low": 0, "high": 5, "log": True}}, "log range needs low > 0"),
+    ({"network.queue_policy": {"type": "choice", "values": []}}, "empty choice"),
+    ({"controller.kappa": {"type": "normal", "low": 0, "high": 5}}, "type: float|int|choice"),
+    ({"controller.L": {"type": "int", "low": 2, "high": 4, "when": {"negotiation.protocol": ["paper"]}},
+      "negotiation.protocol": {"type": "choice", "values": ["paper", "delay_tolerant"]}}, "must come before it"),
+])
+def test_a_bad_space_is_refused_in_one_line_naming_the_parameter(tmp_path, params, message):
+    base = load_base(settings(tmp_path, scenario="docking_acoustic"))
+    with pytest.raises(ConfigError, match=message) as err:
+        load_space(space_file(tmp_path, {"params": params}), base)
+    assert "\n" not in str(err.value) and f"params.{list(params)[0]}" in str(err.value)
+
+
+def test_the_default_space_covers_the_negotiation_and_drops_the_network_without_a_modem(tmp_path):
+    acoustic = load_space(None, load_base(settings(tmp_path, scenario="docking_acoustic")))
+    paths = {p.path for p in acoustic.params}
+    assert {"negotiation.protocol", "negotiation.send_threshold_m", "negotiation.keepalive_rounds", "negotiation.dual_step_gain",
+            "controller.kappa", "controller.gamma", "controller.L", "network.encoding.knots",
+            "network.encoding.position.bits", "network.mac.kind", "network.mac.cycle_quantum_ms",
+            "network.queue_policy"} <= paths
+    ideal = load_space(None, load_base(settings(tmp_path)))
+    assert not any(p.path.startswith("network.") for p in ideal.params) and "controller.kappa" in {p.path for p in ideal.params}
+    with pytest.raises(ConfigError, match="has no modem"):
+        load_space(space_file(tmp_path, {"params": {"network.queue_policy": {"type": "choice", "values": ["replace"]}}}),
+                   load_base(settings(tmp_path)))
+
+
+def test_a_space_extending_the_default_narrows_and_drops(tmp_path):
+    base = load_base(settings(tmp_path, scenario="docking_acoustic"))
+    narrowed = load_space(space_file(tmp_path, {"extends": "default", "drop": ["network.mac.kind"],
+                                                "params": {"controller.kappa": {"type": "float", "low": 20, "high": 40}}}), base)
+    by_path = {p.path: p for p in narrowed.params}
+    assert "network.mac.kind" not in by_path and (by_path["controller.kappa"].low, by_path["controller.kappa"].high) == (20, 40)
+    assert "negotiation.protocol" in by_path
+
+
+@pytest.mark.parametrize("extra, message", [({"trials": 0}, "--trials"), ({"seeds": 0}, "--seeds"),
+                                             ({"run_timeout_s": -1.0}, "--run-timeout"), ({"sampler": "grid"}, "--sampler")])
+def test_a_zero_budget_or_bad_option_is_refused(tmp_path, extra, message):
+    with pytest.raises(ConfigError, match=message):
+        check_settings(settings(tmp_path, **extra))
+
+
+def test_the_cli_refuses_a_modem_space_before_any_run_and_writes_nothing(tmp_path):
+    bad = space_file(tmp_path, {"params": {"network.latency_ms": {"type": "float", "low": 10, "high": 100}}})
+    proc = subprocess.run([COSIM, "tune", "docking_acoustic", "--out", str(tmp_path / "out"), "--space", str(bad)],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert proc.stderr.count("\n") == 1 and "network.latency_ms" in proc.stderr and "is the modem's" in proc.stderr
+    assert not (tmp_path / "out").exists()
+    zero = subprocess.run([COSIM, "tune", "docking", "--out", str(tmp_path / "out"), "--trials", "0"],
+                          capture_output=True, text=True, timeout=120)
+    assert zero.returncode == 2 and "--trials" in zero.stderr and not (tmp_path / "out").exists()
+
+
+# -- a trial's scenario and verdict ---------------------------------------------------------------------
+
+
+def test_a_trial_scenario_spells_out_the_shorthands_it_reaches_into(tmp_path):
+    base = load_base(settings(tmp_path, scenario="docking_acoustic"))
+    data = trial_scenario(base, {"network.encoding.knots": 9, "network.encoding.position.bits": 10,
+                                 "network.mac.kind": "csma", "network.mac.backoff_ms": 5.0})
+    assert data["network"]["encoding"]["knots"] == 9 and data["network"]["encoding"]["position"]["bits"] == 10
+    assert data["network"]["encoding"]["heading"]["bits"] == 12  # the default quantiser kept
+    assert data["network"]["mac"] == {"kind": "csma", "backoff_ms": 5.0}  # another kind: the tdma fields dropped
+    kept = trial_scenario(base, {"network.mac.cycle_quantum_ms": 100})["network"]["mac"]
+    assert kept == {"kind": "tdma", "max_range_m": 20.0, "cycle_quantum_ms": 100}
+    paper = trial_scenario(base, {"negotiation.protocol": "paper", "controller.L": 4})
+    assert paper["negotiation"] == {"protocol": "paper"} and paper["controller"]["L"] == 4
+    assert base["network"]["encoding"] == "quantised:6"  # the base is not changed
+
+
+def _run(t_dock=10.0, bearing=0.0, docked=True, status="ok", wire=(100.0, 200.0), violations=()):
+    return {"status": status, "docked": docked, "t_dock_s": t_dock if docked else None, "final_distance_m": 0.5,
+            "max_bearing_violation_deg": bearing, "within_limits": docked and not violations and bearing <= 1.0,
+            "failed_limit": (violations[0]["limit"] if violations else (None if docked else "not docked")),
+            "limit_violations": list(violations), "wire_bits_per_s": {"v1": wire[0], "v2": wire[1]}, "run_id": "x"}
+
+
+def test_a_trial_is_its_worst_seed_and_counts_only_if_every_seed_is_within_limits():
+    good = trial_outcome([_run(10.0), _run(12.5, wire=(300.0, 50.0))], 60.0, 1.0)
+    assert good.values == [12.5, 300.0] and good.within_limits and good.seeds_within == 2
+    assert all(c <= 0 for c in good.constraints)
+    cone = {"limit": "bearing", "of": "v1.B", "bound": 1.0, "worst": 2.5, "by": 1.5, "first_time_s": 3.0}
+    bad = trial_outcome([_run(10.0), _run(11.0, bearing=2.5, violations=[cone])], 60.0, 1.0)
+    assert not bad.within_limits and bad.failed_limit == "bearing" and bad.seeds_within == 1
+    assert bad.constraints[0] == pytest.approx(1.5) and bad.constraints[2] == 0
+    lost = trial_outcome([_run(docked=False), _run(status="timeout")], 60.0, 1.0)
+    assert lost.values[0] == pytest.approx(60.5) and lost.constraints[2] == 2 and lost.seeds_within == 0
+
+
+# -- a real tiny tuning -------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def tuned(tmp_path_factory, built_fmus):
+    tmp = tmp_path_factory.mktemp("tune")
+    space = space_file(tmp, SPACE)
+    chosen = TuneSettings("docking", tmp / "out", trials=3, seeds=2, space=space, overrides=TINY + LOOSE)
+    seen = []
+    with LocalExecutor(2) as executor:
+        result = run_tune(chosen, executor, progress=lambda record, done, total: seen.append((record.number, done, total)))
+    summary = write_outputs(chosen.out_dir, result.study, result.base, chosen.seeds)
+    return result, summary, seen
+
+
+def test_a_tuning_records_every_trial_and_seed_with_its_params_metrics_and_run_id(tuned):
+    result, summary, seen = tuned
+    out = result.out_dir
+    assert sorted(n for n, _, _ in seen) == [0, 1, 2] and seen[-1][1:] == (3, 3)
+    df = pd.read_parquet(out / "trials.parquet")
+    assert len(df) == 6 and sorted(df["trial"]) == [0, 0, 1, 1, 2, 2] and sorted(df["seed"]) == [0, 0, 0, 1, 1, 1]
+    assert df["run_id"].is_unique and (df["trial_state"] == "COMPLETE").all()
+    for column in ("param.controller.kappa", "param.controller.L", "within_limits", "max_bearing_violation_deg",
+                   "final_distance_m", "solves", "trial_t_dock_s"):
+        assert df[column].notna().all(), column
+    assert {p.name for p in (out / "runs").iterdir() if not p.name.startswith(".")} == set(df["run_id"])
+    trials = result.study.get_trials()
+    assert all(set(t.constraints) == {"bearing_excess_deg", "distance_excess_m", "seeds_not_docked"} for t in trials)
+
+
+def test_best_yaml_is_the_fastest_within_limits_and_cosim_run_reproduces_its_seed0_metrics(tuned, tmp_path):
+    result, summary, _ = tuned
+    out = result.out_dir
+    assert summary.within == 3 and summary.best is not None
+    best = (out / "best.yaml").read_text()
+    assert best.startswith("# cosim tune: the fastest trial within limits") and f"trial {summary.best.number}" in best
+    seed0 = summary.best.user_attrs["run_ids"][0]
+    proc = subprocess.run([COSIM, "run", str(out / "best.yaml"), "--no-figures", "--out", str(tmp_path / "again")],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    again = json.loads((tmp_path / "again" / "metrics.json").read_text())
+    recorded = json.loads((out / "runs" / seed0 / "metrics.json").read_text())
+    assert again["run_id"] == seed0
+    skip = TIMING_COLUMNS | {"campaign", "wall_time_s"}
+    assert {k: v for k, v in again.items() if k not in skip} == {k: v for k, v in recorded.items() if k not in skip}
+
+
+def test_pareto_yaml_and_the_report_name_the_front_and_the_figures(tuned):
+    result, summary, _ = tuned
+    out = result.out_dir
+    front = yaml.safe_load((out / "pareto.yaml").read_text())["pareto"]
+    assert front and all(any(s.startswith("controller.kappa=") for s in entry["set"]) for entry in front)
+    report = (out / "report.md").read_text()
+    assert f"**Best within limits: trial {summary.best.number}**" in report and "## Pareto front (within limits)" in report
+    for name in ("pareto.png", "history.png"):
+        assert (out / "figures" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and f"figures/{name}" in report
+
+
+def test_the_optuna_dashboard_server_lists_the_trials_over_http(tuned):
+    optuna_dashboard = pytest.importorskip("optuna_dashboard")
+    from wsgiref.simple_server import WSGIRequestHandler, make_server
+
+    class Quiet(WSGIRequestHandler):
+        def log_message(self, *args):
+            pass
+
+    result, _, _ = tuned
+    storage = optuna.storages.RDBStorage(f"sqlite:///{result.out_dir / 'study.db'}")
+    server = make_server("127.0.0.1", 0, optuna_dashboard.wsgi(storage), handler_class=Quiet)
+    thread = threading.Thread(target=server.serve_forever, daemon=True)
+    thread.start()
+    try:
+        base = f"http://127.0.0.1:{server.server_port}"
+        studies = json.loads(urllib.request.urlopen(f"{base}/api/studies", timeout=30).read())["study_summaries"]
+        (study,) = [s for s in studies if s["study_name"] == "cosim-tune"]
+        detail = json.loads(urllib.request.urlopen(f"{base}/api/studies/{study['study_id']}", timeout=30).read())
+        assert sorted(t["number"] for t in detail["trials"]) == [0, 1, 2]
+        assert all(t["state"] == "Complete" for t in detail["trials"])
+    finally:
+        server.shutdown()
+        server.server_close()
+
+
+# -- kill -9 of a real `cosim tune`, then --resume ---------------------------------------------------------------
+
+
+def _committed(out: Path) -> dict[str, tuple[int, int]]:
+    runs = out / "runs"
+    found = {}
+    for d in runs.iterdir() if runs.is_dir() else ():
+        m = d / "metrics.json"
+        if not d.name.startswith(".") and m.is_file():
+            found[d.name] = (m.stat().st_ino, m.stat().st_mtime_ns)
+    return found
+
+
+@pytest.mark.slow
+def test_resume_after_kill9_loses_no_trial_and_runs_none_twice(tmp_path, built_fmus):
+    out = tmp_path / "out"
+    space = space_file(tmp_path, SPACE)
+    command = [COSIM, "tune", "docking", "--out", str(out), "--trials", "3", "--seeds", "2", "-j", "1",
+               "--space", str(space), *[a for s in TINY for a in ("--set", s)]]
+    parent = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline and not _committed(out) and parent.poll() is None:
+        time.sleep(0.02)
+    os.killpg(parent.pid, signal.SIGKILL)  # the driver and its workers, at once
+    parent.wait(timeout=30)
+    before = _committed(out)
+    storage = optuna.storages.RDBStorage(f"sqlite:///{out / 'study.db'}")
+    killed = optuna.load_study(study_name="cosim-tune", storage=storage).get_trials()
+    assert before and any(t.state.name == "RUNNING" for t in killed), "the kill must land mid-trial"
+
+    resumed = subprocess.run(command + ["--resume"], capture_output=True, text=True, timeout=600)
+    assert resumed.returncode == 0, resumed.stdout + resumed.stderr
+    assert "resumed" in resumed.stdout and "runs kept from before" in resumed.stdout
+    trials = optuna.load_study(study_name="cosim-tune", storage=storage).get_trials()
+    assert [t.number for t in trials] == [0, 1, 2] and all(t.state.name == "COMPLETE" for t in trials)
+    for old in killed:  # an adopted trial kept its number and its parameters
+        assert trials[old.number].params == old.params
+    after = _committed(out)
+    for run_id, stamp in before.items():  # the runs committed before the kill were not run again
+        assert after[run_id] == stamp
+    df = pd.read_parquet(out / "trials.parquet")
+    assert len(df) == 6 and set(df["run_id"]) == set(after) and df["run_id"].is_unique
+    report = (out / "report.md").read_text()  # never docked in 0.3 s: no trial within limits, said so, exit 0
+    assert "No trial was within limits in every seed" in report and "The closest: trial" in report
+    assert not (out / "best.yaml").exists() and "no best.yaml" in resumed.stdout
+
+
+def test_a_run_past_the_timeout_is_recorded_as_timeout(tmp_path, built_fmus):
+    chosen = settings(tmp_path, trials=1, seeds=1, space=space_file(tmp_path, SPACE), run_timeout_s=0.05)
+    with LocalExecutor(1) as executor:
+        result = run_tune(chosen, executor)
+    (trial,) = result.study.get_trials()
+    assert trial.user_attrs["failed_limit"] == "timeout" and not trial.user_attrs["within_limits"]
+    metrics = json.loads((chosen.out_dir / "runs" / trial.user_attrs["run_ids"][0] / "metrics.json").read_text())
+    assert metrics["status"] == "timeout" and "--run-timeout 0.05 s" in metrics["error"]
