@@ -127,7 +127,7 @@ class CampaignSpec(StrictModel):
     set: dict[str, Any] = Field(default_factory=dict, description="dotted.path -> value, applied to every case.")
     sweep: SweepSpec = SweepSpec()
     cases: list[dict[str, Any]] = Field(default_factory=list, description="Explicit cases: dotted.path -> value.")
-    figures: bool = Field(True, description="Write each run's PNG figures.")
+    figures: bool = Field(False, description="Write each run's PNG figures (off unless asked: the report draws its own).")
 
     @model_validator(mode="after")
     def _some_case(self) -> "CampaignSpec":
@@ -170,7 +170,11 @@ class Campaign:
 
     def without_figures(self) -> Campaign:
         """This campaign with no per-run PNG figures (the runs and their ids are the same)."""
-        return dataclasses.replace(self, spec=self.spec.model_copy(update={"figures": False}))
+        return self.with_figures(False)
+
+    def with_figures(self, figures: bool) -> Campaign:
+        """This campaign with (or without) the per-run PNG figures (the runs and their ids are the same)."""
+        return dataclasses.replace(self, spec=self.spec.model_copy(update={"figures": figures}))
 
     def manifest(self) -> dict:
         return {

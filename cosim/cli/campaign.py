@@ -38,7 +38,8 @@ def campaign_command(
     resume: bool = typer.Option(False, "--resume", help="Continue the campaign in --out: keep finished runs, run the rest."),
     retry_failed: bool = typer.Option(False, "--retry-failed", help="With --resume, also rerun the runs recorded as failed."),
     set_: list[str] = typer.Option([], "--set", help="Extra fixed override for every case: dotted.path=YAML_VALUE (repeatable)."),
-    no_figures: bool = typer.Option(False, "--no-figures", help="Skip each run's PNG figures."),
+    no_figures: bool = typer.Option(False, "--no-figures", help="Skip each run's PNG figures (the default unless the file asks)."),
+    figures: bool = typer.Option(False, "--figures", help="Write each run's PNG figures (runs/<id>/figures/)."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Clear a previous campaign in --out and start again."),
     dry_run: bool = typer.Option(False, "--dry-run", help="Validate and list the cases; run nothing."),
 ) -> None:
@@ -59,8 +60,10 @@ def campaign_command(
             raise ConfigError("--retry-failed reruns the failed runs of a campaign being resumed: it needs --resume")
     except PROJECT_ERRORS as exc:
         raise fail(exc) from None
-    if no_figures:
-        spec = spec.without_figures()
+    if figures and no_figures:
+        raise fail("--figures and --no-figures exclude each other")
+    if figures or no_figures:
+        spec = spec.with_figures(figures)
     out_dir = out or Path("results") / "campaigns" / spec.name
     axes = ", ".join(f"{p} ({len(v)})" for p, v in spec.axes.items())
     console.print(f"campaign [bold]{escape(spec.name)}[/bold]: {len(spec.cases)} runs over {escape(axes)} -> {out_dir}", highlight=False)
