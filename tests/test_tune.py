@@ -291,3 +291,15 @@ def test_a_run_past_the_timeout_is_recorded_as_timeout(tmp_path, built_fmus):
     assert trial.user_attrs["failed_limit"] == "timeout" and not trial.user_attrs["within_limits"]
     metrics = json.loads((chosen.out_dir / "runs" / trial.user_attrs["run_ids"][0] / "metrics.json").read_text())
     assert metrics["status"] == "timeout" and "--run-timeout 0.05 s" in metrics["error"]
+
+
+@pytest.mark.slow
+def test_a_tuning_runs_on_a_dask_local_cluster_too(tmp_path, built_fmus):
+    pytest.importorskip("distributed")
+    from cosim.campaign.executors import DaskExecutor
+
+    chosen = settings(tmp_path, trials=2, seeds=1, space=space_file(tmp_path, SPACE), overrides=TINY + LOOSE)
+    with DaskExecutor(n_local=1) as executor:
+        result = run_tune(chosen, executor)
+    trials = result.study.get_trials()
+    assert [t.state.name for t in trials] == ["COMPLETE", "COMPLETE"] and all(t.user_attrs["within_limits"] for t in trials)
