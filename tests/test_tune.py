@@ -303,3 +303,17 @@ def test_a_tuning_runs_on_a_dask_local_cluster_too(tmp_path, built_fmus):
         result = run_tune(chosen, executor)
     trials = result.study.get_trials()
     assert [t.state.name for t in trials] == ["COMPLETE", "COMPLETE"] and all(t.user_attrs["within_limits"] for t in trials)
+
+
+def test_the_closest_failing_trial_is_the_one_that_docked_and_broke_a_cone_least():
+    from cosim.tune.outputs import best_trial, closest_trial
+
+    study = optuna.create_study(directions=["minimize", "minimize"])
+    for t_dock, constraints in ((65.8, [-1.0, 0.0, 1.0]), (52.0, [150.0, 0.0, 0.0]), (55.0, [0.4, 0.0, 0.0])):
+        trial = study.ask()
+        trial.set_user_attr("constraints", constraints)
+        trial.set_user_attr("seeds_within", 0)
+        trial.set_user_attr("within_limits", False)
+        study.tell(trial, [t_dock, 100.0])
+    assert best_trial(study) is None
+    assert closest_trial(study).number == 2  # docked, 0.4 deg over: closer than 150 deg over, or never docked

@@ -67,12 +67,19 @@ def pareto_trials(study) -> list:
 
 
 def closest_trial(study):
-    """The failing trial nearest to the limits: most seeds within, then the smallest constraint excess."""
+    """The failing trial nearest to the limits: most seeds within, then most seeds docked, then the smallest excess.
+
+    (A trial that docked but broke a cone by a little is closer than one that never moved.)
+    """
     trials = finished_trials(study)
     if not trials:
         return None
-    excess = lambda t: sum(max(0.0, c) for c in t.user_attrs.get("constraints", [math.inf]))  # noqa: E731
-    return min(trials, key=lambda t: (-t.user_attrs.get("seeds_within", 0), excess(t), t.values[0], t.number))
+
+    def distance(t):
+        bearing, dist, undocked = (list(t.user_attrs.get("constraints", [])) + [math.inf] * 3)[:3]
+        return (-t.user_attrs.get("seeds_within", 0), undocked, max(0.0, bearing) + max(0.0, dist), t.values[0], t.number)
+
+    return min(trials, key=distance)
 
 
 def run_metrics(out_dir: Path, run_id: str) -> dict | None:
