@@ -25,6 +25,7 @@ from __future__ import annotations
 import json
 import logging
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -108,6 +109,8 @@ def load_base(settings: TuneSettings) -> dict:
     return validate_scenario(data, str(path)).model_dump(mode="json")
 
 
+#: The names of the two objectives, both minimised.
+OBJECTIVES = ("t_dock_worst_seed_s", "wire_bits_per_s")
 #: The names of a trial's constraints (Optuna's ``Trial.set_constraint``; each met when <= 0).
 CONSTRAINTS = ("bearing_excess_deg", "distance_excess_m", "seeds_not_docked")
 
@@ -127,8 +130,13 @@ def open_study(out_dir: Path, settings: TuneSettings, resume: bool):
         sampler = optuna.samplers.TPESampler(seed=seed, n_startup_trials=8, multivariate=True)
     else:
         raise ConfigError(f"--sampler: expected tpe or nsga2, got {settings.sampler!r}")
-    return optuna.create_study(study_name=STUDY_NAME, storage=storage, directions=["minimize", "minimize"],
-                               sampler=sampler, load_if_exists=resume)
+    study = optuna.create_study(study_name=STUDY_NAME, storage=storage, directions=["minimize", "minimize"],
+                                sampler=sampler, load_if_exists=resume)
+    if study.metric_names is None:
+        with warnings.catch_warnings():  # (experimental in Optuna: it says so on every call)
+            warnings.simplefilter("ignore")
+            study.set_metric_names(list(OBJECTIVES))  # (the dashboard's axis labels)
+    return study
 
 
 def _manifest(settings: TuneSettings, base: dict, space: SearchSpace) -> dict:
