@@ -160,7 +160,7 @@ def test_a_trial_is_its_worst_seed_and_counts_only_if_every_seed_is_within_limit
 def tuned(tmp_path_factory, built_fmus):
     tmp = tmp_path_factory.mktemp("tune")
     space = space_file(tmp, SPACE)
-    chosen = TuneSettings("docking", tmp / "out", trials=3, seeds=2, space=space, overrides=TINY + LOOSE)
+    chosen = TuneSettings("docking", tmp / "out", trials=3, seeds=2, space=space, overrides=TINY + LOOSE, check_seeds=1)
     seen = []
     with LocalExecutor(2) as executor:
         result = run_tune(chosen, executor, progress=lambda record, done, total: seen.append((record.number, done, total)))
@@ -172,13 +172,16 @@ def test_a_tuning_records_every_trial_and_seed_with_its_params_metrics_and_run_i
     result, summary, seen = tuned
     out = result.out_dir
     assert sorted(n for n, _, _ in seen) == [0, 1, 2] and seen[-1][1:] == (3, 3)
-    df = pd.read_parquet(out / "trials.parquet")
+    every = pd.read_parquet(out / "trials.parquet")
+    df = every[~every["recheck"]]
     assert len(df) == 6 and sorted(df["trial"]) == [0, 0, 1, 1, 2, 2] and sorted(df["seed"]) == [0, 0, 0, 1, 1, 1]
-    assert df["run_id"].is_unique and (df["trial_state"] == "COMPLETE").all()
+    assert every["run_id"].is_unique and (df["trial_state"] == "COMPLETE").all()
     for column in ("param.controller.kappa", "param.controller.L", "within_limits", "max_bearing_violation_deg",
                    "final_distance_m", "solves", "trial_t_dock_s"):
         assert df[column].notna().all(), column
-    assert {p.name for p in (out / "runs").iterdir() if not p.name.startswith(".")} == set(df["run_id"])
+    assert {p.name for p in (out / "runs").iterdir() if not p.name.startswith(".")} == set(every["run_id"])
+    (check,) = every[every["recheck"]].itertuples()  # the best trial on a seed the search never saw
+    assert check.trial == summary.best.number and check.seed == 2 and check.seed_index == 2
     trials = result.study.get_trials()
     assert all(set(t.constraints) == {"bearing_excess_deg", "distance_excess_m", "seeds_not_docked"} for t in trials)
 
@@ -207,6 +210,7 @@ def test_pareto_yaml_and_the_report_name_the_front_and_the_figures(tuned):
     assert front and all(any(s.startswith("controller.kappa=") for s in entry["set"]) for entry in front)
     report = (out / "report.md").read_text()
     assert f"**Best within limits: trial {summary.best.number}**" in report and "## Pareto front (within limits)" in report
+    assert "Re-checked on 1 seeds the search never saw (2): every one within limits" in report
     for name in ("pareto.png", "history.png"):
         assert (out / "figures" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and f"figures/{name}" in report
 

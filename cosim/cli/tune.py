@@ -37,6 +37,7 @@ def tune_command(
     run_timeout: Optional[float] = typer.Option(None, "--run-timeout", help="Seconds of wall time a run may take; past it the run is a timeout."),
     sampler: str = typer.Option("tpe", "--sampler", help="Optuna sampler: tpe (default) or nsga2, both seeded."),
     sampler_seed: int = typer.Option(0, "--sampler-seed", help="Seed of the sampler."),
+    check_seeds: Optional[int] = typer.Option(None, "--check-seeds", help="Re-run the best trial on this many seeds the search never saw (default: --seeds; 0: no check)."),
 ) -> None:
     """Search negotiation settings: minimise worst-seed t_dock and wire rate, within limits in every seed.
 
@@ -46,7 +47,8 @@ def tune_command(
     from cosim.tune.report import write_outputs
     from cosim.tune.study import TuneSettings, check_settings, run_tune
 
-    settings = TuneSettings(scenario, out, trials, seeds, space, list(set_), resume, run_timeout, sampler, sampler_seed)
+    settings = TuneSettings(scenario, out, trials, seeds, space, list(set_), resume, run_timeout, sampler, sampler_seed,
+                            seeds if check_seeds is None else check_seeds)
     try:
         base, searched = check_settings(settings)
     except PROJECT_ERRORS as exc:
@@ -121,6 +123,10 @@ def _print_summary(result, summary, out: Path) -> None:
         best = summary.best
         console.print(f"best: trial {best.number}, t_dock {best.values[0]:.2f} s (worst seed), wire {best.values[1]:.0f} bit/s "
                       f"-> {summary.best_path}", highlight=False, soft_wrap=True)
+        record = result.study.user_attrs.get("recheck")
+        if record and record.get("trial") == best.number:
+            console.print(f"re-checked on {len(record['seeds'])} unseen seeds: {record['within']} within limits, "
+                          f"worst t_dock {record['t_dock_worst_s']:.2f} s", highlight=False, soft_wrap=True)
     else:
         closest = summary.closest
         near = (f"; the closest: trial {closest.number} (violated: {closest.user_attrs.get('failed_limit')})"

@@ -2,7 +2,8 @@
 
 - ``trials.parquet``: a row per trial and seed: the trial's number, state and
   verdict, its parameters (``param.<path>``), every scalar metric of the run
-  and the run id (an invalid trial has one row with its error);
+  and the run id (an invalid trial has one row with its error); the best
+  trial's re-check on unseen seeds adds rows with ``recheck`` true;
 - ``best.yaml``: the complete scenario of the fastest trial within limits, as
   its seed-0 run ran it (``cosim run best.yaml`` reproduces that run's
   metrics), under a comment header of its figures; not written when no trial
@@ -97,18 +98,26 @@ def write_trials_table(out_dir: Path, study) -> Path:
                 "trial_wire_bits_per_s": t.values[1] if t.values else None, "trial_error": t.user_attrs.get("error")}
         head.update({f"param.{path}": value for path, value in t.params.items()})
         run_ids = t.user_attrs.get("run_ids") or [None]
-        for k, run_id in enumerate(run_ids):
-            row = dict(head, seed_index=k if run_id else None, run_id=run_id)
-            metrics = run_metrics(out_dir, run_id) if run_id else None
-            if metrics:
-                row["seed"] = (metrics.get("config") or {}).get("seed")
-                row["run_failure"] = run_failure(metrics)
-                scalars = flatten_scalars({k: v for k, v in metrics.items() if k not in ("config", "campaign", "traceback")})
-                row.update({k: v for k, v in scalars.items() if k not in row})
-            rows.append(row)
+        rows += [_run_row(out_dir, head, k, run_id, False) for k, run_id in enumerate(run_ids)]
+        recheck = study.user_attrs.get("recheck") or {}
+        if recheck.get("trial") == t.number:
+            first = len(run_ids)
+            rows += [_run_row(out_dir, head, first + j, run_id, True) for j, run_id in enumerate(recheck["run_ids"])]
     path = Path(out_dir) / "trials.parquet"
     write_parquet_atomic(path, rows_to_table(rows))
     return path
+
+
+def _run_row(out_dir: Path, head: dict, seed_index: int, run_id: str | None, recheck: bool) -> dict:
+    """A row of trials.parquet: the trial's columns, then the run's metrics (``recheck``: a seed the search never saw)."""
+    row = dict(head, seed_index=seed_index if run_id else None, run_id=run_id, recheck=recheck)
+    metrics = run_metrics(out_dir, run_id) if run_id else None
+    if metrics:
+        row["seed"] = (metrics.get("config") or {}).get("seed")
+        row["run_failure"] = run_failure(metrics)
+        scalars = flatten_scalars({k: v for k, v in metrics.items() if k not in ("config", "campaign", "traceback")})
+        row.update({k: v for k, v in scalars.items() if k not in row})
+    return row
 
 
 def write_best(out_dir: Path, study, base: dict) -> Path | None:

@@ -95,6 +95,7 @@ def _head(out_dir: Path, study, base: dict, seeds: int, counts) -> list[str]:
         lines += [f"**Best within limits: trial {best.number}**, worst-seed t_dock {best.values[0]:.2f} s, wire rate "
                   f"{best.values[1]:.0f} bit/s per vehicle; its scenario: `best.yaml`.", "",
                   "    " + " ".join(f"--set {s}" for s in as_set(best.params)), ""]
+        lines += _recheck_lines(study, best.number)
     else:
         closest = closest_trial(study)
         lines += ["**No trial was within limits in every seed**; `best.yaml` is not written.", ""]
@@ -110,6 +111,17 @@ def _head(out_dir: Path, study, base: dict, seeds: int, counts) -> list[str]:
     if failed:
         lines += [f"{len(failed)} trials made no valid scenario, e.g. trial {failed[0].number}: {failed[0].user_attrs['error']}", ""]
     return lines
+
+
+def _recheck_lines(study, number: int) -> list[str]:
+    record = study.user_attrs.get("recheck")
+    if not record or record.get("trial") != number:
+        return ["Not re-checked on unseen seeds (`--check-seeds 0`).", ""]
+    seeds = record["seeds"]
+    verdict = "every one within limits" if record["within"] == len(seeds) else \
+        f"{record['within']} within limits (failed most: {record['failed_limit']})"
+    return [f"Re-checked on {len(seeds)} seeds the search never saw ({', '.join(map(str, seeds))}): {verdict}; "
+            f"worst t_dock {record['t_dock_worst_s']:.2f} s.", ""]
 
 
 def _pareto_lines(study) -> list[str]:

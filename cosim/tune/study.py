@@ -7,7 +7,8 @@ seed within limits), runs each trial's K seeds as campaign runs
 :class:`~cosim.campaign.executors.LocalExecutor` or
 :class:`~cosim.campaign.executors.DaskExecutor`), commits each run into
 ``DIR/runs/<run id>/`` (:func:`cosim.campaign.store.commit_run`) and tells
-the study the trial's verdict.
+the study the trial's verdict. With ``check_seeds`` M, the best trial is then
+run on M seeds the search never saw (:func:`recheck_best`).
 
 Resume. A trial is asked (state RUNNING, its parameters stored) before any of
 its runs start, and told only after all of them are committed. After a
@@ -40,6 +41,7 @@ from cosim.errors import ConfigError, CosimError
 from cosim.plant.shipped import build_fmus
 from cosim.results.files import FolderLock, ensure_writable_folder, write_json_atomic
 from cosim.tune.evaluate import TrialOutcome, check_budget, execute_trial_run, run_task, seed_configs, trial_outcome
+from cosim.tune.outputs import best_trial
 from cosim.tune.space import SearchSpace, load_space, trial_scenario
 
 STUDY_DB = "study.db"
@@ -63,6 +65,7 @@ class TuneSettings:
     run_timeout_s: float | None = None
     sampler: str = "tpe"
     sampler_seed: int = 0
+    check_seeds: int = 0
 
 
 @dataclass
@@ -163,6 +166,8 @@ def _check_manifest(out_dir: Path, manifest: dict, resume: bool) -> None:
 def check_settings(settings: TuneSettings) -> tuple[dict, SearchSpace]:
     """The base scenario and the space of ``settings``, every input checked (one-line :class:`ConfigError`)."""
     check_budget(settings.trials, settings.seeds, settings.run_timeout_s)
+    if settings.check_seeds < 0:
+        raise ConfigError(f"--check-seeds: a count of seeds >= 0, got {settings.check_seeds}")
     if settings.sampler not in ("tpe", "nsga2"):
         raise ConfigError(f"--sampler: expected tpe or nsga2, got {settings.sampler!r}")
     base = load_base(settings)
@@ -185,11 +190,57 @@ def run_tune(settings: TuneSettings, executor=None, progress: Progress | None = 
         write_json_atomic(out_dir / MANIFEST, manifest)
         result = TuneResult(out_dir, study, base, space, settings)
         driver = _Driver(result, progress)
-        if driver.remaining() > 0 or driver.orphans():
-            _prebuild_fmus()
-            driver.run(executor or LocalExecutor(None), own_executor=executor is None)
+        own = executor is None
+        try:
+            if driver.remaining() > 0 or driver.orphans():
+                _prebuild_fmus()
+                executor = executor or LocalExecutor(None)
+                driver.run(executor)
+            if settings.check_seeds > 0 and best_trial(study) is not None:
+                _prebuild_fmus()
+                executor = executor or LocalExecutor(None)
+                recheck_best(result, executor)
+        finally:
+            if own and executor is not None:
+                executor.close()
     result.wall_s = time.perf_counter() - start
     return result
+
+
+def recheck_best(result: TuneResult, executor) -> dict:
+    """Run the best trial on ``check_seeds`` seeds the search never saw; the record (also the study's ``recheck`` attribute).
+
+    The seeds follow the search's: the scenario's seed + K, ..., + K + M - 1.
+    The record: the trial, the seeds, their run ids, how many are within
+    limits, the worst t_dock and the limit that failed most.
+    """
+    settings, study = result.settings, result.study
+    best = best_trial(study)
+    k, m = settings.seeds, settings.check_seeds
+    configs = seed_configs(trial_scenario(result.base, dict(best.params)), k + m)[k:]
+    tasks = [run_task(cfg, best.number, k + j, dict(best.params), settings.run_timeout_s) for j, cfg in enumerate(configs)]
+    runs: dict[int, dict] = {}
+    futures = {}
+    for j, task in enumerate(tasks):
+        if is_finished(result.out_dir, task["run_id"]):
+            runs[j] = json.loads((run_dir(result.out_dir, task["run_id"]) / "metrics.json").read_text())
+        else:
+            futures[executor.submit(execute_trial_run, task)] = j
+    while futures:
+        for fut in executor.wait(list(futures), timeout=0.5):
+            j = futures.pop(fut)
+            try:
+                payload = executor.result(fut)
+            except Exception as exc:  # noqa: BLE001 - recorded as a failed run (also a lost worker)
+                payload = failure_payload(tasks[j], exc, "")
+            runs[j] = commit_run(result.out_dir, tasks[j]["run_id"], payload["files"])
+    outcome = trial_outcome([runs[j] for j in range(m)], float(result.base["duration_s"]),
+                            float(result.base["limits"]["max_bearing_violation_deg"]))
+    record = {"trial": best.number, "seeds": [result.base["seed"] + k + j for j in range(m)],
+              "run_ids": [t["run_id"] for t in tasks], "within": outcome.seeds_within,
+              "t_dock_worst_s": outcome.t_dock_s, "failed_limit": outcome.failed_limit}
+    study.set_user_attr("recheck", record)
+    return record
 
 
 @dataclass
@@ -235,7 +286,7 @@ class _Driver:
         return _optuna().trial.TrialState
 
     # -- the loop ---------------------------------------------------------------------
-    def run(self, executor, own_executor: bool) -> None:
+    def run(self, executor) -> None:
         concurrency = max(1, -(-executor.workers // self.settings.seeds)) + 1
         try:
             for frozen in sorted(self.orphans(), key=lambda t: t.number):
@@ -250,8 +301,6 @@ class _Driver:
         except BaseException:
             executor.close(cancel=True)
             raise
-        if own_executor:
-            executor.close()
 
     def _adopt(self, frozen, executor) -> None:
         """A trial left RUNNING by a killed driver: run its missing seeds under its own number, or drop it."""
