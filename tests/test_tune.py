@@ -294,7 +294,7 @@ def test_a_run_past_the_timeout_is_recorded_as_timeout(tmp_path, built_fmus):
     (trial,) = result.study.get_trials()
     assert trial.user_attrs["failed_limit"] == "timeout" and not trial.user_attrs["within_limits"]
     metrics = json.loads((chosen.out_dir / "runs" / trial.user_attrs["run_ids"][0] / "metrics.json").read_text())
-    assert metrics["status"] == "timeout" and "--run-timeout 0.05 s" in metrics["error"]
+    assert metrics["status"] == "timeout" and "run timeout: stopped after 0.05 s" in metrics["error"]
 
 
 @pytest.mark.slow

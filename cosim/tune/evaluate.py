@@ -1,31 +1,20 @@
 """Robust evaluation of a trial: its settings over K seeded loss realisations, one verdict.
 
 A trial's runs are campaign runs (:func:`cosim.campaign.worker.execute_case` on
-the campaign executors); :func:`execute_trial_run` wraps it with the optional
-per-run timeout. A trial counts (is feasible) only if every seed's run is
-``within_limits``; its t_dock is the worst seed's, its wire rate the largest
+the campaign executors, with the campaign worker's run timeout). A trial
+counts (is feasible) only if every seed's run is ``within_limits``; its t_dock is the worst seed's, its wire rate the largest
 ``wire_bits_per_s`` of any vehicle in any seed.
 """
 
 from __future__ import annotations
 
-import json
 import math
-import signal
-import threading
 from dataclasses import dataclass, field
 from typing import Any
 
-from cosim.campaign.worker import execute_case, failure_payload
+from cosim.campaign.worker import execute_case
 from cosim.config.scenario import validate_scenario
 from cosim.errors import ConfigError
-
-#: A run whose time ran out has this status (beside ``ok``, ``failed``, ``interrupted``).
-TIMEOUT = "timeout"
-
-
-class RunTimeout(Exception):
-    """Raised in a worker when a run exceeds ``--run-timeout`` (not a project error: the loop does not catch it)."""
 
 
 def seed_configs(data: dict, seeds: int) -> list[dict]:
@@ -47,39 +36,13 @@ def seed_configs(data: dict, seeds: int) -> list[dict]:
 
 
 def run_task(cfg, trial: int, seed_index: int, values: dict, timeout_s: float | None) -> dict:
-    """The campaign task of one run of a trial (no figures)."""
+    """The campaign task of one run of a trial (no figures; ``run_timeout_s``: the campaign worker's timeout)."""
     return {"run_id": cfg.run_id(), "case": trial, "values": {"trial": trial, "seed_index": seed_index, **values},
-            "config": cfg.model_dump(mode="json"), "figures": False, "timeout_s": timeout_s}
+            "config": cfg.model_dump(mode="json"), "figures": False, "run_timeout_s": timeout_s}
 
 
-def execute_trial_run(task: dict) -> dict:
-    """:func:`~cosim.campaign.worker.execute_case` with ``task["timeout_s"]``: a run past it has status ``timeout``.
-
-    The timeout is a ``SIGALRM`` timer in the worker, so it works where the run
-    has the worker's main thread (the local process executor); elsewhere (a
-    Dask worker's thread) the run goes without one. The alarm fires between two
-    Python steps of the run, so a single long solve finishes first.
-    """
-    timeout_s = task.get("timeout_s")
-    armed = bool(timeout_s) and threading.current_thread() is threading.main_thread()
-    if armed:
-        def expire(signum, frame):
-            raise RunTimeout(f"the run exceeded --run-timeout {timeout_s:g} s")
-        previous = signal.signal(signal.SIGALRM, expire)
-        signal.setitimer(signal.ITIMER_REAL, float(timeout_s))
-    try:
-        payload = execute_case(task)
-    except RunTimeout as exc:  # (the alarm came outside the run: while its folder was made or its files read)
-        payload = failure_payload(task, exc, "")
-    finally:
-        if armed:
-            signal.setitimer(signal.ITIMER_REAL, 0)
-            signal.signal(signal.SIGALRM, previous)
-    metrics = json.loads(payload["files"]["metrics.json"])
-    if "RunTimeout" in str(metrics.get("error") or ""):
-        metrics["status"] = TIMEOUT
-        payload["files"]["metrics.json"] = (json.dumps(metrics, indent=2, sort_keys=True) + "\n").encode()
-    return payload
+#: A trial's run is a campaign run: the campaign worker, with its ``--run-timeout`` (status ``timeout``).
+execute_trial_run = execute_case
 
 
 @dataclass
