@@ -25,6 +25,7 @@ from cosim.cli.config import config_app
 from cosim.cli.fmu import fmu_app
 from cosim.cli.hil import autopilot_emulator_command, esc_emulator_command, hil_command
 from cosim.cli.run import run_command
+from cosim.cli.tune import tune_command
 from cosim.console import EXIT_DISK_FULL, fail
 
 #: What a full disk or quota raises, wherever it happens.
@@ -83,6 +84,7 @@ app.add_typer(can_app, name="can")
 app.command("run")(run_command)
 app.command("campaign")(campaign_command)
 app.command("report")(report_command)
+app.command("tune")(tune_command)
 app.command("hil")(hil_command)
 app.command("esc-emulator")(esc_emulator_command)
 app.command("autopilot-emulator")(autopilot_emulator_command)
