@@ -16,7 +16,7 @@ def test_a_campaign_writes_no_run_figures_unless_its_file_or_the_option_asks():
     plain = _campaign()
     assert plain.spec.figures is False
     asked = _campaign(figures=True)
-    assert asked.spec.figures is True and asked.without_figures().spec.figures is False
+    assert asked.spec.figures is True and asked.with_figures(False).spec.figures is False
     assert plain.with_figures(True).spec.figures is True
     assert [c.run_id for c in plain.with_figures(True).cases] == [c.run_id for c in plain.cases]
 

@@ -170,10 +170,6 @@ class Campaign:
     def name(self) -> str:
         return self.spec.name
 
-    def without_figures(self) -> Campaign:
-        """This campaign with no per-run PNG figures (the runs and their ids are the same)."""
-        return self.with_figures(False)
-
     def with_figures(self, figures: bool) -> Campaign:
         """This campaign with (or without) the per-run PNG figures (the runs and their ids are the same)."""
         return dataclasses.replace(self, spec=self.spec.model_copy(update={"figures": figures}))
