@@ -175,6 +175,7 @@ def test_one_dataset_reads_every_run_of_a_campaign_with_its_swept_values(tmp_pat
     table = timeseries_dataset(tmp_path / "c").to_table()
     assert sorted(set(table["controller.L"].to_pylist())) == [1, 2]
     assert set(table["run_id"].to_pylist()) == {c.run_id for c in campaign.cases}
+    assert b"run_id" not in (table.schema.metadata or {})  # each row names its run; the union's schema names none
     assert table.num_rows == 2 * 2  # two steps per run
     mode = stat.S_IMODE(os.stat(tmp_path / "c" / "runs" / campaign.cases[0].run_id).st_mode)
     assert mode == 0o777 & ~current_umask()

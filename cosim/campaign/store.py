@@ -202,7 +202,7 @@ def _check_resumable(campaign: Campaign, out_dir: Path, resume: bool, manifest: 
 
 
 def timeseries_dataset(out_dir: Path):
-    """Every finished run's ``timeseries.parquet`` as one ``pyarrow.dataset`` (its swept values are columns).
+    """Every finished run's ``timeseries.parquet`` as one ``pyarrow.dataset`` (its run id and swept values are columns).
 
     Runs with other signals (another number of vehicles) are read with the union
     of their columns, missing ones null.
@@ -211,7 +211,10 @@ def timeseries_dataset(out_dir: Path):
     if not files:
         raise ConfigError(f"{out_dir}: no run has a timeseries.parquet yet")
     schema = pa.unify_schemas([pq.read_schema(f) for f in files], promote_options="permissive")
-    return ds.dataset(files, schema=schema, format="parquet")
+    # Each file's schema names its own run; the union would name one of them for every row.
+    # The rows carry theirs in the run_id column (the worker's constant columns).
+    metadata = {k: v for k, v in (schema.metadata or {}).items() if k != b"run_id"}
+    return ds.dataset(files, schema=schema.with_metadata(metadata), format="parquet")
 
 
 def read_runs(out_dir: Path):

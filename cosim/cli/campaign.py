@@ -145,7 +145,9 @@ def _open_executor(jobs: Optional[int], dask_local: Optional[int], scheduler: Op
             link = executor.dashboard_link
             if link and importlib.util.find_spec("bokeh") is None:  # distributed serves the dashboard with bokeh only
                 link += " (install bokeh to see it)"
-            console.print(f"Dask: {executor.workers} worker thread(s)" + (f"; dashboard {link}" if link else ""), highlight=False)
+            where = (f"a new LocalCluster of {executor.workers} worker process(es), one thread each" if dask_local is not None
+                     else f"the scheduler {scheduler}: {executor.workers} worker thread(s)")
+            console.print(f"Dask: {where}" + (f"; dashboard {link}" if link else ""), highlight=False)
             return executor
         from cosim.campaign.executors import LocalExecutor, default_jobs
 

@@ -44,6 +44,22 @@ def echo(text: str, **kwargs) -> None:
     """``typer.echo`` with control characters escaped (an FMU's names and descriptions are anyone's text)."""
     typer.echo(printable(str(text)), **kwargs)
 
+#: FMI 2.0 and 3.0 causalities (FMI 3.0 has structuralParameter; FMI 2.0 had none of its own).
+CAUSALITIES = ("input", "output", "parameter", "calculatedParameter", "structuralParameter", "local", "independent")
+
+
+def check_causalities(causalities: list[str] | None) -> None:
+    """``--causality`` values must be FMI causalities (a typo would list nothing and look like an empty FMU)."""
+    from cosim.fmi.variables import near_matches
+
+    for name in causalities or []:
+        if name not in CAUSALITIES:
+            hint = near_matches(name, CAUSALITIES)
+            raise ConfigError(f"--causality: {name!r} is no FMI causality"
+                              + (f"; did you mean {', '.join(repr(h) for h in hint)}?" if hint else "")
+                              + f" (one of {', '.join(CAUSALITIES)})")
+
+
 def parse_assignments(assignments: list[str] | None) -> dict[str, str]:
     """``["NAME=VALUE", ...]`` -> ``{NAME: VALUE}`` (ConfigError on a malformed item)."""
     values: dict[str, str] = {}
@@ -164,6 +180,7 @@ def info_command(
     from cosim.fmi.info import DEFAULT_CAUSALITIES, fmu_info, ssp_info
 
     try:
+        check_causalities(causality)
         text = ssp_info(path) if path.suffix.lower() == ".ssp" else fmu_info(path, causality or DEFAULT_CAUSALITIES)
     except PROJECT_ERRORS as error:
         raise fail(error) from None

@@ -84,8 +84,19 @@ def summary_table(metrics: dict, title: str) -> Table:
 
 
 def _run_with_progress(cfg, out_dir: Path, fmus: dict, figures: bool, shutdown) -> dict:
+    """A progress bar on a terminal; elsewhere (a log, CI) a line at every tenth of the run."""
     from cosim.loop.session import run_scenario
 
+    if not console.is_terminal:
+        reported = [0]
+
+        def line(done: int, total: int) -> None:
+            tenth = 10 * done // max(total, 1)
+            if tenth > reported[0]:
+                reported[0] = tenth
+                console.print(f"simulating: {done}/{total} steps ({10 * tenth} %)", highlight=False)
+
+        return run_scenario(cfg, out_dir, fmus, progress=line, figures=figures, shutdown=shutdown)
     with Progress(TextColumn("simulating"), BarColumn(), TextColumn("{task.completed}/{task.total} steps"),
                   TimeElapsedColumn(), TimeRemainingColumn(), console=console, transient=True) as progress:
         task = progress.add_task("run", total=None)
