@@ -28,6 +28,7 @@ from cosim.loop.telemetry import telemetry_observer
 from cosim.negotiation.controller import Controller
 from cosim.negotiation.transports import Transport, make_transport
 from cosim.plant.open import open_plant
+from cosim.loop.figure_marks import run_marks
 from cosim.results.figures import run_figures
 from cosim.results.files import write_json_atomic
 from cosim.results.metrics import compute_metrics
@@ -103,7 +104,7 @@ def run_scenario(cfg: ScenarioConfig, out_dir: Path, fmu_paths: dict, progress=N
     if figures and loop.recorder.rows:
         node_names = {i: n for n, i in cfg.vehicle_ids().items()}
         run_figures(loop.recorder.arrays(), loop.controller.problem, out_dir / "figures", cfg.metrics.dock_radius_m,
-                    events, node_names)
+                    events, node_names, run_marks(cfg, metrics))
     return metrics
 
 
