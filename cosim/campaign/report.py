@@ -23,6 +23,7 @@ import math
 from pathlib import Path
 
 import matplotlib
+import matplotlib.ticker
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -101,27 +102,91 @@ def _grid(df, x: str, y: str | None, column: str, how: str, axes: dict) -> tuple
 
 
 def _heatmap(path: Path, data: np.ndarray, ticks: tuple[list, list], labels: tuple[str, str | None], title: str, cmap: str,
-             vrange=None) -> None:
+             vrange=None, column: str | None = None) -> plt.Figure:
     """``data`` as a heatmap with ``ticks`` = (xs, ys) and axis ``labels`` = (x, y)."""
     (xs, ys), (x, y) = ticks, labels
-    fig, ax = plt.subplots(figsize=(1.6 + 1.1 * len(xs), 1.4 + 0.6 * len(ys)), dpi=110)
+    fig, ax = plt.subplots(figsize=(max(4.8, 1.6 + 1.1 * len(xs)), 1.6 + 0.6 * len(ys)), dpi=110)
     masked = np.ma.masked_invalid(data)
     vmin, vmax = vrange if vrange else (None, None)
+    finite = data[np.isfinite(data)]
+    if not finite.size:
+        title += "\n(" + EMPTY_WHY.get(column, "no run recorded this metric") + ")"
+    elif vrange is None and np.ptp(finite) <= 1e-9 * max(1.0, abs(float(finite.max()))):
+        vmin, vmax = min(0.0, float(finite.min())), max(0.0, float(finite.max())) + max(1.0, abs(float(finite.max())))
     im = ax.imshow(masked, cmap=cmap, aspect="auto", vmin=vmin, vmax=vmax)
     ax.set_xticks(range(len(xs)), [str(v) for v in xs], rotation=30, ha="right")
     ax.set_yticks(range(len(ys)), [str(v) if v is not None else "" for v in ys])
-    ax.set_xlabel(x)
+    ax.set_xlabel(axis_title(x), fontsize=8)
     if y:
-        ax.set_ylabel(y)
+        ax.set_ylabel(axis_title(y, sep="\n"), fontsize=8)
     for i in range(data.shape[0]):
         for j in range(data.shape[1]):
             ax.text(j, i, "n/a" if np.isnan(data[i, j]) else f"{data[i, j]:.3g}", ha="center", va="center", fontsize=8,
                     color="black", bbox={"facecolor": "white", "alpha": 0.6, "pad": 1, "edgecolor": "none"})
     ax.set_title(title, fontsize=10)
-    fig.colorbar(im, ax=ax)
+    if finite.size:
+        fig.colorbar(im, ax=ax)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
+    return fig
+
+
+AXIS_MEANING = {
+    "controller.L": "negotiation rounds per step",
+    "controller.N": "horizon [knots]",
+    "controller.dt": "control period [s]",
+    "plant.vehicle.current_ne": "water current (North, East) [m/s]",
+    "network.preset": "modem preset",
+    "network.loss": "message loss",
+    "network.latency_ms": "latency [ms]",
+    "network.bitrate_bps": "bitrate [bit/s]",
+    "mean_delivery_latency_ms": "measured delivery latency [ms]",
+    "seed": "random seed",
+}
+"""What a swept path means, with its unit: figure axes and legends name both (a label such as '0.05 N' alone reads as newtons)."""
+
+
+def axis_title(path: str | None, sep: str = ": ") -> str | None:
+    """``path`` with its meaning and unit where known, e.g. ``plant.vehicle.current_ne: water current (North, East) [m/s]``."""
+    if path is None or path not in AXIS_MEANING:
+        return path
+    return f"{path}{sep}{AXIS_MEANING[path]}"
+
+
+EMPTY_WHY = {
+    "t_dock_s": "no run docked: no t_dock to show",
+    "max_bearing_violation_deg=0": "every point is 0: no run left a cone",
+}
+"""Why a panel is empty (``column``), or all zero (``column=0``)."""
+
+
+def frame_panel(ax, column: str) -> None:
+    """Fix the y axis of a line panel so that it cannot mislead.
+
+    No values at all: the panel says why. The success rate spans 0-100 %. A
+    panel whose values are all the same (e.g. no bearing violation in any run)
+    is not autoscaled around that value: it spans from 0 and says so.
+    """
+    ys = np.concatenate([np.asarray(line.get_ydata(), dtype=float) for line in ax.lines] or [np.zeros(0)])
+    ys = ys[np.isfinite(ys)]
+    if column == "success":
+        ax.set_ylim(-0.05, 1.05)
+        ax.yaxis.set_major_formatter(matplotlib.ticker.PercentFormatter(1.0))
+    if not ys.size:
+        ax.set_ylim(0.0, 1.0)
+        ax.set_yticks([])
+        ax.text(0.5, 0.5, EMPTY_WHY.get(column, "no run recorded this metric"), ha="center", va="center",
+                transform=ax.transAxes, fontsize=9, color="grey")
+        return
+    low, high = float(ys.min()), float(ys.max())
+    if column != "success" and high - low <= 1e-9 * max(1.0, abs(high)):
+        top = max(0.0, high) + max(1.0, abs(high))
+        ax.set_ylim(min(0.0, low) - 0.05 * top, top)
+        ax.text(0.5, 0.9, EMPTY_WHY.get(f"{column}=0", "") if high == 0 and f"{column}=0" in EMPTY_WHY
+                else f"every point is {high:.4g}", ha="center", va="top", transform=ax.transAxes, fontsize=8, color="grey")
+    elif column != "success":
+        ax.ticklabel_format(axis="y", useOffset=False)
 
 
 LINES = (
@@ -132,7 +197,7 @@ LINES = (
 )
 
 
-def _lines(path: Path, df, line: str, hue: str | None, group: str | None, axes: dict) -> None:
+def _lines(path: Path, df, line: str, hue: str | None, group: str | None, axes: dict) -> plt.Figure:
     """Four panels against ``line``, one line per ``hue`` value.
 
     ``line`` is a swept axis (one point per value), or a measured column such as
@@ -172,13 +237,15 @@ def _lines(path: Path, df, line: str, hue: str | None, group: str | None, axes: 
                 ax.plot(range(len(xs)), ys, marker="o", label=label)
                 ax.set_xticks(range(len(xs)), [str(v) for v in xs], rotation=20, ha="right")
         ax.set_title(title, fontsize=10)
-        ax.set_xlabel(line + (f" (median per {group})" if measured and group else ""))
+        ax.set_xlabel(axis_title(line) + (f" (median per {group})" if measured and group else ""), fontsize=8)
         ax.grid(True, alpha=0.3)
+        frame_panel(ax, column)
     if hue:
-        axs.flat[0].legend(title=hue, fontsize=8)
+        axs.flat[0].legend(title=axis_title(hue), fontsize=8, title_fontsize=8)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
+    return fig
 
 
 def _pick_line(df, axes: dict, used: set[str]) -> str | None:
@@ -244,7 +311,7 @@ def _draw_figures(df, axes: dict, fig_dir: Path, x: str, y: str | None, line: st
     for stem, column, how, title, cmap in AGGREGATES:
         data, xs, ys = _grid(df, x, y, column, how, axes)
         path = fig_dir / f"heatmap_{stem}.png"
-        _heatmap(path, data, (xs, ys), (x, y), title, cmap, (0.0, 1.0) if stem == "success" else None)
+        _heatmap(path, data, (xs, ys), (x, y), title, cmap, (0.0, 1.0) if stem == "success" else None, column)
         figures.append((title, path.name))
     measured = line not in axes
     hue = (y if measured else (x if line != x else y))

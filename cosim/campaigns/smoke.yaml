@@ -14,4 +14,4 @@ sweep:
     controller.L: [1, 2]
     plant.vehicle.current_ne:
       values: [[0.0, 0.0], [0.05, 0.0], [0.1, 0.0]]
-      labels: [still, "0.05 N", "0.10 N"]
+      labels: [still, "0.05 m/s north", "0.10 m/s north"]
