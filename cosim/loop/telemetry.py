@@ -10,11 +10,17 @@ pair's distance) and ``BRG_VIOL`` (the vehicle's worst camera bearing outside
 its cone now, the same figure as the run's ``max_bearing_violation_deg``). The
 rates are on the clock the caller passes: virtual time in ``cosim run`` (a
 run faster than real time sends faster), wall time in ``cosim hil``.
+
+The ``.tlog`` is stamped in the run's timeline: the wall time the observer
+started plus the step's time, the timeline ``time_boot_ms`` counts in. A
+MAVProxy or QGroundControl replay of a run faster than real time then plays at
+the simulated pace, not several times too fast.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+import time
 from pathlib import Path
 
 import numpy as np
@@ -62,13 +68,20 @@ class TelemetryObserver:
         geodetic = None if origin is None else GeodeticOrigin(origin.lat, origin.lon, origin.alt_m)
         self.problem = problem if telemetry.named_values else None
         self.dock_radius_m = dock_radius_m
-        self.endpoint = MavlinkEndpoint(telemetry.connection, source_system=1, tlog_path=tlog_path)
+        self.epoch_s = time.time()
+        self.sim_s = 0.0
+        self.endpoint = MavlinkEndpoint(telemetry.connection, source_system=1, tlog_path=tlog_path,
+                                        tlog_clock=self.tlog_clock)
         self.publishers = [
             TelemetryPublisher(self.endpoint, telemetry.rate_hz, telemetry.heartbeat_rate_hz, system_id=k + 1,
                                origin=geodetic)
             for k in range(len(self.names))
         ]
         self.failures: list[str] = []
+
+    def tlog_clock(self) -> float:
+        """The ``.tlog`` stamp [s since the Unix epoch]: the observer's start plus the current step's time."""
+        return self.epoch_s + self.sim_s
 
     def named_values(self, states: dict[str, np.ndarray]) -> dict[str, dict[str, float]]:
         """Per vehicle ``{"DOCK_DIST": m, "BRG_VIOL": deg}`` for the current states (empty without named values)."""
@@ -87,6 +100,7 @@ class TelemetryObserver:
 
     def __call__(self, record: StepRecord) -> None:
         states = record.states
+        self.sim_s = record.t_ns / 1e9
         load = record.step_wall_s / self.period_s
         values = self.named_values(states)
         for publisher, name in zip(self.publishers, self.names):
