@@ -16,7 +16,7 @@ import numpy as np
 STATE_NAMES = ("N", "E", "psi", "u", "v", "r")
 STATE_UNITS = ("m", "m", "rad", "m/s", "m/s", "rad/s")
 INPUT_NAMES = ("tau_X", "tau_Y", "tau_N")
-INPUT_UNITS = ("N", "N", "N m")
+INPUT_UNITS = ("N", "N", "N.m")  # as the vehicle FMU declares them (FMI unit names)
 NX = len(STATE_NAMES)
 NU = len(INPUT_NAMES)
 

@@ -161,7 +161,7 @@ def test_results_follow_the_umask_and_carry_run_id_and_units(tmp_path):
         assert schema.metadata[b"run_id"].decode() == run_id
     schema = pq.read_schema(out / "timeseries.parquet")
     units = json.loads(schema.metadata[b"units"])
-    assert units["v1.N"] == "m" and units["v1.psi"] == "rad" and units["v2.tau_N"] == "N m" and units["time_s"] == "s"
+    assert units["v1.N"] == "m" and units["v1.psi"] == "rad" and units["v2.tau_N"] == "N.m" and units["time_s"] == "s"
     assert schema.field("v1.r").metadata[b"unit"] == b"rad/s"
     assert pq.read_schema(out / "events.parquet").field("time_ns").metadata[b"unit"] == b"ns"
 

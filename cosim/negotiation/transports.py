@@ -225,17 +225,31 @@ class NetworkTransport:
 
     def events_table(self):
         """The network's events, plus one ``rejected`` row per frame the decoders refused and one
-        ``unencodable`` row per plan outside the encoding's ranges."""
+        ``unencodable`` row per plan outside the encoding's ranges.
+
+        ``src_vehicle`` and ``dst_vehicle`` (after ``src`` and ``dst``, the node ids) name the
+        vehicles as ``timeseries.parquet`` does (``v1``, the prefix of ``v1.N``); null where no
+        vehicle is meant (a broadcast's ``dst``).
+        """
         table = self.network.events_table()
-        if not self.rejected_events:
-            return table
-        rows = {f.name: [] for f in EVENTS_SCHEMA}
-        for ev in self.rejected_events:
-            for f in EVENTS_SCHEMA:
-                rows[f.name].append(ev.get(f.name, "rejected" if f.name == "event" else None))
-        rejected = pa.table(rows, schema=EVENTS_SCHEMA)
-        merged = pa.concat_tables([table, rejected])
-        return merged.take(pa.compute.sort_indices(merged, [("time_ns", "ascending")]))
+        if self.rejected_events:
+            rows = {f.name: [] for f in EVENTS_SCHEMA}
+            for ev in self.rejected_events:
+                for f in EVENTS_SCHEMA:
+                    rows[f.name].append(ev.get(f.name, "rejected" if f.name == "event" else None))
+            rejected = pa.table(rows, schema=EVENTS_SCHEMA)
+            merged = pa.concat_tables([table, rejected])
+            table = merged.take(pa.compute.sort_indices(merged, [("time_ns", "ascending")]))
+        return with_vehicle_names(table, self.names)
+
+
+def with_vehicle_names(events: pa.Table, names: dict[int, str]) -> pa.Table:
+    """``events`` with ``src_vehicle`` / ``dst_vehicle`` beside ``src`` / ``dst``: node id -> vehicle name."""
+    for column in ("dst", "src"):  # dst first: inserting src's column does not move dst's
+        ids = events.column(column).to_pylist()
+        named = pa.array([names.get(i) if i is not None else None for i in ids], type=pa.string())
+        events = events.add_column(events.schema.get_field_index(column) + 1, f"{column}_vehicle", named)
+    return events
 
 
 def make_transport(cfg: ScenarioConfig, problem: DockingProblem) -> Transport:

@@ -32,6 +32,10 @@ def columns_to_table(columns: dict[str, list | np.ndarray]) -> pa.Table:
 
 # -- units -----------------------------------------------------------------------
 
+COUNT = "count"
+"""The one unit name of every count in the records."""
+COUNTS = ("stale_rounds", "fallbacks", "steps", "solves", "case", "dual_updates", "records", "attempts")
+"""Counted columns whose name does not say so (besides ``*_count``, ``messages_*``, ``frames_*``)."""
 _SIGNAL_UNITS = dict(zip(STATE_NAMES + INPUT_NAMES, STATE_UNITS + INPUT_UNITS))
 _SUFFIX_UNITS = (
     ("_bits_per_s", "bit/s"), ("_bps", "bit/s"), ("_mps", "m/s"), ("_deg", "deg"), ("_rad", "rad"),
@@ -42,17 +46,18 @@ _SUFFIX_UNITS = (
 def column_unit(name: str) -> str:
     """The unit of a result column from its name: a vehicle signal (``v1.psi``: rad), or a unit suffix.
 
-    ``<vehicle>.cmd<k>`` are normalized thruster commands (1); counts and flags
-    (``stale_rounds``, ``deadline_miss``) are ``count`` / ``bool``; prices
-    (duals) and unlabelled names are dimensionless (``1``).
+    ``<vehicle>.cmd<k>`` are normalized thruster commands (1); counts
+    (:data:`COUNT`: ``stale_rounds``, ``dual_updates``, ``fragment_count``,
+    ``messages_*``, ...) are ``count`` and flags (``deadline_miss``) ``bool``;
+    prices (duals), identifiers, indices and unlabelled names are dimensionless (``1``).
     """
     signal = name.rsplit(".", 1)[-1]
     if signal in _SIGNAL_UNITS:
         return _SIGNAL_UNITS[signal]
     if re.fullmatch(r"cmd\d+", signal):
         return "1"
-    if signal in ("stale_rounds", "fallbacks", "steps", "solves", "case") or signal.startswith(("messages_", "frames_")):
-        return "count"
+    if signal in COUNTS or signal.endswith("_count") or signal.startswith(("messages_", "frames_")):
+        return COUNT
     if signal in ("deadline_miss", "docked"):
         return "bool"
     return next((unit for suffix, unit in _SUFFIX_UNITS if signal.endswith(suffix)), "1")
