@@ -7,6 +7,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.legend  # noqa: E402
 import matplotlib.ticker  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
@@ -67,3 +68,16 @@ def test_heatmap_without_data_says_why_and_draws_no_colour_scale(tmp_path):
     zero = report._heatmap(tmp_path / "z.png", np.zeros((2, 2)), (["1", "2"], ["a", "b"]), ("controller.L", None),
                            "worst bearing violation [deg]", "magma_r", None, "max_bearing_violation_deg")
     assert zero.axes[1].get_ylim()[1] >= 1.0  # the colour scale spans from 0, not -0.1 .. 0.1 around it
+
+
+def test_pareto_keeps_colours_and_markers_in_legends_of_their_own(tmp_path):
+    from cosim.campaign import protocols
+
+    df = _runs(docked=True).rename(columns={"controller.L": "network.preset", "plant.vehicle.current_ne": "protocol"})
+    df["wire_bits_per_s.v1"] = [4000.0, 5000.0, 16000.0, 20000.0]
+    df = protocols.with_wire_rate(df)
+    order = lambda frame, column: report._order(frame, column, {})  # noqa: E731
+    fig = protocols.draw_pareto(tmp_path / "p.png", df, "network.preset", "protocol", order)
+    legends = [c for c in fig.axes[0].get_children() if isinstance(c, matplotlib.legend.Legend)]
+    titles = {lg.get_title().get_text(): [t.get_text() for t in lg.get_texts()] for lg in legends}
+    assert titles == {"network.preset (colour)": ["1", "2"], "protocol (marker)": ["0.05 m/s north", "still"]}  # (sorted: no campaign order given)

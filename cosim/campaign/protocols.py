@@ -51,7 +51,7 @@ def pareto_front(points: list[tuple[float, float]]) -> list[tuple[float, float]]
     return front
 
 
-def draw_pareto(path: Path, df: pd.DataFrame, group: str, hue: str | None, order) -> None:
+def draw_pareto(path: Path, df: pd.DataFrame, group: str, hue: str | None, order) -> plt.Figure:
     """t_dock against the wire rate, a point per run, a Pareto front per ``group`` value."""
     fig, ax = plt.subplots(figsize=(10.5, 5.5), dpi=110)
     groups, hues = order(df, group), (order(df, hue) if hue else [None])
@@ -81,9 +81,8 @@ def draw_pareto(path: Path, df: pd.DataFrame, group: str, hue: str | None, order
             ax.scatter([p[0] for p in front], [p[1] for p in front], s=70, facecolors="none", edgecolors=colour, lw=1.2)
         else:
             ax.plot([], [], color=colour, lw=1.5, label=f"{gv} (never docked)")
-    for hi, hv in enumerate(hues):
-        if hv is not None:
-            ax.scatter([], [], color="grey", marker=markers[hi % len(markers)], label=str(hv))
+    fronts = ax.get_legend_handles_labels()
+    shapes = [ax.scatter([], [], color="grey", marker=markers[hi % len(markers)]) for hi, hv in enumerate(hues) if hv is not None]
     ax.axhline(strip * 0.97, color="grey", lw=0.5, ls=":")
     ax.text(0.01, strip * 1.005, "not docked", fontsize=8, color="grey", transform=ax.get_yaxis_transform())
     ax.set_xscale("log")
@@ -91,10 +90,17 @@ def draw_pareto(path: Path, df: pd.DataFrame, group: str, hue: str | None, order
     ax.set_ylabel("t_dock [s]")
     ax.set_title(f"docking time against wire rate; Pareto front per {group}", fontsize=10)
     ax.grid(True, alpha=0.3, which="both")
-    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)  # outside: no point hidden
+    # outside: no point hidden; colours (a Pareto front each) and marker shapes in legends of their own
+    first = ax.legend(*fronts, fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0,
+                      title=f"{group} (colour)", title_fontsize=7)
+    if shapes:
+        ax.add_artist(first)
+        ax.legend(shapes, [str(hv) for hv in hues if hv is not None], fontsize=7, loc="lower left",
+                  bbox_to_anchor=(1.01, 0.0), borderaxespad=0.0, title=f"{hue} (marker)", title_fontsize=7)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
+    return fig
 
 
 def step_data_ages(directory: Path, run_ids) -> dict[str, np.ndarray]:
