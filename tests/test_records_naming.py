@@ -58,3 +58,9 @@ def test_the_records_use_the_fmus_unit_names_and_one_name_for_counts(run_folder,
 def test_column_unit_knows_counts_by_name_and_suffix():
     assert column_unit("v1.dual_updates") == column_unit("fragment_count") == column_unit("messages_sent") == COUNT
     assert column_unit("message_id") == "1" and column_unit("v1.tau_N") == "N.m"
+
+
+def test_a_run_over_a_modem_draws_every_figure(run_folder):
+    names = {p.name for p in (run_folder / "figures").glob("*.png")}
+    assert names == {"trajectories.png", "bearings.png", "distance.png", "duals.png", "solve_time.png",
+                     "latency_histogram.png", "losses.png", "bitrate.png"}
