@@ -148,7 +148,7 @@ def test_the_cli_default_cap_is_the_library_default():
     ("vehicles.v1.x0=[1e6,0,0,0,0,0]", "N = 1e+06 m is beyond the bound"),
     ("vehicles.v1.x0=[4,3,0,1e3,0,0]", "u = 1000 m/s is beyond the bound"),
     ("vehicles.v2.x0=[1,-2,1e4,0,0,0]", "psi = 10000 rad is beyond the bound"),
-    ("vehicles.v1.x0=[100,0,0,0,0,0]", "starts 93.95 m from O_A, outside its objects.O_A.keep_within.v1 = 3 m"),
+    ("vehicles.v1.x0=[100,0,0,0,0,0]", "starts 93.95 m from O_A, more than one horizon's reach (0.562 m at full thrust from rest) outside its objects.O_A.keep_within.v1 = 3 m"),
     ("objects.O_A.position=[1e5,0]", "N = 100000 m is beyond the bound +-10000 m of the scene"),
 ])
 def test_an_absurd_start_is_refused_with_its_bound_before_anything_runs(override, problem):

@@ -100,8 +100,9 @@ def _loop_verdict(small_closed_loop, overrides: list[str]) -> dict:
 
 
 def test_a_closed_loop_that_breaks_a_camera_and_a_distance_names_both(small_closed_loop):
-    # v1 starts 2.1 m from O_A, heading 11.5 deg off it: a 2 deg camera and a 2.0 m bound are broken at once.
-    m = _loop_verdict(small_closed_loop, ["vehicles.v1.cameras.A.alpha_deg=2", "objects.O_A.keep_within.v1=2.0"])
+    # v1 starts 2.1 m from O_A, heading 11.5 deg off it: a 2 deg camera and a 2.04 m bound (+ 0.05 m of
+    # tolerance) are broken at once. (A start further out than one horizon's reach is refused at validation.)
+    m = _loop_verdict(small_closed_loop, ["vehicles.v1.cameras.A.alpha_deg=2", "objects.O_A.keep_within.v1=2.04"])
     assert not m["within_limits"]
     broken = {(b["limit"], b["of"]): b for b in m["limit_violations"]}
     assert set(broken) >= {("bearing", "v1.A"), ("distance", "v1->O_A")}
@@ -116,13 +117,13 @@ def test_a_closed_loop_docked_by_a_loose_criterion_is_within_limits(small_closed
     assert m["within_limits"] and m["failed_limit"] is None
     tight = _loop_verdict(small_closed_loop, ["metrics.dock_radius_m=20", "metrics.dock_speed_mps=10",
                                               "metrics.dock_hold_s=0", "limits.distance_tolerance_m=0",
-                                              "objects.O_A.keep_within.v1=2.0"])
+                                              "objects.O_A.keep_within.v1=2.04"])
     assert tight["docked"] and not tight["within_limits"] and tight["failed_limit"] == "distance"
 
 
 def test_cosim_run_summary_says_within_limits_and_the_broken_limit(tmp_path, built_fmus):
     proc = subprocess.run([COSIM, "run", "docking", "--duration", "0.3", "--no-figures", "--out", str(tmp_path / "r"),
-                           *[a for s in SMALL for a in ("--set", s)], "--set", "objects.O_A.keep_within.v1=2.0"],
+                           *[a for s in SMALL for a in ("--set", s)], "--set", "objects.O_A.keep_within.v1=2.04"],
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "docked within limits" in proc.stdout
@@ -139,12 +140,12 @@ def test_a_campaign_report_counts_docked_within_limits_and_the_limit_failed_most
     campaign = campaign_from_dict({
         "name": "limits", "base": "docking", "figures": False,
         "set": {"duration_s": 0.3, "controller.N": 5, "controller.backend": "ipopt", **loose},
-        "sweep": {"mode": "grid", "axes": {"objects.O_A.keep_within.v1": [2.0, 3.0], "limits.distance_tolerance_m": [0.0, 0.5]}},
+        "sweep": {"mode": "grid", "axes": {"objects.O_A.keep_within.v1": [2.09, 3.0], "limits.distance_tolerance_m": [0.0, 0.5]}},
     })
     run_campaign(campaign, tmp_path, jobs=1)
     df = read_runs(tmp_path)
     assert df["docked"].all()
-    assert list(df["within_limits"]) == [False, True, True, True]  # only 2.0 m with no tolerance breaks (v1 is 2.1 m off)
+    assert list(df["within_limits"]) == [False, True, True, True]  # only 2.09 m with no tolerance breaks (v1 is 2.1 m off)
     assert list(df["failed_limit"].fillna("-")) == ["distance", "-", "-", "-"]
     report = write_report(tmp_path).read_text()
     assert "docked: 4 (100%); docked within limits: 3 (75%)" in report

@@ -290,10 +290,10 @@ class MetricsConfig(StrictModel):
 class LimitsConfig(StrictModel):
     """What a run must keep to count as ``within_limits`` (DESIGN section 10), beside docking."""
 
-    max_bearing_violation_deg: float = Field(
+    max_bearing_violation_deg: Float = Field(
         1.0, ge=0, allow_inf_nan=False,
         description="Largest angle [deg] a camera's target may leave its cone by (every camera, the whole run).")
-    distance_tolerance_m: float = Field(
+    distance_tolerance_m: Float = Field(
         0.05, ge=0, allow_inf_nan=False,
         description="Margin [m] on every objects.*.keep_within bound before the distance counts as broken.")
 
@@ -352,15 +352,17 @@ class ScenarioConfig(StrictModel):
                         f"{v.name!r} in graph.edges (LOS duals travel along edges)"
                     )
         starts = {v.name: v.x0 for v in self.vehicles}
+        reach = self._horizon_reach_m()
         for o in self.objects:
             for name, d_max in o.keep_within.items():
                 if name not in vehicles:
                     raise ValueError(f"objects.{o.name}.keep_within: unknown vehicle {name!r}")
                 distance = math.dist(starts[name][:2], o.position)
-                if distance > d_max:
-                    raise ValueError(f"vehicles.{name}.x0: starts {distance:.4g} m from {o.name}, outside its "
-                                     f"objects.{o.name}.keep_within.{name} = {d_max:g} m (constraint (29) would be "
-                                     "infeasible from the first step)")
+                if distance > d_max + reach:
+                    raise ValueError(f"vehicles.{name}.x0: starts {distance:.4g} m from {o.name}, more than one "
+                                     f"horizon's reach ({reach:.3g} m at full thrust from rest) outside its "
+                                     f"objects.{o.name}.keep_within.{name} = {d_max:g} m: constraint (29) would be "
+                                     "infeasible over the whole horizon")
         self._check_network(vehicles)
         ratio = self.controller.dt / self.plant.step_s
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
@@ -369,6 +371,11 @@ class ScenarioConfig(StrictModel):
             raise ValueError(f"duration_s: {self.duration_s:g} s is shorter than one control period "
                              f"(controller.dt = {self.controller.dt:g} s): the run would have no step")
         return self
+
+    def _horizon_reach_m(self) -> float:
+        """How far a vehicle at rest can move within one horizon at full surge/sway thrust, drag ignored (an upper bound)."""
+        accel = min(self.controller.tau_max[k] / self.plant.vehicle.M[k] for k in (0, 1))
+        return 0.5 * accel * (self.controller.N * self.controller.dt) ** 2
 
     def _check_network(self, vehicles: set[str]) -> None:
         """Check the network section's fields against the scenario, then resolve it (once) and keep the result."""
