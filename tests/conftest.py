@@ -14,14 +14,19 @@ the recorded columns (without the wall-time ``step_ms``) and the loop.
 
 ``corrupted(path, member)`` copies a zip archive (an FMU, an SSP) with bytes of one member's compressed data
 zeroed, so that its CRC check fails.
+
+``--full`` (``make test-all``) runs the fuzz tests at their full example counts (see ``tests/sizes.py``).
+The FMU build holds a file lock, so that pytest-xdist workers never build into ``fmus/build`` at once.
 """
 
 from __future__ import annotations
 
+import fcntl
 import zipfile
 from pathlib import Path
 
 import pytest
+import sizes
 
 from cosim.config.scenario import load_scenario
 from cosim.loop.session import scenario_loop
@@ -29,12 +34,31 @@ from cosim.plant.local import open_local_plant
 from cosim.plant.shipped import build_fmus
 
 SMALL_DOCKING = ["controller.N=10", "controller.L=4", "controller.backend=ipopt"]
+BUILD_LOCK = Path(__file__).resolve().parents[1] / "fmus" / "build" / ".lock"
+
+
+def pytest_addoption(parser: pytest.Parser) -> None:
+    parser.addoption("--full", action="store_true", default=False,
+                     help="run the fuzz tests at their full example counts (make test-all)")
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    sizes.FULL = config.getoption("--full")
 
 
 @pytest.fixture(scope="session")
 def built_fmus() -> dict[str, dict[str, Path]]:
-    """Paths of the built FMUs, by model name then FMI version ("2.0", "3.0")."""
-    return build_fmus()
+    """Paths of the built FMUs, by model name then FMI version ("2.0", "3.0").
+
+    One process builds at a time (a file lock): the second finds them up to date.
+    """
+    BUILD_LOCK.parent.mkdir(parents=True, exist_ok=True)
+    with open(BUILD_LOCK, "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            return build_fmus()
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
 
 
 @pytest.fixture(scope="session")

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from sizes import examples
 
 from links.errors import LinkConfigError, LinkError
 from links.modem.network import Network, fully_connected
@@ -326,7 +327,8 @@ def mutated_frames(draw) -> bytes:
     return bytes(frame)
 
 
-@settings(max_examples=10_000, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
+# 10,000 mutated frames under ``make test-all`` (pytest --full), 1,000 in ``make test``.
+@settings(max_examples=examples(full=10_000, default=1_000), deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 @given(mutated_frames())
 def test_decoder_never_raises_and_accepts_only_genuine_content(data):
     decoder = NegotiationDecoder(KEY)

@@ -1,4 +1,4 @@
-"""10,000 hostile frames per decoder, seeded (issue 17): 0 crashes, 0 forgeries, 0 replays, 0 non-finite values accepted.
+"""10,000 hostile frames per decoder (``make test-all``; 2,000 in ``make test``), seeded (issue 17): 0 crashes, 0 forgeries, 0 replays, 0 non-finite values accepted.
 
 Each stream mixes genuine frames with junk, corrupted copies, exact repeats,
 replays of recent frames, frames from the wrong source and well-formed frames
@@ -13,6 +13,9 @@ corrupted frame; a replay is an exact repeat, or a frame of the sender's
 recent past sent again (within half its sequence window: 15 DroneCAN
 transfers, 127 MAVLink frames). An older replay is indistinguishable from new
 data without authentication (docs/reliability.md).
+
+The count thresholds below are fractions of :data:`FRAMES` (at 10,000 frames
+they are the issue's numbers: > 100 NaN statuses, > 1000 rejected datagrams, ...).
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ import uuid
 import can
 import dronecan
 import numpy as np
+from sizes import examples
 
 from links.dronecan.esc import (
     ESC_STATUS_DTID,
@@ -36,7 +40,7 @@ from links.mavlink.connection import free_ports
 from links.mavlink.endpoint import GCS_SYSTEM_ID, MAVLINK, MavlinkEndpoint
 from links.mavlink.telemetry import usable_state_message
 
-FRAMES = 10_000
+FRAMES = examples(full=10_000, default=2_000)
 SEED = 1717
 
 
@@ -114,8 +118,8 @@ def test_dronecan_esc_decoders_take_10000_hostile_frames():
     finally:
         bus.shutdown()
     assert accepted_commands == genuine_commands  # nothing forged, nothing twice, in order
-    assert accepted_status == genuine_status and non_finite_sent > 100 and monitor.counters.non_finite == non_finite_sent
-    assert endpoint.counters.duplicate_transfers + endpoint.counters.stale_transfers > 100
+    assert accepted_status == genuine_status and non_finite_sent > FRAMES // 100 and monitor.counters.non_finite == non_finite_sent
+    assert endpoint.counters.duplicate_transfers + endpoint.counters.stale_transfers > FRAMES // 100
 
 
 def is_ordered_subsequence(items: list, of: list) -> bool:
@@ -180,5 +184,5 @@ def test_mavlink_command_and_telemetry_decoders_take_10000_hostile_datagrams():
     # that ends in a frame's start can swallow the next genuine frame, so some are lost, never altered.)
     assert is_ordered_subsequence(accepted, genuine), "a frame was accepted that was not sent, or twice"
     assert len(accepted) >= 0.9 * len(genuine), (len(accepted), len(genuine))
-    assert nan_states_sent > 300 and usable_states > 0
-    assert sum(receiver.rejected.values()) > 1000 and receiver.rejected["duplicate"] + receiver.rejected["stale"] > 100
+    assert nan_states_sent > 3 * FRAMES // 100 and usable_states > 0
+    assert sum(receiver.rejected.values()) > FRAMES // 10 and receiver.rejected["duplicate"] + receiver.rejected["stale"] > FRAMES // 100

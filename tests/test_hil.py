@@ -22,8 +22,10 @@ import pyarrow.parquet as pq
 import pytest
 import yaml
 from dronecan.transport import Frame, Transfer
-from hil_helpers import CONFIGS, bench_config, cosim, wait_until_running
+from hil_helpers import CONFIGS, bench_bus, bench_config, cosim, wait_for_raw_commands, wait_until_running
+from typer.testing import CliRunner
 
+from cosim.cli.app import app
 from cosim.config.hil import load_hil_config
 from cosim.errors import ConfigError
 from cosim.hil.runtime import run_hil
@@ -31,7 +33,7 @@ from links.dronecan.esc import RAW_COMMAND_DTID
 from links.errors import BusError
 from links.mavlink.connection import free_ports
 
-pytestmark = pytest.mark.slow  # every test here runs the real-time loop, most in a subprocess
+pytestmark = pytest.mark.slow  # the real-time loop, in a subprocess where signals and child processes are tested
 
 def raw_commands_from_log(path: Path) -> dict[int, list[list[int]]]:
     """Every RawCommand the controller sent, decoded from the .asc log by dronecan's own parser."""
@@ -77,10 +79,15 @@ def test_bench_udp_multicast_with_emulator_child(tmp_path):
 
 def test_killed_emulator_fires_the_watchdog(tmp_path):
     out = tmp_path / "kill"
-    proc = cosim("hil", str(bench_config(tmp_path)), "--duration", "60", "--out", str(out))
-    log = out / "hil.log"
-    pid = int(wait_until_running(out).split("spawned esc-emulator pid ")[1].split(":")[0])
-    time.sleep(1.5)
+    config = bench_config(tmp_path)
+    listener = bench_bus(config)
+    try:
+        proc = cosim("hil", str(config), "--duration", "60", "--out", str(out))
+        log = out / "hil.log"
+        pid = int(wait_until_running(out).split("spawned esc-emulator pid ")[1].split(":")[0])
+        wait_for_raw_commands(listener, node_id=10, count=21)  # the loop ran past step 20
+    finally:
+        listener.shutdown()
     os.kill(pid, signal.SIGKILL)  # a real signal to the real child process
     text, _ = proc.communicate(timeout=60)
     assert proc.returncode == 3, text
@@ -104,6 +111,7 @@ def test_sil_virtual_sigint_stops_with_zero_and_telemetry(tmp_path):
     (port,) = free_ports("127.0.0.1")
     data = yaml.safe_load((CONFIGS / "sil_virtual.yaml").read_text())
     data["telemetry"]["connection"] = f"udpout:127.0.0.1:{port}"
+    data["runtime"]["max_consecutive_misses"] = 1000  # (the test is about the signal, not the machine's load)
     config = tmp_path / "sil.yaml"
     config.write_text(yaml.safe_dump(data))
     out = tmp_path / "sil"
@@ -115,7 +123,8 @@ def test_sil_virtual_sigint_stops_with_zero_and_telemetry(tmp_path):
             message = gcs.recv(["HEARTBEAT", "LOCAL_POSITION_NED", "ATTITUDE"], timeout_s=0.5)
             if message is not None:
                 seen[(message.get_srcSystem(), message.get_type())] = message
-        time.sleep(1.0)
+        for _ in range(10):  # ten more telemetry periods of the running loop: commands sent, esc.Status back
+            gcs.recv(["LOCAL_POSITION_NED"], timeout_s=5.0)
         proc.send_signal(signal.SIGINT)
         text, _ = proc.communicate(timeout=60)
     assert {s for s, _ in seen} == {1, 2} and len(seen) == 6, seen.keys()
@@ -187,9 +196,8 @@ def test_bad_hil_config_is_rejected_with_the_field(tmp_path, edit, message):
 def test_cli_reports_bad_config_without_running(tmp_path):
     path = tmp_path / "bad.yaml"
     path.write_text("scenario: docking\nactuation: {mode: dronecan, bus: {interface: nosuchcan}}\n")
-    proc = cosim("hil", str(path), "--out", str(tmp_path / "out"))
-    text, _ = proc.communicate(timeout=60)
-    assert proc.returncode == 2 and "nosuchcan" in text
+    result = CliRunner().invoke(app, ["hil", str(path), "--out", str(tmp_path / "out")])
+    assert result.exit_code == 2 and "nosuchcan" in result.output
     assert not (tmp_path / "out").exists()
 
 
@@ -222,9 +230,8 @@ def test_hil_mavlink_manual_control_path(tmp_path, built_fmus):
 
 
 def test_esc_emulator_rejects_unknown_interface(tmp_path):
-    proc = cosim("esc-emulator", "--interface", "nosuchcan", "--channel", "x", "--duration", "1")
-    text, _ = proc.communicate(timeout=60)
-    assert proc.returncode == 2 and "nosuchcan" in text and "interface" in text
+    result = CliRunner().invoke(app, ["esc-emulator", "--interface", "nosuchcan", "--channel", "x", "--duration", "1"])
+    assert result.exit_code == 2 and "nosuchcan" in result.output and "interface" in result.output
 
 
 def test_bus_error_mid_run_fires_the_watchdog(tmp_path, built_fmus, monkeypatch):

@@ -21,8 +21,10 @@ import numpy as np
 import pytest
 import yaml
 from dronecan.transport import Frame, Transfer
-from hil_helpers import bench_config, cosim, wait_until_running
+from hil_helpers import bench_config, cosim, wait_for_raw_commands, wait_until_running
+from typer.testing import CliRunner
 
+from cosim.cli.app import app
 from cosim.config.hil import load_hil_config
 from cosim.hil.runtime import emulator_command
 
@@ -33,6 +35,8 @@ NODE_STATUS_DTID = dronecan.uavcan.protocol.NodeStatus.default_dtid
 GET_NODE_INFO = dronecan.uavcan.protocol.GetNodeInfo
 ALLOCATION_DTID = dronecan.uavcan.protocol.dynamic_node_id.Allocation.default_dtid
 CLIENT_NODE_ID = 100
+#: The silent-ESC test's ``runtime.esc_timeout_s`` (above the 1 s NodeStatus period, with room for a loaded machine).
+ESC_TIMEOUT_S = 2.0
 
 
 def edit_config(path: Path, edit) -> tuple[Path, dict]:
@@ -151,23 +155,26 @@ def start_emulator(hil_path: Path, tmp_path: Path) -> subprocess.Popen:
 
 def test_a_silent_esc_fires_the_watchdog_within_one_period(tmp_path):
     """The emulator (not a child of cosim hil here) is killed; the ESC-silence rule, not the state timeout, fires."""
-    path, data = edit_config(bench_config(tmp_path, state_timeout_s=5.0), lambda d: d["emulator"].update(spawn=False))
+    path, data = edit_config(bench_config(tmp_path, state_timeout_s=5.0, esc_timeout_s=ESC_TIMEOUT_S),
+                             lambda d: d["emulator"].update(spawn=False))
     emulator = start_emulator(path, tmp_path)
     out = tmp_path / "silent"
+    listener = client_bus(data)
     try:
         proc = cosim("hil", str(path), "--duration", "40", "--out", str(out))
         wait_until_running(out)
-        time.sleep(1.5)
+        wait_for_raw_commands(listener, node_id=10, count=20)  # the loop is running, the ESCs answering
         emulator.send_signal(signal.SIGKILL)
         text, _ = proc.communicate(timeout=60)
     finally:
+        listener.shutdown()
         if emulator.poll() is None:
             emulator.kill()
         emulator.wait()
     assert proc.returncode == 3, text
     metrics = json.loads((out / "metrics.json").read_text())
     reason = metrics["stop_reason"]
-    assert reason.startswith("ESC node 2") and "runtime.esc_timeout_s = 2.0 s" in reason, reason
+    assert reason.startswith("ESC node 2") and f"runtime.esc_timeout_s = {ESC_TIMEOUT_S} s" in reason, reason
     node_id = int(reason.split()[2])
     what = "NodeStatus" if "no NodeStatus" in reason else "esc.Status"
     dtid = NODE_STATUS_DTID if what == "NodeStatus" else dronecan.uavcan.equipment.esc.Status.default_dtid
@@ -177,8 +184,8 @@ def test_a_silent_esc_fires_the_watchdog_within_one_period(tmp_path):
     zero_sent = max(m.timestamp for m in frames if not m.is_rx and (m.arbitration_id >> 8) & 0xFFFF == 1030)
     period = 0.05
     print(f"watchdog: {reason}; zero command {zero_sent - last_heard:.3f} s after the last {what} heard")
-    assert 2.0 <= zero_sent - last_heard <= 2.0 + period + 0.01, zero_sent - last_heard  # recorded timestamps
-    assert 2.0 < float(reason.split(" for ")[1].split(" s")[0]) <= 2.0 + period
+    assert ESC_TIMEOUT_S <= zero_sent - last_heard <= ESC_TIMEOUT_S + period + 0.01, zero_sent - last_heard  # recorded
+    assert ESC_TIMEOUT_S < float(reason.split(" for ")[1].split(" s")[0]) <= ESC_TIMEOUT_S + period
     assert metrics["zero_command_sent"]
 
 
@@ -211,13 +218,13 @@ def test_can_monitor_reports_a_node_id_clash(tmp_path):
                              stdout=subprocess.PIPE, text=True)
     try:
         assert nodes.stdout.readline().strip() == "up"
-        proc = cosim("can", "monitor", "--interface", "udp_multicast", "--channel", group, "--option", f"port={port}",
-                     "--passive", "--duration", "4")
-        text, _ = proc.communicate(timeout=60)
+        result = CliRunner().invoke(app, ["can", "monitor", "--interface", "udp_multicast", "--channel", group,
+                                          "--option", f"port={port}", "--passive", "--duration", "4"])
+        text = result.output
     finally:
         nodes.kill()
         nodes.wait()
-    assert proc.returncode == 3, text
+    assert result.exit_code == 3, text
     assert "node-ID clash: two nodes use node ID 42" in text
     assert "uavcan.protocol.NodeStatus" in text  # the rates table
 
@@ -226,9 +233,9 @@ def test_dynamic_id_request_with_allocation_off_fails_before_any_command(tmp_pat
     path, _ = edit_config(bench_config(tmp_path), lambda d: d["emulator"].update(dynamic_node_id=True,
                                                                                  startup_timeout_s=5.0))
     out = tmp_path / "noalloc"
-    proc = cosim("hil", str(path), "--duration", "5", "--out", str(out))
-    text, _ = proc.communicate(timeout=120)
-    assert proc.returncode == 2, text
+    result = CliRunner().invoke(app, ["hil", str(path), "--duration", "5", "--out", str(out)])
+    text = result.output
+    assert result.exit_code == 2, text
     assert "ESC node 20 (v1) sent no NodeStatus" in text and "actuation.node_id_allocation: true" in text
     log = (out / "hil.log").read_text()
     assert "dynamic node-ID request (unique ID" in log and "not answered: actuation.node_id_allocation is false" in log
