@@ -6,7 +6,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 FMUS   := fmus/build/.built
 
-.PHONY: run test setup fmus clean bench
+.PHONY: run test test-all setup fmus clean bench
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -27,9 +27,18 @@ fmus: $(FMUS)
 run: setup
 	$(BIN)/cosim run docking --out results/docking --overwrite
 
+# `make test`: the suite on two pytest-xdist workers (one test file per worker at a time), the fuzz tests at
+# their quick counts, the 25 slowest durations at the end. `make test-all`: the same with every fuzz test at
+# its full count (pytest --full: 10,000 hostile frames per decoder).
+PYTEST_ARGS := -n 2 --dist loadfile --durations=25
+
 test: setup
 	$(BIN)/lint-imports
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest $(PYTEST_ARGS)
+
+test-all: setup
+	$(BIN)/lint-imports
+	$(BIN)/python -m pytest $(PYTEST_ARGS) --full
 
 bench: setup
 	$(BIN)/cosim bench

@@ -17,11 +17,15 @@ zeroed, so that its CRC check fails.
 
 ``--full`` (``make test-all``) runs the fuzz tests at their full example counts (see ``tests/sizes.py``).
 The FMU build holds a file lock, so that pytest-xdist workers never build into ``fmus/build`` at once.
+A test that runs the HIL runtime in process (which asks for SCHED_FIFO and a nice value) hands the
+test process back at the scheduling policy and nice value it had, so that the tests after it do not
+run ahead of the real-time ones.
 """
 
 from __future__ import annotations
 
 import fcntl
+import os
 import zipfile
 from pathlib import Path
 
@@ -44,6 +48,21 @@ def pytest_addoption(parser: pytest.Parser) -> None:
 
 def pytest_configure(config: pytest.Config) -> None:
     sizes.FULL = config.getoption("--full")
+
+
+@pytest.fixture(autouse=True)
+def _scheduling_restored():
+    """Put back the test process's scheduling policy and nice value after the test, if it changed them."""
+    policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
+    nice = os.getpriority(os.PRIO_PROCESS, 0)
+    yield
+    if (os.sched_getscheduler(0), os.sched_getparam(0)) != (policy, param):
+        os.sched_setscheduler(0, policy, param)
+    if os.getpriority(os.PRIO_PROCESS, 0) != nice:
+        try:
+            os.setpriority(os.PRIO_PROCESS, 0, nice)
+        except PermissionError:  # (a lower nice value back needs CAP_SYS_NICE)
+            pass
 
 
 @pytest.fixture(scope="session")

@@ -15,10 +15,12 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
+from typer.testing import CliRunner
 
 from cosim.campaign.runner import run_campaign
 from cosim.campaign.spec import campaign_from_dict, load_campaign
 from cosim.campaign.store import TIMING_COLUMNS, comparable, read_runs
+from cosim.cli.app import app
 from cosim.config.scenario import load_scenario
 from cosim.errors import ConfigError
 from links.mavlink.connection import free_ports
@@ -99,9 +101,9 @@ def test_validation_names_the_bad_axis_and_value_before_anything_runs(tmp_path, 
 def test_cli_rejects_an_invalid_campaign_and_writes_nothing(tmp_path):
     path = tmp_path / "bad.yaml"
     path.write_text(json.dumps(tiny_campaign(sweep={"axes": {"controller.N": [5, -1]}})))
-    proc = subprocess.run([COSIM, "campaign", str(path), "--out", str(tmp_path / "out")], capture_output=True, text=True, timeout=60)
-    assert proc.returncode == 2
-    assert "controller.N = -1" in proc.stderr  # errors go to stderr
+    result = CliRunner().invoke(app, ["campaign", str(path), "--out", str(tmp_path / "out")])
+    assert result.exit_code == 2
+    assert "controller.N = -1" in result.stderr  # errors go to stderr
     assert not (tmp_path / "out").exists()
 
 
@@ -187,7 +189,7 @@ def killed_and_resumed(tmp_path_factory, built_fmus):
     total = len(campaign.cases)
     parent = subprocess.Popen([COSIM, "campaign", "smoke", "--out", str(out), "-j", "2"],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
-    deadline = time.monotonic() + 60
+    deadline = time.monotonic() + 300  # (a bound: the kill lands as soon as the first run finished)
     workers = []
     while time.monotonic() < deadline and not _finished(out):
         try:
@@ -232,8 +234,8 @@ def test_resume_after_kill9_of_the_parent_runs_every_case_exactly_once(killed_an
 @pytest.mark.slow
 def test_report_of_the_smoke_campaign_has_its_figures(killed_and_resumed):
     out = killed_and_resumed["out"]
-    proc = subprocess.run([COSIM, "report", str(out)], capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 0, proc.stdout + proc.stderr
+    result = CliRunner().invoke(app, ["report", str(out)])
+    assert result.exit_code == 0, result.output
     report = (out / "report.md").read_text()
     pngs = sorted((out / "figures").glob("*.png"))
     assert {p.name for p in pngs} == {"heatmap_success.png", "heatmap_t_dock.png", "heatmap_bearing.png", "lines.png"}

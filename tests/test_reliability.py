@@ -229,7 +229,7 @@ def test_a_signal_stops_a_run_as_interrupted_and_a_second_never_loses_the_record
 
 def test_a_signal_that_lands_in_the_progress_display_still_records_the_run(fmu_paths):
     """Found under load: a Ctrl-C raised inside the progress callback escaped the loop, and nothing was written."""
-    cfg = load_scenario("docking", ["controller.N=10", "controller.L=4"], duration_s=1.0)
+    cfg = load_scenario("docking", ["controller.N=10", "controller.L=4", "controller.backend=ipopt"], duration_s=1.0)
 
     def progress(done: int, total: int) -> None:
         if done == 3:
