@@ -27,10 +27,11 @@ fmus: $(FMUS)
 run: setup
 	$(BIN)/cosim run docking --out results/docking --overwrite
 
-# `make test`: the suite on two pytest-xdist workers (one test file per worker at a time), the fuzz tests at
-# their quick counts, the 25 slowest durations at the end. `make test-all`: the same with every fuzz test at
+# `make test`: the suite on two pytest-xdist workers (a test file per worker at a time; the real-time HIL
+# files one after the other on one worker: tests/conftest.py), the fuzz tests at their quick counts, the
+# 25 slowest durations at the end. `make test-all`: the same with every fuzz test at
 # its full count (pytest --full: 10,000 hostile frames per decoder).
-PYTEST_ARGS := -n 2 --dist loadfile --durations=25
+PYTEST_ARGS := -n 2 --durations=25
 
 test: setup
 	$(BIN)/lint-imports

@@ -17,6 +17,9 @@ zeroed, so that its CRC check fails.
 
 ``--full`` (``make test-all``) runs the fuzz tests at their full example counts (see ``tests/sizes.py``).
 The FMU build holds a file lock, so that pytest-xdist workers never build into ``fmus/build`` at once.
+Under pytest-xdist (``make test``: ``-n 2``) each test file is one unit of work, so that module-scoped
+fixtures run once, except the files that run the real-time HIL loop (:data:`REAL_TIME_FILES`): they form
+one unit, run one after the other on one worker, so that two real-time runs never share the two cores.
 A test that runs the HIL runtime in process (which asks for SCHED_FIFO and a nice value) hands the
 test process back at the scheduling policy and nice value it had, so that the tests after it do not
 run ahead of the real-time ones.
@@ -39,6 +42,9 @@ from cosim.plant.shipped import build_fmus
 
 SMALL_DOCKING = ["controller.N=10", "controller.L=4", "controller.backend=ipopt"]
 BUILD_LOCK = Path(__file__).resolve().parents[1] / "fmus" / "build" / ".lock"
+#: Test files that run the HIL loop against the wall clock (deadlines, watchdogs, rates): one xdist unit.
+REAL_TIME_FILES = frozenset({"test_ardusub.py", "test_hil.py", "test_hil_nodes.py", "test_reliability.py",
+                             "test_telemetry_map.py"})
 
 
 def pytest_addoption(parser: pytest.Parser) -> None:
@@ -48,6 +54,19 @@ def pytest_addoption(parser: pytest.Parser) -> None:
 
 def pytest_configure(config: pytest.Config) -> None:
     sizes.FULL = config.getoption("--full")
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_xdist_make_scheduler(config, log):
+    """pytest-xdist: one unit per test file, the real-time files together in one (see the module docstring)."""
+    from xdist.scheduler import LoadScopeScheduling
+
+    class FileOrRealTimeScheduling(LoadScopeScheduling):
+        def _split_scope(self, nodeid: str) -> str:
+            path = nodeid.split("::", 1)[0]
+            return "real-time HIL files" if Path(path).name in REAL_TIME_FILES else path
+
+    return FileOrRealTimeScheduling(config, log)
 
 
 @pytest.fixture(autouse=True)
