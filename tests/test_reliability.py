@@ -293,7 +293,8 @@ def test_two_hil_benches_on_one_machine_each_obey_only_their_own_controller(tmp_
     # Two benches on two shared cores: a light controller, no real-time priority (which would let one run
     # starve the other's emulator) and watchdogs that tolerate a loaded machine. What is tested is that
     # neither emulator obeys the other run.
-    config = bench_config(tmp_path, realtime_priority=None, state_timeout_s=5.0, max_consecutive_misses=100_000)
+    config = bench_config(tmp_path, realtime_priority=None, state_timeout_s=5.0, max_consecutive_misses=100_000,
+                          esc_timeout_s=30.0)
     data = yaml.safe_load(config.read_text())
     data["overrides"] += ["controller.N=10", "controller.L=3"]
     config.write_text(yaml.safe_dump(data))
