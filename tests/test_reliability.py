@@ -230,7 +230,7 @@ def test_a_signal_stops_a_run_as_interrupted_and_a_second_never_loses_the_record
 
 def test_a_signal_that_lands_in_the_progress_display_still_records_the_run(fmu_paths):
     """Found under load: a Ctrl-C raised inside the progress callback escaped the loop, and nothing was written."""
-    cfg = load_scenario("docking", ["controller.N=10", "controller.L=4"], duration_s=1.0)
+    cfg = load_scenario("docking", ["controller.N=10", "controller.L=4", "controller.backend=ipopt"], duration_s=1.0)
 
     def progress(done: int, total: int) -> None:
         if done == 3:
@@ -294,7 +294,8 @@ def test_two_hil_benches_on_one_machine_each_obey_only_their_own_controller(tmp_
     # Two benches on two shared cores: a light controller, no real-time priority (which would let one run
     # starve the other's emulator) and watchdogs that tolerate a loaded machine. What is tested is that
     # neither emulator obeys the other run.
-    config = bench_config(tmp_path, realtime_priority=None, state_timeout_s=5.0, max_consecutive_misses=100_000)
+    config = bench_config(tmp_path, realtime_priority=None, state_timeout_s=5.0, max_consecutive_misses=100_000,
+                          esc_timeout_s=30.0)
     data = yaml.safe_load(config.read_text())
     data["overrides"] += ["controller.N=10", "controller.L=3"]
     config.write_text(yaml.safe_dump(data))
