@@ -6,7 +6,10 @@ processes, side by side in one invocation and interleaved (1, 2, 1, 2, ... for
 ``--repeats``), into separate temp folders. Each side's worker pool is started
 and warmed (CasADi and FMPy imported) before its clock starts, so the figure is
 the steady-state runs per minute; the pool start-up is printed too. The figure
-to watch is the ratio (goal >= 1.7x on two cores).
+to watch is the ratio (goal >= 1.7x on two cores), one per interleaved repeat
+(default 3), printed as median, minimum and maximum with a verdict that says
+when the spread straddles the goal; a ratio above the core count is flagged
+as noise, and fewer than two runs per worker are refused.
 
 Memory (``--memory-runs N``): a campaign of N one-control-step runs with ``-j 2``
 while a thread samples this (the parent) process's RSS; prints the peak (goal
@@ -30,10 +33,40 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
+from cosim.bench.spread import Spread, pair_ratios, verdict
 from cosim.console import fail, positive
 from cosim.errors import PROJECT_ERRORS
 
 console = Console()
+#: The parallel side's workers, and the fewest runs each must get: with one run per worker the pool's fixed
+#: cost and the one slowest run decide the ratio (``--runs 2 --duration 0.5`` once claimed 3.16x on 2 cores).
+JOBS, MIN_RUNS_PER_WORKER = 2, 2
+GOAL = 1.7
+
+
+def _print_throughput(results: dict[int, list[tuple[float, float, int, float]]], runs: int, duration: float) -> None:
+    """The table, the ratio's spread over the interleaved repeats and its verdict, and the run-time check."""
+    table = Table(title=f"campaign throughput: {runs} runs x {duration:g} s simulated (docking, N=10, L=3, ipopt)")
+    for col in ("executor", "pool start-up [s]", "one run [s]", "campaign wall [s]", "runs / min"):
+        table.add_column(col, justify="right")
+    for jobs in (1, JOBS):
+        wall = statistics.median(r[1] for r in results[jobs])
+        table.add_row(f"-j {jobs}", f"{statistics.median(r[0] for r in results[jobs]):.2f}",
+                      f"{statistics.median(r[3] for r in results[jobs]):.2f}", f"{wall:.2f}", f"{runs / wall * 60:.1f}")
+    console.print(table)
+    # one ratio per interleaved repeat: runs per minute with -j 2 over -j 1 = wall(-j 1) / wall(-j 2)
+    spread = Spread.of(pair_ratios([r[1] for r in results[1]], [r[1] for r in results[JOBS]]))
+    console.print(f"ratio (-j {JOBS} / -j 1 runs per minute), median (min-max) of {spread.n} interleaved repeats: "
+                  f"[bold]{spread.text('.2f')}[/bold]: {verdict(spread, GOAL)} the {GOAL}x goal", highlight=False)
+    cores = min(JOBS, os.cpu_count() or 1)
+    if spread.max > cores * 1.05:
+        console.print(f"[bold]NOISE[/bold]: a ratio of {spread.max:.2f}x is impossible with {JOBS} workers on "
+                      f"{os.cpu_count()} CPUs (at most {cores}x): load from other jobs changed between the sides; "
+                      "these figures say nothing about the executor", highlight=False)
+    slowdown = statistics.median(r[3] for r in results[JOBS]) / statistics.median(r[3] for r in results[1])
+    console.print(f"one run takes {slowdown:.2f}x as long with -j {JOBS} as with -j 1: near 1 means the cores were free "
+                  "and the ratio is the executor's; near 2 means the two workers shared one core's worth of CPU "
+                  "(other load on the machine), and no executor can do better", highlight=False)
 
 
 def _warm(_: int) -> float:
@@ -124,7 +157,8 @@ def _memory(runs: int, jobs: int, root: Path) -> dict:
 def bench_campaign_command(
     runs: int = typer.Option(8, "--runs", min=1, help="Cases in the throughput campaign."),
     duration: float = typer.Option(3.0, "--duration", callback=positive, help="Simulated seconds per run (about 1 s of work each with -j 1)."),
-    repeats: int = typer.Option(1, "--repeats", min=1, help="Interleaved repetitions of (-j 1, -j 2); medians are compared."),
+    repeats: int = typer.Option(3, "--repeats", min=1, help="Interleaved repetitions of (-j 1, -j 2), one ratio each; "
+                                "their median, minimum and maximum are printed (a verdict needs 3)."),
     memory_runs: int = typer.Option(0, "--memory-runs", min=0, help="Also run a campaign of this many one-step runs (-j 2) and report the parent's peak RSS (e.g. 1000)."),
     skip_throughput: bool = typer.Option(False, "--skip-throughput", help="Only the memory measurement."),
 ) -> None:
@@ -132,15 +166,19 @@ def bench_campaign_command(
     from cosim.campaign.spec import campaign_from_dict
     from cosim.plant.shipped import build_fmus
 
+    if not skip_throughput and runs < MIN_RUNS_PER_WORKER * JOBS:
+        raise typer.BadParameter(f"{runs} runs are too few to measure -j {JOBS} against -j 1: each worker needs at "
+                                 f"least {MIN_RUNS_PER_WORKER} (use --runs {MIN_RUNS_PER_WORKER * JOBS} or more)",
+                                 param_hint="--runs")
     try:
         build_fmus()
         root = Path(tempfile.mkdtemp(prefix="cosim-bench-campaign-"))
         try:
             if not skip_throughput:
                 campaign = campaign_from_dict(bench_campaign_spec(runs, duration), "<bench>")
-                results: dict[int, list[tuple[float, float, int]]] = {1: [], 2: []}
+                results: dict[int, list[tuple[float, float, int, float]]] = {1: [], JOBS: []}
                 for rep in range(repeats):
-                    order = (1, 2) if rep % 2 == 0 else (2, 1)
+                    order = (1, JOBS) if rep % 2 == 0 else (JOBS, 1)
                     for jobs in order:
                         load = os.getloadavg()[0]
                         side = _timed_side(campaign, jobs, root, f"j{jobs}-{rep}")
@@ -148,30 +186,14 @@ def bench_campaign_command(
                         console.print(f"  -j {jobs}: {runs} runs in {side[1]:.1f} s (one run {side[3]:.2f} s median, pool start-up "
                                       f"{side[0]:.1f} s, {side[2]} failed; load average before: {load:.1f} on {os.cpu_count()} CPUs)",
                                       highlight=False)
-                table = Table(title=f"campaign throughput: {runs} runs x {duration:g} s simulated (docking, N=10, L=3, ipopt)")
-                for col in ("executor", "pool start-up [s]", "one run [s]", "campaign wall [s]", "runs / min"):
-                    table.add_column(col, justify="right")
-                rate = {}
-                for jobs in (1, 2):
-                    wall = statistics.median(r[1] for r in results[jobs])
-                    rate[jobs] = runs / wall * 60
-                    table.add_row(f"-j {jobs}", f"{statistics.median(r[0] for r in results[jobs]):.2f}",
-                                  f"{statistics.median(r[3] for r in results[jobs]):.2f}", f"{wall:.2f}", f"{rate[jobs]:.1f}")
-                console.print(table)
-                ratio = rate[2] / rate[1]
-                verdict = "meets" if ratio >= 1.7 else "BELOW"
-                console.print(f"ratio (-j 2 / -j 1 runs per minute): [bold]{ratio:.2f}x[/bold] ({verdict} the 1.7x goal)", highlight=False)
-                slowdown = statistics.median(r[3] for r in results[2]) / statistics.median(r[3] for r in results[1])
-                console.print(f"one run takes {slowdown:.2f}x as long with -j 2 as with -j 1: near 1 means the cores were free and the "
-                              "ratio is the executor's; near 2 means the two workers shared one core's worth of CPU "
-                              "(other load on the machine), and no executor can do better", highlight=False)
+                _print_throughput(results, runs, duration)
             if memory_runs:
                 m = _memory(memory_runs, 2, root)
-                verdict = "under" if m["peak_mb"] < 500 else "OVER"
+                memory_verdict = "under" if m["peak_mb"] < 500 else "OVER"
                 console.print(
                     f"memory: {m['runs']} runs ({m['failed']} failed) in {m['wall_s']:.0f} s with -j 2; parent RSS "
                     f"start {m['base_mb']:.0f} MB, peak [bold]{m['peak_mb']:.0f} MB[/bold], end {m['end_mb']:.0f} MB "
-                    f"({verdict} the 500 MB goal)", highlight=False)
+                    f"({memory_verdict} the 500 MB goal)", highlight=False)
         finally:
             shutil.rmtree(root, ignore_errors=True)
     except PROJECT_ERRORS as exc:

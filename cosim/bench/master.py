@@ -16,7 +16,9 @@
 
 Repetitions are interleaved (fmpy, ours, fmpy, ours, ... with the first side
 alternating) and the medians are compared, so both are measured under the same
-machine load. The figure to watch is the ratio ours / fmpy (goal <= 1.0).
+machine load. The figure to watch is the ratio ours / fmpy (goal <= 1.0): one
+ratio per interleaved pair, printed as the median with its minimum and maximum
+(:mod:`cosim.bench.spread`); a spread across 1.0 is said to straddle the goal.
 
 The library is imported inside the functions that use it: ``cosim --help``
 imports this module to list the command (``python -X importtime``).
@@ -35,6 +37,7 @@ from pathlib import Path
 import numpy as np
 import typer
 
+from cosim.bench.spread import Spread, pair_ratios, verdict
 from cosim.clock import to_ns
 from cosim.console import fail, positive
 from cosim.errors import PROJECT_ERRORS, ConfigError
@@ -126,8 +129,9 @@ def _mixed_runs(fmu_path: Path, step: float, steps: int, folder: Path) -> tuple[
     return fmpy_side, ours_side
 
 
-def _interleaved(fmpy_side: Callable[[], float], ours_side: Callable[[], float], repetitions: int) -> tuple[float, float]:
-    """Median wall times (ours, fmpy) of interleaved runs, after one warm-up of each."""
+def _interleaved(fmpy_side: Callable[[], float], ours_side: Callable[[], float],
+                 repetitions: int) -> tuple[list[float], list[float]]:
+    """Wall times (ours, fmpy) of interleaved runs, one pair per repetition, after one warm-up of each."""
     fmpy_side()
     ours_side()
     ours, fmpy = [], []
@@ -135,15 +139,20 @@ def _interleaved(fmpy_side: Callable[[], float], ours_side: Callable[[], float],
         first, second = (fmpy_side, ours_side) if repetition % 2 == 0 else (ours_side, fmpy_side)
         for side in (first, second):
             (fmpy if side is fmpy_side else ours).append(side())
-    return statistics.median(ours), statistics.median(fmpy)
+    return ours, fmpy
 
 
-def _row(fmu_path: Path, steps: int, repetitions: int, ours_median: float, fmpy_median: float) -> dict:
+def _row(fmu_path: Path, steps: int, repetitions: int, ours: list[float], fmpy: list[float]) -> dict:
+    """The row's figures: the ratio ours / fmpy of each interleaved pair, their spread (its median is ``ratio``)."""
+    spread = Spread.of(pair_ratios(ours, fmpy))
+    ours_median, fmpy_median = statistics.median(ours), statistics.median(fmpy)
     return {
         "fmu": str(fmu_path),
         "steps": steps,
         "repetitions": repetitions,
-        "ratio": ours_median / fmpy_median,
+        "ratio": spread.median,
+        "ratio_spread": spread.as_dict(),
+        "verdict": verdict(spread, 1.0, higher_is_better=False),
         "ours_steps_per_s": steps / ours_median,
         "fmpy_steps_per_s": steps / fmpy_median,
         "ours_s_per_step": ours_median / steps,
@@ -219,7 +228,9 @@ def _print_row(label: str, result: dict) -> None:
                "interleaved runs)")
     typer.echo(f"  ours : {result['ours_steps_per_s']:12.0f} steps/s  ({result['ours_s_per_step'] * 1e6:.2f} us/step)")
     typer.echo(f"  fmpy : {result['fmpy_steps_per_s']:12.0f} steps/s  ({result['fmpy_s_per_step'] * 1e6:.2f} us/step)")
-    typer.echo(f"  ratio ours/fmpy: {result['ratio']:.3f}  (goal <= 1.0)")
+    spread = Spread(**result["ratio_spread"])
+    typer.echo(f"  ratio ours/fmpy, median (min-max) of {spread.n} interleaved pairs: {spread.text('.3f')}: "
+               f"{result['verdict']} the <= 1.0 goal")
 
 
 def bench_master_command(

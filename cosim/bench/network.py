@@ -7,7 +7,8 @@ at once; with ``queue_limit_messages: null`` every message is kept and
 scheduled ever further in the future, so thousands are in flight and every
 busy interval stays relevant. The figure is the growth ratio: wall time per
 simulated second in the last tenth of the stream over the first tenth, both
-queue settings measured side by side in one run. A network whose per-query
+queue settings measured side by side in one run, interleaved ``--repeats``
+times (median, minimum and maximum of the ratio printed). A network whose per-query
 cost grows with what is in flight shows a ratio well above 1.
 
 The library is imported inside the functions that use it: ``cosim --help``
@@ -16,12 +17,14 @@ imports this module to list the command (``python -X importtime``).
 
 from __future__ import annotations
 
+import statistics
 import time
 
 import typer
 from rich.console import Console
 from rich.table import Table
 
+from cosim.bench.spread import Spread
 from cosim.clock import NS_PER_S
 from cosim.console import positive
 
@@ -63,14 +66,26 @@ def stream(duration_s: float, queue_limit_messages, seed: int = 0) -> dict:
 
 def bench_network_command(
     duration: float = typer.Option(60.0, "--duration", callback=positive, help="Simulated seconds of streaming."),
+    repeats: int = typer.Option(3, "--repeats", min=1, help="Interleaved repetitions of both queue settings, one "
+                                "growth ratio each (median, minimum and maximum printed)."),
 ) -> None:
     """Modem network cost over time on an overloaded acoustic link: finite vs unbounded driver queue."""
     console = Console()
-    table = Table(title=f"{PRESET}, 2 x {1e9 / PERIOD_NS:.0f} messages/s of {MESSAGE_BYTES} B, {duration:g} s simulated")
-    for col in ("driver queue", "wall first tenth [s]", "wall last tenth [s]", "last / first", "delivered", "in flight at end"):
+    limits = ("preset", None)
+    runs: dict = {limit: [] for limit in limits}
+    for rep in range(repeats):  # preset, unbounded, unbounded, preset, ...: load falls on both alike
+        for limit in (limits if rep % 2 == 0 else limits[::-1]):
+            runs[limit].append(stream(duration, limit))
+    table = Table(title=f"{PRESET}, 2 x {1e9 / PERIOD_NS:.0f} messages/s of {MESSAGE_BYTES} B, {duration:g} s simulated, "
+                        f"{repeats} interleaved repeat(s)")
+    for col in ("driver queue", "wall first tenth [s]", "wall last tenth [s]", "last / first: median (min-max, n)",
+                "delivered", "in flight at end"):
         table.add_column(col, justify="right")
-    for limit in ("preset", None):
-        r = stream(duration, limit)
-        table.add_row("preset (4 messages)" if limit == "preset" else "unbounded", f"{r['wall_s_per_tenth'][0]:.3f}",
-                      f"{r['wall_s_per_tenth'][-1]:.3f}", f"{r['growth_ratio']:.2f}", str(r["delivered"]), str(r["in_flight"]))
+    for limit in limits:
+        rs = runs[limit]
+        spread = Spread.of(r["growth_ratio"] for r in rs)
+        table.add_row("preset (4 messages)" if limit == "preset" else "unbounded",
+                      f"{statistics.median(r['wall_s_per_tenth'][0] for r in rs):.3f}",
+                      f"{statistics.median(r['wall_s_per_tenth'][-1] for r in rs):.3f}",
+                      "-" if spread is None else spread.text(".2f"), str(rs[0]["delivered"]), str(rs[0]["in_flight"]))
     console.print(table)

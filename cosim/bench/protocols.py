@@ -9,7 +9,9 @@ FMUs loaded, files written to a temp folder), one process, alternating: every
 new-protocol case is followed by the next comms_degradation case (those
 cycle), ``--repeats`` times, so the machine's load falls on both alike. The
 figure is the ratio of the medians of wall time per simulated second (new
-protocols / comms_degradation; goal <= 1.5).
+protocols / comms_degradation; goal <= 1.5), one per repeat, printed as the
+median, minimum and maximum over the repeats with a verdict that says when
+the spread straddles the goal.
 
 The library is imported inside the functions that use it: ``cosim --help``
 imports this module to list the command (``python -X importtime``).
@@ -25,6 +27,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
+from cosim.bench.spread import Spread, verdict
 from cosim.console import fail, positive
 from cosim.errors import PROJECT_ERRORS
 
@@ -59,7 +62,8 @@ def time_case(case, duration: float) -> float:
 
 def bench_protocols_command(
     duration: float = typer.Option(10.0, "--duration", callback=positive, help="Simulated seconds per case."),
-    repeats: int = typer.Option(1, "--repeats", min=1, help="Interleaved repetitions of every case."),
+    repeats: int = typer.Option(3, "--repeats", min=1, help="Interleaved repetitions of every case, one ratio each "
+                                "(their median, minimum and maximum are printed; a verdict needs 3)."),
 ) -> None:
     """Wall time per simulated second: acoustic_protocols' delay-tolerant cases against comms_degradation (goal <= 1.5x)."""
     from cosim.plant.shipped import build_fmus
@@ -68,16 +72,21 @@ def bench_protocols_command(
         build_fmus()
         cases = selected_cases(duration)
         walls: dict[str, list[float]] = {name: [] for name in cases}
+        ratios: list[float] = []  # one per repeat: the ratio of that repeat's medians
         per_case: dict[tuple[str, str], list[float]] = {}
         comms = itertools.cycle(cases["comms_degradation"])
         order = [pair for case in cases["acoustic_protocols"]
                  for pair in (("acoustic_protocols", case), ("comms_degradation", next(comms)))]
         for _ in range(repeats):
+            this_repeat: dict[str, list[float]] = {name: [] for name in cases}
             for name, case in order:
                 seconds = time_case(case, duration)
                 walls[name].append(seconds)
+                this_repeat[name].append(seconds)
                 label = ", ".join(str(v) for k, v in case.values.items() if k not in ("seed", "network.loss"))
                 per_case.setdefault((name, label), []).append(seconds)
+            ratios.append(statistics.median(this_repeat["acoustic_protocols"])
+                          / statistics.median(this_repeat["comms_degradation"]))
     except PROJECT_ERRORS as exc:
         raise fail(exc) from None
     table = Table(title=f"wall time per simulated second, {duration:g} s per case, {repeats} repeat(s), interleaved")
@@ -87,8 +96,8 @@ def bench_protocols_command(
         table.add_row(name, label, f"{statistics.median(values):.3f}")
     console.print(table)
     medians = {name: statistics.median(values) for name, values in walls.items()}
-    ratio = medians["acoustic_protocols"] / medians["comms_degradation"]
-    verdict = "meets" if ratio <= 1.5 else "MISSES"
+    spread = Spread.of(ratios)
     console.print(f"median wall / simulated s: acoustic_protocols {medians['acoustic_protocols']:.3f}, comms_degradation "
-                  f"{medians['comms_degradation']:.3f}; ratio [bold]{ratio:.2f}x[/bold] ({verdict} the <= 1.5x goal)",
-                  highlight=False)
+                  f"{medians['comms_degradation']:.3f}; ratio of each repeat's medians, median (min-max) of "
+                  f"{spread.n} repeats: [bold]{spread.text('.2f')}[/bold]: "
+                  f"{verdict(spread, 1.5, higher_is_better=False)} the <= 1.5x goal", highlight=False)
