@@ -50,6 +50,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
+from cosim.bench.spread import Spread, describe, verdict
 from cosim.console import positive
 
 FAST = "fast"
@@ -64,24 +65,78 @@ PEER_BACKENDS = ("fatrop", "sqp_hpipm", "sqp_qpoases", "sqp_qrqp", "sqp_qrqp_rti
 # (the peers about as slow per step as the reference: HPIPM in CasADi's interface, qpOASES on the condensed
 # Hessian; they run the shorter PeerComparison.slow_window_s)
 SLOW_PEERS = ("sqp_hpipm", "sqp_qpoases")
+#: Goals: fast over IPOPT per control step (issue 4), fast over the best peer (issue 24)
+SPEEDUP_GOAL, PEER_GOAL = 100.0, 10.0
 
 
-def _run_loop(cfg, fmus: dict, pauses: dict[int, Callable[[], None]] | None = None) -> dict:
-    """One closed loop; its step times, trajectories, metrics and counters.
+class SteppedLoop:
+    """A scenario's closed loop on the FMU plant, advanced a slice of steps at a time.
 
-    ``pauses``: after step k (1-based) call ``pauses[k]()`` -- between two steps,
-    outside their timing (the bench runs other closed loops there).
+    Several of them advance in turn (:func:`interleave`), so that the load of
+    other jobs on the host falls on every backend alike. The steps are those
+    of :meth:`cosim.loop.control_loop.ControlLoop.run` (no watchdog: the
+    bench's loops have none). Solver construction (including the one-off C
+    compilation of the fast backend, cached on disk) happens here and is not timed.
     """
-    from cosim.loop.session import loop_metrics, scenario_loop
-    from cosim.plant.local import open_local_plant
+
+    def __init__(self, cfg, fmus: dict, label: str) -> None:
+        from contextlib import ExitStack
+
+        from cosim.loop.control_loop import LoopOutcome
+        from cosim.loop.session import scenario_loop
+        from cosim.plant.local import open_local_plant
+
+        self.cfg, self.label, self.total = cfg, label, cfg.control_steps()
+        self._stack = ExitStack()
+        try:
+            plant = self._stack.enter_context(open_local_plant(cfg, fmus))
+            t0 = time.perf_counter()
+            self.loop = scenario_loop(cfg, plant)
+            self.loop.controller.ready()  # one-off compilation, counted in the setup time and not in the steps
+            self.setup_s = time.perf_counter() - t0
+        except BaseException:
+            self._stack.close()
+            raise
+        self.outcome = LoopOutcome(0, self.total)
+        self.loop.pacer.start()
+
+    @property
+    def done(self) -> bool:
+        """All steps run, or the loop failed."""
+        return self.outcome.steps >= self.total or self.outcome.error is not None
+
+    def advance(self, n: int) -> None:
+        """Run the next ``n`` control steps (fewer at the end, none once failed)."""
+        from cosim.clock import to_s
+        from cosim.errors import PROJECT_ERRORS
+
+        loop = self.loop
+        for _ in range(n):
+            if self.done:
+                return
+            k = self.outcome.steps
+            t_ns = k * loop.period_ns
+            try:
+                loop.pacer.wait(k)
+                loop.step(k, t_ns)
+                self.outcome.steps += 1
+                loop.plant.advance_to(t_ns + loop.period_ns)
+            except PROJECT_ERRORS as exc:
+                self.outcome.error, self.outcome.failed_at_ns = f"t={to_s(t_ns):.3f} s: {exc}", t_ns
+
+    def close(self) -> dict:
+        """Close the plant; the loop's step times, trajectories, metrics and counters."""
+        try:
+            return _loop_figures(self.cfg, self.loop, self.outcome.error, self.setup_s)
+        finally:
+            self._stack.close()
+
+
+def _loop_figures(cfg, loop, error: str | None, setup_s: float) -> dict:
+    """What the bench keeps of a closed loop that ran."""
+    from cosim.loop.session import loop_metrics
     from cosim.results.metrics import positions, stage_cost_17
 
-    with open_local_plant(cfg, fmus) as plant:
-        t0 = time.perf_counter()
-        loop = scenario_loop(cfg, plant)
-        loop.controller.ready()  # one-off compilation, counted in the setup time and not in the steps
-        setup_s = time.perf_counter() - t0
-        outcome = loop.run(cfg.control_steps(), None if not pauses else (lambda done, _total: pauses[done]() if done in pauses else None))
     record, agents = loop.recorder, loop.controller.agents
     names = loop.controller.problem.names
     metrics = loop_metrics(cfg, loop) if record.rows else {}
@@ -109,116 +164,183 @@ def _run_loop(cfg, fmus: dict, pauses: dict[int, Callable[[], None]] | None = No
         "solves": solves,
         "setup_s": setup_s,
         "dt": cfg.controller.dt,
-        "error": outcome.error,
+        "error": error,
     }
+
+
+def _run_loop(cfg, fmus: dict) -> dict:
+    """One closed loop, start to end; its step times, trajectories, metrics and counters."""
+    loop = SteppedLoop(cfg, fmus, "")
+    loop.advance(loop.total)
+    return loop.close()
+
+
+def reference_run(name: str, duration_s: float) -> dict:
+    """The reference's (IPOPT's) closed loop of scenario ``name``, start to end (run in a separate process).
+
+    Only its trajectory, cost and counters are used (the agreement of every
+    backend with it); its speed is measured over the first steps, interleaved
+    with the others, in the bench's own process.
+    """
+    from cosim.config.scenario import load_scenario
+    from cosim.plant.shipped import locate_fmus
+
+    cfg = load_scenario(name, [f"controller.backend={REFERENCE}"], duration_s=duration_s)
+    return _run_loop(cfg, locate_fmus(cfg.plant.fmi_version))
+
+
+def interleave(loops: list[SteppedLoop], slice_steps: int, log: Callable[[str], None] | None = None) -> None:
+    """Advance every loop by ``slice_steps`` in turn until all are done, the order rotating from slice to slice.
+
+    Slice j of every loop covers the same control steps (``j * slice_steps``
+    on), run one after the other: A, B, C, then B, C, A, ... A loop that is
+    done (its window is shorter) drops out of the turns.
+    """
+    j = 0
+    while True:
+        active = [loop for loop in loops if not loop.done]
+        if not active:
+            return
+        turn = j % len(active)
+        for loop in active[turn:] + active[:turn]:
+            loop.advance(slice_steps)
+        j += 1
+        if log and j % max(1, 100 // slice_steps) == 0:
+            log(f"  interleaved slice {j}: " + ", ".join(f"{loop.label} {loop.outcome.steps}/{loop.total}"
+                                                           for loop in loops))
+
+
+def slice_ratios(numerator_s: np.ndarray, denominator_s: np.ndarray, slice_steps: int) -> list[float]:
+    """One ratio per interleaved slice: the numerator's median step over the denominator's, over the steps both ran."""
+    n = min(len(numerator_s), len(denominator_s))
+    out = []
+    for a in range(0, n, slice_steps):
+        b = min(n, a + slice_steps)
+        den = float(np.median(denominator_s[a:b]))
+        if den > 0:
+            out.append(float(np.median(numerator_s[a:b])) / den)
+    return out
 
 
 def _pctl(values: np.ndarray, q: float) -> float | None:
     return float(np.percentile(values, q)) if values.size else None
 
 
+@dataclass(frozen=True)
+class Interleaving:
+    """How the bench interleaves its closed loops.
+
+    ``slice_steps`` control steps of one loop, then of the next, ...; the
+    reference (IPOPT, a few hundred times slower than ``fast``) is timed over
+    its first ``reference_window_s`` only (at least the peers' window), in
+    slices with every other backend; its whole closed loop, which the
+    agreement figures need, runs at the same time in a separate process
+    (``reference_process``; False: in this process, after the others).
+    """
+
+    slice_steps: int = 5
+    reference_window_s: float = 3.0
+    reference_process: bool = True
+
+
 def bench_scenario(name: str, duration_s: float, backends: tuple[str, ...], fmus: dict | None = None,
-                   fast_repeats: int = 3, log: Callable[[str], None] | None = None,
-                   peers: PeerComparison | None = None) -> dict:
+                   log: Callable[[str], None] | None = None, peers: PeerComparison | None = None,
+                   interleaving: Interleaving = Interleaving(), reference: Callable[[], dict] | None = None) -> dict:
     """One scenario, every backend on the same closed loop, interleaved; figures per backend, then per peer.
 
     ``backends[0]`` is the reference, ``backends[-1]`` the fast backend the
     peers (``peers``, :class:`PeerComparison`) are compared with.
+    ``reference``: returns the reference's whole closed loop (:func:`reference_run`);
+    None: run it here when the reference's window is shorter than the loop.
     """
+    raw = measure_scenario(name, duration_s, backends, fmus, log, peers, interleaving)
+    if reference is None and raw["reference_window_s"] < duration_s:
+        reference = lambda: reference_run(name, duration_s)  # noqa: E731
+    return score_scenario(raw, reference() if reference is not None else None)
+
+
+def measure_scenario(name: str, duration_s: float, backends: tuple[str, ...], fmus: dict | None = None,
+                     log: Callable[[str], None] | None = None, peers: PeerComparison | None = None,
+                     interleaving: Interleaving = Interleaving()) -> dict:
+    """Every backend's and peer's closed loop of scenario ``name``, interleaved in slices; the raw runs."""
     from cosim.config.scenario import load_scenario
     from cosim.plant.shipped import locate_fmus
 
-    ref, others = backends[0], backends[1:]
-    cfgs = {b: load_scenario(name, [f"controller.backend={b}"], duration_s=duration_s) for b in backends}
-    fmus = fmus or locate_fmus(cfgs[ref].plant.fmi_version)
-    runs: dict[str, list[dict]] = {b: [] for b in backends}
     peers = peers or PeerComparison(())
+    ref = backends[0]
     if peers.names and max(peers.window(b) for b in peers.names) > duration_s:
         raise ValueError(f"peer window {max(peers.window(b) for b in peers.names):g} s is longer than the closed loop "
                          f"of {duration_s:g} s (the reference's run must cover it)")
-    window = {b: load_scenario(name, [f"controller.backend={b}"], duration_s=peers.window(b)) for b in peers.names}
-    window_runs: dict[str, list[dict]] = {b: [] for b in window}
-
-    def run(b: str, pauses=None, where=runs, cfg=None) -> None:
+    ref_window = min(duration_s, max([interleaving.reference_window_s, *(peers.window(b) for b in peers.names)]))
+    cfg = lambda b, d: load_scenario(name, [f"controller.backend={b}"], duration_s=d)  # noqa: E731
+    fmus = fmus or locate_fmus(cfg(ref, duration_s).plant.fmi_version)
+    specs = [(ref, ref_window, False)] + [(b, duration_s, False) for b in backends[1:]]
+    specs += [(p, peers.window(p), True) for p in peers.names]
+    loops = []
+    try:
+        for b, d, is_peer in specs:
+            loops.append(SteppedLoop(cfg(b, d), fmus, f"{b} (peer)" if is_peer else b))
+            if log:
+                log(f"{name}: {loops[-1].label}: {loops[-1].total} steps, setup {loops[-1].setup_s:.1f} s")
         t0 = time.perf_counter()
-        where[b].append(_run_loop(cfg or cfgs[b], fmus, pauses))
+        interleave(loops, interleaving.slice_steps, log)
         if log:
-            r = where[b][-1]
-            log(f"{name}: {b}{' (peer window)' if where is window_runs else ''} run {len(where[b])}: "
-                f"{len(r['step_s'])} steps, step p50 {1e3 * np.median(r['step_s']):.3f} ms, "
-                f"{time.perf_counter() - t0:.1f} s wall (setup {r['setup_s']:.1f} s)")
+            log(f"{name}: {len(loops)} closed loops interleaved in slices of {interleaving.slice_steps} steps: "
+                f"{time.perf_counter() - t0:.1f} s wall")
+    finally:
+        results = [loop.close() for loop in loops]
+    runs = {b: r for (b, _, is_peer), r in zip(specs, results) if not is_peer}
+    window_runs = {b: r for (b, _, is_peer), r in zip(specs, results) if is_peer}
+    return {"name": name, "duration_s": duration_s, "backends": backends, "runs": runs, "window_runs": window_runs,
+            "peers": peers, "reference_window_s": ref_window, "slice_steps": interleaving.slice_steps}
 
-    def run_others() -> None:
-        for b in others:
-            run(b)
 
-    def run_peer(peer: str) -> Callable[[], None]:
-        return lambda: run(peer, where=window_runs, cfg=window[peer])
-
-    # Interleaved in time: the other backends' first runs, then the reference (once: it is the slow
-    # one), whose closed loop pauses at equal intervals for the others' next runs and for the peers.
-    # A burst of load from other jobs on the host then falls on both sides alike; run back to back, the
-    # others' few seconds of runs could all fall into one burst while the reference's minute averages over it.
-    repeats = max(1, fast_repeats)
-    run_others()
-    n_steps = int(round(duration_s / cfgs[ref].controller.dt))
-    jobs = _interleaved([run_peer(p) for p in peers.names], [run_others] * (repeats - 1))
-    at: dict[int, list] = {}
-    for k, job in enumerate(jobs, start=1):
-        at.setdefault(max(1, round(k * n_steps / (len(jobs) + 1))), []).append(job)
-    run(ref, {step: (lambda js=js: [j() for j in js]) for step, js in at.items()})
-    out: dict = {"duration_s": duration_s, "runs": {b: len(v) for b, v in runs.items()},
-                 "backends": {b: _backend_row(runs[b], runs[ref]) for b in backends}}
-    ref_p50 = out["backends"][ref]["step_ms_p50"]
-    for b in backends:
-        row = out["backends"][b]
-        row["speedup"] = ref_p50 / row["step_ms_p50"] if row["step_ms_p50"] > 0 else None
-    if peers.names:
-        out["peer_window"] = _peer_rows(window_runs, runs[ref][0], runs[backends[-1]], peers)
+def score_scenario(raw: dict, reference: dict | None) -> dict:
+    """The figures of :func:`measure_scenario`'s runs; ``reference``: the reference's whole closed loop (None: the
+    reference's window covered it)."""
+    backends, runs, ref = raw["backends"], raw["runs"], raw["backends"][0]
+    ref_full = reference if reference is not None else runs[ref]
+    out: dict = {"duration_s": raw["duration_s"], "reference_window_s": raw["reference_window_s"],
+                 "slice_steps": raw["slice_steps"], "runs": {b: 1 for b in backends},
+                 "reference_separate_process": reference is not None,
+                 "backends": {b: _backend_row(runs[b], runs[ref], ref_full, raw["slice_steps"]) for b in backends}}
+    if reference is not None:
+        # the same closed loop twice (the window here, the whole loop there): they must agree to the bit
+        out["reference_repeat_diff_m"], _ = _agreement(runs[ref], reference, len(runs[ref]["step_s"]))
+    if raw["peers"].names:
+        out["peer_window"] = _peer_rows(raw["window_runs"], runs[ref], ref_full, runs[backends[-1]], raw["peers"],
+                                        raw["slice_steps"])
     return out
 
 
-def _interleaved(peer_jobs: list, other_jobs: list) -> list:
-    """The peers' jobs with the other backends' repeats spread evenly among them (in time order)."""
-    jobs = list(peer_jobs)
-    for k, job in enumerate(other_jobs, start=1):
-        jobs.insert(round(k * len(peer_jobs) / (len(other_jobs) + 1)) + k - 1, job)
-    return jobs
-
-
-def _backend_row(runs: list[dict], ref_runs: list[dict]) -> dict:
-    """A backend's figures over its runs (``speedup`` is set by the caller, from the reference's row)."""
-    ref_run = ref_runs[0]
-    # A run's median step; a backend's figure is the median over its runs (robust to a run that
-    # shared the machine with another job).
-    run_p50 = [float(np.median(r["step_s"])) for r in runs]
-    steps = np.concatenate([r["step_s"] for r in runs]) * 1e3
-    solves = np.concatenate([r["solve_s"] for r in runs]) * 1e3
-    first = runs[0]
-    diff, cost_diff = _agreement(first, ref_run, len(first["step_s"]))
-    # repeat-to-repeat agreement of the same backend (determinism check)
-    rep = [float(np.max(np.linalg.norm(r["positions"] - first["positions"], axis=2), initial=0.0))
-           for r in runs[1:] if r["positions"].shape == first["positions"].shape]
-    # Where a step's time goes: solver calls vs. everything else (agent algebra, messages, link).
+def _backend_row(run: dict, ref_window_run: dict, ref_full: dict, slice_steps: int) -> dict:
+    """A backend's figures: its steps over the whole loop, its speed-up over the reference's window in slices."""
+    steps = run["step_s"] * 1e3
+    solves = run["solve_s"] * 1e3
+    diff, cost_diff = _agreement(run, ref_full, len(run["step_s"]))
+    spread = Spread.of(slice_ratios(ref_window_run["step_s"], run["step_s"], slice_steps))
+    k = len(ref_window_run["step_s"])
     n_solves = solves.size
     return {
-        "step_ms_p50": float(np.median(run_p50)) * 1e3,
+        "step_ms_p50": _pctl(steps, 50),
         "step_ms_p99": _pctl(steps, 99),
-        "step_ms_p50_per_run": [v * 1e3 for v in run_p50],
+        "window_step_ms_p50": _pctl(steps[:k], 50),
+        "speedup": spread.median if spread else None,
+        "speedup_spread": spread.as_dict() if spread else None,
         "solve_ms_p50": _pctl(solves, 50),
         "solves_per_step": n_solves / steps.size if steps.size else None,
+        # Where a step's time goes: solver calls vs. everything else (agent algebra, messages, link).
         "overhead_us_per_solve": (steps.sum() - solves.sum()) * 1e3 / n_solves if n_solves else None,
-        "realtime_factor": first["metrics"].get("realtime_factor"),
-        "closed_loop_cost": first["metrics"].get("closed_loop_cost"),
+        "realtime_factor": run["metrics"].get("realtime_factor"),
+        "closed_loop_cost": run["metrics"].get("closed_loop_cost"),
         "cost_rel_diff": cost_diff,
         "max_traj_diff_m": diff,
-        "repeat_traj_diff_m": max(rep, default=None),
-        "steps": int(len(first["step_s"])),
-        "solver_fallbacks": first["counters"]["solver_fallbacks"],
-        "backend_ipopt_fallbacks": first["backend_fallbacks"],
-        "safety_net_solves": first["safety_net_solves"],
-        "setup_s": first["setup_s"],
-        "error": first["error"],
+        "steps": int(len(run["step_s"])),
+        "solver_fallbacks": run["counters"]["solver_fallbacks"],
+        "backend_ipopt_fallbacks": run["backend_fallbacks"],
+        "safety_net_solves": run["safety_net_solves"],
+        "setup_s": run["setup_s"],
+        "error": run["error"],
     }
 
 
@@ -230,36 +352,44 @@ def _agreement(run: dict, ref_run: dict, steps: int) -> tuple[float, float | Non
     return diff, (abs(cost - ref_cost) / abs(ref_cost) if ref_cost else None)
 
 
-def _peer_rows(window_runs: dict[str, list[dict]], ref_run: dict, fast_runs: list[dict], peers: PeerComparison) -> dict:
-    """Per peer, over its window: step p50/p99, speedup against the reference, the fast backend's against it.
+def _peer_rows(window_runs: dict[str, dict], ref_window_run: dict, ref_full: dict, fast_run: dict,
+               peers: PeerComparison, slice_steps: int) -> dict:
+    """Per peer, over its window: step p50/p99, speedups against the reference and the fast backend's against it.
 
-    The fast backend's and the reference's figures are over the same first
-    steps of their own runs (the fast backend's: the median over its runs,
-    which are spread over the reference's run as the peers' are). A peer is
-    ``within_tolerance`` when its closed loop is the reference's to
-    ``peers.max_traj_diff_m`` and ``peers.max_cost_rel_diff`` and it ran to the end.
+    Every ratio is one per interleaved slice (the peer's, the reference's and
+    the fast backend's slices cover the same steps, run one after the other),
+    given as its spread. A peer is ``within_tolerance`` when its closed loop is
+    the reference's to ``peers.max_traj_diff_m`` and ``peers.max_cost_rel_diff``
+    and it ran to the end.
     """
     rows = {}
     for b in peers.names:
-        r = window_runs[b][0]
-        k = int(round(peers.window(b) / ref_run["dt"]))
+        r = window_runs[b]
+        k = int(round(peers.window(b) / ref_full["dt"]))
         steps = r["step_s"] * 1e3
-        p50 = float(np.median(steps))
-        ref_p50 = float(np.median(ref_run["step_s"][:k])) * 1e3
-        fast_p50 = float(np.median([np.median(f["step_s"][:k]) for f in fast_runs])) * 1e3
-        diff, cost_diff = _agreement(r, ref_run, k)
+        fast_spread = Spread.of(slice_ratios(r["step_s"], fast_run["step_s"][:k], slice_steps))
+        ref_spread = Spread.of(slice_ratios(ref_window_run["step_s"][:k], r["step_s"], slice_steps))
+        diff, cost_diff = _agreement(r, ref_full, k)
         rows[b] = {
-            "window_s": peers.window(b), "steps": int(len(steps)), "step_ms_p50": p50, "step_ms_p99": _pctl(steps, 99),
-            "fast_step_ms_p50": fast_p50, "reference_step_ms_p50": ref_p50,
-            "speedup": ref_p50 / p50 if p50 > 0 else None, "fast_speedup": p50 / fast_p50 if fast_p50 > 0 else None,
+            "window_s": peers.window(b), "steps": int(len(steps)), "step_ms_p50": _pctl(steps, 50),
+            "step_ms_p99": _pctl(steps, 99),
+            "fast_step_ms_p50": _pctl(fast_run["step_s"][:k] * 1e3, 50),
+            "reference_step_ms_p50": _pctl(ref_window_run["step_s"][:k] * 1e3, 50),
+            "speedup": ref_spread.median if ref_spread else None,
+            "speedup_spread": ref_spread.as_dict() if ref_spread else None,
+            "fast_speedup": fast_spread.median if fast_spread else None,
+            "fast_speedup_spread": fast_spread.as_dict() if fast_spread else None,
             "solve_ms_p50": _pctl(r["solve_s"] * 1e3, 50), "max_traj_diff_m": diff, "cost_rel_diff": cost_diff,
             "backend_ipopt_fallbacks": r["backend_fallbacks"], "solver_fallbacks": r["counters"]["solver_fallbacks"],
             "setup_s": r["setup_s"], "error": r["error"],
             "within_tolerance": bool(r["error"] is None and len(steps) == k and diff <= peers.max_traj_diff_m
                                      and cost_diff is not None and cost_diff <= peers.max_cost_rel_diff),
         }
-    best = min(peers.names, key=lambda b: rows[b]["step_ms_p50"] / rows[b]["fast_step_ms_p50"])
-    return {"rows": rows, "best_peer": best, "fast_speedup_over_best": rows[best]["fast_speedup"]}
+    best = min(peers.names, key=lambda b: rows[b]["fast_speedup"] or math.inf)
+    spread = rows[best]["fast_speedup_spread"]
+    return {"rows": rows, "best_peer": best, "fast_speedup_over_best": rows[best]["fast_speedup"],
+            "fast_speedup_over_best_spread": spread,
+            "verdict": verdict(Spread(**spread) if spread else None, PEER_GOAL)}
 
 
 def scaling_config(n: int, topology: str, cameras: bool, base: str = "docking"):
@@ -360,16 +490,17 @@ class ScalingSpec:
 
 
 def bench_dmpc(scenarios=("paper_table1", "docking"), duration_s: float = 20.0, backends=(REFERENCE, EXACT, RTI, FAST),
-               fast_repeats: int = 3, scaling: ScalingSpec | None = ScalingSpec(),
-               peers: PeerComparison | None = PeerComparison(), floor: bool = True,
+               scaling: ScalingSpec | None = ScalingSpec(), peers: PeerComparison | None = PeerComparison(),
+               floor: bool = True, interleaving: Interleaving = Interleaving(), breakdown_window_s: float | None = 3.0,
                log: Callable[[str], None] | None = None) -> dict:
     """The DMPC benchmark: per scenario and backend, step times, speedup and agreement; the peers; scaling; the floor.
 
-    Returns ``{"scenarios": {name: {"backends": {backend: {...}}, "peer_window": {...}}}, "scaling": {backend:
-    {...}}, "floor": {...}, "summary": {...}}``; ``summary`` holds, per scenario, the fast backend's (the last of
-    ``backends``) ``speedup``, every backend's ``step_ms_p50`` and ``speedup``, the fast backend's
-    ``max_traj_diff_m`` and ``cost_rel_diff``, and with peers the best peer and the fast backend's speedup over it.
-    ``peers``, ``scaling`` None: none; ``floor`` False: no floor (:func:`cosim.bench.floor.measure_floor`).
+    Returns ``{"scenarios": {name: {"backends": {backend: {...}}, "peer_window": {...}, "breakdown": {...}}},
+    "scaling": {backend: {...}}, "floor": {...}, "summary": {...}}``; ``summary`` holds, per scenario, the fast
+    backend's (the last of ``backends``) ``speedup`` and its spread, every backend's ``step_ms_p50`` and
+    ``speedup``, the fast backend's ``max_traj_diff_m`` and ``cost_rel_diff``, and with peers the best peer and the
+    fast backend's speedup over it. ``peers``, ``scaling`` None: none; ``floor`` False: no floor
+    (:func:`cosim.bench.floor.measure_floor`); ``breakdown_window_s`` None: no breakdown (:func:`breakdown_run`).
     """
     from cosim.config.scenario import load_scenario
     from cosim.plant.shipped import locate_fmus
@@ -377,31 +508,27 @@ def bench_dmpc(scenarios=("paper_table1", "docking"), duration_s: float = 20.0, 
     t0 = time.perf_counter()
     backends = tuple(backends)
     result: dict = {"backends": list(backends), "duration_s": duration_s, "scenarios": {}}
-    fmus = None
-    for name in scenarios:
-        if fmus is None:
-            fmus = locate_fmus(load_scenario(name).plant.fmi_version)
-        result["scenarios"][name] = bench_scenario(name, duration_s, backends, fmus, fast_repeats, log, peers)
-    if scaling is not None:
-        # (the line graph only, the issue's case; the ring is in ``cosim bench scaling``: with its 9 s
-        # this bench took 172 s in a run on a loaded host, too close to its 3 minutes)
-        result["scaling"] = {b: bench_scaling(scaling.ns, ("line",), steps=scaling.steps, backend=b, log=log)
-                             for b in scaling.backends}
+    fmus = locate_fmus(load_scenario(scenarios[0]).plant.fmi_version) if scenarios else None
+    with _reference_processes(scenarios, duration_s, backends, peers, interleaving) as references:
+        raws = {name: measure_scenario(name, duration_s, backends, fmus, log, peers, interleaving)
+                for name in scenarios}
+        breakdowns = ({name: breakdown_run(name, min(duration_s, breakdown_window_s), fmus, backends[-1])
+                       for name in scenarios} if breakdown_window_s else {})
+        if scaling is not None:
+            # (the line graph only, the issue's case; the ring is in ``cosim bench scaling``)
+            result["scaling"] = {b: bench_scaling(scaling.ns, ("line",), steps=scaling.steps, backend=b, log=log)
+                                 for b in scaling.backends}
+        for name, raw in raws.items():
+            reference = references.get(name)
+            if reference is None and raw["reference_window_s"] < duration_s:  # (no separate process)
+                reference = lambda name=name: reference_run(name, duration_s)  # noqa: E731
+            if log and reference is not None:
+                log(f"{name}: waiting for the reference's whole closed loop ({duration_s:g} s)")
+            result["scenarios"][name] = score_scenario(raw, reference() if reference is not None else None)
+            if name in breakdowns:
+                result["scenarios"][name]["breakdown"] = breakdowns[name]
     fast = backends[-1]
-    result["summary"] = {
-        name: {
-            "speedup": s["backends"][fast]["speedup"],
-            "step_ms_p50": {b: s["backends"][b]["step_ms_p50"] for b in backends},
-            "speedup_by_backend": {b: s["backends"][b]["speedup"] for b in backends},
-            "step_ms_p99": {b: s["backends"][b]["step_ms_p99"] for b in backends},
-            "max_traj_diff_m": s["backends"][fast]["max_traj_diff_m"],
-            "cost_rel_diff": s["backends"][fast]["cost_rel_diff"],
-            "realtime_factor": {b: s["backends"][b]["realtime_factor"] for b in backends},
-            **({"best_peer": s["peer_window"]["best_peer"],
-                "fast_speedup_over_best_peer": s["peer_window"]["fast_speedup_over_best"]} if "peer_window" in s else {}),
-        }
-        for name, s in result["scenarios"].items()
-    }
+    result["summary"] = {name: _summary(s, backends) for name, s in result["scenarios"].items()}
     if floor:
         from cosim.bench.floor import measure_floor
 
@@ -412,6 +539,92 @@ def bench_dmpc(scenarios=("paper_table1", "docking"), duration_s: float = 20.0, 
         result.update({k: first[k] for k in ("speedup", "step_ms_p50", "max_traj_diff_m", "cost_rel_diff")})
     result["wall_s"] = time.perf_counter() - t0
     return result
+
+
+def _summary(s: dict, backends: tuple[str, ...]) -> dict:
+    """A scenario's headline figures (the fast backend is the last of ``backends``)."""
+    fast = backends[-1]
+    spread = s["backends"][fast]["speedup_spread"]
+    return {
+        "speedup": s["backends"][fast]["speedup"],
+        "speedup_spread": spread,
+        "speedup_verdict": verdict(Spread(**spread) if spread else None, SPEEDUP_GOAL),
+        "step_ms_p50": {b: s["backends"][b]["step_ms_p50"] for b in backends},
+        "speedup_by_backend": {b: s["backends"][b]["speedup"] for b in backends},
+        "step_ms_p99": {b: s["backends"][b]["step_ms_p99"] for b in backends},
+        "max_traj_diff_m": s["backends"][fast]["max_traj_diff_m"],
+        "cost_rel_diff": s["backends"][fast]["cost_rel_diff"],
+        "realtime_factor": {b: s["backends"][b]["realtime_factor"] for b in backends},
+        **({"best_peer": s["peer_window"]["best_peer"],
+            "fast_speedup_over_best_peer": s["peer_window"]["fast_speedup_over_best"],
+            "fast_speedup_over_best_peer_spread": s["peer_window"]["fast_speedup_over_best_spread"],
+            "fast_speedup_over_best_peer_verdict": s["peer_window"]["verdict"]} if "peer_window" in s else {}),
+    }
+
+
+class _reference_processes:
+    """The reference's whole closed loops, one per scenario whose reference window is shorter, in one worker process.
+
+    Entered before the bench's own loops, so that they run at the same time;
+    ``references[name]()`` waits for a scenario's. Without
+    ``interleaving.reference_process`` (or with nothing to run there) the mapping is empty.
+    """
+
+    def __init__(self, scenarios, duration_s: float, backends, peers: PeerComparison | None,
+                 interleaving: Interleaving) -> None:
+        peers = peers or PeerComparison(())
+        window = max([interleaving.reference_window_s, *(peers.window(b) for b in peers.names)])
+        self._names = [n for n in scenarios if window < duration_s] if interleaving.reference_process else []
+        self._duration_s, self._pool = duration_s, None
+
+    def __enter__(self) -> dict[str, Callable[[], dict]]:
+        if not self._names:
+            return {}
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        self._pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
+        futures = {name: self._pool.submit(reference_run, name, self._duration_s) for name in self._names}
+        return {name: future.result for name, future in futures.items()}
+
+    def __exit__(self, *exc) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=exc[0] is None, cancel_futures=exc[0] is not None)
+
+
+def breakdown_run(name: str, window_s: float, fmus: dict, backend: str = FAST) -> dict:
+    """Where the fast backend's time per agent and round goes: a separate closed loop over ``window_s``.
+
+    Every call of the generated functions is timed
+    (:meth:`~controllers.backends.newton_kkt.NewtonKktSolver.time_generated_calls`): the Newton step
+    (linearisation and Riccati factorization in one generated call), the Newton step that also keeps its factors,
+    the sensitivity step (back-substitution on those factors: the QP of the rounds after the first), the
+    line search's residual. The solver's Python (warm start, masks, bookkeeping: its wall time less the generated
+    calls) and everything outside the solver (the agent's dual round, messages, link) are the rest. Per agent and
+    round [us]; the loop is not one of the timed ones (two clock reads per generated call on top).
+    """
+    from cosim.config.scenario import load_scenario
+
+    loop = SteppedLoop(load_scenario(name, [f"controller.backend={backend}"], duration_s=window_s), fmus, backend)
+    timers: dict[str, list] = {}
+    try:
+        for agent in loop.loop.controller.agents.values():
+            hook = getattr(agent.solver, "time_generated_calls", None)
+            for key, timer in (hook() if hook else {}).items():
+                timers.setdefault(key, []).append(timer)
+        loop.advance(loop.total)
+    finally:
+        r = loop.close()
+    rounds = max(1, r["solves"])
+    step_us, solve_us = float(r["step_s"].sum()) * 1e6 / rounds, float(r["solve_s"].sum()) * 1e6 / rounds
+    generated = {key: {"us_per_round": sum(t.seconds for t in ts) * 1e6 / rounds,
+                       "calls_per_round": sum(t.calls for t in ts) / rounds,
+                       "us_per_call": (sum(t.seconds for t in ts) * 1e6 / max(1, sum(t.calls for t in ts)))}
+                 for key, ts in timers.items()}
+    generated_us = sum(g["us_per_round"] for g in generated.values())
+    return {"window_s": window_s, "rounds": r["solves"], "total_us": step_us, "solver_us": solve_us,
+            "generated": generated, "generated_us": generated_us, "solver_python_us": solve_us - generated_us,
+            "outside_solver_us": step_us - solve_us}
 
 
 def _fast_round_us(result: dict, fast: str) -> dict[str, float]:
@@ -438,6 +651,11 @@ def bench_dmpc_command(
     peer_window: float = typer.Option(PeerComparison.window_s, "--peer-window", min=0.1, callback=positive,
                                       help="Simulated seconds of the peers' closed loops."),
     no_peers: bool = typer.Option(False, "--no-peers", help="Leave the peers out."),
+    slice_steps: int = typer.Option(Interleaving.slice_steps, "--slice-steps", min=1,
+                                    help="Control steps per interleaved slice (one ratio per slice)."),
+    reference_window: float = typer.Option(Interleaving.reference_window_s, "--reference-window", callback=positive,
+                                           help="Simulated seconds over which ipopt is timed, interleaved (its whole "
+                                                "closed loop runs in a separate process for the agreement figures)."),
 ) -> None:
     """DMPC speed: the fast backend vs IPOPT and its peers on paper_table1 and docking, scaling in n, the floor."""
     console = Console(width=max(Console().width, 150))
@@ -447,48 +665,81 @@ def bench_dmpc_command(
         raise typer.BadParameter(f"{peer_window:g} s is longer than --duration {duration:g} s (the reference's "
                                  "closed loop must cover the peers' window)", param_hint="--peer-window")
     peers = None if no_peers else PeerComparison(tuple(peer), peer_window)
-    kwargs = dict(duration_s=duration, scaling=ScalingSpec(backends=tuple(scaling_backend)), peers=peers)
+    kwargs = dict(duration_s=duration, scaling=ScalingSpec(backends=tuple(scaling_backend)), peers=peers,
+                  interleaving=Interleaving(slice_steps, min(reference_window, duration)))
     if quick:
-        kwargs.update(duration_s=min(duration, 3.0), fast_repeats=1,
+        kwargs.update(duration_s=min(duration, 3.0), interleaving=Interleaving(slice_steps, min(reference_window, 1.0)),
                       scaling=ScalingSpec((2, 4, 8), 4, tuple(scaling_backend)),
                       peers=None if no_peers else PeerComparison(tuple(peer), min(peer_window, 1.0)))
     res = bench_dmpc(log=lambda s: console.print(f"[dim]{s}[/dim]", highlight=False), **kwargs)
-    table = Table(title=f"DMPC per control step (2 agents x L rounds), {res['duration_s']:g} s simulated, FMU plant; "
-                        f"fast = newton_sens (sensitivity steps between Newton solves), newton_kkt = every round to tol, "
-                        f"newton_rti = one Newton step per round")
-    for col in ("scenario", "backend", "step p50 [ms]", "step p99 [ms]", "speedup", "realtime x", "max traj diff [m]",
-                "cost rel diff", "solves/step", "solve p50 [us]", "other/solve [us]", "ipopt fallbacks"):
-        table.add_column(col, justify="right" if col not in ("scenario", "backend") else "left")
-    for name, s in res["scenarios"].items():
-        for b, r in s["backends"].items():
-            solve_us = None if r["solve_ms_p50"] is None else r["solve_ms_p50"] * 1e3
-            table.add_row(name, b, _fmt(r["step_ms_p50"]), _fmt(r["step_ms_p99"]), _fmt(r["speedup"], ".3g"),
-                          _fmt(r["realtime_factor"], ".3g"), _fmt(r["max_traj_diff_m"], ".2e"), _fmt(r["cost_rel_diff"], ".2e"),
-                          _fmt(r["solves_per_step"], ".3g"), _fmt(solve_us, ".4g"), _fmt(r["overhead_us_per_solve"], ".3g"),
-                          _fmt(r["backend_ipopt_fallbacks"]))
-    console.print(table)
+    console.print(_backend_table(res))
     for name, s in res["scenarios"].items():
         ref = s["backends"][REFERENCE]["step_ms_p50"]
         solves = s["backends"][REFERENCE]["solves_per_step"]
-        if ref and solves:
-            console.print(f"{name}: 100x the reference is a step of {ref / 100:.3g} ms, "
-                          f"{ref / 100 / solves * 1e3:.3g} us per agent and round, all included")
+        summary = res["summary"][name]
+        console.print(f"{name}: fast over ipopt per control step, one ratio per interleaved slice of "
+                      f"{s['slice_steps']} steps over ipopt's first {s['reference_window_s']:g} s: "
+                      f"{describe(_spread(summary['speedup_spread']), SPEEDUP_GOAL)}"
+                      + (f" (100x the reference: {ref / 100:.3g} ms a step, {ref / 100 / solves * 1e3:.3g} us per agent "
+                         "and round)" if ref and solves else ""), highlight=False)
+        if "reference_repeat_diff_m" in s:
+            console.print(f"{name}: agreement against ipopt's whole {s['duration_s']:g} s closed loop, run in a separate "
+                          f"process (its first steps there and here differ by {s['reference_repeat_diff_m']:.2g} m)",
+                          highlight=False)
     if any("peer_window" in s for s in res["scenarios"].values()):
         console.print(_peer_table(res))
+        for name, s in res["scenarios"].items():
+            if "peer_window" in s:
+                w = s["peer_window"]
+                console.print(f"{name}: fast over the best peer ({w['best_peer']}): "
+                              f"{describe(_spread(w['fast_speedup_over_best_spread']), PEER_GOAL)}", highlight=False)
+    floor_us = res["floor"]["floor_us"] if "floor" in res else None
     if "floor" in res:
         for line in _floor_lines(res["floor"]):
             console.print(line, highlight=False)
+    for name, s in res["scenarios"].items():
+        if "breakdown" in s:
+            for line in _breakdown_lines(name, s["breakdown"], floor_us):
+                console.print(line, highlight=False)
     if "scaling" in res:
         console.print(_scaling_table(res["scaling"]))
     console.print(f"bench wall time {res['wall_s']:.1f} s")
     _write_json(json, res, console)
 
 
+def _spread(d: dict | None) -> Spread | None:
+    return Spread(**d) if d else None
+
+
+def _spread_text(d: dict | None) -> str:
+    return "-" if not d else Spread(**d).text(".3g")
+
+
+def _backend_table(res: dict) -> Table:
+    """One row per scenario and backend: steps over the whole loop, the speed-up over ipopt's window in slices."""
+    table = Table(title=f"DMPC per control step (2 agents x L rounds), {res['duration_s']:g} s simulated, FMU plant; "
+                        "fast = newton_sens (sensitivity steps between Newton solves), newton_kkt = every round to tol, "
+                        "newton_rti = one Newton step per round; speedup = ipopt's step over the backend's, one ratio "
+                        "per interleaved slice: median (min-max, n)")
+    for col in ("scenario", "backend", "step p50 [ms]", "step p99 [ms]", "speedup vs ipopt", "realtime x",
+                "max traj diff [m]", "cost rel diff", "solves/step", "solve p50 [us]", "other/solve [us]",
+                "ipopt fallbacks"):
+        table.add_column(col, justify="right" if col not in ("scenario", "backend") else "left")
+    for name, s in res["scenarios"].items():
+        for b, r in s["backends"].items():
+            solve_us = None if r["solve_ms_p50"] is None else r["solve_ms_p50"] * 1e3
+            table.add_row(name, b, _fmt(r["step_ms_p50"]), _fmt(r["step_ms_p99"]), _spread_text(r["speedup_spread"]),
+                          _fmt(r["realtime_factor"], ".3g"), _fmt(r["max_traj_diff_m"], ".2e"),
+                          _fmt(r["cost_rel_diff"], ".2e"), _fmt(r["solves_per_step"], ".3g"), _fmt(solve_us, ".4g"),
+                          _fmt(r["overhead_us_per_solve"], ".3g"), _fmt(r["backend_ipopt_fallbacks"]))
+    return table
+
+
 def _peer_table(res: dict) -> Table:
-    """One row per scenario and peer, over the peer's window, beside the fast backend over the same steps."""
+    """One row per scenario and peer, over the peer's window, interleaved with ipopt and fast over the same steps."""
     table = Table(title="The fast backend against its peers: each peer's closed loop over its window (first steps of "
-                        "the scenario), beside the same steps of ipopt's and fast's runs; same closed loop = within 1 cm "
-                        "and 0.5 % of ipopt's cost")
+                        "the scenario), interleaved in slices with ipopt's and fast's; ratios: median (min-max, n) "
+                        "over the slices; same closed loop = within 1 cm and 0.5 % of ipopt's cost")
     for col in ("scenario", "peer", "window [s]", "step p50 [ms]", "step p99 [ms]", "fast p50 [ms]", "speedup vs ipopt",
                 "fast speedup vs it", "max traj diff [m]", "cost rel diff", "ipopt fallbacks", "same closed loop"):
         table.add_column(col, justify="right" if col not in ("scenario", "peer") else "left")
@@ -498,12 +749,29 @@ def _peer_table(res: dict) -> Table:
         for b, r in s["peer_window"]["rows"].items():
             same = "yes" if r["within_tolerance"] else f"NO{': ' + r['error'] if r['error'] else ''}"
             table.add_row(name, b, _fmt(r["window_s"], "g"), _fmt(r["step_ms_p50"]), _fmt(r["step_ms_p99"]),
-                          _fmt(r["fast_step_ms_p50"]), _fmt(r["speedup"], ".3g"), _fmt(r["fast_speedup"], ".3g"),
-                          _fmt(r["max_traj_diff_m"], ".2e"), _fmt(r["cost_rel_diff"], ".2e"),
-                          _fmt(r["backend_ipopt_fallbacks"]), same)
-        best = s["peer_window"]["best_peer"]
-        table.add_row(name, f"best: {best}", "", "", "", "", "", _fmt(s["peer_window"]["fast_speedup_over_best"], ".3g"))
+                          _fmt(r["fast_step_ms_p50"]), _spread_text(r["speedup_spread"]),
+                          _spread_text(r["fast_speedup_spread"]), _fmt(r["max_traj_diff_m"], ".2e"),
+                          _fmt(r["cost_rel_diff"], ".2e"), _fmt(r["backend_ipopt_fallbacks"]), same)
+        w = s["peer_window"]
+        table.add_row(name, f"best: {w['best_peer']}", "", "", "", "", "", _spread_text(w["fast_speedup_over_best_spread"]))
     return table
+
+
+def _breakdown_lines(name: str, b: dict, floor_us: float | None) -> list[str]:
+    """Where the fast backend's time per agent and round goes (:func:`breakdown_run`), against the floor."""
+    labels = {"newton": "Newton step (linearisation + Riccati)", "newton_with_factors": "Newton step keeping factors",
+              "sensitivity": "sensitivity step (QP on kept factors)", "residual": "line-search residual"}
+    parts = [f"{labels.get(k, k)} {g['us_per_round']:.3g} ({g['calls_per_round']:.2f} calls x {g['us_per_call']:.3g})"
+             for k, g in b["generated"].items() if g["calls_per_round"]]
+    head = (f"{name}: fast per agent and round, breakdown over a separate {b['window_s']:g} s loop "
+            f"({b['rounds']} rounds), us: total {b['total_us']:.3g}")
+    if floor_us:
+        head += f" ({b['total_us'] / floor_us:.3g}x the floor of {floor_us:.3g})"
+    return [head,
+            f"  generated code {b['generated_us']:.3g}: " + ("; ".join(parts) or "none"),
+            f"  the solver's Python between its generated calls (warm start, masks, copies, bookkeeping) "
+            f"{b['solver_python_us']:.3g}",
+            f"  outside the solver (the agent's dual round and Python, messages, link) {b['outside_solver_us']:.3g}"]
 
 
 def _floor_lines(floor: dict) -> list[str]:

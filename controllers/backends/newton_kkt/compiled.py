@@ -7,7 +7,8 @@ factors are never copied; it shares its input buffer with the plain Newton step.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import time
+from dataclasses import dataclass, fields, replace
 
 import casadi as ca
 import numpy as np
@@ -94,3 +95,35 @@ def _check_size(fun: ca.Function, n_in: int, n_out: int) -> None:
     if (fun.size1_in(0), fun.size1_out(0)) != (n_in, n_out):
         raise SolverError(f"newton_kkt: {fun.name()} reads {fun.size1_in(0)} and writes {fun.size1_out(0)} numbers; "
                           f"the buffer layout has {n_in} and {n_out}")
+
+
+class TimedFunction:
+    """A generated function whose calls are counted and timed (an instrumentation hook: ``cosim bench``'s breakdown).
+
+    The same calling convention as the function it wraps (``inp``, ``out``,
+    ``ready()``, ``()``); two clock reads per call on top.
+    """
+
+    def __init__(self, fn: CFunction | VmFunction) -> None:
+        self.fn = fn
+        self.inp, self.out = fn.inp, fn.out
+        self.calls = 0
+        self.seconds = 0.0
+
+    def ready(self) -> None:
+        """Wait for the compiler and load the library (the wrapped function's)."""
+        self.fn.ready()
+
+    def __call__(self) -> np.ndarray:
+        start = time.perf_counter()
+        out = self.fn()
+        self.seconds += time.perf_counter() - start
+        self.calls += 1
+        return out
+
+
+def timed_steps(steps: CompiledSteps) -> tuple[CompiledSteps, dict[str, TimedFunction]]:
+    """``steps`` with every function wrapped in a :class:`TimedFunction` (the wrappers by field name)."""
+    timed = {f.name: TimedFunction(getattr(steps, f.name)) for f in fields(steps)
+             if f.name != "layout" and getattr(steps, f.name) is not None}
+    return replace(steps, **timed), timed

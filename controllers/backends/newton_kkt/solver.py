@@ -19,7 +19,7 @@ import numpy as np
 
 from controllers.backends.base import Fallback, NlpResult, NlpSolver
 from controllers.backends.ipopt import IpoptSolver
-from controllers.backends.newton_kkt.compiled import CompiledSteps, compile_steps
+from controllers.backends.newton_kkt.compiled import CompiledSteps, compile_steps, timed_steps
 from controllers.backends.newton_kkt.description import reduced_problem, stage_structure
 from controllers.backends.newton_kkt.general import GeneralKktPath
 from controllers.backends.newton_kkt.options import NewtonKktOptions
@@ -130,6 +130,18 @@ class NewtonKktSolver:
     def sensitivity(self) -> bool:
         """Whether intermediate solves may take sensitivity steps (``options.sensitivity``)."""
         return self.options.sensitivity
+
+    def time_generated_calls(self) -> dict:
+        """Count and time every call of the Riccati path's generated functions from now on (instrumentation).
+
+        Returns the :class:`~controllers.backends.newton_kkt.compiled.TimedFunction` wrappers by name
+        (``newton``, ``newton_with_factors``, ``sensitivity``, ``residual``; ``calls``, ``seconds``); empty
+        without the Riccati path. The solves are the same, two clock reads per call slower.
+        """
+        if self._steps is None:
+            return {}
+        self._steps, timed = timed_steps(self._steps)
+        return timed
 
     # -- NlpSolver -------------------------------------------------------------
 
