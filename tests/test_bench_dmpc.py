@@ -162,3 +162,26 @@ def test_bench_scaling_runs_the_scaling_table_alone_over_the_steps_asked(built_f
         assert all(r["backend_ipopt_fallbacks"] == 0 and r["step_ms_p50"] > 0 for r in rows)
     refused = CliRunner().invoke(app, ["bench", "scaling", "--backend", "nope"])
     assert refused.exit_code != 0 and "--backend" in refused.output and "'nope'" in refused.output
+
+
+def test_bench_campaign_refuses_fewer_than_two_runs_per_worker_before_running_anything():
+    from typer.testing import CliRunner
+
+    from cosim.cli.app import app
+
+    result = CliRunner().invoke(app, ["bench", "campaign", "--runs", "2", "--duration", "0.5"])
+    assert result.exit_code == 2, result.output
+    assert "--runs" in result.output and "too few" in result.output
+
+
+def test_bench_campaign_flags_a_speedup_above_the_core_count_as_noise(capsys, monkeypatch):
+    from cosim.bench import campaign
+
+    monkeypatch.setattr(campaign.os, "cpu_count", lambda: 2)
+    # (pool start-up, campaign wall, failed, one run) per side and repeat: -j 2 once 3.2x faster than -j 1
+    results = {1: [(0.1, 3.2, 0, 0.4), (0.1, 2.0, 0, 0.4), (0.1, 2.0, 0, 0.4)],
+               2: [(0.1, 1.0, 0, 0.4), (0.1, 1.1, 0, 0.4), (0.1, 1.3, 0, 0.4)]}
+    campaign._print_throughput(results, 8, 1.0)
+    out = capsys.readouterr().out
+    assert "NOISE" in out and "3.20x is impossible" in out
+    assert "1.82 (1.54-3.20, n=3)" in out and "STRADDLES the 1.7x goal" in out

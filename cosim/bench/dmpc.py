@@ -1,19 +1,26 @@
 """``cosim bench`` (DMPC): the fast backend against IPOPT, side by side, on the same closed loop.
 
 For each scenario the same closed loop (:func:`~cosim.loop.session.scenario_loop`
-over the FMU plant) runs per backend, interleaved in one process and in time
-(each backend but ipopt, then ipopt, whose loop pauses a third and two thirds
-of the way for the others' second and third runs), and the per-control-step
-wall time (all agents, all rounds) is compared: a backend's ``step_ms_p50`` is
-the median over its runs of each run's median step (so that one run that
-shared the machine with another job does not decide), and ``speedup`` is
-ipopt's over the backend's, measured in the same process. ``fast`` is ``newton_sens`` (a
+over the FMU plant) runs per backend and per peer, all of them in one process
+and interleaved in slices of one window (:func:`interleave`: ``slice_steps``
+control steps of each loop in turn, the order rotating, so that a burst of load
+from other jobs on the host falls on every backend alike). Every ratio is one
+per slice -- the same control steps of both loops, run one after the other --
+and is reported as its spread (min, median, max; :mod:`cosim.bench.spread`)
+with a verdict against its goal: ``meets`` only when the whole spread is on
+the goal's side. ``speedup`` is ipopt's step over the backend's, over ipopt's
+first ``reference_window_s`` (a few hundred times slower than ``fast``, ipopt
+is timed there only); its whole closed loop, which the agreement figures
+need, runs at the same time in a separate process (the same loop to the bit:
+``reference_repeat_diff_m``). ``fast`` is ``newton_sens`` (a
 Newton step in a control step's first round, sensitivity steps in the rounds
 after it, Newton to tolerance in the last); ``newton_kkt``, every round to
 tolerance, and ``newton_rti``, one Newton step in every round before the last,
 are shown beside it. Each backend's step is split into its solver
 calls (``solves_per_step``, ``solve_ms_p50``) and everything else per solve
-(``overhead_us_per_solve``: the agent's dual algebra, messages, the link). Agreement is checked on the trajectories
+(``overhead_us_per_solve``: the agent's dual algebra, messages, the link); a
+separate loop of ``fast`` times each of its generated calls
+(:func:`breakdown_run`). Agreement is checked on the trajectories
 (``max_traj_diff_m``: max over time and vehicles of the position difference)
 and on the closed-loop cost (17) (``cost_rel_diff``).
 
@@ -437,6 +444,10 @@ def bench_scaling(ns=(2, 4, 8, 16), topologies=("line", "ring"), steps: int = 6,
                          "solves": solves,
                          # (the work per agent and round, over all steps: why per-agent time moves with n)
                          "newton_iters_per_solve": (stats["fast_iters"] + stats["general_iters"]) / solves if stats else None,
+                         "continuations_per_step": stats.get("continuations", 0) / len(r["step_s"]) if stats else None,
+                         "rounds_per_step": solves / n / len(r["step_s"]) if len(r["step_s"]) else None,
+                         "us_per_agent_round": float(np.median(st)) * 1e6 / (solves / len(r["step_s"]))
+                         if solves else None,
                          "sensitivity_share": stats["sensitivity_steps"] / solves if stats else None})
             if log:
                 log(f"scaling {backend} {topo} n={n}: step p50 {rows[-1]['step_ms_p50']:.3f} ms")
@@ -805,7 +816,8 @@ def _scaling_table(scaling: dict) -> Table:
     st = Table(title=f"Scaling in n (no objects, consensus{'; LOS cameras on the line' if cameras else ', no cameras'}), "
                      f"{steps} control steps")
     for col in ("backend", "topology", "n", "step p50 [ms]", "per agent [ms]", "step(n)/step(2)", "solves",
-                "to ipopt", "to fatrop", "Newton its/solve", "sensitivity steps"):
+                "to ipopt", "to fatrop", "Newton its/solve", "sensitivity steps", "dual rounds/step",
+                "continuations/step", "per agent and round [us]"):
         st.add_column(col, justify="right")
     for backend, by_topo in scaling.items():
         for topo, s in by_topo.items():
@@ -814,7 +826,9 @@ def _scaling_table(scaling: dict) -> Table:
                            _fmt(row["ratio_to_n2"], ".3g"), _fmt(row["solves"]), _fmt(row["backend_ipopt_fallbacks"]),
                            _fmt(row["safety_net_solves"]),
                            _fmt(row["newton_iters_per_solve"], ".3g"),
-                           "-" if row["sensitivity_share"] is None else f"{row['sensitivity_share']:.0%}")
+                           "-" if row["sensitivity_share"] is None else f"{row['sensitivity_share']:.0%}",
+                           _fmt(row.get("rounds_per_step"), ".3g"), _fmt(row.get("continuations_per_step"), ".3g"),
+                           _fmt(row.get("us_per_agent_round"), ".3g"))
             st.add_row(backend, topo, "slope", _fmt(s["loglog_slope"], ".3g"), "", "(log-log fit)")
             st.add_row(backend, topo, "slope n>=4", _fmt(s["loglog_slope_from_n4"], ".3g"), "", "(log-log fit)")
     return st

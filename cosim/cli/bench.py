@@ -16,6 +16,7 @@ from cosim.bench.campaign import bench_campaign_command
 from cosim.bench.dmpc import (
     PEER_BACKENDS,
     SCALING_BACKENDS,
+    Interleaving,
     PeerComparison,
     bench_dmpc_command,
     bench_scaling_command,
@@ -40,11 +41,16 @@ def bench_callback(
     peer_window: float = typer.Option(PeerComparison.window_s, "--peer-window", min=0.1, callback=positive,
                                       help="Simulated seconds of the peers' closed loops."),
     no_peers: bool = typer.Option(False, "--no-peers", help="Leave the peers out."),
+    slice_steps: int = typer.Option(Interleaving.slice_steps, "--slice-steps", min=1,
+                                    help="Control steps per interleaved slice (one ratio per slice)."),
+    reference_window: float = typer.Option(Interleaving.reference_window_s, "--reference-window", callback=positive,
+                                           help="Simulated seconds over which ipopt is timed, interleaved."),
 ) -> None:
     """Without a subcommand: the DMPC benchmark (same as ``cosim bench dmpc``)."""
     if context.invoked_subcommand is None:
         bench_dmpc_command(json=json, duration=duration, quick=quick, scaling_backend=scaling_backend, peer=peer,
-                           peer_window=peer_window, no_peers=no_peers)
+                           peer_window=peer_window, no_peers=no_peers, slice_steps=slice_steps,
+                           reference_window=reference_window)
 
 
 bench_app.command("dmpc")(bench_dmpc_command)
