@@ -71,6 +71,7 @@ def test_bench_reports_speedup_agreement_peers_scaling_and_the_floor(built_fmus)
     assert b["rounds"] == 2 * 30 and b["generated"]["newton"]["calls_per_round"] > 0
     assert b["total_us"] == pytest.approx(b["generated_us"] + b["solver_python_us"] + b["outside_solver_us"])
     assert 0 < b["generated_us"] < b["solver_us"] < b["total_us"]
+    assert b["profile"]["allocating_calls_per_round"]["copy"] > 0 and b["profile"]["top_own_time"]
     # the floor: a Riccati sweep's flops at the measured rates, against the fast backend's round
     floor = res["floor"]
     assert floor["sweep_flops"] > 0 and floor["floor_us"] == floor["sweep_flops"] / (floor["peak_gflops"] * 1e3)

@@ -523,7 +523,8 @@ def bench_dmpc(scenarios=("paper_table1", "docking"), duration_s: float = 20.0, 
     with _reference_processes(scenarios, duration_s, backends, peers, interleaving) as references:
         raws = {name: measure_scenario(name, duration_s, backends, fmus, log, peers, interleaving)
                 for name in scenarios}
-        breakdowns = ({name: breakdown_run(name, min(duration_s, breakdown_window_s), fmus, backends[-1])
+        breakdowns = ({name: breakdown_run(name, min(duration_s, breakdown_window_s), fmus, backends[-1],
+                                           profile_s=min(1.0, breakdown_window_s))
                        for name in scenarios} if breakdown_window_s else {})
         if scaling is not None:
             # (the line graph only, the issue's case; the ring is in ``cosim bench scaling``)
@@ -603,7 +604,7 @@ class _reference_processes:
             self._pool.shutdown(wait=exc[0] is None, cancel_futures=exc[0] is not None)
 
 
-def breakdown_run(name: str, window_s: float, fmus: dict, backend: str = FAST) -> dict:
+def breakdown_run(name: str, window_s: float, fmus: dict, backend: str = FAST, profile_s: float = 1.0) -> dict:
     """Where the fast backend's time per agent and round goes: a separate closed loop over ``window_s``.
 
     Every call of the generated functions is timed
@@ -612,30 +613,68 @@ def breakdown_run(name: str, window_s: float, fmus: dict, backend: str = FAST) -
     the sensitivity step (back-substitution on those factors: the QP of the rounds after the first), the
     line search's residual. The solver's Python (warm start, masks, bookkeeping: its wall time less the generated
     calls) and everything outside the solver (the agent's dual round, messages, link) are the rest. Per agent and
-    round [us]; the loop is not one of the timed ones (two clock reads per generated call on top).
+    round [us]; the loop is not one of the timed ones (two clock reads per generated call on top). The same loop
+    then runs ``profile_s`` more under :mod:`cProfile`: numpy's allocations and copies per round (exact counts) and
+    the Python functions with the most own time (shares, inflated by the profiler).
     """
     from cosim.config.scenario import load_scenario
 
-    loop = SteppedLoop(load_scenario(name, [f"controller.backend={backend}"], duration_s=window_s), fmus, backend)
+    cfg = load_scenario(name, [f"controller.backend={backend}"], duration_s=window_s + profile_s)
+    loop = SteppedLoop(cfg, fmus, backend)
     timers: dict[str, list] = {}
     try:
         for agent in loop.loop.controller.agents.values():
             hook = getattr(agent.solver, "time_generated_calls", None)
             for key, timer in (hook() if hook else {}).items():
                 timers.setdefault(key, []).append(timer)
-        loop.advance(loop.total)
+        timed_steps = int(round(window_s / cfg.controller.dt))
+        loop.advance(timed_steps)
+        rounds = max(1, sum(a.counters.solves for a in loop.loop.controller.agents.values()))
+        step_s = np.asarray(loop.loop.recorder.step_times_s)
+        solve_s = np.asarray(loop.loop.recorder.solve_times_s)
+        generated = {key: {"us_per_round": sum(t.seconds for t in ts) * 1e6 / rounds,
+                           "calls_per_round": sum(t.calls for t in ts) / rounds,
+                           "us_per_call": (sum(t.seconds for t in ts) * 1e6 / max(1, sum(t.calls for t in ts)))}
+                     for key, ts in timers.items()}
+        profile = _profile(loop, loop.total - timed_steps) if profile_s > 0 else None
     finally:
-        r = loop.close()
-    rounds = max(1, r["solves"])
-    step_us, solve_us = float(r["step_s"].sum()) * 1e6 / rounds, float(r["solve_s"].sum()) * 1e6 / rounds
-    generated = {key: {"us_per_round": sum(t.seconds for t in ts) * 1e6 / rounds,
-                       "calls_per_round": sum(t.calls for t in ts) / rounds,
-                       "us_per_call": (sum(t.seconds for t in ts) * 1e6 / max(1, sum(t.calls for t in ts)))}
-                 for key, ts in timers.items()}
+        loop.close()
+    step_us, solve_us = float(step_s.sum()) * 1e6 / rounds, float(solve_s.sum()) * 1e6 / rounds
     generated_us = sum(g["us_per_round"] for g in generated.values())
-    return {"window_s": window_s, "rounds": r["solves"], "total_us": step_us, "solver_us": solve_us,
+    return {"window_s": window_s, "rounds": rounds, "total_us": step_us, "solver_us": solve_us,
             "generated": generated, "generated_us": generated_us, "solver_python_us": solve_us - generated_us,
-            "outside_solver_us": step_us - solve_us}
+            "outside_solver_us": step_us - solve_us, "profile": profile}
+
+
+#: numpy's functions and methods that allocate an array or copy one (counted per round by :func:`_profile`)
+_ALLOCATING = ("copy", "zeros", "empty", "ones", "concatenate", "array", "asarray", "full", "stack", "hstack",
+               "vstack", "take", "clip", "where", "maximum", "minimum")
+
+
+def _profile(loop: SteppedLoop, steps: int, top: int = 6) -> dict:
+    """``steps`` more steps of ``loop`` under cProfile: allocating numpy calls per round, the top own-time functions."""
+    import cProfile
+    import pstats
+
+    agents = loop.loop.controller.agents.values()
+    solves0 = sum(a.counters.solves for a in agents)
+    profiler = cProfile.Profile()
+    profiler.enable()
+    loop.advance(steps)
+    profiler.disable()
+    rounds = max(1, sum(a.counters.solves for a in agents) - solves0)
+    stats = pstats.Stats(profiler).stats  # {(file, line, name): (primitive calls, calls, tottime, cumtime, callers)}
+    alloc = {}
+    for (file, _, func), (_, calls, _, _, _) in stats.items():
+        name = func.strip("<>").removeprefix("method '").removeprefix("built-in method ").split("'")[0]
+        name = name.removeprefix("numpy.").split(".")[-1]
+        if file == "~" and "numpy" in func and name in _ALLOCATING:
+            alloc[name] = alloc.get(name, 0) + calls / rounds
+    total = sum(v[2] for v in stats.values()) or 1.0
+    own = sorted(stats.items(), key=lambda kv: -kv[1][2])[:top]
+    return {"rounds": rounds, "allocating_calls_per_round": dict(sorted(alloc.items(), key=lambda kv: -kv[1])),
+            "top_own_time": [{"function": f"{Path(file).name}:{line}({func})", "share": v[2] / total}
+                             for (file, line, func), v in own]}
 
 
 def _fast_round_us(result: dict, fast: str) -> dict[str, float]:
@@ -778,11 +817,18 @@ def _breakdown_lines(name: str, b: dict, floor_us: float | None) -> list[str]:
             f"({b['rounds']} rounds), us: total {b['total_us']:.3g}")
     if floor_us:
         head += f" ({b['total_us'] / floor_us:.3g}x the floor of {floor_us:.3g})"
-    return [head,
+    lines = [head,
             f"  generated code {b['generated_us']:.3g}: " + ("; ".join(parts) or "none"),
             f"  the solver's Python between its generated calls (warm start, masks, copies, bookkeeping) "
             f"{b['solver_python_us']:.3g}",
             f"  outside the solver (the agent's dual round and Python, messages, link) {b['outside_solver_us']:.3g}"]
+    if b.get("profile"):
+        prof = b["profile"]
+        lines.append("  numpy allocations and copies per round: " + ", ".join(
+            f"{k} {v:.2f}" for k, v in prof["allocating_calls_per_round"].items() if v >= 0.01))
+        lines.append("  most own time under cProfile: " + ", ".join(
+            f"{t['function']} {t['share']:.0%}" for t in prof["top_own_time"]))
+    return lines
 
 
 def _floor_lines(floor: dict) -> list[str]:
