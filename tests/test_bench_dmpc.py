@@ -186,3 +186,20 @@ def test_bench_campaign_flags_a_speedup_above_the_core_count_as_noise(capsys, mo
     out = capsys.readouterr().out
     assert "NOISE" in out and "3.20x is impossible" in out
     assert "1.82 (1.54-3.20, n=3)" in out and "STRADDLES the 1.7x goal" in out
+
+
+def test_timing_the_generated_calls_leaves_the_closed_loop_bit_identical(built_fmus):
+    from cosim.bench.dmpc import SteppedLoop
+    from cosim.config.scenario import load_scenario
+    from cosim.plant.shipped import locate_fmus
+
+    cfg = load_scenario("docking", [f"controller.backend={FAST}"], duration_s=0.15)
+    fmus = locate_fmus(cfg.plant.fmi_version)
+    plain, timed = SteppedLoop(cfg, fmus, "plain"), SteppedLoop(cfg, fmus, "timed")
+    timers = [t for a in timed.loop.controller.agents.values() for t in a.solver.time_generated_calls().values()]
+    interleave([plain, timed], 1)
+    a, b = plain.close(), timed.close()
+    assert a["positions"].shape == b["positions"].shape == (3, 2, 2)
+    assert np.array_equal(a["positions"], b["positions"]) and np.array_equal(a["stage_cost"], b["stage_cost"])
+    assert sum(t.calls for t in timers) >= 2 * 3  # at least one generated call per agent and step
+    assert all(t.seconds >= 0 for t in timers)
