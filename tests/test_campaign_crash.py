@@ -8,7 +8,6 @@ hit are run again alone, and only the one that crashed alone is charged.
 
 from __future__ import annotations
 
-import pytest
 from crash_helpers import CRASH_KEY, CRASH_VALUE, crash_or_run
 
 from cosim.campaign.executors import LocalExecutor

@@ -22,7 +22,6 @@ import yaml
 
 from cosim.campaign.executors import LocalExecutor
 from cosim.campaign.store import TIMING_COLUMNS
-from cosim.config.scenario import load_scenario
 from cosim.errors import ConfigError
 from cosim.tune.evaluate import trial_outcome
 from cosim.tune.report import write_outputs

@@ -278,15 +278,7 @@ class FMUInstance:
 
     def __init__(self, path: str | Path, instance_name: str | None = None, logging_on: bool = False,
                  log_calls: bool = False) -> None:
-        self.path = Path(path)
-        description = read_fmu_description(self.path)
-        self.model_description = description
-        self.fmi_version = "2.0" if description.fmiVersion == "2.0" else "3.0"
-        self.model_identifier = description.coSimulation.modelIdentifier
-        self.name = instance_name or self.model_identifier
-        self.variables = {variable.name: variable for variable in description.modelVariables}
-        self._errors: list[str] = []
-        self._messages: list[str] = []
+        self._describe(path, instance_name)
         self._fmu: Any = None
         self._handle: Any = None
         self._terminated = False
@@ -304,6 +296,18 @@ class FMUInstance:
             raise
 
     # ------------------------------------------------------------------ loading
+
+    def _describe(self, path: str | Path, instance_name: str | None) -> None:
+        """What is known of the FMU before it is loaded: its file, model description, version, name, variables."""
+        self.path = Path(path)
+        description = read_fmu_description(self.path)
+        self.model_description = description
+        self.fmi_version = "2.0" if description.fmiVersion == "2.0" else "3.0"
+        self.model_identifier = description.coSimulation.modelIdentifier
+        self.name = instance_name or self.model_identifier
+        self.variables = {variable.name: variable for variable in description.modelVariables}
+        self._errors: list[str] = []
+        self._messages: list[str] = []
 
     def _instantiate(self, logging_on: bool, log_calls: bool = False) -> None:
         common = dict(

@@ -51,8 +51,8 @@ from typing import Any
 
 from cosim.clock import to_s
 from cosim.errors import FMUError
-from cosim.fmi.fmu import FMUInstance, log_fmu_messages, read_fmu_description
-from cosim.fmi.variables import BINARY, STRING, VariableBlock
+from cosim.fmi.fmu import FMUInstance, log_fmu_messages
+from cosim.fmi.variables import STRING, VariableBlock
 
 HEADER = struct.Struct("<BI")
 BLOCK_ID = struct.Struct("<I")
@@ -114,15 +114,7 @@ class ProxyFMUInstance(FMUInstance):
 
     def __init__(self, path: str | Path, instance_name: str | None = None, logging_on: bool = False,
                  log_calls: bool = False) -> None:
-        self.path = Path(path)
-        description = read_fmu_description(self.path)
-        self.model_description = description
-        self.fmi_version = "2.0" if description.fmiVersion == "2.0" else "3.0"
-        self.model_identifier = description.coSimulation.modelIdentifier
-        self.name = instance_name or self.model_identifier
-        self.variables = {variable.name: variable for variable in description.modelVariables}
-        self._errors: list[str] = []
-        self._messages: list[str] = []
+        self._describe(path, instance_name)  # (the child loads the binary; the description is read here)
         self._terminated = False
         self._initialized = False
         self._in_initialization = False

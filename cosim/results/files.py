@@ -20,15 +20,12 @@ import functools
 import json
 import math
 import os
-import re
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pyarrow as pa
-import pyarrow.parquet as pq
 
 from cosim.errors import ConfigError
 from cosim.ownership import ExclusiveLock, read_marker, write_marker
