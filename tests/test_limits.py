@@ -18,7 +18,7 @@ from controllers.problem import Camera, DockingProblem, FixedObject, MpcSettings
 from cosim.config.scenario import load_scenario
 from cosim.errors import ConfigError
 from cosim.loop.session import loop_metrics
-from cosim.results.metrics import compute_metrics, limit_verdict
+from cosim.results.metrics import Verdict, compute_metrics, limit_verdict
 
 COSIM = str(Path(sys.executable).with_name("cosim"))
 SMALL = ["controller.N=10", "controller.L=4", "controller.backend=ipopt"]  # as the small_closed_loop fixture
@@ -39,7 +39,8 @@ def pair(v2_ne: tuple[float, float], steps: int = 40, objects=()) -> tuple[dict,
 
 
 def score(ts, problem, bearing_limit=1.0, tolerance=0.05) -> dict:
-    return compute_metrics(ts, problem, 0.25, 0.05, 1.0, [], [0.01], bearing_limit, tolerance)
+    return compute_metrics(ts, problem, Verdict(max_bearing_violation_deg=bearing_limit, distance_tolerance_m=tolerance),
+                           [], [0.01])
 
 
 def test_docked_with_no_limit_broken_is_within_limits():

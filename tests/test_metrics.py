@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from controllers.problem import Camera, DockingProblem, MpcSettings, Vehicle
-from cosim.results.metrics import compute_metrics, docking_time
+from cosim.results.metrics import Verdict, compute_metrics, docking_time
 
 
 def two_vehicles(v2_north: np.ndarray) -> tuple[dict, DockingProblem]:
@@ -31,7 +31,7 @@ def two_vehicles(v2_north: np.ndarray) -> tuple[dict, DockingProblem]:
 def test_bearing_violation_is_scored_outside_the_dock_radius():
     # v2 0.5 m to starboard and 0.5 m ahead: 45 deg off the axis, 20 deg outside the cone.
     ts, problem = two_vehicles(np.full(10, 0.5))
-    m = compute_metrics(ts, problem, 0.25, 0.05, 1.0, [], [0.01])
+    m = compute_metrics(ts, problem, Verdict(), [], [0.01])
     assert m["bearing_violation_deg_by_camera"]["v1.A"] == pytest.approx(20.0, abs=1e-9)
     assert m["bearing_violation_time_s"]["v1.A"] == pytest.approx(0.5)
 
@@ -41,7 +41,7 @@ def test_bearing_at_contact_is_not_scored():
     ts, problem = two_vehicles(np.full(10, 0.5))
     ts["v2.N"] = np.full(10, 0.1)
     ts["v2.E"] = np.full(10, 0.1)
-    m = compute_metrics(ts, problem, 0.25, 0.05, 1.0, [], [0.01])
+    m = compute_metrics(ts, problem, Verdict(), [], [0.01])
     assert m["max_bearing_violation_deg"] == 0.0
 
 

@@ -23,15 +23,15 @@ import pyarrow as pa
 from cosim.config.scenario import ScenarioConfig
 from cosim.config.spec import RunSpec, resolve_run
 from cosim.loop.control_loop import ControlLoop, LoopOutcome, Pacer, Watchdog
+from cosim.loop.figure_marks import run_marks
 from cosim.loop.shutdown import Shutdown
 from cosim.loop.telemetry import telemetry_observer
 from cosim.negotiation.controller import Controller
 from cosim.negotiation.transports import Transport, make_transport
 from cosim.plant.open import open_plant
-from cosim.loop.figure_marks import run_marks
 from cosim.results.figures import run_figures
 from cosim.results.files import write_json_atomic
-from cosim.results.metrics import compute_metrics
+from cosim.results.metrics import Verdict, compute_metrics
 from cosim.results.tables import columns_to_table, write_parquet_atomic
 
 
@@ -56,10 +56,10 @@ def loop_metrics(cfg: ScenarioConfig, loop: ControlLoop) -> dict:
     rec = loop.recorder
     out: dict = {}
     if rec.rows:
-        m = cfg.metrics
-        out.update(compute_metrics(rec.arrays(), loop.controller.problem, m.dock_radius_m, m.dock_speed_mps,
-                                   m.dock_hold_s, rec.solve_times_s, rec.step_times_s,
-                                   cfg.limits.max_bearing_violation_deg, cfg.limits.distance_tolerance_m))
+        m, limits = cfg.metrics, cfg.limits
+        verdict = Verdict(m.dock_radius_m, m.dock_speed_mps, m.dock_hold_s, limits.max_bearing_violation_deg,
+                          limits.distance_tolerance_m)
+        out.update(compute_metrics(rec.arrays(), loop.controller.problem, verdict, rec.solve_times_s, rec.step_times_s))
     out.update(loop.controller.counters())
     out.update(loop.controller.negotiation_metrics(max(rec.rows, 1) * cfg.controller.dt))
     return out

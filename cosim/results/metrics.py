@@ -1,12 +1,14 @@
 """Per-run metrics (DESIGN section 7), computed from the recorded time series.
 
 Inputs are plain arrays keyed by the time-series column names written by
-:mod:`cosim.loop.closed_loop` (``v1.N``, ``v1.E``, ``v1.psi``, ``v1.u``, ... ,
+:mod:`cosim.loop.control_loop` (``v1.N``, ``v1.E``, ``v1.psi``, ``v1.u``, ... ,
 ``v1.tau_X``, ...), so the same code scores a run that was just made and one
 read back from ``timeseries.parquet``.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -112,17 +114,27 @@ def _percentile(values, q: float) -> float | None:
     return float(np.percentile(values, q)) if values.size else None
 
 
-def compute_metrics(
-    ts: dict[str, np.ndarray],
-    problem: DockingProblem,
-    dock_radius_m: float,
-    dock_speed_mps: float,
-    dock_hold_s: float,
-    solve_times_s: list[float],
-    step_times_s: list[float],
-    max_bearing_violation_deg: float = 1.0,
-    distance_tolerance_m: float = 0.05,
-) -> dict:
+@dataclass(frozen=True)
+class Verdict:
+    """What a run is judged by: the docking criterion and the limits of ``within_limits``.
+
+    Attributes
+    ----------
+    dock_radius_m, dock_speed_mps, dock_hold_s : float
+        Docked: the pair within the radius, slower than the speed, for the hold time (DESIGN section 7).
+    max_bearing_violation_deg, distance_tolerance_m : float
+        The limits of the verdict ``within_limits`` (:func:`limit_verdict`; DESIGN section 10).
+    """
+
+    dock_radius_m: float = 0.25
+    dock_speed_mps: float = 0.05
+    dock_hold_s: float = 1.0
+    max_bearing_violation_deg: float = 1.0
+    distance_tolerance_m: float = 0.05
+
+
+def compute_metrics(ts: dict[str, np.ndarray], problem: DockingProblem, verdict: Verdict,
+                    solve_times_s: list[float], step_times_s: list[float]) -> dict:
     """The metrics.json figures of one run.
 
     Parameters
@@ -131,15 +143,14 @@ def compute_metrics(
         The recorded time series (one row per control step, ``time_s`` first).
     problem : DockingProblem
         Vehicles, cameras, objects and weights of the run.
-    dock_radius_m, dock_speed_mps, dock_hold_s : float
-        The docking criterion.
+    verdict : Verdict
+        The docking criterion and the limits.
     solve_times_s : list of float
         Wall time of every NLP solve (all agents).
     step_times_s : list of float
         Wall time of every control step (all agents, all rounds).
-    max_bearing_violation_deg, distance_tolerance_m : float
-        The limits of the verdict ``within_limits`` (:func:`limit_verdict`).
     """
+    dock_radius_m = verdict.dock_radius_m
     t = np.asarray(ts["time_s"])
     names = problem.names
     dist = docking_distance(ts, problem)
@@ -147,7 +158,7 @@ def compute_metrics(
     if len(names) >= 2:
         a, b = problem.edges[0] if problem.edges else names[:2]
         rel_speed = np.linalg.norm(ned_velocity(ts, a) - ned_velocity(ts, b), axis=1)
-    t_dock = docking_time(t, dist, rel_speed, dock_radius_m, dock_speed_mps, dock_hold_s)
+    t_dock = docking_time(t, dist, rel_speed, dock_radius_m, verdict.dock_speed_mps, verdict.dock_hold_s)
 
     dt = float(np.median(np.diff(t))) if len(t) > 1 else problem.mpc.dt
     violation_deg = {}
@@ -156,14 +167,14 @@ def compute_metrics(
     for name, over in bearing_violations_deg(ts, problem, dock_radius_m).items():
         violation_deg[name] = float(over.max()) if over.size else 0.0
         violation_time[name] = float(np.count_nonzero(over > 0) * dt)
-        broken += _broken_limit("bearing", name, t, over, max_bearing_violation_deg)
+        broken += _broken_limit("bearing", name, t, over, verdict.max_bearing_violation_deg)
 
     target_dist = {}
     for obj in problem.objects:
         for name, d_max in obj.keep_within.items():
             d = np.linalg.norm(pose(ts, name)[:, :2] - np.asarray(obj.position), axis=1)
             target_dist[f"{name}->{obj.name}"] = float(d.max())
-            broken += _broken_limit("distance", f"{name}->{obj.name}", t, d, d_max + distance_tolerance_m)
+            broken += _broken_limit("distance", f"{name}->{obj.name}", t, d, d_max + verdict.distance_tolerance_m)
 
     wall = float(np.sum(step_times_s)) if step_times_s else 0.0
     simulated = float(t[-1] - t[0] + dt) if len(t) else 0.0
