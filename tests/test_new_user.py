@@ -32,3 +32,14 @@ def test_the_dask_start_up_line_says_worker_processes(tmp_path, built_fmus):
     result = RUNNER.invoke(app, ["campaign", str(spec), "--out", str(tmp_path / "c"), "--dask-local", "1"])
     assert result.exit_code == 0, result.output
     assert "a new LocalCluster of 1 worker process(es), one thread each" in result.output
+
+
+def test_a_folder_that_already_holds_a_campaign_is_refused_before_any_worker_starts(tmp_path, built_fmus):
+    spec = tmp_path / "one.yaml"
+    spec.write_text("name: one\nbase: docking\nset: {duration_s: 0.1, controller.N: 5, controller.backend: ipopt}\n"
+                    "sweep: {axes: {controller.L: [1]}}\n")
+    out = tmp_path / "c"
+    assert RUNNER.invoke(app, ["campaign", str(spec), "--out", str(out), "-j", "1"]).exit_code == 0
+    again = RUNNER.invoke(app, ["campaign", str(spec), "--out", str(out), "-j", "1"])
+    assert again.exit_code == 2 and "already holds a campaign" in again.output
+    assert "worker process" not in again.output  # the refusal came before the executor was announced

@@ -174,6 +174,17 @@ def prepare_out_dir(campaign: Campaign, out_dir: Path, resume: bool, overwrite: 
     mark_run_folder(out_dir, "campaign", name=campaign.name)
 
 
+def check_out_dir(campaign: Campaign, out_dir: Path, resume: bool, overwrite: bool = False) -> None:
+    """The checks of :func:`prepare_out_dir` that change nothing, for a command to make before any worker starts."""
+    out_dir = Path(out_dir)
+    if overwrite and resume:
+        raise ConfigError("--overwrite and --resume exclude each other: one clears the folder, the other continues it")
+    if overwrite or not out_dir.is_dir():
+        return
+    if any(p.name not in (LOCK_FILE, RUN_MARKER) for p in out_dir.iterdir()):
+        _check_resumable(campaign, out_dir, resume, out_dir / MANIFEST)
+
+
 def _check_resumable(campaign: Campaign, out_dir: Path, resume: bool, manifest: Path) -> None:
     """A non-empty ``out_dir``: refused unless ``resume`` and it is this campaign's marked folder."""
     if not resume:

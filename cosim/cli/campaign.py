@@ -81,6 +81,12 @@ def campaign_command(
             values = ", ".join(f"{p}={v}" for p, v in case.values.items())
             console.print(f"  {case.index:4d}  {case.run_id}  {escape(values)}", highlight=False)
         return
+    try:
+        from cosim.campaign.store import check_out_dir
+
+        check_out_dir(spec, out_dir, resume, overwrite)  # (before any worker starts)
+    except PROJECT_ERRORS as exc:
+        raise fail(exc) from None
     executor = _open_executor(jobs, dask_local, scheduler)
     columns = (TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
                TextColumn("[red]{task.fields[failed]} failed[/red]"), TextColumn("{task.fields[running]} running"),
