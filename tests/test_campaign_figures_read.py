@@ -21,7 +21,8 @@ def _runs(docked: bool) -> pd.DataFrame:
     rows = []
     for k, (L, current) in enumerate((a, b) for a in AXES["controller.L"] for b in AXES["plant.vehicle.current_ne"]):
         rows.append({"run_id": f"r{k}", "controller.L": L, "plant.vehicle.current_ne": current, "status": "ok",
-                     "docked": docked, "t_dock_s": 20.0 + k if docked else np.nan, "max_bearing_violation_deg": 0.0,
+                     "docked": docked, "within_limits": docked, "t_dock_s": 20.0 + k if docked else np.nan,
+                     "max_bearing_violation_deg": 0.0,
                      "final_distance_m": 5.8265 - 0.001 * k})
     return report._prepare(pd.DataFrame(rows))
 

@@ -386,7 +386,7 @@ def test_an_fmu_instance_leaves_no_folder_behind(fmu_paths):
 #: What each command needs besides the option under test to get as far as its option checks.
 _REQUIRED_ARGUMENTS = {
     "hil": ["hil_configs/sil_virtual.yaml"], "fmu simulate": ["fmus/build/Vehicle3DOF-fmi2.fmu"],
-    "fmu export-ssp": ["out.ssp"], "campaign": ["smoke"], "report": ["."],
+    "fmu export-ssp": ["out.ssp"], "campaign": ["smoke"], "report": ["."], "tune": ["docking", "--out", "tuned"],
     "autopilot-emulator": ["--connection", "udpout:127.0.0.1:9", "--connection", "udpout:127.0.0.1:9"],
     "esc-emulator": ["--interface", "virtual", "--channel", "numeric-options"],
     "can monitor": ["--interface", "virtual", "--channel", "numeric-options"],
@@ -405,6 +405,8 @@ _ZERO_MEANS = {
     ("fmu simulate", "--start-time"): "the default start",
     ("fmu simulate", "--stop-time"): "initialisation only: one row at the start time",
     ("report", "--worst"): "no worst runs listed",
+    ("tune", "--check-seeds"): "no re-check of the best trial on unseen seeds",
+    ("tune", "--sampler-seed"): "the sampler's seed 0, the default",
 }
 
 

@@ -36,7 +36,7 @@ def tune_command(
     resume: bool = typer.Option(False, "--resume", help="Continue the study in --out (also after kill -9)."),
     run_timeout: Optional[float] = typer.Option(None, "--run-timeout", help="Seconds of wall time a run may take; past it the run is a timeout."),
     sampler: str = typer.Option("tpe", "--sampler", help="Optuna sampler: tpe (default) or nsga2, both seeded."),
-    sampler_seed: int = typer.Option(0, "--sampler-seed", help="Seed of the sampler."),
+    sampler_seed: int = typer.Option(0, "--sampler-seed", min=0, help="Seed of the sampler (0 or more)."),
     check_seeds: Optional[int] = typer.Option(None, "--check-seeds", help="Re-run the best trial on this many seeds the search never saw (default: --seeds; 0: no check)."),
 ) -> None:
     """Search negotiation settings: minimise worst-seed t_dock and wire rate, within limits in every seed.
