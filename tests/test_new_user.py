@@ -43,3 +43,21 @@ def test_a_folder_that_already_holds_a_campaign_is_refused_before_any_worker_sta
     again = RUNNER.invoke(app, ["campaign", str(spec), "--out", str(out), "-j", "1"])
     assert again.exit_code == 2 and "already holds a campaign" in again.output
     assert "worker process" not in again.output  # the refusal came before the executor was announced
+
+
+def test_a_labelled_axis_keeps_its_numbers_beside_the_label(tmp_path, built_fmus):
+    from cosim.campaign.runner import run_campaign
+    from cosim.campaign.spec import load_campaign
+    from cosim.campaign.store import read_runs
+
+    campaign = load_campaign("smoke")
+    run_campaign(campaign, tmp_path / "smoke", jobs=2)
+    runs = read_runs(tmp_path / "smoke").sort_values("case")
+    assert list(runs["plant.vehicle.current_ne"])[:3] == ["still", "0.05 m/s north", "0.10 m/s north"]
+    assert [list(v) for v in runs["plant.vehicle.current_ne.value"]][:3] == [[0.0, 0.0], [0.05, 0.0], [0.1, 0.0]]
+    assert "controller.L.value" not in runs  # an unlabelled axis is its numbers already
+    assert runs["controller.L"].dtype.kind == "i"
+    (tmp_path / "smoke" / "campaign.json").unlink()  # a runs table alone: the numbers are no axis of their own
+    from cosim.campaign.report import write_report
+
+    assert "plant.vehicle.current_ne.value" not in write_report(tmp_path / "smoke").read_text()

@@ -88,9 +88,13 @@ def _checked_axes(path: Path, axes) -> dict[str, list]:
 
 
 def _manifest_from_table(directory: Path, df) -> dict:
-    """A manifest from the runs table alone: the axes are the columns between ``run_id`` and ``status``."""
+    """A manifest from the runs table alone: the axes are the columns between ``run_id`` and ``status``.
+
+    A labelled axis's numbers (``<path>.value`` beside the label column ``<path>``) belong to its axis.
+    """
     columns = list(df.columns)
     start, stop = columns.index("run_id") + 1, columns.index("status")
-    axes = {c: list(dict.fromkeys(df[c].tolist())) for c in columns[start:stop]}
+    swept = [c for c in columns[start:stop] if not (c.endswith(".value") and c[: -len(".value")] in columns)]
+    axes = {c: list(dict.fromkeys(df[c].tolist())) for c in swept}  # (a labelled axis's numbers are not an axis)
     cases = [{"case": int(c), "run_id": str(r)} for c, r in zip(df["case"], df["run_id"])]
     return {"name": directory.name, "source": f"{RUNS_TABLE} alone (no {MANIFEST})", "axes": axes, "cases": cases}

@@ -77,7 +77,11 @@ def metrics_row(metrics: dict, case: Case) -> dict[str, Any]:
     row: dict[str, Any] = {"case": case.index, "run_id": case.run_id}
     metric_values = flatten_scalars({k: v for k, v in metrics.items() if k not in ("config", "campaign", "traceback")})
     for path, value in case.values.items():
-        row[path if path not in metric_values else f"param.{path}"] = value
+        column = path if path not in metric_values else f"param.{path}"
+        row[column] = value
+        raw = case.overrides.get(path)
+        if raw is not None and raw != value and _numeric(raw):  # a labelled axis: its numbers beside the label
+            row[f"{column}.value"] = raw
     row["status"] = metrics.get("status", "failed")
     row["error"] = metrics.get("error")
     for key, value in metric_values.items():
@@ -85,6 +89,16 @@ def metrics_row(metrics: dict, case: Case) -> dict[str, Any]:
             row[key] = value
     row["run_wall_s"] = metrics.get("run_wall_s", (metrics.get("campaign") or {}).get("run_wall_s"))
     return row
+
+
+def _numeric(value: Any) -> bool:
+    """A number, or a flat list of numbers (a vector such as a water current)."""
+    if isinstance(value, bool):
+        return False
+    if isinstance(value, (int, float)):
+        return True
+    return isinstance(value, (list, tuple)) and bool(value) and all(
+        isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
 
 
 def rows_to_table(rows: list[dict[str, Any]]) -> pa.Table:
@@ -104,6 +118,9 @@ def rows_to_table(rows: list[dict[str, Any]]) -> pa.Table:
             columns[name] = pa.array(values, pa.int64())
         elif present and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in present):
             columns[name] = pa.array([None if v is None else float(v) for v in values], pa.float64())
+        elif present and all(isinstance(v, (list, tuple)) and _numeric(v) for v in present):
+            columns[name] = pa.array([None if v is None else [float(x) for x in v] for v in values],
+                                     pa.list_(pa.float64()))
         else:
             columns[name] = pa.array([None if v is None else (v if isinstance(v, str) else str(v)) for v in values], pa.string())
     return pa.table(columns)
