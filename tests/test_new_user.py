@@ -1,7 +1,11 @@
-"""What a careful new user met (issue 23, E): a typo that listed nothing, progress that a log never saw, Dask's line."""
+"""What a careful new user met (issue 23, E): a typo that listed nothing, progress a log never saw, a hidden scenario."""
 
 from __future__ import annotations
 
+import re
+from pathlib import Path
+
+import pytest
 from typer.testing import CliRunner
 
 from cosim.cli.app import app
@@ -61,3 +65,21 @@ def test_a_labelled_axis_keeps_its_numbers_beside_the_label(tmp_path, built_fmus
     from cosim.campaign.report import write_report
 
     assert "plant.vehicle.current_ne.value" not in write_report(tmp_path / "smoke").read_text()
+
+
+def test_a_folder_of_a_shipped_name_does_not_hide_the_shipped_scenario_or_campaign(tmp_path, monkeypatch):
+    from cosim.config.base import CAMPAIGN_PACKAGE, SCENARIO_PACKAGE, resolve_named_file
+    from cosim.errors import ConfigError
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "docking").mkdir()  # e.g. left by `cosim run docking --out docking`
+    (tmp_path / "smoke").mkdir()
+    assert resolve_named_file("docking", SCENARIO_PACKAGE, "scenario").name == "docking.yaml"
+    assert resolve_named_file("smoke", CAMPAIGN_PACKAGE, "campaign").name == "smoke.yaml"
+    own = tmp_path / "mine"
+    own.write_text("name: mine\n")
+    assert resolve_named_file("mine", SCENARIO_PACKAGE, "scenario") == Path("mine")  # a bare name no file ships
+    for given, says in (("./docking", "a folder, not a scenario file"), ("gone.yaml", "no such scenario file"),
+                        ("dockin", "did you mean 'docking'?")):
+        with pytest.raises(ConfigError, match=re.escape(says)):
+            resolve_named_file(given, SCENARIO_PACKAGE, "scenario")

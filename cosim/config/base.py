@@ -171,21 +171,29 @@ def shipped_names(package: str) -> list[str]:
 
 
 def resolve_named_file(name_or_path: str | Path, package: str, kind: str) -> Path:
-    """A path as given, or a file shipped in ``package`` by name; unknown names list the shipped ones.
+    """A file shipped in ``package`` by its bare name, else a path; unknown names list the shipped ones.
 
-    ``kind`` names what is looked for in errors (``scenario``, ``campaign``).
+    The order, which nothing in the working directory can change: a bare name
+    (no ``.yaml``/``.yml`` suffix, no folder part, not starting with ``.``) that
+    a shipped file has is that shipped file, even beside a folder or a file of
+    the same name (write ``./docking`` for a file called ``docking``); anything
+    else is a path to a file. ``kind`` names what is looked for in errors.
     """
-    path = Path(name_or_path)
-    if path.suffix in (".yaml", ".yml") or path.exists():
-        if not path.is_file():
-            raise ConfigError(f"{name_or_path}: no such {kind} file")
-        return path
+    text = str(name_or_path)
+    path = Path(text)
+    bare = path.suffix not in (".yaml", ".yml") and len(path.parts) == 1 and not text.startswith(".")
     shipped = shipped_names(package)
-    if str(name_or_path) not in shipped:
-        close = difflib.get_close_matches(str(name_or_path), shipped, n=1)
-        hint = f"did you mean {close[0]!r}? " if close else ""
-        raise ConfigError(f"unknown {kind} {str(name_or_path)!r}; {hint}shipped {kind}s: {', '.join(shipped)}")
-    return Path(str(resources.files(package) / f"{name_or_path}.yaml"))
+    if bare and text in shipped:
+        return Path(str(resources.files(package) / f"{text}.yaml"))
+    if path.is_file():
+        return path
+    if path.exists():
+        raise ConfigError(f"{text}: a folder, not a {kind} file")
+    if not bare:
+        raise ConfigError(f"{text}: no such {kind} file")
+    close = difflib.get_close_matches(text, shipped, n=1)
+    hint = f"did you mean {close[0]!r}? " if close else ""
+    raise ConfigError(f"unknown {kind} {text!r}; {hint}shipped {kind}s: {', '.join(shipped)}")
 
 
 def read_yaml(path: Path) -> dict:
