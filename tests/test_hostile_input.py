@@ -421,3 +421,13 @@ def test_python_dash_m_cosim_runs_the_command():
     proc = subprocess.run([sys.executable, "-m", "cosim", "--version"], capture_output=True, text=True, timeout=120,
                           env={**os.environ, "PYTHONPATH": str(ROOT)})
     assert proc.returncode == 0 and proc.stdout.startswith("cosim (dock-cosim) ")
+
+
+@pytest.mark.parametrize("loss, jitter", [('{kind: bernoulli, p: "0.1"}', None), ("{kind: bernoulli, p: true}", None),
+                                          (None, '{kind: uniform, width_ms: "5"}'), (None, "{kind: normal, sigma_ms: false}")])
+def test_jitter_and_loss_models_take_numbers_only(loss, jitter):
+    """D19 inside the link settings too: a quoted or boolean number in a loss or jitter model is refused."""
+    item = f"network.loss={loss}" if loss else f"network.jitter={jitter}"
+    with pytest.raises(ConfigError, match="Input should be a valid number"):
+        load_scenario("docking_acoustic", [item])
+    assert load_scenario("docking_acoustic", ["network.loss={kind: bernoulli, p: 0}"])  # an integer is a number

@@ -39,23 +39,30 @@ class _Frozen(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
 
 
+class _StrictFrozen(_Frozen):
+    """A jitter or loss model: numbers must be numbers (``"0.1"`` or ``true`` for a probability are refused;
+    an integer is a number)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid", strict=True)
+
+
 # --------------------------------------------------------------------------- jitter
 
 
-class NoJitter(_Frozen):
+class NoJitter(_StrictFrozen):
     """No jitter: the delay is exactly serialization + propagation + latency."""
 
     kind: Literal["none"] = "none"
 
 
-class UniformJitter(_Frozen):
+class UniformJitter(_StrictFrozen):
     """Extra delay uniform on ``[0, width_ms]`` (mean ``width/2``, std ``width/sqrt(12)``)."""
 
     kind: Literal["uniform"] = "uniform"
     width_ms: NonNegativeFinite
 
 
-class NormalJitter(_Frozen):
+class NormalJitter(_StrictFrozen):
     """Extra delay normal(``mean_ms``, ``sigma_ms``) truncated to ``>= 0`` (by resampling).
 
     With ``mean_ms`` a few ``sigma_ms`` above zero the truncation is negligible;
@@ -67,7 +74,7 @@ class NormalJitter(_Frozen):
     mean_ms: NonNegativeFinite = 0.0
 
 
-class ExponentialJitter(_Frozen):
+class ExponentialJitter(_StrictFrozen):
     """Extra delay exponential with mean ``mean_ms`` (std equals the mean)."""
 
     kind: Literal["exponential"] = "exponential"
@@ -82,20 +89,20 @@ Jitter = Annotated[
 # --------------------------------------------------------------------------- loss
 
 
-class NoLoss(_Frozen):
+class NoLoss(_StrictFrozen):
     """Every fragment arrives (collisions and overflow still apply)."""
 
     kind: Literal["none"] = "none"
 
 
-class BernoulliLoss(_Frozen):
+class BernoulliLoss(_StrictFrozen):
     """Each fragment is lost independently with probability ``p``."""
 
     kind: Literal["bernoulli"] = "bernoulli"
     p: Probability
 
 
-class GilbertElliottLoss(_Frozen):
+class GilbertElliottLoss(_StrictFrozen):
     """Two-state Markov (bursty) loss, one transition per fragment.
 
     Before each fragment the channel moves good -> bad with probability ``p`` and
@@ -125,7 +132,7 @@ class GilbertElliottLoss(_Frozen):
         return (1.0 - bad) * self.loss_good + bad * self.loss_bad
 
 
-class RangeDependentLoss(_Frozen):
+class RangeDependentLoss(_StrictFrozen):
     """Packet error rate as a logistic function of range.
 
     ``PER(d) = per_floor + (per_ceiling - per_floor) / (1 + exp(-(d - range_50_m) / width_m))``
