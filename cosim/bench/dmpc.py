@@ -58,7 +58,7 @@ from rich.console import Console
 from rich.table import Table
 
 from cosim.bench.spread import Spread, describe, verdict
-from cosim.console import positive
+from cosim.console import SafeConsole, positive
 
 FAST = "fast"
 EXACT = "newton_kkt"  # the fast backend's exact variant (every round to tol), for comparison
@@ -708,7 +708,7 @@ def bench_dmpc_command(
                                                 "closed loop runs in a separate process for the agreement figures)."),
 ) -> None:
     """DMPC speed: the fast backend vs IPOPT and its peers on paper_table1 and docking, scaling in n, the floor."""
-    console = Console(width=max(Console().width, 150))
+    console = SafeConsole(width=max(Console().width, 150))
     _check_backends(scaling_backend, "--scaling-backend")
     _check_backends(peer, "--peer")
     if peer_window > duration:
@@ -902,7 +902,7 @@ def bench_scaling_command(
     consensus duals wind up (the ipopt fallbacks column).
     """
     _check_backends(backend, "--backend")
-    console = Console(width=max(Console().width, 150))
+    console = SafeConsole(width=max(Console().width, 150))
     t0 = time.perf_counter()
     res = {"steps": steps, "scaling": {b: bench_scaling(tuple(n), steps=steps, cameras=cameras, backend=b,
                                                         log=lambda s: console.print(f"[dim]{s}[/dim]")) for b in backend}}

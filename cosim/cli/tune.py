@@ -11,16 +11,15 @@ from pathlib import Path
 from typing import Optional
 
 import typer
-from rich.console import Console
 from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
 from cosim.cli.campaign import _open_executor
 from cosim.config.base import SCENARIO_PACKAGE, shipped_names
-from cosim.console import fail
+from cosim.console import SafeConsole, fail
 from cosim.errors import PROJECT_ERRORS
 
-console = Console()
+console = SafeConsole()
 
 
 def tune_command(
