@@ -48,7 +48,8 @@ def hil_command(
     """
     from cosim.config.hil import load_hil_config
     from cosim.hil.isolation import claim_instance
-    from cosim.hil.runtime import EXIT_SIGNAL, exit_code, run_hil
+    from cosim.hil.runtime import EXIT_SIGNAL, run_hil
+    from cosim.loop.shutdown import Shutdown
     from cosim.plant.shipped import locate_fmus
     from cosim.results.files import OutputFolder
 
@@ -64,14 +65,24 @@ def hil_command(
     console.print(f"HIL [bold]{escape(config.name)}[/bold]: scenario {cfg.name}, {cfg.controller.mode} "
                   f"(backend {cfg.controller.backend}, N={cfg.controller.N}), {cfg.duration_s:g} s on {escape(where)} "
                   f"(instance {k}) -> {out_dir}", highlight=False)
-    try:
-        with claim, OutputFolder(out_dir, overwrite, kind="hil", run_id=cfg.run_id()):
-            metrics = run_hil(hil, cfg, out_dir, fmus, echo=lambda text: console.print(escape(text), highlight=False),
-                              instance=k)
-    except Interrupted as exc:
-        raise fail(exc, EXIT_SIGNAL) from None
-    except PROJECT_ERRORS as exc:
-        raise fail(exc) from None
+    # One Shutdown from the run to the exit: a signal after the records are written (the second
+    # Ctrl-C of an impatient user) is counted, never the death of the process that holds exit code 130.
+    with Shutdown("flag") as shutdown:
+        try:
+            with claim, OutputFolder(out_dir, overwrite, kind="hil", run_id=cfg.run_id()):
+                metrics = run_hil(hil, cfg, out_dir, fmus, echo=lambda text: console.print(escape(text), highlight=False),
+                                  instance=k, shutdown=shutdown)
+        except Interrupted as exc:
+            raise fail(exc, EXIT_SIGNAL) from None
+        except PROJECT_ERRORS as exc:
+            raise fail(exc) from None
+        _print_hil_outcome(metrics, out_dir)
+
+
+def _print_hil_outcome(metrics: dict, out_dir: Path) -> None:
+    """The summary line, and the exit status: 0 completed, 130 after a signal, 3 after a watchdog stop."""
+    from cosim.hil.runtime import exit_code
+
     on_time = metrics.get("on_time_fraction")
     console.print(
         f"steps {metrics['steps']}/{metrics['steps_planned']}, deadline misses {metrics['deadline_misses']}"

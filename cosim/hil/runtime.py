@@ -125,7 +125,8 @@ def emulator_command(hil: HilSettings, cfg: ScenarioConfig, scenario_json: Path)
 class HilRun:
     """One HIL run (see the module docstring). Use :func:`run_hil`."""
 
-    def __init__(self, hil: HilSettings, cfg: ScenarioConfig, out_dir: Path, fmu_paths: dict, echo=None) -> None:
+    def __init__(self, hil: HilSettings, cfg: ScenarioConfig, out_dir: Path, fmu_paths: dict, echo=None,
+                 shutdown: Shutdown | None = None) -> None:
         self.hil = hil
         self.cfg = cfg
         self.spec = resolve_run(cfg)
@@ -135,7 +136,7 @@ class HilRun:
         self.stop_reason: str | None = None
         self.watchdog_fired = False
         self.error: str | None = None
-        self.shutdown = Shutdown("flag")
+        self.shutdown = shutdown or Shutdown("flag")
         self.instance = 0
         self.zero_command_sent = False
         self.started = False
@@ -495,13 +496,16 @@ class HilRun:
         return logs
 
 
-def run_hil(hil: HilSettings, cfg: ScenarioConfig, out_dir: Path, fmu_paths: dict, echo=None, instance: int = 0) -> dict:
+def run_hil(hil: HilSettings, cfg: ScenarioConfig, out_dir: Path, fmu_paths: dict, echo=None, instance: int = 0,
+            shutdown: Shutdown | None = None) -> dict:
     """Run one HIL session; returns the metrics (also in ``out_dir/metrics.json``).
 
     ``instance``: which of this machine's instances the configs were moved to
-    (:mod:`cosim.hil.isolation`), logged and recorded.
+    (:mod:`cosim.hil.isolation`), logged and recorded. ``shutdown``: a ``flag``-mode
+    :class:`~cosim.loop.shutdown.Shutdown` the caller holds past the run (so a signal
+    after the records are written is counted, not fatal); default the run's own.
     """
-    run = HilRun(hil, cfg, out_dir, fmu_paths, echo)
+    run = HilRun(hil, cfg, out_dir, fmu_paths, echo, shutdown)
     run.instance = instance
     return run.run()
 

@@ -45,6 +45,7 @@ class Shutdown:
         self._safe = False
         self._protected = False
         self._previous: dict = {}
+        self._depth = 0  # (re-entrant: a command may hold it around a run that holds it too)
 
     @property
     def requested(self) -> bool:
@@ -83,11 +84,15 @@ class Shutdown:
             raise SystemExit(EXIT_SIGNAL)
 
     def __enter__(self) -> Shutdown:
-        if threading.current_thread() is threading.main_thread():
+        if self._depth == 0 and threading.current_thread() is threading.main_thread():
             self._previous = {sig: signal.signal(sig, self._handle) for sig in SIGNALS}
+        self._depth += 1
         return self
 
     def __exit__(self, *exc) -> None:
+        self._depth -= 1
+        if self._depth:
+            return
         for sig, handler in self._previous.items():
             signal.signal(sig, handler)
         self._previous = {}
