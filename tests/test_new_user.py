@@ -83,3 +83,14 @@ def test_a_folder_of_a_shipped_name_does_not_hide_the_shipped_scenario_or_campai
                         ("dockin", "did you mean 'docking'?")):
         with pytest.raises(ConfigError, match=re.escape(says)):
             resolve_named_file(given, SCENARIO_PACKAGE, "scenario")
+
+
+def test_a_bad_campaign_set_value_names_the_set_not_the_sweep_case():
+    from cosim.campaign.spec import campaign_from_dict, load_campaign
+    from cosim.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=re.escape("--set controller.kappa=true: controller.kappa: Input should be a valid number")):
+        load_campaign("smoke", ["controller.kappa=true"])
+    with pytest.raises(ConfigError, match=re.escape("sweep axis controller.L = x")):  # an axis's own value is the axis's
+        campaign_from_dict({"name": "bad", "base": "docking", "sweep": {"axes": {"controller.L": [1, "x"]}}},
+                           overrides=["controller.kappa=20"])

@@ -237,11 +237,13 @@ def campaign_from_dict(data: dict, source: str = "<campaign>", directory: Path |
     if count > max_cases:
         raise ConfigError(f"{source}: {count} cases, more than the cap of {max_cases} (each is resolved and "
                           "validated before anything runs); raise it with --max-cases if you mean it")
+    given: dict[str, str] = {}  # the command line's --set items by path: an error in their field names them
     if overrides:
         fixed = dict(spec.set)
         for text in overrides:
             key, value = parse_override(text)
             fixed[key] = value
+            given[key] = f"--set {text}"
         spec = spec.model_copy(update={"set": fixed})
     base = _base_path(spec.base, directory)
     base_data = read_yaml(base)
@@ -265,7 +267,7 @@ def campaign_from_dict(data: dict, source: str = "<campaign>", directory: Path |
             problems.setdefault(f"{origin}: {exc}", []).append(index)
             continue
         except ValidationError as exc:
-            problems.setdefault(_blame(exc, overrides_k, origin), []).append(index)
+            problems.setdefault(_blame(exc, overrides_k, origin, given), []).append(index)
             continue
         run_id = cfg.run_id()
         if run_id in seen:
@@ -314,17 +316,18 @@ def _expand(spec: CampaignSpec) -> tuple[list[tuple[dict, dict, str]], dict[str,
     return out, axes
 
 
-def _blame(exc: ValidationError, overrides: dict[str, Any], origin: str) -> str:
-    """A validation error of one case, naming the swept axis (or set entry) it comes from."""
+def _blame(exc: ValidationError, overrides: dict[str, Any], origin: str, given: dict[str, str] | None = None) -> str:
+    """A validation error of one case, naming the swept axis, or the command line's ``--set`` item, it comes from."""
     messages = []
     for err in exc.errors():
         loc = ".".join(str(p) for p in err["loc"])
         axis = next((p for p in overrides if loc == p or loc.startswith(p + ".") or p.startswith(loc + ".")), None)
+        from_set = next((text for p, text in (given or {}).items() if loc == p or loc.startswith(p + ".")), None)
         msg = err["msg"].removeprefix("Value error, ")
         got = err.get("input")
         shown = "" if isinstance(got, dict) or err["type"] == "value_error" else f" (got {short_repr(got)})"
         if err["type"] == "extra_forbidden":
             msg = "no such config field"
-        where = f"sweep axis {axis} = {value_label(overrides[axis])}" if axis else origin
+        where = f"sweep axis {axis} = {value_label(overrides[axis])}" if axis else (from_set or origin)
         messages.append(f"{where}: {loc + ': ' if loc else ''}{msg}{shown}")
     return "; ".join(messages)
