@@ -61,7 +61,6 @@ from cosim.loop.control_loop import ControlLoop, LoopOutcome, StepRecord, Watchd
 from cosim.loop.session import RunRecords, scenario_loop, write_run_records
 from cosim.loop.shutdown import EXIT_SIGNAL, Shutdown
 from cosim.loop.telemetry import telemetry_observer
-from cosim.negotiation.transports import NetworkTransport
 from cosim.plant.open import ArduSubPlant, RemotePlant, WallClockSite, open_plant
 from cosim.results.files import write_json_atomic
 from links.errors import BusError
@@ -347,7 +346,7 @@ class HilRun:
         Over a modem network only the compilation is done ahead (see below).
         """
         loop.controller.ready()
-        if isinstance(loop.controller.transport, NetworkTransport):
+        if loop.controller.transport.keeps_time:
             # A modem network's clock starts at the first step: a warm-up exchange would be
             # messages sent before t = 0, which the network (rightly) refuses to take back.
             self.events("warm-up control step skipped: the negotiation runs over a modem network")

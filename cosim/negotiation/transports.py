@@ -27,7 +27,13 @@ from links.negotiation.codec import (
 
 
 class Transport(Protocol):
-    """Moves :class:`NegotiationMessage` objects on the virtual clock."""
+    """Moves :class:`NegotiationMessage` objects on the virtual clock.
+
+    ``keeps_time``: whether the transport's clock only moves forward from the first
+    control step (a modem network does; nothing may be sent before t = 0).
+    """
+
+    keeps_time: bool
 
     def send(self, t_ns: int, message: NegotiationMessage) -> bool:
         """Hand ``message`` to the link at ``t_ns``; False if it could not be sent (and was counted)."""
@@ -52,6 +58,8 @@ class InProcessTransport:
     neighbours : dict
         ``name -> neighbour names`` of the graph.
     """
+
+    keeps_time = False  # (a message is delivered at once: a warm-up exchange before t = 0 leaves no trace)
 
     def __init__(self, neighbours: dict[str, tuple[str, ...]], payload_bits_per_message: int = 0) -> None:
         self.neighbours = neighbours
@@ -140,6 +148,8 @@ class NetworkTransport:
         The ``position_of`` the network was built with; :meth:`update_positions`
         refreshes it, and the network reads ranges from it at send time.
     """
+
+    keeps_time = True  # the network's events only move forward from the first control step
 
     def __init__(self, network, node_ids: dict[str, int], neighbours: dict[str, tuple[str, ...]], encoding, key: str,
                  positions: VehiclePositions) -> None:
