@@ -8,12 +8,15 @@ FMUS   := fmus/build/.built
 
 .PHONY: run test test-all setup fmus clean bench
 
+# The install goes through uv (from PyPI into the venv) when it can: it resolves the same versions as pip
+# (checked with `pip freeze` on both) about four times faster on a fresh clone. Without it, pip.
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet uv || echo "uv not installed: the install goes through pip"
 
 $(STAMP): pyproject.toml | $(BIN)/python
-	$(BIN)/python -m pip install --quiet -e '.[dask,test,tune]'
+	if [ -x $(BIN)/uv ]; then $(BIN)/uv pip install --quiet --python $(BIN)/python -e '.[dask,test,tune]'; \
+	else $(BIN)/python -m pip install --quiet -e '.[dask,test,tune]'; fi
 	touch $(STAMP)
 
 $(FMUS): $(STAMP) $(shell find fmus -path fmus/build -prune -o -type f \( -name '*.c' -o -name '*.h' -o -name '*.xml' \) -print) cosim/fmi/build.py

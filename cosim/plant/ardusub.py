@@ -33,7 +33,7 @@ import numpy as np
 
 from controllers.allocation import TauNormalization
 from cosim.actuation.commands import MavlinkController
-from cosim.config.scenario import ScenarioConfig
+from cosim.config.actuation import MavlinkActuation
 from links.errors import BusError
 from links.mavlink.ardusub import MODE_MANUAL, ArduSubLink
 from links.mavlink.endpoint import GCS_SYSTEM_ID, MavlinkEndpoint
@@ -44,8 +44,12 @@ class ArduSubPlant:
 
     Parameters
     ----------
-    cfg : ScenarioConfig
-        ``actuation.mavlink`` names the autopilots.
+    settings : MavlinkActuation
+        The scenario's ``actuation.mavlink``: it names the autopilots.
+    names : list of str
+        The vehicles, in the scenario's order.
+    tau_max : tuple of float
+        ``controller.tau_max``: the generalized force that maps to a full stick.
     out_dir : Path
         Where ``commands_<vehicle>.tlog`` is written.
     log : callable
@@ -58,10 +62,10 @@ class ArduSubPlant:
         a port in use, ...); nothing has been sent.
     """
 
-    def __init__(self, cfg: ScenarioConfig, out_dir: Path, log: Callable[[str], None]) -> None:
-        m = cfg.actuation.mavlink
-        self.settings = m
-        self.names = [v.name for v in cfg.vehicles]
+    def __init__(self, settings: MavlinkActuation, names: list[str], tau_max: tuple[float, ...], out_dir: Path,
+                 log: Callable[[str], None]) -> None:
+        m = self.settings = settings
+        self.names = list(names)
         self.log = log
         endpoints: dict[str, MavlinkEndpoint] = {}
         try:
@@ -75,7 +79,7 @@ class ArduSubPlant:
         self.links = {name: ArduSubLink(endpoint, name, log, system_id=m.system_id(self.names, name),
                                         component_id=m.autopilot_component)
                       for name, endpoint in endpoints.items()}
-        self.mapping = TauNormalization(tuple(cfg.controller.tau_max))
+        self.mapping = TauNormalization(tuple(tau_max))
         self.controller_side: MavlinkController | None = None
         self.armed_by_us = False
         self.disarm_acknowledged: dict[str, bool] = {}

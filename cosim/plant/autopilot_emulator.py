@@ -32,6 +32,7 @@ from cosim.config.scenario import ScenarioConfig
 from cosim.errors import ConfigError
 from cosim.plant.esc_emulator import run_in_real_time
 from cosim.plant.fmu_plant import ThrusterPlant
+from cosim.plant.models import plant_spec
 from links.mavlink.ardusub import ArduSubEmulator, ArduSubParameters
 from links.mavlink.endpoint import MavlinkEndpoint
 
@@ -72,7 +73,7 @@ def run_autopilot_emulator(cfg: ScenarioConfig, fmu_paths: dict, connections: Se
             endpoints.append(MavlinkEndpoint(connection, source_system=k + 1))
             autopilots[name] = ArduSubEmulator(endpoints[-1], options.parameters)
         slaves = {name: MixerSlave(f"{name}.autopilot", mapping, ThrustAllocator()) for name in names}
-        plant = ThrusterPlant(cfg, fmu_paths, slaves, master_step_ns=to_ns(options.step_s))
+        plant = ThrusterPlant(plant_spec(cfg, fmu_paths), slaves, master_step_ns=to_ns(options.step_s))
         log(f"{READY_LINE} (vehicles {', '.join(names)} on {', '.join(connections)})")
         io = _AutopilotIO(plant, autopilots, log)
         counters = run_in_real_time(plant, options.step_s, options.duration_s, io, should_stop, log,

@@ -46,6 +46,7 @@ from cosim.clock import to_ns
 from cosim.config.scenario import ScenarioConfig
 from cosim.fmi.proxy import set_stop_check
 from cosim.plant.fmu_plant import ThrusterPlant
+from cosim.plant.models import plant_spec
 from links.dronecan.bus import CanBusConfig
 from links.mavlink.endpoint import MavlinkEndpoint
 
@@ -91,7 +92,7 @@ def run_emulator(cfg: ScenarioConfig, fmu_paths: dict, bus: CanBusConfig, option
         nodes = EscNodeOptions(options.dynamic_node_id, options.require_arming, cfg.seed)
         slaves, buses = open_esc_slaves(cfg.actuation, vehicle_buses(cfg.actuation, [v.name for v in cfg.vehicles]), None,
                                         nodes=nodes)
-        plant = ThrusterPlant(cfg, fmu_paths, slaves, master_step_ns=to_ns(options.step_s))
+        plant = ThrusterPlant(plant_spec(cfg, fmu_paths), slaves, master_step_ns=to_ns(options.step_s))
     except BaseException:
         endpoint.close()
         shutdown_all(buses)

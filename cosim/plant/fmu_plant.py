@@ -22,8 +22,6 @@ real-time emulator); each FMU has its own communication step
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 
 from controllers.allocation import ThrustAllocator
@@ -31,36 +29,31 @@ from controllers.model import INPUT_NAMES, STATE_NAMES
 from controllers.thrusters import THRUSTER_COUNT
 from cosim.actuation.esc import COMMAND_OUTPUTS
 from cosim.clock import to_ns
-from cosim.config.scenario import ScenarioConfig
 from cosim.errors import ConfigError
 from cosim.fmi.master import FixedStepAlgorithm, System
-from cosim.plant.models import (
-    VehicleModel,
-    resolve_vehicle_models,
-    thruster_parameters,
-)
+from cosim.plant.models import PlantSpec, VehicleModel, thruster_parameters
 
 
 class _Plant:
     """What both plants share: one master, every vehicle's plant model, its state outputs, the current."""
 
-    def __init__(self, cfg: ScenarioConfig, fmu_paths: dict[str, Path], master_step_ns: int) -> None:
-        self.names = [v.name for v in cfg.vehicles]
-        self.models: dict[str, VehicleModel] = resolve_vehicle_models(cfg, fmu_paths)
+    def __init__(self, spec: PlantSpec, master_step_ns: int) -> None:
+        self.spec = spec
+        self.names = list(spec.models)
+        self.models: dict[str, VehicleModel] = spec.models
         self.system = System(FixedStepAlgorithm(master_step_ns))
-        # The shipped FMUs around a vehicle (the thrusters) leave the process only when asked for all.
-        self.system.fmu_isolation = "process" if cfg.plant.isolation == "process" else "in_process"
+        self.system.fmu_isolation = spec.shipped_isolation
 
-    def _finish_setup(self, cfg: ScenarioConfig) -> None:
+    def _finish_setup(self) -> None:
         self.system.setup(0)
         self._state = self.system.output_reader([f"{n}.{s}" for n in self.names for s in self.models[n].states])
-        current = cfg.plant.vehicle.current_ne
+        current = self.spec.current_ne
         if any(current):
             self.system.set_inputs({f"{n}.{name}": value for n in self.names
                                     for name, value in zip(self.models[n].current, current)})
 
-    def _add_vehicle(self, cfg: ScenarioConfig, vehicle) -> None:
-        self.models[vehicle.name].add_to(self.system, f"{vehicle.name}.", to_ns(cfg.plant.step_s))
+    def _add_vehicle(self, name: str) -> None:
+        self.models[name].add_to(self.system, f"{name}.", self.spec.plant_step_ns)
 
     @property
     def time_ns(self) -> int:
@@ -92,18 +85,16 @@ class VehiclePlant(_Plant):
 
     Parameters
     ----------
-    cfg : ScenarioConfig
-        The validated scenario.
-    fmu_paths : dict
-        Model name -> built ``.fmu`` path (see :func:`cosim.plant.shipped.locate_fmus`).
+    spec : PlantSpec
+        The scenario's plant (:func:`cosim.plant.models.plant_spec`); the plant closes its models.
     """
 
-    def __init__(self, cfg: ScenarioConfig, fmu_paths: dict[str, Path]) -> None:
-        super().__init__(cfg, fmu_paths, to_ns(cfg.controller.dt))
+    def __init__(self, spec: PlantSpec) -> None:
+        super().__init__(spec, spec.control_step_ns)
         try:
-            for v in cfg.vehicles:
-                self._add_vehicle(cfg, v)
-            self._finish_setup(cfg)
+            for name in self.names:
+                self._add_vehicle(name)
+            self._finish_setup()
             self._tau = self.system.input_writer([f"{n}.{s}" for n in self.names
                                                   for s in self.models[n].forces or self.models[n].commands])
             self._allocator = ThrustAllocator() if any(self.models[n].commands for n in self.names) else None
@@ -124,49 +115,46 @@ class ThrusterPlant(_Plant):
 
     Parameters
     ----------
-    cfg : ScenarioConfig
-        The validated scenario (``plant`` and ``actuation`` sections).
-    fmu_paths : dict
-        Model name -> built ``.fmu`` path (needs ``Vehicle3DOF`` and ``Thrusters4``).
+    spec : PlantSpec
+        The scenario's plant (:func:`cosim.plant.models.plant_spec`; it needs the Thrusters4 FMU); the
+        plant closes its models.
     slaves : dict
         Vehicle name -> a master slave with outputs ``cmd1..cmd4`` (:mod:`cosim.actuation.esc`).
     master_step_ns : int, optional
         Master step (default the control period); the real-time emulator uses a few ms.
     """
 
-    def __init__(self, cfg: ScenarioConfig, fmu_paths: dict[str, Path], slaves: dict, master_step_ns: int | None = None) -> None:
-        act = cfg.actuation
-        master = to_ns(cfg.controller.dt) if master_step_ns is None else int(master_step_ns)
-        thruster_ns = to_ns(act.thruster_step_s)
-        for what, period in (("controller.dt", to_ns(cfg.controller.dt)), ("the master step", master)):
-            if period % thruster_ns:
-                raise ConfigError(f"actuation.thruster_step_s: {act.thruster_step_s} s does not divide {what} = {period / 1e9} s")
-        if "Thrusters4" not in fmu_paths:
-            raise ConfigError("actuation.mode: the thruster path needs the Thrusters4 FMU (see cosim fmu build)")
-        super().__init__(cfg, fmu_paths, master)
+    def __init__(self, spec: PlantSpec, slaves: dict, master_step_ns: int | None = None) -> None:
+        master = spec.control_step_ns if master_step_ns is None else int(master_step_ns)
+        try:
+            thruster_ns = _thruster_step_ns(spec, master)
+        except ConfigError:
+            spec.close_models()
+            raise
+        super().__init__(spec, master)
         self.slaves = slaves
         try:
             commands = []
-            for v in cfg.vehicles:
-                commands += self._wire_vehicle(cfg, fmu_paths, v, thruster_ns)
-            self._finish_setup(cfg)
+            for name in self.names:
+                commands += self._wire_vehicle(name, thruster_ns)
+            self._finish_setup()
             self._cmd_inputs = self.system.output_reader(commands)
         except BaseException:
             self.close()
             raise
 
-    def _wire_vehicle(self, cfg: ScenarioConfig, fmu_paths: dict[str, Path], vehicle, thruster_ns: int) -> list[str]:
+    def _wire_vehicle(self, n: str, thruster_ns: int) -> list[str]:
         """Add one vehicle's slave, thrusters and plant; returns the qualified names of its command inputs."""
-        n, model = vehicle.name, self.models[vehicle.name]
+        model = self.models[n]
         self.system.add_instance(f"{n}.esc", self.slaves[n], thruster_ns)
         if model.commands is not None:
-            self._add_vehicle(cfg, vehicle)
+            self._add_vehicle(n)
             for output, command in zip(COMMAND_OUTPUTS, model.commands):
                 self.system.connect(f"{n}.esc.{output}", f"{n}.{command}")
             return [f"{n}.{command}" for command in model.commands]
-        self.system.add_fmu(f"{n}.thrusters", fmu_paths["Thrusters4"], thruster_ns,
-                            thruster_parameters(time_constant_s=cfg.actuation.thruster_time_constant_s))
-        self._add_vehicle(cfg, vehicle)
+        self.system.add_fmu(f"{n}.thrusters", self.spec.thrusters_fmu, thruster_ns,
+                            thruster_parameters(time_constant_s=self.spec.thruster_time_constant_s))
+        self._add_vehicle(n)
         self.system.connect_by_name(f"{n}.esc", f"{n}.thrusters", COMMAND_OUTPUTS)
         for force, target in zip(INPUT_NAMES, model.forces):
             self.system.connect(f"{n}.thrusters.{force}", f"{n}.{target}")
@@ -176,3 +164,14 @@ class ThrusterPlant(_Plant):
         """The ``cmd1..cmd4`` inputs the thruster FMUs (or command-driven plants) hold now."""
         x = self._cmd_inputs.read().reshape(len(self.names), THRUSTER_COUNT)
         return {n: x[k].copy() for k, n in enumerate(self.names)}
+
+
+def _thruster_step_ns(spec: PlantSpec, master_step_ns: int) -> int:
+    """``actuation.thruster_step_s`` in ns, checked: it divides the control period and the master step."""
+    thruster_ns = to_ns(spec.thruster_step_s)
+    for what, period in (("controller.dt", spec.control_step_ns), ("the master step", master_step_ns)):
+        if period % thruster_ns:
+            raise ConfigError(f"actuation.thruster_step_s: {spec.thruster_step_s} s does not divide {what} = {period / 1e9} s")
+    if spec.thrusters_fmu is None:
+        raise ConfigError("actuation.mode: the thruster path needs the Thrusters4 FMU (see cosim fmu build)")
+    return thruster_ns

@@ -28,6 +28,7 @@ from cosim.actuation.esc import open_esc_slaves, open_manual_control_slaves
 from cosim.config.scenario import ScenarioConfig
 from cosim.errors import ConfigError
 from cosim.plant.fmu_plant import ThrusterPlant, VehiclePlant
+from cosim.plant.models import plant_spec
 from links.mavlink.connection import free_ports
 from links.mavlink.endpoint import GCS_SYSTEM_ID, MavlinkEndpoint
 
@@ -120,7 +121,7 @@ def open_local_plant(cfg: ScenarioConfig, fmu_paths: dict[str, Path], frames=Non
     """The plant a config asks for (see the module docstring); ``frames`` defaults to the virtual clock."""
     mode = cfg.actuation.mode
     if mode == "direct":
-        return LocalPlant(VehiclePlant(cfg, fmu_paths))
+        return LocalPlant(VehiclePlant(plant_spec(cfg, fmu_paths)))
     frames = frames or VirtualFrames()
     if mode == "dronecan":
         return _dronecan_plant(cfg, fmu_paths, frames, can_log, keep_history)
@@ -139,7 +140,7 @@ def _dronecan_plant(cfg, fmu_paths, frames, can_log, keep_history) -> LocalPlant
     slaves, buses = {}, []
     try:
         slaves, buses = open_esc_slaves(act, layout, frames, keep_history)
-        return LocalPlant(ThrusterPlant(cfg, fmu_paths, slaves), controller, buses)
+        return LocalPlant(ThrusterPlant(plant_spec(cfg, fmu_paths), slaves), controller, buses)
     except BaseException:
         controller.close()
         shutdown_all(buses)
@@ -156,7 +157,7 @@ def _mavlink_plant(cfg, fmu_paths, frames, keep_history) -> LocalPlant:
     try:
         gcs = {n: MavlinkEndpoint(f"udpout:{m.host}:{port}", source_system=GCS_SYSTEM_ID) for n, port in zip(names, ports)}
         controller = MavlinkController(gcs, mapping, m.gcs_heartbeat_hz)
-        return LocalPlant(ThrusterPlant(cfg, fmu_paths, slaves), controller, endpoints)
+        return LocalPlant(ThrusterPlant(plant_spec(cfg, fmu_paths), slaves), controller, endpoints)
     except BaseException:
         for endpoint in endpoints:
             endpoint.close()

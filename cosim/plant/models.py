@@ -12,6 +12,9 @@ or its SI base units through the FMU's unit definitions: ``deg`` is not
 error names the scenario, the field, the FMU, the variable and what was
 expected.
 
+:func:`plant_spec` is what the plants (:mod:`cosim.plant.fmu_plant`) take from a scenario: the
+resolved models and the few numbers they need, so that no plant reads the whole config.
+
 :func:`vehicle_fmu_parameters` and :func:`thruster_parameters` are the shipped
 FMUs' parameters from a config; :func:`export_vehicle_ssp` writes the shipped
 vehicle system (Thrusters4 -> Vehicle3DOF) as an SSP.
@@ -26,6 +29,7 @@ from typing import Any
 
 from controllers.model import INPUT_NAMES, STATE_NAMES
 from controllers.thrusters import DEFAULT_GEOMETRY, THRUSTER_COUNT, ThrusterGeometry
+from cosim.clock import to_ns
 from cosim.config.plant import (
     COMMAND_SIGNALS,
     CURRENT_SIGNALS,
@@ -106,6 +110,52 @@ class VehicleModel:
     def close(self) -> None:
         if self.ssp is not None:
             self.ssp.close()
+
+
+@dataclass
+class PlantSpec:
+    """What a plant takes from the scenario, resolved once by :func:`plant_spec`.
+
+    The plant built from it owns :attr:`models` and closes them.
+
+    Attributes
+    ----------
+    models : dict
+        Vehicle name -> :class:`VehicleModel`, in the scenario's vehicle order.
+    control_step_ns, plant_step_ns : int
+        The control period (``controller.dt``) and the vehicle FMUs' step (``plant.step_s``).
+    current_ne : tuple of float
+        The constant current (``plant.vehicle.current_ne``), north and east.
+    shipped_isolation : {"in_process", "process"}
+        Where the shipped FMUs around a vehicle (the thrusters) run: out of process only when
+        ``plant.isolation`` asks for every FMU.
+    thruster_step_s : float
+        ``actuation.thruster_step_s`` (the thruster path's command slave and Thrusters4 step).
+    thruster_time_constant_s : float or None
+        ``actuation.thruster_time_constant_s`` (None: the geometry's).
+    thrusters_fmu : Path or None
+        The built Thrusters4 FMU, if there is one.
+    """
+
+    models: dict[str, VehicleModel]
+    control_step_ns: int
+    plant_step_ns: int
+    current_ne: tuple[float, ...]
+    shipped_isolation: str
+    thruster_step_s: float
+    thruster_time_constant_s: float | None
+    thrusters_fmu: Path | None
+
+    def close_models(self) -> None:
+        for model in self.models.values():
+            model.close()
+
+
+def plant_spec(cfg: ScenarioConfig, fmu_paths: Mapping[str, Path]) -> PlantSpec:
+    """The :class:`PlantSpec` of a validated scenario: every vehicle's model resolved (:func:`resolve_vehicle_models`)."""
+    return PlantSpec(resolve_vehicle_models(cfg, fmu_paths), to_ns(cfg.controller.dt), to_ns(cfg.plant.step_s),
+                     tuple(cfg.plant.vehicle.current_ne), "process" if cfg.plant.isolation == "process" else "in_process",
+                     cfg.actuation.thruster_step_s, cfg.actuation.thruster_time_constant_s, fmu_paths.get("Thrusters4"))
 
 
 def vehicle_fmu_parameters(cfg: ScenarioConfig, x0) -> dict[str, float]:

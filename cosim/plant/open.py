@@ -61,7 +61,8 @@ def open_plant(cfg: ScenarioConfig, fmu_paths: dict, site: WallClockSite | None 
         return open_local_plant(cfg, fmu_paths)
     act = cfg.actuation
     if act.mode == "mavlink" and act.mavlink.autopilots:
-        return ArduSubPlant(cfg, site.out_dir, site.log)
+        return ArduSubPlant(act.mavlink, [v.name for v in cfg.vehicles], tuple(cfg.controller.tau_max), site.out_dir,
+                            site.log)
     if act.mode == "mavlink" or act.bus.interface == "virtual":
         plant = open_local_plant(cfg, fmu_paths, site.frames, can_log=site.can_log)
         for endpoint in getattr(plant.controller_side, "endpoints", {}).values():
