@@ -28,13 +28,30 @@ from cosim.bench.spread import Spread, verdict
 PEER = "sqp_qrqp"
 
 
-def test_bench_reports_speedup_agreement_peers_scaling_and_the_floor(built_fmus):
+def short_docking(folder) -> str:
+    """The `docking` scenario with a horizon of 6 knots, as a file: every generated solver compiles in seconds
+    (test_peers.py's shape), where the full horizon's peers take minutes of gcc on a cold cache."""
+    import yaml
+
+    from cosim.config.base import read_yaml
+    from cosim.config.scenario import resolve_scenario_path
+
+    data = read_yaml(resolve_scenario_path("docking"))
+    data["controller"]["N"] = 6
+    path = folder / "docking.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return str(path)
+
+
+def test_bench_reports_speedup_agreement_peers_scaling_and_the_floor(built_fmus, tmp_path):
     lines: list[str] = []
-    res = bench_dmpc(scenarios=("docking",), duration_s=0.3, backends=(REFERENCE, FAST),
-                     scaling=ScalingSpec(ns=(2, 3), steps=2, backends=(FAST,)), peers=PeerComparison((PEER,), 0.15),
+    docking = short_docking(tmp_path)
+    res = bench_dmpc(scenarios=(docking,), duration_s=0.3, backends=(REFERENCE, FAST),
+                     scaling=ScalingSpec(ns=(2, 3), steps=2, backends=(FAST,), base=docking),
+                     peers=PeerComparison((PEER,), 0.15),
                      interleaving=Interleaving(slice_steps=2, reference_window_s=0.15), breakdown_window_s=0.1,
                      log=lines.append)
-    s = res["scenarios"]["docking"]
+    s = res["scenarios"][docking]
     ref, fast = s["backends"][REFERENCE], s["backends"][FAST]
     # ipopt is timed over its window, interleaved; its whole closed loop ran in another process, to the same bits
     assert ref["steps"] == 3 and fast["steps"] == 6 and s["reference_window_s"] == 0.15
@@ -47,8 +64,8 @@ def test_bench_reports_speedup_agreement_peers_scaling_and_the_floor(built_fmus)
     assert fast["max_traj_diff_m"] < 1e-4 and fast["cost_rel_diff"] < 1e-4  # against the whole reference loop
     assert fast["backend_ipopt_fallbacks"] == 0 and fast["error"] is None
     for key in ("speedup", "step_ms_p50", "max_traj_diff_m", "cost_rel_diff"):
-        assert key in res and key in res["summary"]["docking"]
-    summary = res["summary"]["docking"]
+        assert key in res and key in res["summary"][docking]
+    summary = res["summary"][docking]
     assert summary["speedup_by_backend"][FAST] == fast["speedup"]
     assert summary["speedup_verdict"].startswith("no verdict")  # 2 slices: fewer than a verdict needs
     line = res["scaling"][FAST]["line"]
@@ -75,7 +92,7 @@ def test_bench_reports_speedup_agreement_peers_scaling_and_the_floor(built_fmus)
     # the floor: a Riccati sweep's flops at the measured rates, against the fast backend's round
     floor = res["floor"]
     assert floor["sweep_flops"] > 0 and floor["floor_us"] == floor["sweep_flops"] / (floor["peak_gflops"] * 1e3)
-    assert floor["fast_round_us"]["docking"] == fast["step_ms_p50"] / fast["solves_per_step"] * 1e3
+    assert floor["fast_round_us"][docking] == fast["step_ms_p50"] / fast["solves_per_step"] * 1e3
     json.loads(json.dumps(res, default=_json_default))  # what --json writes
 
 

@@ -420,8 +420,8 @@ def scaling_config(n: int, topology: str, cameras: bool, base: str = "docking"):
 
 
 def bench_scaling(ns=(2, 4, 8, 16), topologies=("line", "ring"), steps: int = 6, cameras: bool = True,
-                  backend: str = FAST, log: Callable[[str], None] | None = None) -> dict:
-    """Per-step time of the fast backend against the number of vehicles."""
+                  backend: str = FAST, log: Callable[[str], None] | None = None, base: str = "docking") -> dict:
+    """Per-step time of the fast backend against the number of vehicles (the controller and plant of ``base``)."""
     from cosim.config.scenario import validate_scenario
     from cosim.plant.shipped import locate_fmus
 
@@ -430,7 +430,7 @@ def bench_scaling(ns=(2, 4, 8, 16), topologies=("line", "ring"), steps: int = 6,
     for topo in topologies:
         rows = []
         for n in ns:
-            data = scaling_config(n, topo, cameras and topo == "line")
+            data = scaling_config(n, topo, cameras and topo == "line", base)
             data["controller"] = dict(data["controller"], backend=backend)
             data["duration_s"] = steps * float(data["controller"]["dt"])
             cfg = validate_scenario(data, f"<scaling {topo} n={n}>")
@@ -493,11 +493,13 @@ class PeerComparison:
 
 @dataclass(frozen=True)
 class ScalingSpec:
-    """The DMPC benchmark's scaling table: numbers of vehicles, control steps per loop, backends."""
+    """The DMPC benchmark's scaling table: numbers of vehicles, control steps per loop, backends, and the
+    scenario (name or path) whose controller and plant the vehicles take."""
 
     ns: tuple[int, ...] = (2, 4, 8, 16)
     steps: int = 6
     backends: tuple[str, ...] = SCALING_BACKENDS
+    base: str = "docking"
 
 
 def bench_dmpc(scenarios=("paper_table1", "docking"), duration_s: float = 20.0, backends=(REFERENCE, EXACT, RTI, FAST),
@@ -528,7 +530,8 @@ def bench_dmpc(scenarios=("paper_table1", "docking"), duration_s: float = 20.0, 
                        for name in scenarios} if breakdown_window_s else {})
         if scaling is not None:
             # (the line graph only, the issue's case; the ring is in ``cosim bench scaling``)
-            result["scaling"] = {b: bench_scaling(scaling.ns, ("line",), steps=scaling.steps, backend=b, log=log)
+            result["scaling"] = {b: bench_scaling(scaling.ns, ("line",), steps=scaling.steps, backend=b, log=log,
+                                               base=scaling.base)
                                  for b in scaling.backends}
         for name, raw in raws.items():
             reference = references.get(name)
