@@ -77,6 +77,27 @@ def test_bench_udp_multicast_with_emulator_child(tmp_path):
     assert any(m.is_rx and m.arbitration_id & 0x7F == 20 for m in can.ASCReader(str(out / "can.asc")))
 
 
+def test_a_compilation_longer_than_the_esc_timeout_is_not_a_silent_esc(tmp_path, built_fmus, monkeypatch):
+    """The solvers compile before the emulator starts: gcc on a cold cache (here a stand-in, 2.5 s against an
+    ESC timeout of 1 s) is never counted as ESC nodes that went silent."""
+    from cosim.negotiation.controller import Controller
+
+    compile_for_real, compiled = Controller.ready, []
+
+    def slow_compilation(self):  # (ready() is idempotent: only its first call compiles)
+        if not compiled:
+            time.sleep(2.5)
+            compiled.append(True)
+        compile_for_real(self)
+
+    monkeypatch.setattr(Controller, "ready", slow_compilation)
+    hil, cfg = load_hil_config(bench_config(tmp_path, esc_timeout_s=1.0, state_timeout_s=5.0), duration_s=1.0)
+    paths = {model: versions[cfg.plant.fmi_version] for model, versions in built_fmus.items()}
+    metrics = run_hil(hil, cfg, tmp_path / "out", paths)
+    assert metrics["stop_reason"].startswith("completed") and not metrics["watchdog_fired"], metrics["stop_reason"]
+    assert metrics["steps"] == 20 and metrics["emulator_exit_code"] == 0
+
+
 def test_killed_emulator_fires_the_watchdog(tmp_path):
     out = tmp_path / "kill"
     config = bench_config(tmp_path)

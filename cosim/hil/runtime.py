@@ -322,6 +322,9 @@ class HilRun:
         pacer = WallClockPacer(self.cfg.controller.dt, lambda: self.shutdown.requested,
                                on_start=lambda: setattr(self.frames, "epoch_s", time.time()))
         loop = scenario_loop(self.spec, self.plant, pacer=pacer, watchdog=self._watchdog(pacer), observers=self.observers)
+        # The solvers compile first (gcc: up to minutes on a cold cache), before any peer is started or awaited:
+        # no start-up timeout, bus check or silence rule may count the compilation as a silent node.
+        loop.controller.ready()
         if hil.emulator.spawn:
             self._spawn()
         if isinstance(self.plant, ArduSubPlant):
@@ -343,9 +346,8 @@ class HilRun:
 
         The first solve of a run is the slowest (no warm start); a real vehicle
         would do it before arming. The controller then starts warm-started from it.
-        Over a modem network only the compilation is done ahead (see below).
+        Over a modem network it is skipped (see below); the compilation was done before the start (:meth:`_start`).
         """
-        loop.controller.ready()
         if loop.controller.transport.keeps_time:
             # A modem network's clock starts at the first step: a warm-up exchange would be
             # messages sent before t = 0, which the network (rightly) refuses to take back.
