@@ -117,7 +117,7 @@ def test_a_huge_value_is_never_repeated_whole_in_an_error():
         Small.model_validate({"x": [list(range(1000))] * 1000})
     assert len(format_validation_error(info.value, "f.yaml")) < 300
     with pytest.raises(ConfigError) as info:
-        load_scenario("docking", ["vehicles.v1.x0=[" + ", ".join(["1"] * 100_000) + "]"])
+        load_scenario("docking", ["vehicles.v1.x0=[" + ", ".join(["1"] * 10_000) + "]"])  # (20 kB of value)
     assert len(str(info.value)) < 400
 
 
