@@ -129,7 +129,7 @@ class DmpcAgent:
         self.edges = tuple(e for e in problem.edges if name in e)
         # Updates (27), (28) and the next cost terms, compiled; it holds the duals (zero to start).
         self._duals = DualRound(name, N, (self.mpc.kappa, self.mpc.gamma), self.neighbours, self.cameras, self.edges,
-                                scaled_steps=scaled_dual_steps)
+                                scaled_steps=scaled_dual_steps, cone_margins=self.mpc.tightens_cones)
         #: Per neighbour: its name and the dual round's input views for its data (eta, theta, heard).
         self._neighbour_inputs = tuple((j, self._duals.neighbour_eta[j], self._duals.neighbour_theta[j],
                                         self._duals.heard[j]) for j in self.neighbours)
@@ -357,6 +357,9 @@ class DmpcAgent:
         d = self._duals
         d.own_states[...] = self._X
         d.own_theta[...] = self._Theta
+        for j, margin in d.cone_margin.items():  # (empty unless the cones are tightened)
+            msg = inbox.get(j)
+            margin[0] = self.mpc.cone_margin_rad(0 if msg is None else step - msg.step)
         return stale
 
     def control(self) -> np.ndarray:

@@ -75,6 +75,10 @@ class DualRound:
         The agent's edges, (predecessor, successor).
     codegen : Codegen
         Where the generated C is cached.
+    scaled_steps : bool
+        Also compile the steps with a scale per neighbour (``scales`` of :meth:`__call__`).
+    cone_margins : bool
+        Tighten the inter-vehicle cones by a margin per neighbour (input views ``cone_margin``).
 
     Attributes
     ----------
@@ -89,13 +93,16 @@ class DualRound:
     step_scale : dict of ndarray (1,)
         Input views: the multiplier of kappa and gamma for the neighbour's terms
         (set by :meth:`__call__`).
+    cone_margin : dict of ndarray (1,)
+        Input views (with ``cone_margins``; else empty): the tightening [rad]
+        of the cones priced with the neighbour's data.
     lam, mu : dict of ndarray
         The duals per camera (N, 2) and per edge (N, 3); updated in place.
     """
 
     def __init__(self, name: str, N: int, step_sizes: tuple[float, float], neighbours: tuple[str, ...],
                  cameras: tuple[Camera, ...], edges: tuple[tuple[str, str], ...], codegen: Codegen = Codegen(),
-                 scaled_steps: bool = False) -> None:
+                 scaled_steps: bool = False, cone_margins: bool = False) -> None:
         ins = _Layout()
         # (the whole state trajectory, not its pose columns: the agent's copy is then contiguous)
         own = (ins.symbol("own_states", N, NX, "x")[:, :3], ins.symbol("own_theta", N, 3, "theta"))
@@ -108,10 +115,12 @@ class DualRound:
         update = ins.symbol("update", 1, 1, "update")
         # (the step scales come last: Algorithm 1's function reads the inputs before them at the same offsets)
         steps = {j: ins.symbol(("step", j), 1, 1, f"step_{j}") for j in neighbours}
-        spec = (name, N, *step_sizes, cameras, edges)
+        # (cone margins after them, only when asked: without them the functions are those of before, to the bit)
+        margins = {j: ins.symbol(("margin", j), 1, 1, f"margin_{j}") for j in neighbours} if cone_margins else None
+        spec = (name, N, *step_sizes, cameras, edges, margins)
         # Algorithm 1's steps: every heard neighbour, unscaled.
         outs, exact = self._outputs(spec, ins, own, data, duals, {j: data[j][2] * update for j in neighbours}, None)
-        tag = f"dual_round_{N}_{len(neighbours)}_{len(cameras)}_{len(edges)}"
+        tag = f"dual_round_{N}_{len(neighbours)}_{len(cameras)}_{len(edges)}{'_margin' if cone_margins else ''}"
         self._fn = CFunction(compile_function(exact, tag, codegen), "dual_round", ins.size, outs.size)
         inp, out = self._fn.inp, self._fn.out
         #: The same algebra with a step scale per neighbour (delay-tolerant negotiation), on the same buffers.
@@ -128,6 +137,7 @@ class DualRound:
         self.neighbour_theta = {j: ins.view(inp, ("theta", j)) for j in neighbours}
         self.heard = {j: ins.view(inp, ("heard", j)).reshape(1) for j in neighbours}
         self.step_scale = {j: ins.view(inp, ("step", j)).reshape(1) for j in neighbours}
+        self.cone_margin = {j: ins.view(inp, ("margin", j)).reshape(1) for j in neighbours} if cone_margins else {}
         self.lam = {c.name: ins.view(inp, ("lam", c.name)) for c in cameras}
         self.mu = {e: ins.view(inp, ("mu", e)) for e in edges}
         self._update = ins.view(inp, "update").reshape(1)
@@ -147,7 +157,7 @@ class DualRound:
         ``stepping[j]`` (nonzero: step with neighbour j's data) gates the steps;
         ``scales[j]`` multiplies them (``None``: unscaled, Algorithm 1 as written).
         """
-        name, N, kappa, gamma, cameras, edges = spec
+        name, N, kappa, gamma, cameras, edges, margins = spec
         (own_eta, own_theta), (lam, mu) = own, duals
         inputs = ca.vertcat(*ins.parts)
         outs = _Layout()
@@ -158,11 +168,12 @@ class DualRound:
             eta_j, _, heard = data[j]
             observer, target = (own_eta, eta_j) if observing else (eta_j, own_eta)
             step_size = kappa if scales is None else kappa * scales[j]
+            margin = None if margins is None else margins[j]
             stepped = update_los_dual(lam[cam.name], step_size, observer[:, 2], observer[:, :2], target[:, :2],
-                                      cam.phi_rad, cam.alpha_rad, xp=ca)
+                                      cam.phi_rad, cam.alpha_rad, xp=ca, margin=margin)
             new = ca.if_else(stepping[j], stepped, lam[cam.name])
             outs.add(("lam", cam.name), new)
-            cost = los_linear_cost(new, observer[:, 2], cam.phi_rad, cam.alpha_rad, xp=ca)
+            cost = los_linear_cost(new, observer[:, 2], cam.phi_rad, cam.alpha_rad, xp=ca, margin=margin)
             # I observe: -lambda^T A, with or without news of the target. I am the
             # target: +lambda^T A along the observer's trajectory, if I have heard it.
             c_pos += -cost if observing else ca.if_else(heard, cost, ca.SX.zeros(N, 2))

@@ -27,6 +27,7 @@ def update_los_dual(
     phi: float,
     alpha: float,
     xp=np,
+    margin=None,
 ):
     """Projected subgradient step (27) for the LOS dual of one camera.
 
@@ -49,13 +50,16 @@ def update_los_dual(
         Camera mount angle and half-angle [rad].
     xp : module
         ``numpy`` or ``casadi``.
+    margin : float or expression, optional
+        Tightening of the cone [rad]: the step prices the cone of half-angle
+        ``alpha - margin`` (:func:`controllers.los.cone_normal_components`).
 
     Returns
     -------
     array, shape (K, 2)
         The new multipliers.
     """
-    (pn, pe), (mn, me) = cone_normal_components(observer_headings, phi, alpha, xp)
+    (pn, pe), (mn, me) = cone_normal_components(observer_headings, phi, alpha, xp, margin)
     e_n = target_positions[:, 0] - observer_positions[:, 0]
     e_e = target_positions[:, 1] - observer_positions[:, 1]
     violation = _columns([pn * e_n + pe * e_e, mn * e_n + me * e_e], xp)
@@ -68,12 +72,13 @@ def update_consensus_dual(mu, gamma: float, theta_from, theta_to):
     return mu + gamma * (theta_from - theta_to)
 
 
-def los_linear_cost(lam, observer_headings, phi: float, alpha: float, xp=np):
+def los_linear_cost(lam, observer_headings, phi: float, alpha: float, xp=np, margin=None):
     """Per-knot coefficient ``lambda^T A`` (shape (K, 2)) of the LOS dual term in (24).
 
     The target vehicle adds ``+lambda^T A p`` to its cost, the observer ``-lambda^T A p``.
+    With ``margin`` [rad], ``A`` is that of the tightened cone (as in :func:`update_los_dual`).
     """
-    (pn, pe), (mn, me) = cone_normal_components(observer_headings, phi, alpha, xp)
+    (pn, pe), (mn, me) = cone_normal_components(observer_headings, phi, alpha, xp, margin)
     return _columns([lam[:, 0] * pn + lam[:, 1] * mn, lam[:, 0] * pe + lam[:, 1] * me], xp)
 
 

@@ -33,16 +33,26 @@ def cone_normals(heading, phi, alpha):
     return np.stack(n_plus, axis=-1), np.stack(n_minus, axis=-1)
 
 
-def cone_normal_components(heading, phi, alpha, xp=np):
+def cone_normal_components(heading, phi, alpha, xp=np, margin=None):
     """``((n+_N, n+_E), (n-_N, n-_E))`` of (13), unstacked, for numpy arrays or CasADi expressions alike.
 
     The normals are at ``heading + phi +- alpha``; by the angle-sum identities
     only ``sin`` and ``cos`` of the heading are evaluated (two trigonometric
     calls per knot instead of four).
+
+    ``margin`` [rad] (a number or an expression of ``xp``) tightens the cone:
+    the normals are those of the half-angle ``alpha - margin``, so ``n . e <= 0``
+    keeps the target ``margin`` inside the cone (robust-MPC constraint
+    tightening). ``None`` (the default) is the cone as declared, with its sines
+    and cosines computed once as numbers.
     """
     c, s = xp.cos(heading), xp.sin(heading)
-    cp, sp = np.cos(phi + alpha), np.sin(phi + alpha)
-    cm, sm = np.cos(phi - alpha), np.sin(phi - alpha)
+    if margin is None:
+        cp, sp = np.cos(phi + alpha), np.sin(phi + alpha)
+        cm, sm = np.cos(phi - alpha), np.sin(phi - alpha)
+    else:
+        cp, sp = xp.cos(phi + alpha - margin), xp.sin(phi + alpha - margin)
+        cm, sm = xp.cos(phi - alpha + margin), xp.sin(phi - alpha + margin)
     return (-(s * cp + c * sp), c * cp - s * sp), (s * cm + c * sm, -(c * cm - s * sm))
 
 

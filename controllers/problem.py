@@ -11,6 +11,7 @@ package reads YAML.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -90,6 +91,13 @@ class MpcSettings:
     dual_warm_start : {"keep", "shift"}
         Algorithm 1 line 6 keeps lambda^L as the next lambda^0 ("keep", the
         paper); "shift" also moves it one knot forward like the primal warm start.
+    cone_margin_deg, cone_margin_deg_per_s, cone_margin_max_deg : float
+        Constraint tightening of the inter-vehicle camera cones, as robust MPC
+        does: the LOS duals (27) price the cone of half-angle ``alpha - delta``
+        with ``delta = min(cone_margin_deg + cone_margin_deg_per_s * age,
+        cone_margin_max_deg)`` and ``age`` [s] that of the neighbour's plan
+        (control steps since it was made, times ``dt``). All zero by default:
+        the cones as declared, Algorithm 1 to the bit.
     """
 
     dt: float = 0.05
@@ -101,6 +109,19 @@ class MpcSettings:
     W: tuple[float, float, float] = (10.0, 10.0, 10.0)
     R: tuple[float, float, float] = (10.0, 10.0, 10.0)
     dual_warm_start: str = "keep"
+    cone_margin_deg: float = 0.0
+    cone_margin_deg_per_s: float = 0.0
+    cone_margin_max_deg: float = 10.0
+
+    @property
+    def tightens_cones(self) -> bool:
+        """Whether the camera cones are tightened by a margin (:meth:`cone_margin_rad`)."""
+        return (self.cone_margin_deg > 0.0 or self.cone_margin_deg_per_s > 0.0) and self.cone_margin_max_deg > 0.0
+
+    def cone_margin_rad(self, age_steps: int) -> float:
+        """The cone tightening [rad] for neighbour data made ``age_steps`` control steps ago."""
+        age_s = max(age_steps, 0) * self.dt
+        return math.radians(min(self.cone_margin_deg + self.cone_margin_deg_per_s * age_s, self.cone_margin_max_deg))
 
 
 @dataclass(frozen=True)

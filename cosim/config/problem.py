@@ -32,5 +32,7 @@ def build_problem(cfg: ScenarioConfig) -> DockingProblem:
         for cam in v.cameras
     )
     objects = tuple(FixedObject(o.name, tuple(o.position), dict(o.keep_within)) for o in cfg.objects)
-    mpc = MpcSettings(dt=c.dt, N=c.N, L=c.L, kappa=c.kappa, gamma=c.gamma, P=c.P, W=c.W, R=c.R, dual_warm_start=c.dual_warm_start)
+    mpc = MpcSettings(dt=c.dt, N=c.N, L=c.L, kappa=c.kappa, gamma=c.gamma, P=c.P, W=c.W, R=c.R, dual_warm_start=c.dual_warm_start,
+                      cone_margin_deg=c.cone_margin_deg, cone_margin_deg_per_s=c.cone_margin_deg_per_s,
+                      cone_margin_max_deg=c.cone_margin_max_deg)
     return DockingProblem(vehicles=vehicles, edges=tuple(tuple(e) for e in cfg.graph.edges), cameras=cameras, objects=objects, mpc=mpc)

@@ -114,6 +114,14 @@ class ControllerConfig(StrictModel):
     R: PositiveVec3 = (10.0, 10.0, 10.0)
     tau_max: PositiveVec3 = (5.0, 5.0, 1.5)
     dual_warm_start: Literal["keep", "shift"] = "keep"
+    cone_margin_deg: Float = Field(
+        0.0, ge=0, description="Constraint tightening of the inter-vehicle camera cones: the LOS duals price the "
+        "cone of half-angle alpha - delta, delta = min(cone_margin_deg + cone_margin_deg_per_s * age of the "
+        "neighbour's plan [s], cone_margin_max_deg) [deg]. 0 with a zero rate: the cones as declared.")
+    cone_margin_deg_per_s: Float = Field(
+        0.0, ge=0, description="How fast the cone margin grows with the age of the neighbour's plan [deg/s].")
+    cone_margin_max_deg: Float = Field(10.0, ge=0, description="The largest cone margin [deg] (below every "
+                                       "inter-vehicle camera's half-angle).")
 
     @field_validator("backend")
     @classmethod
@@ -346,6 +354,10 @@ class ScenarioConfig(StrictModel):
                     )
                 if c.target == v.name:
                     raise ValueError(f"vehicles.{v.name}.cameras.{c.name}.target: a camera cannot look at its own vehicle")
+                if c.target in vehicles and self._tightens_cones() and self.controller.cone_margin_max_deg >= c.alpha_deg:
+                    raise ValueError(
+                        f"controller.cone_margin_max_deg: {self.controller.cone_margin_max_deg:g} deg would close the "
+                        f"cone of vehicles.{v.name}.cameras.{c.name} (alpha_deg = {c.alpha_deg:g}); keep it below")
                 if c.target in vehicles and not _adjacent(self.graph.edges, v.name, c.target):
                     raise ValueError(
                         f"vehicles.{v.name}.cameras.{c.name}.target: {c.target!r} is not a neighbour of "
@@ -371,6 +383,10 @@ class ScenarioConfig(StrictModel):
             raise ValueError(f"duration_s: {self.duration_s:g} s is shorter than one control period "
                              f"(controller.dt = {self.controller.dt:g} s): the run would have no step")
         return self
+
+    def _tightens_cones(self) -> bool:
+        c = self.controller
+        return (c.cone_margin_deg > 0 or c.cone_margin_deg_per_s > 0) and c.cone_margin_max_deg > 0
 
     def _horizon_reach_m(self) -> float:
         """How far a vehicle at rest can move within one horizon at full surge/sway thrust, drag ignored (an upper bound)."""

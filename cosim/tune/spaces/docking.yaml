@@ -16,6 +16,9 @@ params:
   negotiation.own_plan: {type: choice, values: [transmitted, current], when: {negotiation.protocol: [delay_tolerant]}}
   controller.kappa: {type: float, low: 5.0, high: 120.0, log: true}
   controller.gamma: {type: float, low: 0.3, high: 10.0, log: true}
+  # Constraint tightening of the camera cones by the age of the neighbour's plan (deg per s of age, capped
+  # at controller.cone_margin_max_deg): a modem's latency and loss set the age, so one rate fits many modems.
+  controller.cone_margin_deg_per_s: {type: float, low: 0.0, high: 5.0}
   network.encoding.knots: {type: int, low: 3, high: 12}
   network.encoding.position.bits: {type: int, low: 8, high: 14}
   network.encoding.heading.bits: {type: int, low: 8, high: 14}
