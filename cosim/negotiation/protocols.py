@@ -225,13 +225,30 @@ class DelayTolerant(_Rounds):
                 self._last_step_round[(agent.name, j)] = now
 
     def _step_scale(self, receiver: str, sender: str, now: int) -> float:
-        """kappa and gamma multiplier for a step with ``sender``'s fresh data."""
+        """kappa and gamma multiplier for a step with ``sender``'s fresh data.
+
+        ``elapsed``: the rounds since the sender's data last stepped the duals,
+        capped at ``max_dual_step_scale`` -- and with event-triggered sending at
+        no less than ``keepalive_rounds``: a sender whose plan holds still is
+        silent that long by choice, and its silence is stepped in full. (Capping
+        it below gave the two copies of a dual different gains when one vehicle
+        sent on every slot and the other only on its keep-alive: their prices
+        drifted apart and the vehicles stalled about 0.9 m apart over the
+        EvoLogics modem; docs/links.md.)
+        """
         cfg = self.config
         if cfg.dual_step_scale == "fixed":
             return cfg.dual_step_gain
         last = self._last_step_round.get((receiver, sender))
         elapsed = 1 if last is None else now - last  # (the first step with its data: unscaled)
-        return cfg.dual_step_gain * min(elapsed, cfg.max_dual_step_scale)
+        return cfg.dual_step_gain * min(elapsed, self._elapsed_cap)
+
+    @property
+    def _elapsed_cap(self) -> float:
+        cfg = self.config
+        if cfg.send_threshold_m is None or cfg.keepalive_rounds is None:
+            return cfg.max_dual_step_scale
+        return max(cfg.max_dual_step_scale, cfg.keepalive_rounds)
 
 
 def make_protocol(config: NegotiationConfig, agents: Mapping[str, DmpcAgent], transport: Transport, period_ns: int,
