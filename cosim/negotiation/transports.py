@@ -164,6 +164,7 @@ class NetworkTransport:
         self.rejected_events: list[dict] = []
         self.latencies_ns: list[int] = []
         self.unencodable = 0  # plans outside the quantised encoding's ranges, not sent
+        self._routes: dict[str, tuple[tuple[int, ...], int | None]] = {}
 
     def update_positions(self, states: dict[str, np.ndarray]) -> None:
         """Vehicle positions for ranges (held over the control period)."""
@@ -173,11 +174,7 @@ class NetworkTransport:
         """Encode and offer ``message``; a plan outside the quantised encoding's ranges is not sent (counted, logged)."""
         src = message.sender
         wire = WireMessage(self.node_ids[src], message.step, message.round, message.eta, message.theta)
-        receivers = [self.node_ids[j] for j in self.neighbours[src]]
-        capacity = min(
-            (c for c in (self.network.link(self.node_ids[src], r).fragment_capacity_bytes for r in receivers) if c is not None),
-            default=None,
-        )
+        receivers, capacity = self._route(src)
         try:
             encoded = self.encoders[src].encode(wire, t_ns, max_frame_bytes=capacity)
         except EncodingRangeError:
@@ -186,8 +183,21 @@ class NetworkTransport:
                                          "cause": "out_of_range"})
             return False
         self.payload_bits_sent[src] += encoded.payload_bits * len(receivers)
-        self.network.offer(t_ns, self.node_ids[src], tuple(receivers), list(encoded.frames), encoded.message_id)
+        self.network.offer(t_ns, self.node_ids[src], receivers, list(encoded.frames), encoded.message_id)
         return True
+
+    def _route(self, src: str) -> tuple[tuple[int, ...], int | None]:
+        """``src``'s receivers (node ids) and the largest frame every one of its links carries (None: no limit).
+
+        Worked out at its first send and kept: the network's links do not change.
+        """
+        route = self._routes.get(src)
+        if route is None:
+            receivers = tuple(self.node_ids[j] for j in self.neighbours[src])
+            capacities = (self.network.link(self.node_ids[src], r).fragment_capacity_bytes for r in receivers)
+            route = (receivers, min((c for c in capacities if c is not None), default=None))
+            self._routes[src] = route
+        return route
 
     def deliveries_until(self, t_ns: int) -> list[tuple[str, NegotiationMessage]]:
         out = []

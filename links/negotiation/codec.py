@@ -67,8 +67,9 @@ import hmac
 import struct
 from collections.abc import Mapping
 from dataclasses import dataclass
+from functools import cached_property
 from types import MappingProxyType
-from typing import Literal, Optional, Union
+from typing import Literal, NamedTuple, Optional, Union
 
 import numpy as np
 
@@ -198,8 +199,26 @@ class Encoding:
         if self.name == "knots":
             return min(self.knots, horizon_knots) * 24
         if self.name == "quantised":
-            return self.layout.payload_bytes(len(knot_indices(horizon_knots, self.knots)))
+            return self.layout.payload_bytes(len(self.sent_knots(horizon_knots)))
         return horizon_knots * 6 * np.dtype(_WHOLE_TRAJECTORY_DTYPES[self.name]).itemsize
+
+    @cached_property
+    def _knot_tables(self) -> dict:
+        """Per horizon K: the sent knots and their :class:`_Interpolation` (built once each)."""
+        return {}
+
+    def sent_knots(self, horizon_knots: int) -> np.ndarray:
+        """:func:`knot_indices` of this encoding's M for a horizon of ``horizon_knots`` (read-only)."""
+        return self._tables(horizon_knots)[0]
+
+    def _tables(self, horizon_knots: int) -> tuple[np.ndarray, _Interpolation]:
+        tables = self._knot_tables.get(horizon_knots)
+        if tables is None:
+            indices = knot_indices(horizon_knots, self.knots)
+            indices.setflags(write=False)
+            tables = (indices, _Interpolation.between(indices, horizon_knots))
+            self._knot_tables[horizon_knots] = tables
+        return tables
 
 
 def _knot_count(value: object) -> Optional[int]:
@@ -254,7 +273,7 @@ class WireMessage:
         for name, array in (("eta", eta), ("theta", theta)):
             if array.ndim != 2 or array.shape[1] != 3 or not 1 <= array.shape[0] <= 65535:
                 raise LinkError(f"negotiation message {name}: expected shape (K, 3), 1 <= K <= 65535, got {array.shape}")
-            if not np.issubdtype(array.dtype, np.floating) and not np.issubdtype(array.dtype, np.integer):
+            if array.dtype.kind not in "fium":  # (np.floating or np.integer, timedelta64 included, as np.issubdtype)
                 raise LinkError(f"negotiation message {name}: expected numbers, got dtype {array.dtype}")
         if eta.shape != theta.shape:
             raise LinkError(f"negotiation message: eta {eta.shape} and theta {theta.shape} differ in shape")
@@ -287,13 +306,13 @@ def encode_payload(message: WireMessage, encoding: Union[str, Encoding] = "paper
     """The application payload of ``message`` (what :func:`payload_bits` counts)."""
     chosen = Encoding.parse(encoding)
     if chosen.name == "quantised":
-        indices = knot_indices(message.horizon_knots, chosen.knots)
+        indices = chosen.sent_knots(message.horizon_knots)
         return chosen.layout.encode(message.eta[indices], message.theta[indices])
     if chosen.name in _WHOLE_TRAJECTORY_DTYPES:
         parts = (message.eta, message.theta)
         dtype = _WHOLE_TRAJECTORY_DTYPES[chosen.name]
     else:
-        indices = knot_indices(message.horizon_knots, chosen.knots)
+        indices = chosen.sent_knots(message.horizon_knots)
         parts = (message.eta[indices], message.theta[indices])
         dtype = "<f4"
     with np.errstate(over="ignore"):
@@ -321,12 +340,12 @@ def decode_payload(payload: bytes, encoding: Encoding, horizon_knots: int) -> tu
         out_dtype = np.float64 if encoding.name == "float64" else np.float32
         values = np.frombuffer(payload, dtype=dtype).reshape(2, horizon_knots, 3).astype(out_dtype)
         return _plan(values[0].copy(), values[1].copy(), encoding)
-    indices = knot_indices(horizon_knots, encoding.knots)
+    indices, interpolation = encoding._tables(horizon_knots)
     if encoding.name == "quantised":
-        sent = np.stack(encoding.layout.decode(payload, len(indices)))
-        return _plan(*_interpolated(sent, indices, horizon_knots, np.float64), encoding)
+        sent = encoding.layout.decode_knots(payload, len(indices))
+        return _plan(*interpolation.full(sent, np.float64), encoding)
     sent = np.frombuffer(payload, dtype="<f4").reshape(2, len(indices), 3)
-    return _plan(*_interpolated(sent, indices, horizon_knots, np.float32), encoding)
+    return _plan(*interpolation.full(sent, np.float32), encoding)
 
 
 MAX_PLAN_MAGNITUDE = 1.0e7
@@ -341,6 +360,47 @@ def _plan(eta: np.ndarray, theta: np.ndarray, encoding: Encoding) -> tuple[np.nd
         raise LinkError(f"{encoding} payload is not a plan: {int(bad.sum())} value(s) NaN, infinite or beyond "
                         f"+-{MAX_PLAN_MAGNITUDE:g}")
     return eta, theta
+
+
+class _Interpolation(NamedTuple):
+    """Linear interpolation from the sent knots to all K, as :func:`numpy.interp` computes it, every column at once.
+
+    For a knot ``x`` between sent knots ``xp[j] < x < xp[j + 1]``, ``numpy.interp`` gives
+    ``(fp[j+1] - fp[j]) / (xp[j+1] - xp[j]) * (x - xp[j]) + fp[j]`` in float64 (and ``fp[j]`` at a
+    sent knot); :meth:`full` does the same operations in the same order on whole arrays, so it is
+    :func:`_interpolated` to the bit for finite values (a test checks it). A non-finite value
+    goes through :func:`_interpolated` (numpy's own NaN fallbacks).
+    """
+
+    indices: np.ndarray  # the sent knots
+    horizon_knots: int
+    gaps: np.ndarray  # knots not sent
+    below: np.ndarray  # per gap: j, the place of the sent knot before it
+    offset: np.ndarray  # x - xp[j] (float64)
+    span: np.ndarray  # xp[j+1] - xp[j] (float64)
+
+    @classmethod
+    def between(cls, indices: np.ndarray, horizon_knots: int) -> "_Interpolation":
+        gaps = np.setdiff1d(np.arange(horizon_knots), indices)
+        below = np.searchsorted(indices, gaps, side="right") - 1
+        points = indices.astype(np.float64)
+        offset = gaps.astype(np.float64) - points[below] if gaps.size else np.zeros(0)
+        span = points[below + 1] - points[below] if gaps.size else np.zeros(0)
+        return cls(indices, horizon_knots, gaps, below, offset, span)
+
+    def full(self, sent: np.ndarray, dtype) -> tuple[np.ndarray, np.ndarray]:
+        """eta and theta at all K knots from their values ``sent`` (2, M, 3) at the sent knots."""
+        if len(self.indices) == self.horizon_knots:
+            return sent[0].astype(dtype), sent[1].astype(dtype)
+        values = sent.astype(np.float64)
+        if not np.isfinite(values).all():
+            return _interpolated(sent, self.indices, self.horizon_knots, dtype)
+        before, after = values[:, self.below, :], values[:, self.below + 1, :]
+        slope = (after - before) / self.span[None, :, None]
+        full = np.empty((2, self.horizon_knots, 3), dtype=dtype)
+        full[:, self.gaps, :] = slope * self.offset[None, :, None] + before
+        full[:, self.indices, :] = sent  # sent knots exactly
+        return full[0], full[1]
 
 
 def _interpolated(sent: np.ndarray, indices: np.ndarray, horizon_knots: int, dtype) -> tuple[np.ndarray, np.ndarray]:
@@ -468,6 +528,12 @@ class NegotiationEncoder:
         self._mav.signing.link_id = int(link_id)
         self._mav.signing.timestamp = 0
         self._next_message_id = 0
+        self._fragment_msgid = self._dialect.MAVLINK_MSG_ID_DMPC_TRAJECTORY_FRAGMENT
+        self._crc_extra = bytes([self._dialect.MAVLink_dmpc_trajectory_fragment_message.crc_extra])
+        fixed = self._dialect.MAVLink_dmpc_trajectory_fragment_message.unpacker.size - MAX_DATA_BYTES
+        if fixed != _FRAGMENT_FIELDS.size:
+            raise LinkError(f"dialect DMPC_TRAJECTORY_FRAGMENT has {fixed} bytes of fixed fields, the encoder packs "
+                            f"{_FRAGMENT_FIELDS.size}: regenerate links/negotiation/_generated")
 
     @property
     def encoding(self) -> Encoding:
@@ -503,21 +569,10 @@ class NegotiationEncoder:
         self._next_message_id = (self._next_message_id + 1) % 65536
         frames = []
         for index, piece in enumerate(pieces):
-            data = list(piece) + [0] * (MAX_DATA_BYTES - len(piece))
-            fragment = self._dialect.MAVLink_dmpc_trajectory_fragment_message(
-                step=message.step,
-                message_seq=message_id,
-                horizon_knots=message.horizon_knots,
-                vehicle_id=self._sender_id,
-                negotiation_round=message.round,
-                fragment_index=index,
-                fragment_count=len(pieces),
-                encoding=ENCODING_IDS[self._encoding.name],
-                encoding_param=self._encoding.knots,
-                data_len=len(piece),
-                data=data,
-            )
-            frames.append(bytes(fragment.pack(self._mav)))
+            fields = _FRAGMENT_FIELDS.pack(message.step, message_id, message.horizon_knots, self._sender_id,
+                                           message.round, index, len(pieces), ENCODING_IDS[self._encoding.name],
+                                           self._encoding.knots, len(piece))
+            frames.append(self._signed_frame(fields + piece))
             self._mav.seq = (self._mav.seq + 1) % 256
         return EncodedMessage(
             message_id=message_id,
@@ -525,6 +580,36 @@ class NegotiationEncoder:
             payload_bits=8 * len(payload),
             encoding=self._encoding,
         )
+
+    def _signed_frame(self, payload: bytes) -> bytes:
+        """The signed MAVLink 2 frame of a ``DMPC_TRAJECTORY_FRAGMENT`` payload (its data field unpadded).
+
+        Byte for byte what pymavlink's ``MAVLink_message.pack`` makes of it (a test
+        checks it), without building a message object: trailing zero bytes cut
+        (MAVLink 2 truncation, at least one byte kept), header, CRC-16/MCRF4XX with
+        the message's CRC extra, then link id, signing timestamp and the first 6
+        bytes of ``sha256(key + frame)``. The signing timestamp then counts up by one.
+        """
+        mav = self._mav
+        signing = mav.signing
+        payload = payload.rstrip(b"\0") or payload[:1]
+        frame = bytearray(_HEADER.pack(MAVLINK2_MAGIC, len(payload), SIGNED_FLAG, 0, mav.seq, mav.srcSystem,
+                                       mav.srcComponent, self._fragment_msgid & 0xFFFF, self._fragment_msgid >> 16))
+        frame += payload
+        crc = self._dialect.x25crc(frame[1:])
+        crc.accumulate(self._crc_extra)
+        frame += _CRC.pack(crc.crc)
+        frame += _SIGNING_STAMP.pack(signing.link_id, signing.timestamp)[:7]
+        frame += hashlib.sha256(signing.secret_key + frame).digest()[:6]
+        signing.timestamp += 1
+        return bytes(frame)
+
+
+#: The fixed fields of ``DMPC_TRAJECTORY_FRAGMENT`` (``dmpc.xml``, wire order), before its 240-byte data field.
+_FRAGMENT_FIELDS = struct.Struct("<IHHBBBBBBB")
+_HEADER = struct.Struct("<BBBBBBBHB")
+_CRC = struct.Struct("<H")
+_SIGNING_STAMP = struct.Struct("<BQ")
 
 
 # --------------------------------------------------------------------------- decoder

@@ -136,11 +136,36 @@ class QuantisedLayout:
         return ANCHOR_BYTES + math.ceil((2 * knots_sent - 1) * self.knot_bits() / 8)
 
     def encode(self, eta: np.ndarray, theta: np.ndarray) -> bytes:
-        """The payload of the sent knots ``eta``, ``theta`` (each (M, 3)); raises on a range violation."""
+        """The payload of the sent knots ``eta``, ``theta`` (each (M, 3)); raises on a range violation.
+
+        The fields go back to back, row by row (N, E, psi), least significant bit first. The
+        values are Python floats (float64, the same operations as
+        :meth:`QuantisedField.to_indices` in numpy, and ``round`` rounds half to even as
+        ``numpy.rint`` does): for a few dozen values that is three times faster than numpy. A
+        value out of range goes through :meth:`_encode_loop`, which names it.
+        """
         anchor = np.asarray(eta[0], dtype=np.float32)
         reference = anchor.astype(np.float64)
-        relative = np.concatenate([np.asarray(eta[1:], dtype=np.float64) - reference,
-                                   np.asarray(theta, dtype=np.float64) - reference])
+        rows = np.asarray(eta[1:], dtype=np.float64).tolist() + np.asarray(theta, dtype=np.float64).tolist()
+        position, heading = self.position, self.heading
+        p_range, p_quantum, p_bits = position.range, position.quantum, position.bits
+        h_range, h_quantum = heading.range, heading.quantum
+        knot_bits = self.knot_bits()
+        north0, east0, psi0 = reference.tolist()
+        packed, offset = 0, 0
+        for north, east, psi in rows:
+            n, e, h = north - north0, east - east0, psi - psi0
+            if not (abs(n) <= p_range and abs(e) <= p_range and abs(h) <= h_range):  # (NaN compares False)
+                relative = np.concatenate([np.asarray(eta[1:], dtype=np.float64) - reference,
+                                           np.asarray(theta, dtype=np.float64) - reference])
+                return self._encode_loop(anchor, relative)
+            packed |= (round((n + p_range) / p_quantum) | round((e + p_range) / p_quantum) << p_bits
+                       | round((h + h_range) / h_quantum) << (2 * p_bits)) << offset
+            offset += knot_bits
+        return anchor.astype("<f4").tobytes() + packed.to_bytes(math.ceil(offset / 8), "little")
+
+    def _encode_loop(self, anchor: np.ndarray, relative: np.ndarray) -> bytes:
+        """:meth:`encode`, field by field (raises :class:`EncodingRangeError` naming the first value out of range)."""
         position = self.position.to_indices(relative[:, :2], "a position relative to the sender's pose [m]")
         heading = self.heading.to_indices(relative[:, 2], "a heading relative to the sender's [rad]")
         packed, offset = 0, 0
@@ -163,21 +188,29 @@ class QuantisedLayout:
             every decoded plan: ``links.negotiation.codec.MAX_PLAN_MAGNITUDE``.)
             The receiver drops such a frame; it never reaches an agent.
         """
+        sent = self.decode_knots(payload, knots_sent)
+        return sent[0], sent[1]
+
+    def decode_knots(self, payload: bytes, knots_sent: int) -> np.ndarray:
+        """:meth:`decode` as one (2, M, 3) float64 array: eta's sent knots, then theta's."""
         if len(payload) != self.payload_bytes(knots_sent):
             raise EncodingRangeError(f"quantised payload: {len(payload)} bytes, the layout needs "
                                      f"{self.payload_bytes(knots_sent)} for {knots_sent} knots")
-        anchor = np.frombuffer(payload[:ANCHOR_BYTES], dtype="<f4").astype(np.float64)
+        anchor = np.frombuffer(payload[:ANCHOR_BYTES], dtype="<f4").astype(np.float64).tolist()
         packed = int.from_bytes(payload[ANCHOR_BYTES:], "little")
         rows = 2 * knots_sent - 1
-        if packed >> (rows * self.knot_bits()):
+        knot_bits = self.knot_bits()
+        if packed >> (rows * knot_bits):
             raise EncodingRangeError("quantised payload: padding bits after the last field are set")
-        values = np.empty((rows, 3))
-        offset = 0
-        for row in range(rows):
-            for column, field in ((0, self.position), (1, self.position), (2, self.heading)):
-                index = (packed >> offset) & (field.levels - 1)
-                values[row, column] = field.from_indices(index)
-                offset += field.bits
-        absolute = values + anchor
-        eta = np.vstack([anchor, absolute[: knots_sent - 1]])
-        return eta, absolute[knots_sent - 1:]
+        # (QuantisedField.from_indices plus the anchor, in Python floats: the same float64 operations)
+        position, heading = self.position, self.heading
+        p_quantum, p_range, p_bits, p_mask = position.quantum, position.range, position.bits, position.levels - 1
+        h_quantum, h_range, h_mask = heading.quantum, heading.range, heading.levels - 1
+        north0, east0, psi0 = anchor
+        knots, knot_mask = [anchor], (1 << knot_bits) - 1
+        for _ in range(rows):
+            knot, packed = packed & knot_mask, packed >> knot_bits
+            knots.append((float(knot & p_mask) * p_quantum - p_range + north0,
+                          float((knot >> p_bits) & p_mask) * p_quantum - p_range + east0,
+                          float(knot >> (2 * p_bits) & h_mask) * h_quantum - h_range + psi0))
+        return np.array(knots).reshape(2, knots_sent, 3)
