@@ -103,6 +103,7 @@ def run_scenario(cfg: ScenarioConfig, out_dir: Path, fmu_paths: dict, progress=N
         if outcome.interrupted and tags is not None and tags.timeout_s is not None and shutdown.first_signal == "SIGALRM":
             status, error = "timeout", timeout_message(tags.timeout_s, error)
         metrics, events = write_run_records(RunRecords(cfg, out_dir, loop, status, error), extra, tags, session_start)
+    loop.controller.release()  # (its agents, pristine again, serve this process's next run of the problem)
     shutdown.data_safe()
     if figures and loop.recorder.rows:
         node_names = {i: n for n, i in cfg.vehicle_ids().items()}

@@ -8,7 +8,9 @@ section 4, or the delay-tolerant protocol). ``centralized``: one
 :class:`~controllers.centralized.CentralizedMpc` (18).
 
 Call sequence: :meth:`Controller.ready` once, then :meth:`Controller.control`
-once per control step, with increasing steps.
+once per control step, with increasing steps, then :meth:`Controller.release` once
+the run's records are written (its agents go back to the process's pool,
+:mod:`cosim.negotiation.agent_pool`, for the next run of the same problem).
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from controllers.agent import AgentCounters, DmpcAgent
 from controllers.centralized import CentralizedMpc
 from controllers.problem import DockingProblem
 from cosim.config.spec import ControllerSpec, NegotiationSpec
+from cosim.negotiation.agent_pool import AGENT_POOL, AgentPool, PooledAgent, StateSnapshot
 from cosim.negotiation.protocols import make_protocol
 from cosim.negotiation.transports import Transport
 
@@ -36,15 +39,24 @@ class Controller:
         The declarative docking problem (:func:`cosim.config.spec.resolve_run`).
     transport : Transport
         What carries negotiation messages (:func:`cosim.negotiation.transports.make_transport`).
+    pool : AgentPool or None
+        Where the agents come from (built ones kept for the next run); None: built here, never reused.
     """
 
     def __init__(self, controller: ControllerSpec, negotiation: NegotiationSpec, problem: DockingProblem,
-                 transport: Transport) -> None:
+                 transport: Transport, pool: AgentPool | None = AGENT_POOL) -> None:
         self.problem = problem
         self.period_ns = controller.period_ns
+        self._pool = pool
+        self._pooled: list[PooledAgent] = []
+        self._stepped = False
         if controller.mode == "distributed":
             scaled = negotiation.scaled_dual_steps
-            self.agents = {n: DmpcAgent(problem, n, controller.backend, scaled) for n in problem.names}
+            if pool is None:
+                self.agents = {n: DmpcAgent(problem, n, controller.backend, scaled) for n in problem.names}
+            else:
+                self._pooled = [pool.take(problem, n, controller.backend, scaled) for n in problem.names]
+                self.agents = {n: entry.agent for n, entry in zip(problem.names, self._pooled)}
             self.central = None
         else:
             self.agents = {}
@@ -73,9 +85,23 @@ class Controller:
             agent.ready()
         if self.central is not None:
             self.central.solver.ready()
+        if not self._stepped:  # (ready and not used yet: the state a reused agent is handed out in)
+            for entry in self._pooled:
+                if entry.snapshot is None:
+                    entry.snapshot = StateSnapshot(entry.agent)
+
+    def release(self) -> None:
+        """The run is over: its agents go back to the pool (:mod:`cosim.negotiation.agent_pool`) for the next run.
+
+        The controller must not be used afterwards (its agents may be handed to another loop).
+        """
+        if self._pool is not None and self._pooled:
+            self._pool.give_back(self._pooled)
+        self._pooled = []
 
     def control(self, step: int, t_ns: int, states: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """The inputs of every vehicle for control step ``step`` at ``t_ns`` from the measured states."""
+        self._stepped = True
         self.transport.update_positions(states)
         if self.central is not None:
             return self.central.control(step, states)
