@@ -24,6 +24,7 @@ from cosim.bench.dmpc import (
 from cosim.bench.master import bench_master_command
 from cosim.bench.network import bench_network_command
 from cosim.bench.protocols import bench_protocols_command
+from cosim.bench.tune import bench_tune_command
 from cosim.console import positive
 
 bench_app = typer.Typer(invoke_without_command=True, help="Benchmarks (ratios measured side by side).")
@@ -59,3 +60,4 @@ bench_app.command("master")(bench_master_command)
 bench_app.command("campaign")(bench_campaign_command)
 bench_app.command("network")(bench_network_command)
 bench_app.command("protocols")(bench_protocols_command)
+bench_app.command("tune")(bench_tune_command)
