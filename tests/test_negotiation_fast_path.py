@@ -179,3 +179,86 @@ def test_air_times_in_integers_are_the_rational_ones():
     for k in range(1, 2000):  # exact half-nanosecond ties go to even, as round(Fraction) does
         assert propagation_ns(k / 2, 1e9) == round(Fraction(k, 2))
     assert serialization_ns(10, math.inf) == 0 and propagation_ns(1e3, math.inf) == 0
+
+
+class PymavlinkDecoder(NegotiationDecoder):
+    """The decoder with every checked frame handed to pymavlink's ``decode`` (the fast path's reference)."""
+
+    def _accept_frame(self, frame, payload_length, signed):
+        import hashlib
+        import hmac
+        import struct
+
+        message_type_id = frame[7] | (frame[8] << 8) | (frame[9] << 16)
+        message_type = self._dialect.mavlink_map.get(message_type_id)
+        if message_type is None:
+            self._reject("unknown_message")
+            return None
+        crc = self._dialect.x25crc(bytearray(frame[1: 10 + payload_length]))
+        crc.accumulate(struct.pack("B", message_type.crc_extra))
+        if crc.crc != int.from_bytes(frame[10 + payload_length: 12 + payload_length], "little"):
+            self._reject("crc")
+            return None
+        if not signed:
+            self._reject("unsigned")
+            return None
+        if not hmac.compare_digest(hashlib.sha256(self._key + frame[:-6]).digest()[:6], frame[-6:]):
+            self._reject("bad_signature")
+            return None
+        stream = (frame[-13], frame[5], frame[6])
+        timestamp = int.from_bytes(frame[-12:-6], "little")
+        last = self._stream_timestamps.get(stream)
+        if last is not None and timestamp <= last:
+            self._reject("replay")
+            return None
+        try:
+            decoded = self._mav.decode(bytearray(frame))
+        except self._dialect.MAVError as error:
+            self._reject("replay" if "signature" in str(error) else "malformed")
+            return None
+        self._stream_timestamps[stream] = timestamp
+        if not getattr(decoded, "_signed", False):
+            self._reject("unsigned")
+            return None
+        if message_type_id != self._fragment_msgid or not isinstance(decoded, self._dialect.MAVLink_dmpc_trajectory_fragment_message):
+            self._reject("unexpected_message")
+            return None
+        return self._reassemble(decoded, frame[5])
+
+
+def test_decoder_without_pymavlink_objects_accepts_and_rejects_as_pymavlink_does():
+    rng = np.random.default_rng(13)
+    encoders = [NegotiationEncoder(s, "secret", encoding="quantised:6", link_id=s % 2) for s in (1, 2)]
+    frames = []
+    t_ns = 0
+    for k in range(120):
+        t_ns += int(rng.integers(0, 3 * 10**9))
+        sender = int(rng.integers(0, 2))
+        eta = np.cumsum(rng.normal(0, 0.05, (30, 3)), axis=0)
+        message = WireMessage(sender + 1, k, 0, eta, eta + 0.01)
+        frames.extend(encoders[sender].encode(message, t_ns, max_frame_bytes=[None, 60][k % 2]).frames)
+    stream = []
+    for frame in frames:  # genuine frames, replays, late frames of a new stream, corrupted and truncated ones
+        roll = rng.random()
+        stream.append(frame)
+        if roll < 0.1:
+            stream.append(frame)
+        elif roll < 0.15:
+            stream.append(frame[:-1] + bytes([frame[-1] ^ 1]))
+        elif roll < 0.2:
+            stream.append(frame[: int(rng.integers(1, len(frame)))])
+        elif roll < 0.25 and len(stream) > 20:
+            stream.append(stream[int(rng.integers(0, len(stream) - 10))])
+    late = NegotiationEncoder(3, "secret", encoding="quantised:6")  # a new stream over a minute behind
+    stream.append(late.encode(WireMessage(3, 0, 0, np.zeros((30, 3)), np.zeros((30, 3))), 0).frames[0])
+    fast, reference = NegotiationDecoder("secret", encoding="quantised:6"), PymavlinkDecoder("secret", encoding="quantised:6")
+    for frame in stream:
+        got, want = fast.decode(frame), reference.decode(frame)
+        assert [(m.sender_id, m.step) for m in got] == [(m.sender_id, m.step) for m in want]
+        for a, b in zip(got, want):
+            assert np.array_equal(a.eta, b.eta) and np.array_equal(a.theta, b.theta)
+    assert dict(fast.rejected) == dict(reference.rejected) and fast.messages_decoded == reference.messages_decoded
+    assert fast.rejected["replay"] > 0 and fast.messages_decoded > 50
+    signing, reference_signing = fast._mav.signing, reference._mav.signing
+    for counter in ("timestamp", "stream_timestamps", "sig_count", "goodsig_count", "badsig_count"):
+        assert getattr(signing, counter) == getattr(reference_signing, counter), counter

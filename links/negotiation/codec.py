@@ -607,6 +607,29 @@ class NegotiationEncoder:
 
 #: The fixed fields of ``DMPC_TRAJECTORY_FRAGMENT`` (``dmpc.xml``, wire order), before its 240-byte data field.
 _FRAGMENT_FIELDS = struct.Struct("<IHHBBBBBBB")
+
+
+class _FragmentFields(NamedTuple):
+    """A received ``DMPC_TRAJECTORY_FRAGMENT``'s fields (what the decoder reads of pymavlink's message)."""
+
+    step: int
+    message_seq: int
+    horizon_knots: int
+    vehicle_id: int
+    negotiation_round: int
+    fragment_index: int
+    fragment_count: int
+    encoding: int
+    encoding_param: int
+    data_len: int
+    data: bytes
+
+
+def _fragment_fields(frame: bytes, payload_length: int) -> _FragmentFields:
+    """The fields of a checked frame's payload, zero-padded to its full size as pymavlink's ``decode`` does."""
+    size = _FRAGMENT_FIELDS.size + MAX_DATA_BYTES
+    payload = frame[HEADER_BYTES:HEADER_BYTES + payload_length][:size].ljust(size, b"\0")
+    return _FragmentFields(*_FRAGMENT_FIELDS.unpack_from(payload), payload[_FRAGMENT_FIELDS.size:])
 _HEADER = struct.Struct("<BBBBBBBHB")
 _CRC = struct.Struct("<H")
 _SIGNING_STAMP = struct.Struct("<BQ")
@@ -649,7 +672,6 @@ class NegotiationDecoder:
         self._mav = self._dialect.MAVLink(None)
         self._mav.signing.secret_key = self._key
         self._mav.signing.allow_unsigned_callback = None
-        self._fragment_type = self._dialect.MAVLink_dmpc_trajectory_fragment_message
         self._fragment_msgid = self._dialect.MAVLINK_MSG_ID_DMPC_TRAJECTORY_FRAGMENT
         self._max_pending = max_pending
         self._stream_timestamps: dict[tuple[int, int, int], int] = {}
@@ -753,6 +775,12 @@ class NegotiationDecoder:
         if last is not None and timestamp <= last:
             self._reject("replay")
             return None
+        if message_type_id == self._fragment_msgid:  # (what pymavlink's decode would say, without its objects)
+            if not self._signing_accepts(stream, timestamp):
+                self._reject("replay")
+                return None
+            self._stream_timestamps[stream] = timestamp
+            return self._reassemble(_fragment_fields(frame, payload_length), source_system)
         try:
             decoded = self._mav.decode(bytearray(frame))
         except self._dialect.MAVError as error:
@@ -762,10 +790,30 @@ class NegotiationDecoder:
         if not getattr(decoded, "_signed", False):
             self._reject("unsigned")
             return None
-        if message_type_id != self._fragment_msgid or not isinstance(decoded, self._fragment_type):
-            self._reject("unexpected_message")
-            return None
-        return self._reassemble(decoded, source_system)
+        self._reject("unexpected_message")
+        return None
+
+    def _signing_accepts(self, stream: tuple[int, int, int], timestamp: int) -> bool:
+        """pymavlink's signing state after its ``decode`` of a frame whose signature is good (checked already).
+
+        ``MAVLink.check_signature``'s rules and counters, on the same state: a known stream's
+        timestamp must grow; a new stream's may be at most one minute behind the newest
+        timestamp seen. Rejected, it is pymavlink's ``Invalid signature`` (here: ``replay``).
+        """
+        signing = self._mav.signing
+        signing.sig_count += 1
+        streams = signing.stream_timestamps
+        if stream in streams:
+            accepted = timestamp > streams[stream]
+        else:
+            accepted = timestamp + 6000 * 1000 >= signing.timestamp
+        if not accepted:
+            signing.badsig_count += 1
+            return False
+        streams[stream] = timestamp
+        signing.timestamp = max(signing.timestamp, timestamp)
+        signing.goodsig_count += 1
+        return True
 
     def _reassemble(self, fragment: object, source_system: int) -> Optional[WireMessage]:
         name = ENCODING_NAMES.get(fragment.encoding)
