@@ -155,7 +155,7 @@ class QuantisedLayout:
         packed, offset = 0, 0
         for north, east, psi in rows:
             n, e, h = north - north0, east - east0, psi - psi0
-            if not (abs(n) <= p_range and abs(e) <= p_range and abs(h) <= h_range):  # (NaN compares False)
+            if not (-p_range <= n <= p_range and -p_range <= e <= p_range and -h_range <= h <= h_range):  # (NaN: False)
                 relative = np.concatenate([np.asarray(eta[1:], dtype=np.float64) - reference,
                                            np.asarray(theta, dtype=np.float64) - reference])
                 return self._encode_loop(anchor, relative)
