@@ -21,10 +21,12 @@ def test_bench_tune_reports_cold_warm_and_the_network_path(tmp_path, built_fmus)
     assert result.exit_code == 0, result.output
     res = json.loads(out.read_text())
     assert res["scenario"] == "docking_acoustic" and res["steps"] == 10 and res["repeats"] == 1
-    assert len(res["cold_s"]) == len(res["warm_s"]) == 1 and len(res["load_averages"]) == 2
+    assert len(res["cold_s"]) == len(res["warm_s"]) == len(res["cold_cpu_s"]) == len(res["warm_cpu_s"]) == 1
+    assert len(res["load_averages"]) == 2 and res["cold_cpu_s"][0] > 0 and res["warm_cpu_s"][0] > 0
     assert res["warm_agents_built"] == [0]  # the warm run took both agents from the process's pool
     ratio = res["warm_over_cold"]
     assert ratio["n"] == 1 and ratio["median"] == pair_ratios(res["warm_s"], res["cold_s"])[0]
+    assert res["warm_over_cold_cpu"]["median"] == pair_ratios(res["warm_cpu_s"], res["cold_cpu_s"])[0]
     for key in ("network_path_ms_per_step", "events_table_ms_per_step"):
         spread = res[key]
         assert spread["n"] == 3 and 0.0 <= spread["min"] <= spread["median"] <= spread["max"]

@@ -19,7 +19,9 @@ modem case a tuning trial runs):
 
 Cold and warm alternate (cold, warm, warm, cold, ...) ``--repeats`` times, so
 load from other jobs falls on both; the ratio warm / cold is one per pair, with
-its spread and a verdict on the goal (<= 0.25x). The network path's goal is
+its spread and a verdict on the goal (<= 0.25x), of wall times (the goal's) and
+of CPU seconds (the cold process's and its children's, the warm run's
+process time: less moved by other jobs' load on a shared host). The network path's goal is
 < 1 ms per step.
 
 The library is imported inside the functions that use it: ``cosim --help``
@@ -30,6 +32,7 @@ from __future__ import annotations
 
 import json
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -50,34 +53,39 @@ NETWORK_GOAL_MS = 1.0
 TRANSPORT_CALLS = ("send", "deliveries_until", "update_positions")
 
 
-def cold_run(scenario: str, duration: float | None, out: Path) -> float:
-    """Wall seconds of ``cosim run SCENARIO --no-figures`` in a new Python process."""
+def _children_cpu_s() -> float:
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
+def cold_run(scenario: str, duration: float | None, out: Path) -> tuple[float, float]:
+    """Wall and CPU seconds (its own and its children's) of ``cosim run SCENARIO --no-figures`` in a new process."""
     cmd = [sys.executable, "-m", "cosim.cli", "run", scenario, "--no-figures", "--out", str(out), "--overwrite"]
     if duration is not None:
         cmd += ["--duration", repr(duration)]
-    start = time.perf_counter()
+    cpu, start = _children_cpu_s(), time.perf_counter()
     done = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=os.environ.copy())
-    wall = time.perf_counter() - start
+    wall, cpu = time.perf_counter() - start, _children_cpu_s() - cpu
     if done.returncode != 0:
         raise RuntimeError(f"cold run failed ({done.returncode}): {done.stdout.decode(errors='replace')[-2000:]}")
-    return wall
+    return wall, cpu
 
 
-def warm_run(cfg) -> tuple[float, int]:
-    """Wall seconds of the run as a warm campaign worker does it, and the agents it built."""
+def warm_run(cfg) -> tuple[float, float, int]:
+    """Wall and CPU seconds of the run as a warm campaign worker does it, and the agents it built."""
     from cosim.campaign.worker import execute_case
     from cosim.negotiation.agent_pool import AGENT_POOL
 
     task = {"run_id": cfg.run_id(), "case": 0, "values": {}, "config": cfg.model_dump(mode="json"),
             "figures": False, "run_timeout_s": None}
     built = AGENT_POOL.built
-    start = time.perf_counter()
+    cpu, start = time.process_time(), time.perf_counter()
     result = execute_case(task)
-    wall = time.perf_counter() - start
+    wall, cpu = time.perf_counter() - start, time.process_time() - cpu
     metrics = json.loads(result["files"]["metrics.json"])
     if metrics.get("status") != "ok":
         raise RuntimeError(f"warm run {metrics.get('status')}: {metrics.get('error')}")
-    return wall, AGENT_POOL.built - built
+    return wall, cpu, AGENT_POOL.built - built
 
 
 class RecordingTransport:
@@ -151,27 +159,32 @@ def bench_tune(scenario: str = "docking_acoustic", duration: float | None = None
     build_fmus()
     cfg = load_scenario(scenario, [], duration)
     root = Path(tempfile.mkdtemp(prefix="cosim-bench-tune-"))
-    first_wall, first_built = warm_run(cfg)  # (imports, agents built: what the warm runs then reuse)
+    first_wall, _, first_built = warm_run(cfg)  # (imports, agents built: what the warm runs then reuse)
     log(f"  first in-process run (warms this process): {first_wall:.2f} s, {first_built} agents built", highlight=False)
-    cold, warm, built, loads = [], [], [], []
+    runs: dict[str, list[tuple[float, float]]] = {"cold": [], "warm": []}
+    built, loads = [], []
     for rep in range(repeats):
         for side in (("cold", "warm") if rep % 2 == 0 else ("warm", "cold")):
             loads.append(os.getloadavg()[0])
             if side == "cold":
-                cold.append(cold_run(scenario, duration, root / f"cold-{rep}"))
+                runs["cold"].append(cold_run(scenario, duration, root / f"cold-{rep}"))
             else:
-                wall, new = warm_run(cfg)
-                warm.append(wall)
+                wall, cpu, new = warm_run(cfg)
+                runs["warm"].append((wall, cpu))
                 built.append(new)
-            log(f"  {side}: {(cold if side == 'cold' else warm)[-1]:.2f} s (load average before: {loads[-1]:.1f} on "
-                f"{os.cpu_count()} CPUs)", highlight=False)
+            log(f"  {side}: {runs[side][-1][0]:.2f} s, CPU {runs[side][-1][1]:.2f} s (load average before: "
+                f"{loads[-1]:.1f} on {os.cpu_count()} CPUs)", highlight=False)
     calls, steps = record_traffic(cfg)
     replays = [replay_traffic(cfg, calls, steps) for _ in range(max(3, repeats))]
+    cold, warm = [r[0] for r in runs["cold"]], [r[0] for r in runs["warm"]]
+    cold_cpu, warm_cpu = [r[1] for r in runs["cold"]], [r[1] for r in runs["warm"]]
     return {
         "scenario": scenario, "duration_s": cfg.duration_s, "steps": steps, "repeats": repeats,
-        "cold_s": cold, "warm_s": warm, "warm_agents_built": built, "load_averages": loads,
+        "cold_s": cold, "warm_s": warm, "cold_cpu_s": cold_cpu, "warm_cpu_s": warm_cpu,
+        "warm_agents_built": built, "load_averages": loads,
         "first_run_s": first_wall, "first_run_agents_built": first_built,
         "warm_over_cold": _spread_dict(Spread.of(pair_ratios(warm, cold))),
+        "warm_over_cold_cpu": _spread_dict(Spread.of(pair_ratios(warm_cpu, cold_cpu))),
         "network_path_ms_per_step": _spread_dict(Spread.of(r["path_ms_per_step"] for r in replays)),
         "events_table_ms_per_step": _spread_dict(Spread.of(r["events_table_ms_per_step"] for r in replays)),
         "transport_calls": len(calls), "messages_delivered": replays[0]["delivered"],
@@ -191,6 +204,9 @@ def _print(res: dict) -> None:
                   f"{sum(res['warm_agents_built'])} agents built): {Spread.of(res['warm_s']).text('.2f')} s", highlight=False)
     console.print(f"  warm / cold: [bold]{describe(ratio, WARM_GOAL, higher_is_better=False, spec='.3f')}[/bold]",
                   highlight=False)
+    cpu = Spread(**res["warm_over_cold_cpu"]) if res["warm_over_cold_cpu"] else None
+    console.print(f"  warm / cold in CPU seconds (less moved by other jobs' load): "
+                  f"{describe(cpu, WARM_GOAL, higher_is_better=False, spec='.3f')}", highlight=False)
     console.print(f"  network path per control step (CPU, {res['transport_calls']} transport calls replayed, "
                   f"{res['messages_delivered']} messages delivered): [bold]"
                   f"{describe(path, NETWORK_GOAL_MS, higher_is_better=False, spec='.3f')}[/bold] ms; events table "
