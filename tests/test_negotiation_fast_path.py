@@ -156,8 +156,9 @@ def test_frames_are_pymavlinks_byte_for_byte(encoding):
         payload = encode_payload(message, chosen)
         chunk = fragment_data_bytes(max_frame, len(payload))
         pieces = [payload[i:i + chunk] for i in range(0, len(payload), chunk)] or [b""]
-        fields = dict(step=message.step, message_seq=encoded.message_id, horizon_knots=horizon, vehicle_id=3,
-                      negotiation_round=message.round, encoding=ENCODING_IDS[chosen.name], encoding_param=chosen.knots)
+        fields = {"step": message.step, "message_seq": encoded.message_id, "horizon_knots": horizon, "vehicle_id": 3,
+                  "negotiation_round": message.round, "encoding": ENCODING_IDS[chosen.name],
+                  "encoding_param": chosen.knots}
         start = max(timestamp, DEFAULT_TIMESTAMP_BASE + t_ns // NS_PER_SIGNING_UNIT)
         assert list(encoded.frames) == pymavlink_frames(3, "secret", 5, start, seq, fields, pieces), trial
         decoded = [m for frame in encoded.frames for m in decoder.decode(frame)]

@@ -64,7 +64,7 @@ def cold_run(scenario: str, duration: float | None, out: Path) -> tuple[float, f
     if duration is not None:
         cmd += ["--duration", repr(duration)]
     cpu, start = _children_cpu_s(), time.perf_counter()
-    done = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=os.environ.copy())
+    done = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=os.environ.copy(), check=False)
     wall, cpu = time.perf_counter() - start, _children_cpu_s() - cpu
     if done.returncode != 0:
         raise RuntimeError(f"cold run failed ({done.returncode}): {done.stdout.decode(errors='replace')[-2000:]}")

@@ -21,7 +21,12 @@ from controllers.agent import AgentCounters, DmpcAgent
 from controllers.centralized import CentralizedMpc
 from controllers.problem import DockingProblem
 from cosim.config.spec import ControllerSpec, NegotiationSpec
-from cosim.negotiation.agent_pool import AGENT_POOL, AgentPool, PooledAgent, StateSnapshot
+from cosim.negotiation.agent_pool import (
+    AGENT_POOL,
+    AgentPool,
+    PooledAgent,
+    StateSnapshot,
+)
 from cosim.negotiation.protocols import make_protocol
 from cosim.negotiation.transports import Transport
 

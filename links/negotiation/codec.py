@@ -380,7 +380,7 @@ class _Interpolation(NamedTuple):
     span: np.ndarray  # xp[j+1] - xp[j] (float64)
 
     @classmethod
-    def between(cls, indices: np.ndarray, horizon_knots: int) -> "_Interpolation":
+    def between(cls, indices: np.ndarray, horizon_knots: int) -> _Interpolation:
         gaps = np.setdiff1d(np.arange(horizon_knots), indices)
         below = np.searchsorted(indices, gaps, side="right") - 1
         points = indices.astype(np.float64)
