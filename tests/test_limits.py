@@ -152,3 +152,25 @@ def test_a_campaign_report_counts_docked_within_limits_and_the_limit_failed_most
     assert "docked: 4 (100%); docked within limits: 3 (75%)" in report
     assert "by the limit broken first: distance 1 (most often: distance)" in report
     assert (tmp_path / "figures" / "heatmap_within.png").is_file()
+
+
+def test_plans_outside_the_encodings_ranges_are_named_as_what_the_negotiation_shows(tmp_path, fmu_paths):
+    """Plans that leave the quantised ranges are not sent (CSMA over a half-duplex modem, docs/links.md): the
+    record says so beside the broken limit, and a campaign report counts such runs."""
+    import pandas as pd
+
+    from cosim.campaign.report import failed_limit_line
+    from cosim.loop.session import run_scenario
+
+    narrow = "network.encoding={kind: quantised, knots: 6, position: {range: 2.0, bits: 10}}"  # v1 starts 5 m out
+    cfg = load_scenario("docking_acoustic", [*SMALL, narrow], duration_s=0.5)
+    m = run_scenario(cfg, tmp_path, fmu_paths, figures=False)
+    assert not m["within_limits"] and m["messages_unencodable"] > 0
+    assert m["failure_cause"].startswith(f"{m['messages_unencodable']} plans outside the quantised encoding's ranges")
+    wide = run_scenario(load_scenario("docking_acoustic", SMALL, duration_s=0.5), tmp_path / "wide", fmu_paths,
+                        figures=False)
+    assert wide["messages_unencodable"] == 0 and wide["failure_cause"] is None
+    df = pd.DataFrame({"status": ["ok"] * 3, "within": [0, 0, 1], "failed_limit": ["bearing", "not docked", None],
+                       "messages_unencodable": [0, 12, 0]})
+    line = failed_limit_line(df)
+    assert "bearing 1" in line and "in 1 of them plans left the quantised encoding's ranges" in line

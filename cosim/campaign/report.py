@@ -366,7 +366,13 @@ def failed_limit_line(df) -> str:
     if reasons.empty:
         return "- every finished run docked within limits"
     counts = ", ".join(f"{name} {count}" for name, count in reasons.items())
-    return f"- not within limits, by the limit broken first: {counts} (most often: {reasons.index[0]})"
+    line = f"- not within limits, by the limit broken first: {counts} (most often: {reasons.index[0]})"
+    if "messages_unencodable" in df:
+        unsent = int((ok & (df["within"] <= 0) & (df["messages_unencodable"].fillna(0) > 0)).sum())
+        if unsent:
+            line += (f"; in {unsent} of them plans left the quantised encoding's ranges and were not sent "
+                     "(`failure_cause` of their metrics.json)")
+    return line
 
 
 def _axis_lines(df, axes: dict) -> list[str]:

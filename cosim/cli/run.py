@@ -35,6 +35,7 @@ SUMMARY_KEYS = (
     ("docked", "docked"),
     ("within_limits", "docked within limits"),
     ("failed_limit", "not within limits because"),
+    ("failure_cause", "what the negotiation shows"),
     ("t_dock_s", "t_dock [s]"),
     ("final_distance_m", "final distance [m]"),
     ("min_distance_m", "min distance [m]"),

@@ -31,7 +31,7 @@ from cosim.negotiation.transports import Transport, make_transport
 from cosim.plant.open import open_plant
 from cosim.results.figures import run_figures
 from cosim.results.files import write_json_atomic
-from cosim.results.metrics import Verdict, compute_metrics
+from cosim.results.metrics import Verdict, compute_metrics, failure_cause
 from cosim.results.tables import columns_to_table, write_parquet_atomic
 
 
@@ -173,6 +173,7 @@ def write_run_records(records: RunRecords, extra: dict, tags: RunTags | None = N
         metrics.update(loop_metrics(cfg, loop))
         transport = loop.controller.transport
         metrics.update(transport.communication_metrics(max(rows, 1) * cfg.controller.dt))
+        metrics["failure_cause"] = failure_cause(metrics) if rows else None
         events = transport.events_table()
     metrics.update(extra)
     if tags is not None:

@@ -231,3 +231,21 @@ def limit_verdict(docked: bool, violations: list[dict]) -> dict:
     ordered = sorted(violations, key=lambda v: (v["first_time_s"], v["limit"], v["of"]))
     failed = ordered[0]["limit"] if ordered else (None if docked else "not docked")
     return {"within_limits": bool(docked and not ordered), "limit_violations": ordered, "failed_limit": failed}
+
+
+def failure_cause(metrics: dict) -> str | None:
+    """What the negotiation's records say about a run that is not within limits; None when they say nothing.
+
+    Today one cause is known: plans outside the quantised encoding's ranges
+    (``messages_unencodable``), which are not sent, so the neighbour acts on
+    ever older data. Over CSMA on a half-duplex modem one vehicle's cone prices
+    can grow until its plans leave the range (docs/links.md): the verdict names
+    the encoding, not only the limit the run broke afterwards.
+    """
+    if metrics.get("within_limits", True):
+        return None
+    unencodable = metrics.get("messages_unencodable") or 0
+    if unencodable:
+        return (f"{unencodable} plans outside the quantised encoding's ranges were not sent "
+                f"(network.encoding; the unencodable rows of events.parquet)")
+    return None
