@@ -145,7 +145,9 @@ class DmpcAgent:
         self._x0 = x0
         self._step = 0
         self._round = -1
-        self._U = np.zeros((N, NU))
+        #: The planned inputs, or None: then the U block of ``_U_source`` (reshaped on demand, see :meth:`_inputs`).
+        self._U: np.ndarray | None = np.zeros((N, NU))
+        self._U_source: np.ndarray | None = None
         self._X = np.tile(x0, (N, 1))
         self._Theta = np.tile(x0[:3], (N, 1))
         self._lam_g = None
@@ -158,6 +160,9 @@ class DmpcAgent:
             raise ValueError("local problem: c_pos and c_theta must be adjacent parameters (DualRound.cost_terms)")
         self._p_cost = slice(pl["c_pos"][0].start, pl["c_theta"][0].stop)
         self._w_sl = (wl["U"][0], wl["X"][0], wl["Theta"][0])
+        # X and Theta of a solution in one copy into the dual round's own plan, when both are laid out alike
+        su, sx, st = self._w_sl
+        self._w_plan = slice(sx.start, st.stop) if sx.stop == st.start == sx.start + self._duals.own_states.size else None
         self._last_round = self.mpc.L - 1
         #: The parameter vector of the local problem (x0 set per step, dual terms per round).
         self._p = np.zeros(self._np)
@@ -208,7 +213,7 @@ class DmpcAgent:
         self._cost_terms_current = False
         if shift > 0:
             self._w0 = None
-            self._U = shift_knots(self._U, shift)
+            self._U = shift_knots(self._inputs(), shift)
             self._X = shift_knots(self._X, shift)
             self._Theta = shift_knots(self._Theta, shift)
             if self.mpc.dual_warm_start == "shift":
@@ -236,16 +241,16 @@ class DmpcAgent:
         w0 = self._w0
         if w0 is None:
             w0 = np.empty(self._nw)
-            w0[su] = self._U.ravel()
+            w0[su] = self._inputs().ravel()
             w0[sx] = self._X.ravel()
             w0[st] = self._Theta.ravel()
         # (positional: the intermediate flag by keyword costs a third of a microsecond each round)
         intermediate = round_index < self._last_round if last_of_step is None else not last_of_step
         result = self.solver.solve(p, w0, self._lam_g, intermediate)
         if self.counters.record(result):
-            w = self._w0 = result.w
+            w = self._w0 = self._U_source = result.w
             N = self.mpc.N
-            self._U = w[su].reshape(N, NU)
+            self._U = None  # (the inputs are read once a step, not every round: reshaped when asked for)
             self._X = w[sx].reshape(N, -1)
             self._Theta = w[st].reshape(N, 3)
             self._lam_g = result.lam_g
@@ -355,13 +360,23 @@ class DmpcAgent:
                 eta[...], theta[...] = msg.aligned(step)
             heard[0] = 1.0
         d = self._duals
-        d.own_states[...] = self._X
-        d.own_theta[...] = self._Theta
+        w0 = self._w0
+        if w0 is not None and self._w_plan is not None:  # (_X and _Theta are views of the last solution w0)
+            d.own_plan[...] = w0[self._w_plan]
+        else:
+            d.own_states[...] = self._X
+            d.own_theta[...] = self._Theta
         return stale
 
     def control(self) -> np.ndarray:
         """Line 7: the first input of the last solution."""
-        return self._U[0].copy()
+        return self._inputs()[0].copy()
+
+    def _inputs(self) -> np.ndarray:
+        """The planned inputs, shape (N, NU): the last solution's U block (a view), or the shifted plan."""
+        if self._U is None:
+            self._U = self._U_source[self._w_sl[0]].reshape(self.mpc.N, NU)
+        return self._U
 
     # -- read-only views for recorders ----------------------------------------
 

@@ -82,6 +82,8 @@ class DualRound:
         Input view: the agent's latest predicted states, knots 1..N.
     own_eta, own_theta : ndarray (N, 3)
         Input views: the pose columns of ``own_states``, and the consensus sequence.
+    own_plan : ndarray (N * (NX + 3),)
+        Input view: ``own_states`` and ``own_theta`` flat, one after the other.
     neighbour_eta, neighbour_theta : dict of ndarray (N, 3)
         Input views: each neighbour's newest data, aligned to the current step.
     heard : dict of ndarray (1,)
@@ -124,6 +126,8 @@ class DualRound:
         self.own_states = ins.view(inp, "own_states")
         self.own_eta = self.own_states[:, :3]
         self.own_theta = ins.view(inp, "own_theta")
+        #: ``own_states`` then ``own_theta``, flat (row-major, adjacent): one copy fills both.
+        self.own_plan = inp[ins.slices["own_states"].start:ins.slices["own_theta"].stop]
         self.neighbour_eta = {j: ins.view(inp, ("eta", j)) for j in neighbours}
         self.neighbour_theta = {j: ins.view(inp, ("theta", j)) for j in neighbours}
         self.heard = {j: ins.view(inp, ("heard", j)).reshape(1) for j in neighbours}

@@ -94,11 +94,17 @@ class NewtonKktSolver:
         # x0 of the factorization in the sensitivity step's buffer (bytes; None: none valid), see _solve_fast
         self._factor_x0 = None
         # The last accepted solution, where a continuation starts: its w and lam_g (the result's own arrays),
-        # masks, and a copy of its parameters (the agent reuses its parameter vector); w None: none yet.
+        # masks, and its parameters (the agent reuses its parameter vector): ``_origin_p_held``, a copy in
+        # ``_origin_p`` or the sensitivity step's p_prev, which holds them until the next accepted solve;
+        # w None: none yet.
         self._origin_w = self._origin_lam_g = self._origin_masks = None
         self._origin_p = np.zeros(nlp.p.shape[0])
+        self._origin_p_held = self._origin_p
         stages = stage_structure(self.problem) if self.options.riccati else None
         self._steps: CompiledSteps | None = compile_steps(stages, self.options) if stages is not None else None
+        #: The sensitivity step's p_prev (a view): the parameters of the last factorization or sensitivity step.
+        self._sens_p_prev = (self._steps.sensitivity.inp[self._steps.layout.sensitivity.p_prev]
+                             if self._steps is not None and self._steps.sensitivity is not None else None)
         self._general = GeneralKktPath(self.problem, self.options) if stages is None else None
 
     @property
@@ -256,22 +262,31 @@ class NewtonKktSolver:
         lay = steps.layout.newton
         self._last_masks = out[lay.next_masks].copy()
         self._last_lam_g = lam_g = out[lay.lam_g].copy()
+        held_p = None
         if fn is steps.newton_with_factors:  # the factorization of this step seeds the next rounds' sensitivity steps
             s_in = steps.sensitivity.inp
             s_in[steps.layout.sensitivity.state] = out[lay.state]
-            s_in[steps.layout.sensitivity.p_prev] = p
+            held_p = self._sens_p_prev
+            held_p[...] = p
             self._factor_x0 = p[steps.layout.x0].tobytes()
         else:  # a solve without factors moved on from the last factorization: it no longer applies
             self._factor_x0 = None
         status = "Solve_Succeeded" if err <= self.options.tol else "Real_Time_Iteration"
         w = out[lay.w].copy()
-        self._keep_origin(w, lam_g, p)
+        self._keep_origin(w, lam_g, p, held_p)
         return NlpResult(w, lam_g, float(out[lay.objective]), True, status, it, time.perf_counter() - start, float(err))
 
-    def _keep_origin(self, w: np.ndarray, lam_g: np.ndarray, p: np.ndarray) -> None:
-        """Remember an accepted solution as the start of a later continuation (references, and a copy of ``p``)."""
+    def _keep_origin(self, w: np.ndarray, lam_g: np.ndarray, p: np.ndarray, held_p: np.ndarray | None = None) -> None:
+        """Remember an accepted solution as the start of a later continuation (references, and ``p``).
+
+        ``held_p``: a buffer that already holds ``p`` and keeps it until the next accepted solve (the
+        sensitivity step's p_prev; no copy then); None: ``p`` is copied.
+        """
         self._origin_w, self._origin_lam_g, self._origin_masks = w, lam_g, self._last_masks
-        self._origin_p[:] = p
+        if held_p is None:
+            held_p = self._origin_p
+            held_p[:] = p
+        self._origin_p_held = held_p
 
     def _continuation(self, fn, p: np.ndarray) -> tuple[bool, int, float]:
         """Follow the solution from the last accepted one's parameters to ``p``: ``(converged, iterations, error)``.
@@ -294,7 +309,7 @@ class NewtonKktSolver:
             return False, 0, math.inf
         lay = self._steps.layout.newton
         inp, out = fn.inp, fn.out
-        p0 = self._origin_p.copy()
+        p0 = self._origin_p_held.copy()
         point = (np.asarray(self._origin_w).take(self.problem.ymap), self._origin_lam_g, self._origin_masks)
         self.stats["continuations"] += 1
         while dt >= self.CONTINUATION_MIN_STEP:
@@ -359,11 +374,11 @@ class NewtonKktSolver:
             return None
         if not math.isfinite(out[lay.out_checksum]) or out[lay.out_step] > self.options.sensitivity_max_step:
             return None  # (a long move leaves the linearization: a Newton step instead)
-        s_in[lay.carry] = out[lay.out_carry]  # the next round moves on from here, from this p
+        s_in[lay.carry] = out[lay.out_carry]  # the next round moves on from here, from this p (now in p_prev)
         self.stats["sensitivity_steps"] += 1
         self._last_lam_g = lam_g = out[lay.out_lam_g].copy()
         w = out[lay.out_w].copy()
-        self._keep_origin(w, lam_g, p)
+        self._keep_origin(w, lam_g, p, self._sens_p_prev)
         # (positional: a keyword call costs as much as the rest of this line; fields in NlpResult's order)
         return NlpResult(w, lam_g, float(out[lay.out_objective]), True, "Sensitivity_Step", 1,
                          time.perf_counter() - start)
