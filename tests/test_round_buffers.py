@@ -89,3 +89,36 @@ def test_the_dual_round_sees_the_agents_plan_and_control_is_its_first_input(prob
     # A new step shifts the planned inputs: the first input is the second of the last plan.
     agent.begin_step(3, x)
     np.testing.assert_array_equal(agent.control(), shift_knots(u_planned, 1)[0])
+
+
+def test_the_scaling_table_counts_the_positive_los_multipliers_of_each_camera_once(built_fmus):
+    """Active camera constraints: the observer's positive LOS multipliers (knots x cone sides), the target's copy not again."""
+    from cosim.bench.dmpc import SteppedLoop, active_camera_constraints, bench_scaling, scaling_config
+    from cosim.config.scenario import validate_scenario
+    from cosim.plant.shipped import locate_fmus
+
+    data = scaling_config(3, "line", cameras=True)
+    data["controller"] = dict(data["controller"], backend="fast")
+    data["duration_s"] = 2 * float(data["controller"]["dt"])
+    cfg = validate_scenario(data, "<scaling test>")
+    loop = SteppedLoop(cfg, locate_fmus(cfg.plant.fmi_version), "")
+    try:
+        loop.advance(1)
+        agents = loop.loop.controller.agents
+        observers = {c.name: a for a in agents.values() for c in a.cameras if c.vehicle == a.name}
+        assert len(observers) == 2  # v1 looks at v2, v2 at v3
+        for k, (cam, agent) in enumerate(sorted(observers.items())):
+            lam = np.zeros_like(agent.lam[cam])
+            lam[: 3 + k, 0] = 0.5  # 3 and 4 active knots on the n+ side
+            lam[0, 1] = 1e-9
+            agent.lam = {cam: lam}
+        for agent in agents.values():  # the targets' copies: not counted
+            for c in agent.cameras:
+                if c.vehicle != agent.name:
+                    agent.lam = {c.name: np.ones_like(agent.lam[c.name])}
+        assert active_camera_constraints(loop) == (3 + 1) + (4 + 1)
+    finally:
+        loop.close()
+    rows = bench_scaling(ns=(2,), topologies=("line",), steps=2)["line"]["rows"]
+    assert rows[0]["cameras"] == 1 and rows[0]["active_camera_constraints_max"] >= 0
+    assert rows[0]["active_camera_constraints_per_step"] <= 2 * 2 * data["controller"]["N"]

@@ -175,11 +175,33 @@ def _loop_figures(cfg, loop, error: str | None, setup_s: float) -> dict:
     }
 
 
-def _run_loop(cfg, fmus: dict) -> dict:
-    """One closed loop, start to end; its step times, trajectories, metrics and counters."""
+def _run_loop(cfg, fmus: dict, after_step: Callable[[SteppedLoop], None] | None = None) -> dict:
+    """One closed loop, start to end; its step times, trajectories, metrics and counters.
+
+    ``after_step``: called with the loop after each control step, outside the timed step.
+    """
     loop = SteppedLoop(cfg, fmus, "")
-    loop.advance(loop.total)
+    if after_step is None:
+        loop.advance(loop.total)
+    else:
+        while not loop.done:
+            loop.advance(1)
+            after_step(loop)
     return loop.close()
+
+
+def active_camera_constraints(loop: SteppedLoop) -> int:
+    """The LOS constraints between vehicles that are active now: positive multipliers, per knot and cone side.
+
+    Each camera is counted once, in its observer's copy of the duals (the
+    target keeps its own copy, equal over an ideal link).
+    """
+    count = 0
+    for agent in getattr(loop.loop.controller, "agents", {}).values():
+        for cam in agent.cameras:
+            if cam.vehicle == agent.name:
+                count += int(np.count_nonzero(agent.lam[cam.name] > 0.0))
+    return count
 
 
 def reference_run(name: str, duration_s: float) -> dict:
@@ -435,7 +457,8 @@ def bench_scaling(ns=(2, 4, 8, 16), topologies=("line", "ring"), steps: int = 6,
             data["duration_s"] = steps * float(data["controller"]["dt"])
             cfg = validate_scenario(data, f"<scaling {topo} n={n}>")
             fmus = fmus or locate_fmus(cfg.plant.fmi_version)
-            r = _run_loop(cfg, fmus)
+            active: list[int] = []
+            r = _run_loop(cfg, fmus, lambda loop: active.append(active_camera_constraints(loop)))
             st = r["step_s"][1:] if len(r["step_s"]) > 1 else r["step_s"]  # the first step is the cold start
             stats, solves = r["solver_stats"], r["solves"]
             rows.append({"n": n, "step_ms_p50": float(np.median(st) * 1e3), "step_ms_per_agent": float(np.median(st) * 1e3 / n),
@@ -448,7 +471,11 @@ def bench_scaling(ns=(2, 4, 8, 16), topologies=("line", "ring"), steps: int = 6,
                          "rounds_per_step": solves / n / len(r["step_s"]) if len(r["step_s"]) else None,
                          "us_per_agent_round": float(np.median(st)) * 1e6 / (solves / len(r["step_s"]))
                          if solves else None,
-                         "sensitivity_share": stats["sensitivity_steps"] / solves if stats else None})
+                         "sensitivity_share": stats["sensitivity_steps"] / solves if stats else None,
+                         # (the duals a step ends with, which the next step's solves see: knots x cone sides)
+                         "cameras": sum(len(v["cameras"]) for v in data["vehicles"]),
+                         "active_camera_constraints_per_step": float(np.mean(active)) if active else 0.0,
+                         "active_camera_constraints_max": max(active, default=0)})
             if log:
                 log(f"scaling {backend} {topo} n={n}: step p50 {rows[-1]['step_ms_p50']:.3f} ms")
         base = rows[0]["step_ms_p50"]
@@ -863,7 +890,7 @@ def _scaling_table(scaling: dict) -> Table:
                      f"{steps} control steps")
     for col in ("backend", "topology", "n", "step p50 [ms]", "per agent [ms]", "step(n)/step(2)", "solves",
                 "to ipopt", "to fatrop", "Newton its/solve", "sensitivity steps", "dual rounds/step",
-                "continuations/step", "per agent and round [us]"):
+                "continuations/step", "active LOS/step (max)", "per agent and round [us]"):
         st.add_column(col, justify="right")
     for backend, by_topo in scaling.items():
         for topo, s in by_topo.items():
@@ -874,10 +901,17 @@ def _scaling_table(scaling: dict) -> Table:
                            _fmt(row["newton_iters_per_solve"], ".3g"),
                            "-" if row["sensitivity_share"] is None else f"{row['sensitivity_share']:.0%}",
                            _fmt(row.get("rounds_per_step"), ".3g"), _fmt(row.get("continuations_per_step"), ".3g"),
-                           _fmt(row.get("us_per_agent_round"), ".3g"))
+                           _active_text(row), _fmt(row.get("us_per_agent_round"), ".3g"))
             st.add_row(backend, topo, "slope", _fmt(s["loglog_slope"], ".3g"), "", "(log-log fit)")
             st.add_row(backend, topo, "slope n>=4", _fmt(s["loglog_slope_from_n4"], ".3g"), "", "(log-log fit)")
     return st
+
+
+def _active_text(row: dict) -> str:
+    """Active LOS constraints (positive multipliers) at the end of a step, over all cameras: mean (max) over the steps."""
+    if "active_camera_constraints_per_step" not in row:
+        return "-"
+    return f"{row['active_camera_constraints_per_step']:.3g} ({row['active_camera_constraints_max']})"
 
 
 def _write_json(path: Optional[Path], res: dict, console: Console) -> None:
