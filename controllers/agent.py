@@ -167,6 +167,8 @@ class DmpcAgent:
         #: The parameter vector of the local problem (x0 set per step, dual terms per round).
         self._p = np.zeros(self._np)
         self._p[self._p_x0] = x0
+        #: A view of ``_p``: its dual cost terms (a copy into a view made once costs half of one through a slice).
+        self._p_cost_terms = self._p[self._p_cost]
         #: The warm start: the last solution itself, or None when U, X, Theta were shifted.
         self._w0 = None
 
@@ -236,7 +238,7 @@ class DmpcAgent:
             self._load_round_data()
             self._duals(update=False)
             self._cost_terms_current = True
-        p[self._p_cost] = self._duals.cost_terms
+        self._p_cost_terms[...] = self._duals.cost_terms
         su, sx, st = self._w_sl
         w0 = self._w0
         if w0 is None:

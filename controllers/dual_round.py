@@ -139,6 +139,8 @@ class DualRound:
         keys = [("lam", c.name) for c in cameras] + [("mu", e) for e in edges]
         self._duals_in = slice(ins.slices[keys[0]].start, ins.slices[keys[-1]].stop) if keys else slice(0, 0)
         self._duals_out = slice(outs.slices[keys[0]].start, outs.slices[keys[-1]].stop) if keys else slice(0, 0)
+        # (views made once: a copy between them costs half of one through slices made at the call)
+        self._new_duals, self._new_duals_into = out[self._duals_out], inp[self._duals_in]
         self._c_pos = outs.view(out, "c_pos")
         self._c_theta = outs.view(out, "c_theta")
         #: c_pos then c_theta, flat (row-major): the order of the local problem's parameters.
@@ -214,5 +216,5 @@ class DualRound:
             self._update[0] = update
             out = self._fn()
         if update:
-            self._inp[self._duals_in] = out[self._duals_out]
+            self._new_duals_into[...] = self._new_duals
         return self._c_pos, self._c_theta

@@ -103,8 +103,14 @@ class NewtonKktSolver:
         stages = stage_structure(self.problem) if self.options.riccati else None
         self._steps: CompiledSteps | None = compile_steps(stages, self.options) if stages is not None else None
         #: The sensitivity step's p_prev (a view): the parameters of the last factorization or sensitivity step.
-        self._sens_p_prev = (self._steps.sensitivity.inp[self._steps.layout.sensitivity.p_prev]
-                             if self._steps is not None and self._steps.sensitivity is not None else None)
+        self._sens_p_prev = None
+        self._sens_views = None
+        self._bind_sensitivity()
+        #: Views of the Newton step's input (shared by both Newton steps): y, p, lam_g, masks.
+        self._newton_in = None
+        if self._steps is not None:
+            lay, inp = self._steps.layout.newton, self._steps.newton.inp
+            self._newton_in = (inp[lay.y], inp[lay.p], inp[lay.lam_g], inp[lay.masks])
         self._general = GeneralKktPath(self.problem, self.options) if stages is None else None
 
     @property
@@ -147,7 +153,22 @@ class NewtonKktSolver:
         if self._steps is None:
             return {}
         self._steps, timed = timed_steps(self._steps)
+        self._bind_sensitivity()
         return timed
+
+    def _bind_sensitivity(self) -> None:
+        """The sensitivity step's function and the views of its buffers it reads and writes each round.
+
+        (A copy into or out of a view made once costs half of one through a slice made at the call.)
+        """
+        steps = self._steps
+        if steps is None or steps.sensitivity is None:
+            return
+        fn, lay = steps.sensitivity, steps.layout.sensitivity
+        s_in, out = fn.inp, fn.out
+        self._sens_p_prev = s_in[lay.p_prev]
+        self._sens_views = (fn, s_in[lay.p], s_in[lay.carry], out[lay.out_carry], out[lay.out_lam_g], out[lay.out_w],
+                            lay.out_checksum, lay.out_step, lay.out_objective)
 
     # -- NlpSolver -------------------------------------------------------------
 
@@ -198,15 +219,14 @@ class NewtonKktSolver:
 
     def _warm_start(self, inp: np.ndarray, p: np.ndarray, w0, lam_g0, own: bool) -> None:
         """Write the first iterate, ``p`` and the first active set into the Newton step's input."""
-        lay = self._steps.layout.newton
-        y = inp[lay.y]
+        y, p_in, lam_g_in, masks_in = self._newton_in
         np.asarray(w0, dtype=float).take(self.problem.ymap, out=y)
-        inp[lay.p] = p
+        p_in[...] = p
         if own:
             # Warm start from our own last solution: its multipliers and the active set
             # predicted at it (by the C function) are the best first guess.
-            inp[lay.lam_g] = lam_g0
-            inp[lay.masks] = self._last_masks
+            lam_g_in[...] = lam_g0
+            masks_in[...] = self._last_masks
         else:
             self._initial_masks(y, lam_g0, inp)
 
@@ -365,23 +385,21 @@ class NewtonKktSolver:
 
     def _sensitivity_step(self, p, start) -> NlpResult | None:
         """The tangential predictor from the last Newton solve (see ``options.sensitivity``); None if it failed."""
-        fn, lay = self._steps.sensitivity, self._steps.layout.sensitivity
-        s_in = fn.inp
-        s_in[lay.p] = p
+        fn, p_in, carry, out_carry, out_lam_g, out_w, checksum, max_move, objective = self._sens_views
+        p_in[...] = p
         try:
             out = fn()
         except RuntimeError:
             return None
-        if not math.isfinite(out[lay.out_checksum]) or out[lay.out_step] > self.options.sensitivity_max_step:
+        if not math.isfinite(out[checksum]) or out[max_move] > self.options.sensitivity_max_step:
             return None  # (a long move leaves the linearization: a Newton step instead)
-        s_in[lay.carry] = out[lay.out_carry]  # the next round moves on from here, from this p (now in p_prev)
+        carry[...] = out_carry  # the next round moves on from here, from this p (now in p_prev)
         self.stats["sensitivity_steps"] += 1
-        self._last_lam_g = lam_g = out[lay.out_lam_g].copy()
-        w = out[lay.out_w].copy()
+        self._last_lam_g = lam_g = out_lam_g.copy()
+        w = out_w.copy()
         self._keep_origin(w, lam_g, p, self._sens_p_prev)
         # (positional: a keyword call costs as much as the rest of this line; fields in NlpResult's order)
-        return NlpResult(w, lam_g, float(out[lay.out_objective]), True, "Sensitivity_Step", 1,
-                         time.perf_counter() - start)
+        return NlpResult(w, lam_g, float(out[objective]), True, "Sensitivity_Step", 1, time.perf_counter() - start)
 
     def _initial_masks(self, y, lam_g0, inp) -> None:
         """Active-set guess from a foreign (or no) warm start: nonzero multipliers, reached bounds."""
