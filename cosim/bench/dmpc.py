@@ -946,6 +946,30 @@ def bench_scaling_command(
     _write_json(json, res, console)
 
 
+def bench_breakdown_command(
+    scenario: str = typer.Option("docking", "--scenario", help="Scenario whose closed loop is broken down."),
+    window: float = typer.Option(3.0, "--window", callback=positive, help="Simulated seconds of the timed loop."),
+    profile: float = typer.Option(0.0, "--profile", min=0.0,
+                                  help="Simulated seconds more under cProfile (allocations per round; 0: none)."),
+    json: Optional[Path] = typer.Option(None, "--json", help="Write the breakdown as JSON to this file."),
+) -> None:
+    """Only the breakdown of the fast backend's time per agent and round (the one ``cosim bench`` prints).
+
+    The generated calls (timed one by one), the solver's Python between them
+    and everything outside the solver, over a separate closed loop of
+    ``--window`` simulated seconds; no ratio, so compare runs taken side by side.
+    """
+    from cosim.config.scenario import load_scenario
+    from cosim.plant.shipped import locate_fmus
+
+    console = SafeConsole(width=max(Console().width, 150))
+    fmus = locate_fmus(load_scenario(scenario).plant.fmi_version)
+    res = breakdown_run(scenario, window, fmus, FAST, profile_s=profile)
+    for line in _breakdown_lines(scenario, res, None):
+        console.print(line)
+    _write_json(json, res, console)
+
+
 def _json_default(o):
     if isinstance(o, np.generic):
         return o.item()

@@ -18,6 +18,7 @@ from cosim.bench.dmpc import (
     SCALING_BACKENDS,
     Interleaving,
     PeerComparison,
+    bench_breakdown_command,
     bench_dmpc_command,
     bench_scaling_command,
 )
@@ -55,6 +56,7 @@ def bench_callback(
 
 bench_app.command("dmpc")(bench_dmpc_command)
 bench_app.command("scaling")(bench_scaling_command)
+bench_app.command("breakdown")(bench_breakdown_command)
 bench_app.command("master")(bench_master_command)
 bench_app.command("campaign")(bench_campaign_command)
 bench_app.command("network")(bench_network_command)
