@@ -111,6 +111,8 @@ class NewtonKktSolver:
         if self._steps is not None:
             lay, inp = self._steps.layout.newton, self._steps.newton.inp
             self._newton_in = (inp[lay.y], inp[lay.p], inp[lay.lam_g], inp[lay.masks])
+        #: Per Newton step function: the views of its buffers every iteration reads or writes (:meth:`_newton_views`).
+        self._views_of: dict = {}
         self._general = GeneralKktPath(self.problem, self.options) if stages is None else None
 
     @property
@@ -241,7 +243,7 @@ class NewtonKktSolver:
         lay = self._steps.layout.newton
         tol = self.options.tol
         line_search = self.options.line_search if line_search is None else line_search
-        y_lg, masks, next_masks, state = lay.y_lam_g, lay.masks, lay.next_masks, lay.state
+        y_lg_in, y_lg_out, masks_in, next_masks_out, state_out, _, _ = self._newton_views(fn)
         ok = False
         it = 0
         err = float("nan")
@@ -260,7 +262,7 @@ class NewtonKktSolver:
                 # NaN or inf, and overflowing to inf only sends a finite iterate to the fallback)
                 ok = math.isfinite(out[lay.checksum])
                 break
-            if not np.isfinite(err):
+            if not math.isfinite(err):
                 break
             accept = tol  # a real-time step that was not good enough converges fully
             if line_search:
@@ -270,29 +272,42 @@ class NewtonKktSolver:
                         cur_err, cur = moved
                         recent.append(cur_err)
                         continue
-                cur_err, cur = err, out[state].copy()
+                cur_err, cur = err, state_out.copy()
                 recent.append(cur_err)
-            inp[y_lg] = out[y_lg]
-            inp[masks] = out[next_masks]
+            y_lg_in[...] = y_lg_out
+            masks_in[...] = next_masks_out
         return ok, it, err
+
+    def _newton_views(self, fn) -> tuple[np.ndarray, ...]:
+        """Views of Newton step ``fn``'s buffers, made once per function (a copy through them costs half).
+
+        ``(y_lam_g in, y_lam_g out, masks in, next masks out, state out, lam_g out, w out)``.
+        """
+        views = self._views_of.get(fn)
+        if views is None:
+            lay, inp, out = self._steps.layout.newton, fn.inp, fn.out
+            views = self._views_of[fn] = (inp[lay.y_lam_g], out[lay.y_lam_g], inp[lay.masks], out[lay.next_masks],
+                                          out[lay.state], out[lay.lam_g], out[lay.w])
+        return views
 
     def _accepted(self, fn, p: np.ndarray, err: float, it: int, start: float) -> NlpResult:
         """The result of a converged (or accepted real-time) Newton solve; keeps what the next solve starts from."""
         steps, out = self._steps, fn.out
         lay = steps.layout.newton
-        self._last_masks = out[lay.next_masks].copy()
-        self._last_lam_g = lam_g = out[lay.lam_g].copy()
+        _, _, _, next_masks_out, state_out, lam_g_out, w_out = self._newton_views(fn)
+        self._last_masks = next_masks_out.copy()
+        self._last_lam_g = lam_g = lam_g_out.copy()
         held_p = None
         if fn is steps.newton_with_factors:  # the factorization of this step seeds the next rounds' sensitivity steps
             s_in = steps.sensitivity.inp
-            s_in[steps.layout.sensitivity.state] = out[lay.state]
+            s_in[steps.layout.sensitivity.state] = state_out
             held_p = self._sens_p_prev
             held_p[...] = p
             self._factor_x0 = p[steps.layout.x0].tobytes()
         else:  # a solve without factors moved on from the last factorization: it no longer applies
             self._factor_x0 = None
         status = "Solve_Succeeded" if err <= self.options.tol else "Real_Time_Iteration"
-        w = out[lay.w].copy()
+        w = w_out.copy()
         self._keep_origin(w, lam_g, p, held_p)
         return NlpResult(w, lam_g, float(out[lay.objective]), True, status, it, time.perf_counter() - start, float(err))
 
