@@ -86,6 +86,8 @@ class DualRound:
         Input view: the agent's latest predicted states, knots 1..N.
     own_eta, own_theta : ndarray (N, 3)
         Input views: the pose columns of ``own_states``, and the consensus sequence.
+    own_plan : ndarray (N * (NX + 3),)
+        Input view: ``own_states`` and ``own_theta`` flat, one after the other.
     neighbour_eta, neighbour_theta : dict of ndarray (N, 3)
         Input views: each neighbour's newest data, aligned to the current step.
     heard : dict of ndarray (1,)
@@ -133,6 +135,8 @@ class DualRound:
         self.own_states = ins.view(inp, "own_states")
         self.own_eta = self.own_states[:, :3]
         self.own_theta = ins.view(inp, "own_theta")
+        #: ``own_states`` then ``own_theta``, flat (row-major, adjacent): one copy fills both.
+        self.own_plan = inp[ins.slices["own_states"].start:ins.slices["own_theta"].stop]
         self.neighbour_eta = {j: ins.view(inp, ("eta", j)) for j in neighbours}
         self.neighbour_theta = {j: ins.view(inp, ("theta", j)) for j in neighbours}
         self.heard = {j: ins.view(inp, ("heard", j)).reshape(1) for j in neighbours}
@@ -145,6 +149,8 @@ class DualRound:
         keys = [("lam", c.name) for c in cameras] + [("mu", e) for e in edges]
         self._duals_in = slice(ins.slices[keys[0]].start, ins.slices[keys[-1]].stop) if keys else slice(0, 0)
         self._duals_out = slice(outs.slices[keys[0]].start, outs.slices[keys[-1]].stop) if keys else slice(0, 0)
+        # (views made once: a copy between them costs half of one through slices made at the call)
+        self._new_duals, self._new_duals_into = out[self._duals_out], inp[self._duals_in]
         self._c_pos = outs.view(out, "c_pos")
         self._c_theta = outs.view(out, "c_theta")
         #: c_pos then c_theta, flat (row-major): the order of the local problem's parameters.
@@ -221,5 +227,5 @@ class DualRound:
             self._update[0] = update
             out = self._fn()
         if update:
-            self._inp[self._duals_in] = out[self._duals_out]
+            self._new_duals_into[...] = self._new_duals
         return self._c_pos, self._c_theta

@@ -94,11 +94,25 @@ class NewtonKktSolver:
         # x0 of the factorization in the sensitivity step's buffer (bytes; None: none valid), see _solve_fast
         self._factor_x0 = None
         # The last accepted solution, where a continuation starts: its w and lam_g (the result's own arrays),
-        # masks, and a copy of its parameters (the agent reuses its parameter vector); w None: none yet.
+        # masks, and its parameters (the agent reuses its parameter vector): ``_origin_p_held``, a copy in
+        # ``_origin_p`` or the sensitivity step's p_prev, which holds them until the next accepted solve;
+        # w None: none yet.
         self._origin_w = self._origin_lam_g = self._origin_masks = None
         self._origin_p = np.zeros(nlp.p.shape[0])
+        self._origin_p_held = self._origin_p
         stages = stage_structure(self.problem) if self.options.riccati else None
         self._steps: CompiledSteps | None = compile_steps(stages, self.options) if stages is not None else None
+        #: The sensitivity step's p_prev (a view): the parameters of the last factorization or sensitivity step.
+        self._sens_p_prev = None
+        self._sens_views = None
+        self._bind_sensitivity()
+        #: Views of the Newton step's input (shared by both Newton steps): y, p, lam_g, masks.
+        self._newton_in = None
+        if self._steps is not None:
+            lay, inp = self._steps.layout.newton, self._steps.newton.inp
+            self._newton_in = (inp[lay.y], inp[lay.p], inp[lay.lam_g], inp[lay.masks])
+        #: Per Newton step function: the views of its buffers every iteration reads or writes (:meth:`_newton_views`).
+        self._views_of: dict = {}
         self._general = GeneralKktPath(self.problem, self.options) if stages is None else None
 
     @property
@@ -141,7 +155,22 @@ class NewtonKktSolver:
         if self._steps is None:
             return {}
         self._steps, timed = timed_steps(self._steps)
+        self._bind_sensitivity()
         return timed
+
+    def _bind_sensitivity(self) -> None:
+        """The sensitivity step's function and the views of its buffers it reads and writes each round.
+
+        (A copy into or out of a view made once costs half of one through a slice made at the call.)
+        """
+        steps = self._steps
+        if steps is None or steps.sensitivity is None:
+            return
+        fn, lay = steps.sensitivity, steps.layout.sensitivity
+        s_in, out = fn.inp, fn.out
+        self._sens_p_prev = s_in[lay.p_prev]
+        self._sens_views = (fn, s_in[lay.p], s_in[lay.carry], out[lay.out_carry], out[lay.out_lam_g], out[lay.out_w],
+                            lay.out_checksum, lay.out_step, lay.out_objective)
 
     # -- NlpSolver -------------------------------------------------------------
 
@@ -192,15 +221,14 @@ class NewtonKktSolver:
 
     def _warm_start(self, inp: np.ndarray, p: np.ndarray, w0, lam_g0, own: bool) -> None:
         """Write the first iterate, ``p`` and the first active set into the Newton step's input."""
-        lay = self._steps.layout.newton
-        y = inp[lay.y]
+        y, p_in, lam_g_in, masks_in = self._newton_in
         np.asarray(w0, dtype=float).take(self.problem.ymap, out=y)
-        inp[lay.p] = p
+        p_in[...] = p
         if own:
             # Warm start from our own last solution: its multipliers and the active set
             # predicted at it (by the C function) are the best first guess.
-            inp[lay.lam_g] = lam_g0
-            inp[lay.masks] = self._last_masks
+            lam_g_in[...] = lam_g0
+            masks_in[...] = self._last_masks
         else:
             self._initial_masks(y, lam_g0, inp)
 
@@ -215,7 +243,7 @@ class NewtonKktSolver:
         lay = self._steps.layout.newton
         tol = self.options.tol
         line_search = self.options.line_search if line_search is None else line_search
-        y_lg, masks, next_masks, state = lay.y_lam_g, lay.masks, lay.next_masks, lay.state
+        y_lg_in, y_lg_out, masks_in, next_masks_out, state_out, _, _ = self._newton_views(fn)
         ok = False
         it = 0
         err = float("nan")
@@ -234,7 +262,7 @@ class NewtonKktSolver:
                 # NaN or inf, and overflowing to inf only sends a finite iterate to the fallback)
                 ok = math.isfinite(out[lay.checksum])
                 break
-            if not np.isfinite(err):
+            if not math.isfinite(err):
                 break
             accept = tol  # a real-time step that was not good enough converges fully
             if line_search:
@@ -244,34 +272,56 @@ class NewtonKktSolver:
                         cur_err, cur = moved
                         recent.append(cur_err)
                         continue
-                cur_err, cur = err, out[state].copy()
+                cur_err, cur = err, state_out.copy()
                 recent.append(cur_err)
-            inp[y_lg] = out[y_lg]
-            inp[masks] = out[next_masks]
+            y_lg_in[...] = y_lg_out
+            masks_in[...] = next_masks_out
         return ok, it, err
+
+    def _newton_views(self, fn) -> tuple[np.ndarray, ...]:
+        """Views of Newton step ``fn``'s buffers, made once per function (a copy through them costs half).
+
+        ``(y_lam_g in, y_lam_g out, masks in, next masks out, state out, lam_g out, w out)``.
+        """
+        views = self._views_of.get(fn)
+        if views is None:
+            lay, inp, out = self._steps.layout.newton, fn.inp, fn.out
+            views = self._views_of[fn] = (inp[lay.y_lam_g], out[lay.y_lam_g], inp[lay.masks], out[lay.next_masks],
+                                          out[lay.state], out[lay.lam_g], out[lay.w])
+        return views
 
     def _accepted(self, fn, p: np.ndarray, err: float, it: int, start: float) -> NlpResult:
         """The result of a converged (or accepted real-time) Newton solve; keeps what the next solve starts from."""
         steps, out = self._steps, fn.out
         lay = steps.layout.newton
-        self._last_masks = out[lay.next_masks].copy()
-        self._last_lam_g = lam_g = out[lay.lam_g].copy()
+        _, _, _, next_masks_out, state_out, lam_g_out, w_out = self._newton_views(fn)
+        self._last_masks = next_masks_out.copy()
+        self._last_lam_g = lam_g = lam_g_out.copy()
+        held_p = None
         if fn is steps.newton_with_factors:  # the factorization of this step seeds the next rounds' sensitivity steps
             s_in = steps.sensitivity.inp
-            s_in[steps.layout.sensitivity.state] = out[lay.state]
-            s_in[steps.layout.sensitivity.p_prev] = p
+            s_in[steps.layout.sensitivity.state] = state_out
+            held_p = self._sens_p_prev
+            held_p[...] = p
             self._factor_x0 = p[steps.layout.x0].tobytes()
         else:  # a solve without factors moved on from the last factorization: it no longer applies
             self._factor_x0 = None
         status = "Solve_Succeeded" if err <= self.options.tol else "Real_Time_Iteration"
-        w = out[lay.w].copy()
-        self._keep_origin(w, lam_g, p)
+        w = w_out.copy()
+        self._keep_origin(w, lam_g, p, held_p)
         return NlpResult(w, lam_g, float(out[lay.objective]), True, status, it, time.perf_counter() - start, float(err))
 
-    def _keep_origin(self, w: np.ndarray, lam_g: np.ndarray, p: np.ndarray) -> None:
-        """Remember an accepted solution as the start of a later continuation (references, and a copy of ``p``)."""
+    def _keep_origin(self, w: np.ndarray, lam_g: np.ndarray, p: np.ndarray, held_p: np.ndarray | None = None) -> None:
+        """Remember an accepted solution as the start of a later continuation (references, and ``p``).
+
+        ``held_p``: a buffer that already holds ``p`` and keeps it until the next accepted solve (the
+        sensitivity step's p_prev; no copy then); None: ``p`` is copied.
+        """
         self._origin_w, self._origin_lam_g, self._origin_masks = w, lam_g, self._last_masks
-        self._origin_p[:] = p
+        if held_p is None:
+            held_p = self._origin_p
+            held_p[:] = p
+        self._origin_p_held = held_p
 
     def _continuation(self, fn, p: np.ndarray) -> tuple[bool, int, float]:
         """Follow the solution from the last accepted one's parameters to ``p``: ``(converged, iterations, error)``.
@@ -294,7 +344,7 @@ class NewtonKktSolver:
             return False, 0, math.inf
         lay = self._steps.layout.newton
         inp, out = fn.inp, fn.out
-        p0 = self._origin_p.copy()
+        p0 = self._origin_p_held.copy()
         point = (np.asarray(self._origin_w).take(self.problem.ymap), self._origin_lam_g, self._origin_masks)
         self.stats["continuations"] += 1
         while dt >= self.CONTINUATION_MIN_STEP:
@@ -350,23 +400,21 @@ class NewtonKktSolver:
 
     def _sensitivity_step(self, p, start) -> NlpResult | None:
         """The tangential predictor from the last Newton solve (see ``options.sensitivity``); None if it failed."""
-        fn, lay = self._steps.sensitivity, self._steps.layout.sensitivity
-        s_in = fn.inp
-        s_in[lay.p] = p
+        fn, p_in, carry, out_carry, out_lam_g, out_w, checksum, max_move, objective = self._sens_views
+        p_in[...] = p
         try:
             out = fn()
         except RuntimeError:
             return None
-        if not math.isfinite(out[lay.out_checksum]) or out[lay.out_step] > self.options.sensitivity_max_step:
+        if not math.isfinite(out[checksum]) or out[max_move] > self.options.sensitivity_max_step:
             return None  # (a long move leaves the linearization: a Newton step instead)
-        s_in[lay.carry] = out[lay.out_carry]  # the next round moves on from here, from this p
+        carry[...] = out_carry  # the next round moves on from here, from this p (now in p_prev)
         self.stats["sensitivity_steps"] += 1
-        self._last_lam_g = lam_g = out[lay.out_lam_g].copy()
-        w = out[lay.out_w].copy()
-        self._keep_origin(w, lam_g, p)
+        self._last_lam_g = lam_g = out_lam_g.copy()
+        w = out_w.copy()
+        self._keep_origin(w, lam_g, p, self._sens_p_prev)
         # (positional: a keyword call costs as much as the rest of this line; fields in NlpResult's order)
-        return NlpResult(w, lam_g, float(out[lay.out_objective]), True, "Sensitivity_Step", 1,
-                         time.perf_counter() - start)
+        return NlpResult(w, lam_g, float(out[objective]), True, "Sensitivity_Step", 1, time.perf_counter() - start)
 
     def _initial_masks(self, y, lam_g0, inp) -> None:
         """Active-set guess from a foreign (or no) warm start: nonzero multipliers, reached bounds."""
