@@ -351,14 +351,27 @@ def test_sensitivity_step_is_the_first_order_move_of_the_optimum(solvers, proble
     assert fast.solve(p0 + 0.1 * direction, base.w, base.lam_g.copy(), intermediate=True).status != "Sensitivity_Step"
 
 
+@pytest.fixture(scope="module")
+def degraded_link_run(fmu_paths):
+    """``(backend, preset) -> (positions, counters)`` of 3 s of `docking` at 20 % loss, each loop run once."""
+    runs: dict = {}
+
+    def run(backend: str, preset: str):
+        if (backend, preset) not in runs:
+            runs[backend, preset] = run_closed_loop(
+                fmu_paths, backend, 3, [f"network.preset={preset}", "network.loss={kind: bernoulli, p: 0.2}"])
+        return runs[backend, preset]
+
+    return run
+
+
 @pytest.mark.parametrize("preset", ["acoustic_paper_60m", "optical_bluecomm200"])
 @pytest.mark.parametrize("inexact", ["newton_rti", "newton_sens"])
-def test_inexact_rounds_follow_the_exact_rounds_over_a_degraded_link(fmu_paths, preset, inexact):
+def test_inexact_rounds_follow_the_exact_rounds_over_a_degraded_link(degraded_link_run, preset, inexact):
     """Stale and lost messages make the duals jump between rounds: the one-step rounds must still follow."""
     runs, stale = {}, {}
-    for backend in ("newton_kkt", inexact):
-        runs[backend], counters = run_closed_loop(
-            fmu_paths, backend, 3, [f"network.preset={preset}", "network.loss={kind: bernoulli, p: 0.2}"])
+    for backend in ("newton_kkt", inexact):  # (the exact rounds' loop is shared by both inexact backends)
+        runs[backend], counters = degraded_link_run(backend, preset)
         stale[backend] = counters["stale_rounds"]
     assert stale[inexact] == stale["newton_kkt"] > 0  # the same messages went missing
     diff = np.linalg.norm(runs[inexact] - runs["newton_kkt"], axis=2)
