@@ -7,9 +7,6 @@ Unit tests score synthetic time series; the others score real short closed loops
 from __future__ import annotations
 
 import math
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -20,7 +17,6 @@ from cosim.errors import ConfigError
 from cosim.loop.session import loop_metrics
 from cosim.results.metrics import Verdict, compute_metrics, limit_verdict
 
-COSIM = str(Path(sys.executable).with_name("cosim"))
 SMALL = ["controller.N=10", "controller.L=4", "controller.backend=ipopt"]  # as the small_closed_loop fixture
 
 
@@ -123,10 +119,13 @@ def test_a_closed_loop_docked_by_a_loose_criterion_is_within_limits(small_closed
 
 
 def test_cosim_run_summary_says_within_limits_and_the_broken_limit(tmp_path, built_fmus):
-    proc = subprocess.run([COSIM, "run", "docking", "--duration", "0.3", "--no-figures", "--out", str(tmp_path / "r"),
-                           *[a for s in SMALL for a in ("--set", s)], "--set", "objects.O_A.keep_within.v1=2.04"],
-                          capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 0, proc.stdout + proc.stderr
+    from typer.testing import CliRunner
+
+    from cosim.cli.app import app
+
+    proc = CliRunner().invoke(app, ["run", "docking", "--duration", "0.3", "--no-figures", "--out", str(tmp_path / "r"),
+                                    *[a for s in SMALL for a in ("--set", s)], "--set", "objects.O_A.keep_within.v1=2.04"])
+    assert proc.exit_code == 0, proc.output
     assert "docked within limits" in proc.stdout
     assert "limit broken: distance v1->O_A" in proc.stdout and "first at t=0.00 s" in proc.stdout
 

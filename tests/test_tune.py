@@ -19,9 +19,11 @@ from pathlib import Path
 import pandas as pd
 import pytest
 import yaml
+from typer.testing import CliRunner
 
 from cosim.campaign.executors import LocalExecutor
 from cosim.campaign.store import TIMING_COLUMNS
+from cosim.cli.app import app
 from cosim.errors import ConfigError
 from cosim.tune.evaluate import trial_outcome
 from cosim.tune.report import write_outputs
@@ -106,14 +108,12 @@ def test_a_zero_budget_or_bad_option_is_refused(tmp_path, extra, message):
 
 def test_the_cli_refuses_a_modem_space_before_any_run_and_writes_nothing(tmp_path):
     bad = space_file(tmp_path, {"params": {"network.latency_ms": {"type": "float", "low": 10, "high": 100}}})
-    proc = subprocess.run([COSIM, "tune", "docking_acoustic", "--out", str(tmp_path / "out"), "--space", str(bad)],
-                          capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 2
+    proc = CliRunner().invoke(app, ["tune", "docking_acoustic", "--out", str(tmp_path / "out"), "--space", str(bad)])
+    assert proc.exit_code == 2
     assert proc.stderr.count("\n") == 1 and "network.latency_ms" in proc.stderr and "is the modem's" in proc.stderr
     assert not (tmp_path / "out").exists()
-    zero = subprocess.run([COSIM, "tune", "docking", "--out", str(tmp_path / "out"), "--trials", "0"],
-                          capture_output=True, text=True, timeout=120)
-    assert zero.returncode == 2 and "--trials" in zero.stderr and not (tmp_path / "out").exists()
+    zero = CliRunner().invoke(app, ["tune", "docking", "--out", str(tmp_path / "out"), "--trials", "0"])
+    assert zero.exit_code == 2 and "--trials" in zero.stderr and not (tmp_path / "out").exists()
 
 
 # -- a trial's scenario and verdict ---------------------------------------------------------------------
@@ -192,9 +192,8 @@ def test_best_yaml_is_the_fastest_within_limits_and_cosim_run_reproduces_its_see
     best = (out / "best.yaml").read_text()
     assert best.startswith("# cosim tune: the fastest trial within limits") and f"trial {summary.best.number}" in best
     seed0 = summary.best.user_attrs["run_ids"][0]
-    proc = subprocess.run([COSIM, "run", str(out / "best.yaml"), "--no-figures", "--out", str(tmp_path / "again")],
-                          capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 0, proc.stdout + proc.stderr
+    proc = CliRunner().invoke(app, ["run", str(out / "best.yaml"), "--no-figures", "--out", str(tmp_path / "again")])
+    assert proc.exit_code == 0, proc.output
     again = json.loads((tmp_path / "again" / "metrics.json").read_text())
     recorded = json.loads((out / "runs" / seed0 / "metrics.json").read_text())
     assert again["run_id"] == seed0
