@@ -399,6 +399,7 @@ _ZERO_MEANS = {
     ("autopilot-emulator", "--fs-pilot-input"): "ArduSub's FS_PILOT_INPUT 0: failsafe disabled",
     ("autopilot-emulator", "--fs-gcs-enable"): "ArduSub's FS_GCS_ENABLE 0: failsafe disabled",
     ("autopilot-emulator", "--initial-mode"): "ArduSub custom mode 0: STABILIZE",
+    ("bench breakdown", "--profile"): "no profiling pass",
     ("bench campaign", "--memory-runs"): "no memory measurement",
     ("can monitor", "--listen-first"): "send at once",
     ("can monitor", "--duration"): "one table, then stop",

@@ -58,7 +58,7 @@ from rich.console import Console
 from rich.table import Table
 
 from cosim.bench.spread import Spread, describe, verdict
-from cosim.console import SafeConsole, positive
+from cosim.console import SafeConsole, non_negative, positive
 
 FAST = "fast"
 EXACT = "newton_kkt"  # the fast backend's exact variant (every round to tol), for comparison
@@ -952,7 +952,7 @@ def bench_scaling_command(
 def bench_breakdown_command(
     scenario: str = typer.Option("docking", "--scenario", help="Scenario whose closed loop is broken down."),
     window: float = typer.Option(3.0, "--window", callback=positive, help="Simulated seconds of the timed loop."),
-    profile: float = typer.Option(0.0, "--profile", min=0.0,
+    profile: float = typer.Option(0.0, "--profile", callback=non_negative,
                                   help="Simulated seconds more under cProfile (allocations per round; 0: none)."),
     json: Optional[Path] = typer.Option(None, "--json", help="Write the breakdown as JSON to this file."),
 ) -> None:
