@@ -319,3 +319,15 @@ def test_the_closest_failing_trial_is_the_one_that_docked_and_broke_a_cone_least
         study.tell(trial, [t_dock, 100.0])
     assert best_trial(study) is None
     assert closest_trial(study).number == 2  # docked, 0.4 deg over: closer than 150 deg over, or never docked
+
+
+def test_the_documented_tunings_best_yaml_is_still_the_scenario_that_was_run():
+    """docs/tune/evologics_3pc: its best.yaml validates, and its run id (derived from the resolved config) is the
+    one its header recorded, so the documented figures are those of this file as the code reads it today."""
+    import re
+
+    from cosim.config.scenario import load_scenario
+
+    path = Path(__file__).resolve().parents[1] / "docs" / "tune" / "evologics_3pc" / "best.yaml"
+    recorded = re.search(r"its seed-0 run \(([0-9a-f]{12})\)", path.read_text()).group(1)
+    assert load_scenario(str(path)).run_id() == recorded
