@@ -23,13 +23,11 @@ import pyarrow as pa
 from cosim.config.scenario import ScenarioConfig
 from cosim.config.spec import RunSpec, resolve_run
 from cosim.loop.control_loop import ControlLoop, LoopOutcome, Pacer, Watchdog
-from cosim.loop.figure_marks import run_marks
 from cosim.loop.shutdown import Shutdown
 from cosim.loop.telemetry import telemetry_observer
 from cosim.negotiation.controller import Controller
 from cosim.negotiation.transports import Transport, make_transport
 from cosim.plant.open import open_plant
-from cosim.results.figures import run_figures
 from cosim.results.files import write_json_atomic
 from cosim.results.metrics import Verdict, compute_metrics, failure_cause
 from cosim.results.tables import columns_to_table, write_parquet_atomic
@@ -106,6 +104,10 @@ def run_scenario(cfg: ScenarioConfig, out_dir: Path, fmu_paths: dict, progress=N
     loop.controller.release()  # (its agents, pristine again, serve this process's next run of the problem)
     shutdown.data_safe()
     if figures and loop.recorder.rows:
+        # matplotlib is imported here: a run without figures (a campaign case, a trial, a HIL run) never pays it
+        from cosim.loop.figure_marks import run_marks
+        from cosim.results.figures import run_figures
+
         node_names = {i: n for n, i in cfg.vehicle_ids().items()}
         run_figures(loop.recorder.arrays(), loop.controller.problem, out_dir / "figures", cfg.metrics.dock_radius_m,
                     events, node_names, run_marks(cfg, metrics))
