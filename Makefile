@@ -5,32 +5,38 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 FMUS   := fmus/build/.built
+PYC    := $(VENV)/.compiled
 
 .PHONY: run test test-all setup pyc fmus clean bench
 
 # The install goes through uv (from PyPI into the venv) when it can: it resolves the same versions as pip
 # (checked with `pip freeze` on both) about four times faster on a fresh clone. Without it, pip.
-# Both leave compiled bytecode behind (uv only when asked: --compile-bytecode; pip by default), and `setup`
-# compiles the project's own modules: a Python that may not write its caches (PYTHONDONTWRITEBYTECODE)
-# otherwise recompiles every module it imports, about 4 s of CPU in each `cosim` process. A stale .pyc is
-# never used (Python checks the source's size and time), so the step only saves time.
+# `setup` then leaves compiled bytecode behind, beside the FMU build (make -j 2: one core each): a Python that
+# may not write its caches (PYTHONDONTWRITEBYTECODE) otherwise recompiles every module it imports, about 4 s
+# of CPU in each `cosim` process. A stale .pyc is never used (Python checks the source's size and time).
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet uv || echo "uv not installed: the install goes through pip"
 
 $(STAMP): pyproject.toml | $(BIN)/python
-	if [ -x $(BIN)/uv ]; then $(BIN)/uv pip install --quiet --compile-bytecode --python $(BIN)/python -e '.[dask,test,tune]'; \
+	if [ -x $(BIN)/uv ]; then $(BIN)/uv pip install --quiet --python $(BIN)/python -e '.[dask,test,tune]'; \
 	else $(BIN)/python -m pip install --quiet -e '.[dask,test,tune]'; fi
 	touch $(STAMP)
 
-$(FMUS): $(STAMP) $(shell find fmus -path fmus/build -prune -o -type f \( -name '*.c' -o -name '*.h' -o -name '*.xml' \) -print) cosim/fmi/build.py | pyc
+$(FMUS): $(STAMP) $(shell find fmus -path fmus/build -prune -o -type f \( -name '*.c' -o -name '*.h' -o -name '*.xml' \) -print) cosim/fmi/build.py
 	$(BIN)/cosim fmu build
 	touch $(FMUS)
 
-pyc: $(STAMP)
+# The installed packages' bytecode once per install (their test folders left out), the project's at each setup.
+$(PYC): $(STAMP)
+	$(BIN)/python -m compileall -q -j 0 -x '/tests?/' "$$($(BIN)/python -c 'import sysconfig; print(sysconfig.get_path("purelib"))')"
+	touch $(PYC)
+
+pyc: $(PYC)
 	$(BIN)/python -m compileall -q -j 0 cosim controllers links
 
-setup: pyc $(FMUS)
+setup: $(STAMP)
+	$(MAKE) --no-print-directory -j 2 pyc fmus
 
 fmus: $(FMUS)
 

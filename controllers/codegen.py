@@ -25,6 +25,7 @@ import os
 import re
 import stat
 import subprocess
+import threading
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -39,6 +40,9 @@ MAX_CACHE_BYTES = 1 << 30
 #: A file used this recently is never evicted (another process may be about to load it).
 EVICT_MIN_AGE_S = 600.0
 #: The names this module writes: ``<tag>_<16 hex>.c`` / ``.so`` (and their temp files).
+_COMPILING: dict[Path, subprocess.Popen] = {}
+"""This process's gcc runs not yet installed, by library: the agents of one loop often ask for the same one."""
+_INSTALL_LOCK = threading.Lock()
 CACHE_FILE = re.compile(r"^[A-Za-z0-9_]+_[0-9a-f]{16}(\.[0-9]+\.[0-9]+\.tmp)?\.(c|so)$")
 
 
@@ -186,6 +190,8 @@ def compile_function(fun: ca.Function, tag: str, codegen: Codegen):
     if os.path.lexists(so_path):
         check_private(so_path, "library")
         return so_path, None
+    if so_path in _COMPILING:  # (started for another agent of this process: one gcc run serves both)
+        return so_path, _COMPILING[so_path]
     c_tmp = c_path.with_suffix(f".{os.getpid()}.{id(fun)}.tmp.c")
     fd = os.open(c_tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o600)
     with os.fdopen(fd, "w") as fh:
@@ -195,6 +201,7 @@ def compile_function(fun: ca.Function, tag: str, codegen: Codegen):
     cmd = ["gcc", *codegen.cflags, "-fPIC", "-shared", "-o", str(tmp), str(c_path), *codegen.ldflags, "-lm"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     proc.dock_tmp = tmp  # type: ignore[attr-defined]
+    _COMPILING[so_path] = proc
     return so_path, proc
 
 
@@ -205,12 +212,16 @@ def wait_compiled(so_path: Path, proc) -> Path:
     """
     if proc is None or getattr(proc, "dock_done", False):
         return so_path
-    log, _ = proc.communicate()
-    if proc.returncode != 0:
-        raise RuntimeError(f"codegen: gcc failed for {so_path.name}: {log.decode(errors='replace')[-2000:]}")
-    os.chmod(proc.dock_tmp, 0o700)  # (gcc's mode follows the umask, which may leave it group-writable)
-    os.replace(proc.dock_tmp, so_path)
-    proc.dock_done = True
+    with _INSTALL_LOCK:
+        if getattr(proc, "dock_done", False):  # (another thread installed it meanwhile)
+            return so_path
+        log, _ = proc.communicate()
+        _COMPILING.pop(so_path, None)
+        if proc.returncode != 0:
+            raise RuntimeError(f"codegen: gcc failed for {so_path.name}: {log.decode(errors='replace')[-2000:]}")
+        os.chmod(proc.dock_tmp, 0o700)  # (gcc's mode follows the umask, which may leave it group-writable)
+        os.replace(proc.dock_tmp, so_path)
+        proc.dock_done = True
     evict(so_path.parent, keep=(so_path, so_path.with_suffix(".c")))
     return so_path
 

@@ -119,7 +119,10 @@ class DualRound:
         steps = {j: ins.symbol(("step", j), 1, 1, f"step_{j}") for j in neighbours}
         # (cone margins after them, only when asked: without them the functions are those of before, to the bit)
         margins = {j: ins.symbol(("margin", j), 1, 1, f"margin_{j}") for j in neighbours} if cone_margins else None
-        spec = (name, N, *step_sizes, cameras, edges, margins)
+        # (kappa and gamma are inputs, not constants of the code: runs that differ only in them, as a tuning's
+        # trials do, share one compiled library)
+        sizes = (ins.symbol("kappa", 1, 1, "kappa"), ins.symbol("gamma", 1, 1, "gamma"))
+        spec = (name, N, *sizes, cameras, edges, margins)
         # Algorithm 1's steps: every heard neighbour, unscaled.
         outs, exact = self._outputs(spec, ins, own, data, duals, {j: data[j][2] * update for j in neighbours}, None)
         tag = f"dual_round_{N}_{len(neighbours)}_{len(cameras)}_{len(edges)}{'_margin' if cone_margins else ''}"
@@ -132,6 +135,7 @@ class DualRound:
             self._scaled_fn = CFunction(compile_function(scaled, f"dual_round_scaled_{tag[11:]}", codegen),
                                         "dual_round", ins.size, outs.size, inp, out)
         self._inp = inp
+        ins.view(inp, "kappa")[...], ins.view(inp, "gamma")[...] = step_sizes
         self.own_states = ins.view(inp, "own_states")
         self.own_eta = self.own_states[:, :3]
         self.own_theta = ins.view(inp, "own_theta")

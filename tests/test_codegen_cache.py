@@ -120,3 +120,24 @@ def test_a_dock_cosim_folder_of_another_user_is_refused(tmp_path, monkeypatch):
     os.chown(tmp_path / "dock-cosim", OTHER_UID, OTHER_UID)  # it could swap codegen/ for its own
     with pytest.raises(CodegenCacheError, match=rf"dock-cosim belongs to uid {OTHER_UID}"):
         call(Codegen())
+
+
+def test_one_gcc_run_serves_every_function_of_a_process_that_asks_for_the_same_library(tmp_path, monkeypatch):
+    """The agents of one loop ask for the same library before the first compile ends (five gcc runs of one
+    source were seen in one test): the second asker shares the first's run."""
+    started = []
+    popen = codegen_module.subprocess.Popen
+
+    def counting_popen(cmd, *args, **kwargs):
+        started.append(cmd[-2])
+        return popen(cmd, *args, **kwargs)
+
+    monkeypatch.setattr(codegen_module.subprocess, "Popen", counting_popen)
+    codegen = Codegen(cache_dir=tmp_path / "codegen")
+    first = CFunction(compile_function(tiny(), "twice", codegen), "twice", 2, 2)
+    second = CFunction(compile_function(tiny(), "twice", codegen), "twice", 2, 2)
+    for fn in (second, first):  # (the one that asked second waits first)
+        fn.inp[:] = [1.0, 2.0]
+        np.testing.assert_array_equal(fn(), [3.0, 5.0])
+    assert len(started) == 1, started
+    assert call(codegen).tolist() == [3.0, 5.0] and len(started) == 1  # installed: later asks load it
