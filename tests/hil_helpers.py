@@ -4,6 +4,10 @@ The bench config takes its timing from the test, not from the production default
 ``runtime.bus_check_s`` (the listen-only node-ID check before the controller's
 nodes go live, 2 s on a real bus) is :data:`BUS_CHECK_S` unless a test asks otherwise;
 no test here has a clash on its private port.
+
+The controller is a light one (:data:`LIGHT_CONTROLLER`: a horizon of 10, 3 rounds) unless a test asks for the
+file's own, the paper's distributed MPC: these tests are about the bench's plumbing (frames, nodes, watchdogs,
+signals), and the one that checks the paper's controller keeps its period asks for it.
 """
 
 from __future__ import annotations
@@ -24,14 +28,19 @@ REPO = Path(__file__).resolve().parents[1]
 CONFIGS = REPO / "hil_configs"
 #: ``runtime.bus_check_s`` of the tests' bench configs [s].
 BUS_CHECK_S = 0.3
+#: Overrides of the tests' bench controller: its shape is compiled once, and its steps leave the machine idle.
+LIGHT_CONTROLLER = ("controller.N=10", "controller.L=3")
 
 
-def bench_config(tmp_path: Path, **runtime) -> Path:
+def bench_config(tmp_path: Path, paper_controller: bool = False, **runtime) -> Path:
     """bus_udp_multicast.yaml on a private multicast port and state port, ``runtime`` fields over the file's.
 
-    ``runtime.bus_check_s`` is :data:`BUS_CHECK_S` unless given.
+    ``runtime.bus_check_s`` is :data:`BUS_CHECK_S` unless given; the controller is
+    :data:`LIGHT_CONTROLLER` unless ``paper_controller``.
     """
     data = yaml.safe_load((CONFIGS / "bus_udp_multicast.yaml").read_text())
+    if not paper_controller:
+        data["overrides"] = [*data.get("overrides", []), *LIGHT_CONTROLLER]
     data["actuation"]["bus"]["options"] = {"port": 40000 + uuid.uuid4().int % 20000}
     data["emulator"]["state_port"] = free_ports("127.0.0.1")[0]
     data["runtime"].update({"bus_check_s": BUS_CHECK_S, **runtime})

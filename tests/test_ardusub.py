@@ -17,7 +17,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 import yaml
-from hil_helpers import CONFIGS, cosim, wait_until_running
+from hil_helpers import CONFIGS, LIGHT_CONTROLLER, cosim, wait_until_running
 from pymavlink import mavutil
 
 from cosim.config.hil import load_hil_config
@@ -215,6 +215,7 @@ def ardusub_config(tmp_path: Path, **mavlink) -> tuple[Path, dict]:
     ports = free_ports("127.0.0.1", 2)
     data["actuation"]["mavlink"]["autopilots"] = {"v1": f"udpin:127.0.0.1:{ports[0]}", "v2": f"udpin:127.0.0.1:{ports[1]}"}
     data["actuation"]["mavlink"].update(mavlink)
+    data["overrides"] = [*data.get("overrides", []), *LIGHT_CONTROLLER]
     path = tmp_path / "ardusub.yaml"
     path.write_text(yaml.safe_dump(data))
     return path, data

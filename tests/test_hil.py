@@ -49,7 +49,7 @@ def raw_commands_from_log(path: Path) -> dict[int, list[list[int]]]:
 
 def test_bench_udp_multicast_with_emulator_child(tmp_path):
     out = tmp_path / "bench"
-    proc = cosim("hil", str(bench_config(tmp_path)), "--duration", "10", "--out", str(out))
+    proc = cosim("hil", str(bench_config(tmp_path, paper_controller=True)), "--duration", "10", "--out", str(out))
     text, _ = proc.communicate(timeout=120)
     assert proc.returncode == 0, text
     metrics = json.loads((out / "metrics.json").read_text())

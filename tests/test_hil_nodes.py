@@ -115,7 +115,7 @@ def test_independent_client_sees_every_node_and_an_allocation(tmp_path):
     bus = client_bus(data)
     client = IndependentClient(bus)
     try:
-        proc = cosim("hil", str(path), "--duration", "8", "--out", str(out))
+        proc = cosim("hil", str(path), "--duration", "6", "--out", str(out))
         deadline = time.monotonic() + 120
         while proc.poll() is None and time.monotonic() < deadline:
             message = bus.recv(timeout=0.05)

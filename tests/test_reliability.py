@@ -289,22 +289,17 @@ def test_a_claimed_bus_is_refused_to_a_second_run_and_auto_moves_beside_it(tmp_p
 
 @pytest.mark.slow
 def test_two_hil_benches_on_one_machine_each_obey_only_their_own_controller(tmp_path):
-    import yaml
-
-    # Two benches on two shared cores: a light controller, no real-time priority (which would let one run
+    # Two benches on two shared cores: the light controller of bench_config, no real-time priority (which would let one run
     # starve the other's emulator) and watchdogs that tolerate a loaded machine. What is tested is that
     # neither emulator obeys the other run.
     config = bench_config(tmp_path, realtime_priority=None, state_timeout_s=5.0, max_consecutive_misses=100_000,
                           esc_timeout_s=30.0)
-    data = yaml.safe_load(config.read_text())
-    data["overrides"] += ["controller.N=10", "controller.L=3"]
-    config.write_text(yaml.safe_dump(data))
     first = cosim_process("hil", str(config), "--duration", "300", "--out", str(tmp_path / "a"))  # (stopped below)
     wait_until_running(tmp_path / "a")
     refused = cosim_process("hil", str(config), "--duration", "3", "--out", str(tmp_path / "refused"))
     text, _ = refused.communicate(timeout=120)
     assert refused.returncode == 2 and "in use by another run" in text, text
-    second = cosim_process("hil", str(config), "--duration", "3", "--instance", "auto", "--out", str(tmp_path / "b"))
+    second = cosim_process("hil", str(config), "--duration", "1", "--instance", "auto", "--out", str(tmp_path / "b"))
     second_output, _ = second.communicate(timeout=300)
     first.send_signal(signal.SIGINT)
     first_output, _ = first.communicate(timeout=120)
