@@ -321,13 +321,36 @@ def test_the_closest_failing_trial_is_the_one_that_docked_and_broke_a_cone_least
     assert closest_trial(study).number == 2  # docked, 0.4 deg over: closer than 150 deg over, or never docked
 
 
-def test_the_documented_tunings_best_yaml_is_still_the_scenario_that_was_run():
-    """docs/tune/evologics_3pc: its best.yaml validates, and its run id (derived from the resolved config) is the
+@pytest.mark.parametrize("tuning", ["evologics_3pc", "whoi_3pc"])
+def test_the_documented_tunings_best_yaml_is_still_the_scenario_that_was_run(tuning):
+    """docs/tune/*: each best.yaml validates, and its run id (derived from the resolved config) is the
     one its header recorded, so the documented figures are those of this file as the code reads it today."""
     import re
 
     from cosim.config.scenario import load_scenario
 
-    path = Path(__file__).resolve().parents[1] / "docs" / "tune" / "evologics_3pc" / "best.yaml"
+    path = Path(__file__).resolve().parents[1] / "docs" / "tune" / tuning / "best.yaml"
     recorded = re.search(r"its seed-0 run \(([0-9a-f]{12})\)", path.read_text()).group(1)
     assert load_scenario(str(path)).run_id() == recorded
+
+
+def test_a_pareto_trials_set_list_runs_it_with_cosim_run():
+    """pareto.yaml's lists go to `cosim run SCENARIO --set ...`: a path into the encoding shorthand
+    (``quantised:6``) or a MAC field is given as the whole mapping the trial ran, so the run is the trial's."""
+    from cosim.config.base import apply_overrides, read_yaml
+    from cosim.config.scenario import load_scenario, resolve_scenario_path, validate_scenario
+    from cosim.tune.outputs import as_set
+    from cosim.tune.space import trial_overrides, trial_scenario
+
+    modem = ["network.preset=acoustic_whoi_micromodem"]
+    base = validate_scenario(apply_overrides(read_yaml(resolve_scenario_path("docking_acoustic")), modem),
+                             "base").model_dump(mode="json")
+    values = {"negotiation.protocol": "paper", "controller.L": 11, "controller.kappa": 42.5,
+              "network.encoding.knots": 3, "network.encoding.position.bits": 13, "network.mac.kind": "csma",
+              "network.mac.backoff_ms": 13.9}
+    trial = validate_scenario(trial_scenario(base, values), "trial")
+    with pytest.raises(ConfigError, match="network.encoding is a value, not a section"):
+        load_scenario("docking_acoustic", modem + as_set(values))  # (the searched values alone do not)
+    run = load_scenario("docking_acoustic", modem + as_set(trial_overrides(base, values)))
+    assert run.run_id() == trial.run_id()
+    assert run.model_dump()["network"]["mac"]["backoff_ms"] == 13.9 and run.controller.L == 11

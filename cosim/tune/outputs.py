@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import math
+import shlex
 import warnings
 from collections import Counter
 from pathlib import Path
@@ -34,6 +35,7 @@ from cosim.campaign.store import flatten_scalars, rows_to_table, run_dir  # noqa
 from cosim.results.files import write_text_atomic  # noqa: E402
 from cosim.results.tables import write_parquet_atomic  # noqa: E402
 from cosim.tune.evaluate import run_failure  # noqa: E402
+from cosim.tune.space import trial_overrides  # noqa: E402
 
 FIGURES = "figures"
 
@@ -41,6 +43,11 @@ FIGURES = "figures"
 def as_set(values: dict[str, Any]) -> list[str]:
     """A trial's parameters as ``--set`` items (values in JSON, which YAML reads)."""
     return [f"{path}={json.dumps(value)}" for path, value in values.items()]
+
+
+def set_options(base: dict, params: dict[str, Any]) -> str:
+    """A trial's ``--set`` options for ``cosim run`` on ``base``'s scenario, quoted for a shell."""
+    return " ".join(f"--set {shlex.quote(item)}" for item in as_set(trial_overrides(base, params)))
 
 
 def finished_trials(study) -> list:
@@ -134,7 +141,7 @@ def write_best(out_dir: Path, study, base: dict) -> Path | None:
         f"# worst-seed t_dock {best.values[0]:.3f} s; wire rate {best.values[1]:.0f} bit/s per vehicle (busiest, any seed)",
         f"# this file is its seed-0 run ({run_id}): t_dock {metrics.get('t_dock_s')} s, max bearing violation "
         f"{metrics.get('max_bearing_violation_deg', 0.0):.3f} deg (limit {base['limits']['max_bearing_violation_deg']})",
-        "# its settings as --set: " + " ".join(as_set(best.params)),
+        "# its settings: " + set_options(base, best.params),
         "# `cosim run best.yaml` reproduces the seed-0 run's metrics.",
     ]
     text = "\n".join(header) + "\n" + yaml.safe_dump(metrics["config"], sort_keys=False, default_flow_style=None, width=120)
@@ -142,12 +149,13 @@ def write_best(out_dir: Path, study, base: dict) -> Path | None:
     return path
 
 
-def write_pareto(out_dir: Path, study) -> Path:
-    """``pareto.yaml``: the non-dominated trials within limits, each as its ``--set`` list."""
+def write_pareto(out_dir: Path, study, base: dict) -> Path:
+    """``pareto.yaml``: the non-dominated trials within limits, each as the ``--set`` list that runs it."""
     entries = [{"trial": t.number, "t_dock_s": round(t.values[0], 4), "wire_bits_per_s": round(t.values[1], 1),
-                "set": as_set(t.params)} for t in pareto_trials(study)]
+                "set": as_set(trial_overrides(base, t.params))} for t in pareto_trials(study)]
     path = Path(out_dir) / "pareto.yaml"
-    head = "# cosim tune: the trials within limits in every seed that no other beats in both t_dock and wire rate\n"
+    head = ("# cosim tune: the trials within limits in every seed that no other beats in both t_dock and wire rate;\n"
+            "# each runs as `cosim run SCENARIO --set ...` with the tuning's own --set (the modem) first\n")
     write_text_atomic(path, head + yaml.safe_dump({"pareto": entries}, sort_keys=False, width=200))
     return path
 

@@ -19,6 +19,7 @@ from cosim.tune.outputs import (
     finished_trials,
     importances,
     pareto_trials,
+    set_options,
     write_best,
     write_pareto,
     write_trials_table,
@@ -42,7 +43,7 @@ def write_outputs(out_dir: Path, study, base: dict, seeds: int) -> TuneSummary:
     out_dir = Path(out_dir)
     write_trials_table(out_dir, study)
     best_path = write_best(out_dir, study, base)
-    write_pareto(out_dir, study)
+    write_pareto(out_dir, study, base)
     fig_dir = out_dir / FIGURES
     fig_dir.mkdir(exist_ok=True)
     figures = []
@@ -94,7 +95,7 @@ def _head(out_dir: Path, study, base: dict, seeds: int, counts) -> list[str]:
     if best is not None:
         lines += [f"**Best within limits: trial {best.number}**, worst-seed t_dock {best.values[0]:.2f} s, wire rate "
                   f"{best.values[1]:.0f} bit/s per vehicle; its scenario: `best.yaml`.", "",
-                  "    " + " ".join(f"--set {s}" for s in as_set(best.params)), ""]
+                  "    " + set_options(base, best.params), ""]
         lines += _recheck_lines(study, best.number)
     else:
         closest = closest_trial(study)
@@ -104,7 +105,7 @@ def _head(out_dir: Path, study, base: dict, seeds: int, counts) -> list[str]:
                       f"within limits; violated: {closest.user_attrs.get('failed_limit')}; constraints "
                       f"{[round(c, 3) for c in closest.user_attrs.get('constraints', [])]} (bearing excess deg, "
                       "distance excess m, seeds not docked)).", "",
-                      "    " + " ".join(f"--set {s}" for s in as_set(closest.params)), ""]
+                      "    " + set_options(base, closest.params), ""]
     if counts:
         lines += ["Which limit stopped the failing trials: " + ", ".join(f"{n} {c}" for n, c in counts.most_common()), ""]
     failed = [t for t in trials if t.user_attrs.get("error")]

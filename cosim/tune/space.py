@@ -284,6 +284,25 @@ def trial_scenario(base: dict, values: dict[str, Any]) -> dict:
     return data
 
 
+def trial_overrides(base: dict, values: dict[str, Any]) -> dict[str, Any]:
+    """``values`` as overrides that ``cosim run`` applies to ``base`` to give :func:`trial_scenario`'s mapping.
+
+    ``--set`` cannot reach into a shorthand (``network.encoding: quantised:6`` is a value, not a
+    section), so what :func:`trial_scenario` spells out is given whole: the encoding and the MAC as
+    their mappings, the paper protocol's ``negotiation`` as ``{protocol: paper}``.
+    """
+    data = trial_scenario(base, values)
+    whole = {}
+    if any(p.startswith("network.encoding.") for p in values):
+        whole["network.encoding"] = data["network"]["encoding"]
+    if any(p.startswith("network.mac.") for p in values):
+        whole["network.mac"] = data["network"]["mac"]
+    if values.get("negotiation.protocol") == "paper":
+        whole["negotiation"] = data["negotiation"]
+    rest = {p: v for p, v in values.items() if not any(p == w or p.startswith(w + ".") for w in whole)}
+    return whole | rest
+
+
 def encoding_mapping(encoding: Any) -> dict:
     """A quantised encoding as its full mapping (``quantised:M`` or a mapping; any other name: quantised at 6 knots)."""
     if isinstance(encoding, dict):

@@ -1,7 +1,7 @@
-# cosim tune: the fastest trial within limits in every seed: trial 21 of the tuning in docs/tune/evologics_3pc
+# cosim tune: the fastest trial within limits in every seed: trial 21 of the tuning in docs/tune/evologics_3pc (`cosim tune docking_acoustic --trials 60 --seeds 3 -j 2`)
 # worst-seed t_dock 25.500 s; wire rate 3600 bit/s per vehicle (busiest, any seed)
 # this file is its seed-0 run (9c52610ea13a): t_dock 25.4 s, max bearing violation 0.589 deg (limit 1.0)
-# its settings as --set: negotiation.protocol="delay_tolerant" negotiation.rounds_per_step=3 negotiation.send_period_rounds=3 negotiation.send_threshold_m=null negotiation.dual_step_scale="elapsed" negotiation.dual_step_gain=0.6586714845512331 negotiation.max_dual_step_scale=1.1076624953792504 negotiation.own_plan="current" controller.kappa=40.62580034708557 controller.gamma=0.6350976872345353 controller.cone_margin_deg_per_s=4.6608092256746545 network.encoding.knots=3 network.encoding.position.bits=13 network.encoding.heading.bits=8 network.mac.kind="tdma" network.mac.cycle_quantum_ms=100 network.queue_policy="replace"
+# its settings: --set 'network.encoding={"kind": "quantised", "knots": 3, "position": {"range": 20.475, "bits": 13}, "heading": {"range": 3.141592653589793, "bits": 8}}' --set 'network.mac={"cycle_quantum_ms": 100, "kind": "tdma", "max_range_m": 20}' --set 'negotiation.protocol="delay_tolerant"' --set negotiation.rounds_per_step=3 --set negotiation.send_period_rounds=3 --set negotiation.send_threshold_m=null --set 'negotiation.dual_step_scale="elapsed"' --set negotiation.dual_step_gain=0.6586714845512331 --set negotiation.max_dual_step_scale=1.1076624953792504 --set 'negotiation.own_plan="current"' --set controller.kappa=40.62580034708557 --set controller.gamma=0.6350976872345353 --set controller.cone_margin_deg_per_s=4.6608092256746545 --set 'network.queue_policy="replace"'
 # `cosim run best.yaml` reproduces the seed-0 run's metrics.
 actuation:
   bus:
