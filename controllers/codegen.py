@@ -40,10 +40,11 @@ MAX_CACHE_BYTES = 1 << 30
 #: A file used this recently is never evicted (another process may be about to load it).
 EVICT_MIN_AGE_S = 600.0
 #: The names this module writes: ``<tag>_<16 hex>.c`` / ``.so`` (and their temp files).
-_COMPILING: dict[Path, subprocess.Popen] = {}
-"""This process's gcc runs not yet installed, by library: the agents of one loop often ask for the same one."""
-_INSTALL_LOCK = threading.Lock()
 CACHE_FILE = re.compile(r"^[A-Za-z0-9_]+_[0-9a-f]{16}(\.[0-9]+\.[0-9]+\.tmp)?\.(c|so)$")
+_COMPILING: dict[Path, tuple[int, subprocess.Popen]] = {}
+"""gcc runs not yet installed, by library, with the pid that started them: the agents of one loop often ask
+for the same one (a forked child sees its parent's entries and starts its own)."""
+_INSTALL_LOCK = threading.Lock()
 
 
 def default_cache_dir() -> Path:
@@ -190,8 +191,9 @@ def compile_function(fun: ca.Function, tag: str, codegen: Codegen):
     if os.path.lexists(so_path):
         check_private(so_path, "library")
         return so_path, None
-    if so_path in _COMPILING:  # (started for another agent of this process: one gcc run serves both)
-        return so_path, _COMPILING[so_path]
+    pid, running = _COMPILING.get(so_path, (None, None))
+    if pid == os.getpid():  # (started for another agent of this process: one gcc run serves both)
+        return so_path, running
     c_tmp = c_path.with_suffix(f".{os.getpid()}.{id(fun)}.tmp.c")
     fd = os.open(c_tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o600)
     with os.fdopen(fd, "w") as fh:
@@ -201,7 +203,7 @@ def compile_function(fun: ca.Function, tag: str, codegen: Codegen):
     cmd = ["gcc", *codegen.cflags, "-fPIC", "-shared", "-o", str(tmp), str(c_path), *codegen.ldflags, "-lm"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     proc.dock_tmp = tmp  # type: ignore[attr-defined]
-    _COMPILING[so_path] = proc
+    _COMPILING[so_path] = (os.getpid(), proc)
     return so_path, proc
 
 
