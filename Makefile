@@ -11,7 +11,7 @@ PYC    := $(VENV)/.compiled
 
 # The install goes through uv (from PyPI into the venv) when it can: it resolves the same versions as pip
 # (checked with `pip freeze` on both) about four times faster on a fresh clone. Without it, pip.
-# `setup` then leaves compiled bytecode behind, beside the FMU build (make -j 2: one core each): a Python that
+# `setup` then leaves compiled bytecode behind, beside the FMU build (make -j 2): a Python that
 # may not write its caches (PYTHONDONTWRITEBYTECODE) otherwise recompiles every module it imports, about 4 s
 # of CPU in each `cosim` process. A stale .pyc is never used (Python checks the source's size and time).
 $(BIN)/python:
@@ -29,7 +29,7 @@ $(FMUS): $(STAMP) $(shell find fmus -path fmus/build -prune -o -type f \( -name 
 
 # The installed packages' bytecode once per install (their test folders left out), the project's at each setup.
 $(PYC): $(STAMP)
-	$(BIN)/python -m compileall -q -j 0 -x '/tests?/' "$$($(BIN)/python -c 'import sysconfig; print(sysconfig.get_path("purelib"))')"
+	$(BIN)/python -m compileall -q -j 0 -x 'site-packages/(.*/)?tests?/' "$$($(BIN)/python -c 'import sysconfig; print(sysconfig.get_path("purelib"))')"
 	touch $(PYC)
 
 pyc: $(PYC)

@@ -16,7 +16,7 @@ with ``s_j`` the neighbour's *step scale* (0: no step with its data). Algorithm
 1 steps every heard neighbour with ``s_j = 1``; a delay-tolerant negotiation
 steps only the neighbours whose data is fresh, scaled with the time since their
 last step. That is a second compiled function on the same buffers: Algorithm
-1's own function stays exactly as it was (gcc fuses multiply-adds differently
+1's own function stays a graph of its own (gcc fuses multiply-adds differently
 in another expression graph, which would change its last bits).
 """
 
@@ -115,9 +115,9 @@ class DualRound:
         duals = ({c.name: ins.symbol(("lam", c.name), N, 2, f"lam_{c.name}") for c in cameras},
                  {e: ins.symbol(("mu", e), N, 3, f"mu_{e[0]}_{e[1]}") for e in edges})
         update = ins.symbol("update", 1, 1, "update")
-        # (the step scales come last: Algorithm 1's function reads the inputs before them at the same offsets)
+        # (inputs added later go after the earlier ones: step scales, cone margins, then kappa and gamma)
         steps = {j: ins.symbol(("step", j), 1, 1, f"step_{j}") for j in neighbours}
-        # (cone margins after them, only when asked: without them the functions are those of before, to the bit)
+        # (cone margins only when asked)
         margins = {j: ins.symbol(("margin", j), 1, 1, f"margin_{j}") for j in neighbours} if cone_margins else None
         # (kappa and gamma are inputs, not constants of the code: runs that differ only in them, as a tuning's
         # trials do, share one compiled library)
@@ -134,7 +134,6 @@ class DualRound:
             _, scaled = self._outputs(spec, ins, own, data, duals, {j: data[j][2] * steps[j] for j in neighbours}, steps)
             self._scaled_fn = CFunction(compile_function(scaled, f"dual_round_scaled_{tag[11:]}", codegen),
                                         "dual_round", ins.size, outs.size, inp, out)
-        self._inp = inp
         ins.view(inp, "kappa")[...], ins.view(inp, "gamma")[...] = step_sizes
         self.own_states = ins.view(inp, "own_states")
         self.own_eta = self.own_states[:, :3]

@@ -197,7 +197,7 @@ def active_camera_constraints(loop: SteppedLoop) -> int:
     target keeps its own copy, equal over an ideal link).
     """
     count = 0
-    for agent in getattr(loop.loop.controller, "agents", {}).values():
+    for agent in loop.loop.controller.agents.values():
         for cam in agent.cameras:
             if cam.vehicle == agent.name:
                 count += int(np.count_nonzero(agent.lam[cam.name] > 0.0))

@@ -35,7 +35,6 @@ import os
 import resource
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 from typing import Optional
@@ -46,6 +45,8 @@ import typer
 from cosim.bench.spread import Spread, describe, pair_ratios
 from cosim.console import SafeConsole, fail, positive
 from cosim.errors import PROJECT_ERRORS
+from cosim.results.files import write_json_atomic
+from cosim.scratch import ScratchFolder
 
 console = SafeConsole()
 WARM_GOAL = 0.25
@@ -64,7 +65,7 @@ def cold_run(scenario: str, duration: float | None, out: Path) -> tuple[float, f
     if duration is not None:
         cmd += ["--duration", repr(duration)]
     cpu, start = _children_cpu_s(), time.perf_counter()
-    done = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=os.environ.copy(), check=False)
+    done = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, check=False)
     wall, cpu = time.perf_counter() - start, _children_cpu_s() - cpu
     if done.returncode != 0:
         raise RuntimeError(f"cold run failed ({done.returncode}): {done.stdout.decode(errors='replace')[-2000:]}")
@@ -73,14 +74,12 @@ def cold_run(scenario: str, duration: float | None, out: Path) -> tuple[float, f
 
 def warm_run(cfg) -> tuple[float, float, int]:
     """Wall and CPU seconds of the run as a warm campaign worker does it, and the agents it built."""
-    from cosim.campaign.worker import execute_case
     from cosim.negotiation.agent_pool import AGENT_POOL
+    from cosim.tune.evaluate import execute_trial_run, run_task
 
-    task = {"run_id": cfg.run_id(), "case": 0, "values": {}, "config": cfg.model_dump(mode="json"),
-            "figures": False, "run_timeout_s": None}
     built = AGENT_POOL.built
     cpu, start = time.process_time(), time.perf_counter()
-    result = execute_case(task)
+    result = execute_trial_run(run_task(cfg, 0, 0, {}, None))
     wall, cpu = time.perf_counter() - start, time.process_time() - cpu
     metrics = json.loads(result["files"]["metrics.json"])
     if metrics.get("status") != "ok":
@@ -158,22 +157,9 @@ def bench_tune(scenario: str = "docking_acoustic", duration: float | None = None
 
     build_fmus()
     cfg = load_scenario(scenario, [], duration)
-    root = Path(tempfile.mkdtemp(prefix="cosim-bench-tune-"))
-    first_wall, _, first_built = warm_run(cfg)  # (imports, agents built: what the warm runs then reuse)
-    log(f"  first in-process run (warms this process): {first_wall:.2f} s, {first_built} agents built", highlight=False)
-    runs: dict[str, list[tuple[float, float]]] = {"cold": [], "warm": []}
-    built, loads = [], []
-    for rep in range(repeats):
-        for side in (("cold", "warm") if rep % 2 == 0 else ("warm", "cold")):
-            loads.append(os.getloadavg()[0])
-            if side == "cold":
-                runs["cold"].append(cold_run(scenario, duration, root / f"cold-{rep}"))
-            else:
-                wall, cpu, new = warm_run(cfg)
-                runs["warm"].append((wall, cpu))
-                built.append(new)
-            log(f"  {side}: {runs[side][-1][0]:.2f} s, CPU {runs[side][-1][1]:.2f} s (load average before: "
-                f"{loads[-1]:.1f} on {os.cpu_count()} CPUs)", highlight=False)
+    with ScratchFolder("bench-tune") as scratch:  # (the cold runs' records, deleted at the end)
+        runs, built, loads, first = _interleaved_runs(cfg, scenario, duration, repeats, scratch.path, log)
+    first_wall, first_built = first
     calls, steps = record_traffic(cfg)
     replays = [replay_traffic(cfg, calls, steps) for _ in range(max(3, repeats))]
     cold, warm = [r[0] for r in runs["cold"]], [r[0] for r in runs["warm"]]
@@ -189,6 +175,26 @@ def bench_tune(scenario: str = "docking_acoustic", duration: float | None = None
         "events_table_ms_per_step": _spread_dict(Spread.of(r["events_table_ms_per_step"] for r in replays)),
         "transport_calls": len(calls), "messages_delivered": replays[0]["delivered"],
     }
+
+
+def _interleaved_runs(cfg, scenario: str, duration: float | None, repeats: int, root: Path, log):
+    """A first warm-up run in process, then ``repeats`` cold/warm pairs, alternating which goes first."""
+    first_wall, _, first_built = warm_run(cfg)  # (imports, agents built: what the warm runs then reuse)
+    log(f"  first in-process run (warms this process): {first_wall:.2f} s, {first_built} agents built", highlight=False)
+    runs: dict[str, list[tuple[float, float]]] = {"cold": [], "warm": []}
+    built, loads = [], []
+    for rep in range(repeats):
+        for side in (("cold", "warm") if rep % 2 == 0 else ("warm", "cold")):
+            loads.append(os.getloadavg()[0])
+            if side == "cold":
+                runs["cold"].append(cold_run(scenario, duration, root / f"cold-{rep}"))
+            else:
+                wall, cpu, new = warm_run(cfg)
+                runs["warm"].append((wall, cpu))
+                built.append(new)
+            log(f"  {side}: {runs[side][-1][0]:.2f} s, CPU {runs[side][-1][1]:.2f} s (load average before: "
+                f"{loads[-1]:.1f} on {os.cpu_count()} CPUs)", highlight=False)
+    return runs, built, loads, (first_wall, first_built)
 
 
 def _spread_dict(spread: Spread | None) -> dict | None:
@@ -227,4 +233,4 @@ def bench_tune_command(
         raise fail(exc) from None
     _print(res)
     if json_out is not None:
-        json_out.write_text(json.dumps(res, indent=2) + "\n")
+        write_json_atomic(json_out, res)

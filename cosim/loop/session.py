@@ -175,7 +175,7 @@ def write_run_records(records: RunRecords, extra: dict, tags: RunTags | None = N
         metrics.update(loop_metrics(cfg, loop))
         transport = loop.controller.transport
         metrics.update(transport.communication_metrics(max(rows, 1) * cfg.controller.dt))
-        metrics["failure_cause"] = failure_cause(metrics) if rows else None
+        metrics["failure_cause"] = failure_cause(metrics)
         events = transport.events_table()
     metrics.update(extra)
     if tags is not None:

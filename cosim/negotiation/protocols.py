@@ -198,6 +198,9 @@ class DelayTolerant(_Rounds):
         self._last_sent_round: dict[str, int] = {}
         # (receiver, sender) -> global round of the last dual step with the sender's data
         self._last_step_round: dict[tuple[str, str], int] = {}
+        event_triggered = config.send_threshold_m is not None and config.keepalive_rounds is not None
+        self._elapsed_cap = max(config.max_dual_step_scale, config.keepalive_rounds) if event_triggered \
+            else config.max_dual_step_scale
 
     def _global_round(self, r: int) -> int:
         return self._step * self.rounds + r
@@ -234,7 +237,9 @@ class DelayTolerant(_Rounds):
         it below gave the two copies of a dual different gains when one vehicle
         sent on every slot and the other only on its keep-alive: their prices
         drifted apart and the vehicles stalled about 0.9 m apart over the
-        EvoLogics modem; docs/links.md.)
+        EvoLogics modem; docs/links.md. Over the WHOI modem the same cap makes
+        the steps too long: the prices grow until the plans leave the quantiser's
+        range and are not sent; docs/cone_tightening.md.)
         """
         cfg = self.config
         if cfg.dual_step_scale == "fixed":
@@ -242,13 +247,6 @@ class DelayTolerant(_Rounds):
         last = self._last_step_round.get((receiver, sender))
         elapsed = 1 if last is None else now - last  # (the first step with its data: unscaled)
         return cfg.dual_step_gain * min(elapsed, self._elapsed_cap)
-
-    @property
-    def _elapsed_cap(self) -> float:
-        cfg = self.config
-        if cfg.send_threshold_m is None or cfg.keepalive_rounds is None:
-            return cfg.max_dual_step_scale
-        return max(cfg.max_dual_step_scale, cfg.keepalive_rounds)
 
 
 def make_protocol(config: NegotiationConfig, agents: Mapping[str, DmpcAgent], transport: Transport, period_ns: int,

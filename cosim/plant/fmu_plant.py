@@ -70,8 +70,7 @@ class _Plant:
         try:
             self.system.close()
         finally:
-            for model in self.models.values():
-                model.close()
+            self.spec.close_models()
 
     def __enter__(self):
         return self

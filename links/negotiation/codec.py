@@ -62,12 +62,12 @@ with a future timestamp would then make genuine frames look like replays).
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import hmac
 import struct
 from collections.abc import Mapping
 from dataclasses import dataclass
-from functools import cached_property
 from types import MappingProxyType
 from typing import Literal, NamedTuple, Optional, Union
 
@@ -202,23 +202,21 @@ class Encoding:
             return self.layout.payload_bytes(len(self.sent_knots(horizon_knots)))
         return horizon_knots * 6 * np.dtype(_WHOLE_TRAJECTORY_DTYPES[self.name]).itemsize
 
-    @cached_property
-    def _knot_tables(self) -> dict:
-        """Per horizon K: the sent knots and their :class:`_Interpolation` (built once each)."""
-        return {}
-
     def sent_knots(self, horizon_knots: int) -> np.ndarray:
         """:func:`knot_indices` of this encoding's M for a horizon of ``horizon_knots`` (read-only)."""
-        return self._tables(horizon_knots)[0]
+        return _knot_tables(horizon_knots, self.knots)[0]
 
     def _tables(self, horizon_knots: int) -> tuple[np.ndarray, _Interpolation]:
-        tables = self._knot_tables.get(horizon_knots)
-        if tables is None:
-            indices = knot_indices(horizon_knots, self.knots)
-            indices.setflags(write=False)
-            tables = (indices, _Interpolation.between(indices, horizon_knots))
-            self._knot_tables[horizon_knots] = tables
-        return tables
+        return _knot_tables(horizon_knots, self.knots)
+
+
+@functools.lru_cache(maxsize=256)
+def _knot_tables(horizon_knots: int, sent_knots: int) -> tuple[np.ndarray, _Interpolation]:
+    """The sent knots of M = ``sent_knots`` in a horizon of K and their :class:`_Interpolation`, built once per (K, M):
+    a decoder makes a new :class:`Encoding` for each ``knots:M`` message, so a cache per instance would be empty."""
+    indices = knot_indices(horizon_knots, sent_knots)
+    indices.setflags(write=False)
+    return indices, _Interpolation.between(indices, horizon_knots)
 
 
 def _knot_count(value: object) -> Optional[int]:
