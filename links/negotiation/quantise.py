@@ -142,7 +142,7 @@ class QuantisedLayout:
         values are Python floats (float64, the same operations as
         :meth:`QuantisedField.to_indices` in numpy, and ``round`` rounds half to even as
         ``numpy.rint`` does): for a few dozen values that is three times faster than numpy. A
-        value out of range goes through :meth:`_encode_loop`, which names it.
+        value out of range is named by :meth:`_out_of_range`.
         """
         anchor = np.asarray(eta[0], dtype=np.float32)
         reference = anchor.astype(np.float64)
@@ -158,23 +158,20 @@ class QuantisedLayout:
             if not (-p_range <= n <= p_range and -p_range <= e <= p_range and -h_range <= h <= h_range):  # (NaN: False)
                 relative = np.concatenate([np.asarray(eta[1:], dtype=np.float64) - reference,
                                            np.asarray(theta, dtype=np.float64) - reference])
-                return self._encode_loop(anchor, relative)
+                raise self._out_of_range(relative)
             packed |= (round((n + p_range) / p_quantum) | round((e + p_range) / p_quantum) << p_bits
                        | round((h + h_range) / h_quantum) << (2 * p_bits)) << offset
             offset += knot_bits
         return anchor.astype("<f4").tobytes() + packed.to_bytes(math.ceil(offset / 8), "little")
 
-    def _encode_loop(self, anchor: np.ndarray, relative: np.ndarray) -> bytes:
-        """:meth:`encode`, field by field (raises :class:`EncodingRangeError` naming the first value out of range)."""
-        position = self.position.to_indices(relative[:, :2], "a position relative to the sender's pose [m]")
-        heading = self.heading.to_indices(relative[:, 2], "a heading relative to the sender's [rad]")
-        packed, offset = 0, 0
-        for row in range(relative.shape[0]):
-            for value, bits in ((position[row, 0], self.position.bits), (position[row, 1], self.position.bits),
-                                (heading[row], self.heading.bits)):
-                packed |= int(value) << offset
-                offset += bits
-        return anchor.astype("<f4").tobytes() + packed.to_bytes(math.ceil(offset / 8), "little")
+    def _out_of_range(self, relative: np.ndarray) -> EncodingRangeError:
+        """The error naming the first value of ``relative`` (the knots less the anchor) out of its field's range."""
+        try:
+            self.position.to_indices(relative[:, :2], "a position relative to the sender's pose [m]")
+            self.heading.to_indices(relative[:, 2], "a heading relative to the sender's [rad]")
+        except EncodingRangeError as error:
+            return error
+        return EncodingRangeError("a relative pose is outside the quantised ranges")  # (the checks agree: not reached)
 
     def decode(self, payload: bytes, knots_sent: int) -> tuple[np.ndarray, np.ndarray]:
         """The sent knots (eta, theta), float64 (M, 3).
