@@ -208,7 +208,8 @@ def test_pareto_yaml_and_the_report_name_the_front_and_the_figures(tuned):
     assert front and all(any(s.startswith("controller.kappa=") for s in entry["set"]) for entry in front)
     report = (out / "report.md").read_text()
     assert f"**Best within limits: trial {summary.best.number}**" in report and "## Pareto front (within limits)" in report
-    assert "Re-checked on 1 seeds the search never saw (2): every one within limits" in report
+    assert "Re-checked on 1 seeds the search never saw (2), the fastest candidates first" in report
+    assert f"| {summary.best.number} | {summary.best.values[0]:.2f} | 1 of 1 |" in report and "None of the" not in report
     for name in ("pareto.png", "history.png"):
         assert (out / "figures" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and f"figures/{name}" in report
 
@@ -354,3 +355,63 @@ def test_a_pareto_trials_set_list_runs_it_with_cosim_run():
     run = load_scenario("docking_acoustic", modem + as_set(trial_overrides(base, values)))
     assert run.run_id() == trial.run_id()
     assert run.model_dump()["network"]["mac"]["backoff_ms"] == 13.9 and run.controller.L == 11
+
+
+# -- racing the seeds, and re-checking candidates on unseen seeds ------------------------------------------
+
+
+def test_a_trial_out_of_limits_in_its_first_stage_runs_no_later_seed(tmp_path, built_fmus):
+    # (0.3 s: no run docks, so every trial fails its first stage of 2 seeds and never runs seeds 2 and 3)
+    failing = settings(tmp_path, trials=2, seeds=4, stage_seeds=2, space=space_file(tmp_path, SPACE))
+    passing = settings(tmp_path, out_dir=tmp_path / "loose", trials=1, seeds=4, stage_seeds=2,
+                       space=space_file(tmp_path, SPACE), overrides=TINY + LOOSE)
+    with LocalExecutor(2) as executor:
+        raced = run_tune(failing, executor).study.get_trials()
+        (whole,) = run_tune(passing, executor).study.get_trials()
+    assert [t.user_attrs["seeds_run"] for t in raced] == [2, 2] and not any(t.user_attrs["within_limits"] for t in raced)
+    assert len(_committed(failing.out_dir)) == 4
+    assert whole.user_attrs["seeds_run"] == 4 and whole.user_attrs["within_limits"] and whole.user_attrs["seeds_within"] == 4
+    write_outputs(failing.out_dir, optuna.load_study(study_name="cosim-tune", storage=f"sqlite:///{failing.out_dir / 'study.db'}"),
+                  load_base(failing), failing.seeds)
+    assert len(pd.read_parquet(failing.out_dir / "trials.parquet")) == 4  # (a row per seed run, none for the skipped)
+
+
+def _feasible_study(t_docks):
+    study = optuna.create_study(directions=["minimize", "minimize"])
+    for t_dock in t_docks:
+        trial = study.ask()
+        trial.set_user_attr("within_limits", True)
+        study.tell(trial, [t_dock, 100.0])
+    return study
+
+
+def test_best_is_the_fastest_candidate_that_held_on_the_unseen_seeds():
+    from cosim.tune.outputs import best_trial
+
+    study = _feasible_study([30.0, 20.0, 25.0])
+    assert best_trial(study).number == 1  # no re-check: the search's fastest
+    study.set_user_attr("rechecks", [{"trial": 1, "seeds": [3, 4], "within": 1}, {"trial": 2, "seeds": [3, 4], "within": 2}])
+    assert best_trial(study).number == 2
+    study.set_user_attr("rechecks", [{"trial": 1, "seeds": [3, 4], "within": 0}])
+    assert best_trial(study).number == 1  # none held: still the search's fastest (best.yaml and report.md warn)
+
+
+def test_the_recheck_tries_the_fastest_first_and_stops_at_the_first_that_holds(tmp_path, monkeypatch):
+    from cosim.tune import study as tune_study
+
+    study = _feasible_study([30.0, 20.0, 25.0, 40.0])
+    holds = {1: 0, 2: 2, 0: 2, 3: 2}  # unseen seeds within limits, of 2
+    tried = []
+
+    def recheck(result, executor, trial):
+        tried.append(trial.number)
+        return {"trial": trial.number, "seeds": [3, 4], "within": holds[trial.number]}
+
+    monkeypatch.setattr(tune_study, "recheck_trial", recheck)
+    result = tune_study.TuneResult(tmp_path, study, {}, None, settings(tmp_path, check_seeds=2, check_candidates=3))
+    records = tune_study.recheck_candidates(result, None)
+    assert tried == [1, 2] and [r["trial"] for r in records] == [1, 2] and study.user_attrs["rechecks"] == records
+    holds[2] = 1
+    tried.clear()
+    tune_study.recheck_candidates(result, None)
+    assert tried == [1, 2, 0]  # (at most check_candidates of them)

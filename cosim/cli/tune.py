@@ -36,7 +36,9 @@ def tune_command(
     run_timeout: Optional[float] = typer.Option(None, "--run-timeout", help="Seconds of wall time a run may take; past it the run is a timeout."),
     sampler: str = typer.Option("tpe", "--sampler", help="Optuna sampler: tpe (default) or nsga2, both seeded."),
     sampler_seed: int = typer.Option(0, "--sampler-seed", min=0, help="Seed of the sampler (0 or more)."),
-    check_seeds: Optional[int] = typer.Option(None, "--check-seeds", help="Re-run the best trial on this many seeds the search never saw (default: --seeds; 0: no check)."),
+    check_seeds: Optional[int] = typer.Option(None, "--check-seeds", help="Re-run the fastest trials on this many seeds the search never saw (default: --seeds; 0: no check)."),
+    stage_seeds: int = typer.Option(3, "--stage-seeds", help="Run a trial's seeds in stages of this many; a trial out of limits in a stage runs no more."),
+    check_candidates: int = typer.Option(5, "--check-candidates", help="Re-check at most this many of the fastest trials, fastest first, until one holds on the unseen seeds."),
 ) -> None:
     """Search negotiation settings: minimise worst-seed t_dock and wire rate, within limits in every seed.
 
@@ -47,7 +49,8 @@ def tune_command(
     from cosim.tune.study import TuneSettings, check_settings, run_tune
 
     settings = TuneSettings(scenario, out, trials, seeds, space, list(set_), resume, run_timeout, sampler, sampler_seed,
-                            seeds if check_seeds is None else check_seeds)
+                            seeds if check_seeds is None else check_seeds, check_candidates,
+                            stage_seeds)
     try:
         base, searched = check_settings(settings)
     except PROJECT_ERRORS as exc:
@@ -114,6 +117,8 @@ class _progress:
 
 
 def _print_summary(result, summary, out: Path) -> None:
+    from cosim.tune.outputs import held, rechecks
+
     adopted = f", {result.adopted} resumed" if result.adopted else ""
     reused = f", {result.reused_runs} runs kept from before" if result.reused_runs else ""
     console.print(f"{summary.trials} trials ({result.told} this time{adopted}{reused}) in {result.wall_s:.1f} s; "
@@ -122,10 +127,12 @@ def _print_summary(result, summary, out: Path) -> None:
         best = summary.best
         console.print(f"best: trial {best.number}, t_dock {best.values[0]:.2f} s (worst seed), wire {best.values[1]:.0f} bit/s "
                       f"-> {summary.best_path}", highlight=False, soft_wrap=True)
-        record = result.study.user_attrs.get("recheck")
-        if record and record.get("trial") == best.number:
-            console.print(f"re-checked on {len(record['seeds'])} unseen seeds: {record['within']} within limits, "
-                          f"worst t_dock {record['t_dock_worst_s']:.2f} s", highlight=False, soft_wrap=True)
+        for record in rechecks(result.study):
+            console.print(f"re-checked trial {record['trial']} on {len(record['seeds'])} unseen seeds: {record['within']} "
+                          f"within limits, worst t_dock {record['t_dock_worst_s']:.2f} s", highlight=False, soft_wrap=True)
+        if rechecks(result.study) and not any(held(r) for r in rechecks(result.study)):
+            console.print("[yellow]none of the re-checked trials held on the unseen seeds[/yellow]: best.yaml is the "
+                          "search's fastest (see report.md)", highlight=False, soft_wrap=True)
     else:
         closest = summary.closest
         near = (f"; the closest: trial {closest.number} (violated: {closest.user_attrs.get('failed_limit')})"

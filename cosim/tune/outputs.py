@@ -2,9 +2,10 @@
 
 - ``trials.parquet``: a row per trial and seed: the trial's number, state and
   verdict, its parameters (``param.<path>``), every scalar metric of the run
-  and the run id (an invalid trial has one row with its error); the best
-  trial's re-check on unseen seeds adds rows with ``recheck`` true;
-- ``best.yaml``: the complete scenario of the fastest trial within limits, as
+  and the run id (an invalid trial has one row with its error); the
+  candidates re-checked on unseen seeds add rows with ``recheck`` true;
+- ``best.yaml``: the complete scenario of the fastest trial within limits
+  (with a re-check: the fastest that also held on the unseen seeds), as
   its seed-0 run ran it (``cosim run best.yaml`` reproduces that run's
   metrics), under a comment header of its figures; not written when no trial
   is within limits;
@@ -61,10 +62,32 @@ def feasible(trials: list) -> list:
     return [t for t in trials if t.user_attrs.get("within_limits")]
 
 
+def ranked_feasible(study) -> list:
+    """The trials within limits in every seed of the search, fastest (worst-seed t_dock) first, then by wire rate."""
+    return sorted(feasible(finished_trials(study)), key=lambda t: (t.values[0], t.values[1], t.number))
+
+
+def rechecks(study) -> list[dict]:
+    """The re-checks on unseen seeds, in the order run (:func:`cosim.tune.study.recheck_candidates`)."""
+    return list(study.user_attrs.get("rechecks") or [])
+
+
+def held(record: dict) -> bool:
+    """A re-check in which every unseen seed was within limits."""
+    return record["within"] == len(record["seeds"])
+
+
 def best_trial(study):
-    """The fastest trial within limits in every seed (ties: the lower wire rate), or None."""
-    ok = feasible(finished_trials(study))
-    return min(ok, key=lambda t: (t.values[0], t.values[1], t.number)) if ok else None
+    """The trial ``best.yaml`` is: the fastest within limits that also held on the unseen seeds, or None.
+
+    Without a re-check (``--check-seeds 0``), or when no re-checked candidate
+    held, the fastest trial within limits in every seed of the search (ties: the
+    lower wire rate); None when no trial is within limits.
+    """
+    ranked = ranked_feasible(study)
+    passed = {r["trial"] for r in rechecks(study) if held(r)}
+    validated = [t for t in ranked if t.number in passed]
+    return validated[0] if validated else (ranked[0] if ranked else None)
 
 
 def pareto_trials(study) -> list:
@@ -104,12 +127,11 @@ def write_trials_table(out_dir: Path, study) -> Path:
                 "trial_t_dock_s": t.values[0] if t.values else None,
                 "trial_wire_bits_per_s": t.values[1] if t.values else None, "trial_error": t.user_attrs.get("error")}
         head.update({f"param.{path}": value for path, value in t.params.items()})
-        run_ids = t.user_attrs.get("run_ids") or [None]
+        run_ids = (t.user_attrs.get("run_ids") or [None])[: t.user_attrs.get("seeds_run")]  # (racing: the seeds run)
         rows += [_run_row(out_dir, head, k, run_id, False) for k, run_id in enumerate(run_ids)]
-        recheck = study.user_attrs.get("recheck") or {}
-        if recheck.get("trial") == t.number:
+        for record in (r for r in rechecks(study) if r["trial"] == t.number):
             first = len(run_ids)
-            rows += [_run_row(out_dir, head, first + j, run_id, True) for j, run_id in enumerate(recheck["run_ids"])]
+            rows += [_run_row(out_dir, head, first + j, run_id, True) for j, run_id in enumerate(record["run_ids"])]
     path = Path(out_dir) / "trials.parquet"
     write_parquet_atomic(path, rows_to_table(rows))
     return path
@@ -137,7 +159,8 @@ def write_best(out_dir: Path, study, base: dict) -> Path | None:
     run_id = best.user_attrs["run_ids"][0]
     metrics = run_metrics(out_dir, run_id)
     header = [
-        f"# cosim tune: the fastest trial within limits in every seed: trial {best.number} of {out_dir}",
+        f"# cosim tune: the fastest trial within limits in every seed{_held_clause(study, best)}: trial {best.number} of {out_dir}",
+        *_recheck_warning(study),
         f"# worst-seed t_dock {best.values[0]:.3f} s; wire rate {best.values[1]:.0f} bit/s per vehicle (busiest, any seed)",
         f"# this file is its seed-0 run ({run_id}): t_dock {metrics.get('t_dock_s')} s, max bearing violation "
         f"{metrics.get('max_bearing_violation_deg', 0.0):.3f} deg (limit {base['limits']['max_bearing_violation_deg']})",
@@ -147,6 +170,19 @@ def write_best(out_dir: Path, study, base: dict) -> Path | None:
     text = "\n".join(header) + "\n" + yaml.safe_dump(metrics["config"], sort_keys=False, default_flow_style=None, width=120)
     write_text_atomic(path, text)
     return path
+
+
+def _held_clause(study, best) -> str:
+    record = next((r for r in rechecks(study) if r["trial"] == best.number and held(r)), None)
+    return "" if record is None else f" that also held on {len(record['seeds'])} unseen seeds ({', '.join(map(str, record['seeds']))})"
+
+
+def _recheck_warning(study) -> list[str]:
+    checked = rechecks(study)
+    if not checked or any(held(r) for r in checked):
+        return []
+    return [f"# WARNING: none of the {len(checked)} fastest trials re-checked on unseen seeds (trials "
+            f"{', '.join(str(r['trial']) for r in checked)}) held in all of them, this one included; see report.md"]
 
 
 def write_pareto(out_dir: Path, study, base: dict) -> Path:

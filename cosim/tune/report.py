@@ -17,8 +17,10 @@ from cosim.tune.outputs import (
     draw_pareto_figure,
     failure_counts,
     finished_trials,
+    held,
     importances,
     pareto_trials,
+    rechecks,
     set_options,
     write_best,
     write_pareto,
@@ -96,7 +98,7 @@ def _head(out_dir: Path, study, base: dict, seeds: int, counts) -> list[str]:
         lines += [f"**Best within limits: trial {best.number}**, worst-seed t_dock {best.values[0]:.2f} s, wire rate "
                   f"{best.values[1]:.0f} bit/s per vehicle; its scenario: `best.yaml`.", "",
                   "    " + set_options(base, best.params), ""]
-        lines += _recheck_lines(study, best.number)
+        lines += _recheck_lines(study)
     else:
         closest = closest_trial(study)
         lines += ["**No trial was within limits in every seed**; `best.yaml` is not written.", ""]
@@ -114,15 +116,24 @@ def _head(out_dir: Path, study, base: dict, seeds: int, counts) -> list[str]:
     return lines
 
 
-def _recheck_lines(study, number: int) -> list[str]:
-    record = study.user_attrs.get("recheck")
-    if not record or record.get("trial") != number:
+def _recheck_lines(study) -> list[str]:
+    checked = rechecks(study)
+    if not checked:
         return ["Not re-checked on unseen seeds (`--check-seeds 0`).", ""]
-    seeds = record["seeds"]
-    verdict = "every one within limits" if record["within"] == len(seeds) else \
-        f"{record['within']} within limits (failed most: {record['failed_limit']})"
-    return [f"Re-checked on {len(seeds)} seeds the search never saw ({', '.join(map(str, seeds))}): {verdict}; "
-            f"worst t_dock {record['t_dock_worst_s']:.2f} s.", ""]
+    seeds = ", ".join(map(str, checked[0]["seeds"]))
+    lines = [f"Re-checked on {len(checked[0]['seeds'])} seeds the search never saw ({seeds}), the fastest candidates "
+             "first, until one held in all of them:", "",
+             "| trial | t_dock, worst search seed [s] | unseen seeds within limits | t_dock, worst unseen seed [s] | failed most |",
+             "|---|---|---|---|---|"]
+    t_dock = {t.number: t.values[0] for t in finished_trials(study)}
+    for r in checked:
+        lines.append(f"| {r['trial']} | {t_dock.get(r['trial'], float('nan')):.2f} | {r['within']} of {len(r['seeds'])} | "
+                     f"{r['t_dock_worst_s']:.2f} | {r['failed_limit'] or '-'} |")
+    if not any(held(r) for r in checked):
+        lines += ["", f"**None of the {len(checked)} held on the unseen seeds**: `best.yaml` is the search's fastest, "
+                  "lucky in its seeds. More seeds per trial (`--seeds`) or more candidates (`--check-candidates`) "
+                  "may find one that holds."]
+    return lines + [""]
 
 
 def _pareto_lines(study) -> list[str]:

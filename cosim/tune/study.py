@@ -7,8 +7,12 @@ seed within limits), runs each trial's K seeds as campaign runs
 :class:`~cosim.campaign.executors.LocalExecutor` or
 :class:`~cosim.campaign.executors.DaskExecutor`), commits each run into
 ``DIR/runs/<run id>/`` (:func:`cosim.campaign.store.commit_run`) and tells
-the study the trial's verdict. With ``check_seeds`` M, the best trial is then
-run on M seeds the search never saw (:func:`recheck_best`).
+the study the trial's verdict. The seeds run in stages of ``stage_seeds``: a
+trial out of limits in one stage runs no more (racing, as irace races
+configurations: the later seeds cannot make it count), so more seeds per
+trial cost most for the trials that may be the answer. With ``check_seeds`` M, the fastest trials
+within limits are then run on M seeds the search never saw, fastest first,
+until one holds in all of them (:func:`recheck_candidates`).
 
 Resume. A trial is asked (state RUNNING, its parameters stored) before any of
 its runs start, and told only after all of them are committed. After a
@@ -40,8 +44,9 @@ from cosim.config.scenario import config_hash, resolve_scenario_path, validate_s
 from cosim.errors import ConfigError, CosimError
 from cosim.plant.shipped import build_fmus
 from cosim.results.files import FolderLock, ensure_writable_folder, write_json_atomic
-from cosim.tune.evaluate import TrialOutcome, check_budget, execute_trial_run, run_task, seed_configs, trial_outcome
-from cosim.tune.outputs import best_trial
+from cosim.tune.evaluate import (TrialOutcome, check_budget, execute_trial_run, run_task, run_within_limits, seed_configs,
+                                 trial_outcome)
+from cosim.tune.outputs import ranked_feasible
 from cosim.tune.space import SearchSpace, load_space, trial_scenario
 
 STUDY_DB = "study.db"
@@ -66,6 +71,8 @@ class TuneSettings:
     sampler: str = "tpe"
     sampler_seed: int = 0
     check_seeds: int = 0
+    check_candidates: int = 5
+    stage_seeds: int = 3
 
 
 @dataclass
@@ -168,6 +175,10 @@ def check_settings(settings: TuneSettings) -> tuple[dict, SearchSpace]:
     check_budget(settings.trials, settings.seeds, settings.run_timeout_s)
     if settings.check_seeds < 0:
         raise ConfigError(f"--check-seeds: a count of seeds >= 0, got {settings.check_seeds}")
+    if settings.stage_seeds < 1:
+        raise ConfigError(f"--stage-seeds: at least 1 seed a stage, got {settings.stage_seeds}")
+    if settings.check_candidates < 1:
+        raise ConfigError(f"--check-candidates: at least 1 trial to re-check, got {settings.check_candidates}")
     if settings.sampler not in ("tpe", "nsga2"):
         raise ConfigError(f"--sampler: expected tpe or nsga2, got {settings.sampler!r}")
     base = load_base(settings)
@@ -196,10 +207,10 @@ def run_tune(settings: TuneSettings, executor=None, progress: Progress | None = 
                 _prebuild_fmus()
                 executor = executor or LocalExecutor(None)
                 driver.run(executor)
-            if settings.check_seeds > 0 and best_trial(study) is not None:
+            if settings.check_seeds > 0 and ranked_feasible(study):
                 _prebuild_fmus()
                 executor = executor or LocalExecutor(None)
-                recheck_best(result, executor)
+                recheck_candidates(result, executor)
         finally:
             if own and executor is not None:
                 executor.close()
@@ -207,18 +218,39 @@ def run_tune(settings: TuneSettings, executor=None, progress: Progress | None = 
     return result
 
 
-def recheck_best(result: TuneResult, executor) -> dict:
-    """Run the best trial on ``check_seeds`` seeds the search never saw; the record (also the study's ``recheck`` attribute).
+def recheck_candidates(result: TuneResult, executor) -> list[dict]:
+    """Re-run the fastest trials within limits, fastest first, on seeds the search never saw, until one holds.
+
+    A search that saw K seeds can pick a trial that was lucky in them (a
+    random-access MAC whose back-offs went well); the unseen seeds are a
+    validation set, as in any model selection. Candidates are the trials within
+    limits in every search seed, by worst-seed t_dock (then wire rate), at most
+    ``check_candidates`` of them; the first whose M unseen seeds are all within
+    limits is the one :func:`cosim.tune.outputs.best_trial` returns. The records,
+    in the order checked, are the study's ``rechecks`` attribute, stored after
+    each candidate (a killed re-check resumes from the runs committed in ``runs/``).
+    """
+    settings, study = result.settings, result.study
+    records: list[dict] = []
+    for trial in ranked_feasible(study)[: settings.check_candidates]:
+        records.append(recheck_trial(result, executor, trial))
+        study.set_user_attr("rechecks", records)
+        if records[-1]["within"] == len(records[-1]["seeds"]):
+            break
+    return records
+
+
+def recheck_trial(result: TuneResult, executor, trial) -> dict:
+    """Run ``trial`` on ``check_seeds`` seeds the search never saw; its record.
 
     The seeds follow the search's: the scenario's seed + K, ..., + K + M - 1.
     The record: the trial, the seeds, their run ids, how many are within
     limits, the worst t_dock and the limit that failed most.
     """
-    settings, study = result.settings, result.study
-    best = best_trial(study)
+    settings = result.settings
     k, m = settings.seeds, settings.check_seeds
-    configs = seed_configs(trial_scenario(result.base, dict(best.params)), k + m)[k:]
-    tasks = [run_task(cfg, best.number, k + j, dict(best.params), settings.run_timeout_s) for j, cfg in enumerate(configs)]
+    configs = seed_configs(trial_scenario(result.base, dict(trial.params)), k + m)[k:]
+    tasks = [run_task(cfg, trial.number, k + j, dict(trial.params), settings.run_timeout_s) for j, cfg in enumerate(configs)]
     runs: dict[int, dict] = {}
     futures = {}
     for j, task in enumerate(tasks):
@@ -236,19 +268,28 @@ def recheck_best(result: TuneResult, executor) -> dict:
             runs[j] = commit_run(result.out_dir, tasks[j]["run_id"], payload["files"])
     outcome = trial_outcome([runs[j] for j in range(m)], float(result.base["duration_s"]),
                             float(result.base["limits"]["max_bearing_violation_deg"]))
-    record = {"trial": best.number, "seeds": [result.base["seed"] + k + j for j in range(m)],
-              "run_ids": [t["run_id"] for t in tasks], "within": outcome.seeds_within,
-              "t_dock_worst_s": outcome.t_dock_s, "failed_limit": outcome.failed_limit}
-    study.set_user_attr("recheck", record)
-    return record
+    return {"trial": trial.number, "seeds": [result.base["seed"] + k + j for j in range(m)],
+            "run_ids": [t["run_id"] for t in tasks], "within": outcome.seeds_within,
+            "t_dock_worst_s": outcome.t_dock_s, "failed_limit": outcome.failed_limit}
 
 
 @dataclass
 class _Pending:
+    """A trial being run: its seeds' tasks, the runs committed, and the seeds submitted so far (``submitted``)."""
+
     number: int
     values: dict[str, Any]
     tasks: list[dict]
     runs: dict[int, dict] = field(default_factory=dict)
+    submitted: int = 0
+
+    def stage_done(self) -> bool:
+        return all(k in self.runs for k in range(self.submitted))
+
+    def finished(self) -> bool:
+        """Its verdict is in: every seed ran, or a stage broke a limit (racing: the later seeds cannot save it)."""
+        return self.stage_done() and (self.submitted == len(self.tasks)
+                                      or not all(run_within_limits(self.runs[k]) for k in range(self.submitted)))
 
 
 class _Driver:
@@ -287,7 +328,7 @@ class _Driver:
 
     # -- the loop ---------------------------------------------------------------------
     def run(self, executor) -> None:
-        concurrency = max(1, -(-executor.workers // self.settings.seeds)) + 1
+        concurrency = max(1, -(-executor.workers // min(self.settings.seeds, self.settings.stage_seeds))) + 1
         try:
             for frozen in sorted(self.orphans(), key=lambda t: t.number):
                 self._adopt(frozen, executor)
@@ -296,8 +337,11 @@ class _Driver:
                     self._ask(executor)
                 done = executor.wait(list(self.inflight), timeout=0.5) if self.inflight else set()
                 self._collect(done, executor)
-                for number in [n for n, p in self.pending.items() if len(p.runs) == len(p.tasks)]:
-                    self._tell(self.pending.pop(number))
+                for number, pending in list(self.pending.items()):
+                    if pending.finished():
+                        self._tell(self.pending.pop(number))
+                    elif pending.stage_done():
+                        self._submit_stage(pending, executor)
         except BaseException:
             executor.close(cancel=True)
             raise
@@ -329,12 +373,19 @@ class _Driver:
         self.handles[number].set_user_attr("run_ids", [t["run_id"] for t in tasks])
         pending = _Pending(number, values, tasks)
         self.pending[number] = pending
-        for k, task in enumerate(tasks):
+        self._submit_stage(pending, executor)
+
+    def _submit_stage(self, pending: _Pending, executor) -> None:
+        """Submit the trial's next ``stage_seeds`` seeds (a seed committed before, e.g. before a kill, is read back)."""
+        end = min(len(pending.tasks), pending.submitted + self.settings.stage_seeds)
+        for k in range(pending.submitted, end):
+            task = pending.tasks[k]
             if is_finished(self.result.out_dir, task["run_id"]):  # committed before a kill, or the same run in another trial
                 pending.runs[k] = json.loads((run_dir(self.result.out_dir, task["run_id"]) / "metrics.json").read_text())
                 self.result.reused_runs += 1
             else:
-                self.inflight[executor.submit(execute_trial_run, task)] = (number, k)
+                self.inflight[executor.submit(execute_trial_run, task)] = (pending.number, k)
+        pending.submitted = end
 
     def _collect(self, done, executor) -> None:
         lost = []
@@ -360,9 +411,10 @@ class _Driver:
             self.inflight[executor.submit(execute_trial_run, self.pending[number].tasks[k])] = (number, k)
 
     def _tell(self, pending: _Pending) -> None:
-        runs = [pending.runs[k] for k in range(len(pending.tasks))]
+        runs = [pending.runs[k] for k in range(pending.submitted)]
         outcome = trial_outcome(runs, self.duration_s, self.bearing_limit)
         trial = self.handles.pop(pending.number)
+        trial.set_user_attr("seeds_run", pending.submitted)
         for name, value in zip(CONSTRAINTS, outcome.constraints):
             trial.set_constraint(name, value)
         for key, value in (("constraints", outcome.constraints), ("within_limits", outcome.within_limits),

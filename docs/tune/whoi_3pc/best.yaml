@@ -1,4 +1,5 @@
-# cosim tune: the fastest trial within limits in every seed: trial 38 of the tuning in docs/tune/whoi_3pc (`cosim tune docking_acoustic --trials 60 --seeds 3 -j 2 --set network.preset=acoustic_whoi_micromodem`)
+# cosim tune: the fastest trial within limits in every seed: trial 38 of the tuning in docs/tune/whoi_3pc (`cosim tune docking_acoustic --trials 60 --seeds 3 -j 2 --set network.preset=acoustic_whoi_micromodem --check-candidates 16`)
+# WARNING: none of the 16 fastest trials re-checked on unseen seeds (trials 38, 59, 29, 48, 30, 28, 52, 54, 15, 23, 50, 46, 51, 43, 31, 26) held in all of them, this one included; see report.md
 # worst-seed t_dock 35.900 s; wire rate 2206 bit/s per vehicle (busiest, any seed)
 # this file is its seed-0 run (d90b3fae5746): t_dock 30.85 s, max bearing violation 0.594 deg (limit 1.0)
 # its settings: --set 'network.encoding={"kind": "quantised", "knots": 3, "position": {"range": 20.475, "bits": 13}, "heading": {"range": 3.141592653589793, "bits": 12}}' --set 'network.mac={"kind": "csma", "backoff_ms": 13.867642620032303}' --set 'negotiation={"protocol": "paper"}' --set controller.L=11 --set controller.kappa=42.5407428026294 --set controller.gamma=1.3970309308244604 --set controller.cone_margin_deg_per_s=0.00668986072825991 --set 'network.queue_policy="drop_tail"'
