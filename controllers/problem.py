@@ -72,6 +72,11 @@ class Vehicle:
     params: VehicleParameters = VehicleParameters()
 
 
+def cone_margin_tightens(margin_deg: float, margin_deg_per_s: float, max_deg: float) -> bool:
+    """Whether these cone-margin settings tighten the cones at all: some margin, and a cap above zero."""
+    return (margin_deg > 0.0 or margin_deg_per_s > 0.0) and max_deg > 0.0
+
+
 @dataclass(frozen=True)
 class MpcSettings:
     """Horizon, weights and negotiation parameters (Table I defaults).
@@ -116,7 +121,7 @@ class MpcSettings:
     @property
     def tightens_cones(self) -> bool:
         """Whether the camera cones are tightened by a margin (:meth:`cone_margin_rad`)."""
-        return (self.cone_margin_deg > 0.0 or self.cone_margin_deg_per_s > 0.0) and self.cone_margin_max_deg > 0.0
+        return cone_margin_tightens(self.cone_margin_deg, self.cone_margin_deg_per_s, self.cone_margin_max_deg)
 
     def cone_margin_rad(self, age_steps: int) -> float:
         """The cone tightening [rad] for neighbour data made ``age_steps`` control steps ago."""

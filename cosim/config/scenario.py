@@ -18,6 +18,7 @@ from typing import Annotated, Any, Literal, Optional, Union
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, PrivateAttr, field_validator, model_validator
 
 from controllers.backends import check_backend
+from controllers.problem import cone_margin_tightens
 from cosim.config.actuation import ActuationConfig, TelemetryConfig
 from cosim.config.base import (
     SCENARIO_PACKAGE,
@@ -387,7 +388,7 @@ class ScenarioConfig(StrictModel):
 
     def _tightens_cones(self) -> bool:
         c = self.controller
-        return (c.cone_margin_deg > 0 or c.cone_margin_deg_per_s > 0) and c.cone_margin_max_deg > 0
+        return cone_margin_tightens(c.cone_margin_deg, c.cone_margin_deg_per_s, c.cone_margin_max_deg)
 
     def _horizon_reach_m(self) -> float:
         """How far a vehicle at rest can move within one horizon at full surge/sway thrust, drag ignored (an upper bound)."""
