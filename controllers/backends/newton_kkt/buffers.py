@@ -55,7 +55,8 @@ class SensitivityBuffers:
     output buffer of the Newton step with factors, from the factors on, so the
     factors are read in place. Output ``[p, y, lam_g, lam_u, f, checksum, max
     move, w]``; its ``(p, y, lam_g, lam_u)`` (``out_carry``) is the next call's
-    ``(p_prev, y, lam_g, lam_u)`` (``carry``): one copy.
+    ``(p_prev, y, lam_g, lam_u)`` (``carry``): one copy. ``out_state`` is the
+    moved ``(y, lam_g, lam_u)``, in the Newton step's state order.
     """
 
     n_in: int
@@ -65,6 +66,7 @@ class SensitivityBuffers:
     state: slice
     carry: slice
     out_carry: slice
+    out_state: slice
     out_lam_g: slice
     out_objective: int
     out_checksum: int
@@ -127,7 +129,7 @@ def _sensitivity(n_state: int, n_p: int, ny: int, ng: int, nw: int, n_factors: i
     out_p, out_state, f, checksum, step, w = _consecutive(n_p, n_state, 1, 1, 1, nw)
     return SensitivityBuffers(
         n_in=state.stop, n_out=w.stop, p=p, p_prev=p_prev, state=state, carry=slice(p_prev.start, state.stop),
-        out_carry=slice(0, out_state.stop), out_lam_g=slice(out_state.start + ny, out_state.start + ny + ng),
+        out_carry=slice(0, out_state.stop), out_state=out_state, out_lam_g=slice(out_state.start + ny, out_state.start + ny + ng),
         out_objective=f.start, out_checksum=checksum.start, out_step=step.start, out_w=w)
 
 

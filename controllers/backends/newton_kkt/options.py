@@ -45,6 +45,10 @@ class NewtonKktOptions:
         Largest move (max-norm over the decision variables) a sensitivity step
         may make; a longer one leaves the region where the linearization holds
         and is replaced by a Newton step.
+    start_at_predictor : bool
+        A Newton solve that replaces a rejected sensitivity step starts from
+        that step's point (the tangential predictor), with the active set
+        predicted there, instead of from the previous round's point.
     riccati : bool
         Take the Riccati path when the problem has its stage structure (the
         local problems do). False: always the general path, the full KKT
@@ -68,6 +72,7 @@ class NewtonKktOptions:
     rti_max_error: float = 1e-3
     sensitivity: bool = False
     sensitivity_max_step: float = 0.02
+    start_at_predictor: bool = True
     riccati: bool = True
     line_search: bool = True
     codegen: Codegen = Codegen()

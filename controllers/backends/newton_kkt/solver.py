@@ -200,13 +200,17 @@ class NewtonKktSolver:
         steps, opts = self._steps, self.options
         own = lam_g0 is not None and lam_g0 is self._last_lam_g
         # (x0 compared as bytes: the same control step, exactly; a sub-microsecond test)
+        predicted = False
         if one_step and own and opts.sensitivity and p[steps.layout.x0].tobytes() == self._factor_x0:
             result = self._sensitivity_step(p, start)
             if result is not None:
                 return result
+            # (a step too long to keep the factors: Newton starts from its point, see _start_at_predictor)
+            predicted = opts.start_at_predictor and self._start_at_predictor(p)
         # (the factors only where a sensitivity step may follow: an intermediate round)
         fn = steps.newton_with_factors if (one_step and steps.newton_with_factors is not None) else steps.newton
-        self._warm_start(fn.inp, p, w0, lam_g0, own)
+        if not predicted:
+            self._warm_start(fn.inp, p, w0, lam_g0, own)
         # (a cold start is never left inexact: it may be far from any optimum)
         ok, it, err = self._iterate(fn, p, opts.rti_max_error if (one_step and own) else opts.tol)
         self.stats["fast_iters"] += it
@@ -415,6 +419,40 @@ class NewtonKktSolver:
         self._keep_origin(w, lam_g, p, self._sens_p_prev)
         # (positional: a keyword call costs as much as the rest of this line; fields in NlpResult's order)
         return NlpResult(w, lam_g, float(out[objective]), True, "Sensitivity_Step", 1, time.perf_counter() - start)
+
+    def _start_at_predictor(self, p: np.ndarray) -> bool:
+        """Warm-start the Newton step at the rejected sensitivity step's point; False if it is not finite.
+
+        A sensitivity step longer than ``sensitivity_max_step`` is not
+        returned (its factors would be too old for the next rounds), but it
+        is the tangential predictor: on the scaling line of eight vehicles
+        with cameras it lands a hundred times closer to the new solution
+        than the previous round's point it started from (median max-norm
+        1.8e-3 against 0.15). The Newton solve replacing it starts there,
+        with the active set the primal-dual rule predicts there (the
+        residual function's masks: the predictor keeps the old active set,
+        and its point says which bounds it crossed and which multipliers
+        changed sign). The solve is the same as from the old point (one
+        step accepted at ``rti_max_error``, else iterations to ``tol``)
+        from a better start: fewer iterations, and no line search.
+        """
+        steps = self._steps
+        r = steps.residual
+        if r is None:  # (compiled only with the line search)
+            return False
+        lay, rlay, nlay = steps.layout.sensitivity, steps.layout.residual, steps.layout.newton
+        state = steps.sensitivity.out[lay.out_state]
+        r.inp[rlay.point] = state
+        r.inp[rlay.p] = p
+        res = r()
+        if not math.isfinite(res[rlay.checksum]):
+            return False
+        y, p_in, lam_g_in, masks_in = self._newton_in
+        y[...] = state[nlay.y]
+        lam_g_in[...] = state[nlay.lam_g]
+        p_in[...] = p
+        masks_in[...] = res[rlay.next_masks]
+        return True
 
     def _initial_masks(self, y, lam_g0, inp) -> None:
         """Active-set guess from a foreign (or no) warm start: nonzero multipliers, reached bounds."""
