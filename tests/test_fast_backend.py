@@ -351,6 +351,39 @@ def test_sensitivity_step_is_the_first_order_move_of_the_optimum(solvers, proble
     assert fast.solve(p0 + 0.1 * direction, base.w, base.lam_g.copy(), intermediate=True).status != "Sensitivity_Step"
 
 
+def test_a_newton_solve_replacing_a_long_sensitivity_step_starts_at_its_point(solvers, problem):
+    """A dual step whose sensitivity step is too long, and crosses a thrust bound, costs one Newton iteration.
+
+    The sensitivity step is thrown away (longer than ``sensitivity_max_step``),
+    but its point is the tangential predictor: the Newton solve that replaces
+    it starts there, with the active set predicted there, and one step lands
+    within ``rti_max_error``. From the previous round's point (before
+    ``start_at_predictor``) the same solve missed it and iterated to ``tol``:
+    three iterations. The final round converges to the same optimum either way.
+    """
+    nlp = solvers["v2"][0]
+    rng = np.random.default_rng(0)
+    p0, w0 = random_case(nlp, problem, "v2", rng)
+    direction = np.zeros_like(p0)
+    direction[6:] = rng.normal(0, 1.0, p0.size - 6)
+    p = p0 + 5.0 * direction
+    su, _ = nlp.layout["U"]
+    at_bound = lambda w: np.abs(np.abs(w[su]) - nlp.ubw[su]) < 1e-7  # noqa: E731
+    iterations, finals = {}, {}
+    for at_predictor in (True, False):
+        fast = NewtonKktSolver(nlp, rti=True, sensitivity=True, start_at_predictor=at_predictor)
+        base = fast.solve(p0, w0, None, intermediate=True)
+        step = fast.solve(p, base.w, base.lam_g, intermediate=True)
+        assert step.success and step.status != "Sensitivity_Step" and fast.stats["sensitivity_steps"] == 0
+        assert step.kkt_error <= fast.rti_max_error
+        iterations[at_predictor] = step.iterations
+        finals[at_predictor] = final = fast.solve(p, step.w, step.lam_g)
+        assert final.status == "Solve_Succeeded"
+        assert np.any(at_bound(base.w) != at_bound(final.w))  # the active set of the thrust bounds changed
+    assert iterations == {True: 1, False: 3}, iterations
+    np.testing.assert_allclose(finals[True].w, finals[False].w, atol=1e-8, rtol=0)
+
+
 @pytest.fixture(scope="module")
 def degraded_link_run(fmu_paths):
     """``(backend, preset) -> (positions, counters)`` of 3 s of `docking` at 20 % loss, each loop run once."""
