@@ -6,6 +6,7 @@ Tunings are tiny: 2-3 trials x 1-2 seeds of 0.3 simulated seconds with N = 5 on 
 
 from __future__ import annotations
 
+import copy
 import json
 import os
 import signal
@@ -415,3 +416,34 @@ def test_the_recheck_tries_the_fastest_first_and_stops_at_the_first_that_holds(t
     tried.clear()
     tune_study.recheck_candidates(result, None)
     assert tried == [1, 2, 0]  # (at most check_candidates of them)
+
+
+# -- the baseline: the scenario's own settings as the first trial --------------------------------------------
+
+
+def test_the_baseline_is_the_scenarios_own_settings_where_the_space_holds_them(tmp_path):
+    from cosim.config.scenario import validate_scenario
+    from links.negotiation.codec import Encoding
+
+    base = load_base(TuneSettings("docking_acoustic", Path("unused")))
+    values, outside = load_space(None, base).baseline(base)
+    assert outside == [] and values["controller.kappa"] == base["controller"]["kappa"]
+    assert values["network.mac.kind"] == "tdma" and values["negotiation.send_threshold_m"] is None
+    assert "controller.L" not in values  # (the paper's rounds: not searched under the delay-tolerant protocol)
+    again = validate_scenario(trial_scenario(base, values), "<baseline>").model_dump(mode="json")
+    encodings = [Encoding.parse(d["network"].pop("encoding")) for d in (again, copy.deepcopy(base))]
+    base_rest = copy.deepcopy(base)
+    base_rest["network"].pop("encoding")
+    assert encodings[0] == encodings[1] and again == base_rest  # (the same scenario, the encoding spelled out)
+    narrow = load_space(space_file(tmp_path, {"params": {
+        "controller.kappa": {"type": "float", "low": 40, "high": 60},
+        "negotiation.own_plan": {"type": "choice", "values": ["current"]}}}), base)
+    assert narrow.baseline(base) == ({}, ["controller.kappa", "negotiation.own_plan"])
+
+
+def test_the_first_trial_is_the_baseline_and_the_report_names_it(tuned):
+    result, summary, _ = tuned
+    first = result.study.get_trials()[0]
+    assert first.user_attrs["baseline"] and first.params["controller.kappa"] == 30.0
+    assert first.user_attrs["baseline_sampled"] == ["controller.L"]  # (docking's L = 15, outside [2, 4])
+    assert "the scenario's own settings (controller.L outside the space" in summary.report.read_text()

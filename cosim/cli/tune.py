@@ -39,6 +39,7 @@ def tune_command(
     check_seeds: Optional[int] = typer.Option(None, "--check-seeds", help="Re-run the fastest trials on this many seeds the search never saw (default: --seeds; 0: no check)."),
     stage_seeds: int = typer.Option(3, "--stage-seeds", help="Run a trial's seeds in stages of this many; a trial out of limits in a stage runs no more."),
     check_candidates: int = typer.Option(5, "--check-candidates", help="Re-check at most this many of the fastest trials, fastest first, until one holds on the unseen seeds."),
+    baseline: bool = typer.Option(True, "--baseline/--no-baseline", help="Run the scenario's own settings as the first trial."),
 ) -> None:
     """Search negotiation settings: minimise worst-seed t_dock and wire rate, within limits in every seed.
 
@@ -50,7 +51,7 @@ def tune_command(
 
     settings = TuneSettings(scenario, out, trials, seeds, space, list(set_), resume, run_timeout, sampler, sampler_seed,
                             seeds if check_seeds is None else check_seeds, check_candidates,
-                            stage_seeds)
+                            stage_seeds, baseline)
     try:
         base, searched = check_settings(settings)
     except PROJECT_ERRORS as exc:
@@ -117,12 +118,15 @@ class _progress:
 
 
 def _print_summary(result, summary, out: Path) -> None:
-    from cosim.tune.outputs import held, rechecks
+    from cosim.tune.outputs import baseline_summary, held, rechecks
 
     adopted = f", {result.adopted} resumed" if result.adopted else ""
     reused = f", {result.reused_runs} runs kept from before" if result.reused_runs else ""
     console.print(f"{summary.trials} trials ({result.told} this time{adopted}{reused}) in {result.wall_s:.1f} s; "
                   f"within limits in every seed: {summary.within}", highlight=False, soft_wrap=True)
+    baseline = baseline_summary(result.study, result.settings.seeds)
+    if baseline:
+        console.print(baseline, highlight=False, soft_wrap=True)
     if summary.best is not None:
         best = summary.best
         console.print(f"best: trial {best.number}, t_dock {best.values[0]:.2f} s (worst seed), wire {best.values[1]:.0f} bit/s "

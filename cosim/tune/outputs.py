@@ -58,6 +58,20 @@ def finished_trials(study) -> list:
     return [t for t in study.get_trials(deepcopy=False) if t.state == optuna.trial.TrialState.COMPLETE]
 
 
+def baseline_summary(study, seeds: int) -> str | None:
+    """One sentence on the scenario's own settings (the baseline trial), or None if the study has none finished."""
+    trial = next((t for t in finished_trials(study) if t.user_attrs.get("baseline")), None)
+    if trial is None:
+        return None
+    sampled = trial.user_attrs.get("baseline_sampled") or []
+    drawn = f" ({', '.join(sampled)} outside the space: drawn by the sampler)" if sampled else ""
+    verdict = "within limits in every seed" if trial.user_attrs.get("within_limits") else \
+        f"{trial.user_attrs.get('seeds_within', 0)} of {trial.user_attrs.get('seeds_run', seeds)} seeds run within limits " \
+        f"(failed: {trial.user_attrs.get('failed_limit')})"
+    return (f"the scenario's own settings{drawn}: trial {trial.number}, worst-seed t_dock {trial.values[0]:.2f} s, "
+            f"wire {trial.values[1]:.0f} bit/s, {verdict}")
+
+
 def feasible(trials: list) -> list:
     return [t for t in trials if t.user_attrs.get("within_limits")]
 

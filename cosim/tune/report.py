@@ -9,6 +9,7 @@ from cosim.results.files import write_text_atomic
 from cosim.tune.outputs import (
     FIGURES,
     as_set,
+    baseline_summary,
     best_trial,
     closest_trial,
     draw_failures,
@@ -92,7 +93,9 @@ def _head(out_dir: Path, study, base: dict, seeds: int, counts) -> list[str]:
              f"- limits: bearing violation <= {limits['max_bearing_violation_deg']} deg, keep-within distance "
              f"<= bound + {limits['distance_tolerance_m']} m, docked, in every seed",
              f"- trials: {len(trials)}; finished {len(done)}; within limits in every seed: {len(within)}",
-             f"- the study: `{out_dir.name}/study.db` (`optuna-dashboard sqlite:///{out_dir}/study.db`)", ""]
+             f"- the study: `{out_dir.name}/study.db` (`optuna-dashboard sqlite:///{out_dir}/study.db`)"]
+    baseline = baseline_summary(study, seeds)
+    lines += [f"- {baseline}" if baseline else "- the scenario's own settings were not run (`--no-baseline`)", ""]
     best = best_trial(study)
     if best is not None:
         lines += [f"**Best within limits: trial {best.number}**, worst-seed t_dock {best.values[0]:.2f} s, wire rate "

@@ -72,6 +72,14 @@ class Param:
             return trial.suggest_int(self.path, int(self.low), int(self.high), log=self.log)
         return trial.suggest_categorical(self.path, list(self.values))
 
+    def holds(self, value: Any) -> bool:
+        """Whether ``value`` is one this parameter can take (a number in its range, or one of its choices)."""
+        if self.kind == "choice":
+            return any(v == value and isinstance(v, bool) == isinstance(value, bool) for v in self.values)
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not self.low <= value <= self.high:
+            return False
+        return self.kind == "float" or value == int(value)
+
     def describe(self) -> str:
         if self.kind == "choice":
             return "{" + ", ".join("null" if v is None else str(v) for v in self.values) + "}"
@@ -92,6 +100,32 @@ class SearchSpace:
             if param.applies(_effective(base, values, param)):
                 values[param.path] = param.suggest(trial)
         return values
+
+
+    def baseline(self, base: dict) -> tuple[dict[str, Any], list[str]]:
+        """``base``'s own values of the parameters that apply to it, and the paths whose value the space cannot hold.
+
+        The first trial of a tuning (as Optuna's ``enqueue_trial``): the user's
+        settings are measured beside the search's. A path whose value is
+        outside its range or choices (or a shorthand the space cannot spell,
+        e.g. a float encoding where it searches quantiser bits) is left out,
+        and the sampler draws it.
+        """
+        spelled = copy.deepcopy(base)
+        network = spelled.get("network") or {}
+        if str(network.get("encoding", "")).startswith("quantised") or isinstance(network.get("encoding"), dict):
+            network["encoding"] = encoding_mapping(network["encoding"])
+        values: dict[str, Any] = {}
+        outside: list[str] = []
+        for param in self.params:
+            if not param.applies(_effective(base, values, param)):
+                continue
+            value = lookup(spelled, param.path)
+            if param.holds(value):
+                values[param.path] = value
+            else:
+                outside.append(param.path)
+        return values, outside
 
 
 def _effective(base: dict, values: dict, param: Param) -> dict[str, Any]:

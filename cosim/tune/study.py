@@ -73,6 +73,7 @@ class TuneSettings:
     check_seeds: int = 0
     check_candidates: int = 5
     stage_seeds: int = 3
+    baseline: bool = True
 
 
 @dataclass
@@ -198,6 +199,8 @@ def run_tune(settings: TuneSettings, executor=None, progress: Progress | None = 
     with FolderLock(out_dir, "tuning"):
         _check_manifest(out_dir, manifest, settings.resume)
         study = open_study(out_dir, settings, settings.resume)
+        if settings.baseline and not study.get_trials(deepcopy=False):
+            enqueue_baseline(study, space, base)
         write_json_atomic(out_dir / MANIFEST, manifest)
         result = TuneResult(out_dir, study, base, space, settings)
         driver = _Driver(result, progress)
@@ -216,6 +219,18 @@ def run_tune(settings: TuneSettings, executor=None, progress: Progress | None = 
                 executor.close()
     result.wall_s = time.perf_counter() - start
     return result
+
+
+def enqueue_baseline(study, space: SearchSpace, base: dict) -> None:
+    """The scenario's own settings as the study's first trial (user attribute ``baseline``).
+
+    Optuna's ``enqueue_trial``: the settings the user came with are measured
+    on the same seeds as the search's, so the report can say what the search
+    gained over them, and the sampler learns from them. A setting the space
+    cannot hold is drawn by the sampler and named in ``baseline_sampled``.
+    """
+    values, outside = space.baseline(base)
+    study.enqueue_trial(values, user_attrs={"baseline": True, "baseline_sampled": outside})
 
 
 def recheck_candidates(result: TuneResult, executor) -> list[dict]:
