@@ -105,14 +105,40 @@ class LocalExecutor:
 
     def submit(self, fn: Callable, arg: Any) -> cf.Future:
         try:
-            return self._pool.submit(fn, arg)
+            future = self._pool.submit(fn, arg)
         except BrokenProcessPool:
             self.restart()
-            return self._pool.submit(fn, arg)
+            future = self._pool.submit(fn, arg)
+        self._replace_retired_workers()
+        return future
 
     def wait(self, futures: list, timeout: float) -> set:
+        self._replace_retired_workers()
         done, _ = cf.wait(futures, timeout=timeout, return_when=cf.FIRST_COMPLETED)
         return done
+
+    def _replace_retired_workers(self) -> None:
+        """Fill the pool back up to ``workers`` while runs are queued.
+
+        CPython's pool replaces a worker that retires at ``max_tasks_per_child``
+        only if no stale idle token is left (gh-115634, Python 3.11 to 3.15b3):
+        otherwise it spawns none, and once every worker has retired the queued
+        runs wait forever (a 120-trial tuning hung so in its re-check). This is
+        what the upstream fix does: spawn by the count of live workers. It uses
+        the pool's private ``_processes`` and ``_spawn_process``; where they are
+        missing (another Python), it does nothing.
+        """
+        pool = self._pool
+        processes, spawn = getattr(pool, "_processes", None), getattr(pool, "_spawn_process", None)
+        lock = getattr(pool, "_shutdown_lock", None)
+        if processes is None or spawn is None or lock is None:
+            return
+        with lock:
+            if getattr(pool, "_broken", False) or getattr(pool, "_shutdown_thread", False) \
+                    or not getattr(pool, "_pending_work_items", None):
+                return
+            while len(processes) < self.workers:
+                spawn()
 
     def result(self, future: cf.Future) -> Any:
         try:
