@@ -19,6 +19,7 @@ from controllers.problem import DockingProblem
 from cosim.clock import to_ns
 from cosim.config.problem import build_problem
 from cosim.config.scenario import NegotiationConfig, ResolvedNetwork, ScenarioConfig
+from links.modem.mac import TdmaSchedule
 
 
 @dataclass(frozen=True)
@@ -42,11 +43,15 @@ class NegotiationSpec:
         Algorithm 1's rounds per control step (``controller.L``; the paper's protocol).
     charge_solver_time : bool
         Whether solver wall time is put on the virtual clock (``network.charge_solver_time``).
+    mac_cycle_ns : int or None
+        The TDMA cycle of the network's MAC (every vehicle's slot once: the shortest
+        interval between two messages of one vehicle), None for a MAC without one.
     """
 
     settings: NegotiationConfig
     paper_rounds: int
     charge_solver_time: bool
+    mac_cycle_ns: int | None = None
 
     @property
     def scaled_dual_steps(self) -> bool:
@@ -72,11 +77,13 @@ class RunSpec:
 def resolve_run(cfg: ScenarioConfig) -> RunSpec:
     """Resolve a validated scenario once into the parts its components take."""
     c = cfg.controller
+    network = cfg.resolved_network()
     return RunSpec(
         cfg=cfg,
         problem=build_problem(cfg),
         controller=ControllerSpec(mode=c.mode, backend=c.backend, period_ns=to_ns(c.dt)),
         negotiation=NegotiationSpec(settings=cfg.negotiation, paper_rounds=c.L,
-                                    charge_solver_time=cfg.network.charge_solver_time),
-        network=cfg.resolved_network(),
+                                    charge_solver_time=cfg.network.charge_solver_time,
+                                    mac_cycle_ns=network.mac.cycle_ns if isinstance(network.mac, TdmaSchedule) else None),
+        network=network,
     )

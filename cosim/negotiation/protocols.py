@@ -34,6 +34,7 @@ steps that used neighbour data (``dual_updates_per_s``).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from typing import Protocol
 
@@ -189,18 +190,25 @@ class DelayTolerant(_Rounds):
         As for the paper's rounds.
     config : NegotiationConfig
         ``rounds_per_step``, the send rule and the dual step rule.
+    mac_cycle_ns : int or None
+        The MAC's TDMA cycle (None: no cycle): with ``send_period_rounds``, the
+        interval of a vehicle's data when it sends at every chance, which sets
+        the event-triggered step rate (:meth:`_step_scale`).
     """
 
     def __init__(self, agents: Mapping[str, DmpcAgent], transport: Transport, period_ns: int, config: NegotiationConfig,
-                 charge_solver_time: bool) -> None:
+                 charge_solver_time: bool, mac_cycle_ns: int | None = None) -> None:
         super().__init__(agents, transport, period_ns, config.rounds_per_step, charge_solver_time)
         self.config = config
         self._last_sent_round: dict[str, int] = {}
         # (receiver, sender) -> global round of the last dual step with the sender's data
         self._last_step_round: dict[tuple[str, str], int] = {}
-        event_triggered = config.send_threshold_m is not None and config.keepalive_rounds is not None
-        self._elapsed_cap = max(config.max_dual_step_scale, config.keepalive_rounds) if event_triggered \
-            else config.max_dual_step_scale
+        self._event_rate: float | None = None  # (periodic sending: the elapsed rule as configured)
+        self._elapsed_cap: float = config.max_dual_step_scale
+        if config.send_threshold_m is not None and config.keepalive_rounds is not None:
+            cycle = max(float(config.send_period_rounds), (mac_cycle_ns or 0) * config.rounds_per_step / period_ns)
+            self._event_rate = min(1.0, config.max_dual_step_scale / cycle)
+            self._elapsed_cap = cycle * math.ceil(config.keepalive_rounds / cycle)
 
     def _global_round(self, r: int) -> int:
         return self._step * self.rounds + r
@@ -230,28 +238,41 @@ class DelayTolerant(_Rounds):
     def _step_scale(self, receiver: str, sender: str, now: int) -> float:
         """kappa and gamma multiplier for a step with ``sender``'s fresh data.
 
-        ``elapsed``: the rounds since the sender's data last stepped the duals,
-        capped at ``max_dual_step_scale`` -- and with event-triggered sending at
-        no less than ``keepalive_rounds``: a sender whose plan holds still is
-        silent that long by choice, and its silence is stepped in full. (Capping
-        it below gave the two copies of a dual different gains when one vehicle
-        sent on every slot and the other only on its keep-alive: their prices
-        drifted apart and the vehicles stalled about 0.9 m apart over the
-        EvoLogics modem; docs/links.md. Over the WHOI modem the same cap makes
-        the steps too long: the prices grow until the plans leave the quantiser's
-        range and are not sent; docs/cone_tightening.md.)
+        Periodic sending: ``elapsed``, the rounds since the sender's data last
+        stepped the duals, capped at ``max_dual_step_scale``. Event-triggered
+        sending: ``elapsed`` times a rate both ends of an edge share,
+        ``min(1, max_dual_step_scale / T)`` with ``T`` the rounds between a
+        vehicle's messages when it sends at every chance (the MAC cycle, at
+        least ``send_period_rounds``), and ``elapsed`` capped at the longest
+        silence a sender may choose, ``keepalive_rounds`` rounded up to whole
+        cycles.
+
+        Why: each vehicle steps its own copy of the edge's duals with its
+        neighbour's data, so the copies agree only if both gain the same per
+        round. A cap the one direction's intervals stay below and the other's
+        (a vehicle silent up to its keep-alive) exceed breaks that, and the
+        vehicles froze about 0.9 m apart over EvoLogics; a fixed rate keeps it
+        whatever the two vehicles' send intervals. A message every cycle steps
+        ``min(T, max_dual_step_scale)``, as with periodic sending: over the
+        WHOI modem (``T`` = 12 > 4) the steps stay those of periodic sending,
+        where a cap of ``keepalive_rounds`` made them 2.5 times longer and the
+        prices diverged (docs/cone_tightening.md).
         """
         cfg = self.config
         if cfg.dual_step_scale == "fixed":
             return cfg.dual_step_gain
         last = self._last_step_round.get((receiver, sender))
-        elapsed = 1 if last is None else now - last  # (the first step with its data: unscaled)
-        return cfg.dual_step_gain * min(elapsed, self._elapsed_cap)
+        if last is None:  # the first step with its data: unscaled
+            return cfg.dual_step_gain
+        elapsed = now - last
+        if self._event_rate is None:
+            return cfg.dual_step_gain * min(elapsed, self._elapsed_cap)
+        return cfg.dual_step_gain * self._event_rate * min(elapsed, self._elapsed_cap)
 
 
 def make_protocol(config: NegotiationConfig, agents: Mapping[str, DmpcAgent], transport: Transport, period_ns: int,
-                  paper_rounds: int, charge_solver_time: bool) -> NegotiationProtocol:
-    """The protocol the scenario's ``negotiation`` section selects."""
+                  paper_rounds: int, charge_solver_time: bool, mac_cycle_ns: int | None = None) -> NegotiationProtocol:
+    """The protocol the scenario's ``negotiation`` section selects (``mac_cycle_ns``: the MAC's TDMA cycle, or None)."""
     if config.protocol == "paper":
         return PaperRounds(agents, transport, period_ns, paper_rounds, charge_solver_time)
-    return DelayTolerant(agents, transport, period_ns, config, charge_solver_time)
+    return DelayTolerant(agents, transport, period_ns, config, charge_solver_time, mac_cycle_ns)
