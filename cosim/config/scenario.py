@@ -274,8 +274,9 @@ class NegotiationConfig(StrictModel):
     dual_step_gain: Float = Field(1.0, gt=0, allow_inf_nan=False, description="Factor on the scaled dual steps.")
     max_dual_step_scale: Float = Field(
         20.0, ge=1, allow_inf_nan=False,
-        description="Cap of the elapsed rounds. With event-triggered sending, the step after one MAC cycle of T rounds: "
-                    "every step is elapsed x min(1, this / T), elapsed capped at keepalive_rounds rounded up to whole cycles.")
+        description="Cap of the elapsed rounds. With event-triggered sending, the step after one MAC cycle of T "
+                    "rounds: every step is elapsed x min(1, this / T), elapsed capped at keepalive_rounds rounded "
+                    "up to whole cycles.")
     own_plan: Literal["transmitted", "current"] = Field(
         "transmitted", description="The own side of a dual step: the plan last transmitted, or the current solution.")
 

@@ -78,12 +78,13 @@ def resolve_run(cfg: ScenarioConfig) -> RunSpec:
     """Resolve a validated scenario once into the parts its components take."""
     c = cfg.controller
     network = cfg.resolved_network()
+    mac_cycle_ns = network.mac.cycle_ns if isinstance(network.mac, TdmaSchedule) else None
     return RunSpec(
         cfg=cfg,
         problem=build_problem(cfg),
         controller=ControllerSpec(mode=c.mode, backend=c.backend, period_ns=to_ns(c.dt)),
         negotiation=NegotiationSpec(settings=cfg.negotiation, paper_rounds=c.L,
                                     charge_solver_time=cfg.network.charge_solver_time,
-                                    mac_cycle_ns=network.mac.cycle_ns if isinstance(network.mac, TdmaSchedule) else None),
+                                    mac_cycle_ns=mac_cycle_ns),
         network=network,
     )

@@ -68,7 +68,8 @@ class Controller:
             self.central = CentralizedMpc(problem, controller.backend)
         self.transport = transport
         self.protocol = make_protocol(negotiation.settings, self.agents, self.transport, self.period_ns,
-                                      negotiation.paper_rounds, negotiation.charge_solver_time, negotiation.mac_cycle_ns)
+                                      negotiation.paper_rounds, negotiation.charge_solver_time,
+                                      negotiation.mac_cycle_ns)
 
     @property
     def rounds_skipped(self) -> int:

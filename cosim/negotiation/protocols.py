@@ -23,7 +23,8 @@ start is handed to the receivers before the round closes with dual steps
     transmitted, or a keep-alive period passed); a round closes with a dual
     step only for the neighbours whose data is fresh, its step sizes scaled
     with the rounds since that neighbour's data last stepped (``elapsed``, or a
-    fixed factor). A round of the negotiation, one exchange, may so span many
+    fixed factor; with event-triggered sending times one rate both ends of an
+    edge share, from the MAC cycle). A round of the negotiation, one exchange, may so span many
     control periods. With a send every round on the ideal link it is
     Algorithm 1 with ``L = rounds_per_step``, to the last bit (a test checks it).
 
