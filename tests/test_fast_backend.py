@@ -265,6 +265,23 @@ def test_line_search_keeps_on_the_newton_path_where_full_steps_lose_it(solvers, 
     np.testing.assert_allclose(res.w, ref.w, atol=1e-5, rtol=0)
 
 
+def test_the_line_search_backtracks_only_from_iterates_within_its_error_bound(solvers, problem):
+    """``line_search_max_error``: from an iterate whose KKT error is above it the full step is taken.
+
+    With the bound at 0 no iterate is within it: the solve of the large dual
+    jump the line search rescues (seed 0 above) takes the full steps, the same
+    iterations as without the line search, and no trial; with the default
+    bound (100) it is still rescued (the test above).
+    """
+    nlp, ipopt, _ = solvers["v1"]
+    unbounded, full_steps = NewtonKktSolver(nlp, line_search_max_error=0.0), NewtonKktSolver(nlp, line_search=False)
+    p, prev, _ = next_round(nlp, ipopt, problem, "v1", np.random.default_rng(0), sigma=60.0)
+    res, lost = unbounded.solve(p, prev.w, prev.lam_g), full_steps.solve(p, prev.w, prev.lam_g)
+    assert unbounded.stats["line_search_trials"] == 0
+    assert res.status == lost.status and res.status.startswith("fallback_ipopt:")
+    assert unbounded.stats["fast_iters"] == full_steps.stats["fast_iters"]
+
+
 def test_a_solve_newton_misses_is_finished_on_the_path_from_the_solvers_last_solution(solvers, problem):
     """The continuation: a large dual jump (sigma 60) from a round the solver itself solved, full Newton steps.
 

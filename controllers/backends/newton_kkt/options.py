@@ -34,6 +34,13 @@ class NewtonKktOptions:
         error above ``rti_max_error`` iterate to ``tol`` as usual.
     rti_max_error : float
         KKT error above which an intermediate step keeps iterating.
+    rti_converge_fully : bool
+        An intermediate step whose first Newton step misses ``rti_max_error``
+        iterates on to ``tol`` (True), or only until an iterate is within
+        ``rti_max_error`` (False: the same test as the first step's).
+    rti_line_search_trials : int
+        Step lengths the line search of an intermediate step tries: 1/2 down
+        to 1/2**k (other solves: ``NewtonKktSolver.LINE_SEARCH_TRIALS``, 12).
     sensitivity : bool
         With ``rti``: an intermediate solve after an intermediate Newton solve
         of the same control step (same x0, our own warm start) takes the
@@ -55,6 +62,14 @@ class NewtonKktOptions:
         system with sparse QR (slower, and without ``rti``/``sensitivity``).
     line_search : bool
         The non-monotone line search on the KKT error (Riccati path only).
+    line_search_max_error : float
+        KKT error of the current iterate above which the line search does not
+        backtrack (the full step is taken). From an iterate that far off (a
+        Newton step blew up: 1e5 to 1e57 on the scaling line of sixteen
+        vehicles with cameras) the accepted steps are 1/16 to 1/4096 long and
+        the solve crawls for tens of iterations; full steps leave such a point
+        in a few. On that line 100 takes 55 % fewer residual evaluations and
+        6 % fewer Newton iterations, with the same closed loop (1e-10 m).
     codegen : Codegen
         Cache directory and gcc flags of the generated code.
 
@@ -70,9 +85,12 @@ class NewtonKktOptions:
     compile: bool = True
     rti: bool = False
     rti_max_error: float = 1e-3
+    rti_converge_fully: bool = True
+    rti_line_search_trials: int = 12
     sensitivity: bool = False
     sensitivity_max_step: float = 0.02
     start_at_predictor: bool = True
     riccati: bool = True
     line_search: bool = True
+    line_search_max_error: float = 100.0
     codegen: Codegen = Codegen()

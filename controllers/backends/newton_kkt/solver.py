@@ -62,7 +62,7 @@ class NewtonKktSolver:
         If ``nlp`` is no local problem (:meth:`handles`), or its Theta is bounded.
     """
 
-    #: Step lengths the line search tries: 1/2 down to 1/2**LINE_SEARCH_TRIALS.
+    #: Step lengths the line search tries: 1/2 down to 1/2**LINE_SEARCH_TRIALS (an intermediate step: options).
     LINE_SEARCH_TRIALS = 12
     #: Accepted iterates whose largest KKT error a full step must stay below (Grippo-Lampariello-Lucidi).
     LINE_SEARCH_MEMORY = 4
@@ -212,7 +212,8 @@ class NewtonKktSolver:
         if not predicted:
             self._warm_start(fn.inp, p, w0, lam_g0, own)
         # (a cold start is never left inexact: it may be far from any optimum)
-        ok, it, err = self._iterate(fn, p, opts.rti_max_error if (one_step and own) else opts.tol)
+        inexact = one_step and own
+        ok, it, err = self._iterate(fn, p, opts.rti_max_error if inexact else opts.tol, inexact=inexact)
         self.stats["fast_iters"] += it
         if not ok:
             ok, k, err = self._continuation(fn, p)
@@ -236,17 +237,27 @@ class NewtonKktSolver:
         else:
             self._initial_masks(y, lam_g0, inp)
 
-    def _iterate(self, fn, p: np.ndarray, accept: float, line_search: bool | None = None) -> tuple[bool, int, float]:
+    def _iterate(self, fn, p: np.ndarray, accept: float, line_search: bool | None = None,
+                 inexact: bool = False) -> tuple[bool, int, float]:
         """Newton iterations until the KKT error is at most ``accept``: ``(converged, iterations, error)``.
 
         ``accept`` is the first iteration's threshold (``rti_max_error`` for a
-        real-time step); a step that misses it converges on to ``tol``.
-        ``line_search`` None: as ``options.line_search``.
+        real-time step, ``inexact``); a real-time step that misses it converges
+        on to ``tol`` with ``options.rti_converge_fully``, else it keeps
+        ``accept``, and its line search tries ``options.rti_line_search_trials``
+        step lengths. ``line_search`` None: as ``options.line_search``.
         """
         inp, out = fn.inp, fn.out
         lay = self._steps.layout.newton
-        tol = self.options.tol
-        line_search = self.options.line_search if line_search is None else line_search
+        opts = self.options
+        tol_after = opts.tol
+        trials = self.LINE_SEARCH_TRIALS
+        if inexact:
+            trials = opts.rti_line_search_trials
+            if not opts.rti_converge_fully:
+                tol_after = accept
+        line_search = opts.line_search if line_search is None else line_search
+        max_error = opts.line_search_max_error
         y_lg_in, y_lg_out, masks_in, next_masks_out, state_out, _, _ = self._newton_views(fn)
         ok = False
         it = 0
@@ -268,10 +279,10 @@ class NewtonKktSolver:
                 break
             if not math.isfinite(err):
                 break
-            accept = tol  # a real-time step that was not good enough converges fully
+            accept = tol_after  # (a real-time step that was not good enough: see rti_converge_fully)
             if line_search:
-                if recent and err >= max(recent):
-                    moved = self._backtrack(p, cur, cur_err, inp, out)
+                if recent and err >= max(recent) and cur_err <= max_error:
+                    moved = self._backtrack(p, cur, cur_err, inp, out, trials)
                     if moved is not None:
                         cur_err, cur = moved
                         recent.append(cur_err)
@@ -370,18 +381,18 @@ class NewtonKktSolver:
             dt = min(2 * dt, 1.0 - t)
         return False, total, err
 
-    def _backtrack(self, p, cur, cur_err, inp, out):
+    def _backtrack(self, p, cur, cur_err, inp, out, trials: int):
         """A shorter step along the Newton direction that lowers the KKT error; ``(err, point)`` or None.
 
         The direction from ``cur`` to the full step's point in ``out`` is the
         semismooth Newton direction of the KKT residual with the active set
         predicted at ``cur``, so the residual falls along it to first order;
         a full step that does not lower the error has overshot (far from the
-        solution the active-set rule jumps between sets). Halving from 1/2,
-        the first step with a sufficient decrease (Armijo, on the KKT error)
-        becomes the next iterate, with the active set predicted there; if none
-        does, the caller takes the full step (giving up instead sends solves
-        to IPOPT that the full step would have finished).
+        solution the active-set rule jumps between sets). Halving from 1/2
+        (``trials`` times), the first step with a sufficient decrease (Armijo,
+        on the KKT error) becomes the next iterate, with the active set
+        predicted there; if none does, the caller takes the full step (giving
+        up instead sends solves to IPOPT that the full step would have finished).
         """
         lay, newton = self._steps.layout.residual, self._steps.layout.newton
         r = self._steps.residual
@@ -390,7 +401,7 @@ class NewtonKktSolver:
         direction = out[newton.state] - cur
         trial = r_in[lay.point]
         alpha = 0.5
-        for _ in range(self.LINE_SEARCH_TRIALS):
+        for _ in range(trials):
             np.multiply(direction, alpha, out=trial)
             trial += cur
             res = r()
