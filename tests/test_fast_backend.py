@@ -236,11 +236,17 @@ def test_real_time_iteration_takes_one_newton_step_in_intermediate_rounds(solver
     np.testing.assert_allclose(final.w, exact.w, atol=1e-5, rtol=0)
     kkt = kkt_residuals(nlp, final.w, final.lam_g, p)
     assert kkt["stationarity"] < 1e-6 and kkt["primal_g"] < 1e-7, kkt
-    # A large change of the duals leaves the one step too far off: it iterates on to tol.
+    # A large change of the duals leaves the one step too far off: it iterates on until an iterate is
+    # within rti_max_error (rti_converge_fully False, the default), or on to tol.
     p_far = p.copy()
     p_far[6:] += rng.normal(0, 20.0, p.size - 6)
     far = fast.solve(p_far, final.w, final.lam_g, intermediate=True)
-    assert far.iterations > 1 and far.status == "Solve_Succeeded"
+    assert far.iterations > 1 and far.status == "Real_Time_Iteration" and far.kkt_error <= fast.rti_max_error
+    fully = NewtonKktSolver(nlp, rti=True, rti_converge_fully=True)
+    own = fully.solve(p, final.w, final.lam_g)  # (its own solution: the next solve is a real-time step)
+    to_tol = fully.solve(p_far, own.w, own.lam_g, intermediate=True)
+    assert to_tol.iterations > far.iterations and to_tol.status == "Solve_Succeeded"
+    np.testing.assert_allclose(far.w, to_tol.w, atol=1e-3, rtol=0)
 
 
 @pytest.mark.parametrize("seed", [0, 4, 7])
@@ -375,8 +381,9 @@ def test_a_newton_solve_replacing_a_long_sensitivity_step_starts_at_its_point(so
     but its point is the tangential predictor: the Newton solve that replaces
     it starts there, with the active set predicted there, and one step lands
     within ``rti_max_error``. From the previous round's point (before
-    ``start_at_predictor``) the same solve missed it and iterated to ``tol``:
-    three iterations. The final round converges to the same optimum either way.
+    ``start_at_predictor``) the same solve missed it: two iterations (three
+    when it iterated on to ``tol``, before ``rti_converge_fully`` False). The
+    final round converges to the same optimum either way.
     """
     nlp = solvers["v2"][0]
     rng = np.random.default_rng(0)
@@ -397,7 +404,7 @@ def test_a_newton_solve_replacing_a_long_sensitivity_step_starts_at_its_point(so
         finals[at_predictor] = final = fast.solve(p, step.w, step.lam_g)
         assert final.status == "Solve_Succeeded"
         assert np.any(at_bound(base.w) != at_bound(final.w))  # the active set of the thrust bounds changed
-    assert iterations == {True: 1, False: 3}, iterations
+    assert iterations == {True: 1, False: 2}, iterations
     np.testing.assert_allclose(finals[True].w, finals[False].w, atol=1e-8, rtol=0)
 
 

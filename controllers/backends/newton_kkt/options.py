@@ -30,17 +30,17 @@ class NewtonKktOptions:
         Real-time iteration for intermediate solves (``solve(..., intermediate=True)``,
         the negotiation rounds before the last): one Newton step from the
         previous solution, returned with its KKT error, like acados'
-        ``SQP_RTI``. Final solves, cold starts and a step that leaves the KKT
-        error above ``rti_max_error`` iterate to ``tol`` as usual.
+        ``SQP_RTI``. Final solves and cold starts iterate to ``tol`` as usual;
+        a step that leaves the KKT error above ``rti_max_error`` iterates on
+        (see ``rti_converge_fully``).
     rti_max_error : float
         KKT error above which an intermediate step keeps iterating.
     rti_converge_fully : bool
         An intermediate step whose first Newton step misses ``rti_max_error``
         iterates on to ``tol`` (True), or only until an iterate is within
-        ``rti_max_error`` (False: the same test as the first step's).
-    rti_line_search_trials : int
-        Step lengths the line search of an intermediate step tries: 1/2 down
-        to 1/2**k (other solves: ``NewtonKktSolver.LINE_SEARCH_TRIALS``, 12).
+        ``rti_max_error`` (False: the same test as the first step's; on the
+        scaling line with cameras 10 % fewer Newton iterations at eight
+        vehicles, 7 % at sixteen; ``docs/performance.md``).
     sensitivity : bool
         With ``rti``: an intermediate solve after an intermediate Newton solve
         of the same control step (same x0, our own warm start) takes the
@@ -85,8 +85,7 @@ class NewtonKktOptions:
     compile: bool = True
     rti: bool = False
     rti_max_error: float = 1e-3
-    rti_converge_fully: bool = True
-    rti_line_search_trials: int = 12
+    rti_converge_fully: bool = False
     sensitivity: bool = False
     sensitivity_max_step: float = 0.02
     start_at_predictor: bool = True

@@ -62,7 +62,7 @@ class NewtonKktSolver:
         If ``nlp`` is no local problem (:meth:`handles`), or its Theta is bounded.
     """
 
-    #: Step lengths the line search tries: 1/2 down to 1/2**LINE_SEARCH_TRIALS (an intermediate step: options).
+    #: Step lengths the line search tries: 1/2 down to 1/2**LINE_SEARCH_TRIALS.
     LINE_SEARCH_TRIALS = 12
     #: Accepted iterates whose largest KKT error a full step must stay below (Grippo-Lampariello-Lucidi).
     LINE_SEARCH_MEMORY = 4
@@ -244,18 +244,12 @@ class NewtonKktSolver:
         ``accept`` is the first iteration's threshold (``rti_max_error`` for a
         real-time step, ``inexact``); a real-time step that misses it converges
         on to ``tol`` with ``options.rti_converge_fully``, else it keeps
-        ``accept``, and its line search tries ``options.rti_line_search_trials``
-        step lengths. ``line_search`` None: as ``options.line_search``.
+        ``accept``. ``line_search`` None: as ``options.line_search``.
         """
         inp, out = fn.inp, fn.out
         lay = self._steps.layout.newton
         opts = self.options
-        tol_after = opts.tol
-        trials = self.LINE_SEARCH_TRIALS
-        if inexact:
-            trials = opts.rti_line_search_trials
-            if not opts.rti_converge_fully:
-                tol_after = accept
+        tol_after = accept if (inexact and not opts.rti_converge_fully) else opts.tol
         line_search = opts.line_search if line_search is None else line_search
         max_error = opts.line_search_max_error
         y_lg_in, y_lg_out, masks_in, next_masks_out, state_out, _, _ = self._newton_views(fn)
@@ -282,7 +276,7 @@ class NewtonKktSolver:
             accept = tol_after  # (a real-time step that was not good enough: see rti_converge_fully)
             if line_search:
                 if recent and err >= max(recent) and cur_err <= max_error:
-                    moved = self._backtrack(p, cur, cur_err, inp, out, trials)
+                    moved = self._backtrack(p, cur, cur_err, inp, out)
                     if moved is not None:
                         cur_err, cur = moved
                         recent.append(cur_err)
@@ -381,18 +375,18 @@ class NewtonKktSolver:
             dt = min(2 * dt, 1.0 - t)
         return False, total, err
 
-    def _backtrack(self, p, cur, cur_err, inp, out, trials: int):
+    def _backtrack(self, p, cur, cur_err, inp, out):
         """A shorter step along the Newton direction that lowers the KKT error; ``(err, point)`` or None.
 
         The direction from ``cur`` to the full step's point in ``out`` is the
         semismooth Newton direction of the KKT residual with the active set
         predicted at ``cur``, so the residual falls along it to first order;
         a full step that does not lower the error has overshot (far from the
-        solution the active-set rule jumps between sets). Halving from 1/2
-        (``trials`` times), the first step with a sufficient decrease (Armijo,
-        on the KKT error) becomes the next iterate, with the active set
-        predicted there; if none does, the caller takes the full step (giving
-        up instead sends solves to IPOPT that the full step would have finished).
+        solution the active-set rule jumps between sets). Halving from 1/2,
+        the first step with a sufficient decrease (Armijo, on the KKT error)
+        becomes the next iterate, with the active set predicted there; if none
+        does, the caller takes the full step (giving up instead sends solves
+        to IPOPT that the full step would have finished).
         """
         lay, newton = self._steps.layout.residual, self._steps.layout.newton
         r = self._steps.residual
@@ -401,7 +395,7 @@ class NewtonKktSolver:
         direction = out[newton.state] - cur
         trial = r_in[lay.point]
         alpha = 0.5
-        for _ in range(trials):
+        for _ in range(self.LINE_SEARCH_TRIALS):
             np.multiply(direction, alpha, out=trial)
             trial += cur
             res = r()
