@@ -481,7 +481,11 @@ def test_sixteen_vehicles_on_a_line_need_no_ipopt(built_fmus):
 
 
 def test_convexified_block_is_the_block_itself_when_positive_definite_and_positive_definite_otherwise():
-    """The Riccati stage's input block: untouched where Sylvester's test passes, shifted by Gershgorin's bound where not."""
+    """The Riccati stage's input block: untouched where Sylvester's test passes, shifted by Gershgorin's bound where not.
+
+    The shift mirrors the negative curvature: the smallest eigenvalue of the
+    shifted block is at least the floor plus the block's most negative eigenvalue's magnitude.
+    """
     from controllers.backends.newton_kkt.riccati import convexified
 
     M = ca.SX.sym("M", 3, 3)
@@ -497,5 +501,5 @@ def test_convexified_block_is_the_block_itself_when_positive_definite_and_positi
         else:
             shifted += 1
             np.testing.assert_allclose(out - S, np.eye(3) * (out[0, 0] - S[0, 0]), atol=1e-12)
-            assert np.linalg.eigvalsh(out).min() >= 1e-4 - 1e-12
+            assert np.linalg.eigvalsh(out).min() >= 1e-4 - np.linalg.eigvalsh(S).min() - 1e-12
     assert 20 < shifted < 180  # both branches were exercised

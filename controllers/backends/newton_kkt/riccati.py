@@ -179,7 +179,8 @@ def riccati_functions(stages: StageStructure, with_factors: bool) -> RiccatiFunc
 def convexified(M: ca.SX, floor: float = 1e-4) -> ca.SX:
     """``M`` if it is positive definite, else ``M + delta I`` with delta from Gershgorin's bound.
 
-    acados' ``GERSHGORIN_LEVENBERG_MARQUARDT`` regularization, for one block.
+    acados' ``GERSHGORIN_LEVENBERG_MARQUARDT`` regularization, for one block,
+    with the negative curvature mirrored.
 
     Far from the solution the Lagrangian Hessian can be indefinite (large
     dynamics multipliers times the model's curvature); a stage's reduced input
@@ -188,9 +189,14 @@ def convexified(M: ca.SX, floor: float = 1e-4) -> ca.SX:
     minors, a few flops for the 3 x 3 block); where it holds -- always near a
     minimum satisfying the second-order conditions -- the step is the exact
     Newton step, so the local quadratic convergence stays. Where it fails,
-    the shift lifts the smallest Gershgorin bound to ``floor`` (the caller
-    passes the input cost's curvature, 2 R: a smaller floor makes the step
-    as long as the gradient over it).
+    the smallest Gershgorin bound ``b`` (at most the smallest eigenvalue, so
+    negative here) is lifted to ``floor + |b|`` (``delta = floor - 2 b``): a
+    direction of negative curvature gets at least its curvature with the sign
+    flipped, plus ``floor`` (the caller passes the input cost's curvature,
+    2 R). Lifting it to ``floor`` alone left that direction with the curvature
+    ``floor``: steps as long as the gradient over it, a cost-to-go of 1e7
+    and Newton steps whose KKT error blew up to 1e57 on the scaling line of
+    sixteen vehicles (``docs/performance.md``).
     """
     M = (M + M.T) / 2
     n = M.shape[0]
@@ -198,7 +204,7 @@ def convexified(M: ca.SX, floor: float = 1e-4) -> ca.SX:
     for k in range(1, n + 1):
         pd = ca.logic_and(pd, ca.det(M[:k, :k]) > 0)
     gershgorin = reduce(ca.fmin, [M[i, i] - sum(ca.fabs(M[i, j]) for j in range(n) if j != i) for i in range(n)])
-    delta = ca.if_else(pd, 0.0, ca.fmax(0.0, floor - gershgorin))
+    delta = ca.if_else(pd, 0.0, ca.fmax(0.0, floor - 2 * gershgorin))
     return M + delta * ca.SX.eye(n)
 
 
