@@ -323,7 +323,7 @@ def test_the_closest_failing_trial_is_the_one_that_docked_and_broke_a_cone_least
     assert closest_trial(study).number == 2  # docked, 0.4 deg over: closer than 150 deg over, or never docked
 
 
-@pytest.mark.parametrize("tuning", ["evologics_3pc", "evologics_30pc", "whoi_3pc"])
+@pytest.mark.parametrize("tuning", ["evologics_3pc", "evologics_30pc", "whoi_3pc", "whoi_6seeds"])
 def test_the_documented_tunings_best_yaml_is_still_the_scenario_that_was_run(tuning):
     """docs/tune/*: each best.yaml validates, and its run id (derived from the resolved config) is the
     one its header recorded, so the documented figures are those of this file as the code reads it today."""
