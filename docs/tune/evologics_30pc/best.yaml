@@ -1,7 +1,7 @@
-# cosim tune: the fastest trial within limits in every seed: trial 58 of the tuning in docs/tune/evologics_30pc (`cosim tune docking_acoustic --trials 60 --seeds 3 -j 2 --set 'network.loss={kind: bernoulli, p: 0.3}'`)
-# worst-seed t_dock 26.250 s; wire rate 5320 bit/s per vehicle (busiest, any seed)
-# this file is its seed-0 run (5d1da02f3a99): t_dock 26.25 s, max bearing violation 0.118 deg (limit 1.0)
-# its settings: --set 'network.encoding={"kind": "quantised", "knots": 8, "position": {"range": 20.475, "bits": 10}, "heading": {"range": 3.141592653589793, "bits": 14}}' --set 'network.mac={"cycle_quantum_ms": null, "kind": "tdma", "max_range_m": 20}' --set 'negotiation.protocol="delay_tolerant"' --set negotiation.rounds_per_step=2 --set negotiation.send_period_rounds=4 --set negotiation.send_threshold_m=0.05 --set negotiation.keepalive_rounds=7 --set 'negotiation.dual_step_scale="fixed"' --set negotiation.dual_step_gain=1.0420629999554059 --set 'negotiation.own_plan="transmitted"' --set controller.kappa=57.372966201192945 --set controller.gamma=0.4421984656372796 --set controller.cone_margin_deg_per_s=4.81405684093892 --set 'network.queue_policy="replace"'
+# cosim tune: the fastest trial within limits in every seed that also held on 3 unseen seeds (3, 4, 5): trial 48 of the tuning in docs/tune/evologics_30pc (`cosim tune docking_acoustic --out DIR --trials 60 --seeds 3 -j 2 --set 'network.loss={kind: bernoulli, p: 0.3}'`)
+# worst-seed t_dock 26.800 s; wire rate 5449 bit/s per vehicle (busiest, any seed)
+# this file is its seed-0 run (3ce58f5a95f9): t_dock 26.8 s, max bearing violation 0.775 deg (limit 1.0)
+# its settings: --set 'network.encoding={"kind": "quantised", "knots": 11, "position": {"range": 20.475, "bits": 9}, "heading": {"range": 3.141592653589793, "bits": 12}}' --set 'network.mac={"kind": "tdma", "max_range_m": 20, "cycle_quantum_ms": null}' --set 'negotiation.protocol="delay_tolerant"' --set negotiation.rounds_per_step=1 --set negotiation.send_period_rounds=4 --set negotiation.send_threshold_m=null --set 'negotiation.dual_step_scale="fixed"' --set negotiation.dual_step_gain=1.733593579898422 --set 'negotiation.own_plan="transmitted"' --set controller.kappa=100.18626556944608 --set controller.gamma=0.5727258825851276 --set controller.cone_margin_deg_per_s=3.9854933938866566 --set 'network.queue_policy="replace"'
 # `cosim run best.yaml` reproduces the seed-0 run's metrics.
 actuation:
   bus:
@@ -37,12 +37,12 @@ controller:
   W: [10.0, 10.0, 10.0]
   backend: fast
   cone_margin_deg: 0.0
-  cone_margin_deg_per_s: 4.81405684093892
+  cone_margin_deg_per_s: 3.9854933938866566
   cone_margin_max_deg: 10.0
   dt: 0.05
   dual_warm_start: keep
-  gamma: 0.4421984656372796
-  kappa: 57.372966201192945
+  gamma: 0.5727258825851276
+  kappa: 100.18626556944608
   mode: distributed
   tau_max: [5.0, 5.0, 1.5]
 description: The docking scenario over the EvoLogics S2C R acoustic modem with 3 % loss, TDMA, compact messages and the delay-tolerant
@@ -54,16 +54,16 @@ graph:
 limits: {distance_tolerance_m: 0.05, max_bearing_violation_deg: 1.0}
 metrics: {dock_hold_s: 1.0, dock_radius_m: 0.25, dock_speed_mps: 0.05}
 name: docking_acoustic
-negotiation: {dual_step_gain: 1.0420629999554059, dual_step_scale: fixed, keepalive_rounds: 7, max_dual_step_scale: 4.0, own_plan: transmitted,
-  protocol: delay_tolerant, rounds_per_step: 2, send_period_rounds: 4, send_threshold_m: 0.05}
+negotiation: {dual_step_gain: 1.733593579898422, dual_step_scale: fixed, keepalive_rounds: null, max_dual_step_scale: 4.0,
+  own_plan: transmitted, protocol: delay_tolerant, rounds_per_step: 1, send_period_rounds: 4, send_threshold_m: null}
 network:
   charge_solver_time: false
   edges: {}
   encoding:
-    heading: {bits: 14, range: 3.141592653589793}
+    heading: {bits: 12, range: 3.141592653589793}
     kind: quantised
-    knots: 8
-    position: {bits: 10, range: 20.475}
+    knots: 11
+    position: {bits: 9, range: 20.475}
   key: dock-cosim-scenario-key
   loss: {kind: bernoulli, p: 0.3}
   mac: {cycle_quantum_ms: null, kind: tdma, max_range_m: 20}

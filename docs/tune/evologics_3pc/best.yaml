@@ -1,7 +1,7 @@
-# cosim tune: the fastest trial within limits in every seed: trial 21 of the tuning in docs/tune/evologics_3pc (`cosim tune docking_acoustic --trials 60 --seeds 3 -j 2`)
-# worst-seed t_dock 25.500 s; wire rate 3600 bit/s per vehicle (busiest, any seed)
-# this file is its seed-0 run (9c52610ea13a): t_dock 25.4 s, max bearing violation 0.589 deg (limit 1.0)
-# its settings: --set 'network.encoding={"kind": "quantised", "knots": 3, "position": {"range": 20.475, "bits": 13}, "heading": {"range": 3.141592653589793, "bits": 8}}' --set 'network.mac={"cycle_quantum_ms": 100, "kind": "tdma", "max_range_m": 20}' --set 'negotiation.protocol="delay_tolerant"' --set negotiation.rounds_per_step=3 --set negotiation.send_period_rounds=3 --set negotiation.send_threshold_m=null --set 'negotiation.dual_step_scale="elapsed"' --set negotiation.dual_step_gain=0.6586714845512331 --set negotiation.max_dual_step_scale=1.1076624953792504 --set 'negotiation.own_plan="current"' --set controller.kappa=40.62580034708557 --set controller.gamma=0.6350976872345353 --set controller.cone_margin_deg_per_s=4.6608092256746545 --set 'network.queue_policy="replace"'
+# cosim tune: the fastest trial within limits in every seed that also held on 3 unseen seeds (3, 4, 5): trial 56 of the tuning in docs/tune/evologics_3pc (`cosim tune docking_acoustic --out DIR --trials 60 --seeds 3 -j 2`)
+# worst-seed t_dock 26.000 s; wire rate 3600 bit/s per vehicle (busiest, any seed)
+# this file is its seed-0 run (a7ce27dfea4a): t_dock 25.9 s, max bearing violation 0.303 deg (limit 1.0)
+# its settings: --set 'network.encoding={"kind": "quantised", "knots": 3, "position": {"range": 20.475, "bits": 13}, "heading": {"range": 3.141592653589793, "bits": 8}}' --set 'network.mac={"kind": "tdma", "max_range_m": 20, "cycle_quantum_ms": 100}' --set 'negotiation.protocol="delay_tolerant"' --set negotiation.rounds_per_step=3 --set negotiation.send_period_rounds=3 --set negotiation.send_threshold_m=0.002 --set negotiation.keepalive_rounds=6 --set 'negotiation.dual_step_scale="fixed"' --set negotiation.dual_step_gain=0.9287960357153446 --set 'negotiation.own_plan="transmitted"' --set controller.kappa=101.67154959480304 --set controller.gamma=1.3452167250077989 --set controller.cone_margin_deg_per_s=4.148495380511248 --set 'network.queue_policy="replace"'
 # `cosim run best.yaml` reproduces the seed-0 run's metrics.
 actuation:
   bus:
@@ -37,12 +37,12 @@ controller:
   W: [10.0, 10.0, 10.0]
   backend: fast
   cone_margin_deg: 0.0
-  cone_margin_deg_per_s: 4.6608092256746545
+  cone_margin_deg_per_s: 4.148495380511248
   cone_margin_max_deg: 10.0
   dt: 0.05
   dual_warm_start: keep
-  gamma: 0.6350976872345353
-  kappa: 40.62580034708557
+  gamma: 1.3452167250077989
+  kappa: 101.67154959480304
   mode: distributed
   tau_max: [5.0, 5.0, 1.5]
 description: The docking scenario over the EvoLogics S2C R acoustic modem with 3 % loss, TDMA, compact messages and the delay-tolerant
@@ -54,8 +54,8 @@ graph:
 limits: {distance_tolerance_m: 0.05, max_bearing_violation_deg: 1.0}
 metrics: {dock_hold_s: 1.0, dock_radius_m: 0.25, dock_speed_mps: 0.05}
 name: docking_acoustic
-negotiation: {dual_step_gain: 0.6586714845512331, dual_step_scale: elapsed, keepalive_rounds: null, max_dual_step_scale: 1.1076624953792504,
-  own_plan: current, protocol: delay_tolerant, rounds_per_step: 3, send_period_rounds: 3, send_threshold_m: null}
+negotiation: {dual_step_gain: 0.9287960357153446, dual_step_scale: fixed, keepalive_rounds: 6, max_dual_step_scale: 4.0, own_plan: transmitted,
+  protocol: delay_tolerant, rounds_per_step: 3, send_period_rounds: 3, send_threshold_m: 0.002}
 network:
   charge_solver_time: false
   edges: {}
