@@ -8,8 +8,8 @@ Both executors have the same small interface, used by :func:`cosim.campaign.run_
   (after a worker process died), ``close(cancel=False)``.
 
 :class:`LocalExecutor` is a :class:`concurrent.futures.ProcessPoolExecutor` with
-a ``spawn`` context (CasADi and FMPy do not like ``fork``), ``max_tasks_per_child``
-to bound the workers' memory, one BLAS thread per worker, workers that ignore
+a ``spawn`` context (CasADi and FMPy do not like ``fork``), workers that live as
+long as the executor (no ``max_tasks_per_child``: see :class:`LocalExecutor`), one BLAS thread per worker, workers that ignore
 Ctrl-C (the parent decides) and die with the parent (``PR_SET_PDEATHSIG``, and a
 watcher thread as a fallback), so a ``kill -9`` of the parent leaves no orphans.
 
@@ -76,15 +76,19 @@ class LocalExecutor:
     ----------
     jobs : int, optional
         Worker processes (default: the core count).
-    max_tasks_per_child : int
-        A worker is replaced after this many runs (bounds memory growth).
+    max_tasks_per_child : int, optional
+        Replace a worker after this many runs (default None: workers live as
+        long as the executor, keeping their imports and built solvers). Not
+        set by default: CPython's pool (3.11 to 3.15b3, gh-115634) may then
+        spawn no replacement, and once every worker has retired the queued
+        runs wait forever (a 120-trial tuning hung so in its re-check).
     start_method : str
         ``spawn`` (default) or ``forkserver``.
     """
 
     name = "local"
 
-    def __init__(self, jobs: int | None = None, max_tasks_per_child: int = 50, start_method: str = "spawn") -> None:
+    def __init__(self, jobs: int | None = None, max_tasks_per_child: int | None = None, start_method: str = "spawn") -> None:
         jobs = default_jobs() if jobs is None else jobs
         if jobs < 1:
             raise ConfigError(f"-j: need at least 1 worker process, got {jobs}")
@@ -109,36 +113,11 @@ class LocalExecutor:
         except BrokenProcessPool:
             self.restart()
             future = self._pool.submit(fn, arg)
-        self._replace_retired_workers()
         return future
 
     def wait(self, futures: list, timeout: float) -> set:
-        self._replace_retired_workers()
         done, _ = cf.wait(futures, timeout=timeout, return_when=cf.FIRST_COMPLETED)
         return done
-
-    def _replace_retired_workers(self) -> None:
-        """Fill the pool back up to ``workers`` while runs are queued.
-
-        CPython's pool replaces a worker that retires at ``max_tasks_per_child``
-        only if no stale idle token is left (gh-115634, Python 3.11 to 3.15b3):
-        otherwise it spawns none, and once every worker has retired the queued
-        runs wait forever (a 120-trial tuning hung so in its re-check). This is
-        what the upstream fix does: spawn by the count of live workers. It uses
-        the pool's private ``_processes`` and ``_spawn_process``; where they are
-        missing (another Python), it does nothing.
-        """
-        pool = self._pool
-        processes, spawn = getattr(pool, "_processes", None), getattr(pool, "_spawn_process", None)
-        lock = getattr(pool, "_shutdown_lock", None)
-        if processes is None or spawn is None or lock is None:
-            return
-        with lock:
-            if getattr(pool, "_broken", False) or getattr(pool, "_shutdown_thread", False) \
-                    or not getattr(pool, "_pending_work_items", None):
-                return
-            while len(processes) < self.workers:
-                spawn()
 
     def result(self, future: cf.Future) -> Any:
         try:
