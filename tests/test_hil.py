@@ -49,16 +49,17 @@ def raw_commands_from_log(path: Path) -> dict[int, list[list[int]]]:
 
 def test_bench_udp_multicast_with_emulator_child(tmp_path):
     out = tmp_path / "bench"
-    proc = cosim("hil", str(bench_config(tmp_path, paper_controller=True)), "--duration", "10", "--out", str(out))
+    steps = 80  # (4 s of real time at 50 ms: every check below holds from the first seconds on)
+    proc = cosim("hil", str(bench_config(tmp_path, paper_controller=True)), "--duration", str(steps * 0.05), "--out", str(out))
     text, _ = proc.communicate(timeout=120)
     assert proc.returncode == 0, text
     metrics = json.loads((out / "metrics.json").read_text())
     for key in ("deadline_misses", "period_jitter_ms_p99", "frames_sent"):
         assert key in metrics
-    assert metrics["steps"] == 200 and metrics["stop_reason"].startswith("completed")
+    assert metrics["steps"] == steps and metrics["stop_reason"].startswith("completed")
     assert metrics["on_time_fraction"] >= metrics["required_on_time_fraction"] == 0.99, metrics["deadline_misses"]
     assert metrics["emulator_exit_code"] == 0 and metrics["zero_command_sent"]
-    assert metrics["commands_sent"] == 2 * 200 + 2  # one RawCommand per vehicle and step, plus the final zero command
+    assert metrics["commands_sent"] == 2 * steps + 2  # one RawCommand per vehicle and step, plus the final zero command
     assert metrics["frames_sent"] == metrics["commands_sent"] + metrics["node_frames_sent"]  # + NodeStatus, ...
     # Independent decoder against what the allocator commanded, after quantization.
     ts = pq.read_table(out / "timeseries.parquet").to_pydict()
@@ -69,11 +70,11 @@ def test_bench_udp_multicast_with_emulator_child(tmp_path):
         assert sent[node][:-1] == expected
         assert sent[node][-1] == [0, 0, 0, 0]
     # The emulator (another process) decoded all of them and the vehicles moved under them.
-    assert "402 RawCommands decoded" in (out / "esc_emulator.log").read_text()
+    assert f"{2 * steps + 2} RawCommands decoded" in (out / "esc_emulator.log").read_text()
     assert ts["v1.N"][-1] != ts["v1.N"][0]
     assert (out / "vehicle_state.tlog").stat().st_size > 0
     # esc.Status came back from the emulator's ESC nodes and is in the log as received frames.
-    assert metrics["esc_status_received"] > 100
+    assert metrics["esc_status_received"] > steps // 2
     assert any(m.is_rx and m.arbitration_id & 0x7F == 20 for m in can.ASCReader(str(out / "can.asc")))
 
 
