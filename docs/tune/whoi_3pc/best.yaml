@@ -1,8 +1,7 @@
-# cosim tune: the fastest trial within limits in every seed: trial 38 of the tuning in docs/tune/whoi_3pc (`cosim tune docking_acoustic --trials 60 --seeds 3 -j 2 --set network.preset=acoustic_whoi_micromodem --check-candidates 16`)
-# WARNING: none of the 16 fastest trials re-checked on unseen seeds (trials 38, 59, 29, 48, 30, 28, 52, 54, 15, 23, 50, 46, 51, 43, 31, 26) held in all of them, this one included; see report.md
-# worst-seed t_dock 35.900 s; wire rate 2206 bit/s per vehicle (busiest, any seed)
-# this file is its seed-0 run (d90b3fae5746): t_dock 30.85 s, max bearing violation 0.594 deg (limit 1.0)
-# its settings: --set 'network.encoding={"kind": "quantised", "knots": 3, "position": {"range": 20.475, "bits": 13}, "heading": {"range": 3.141592653589793, "bits": 12}}' --set 'network.mac={"kind": "csma", "backoff_ms": 13.867642620032303}' --set 'negotiation={"protocol": "paper"}' --set controller.L=11 --set controller.kappa=42.5407428026294 --set controller.gamma=1.3970309308244604 --set controller.cone_margin_deg_per_s=0.00668986072825991 --set 'network.queue_policy="drop_tail"'
+# cosim tune: the fastest trial within limits in every seed that also held on 3 unseen seeds (3, 4, 5): trial 19 of the tuning in docs/tune/whoi_3pc (`cosim tune docking_acoustic --out DIR --trials 60 --seeds 3 -j 2 --run-timeout 90 --set network.preset=acoustic_whoi_micromodem`)
+# worst-seed t_dock 25.900 s; wire rate 1650 bit/s per vehicle (busiest, any seed)
+# this file is its seed-0 run (75c42cb79abd): t_dock 25.9 s, max bearing violation 0.047 deg (limit 1.0)
+# its settings: --set 'network.encoding={"kind": "quantised", "knots": 7, "position": {"range": 20.475, "bits": 13}, "heading": {"range": 3.141592653589793, "bits": 10}}' --set 'network.mac={"kind": "tdma", "max_range_m": 20, "cycle_quantum_ms": null}' --set 'negotiation.protocol="delay_tolerant"' --set negotiation.rounds_per_step=2 --set negotiation.send_period_rounds=3 --set negotiation.send_threshold_m=0.01 --set negotiation.keepalive_rounds=2 --set 'negotiation.dual_step_scale="fixed"' --set negotiation.dual_step_gain=2.4072932331659285 --set 'negotiation.own_plan="current"' --set controller.kappa=66.82721775038537 --set controller.gamma=0.5102164916251607 --set controller.cone_margin_deg_per_s=1.6228550074985755 --set 'network.queue_policy="replace"'
 # `cosim run best.yaml` reproduces the seed-0 run's metrics.
 actuation:
   bus:
@@ -31,19 +30,19 @@ actuation:
   thruster_time_constant_s: null
   vehicles: {}
 controller:
-  L: 11
+  L: 15
   N: 30
   P: [15.0, 15.0, 15.0]
   R: [0.1, 0.1, 0.1]
   W: [10.0, 10.0, 10.0]
   backend: fast
   cone_margin_deg: 0.0
-  cone_margin_deg_per_s: 0.00668986072825991
+  cone_margin_deg_per_s: 1.6228550074985755
   cone_margin_max_deg: 10.0
   dt: 0.05
   dual_warm_start: keep
-  gamma: 1.3970309308244604
-  kappa: 42.5407428026294
+  gamma: 0.5102164916251607
+  kappa: 66.82721775038537
   mode: distributed
   tau_max: [5.0, 5.0, 1.5]
 description: The docking scenario over the EvoLogics S2C R acoustic modem with 3 % loss, TDMA, compact messages and the delay-tolerant
@@ -55,21 +54,21 @@ graph:
 limits: {distance_tolerance_m: 0.05, max_bearing_violation_deg: 1.0}
 metrics: {dock_hold_s: 1.0, dock_radius_m: 0.25, dock_speed_mps: 0.05}
 name: docking_acoustic
-negotiation: {dual_step_gain: 1.0, dual_step_scale: elapsed, keepalive_rounds: null, max_dual_step_scale: 20.0, own_plan: transmitted,
-  protocol: paper, rounds_per_step: 1, send_period_rounds: 1, send_threshold_m: null}
+negotiation: {dual_step_gain: 2.4072932331659285, dual_step_scale: fixed, keepalive_rounds: 2, max_dual_step_scale: 4.0, own_plan: current,
+  protocol: delay_tolerant, rounds_per_step: 2, send_period_rounds: 3, send_threshold_m: 0.01}
 network:
   charge_solver_time: false
   edges: {}
   encoding:
-    heading: {bits: 12, range: 3.141592653589793}
+    heading: {bits: 10, range: 3.141592653589793}
     kind: quantised
-    knots: 3
+    knots: 7
     position: {bits: 13, range: 20.475}
   key: dock-cosim-scenario-key
   loss: {kind: bernoulli, p: 0.03}
-  mac: {backoff_ms: 13.867642620032303, kind: csma}
+  mac: {cycle_quantum_ms: null, kind: tdma, max_range_m: 20}
   preset: acoustic_whoi_micromodem
-  queue_policy: drop_tail
+  queue_policy: replace
   topology: shared_medium
 objects:
 - keep_within: {v1: 3.0}
