@@ -7,6 +7,7 @@ file only wires them together.
 from __future__ import annotations
 
 import errno
+import signal
 import sys
 from typing import Optional
 
@@ -91,6 +92,16 @@ app.command("autopilot-emulator")(autopilot_emulator_command)
 
 
 def main() -> None:
-    """Console-script entry point."""
-    app()
+    """Console-script entry point.
+
+    Once the command has ended, SIGINT and SIGTERM are ignored while the
+    process exits: a run stopped by a first signal has written its records and
+    exits 130, and a second one landing in the interpreter's shutdown (joining
+    the bus threads) would otherwise end the process by that signal instead.
+    """
+    try:
+        app()
+    finally:
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, signal.SIG_IGN)
 
