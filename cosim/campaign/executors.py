@@ -9,9 +9,10 @@ Both executors have the same small interface, used by :func:`cosim.campaign.run_
 
 :class:`LocalExecutor` is a :class:`concurrent.futures.ProcessPoolExecutor` with
 a ``spawn`` context (CasADi and FMPy do not like ``fork``), workers that live as
-long as the executor (no ``max_tasks_per_child``: see :class:`LocalExecutor`), one BLAS thread per worker, workers that ignore
-Ctrl-C (the parent decides) and die with the parent (``PR_SET_PDEATHSIG``, and a
-watcher thread as a fallback), so a ``kill -9`` of the parent leaves no orphans.
+long as the executor (no ``max_tasks_per_child``: see :class:`LocalExecutor`),
+one BLAS thread per worker, workers that ignore Ctrl-C (the parent decides) and
+die with the parent (``PR_SET_PDEATHSIG``, and a watcher thread as a fallback),
+so a ``kill -9`` of the parent leaves no orphans.
 
 :class:`DaskExecutor` starts a ``LocalCluster(n_workers=N, threads_per_worker=1,
 processes=True)`` or joins a scheduler (``tcp://HOST:PORT``). Dask is an optional
@@ -109,11 +110,10 @@ class LocalExecutor:
 
     def submit(self, fn: Callable, arg: Any) -> cf.Future:
         try:
-            future = self._pool.submit(fn, arg)
+            return self._pool.submit(fn, arg)
         except BrokenProcessPool:
             self.restart()
-            future = self._pool.submit(fn, arg)
-        return future
+            return self._pool.submit(fn, arg)
 
     def wait(self, futures: list, timeout: float) -> set:
         done, _ = cf.wait(futures, timeout=timeout, return_when=cf.FIRST_COMPLETED)

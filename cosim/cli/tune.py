@@ -118,7 +118,7 @@ class _progress:
 
 
 def _print_summary(result, summary, out: Path) -> None:
-    from cosim.tune.outputs import baseline_summary, held, rechecks
+    from cosim.tune.outputs import baseline_summary, none_held, rechecks
 
     adopted = f", {result.adopted} resumed" if result.adopted else ""
     reused = f", {result.reused_runs} runs kept from before" if result.reused_runs else ""
@@ -131,10 +131,11 @@ def _print_summary(result, summary, out: Path) -> None:
         best = summary.best
         console.print(f"best: trial {best.number}, t_dock {best.values[0]:.2f} s (worst seed), wire {best.values[1]:.0f} bit/s "
                       f"-> {summary.best_path}", highlight=False, soft_wrap=True)
-        for record in rechecks(result.study):
+        checked = rechecks(result.study)  # (read once: each read is a query of the study's storage)
+        for record in checked:
             console.print(f"re-checked trial {record['trial']} on {len(record['seeds'])} unseen seeds: {record['within']} "
                           f"within limits, worst t_dock {record['t_dock_worst_s']:.2f} s", highlight=False, soft_wrap=True)
-        if rechecks(result.study) and not any(held(r) for r in rechecks(result.study)):
+        if none_held(checked):
             console.print("[yellow]none of the re-checked trials held on the unseen seeds[/yellow]: best.yaml is the "
                           "search's fastest (see report.md)", highlight=False, soft_wrap=True)
     else:

@@ -204,11 +204,11 @@ class DelayTolerant(_Rounds):
         self._last_sent_round: dict[str, int] = {}
         # (receiver, sender) -> global round of the last dual step with the sender's data
         self._last_step_round: dict[tuple[str, str], int] = {}
-        self._event_rate: float | None = None  # (periodic sending: the elapsed rule as configured)
+        self._rate = 1.0  # (periodic sending: the elapsed rule as configured; x 1.0 changes no bit)
         self._elapsed_cap: float = config.max_dual_step_scale
         if config.send_threshold_m is not None and config.keepalive_rounds is not None:
             cycle = max(float(config.send_period_rounds), (mac_cycle_ns or 0) * config.rounds_per_step / period_ns)
-            self._event_rate = min(1.0, config.max_dual_step_scale / cycle)
+            self._rate = min(1.0, config.max_dual_step_scale / cycle)
             self._elapsed_cap = cycle * math.ceil(config.keepalive_rounds / cycle)
 
     def _global_round(self, r: int) -> int:
@@ -265,10 +265,7 @@ class DelayTolerant(_Rounds):
         last = self._last_step_round.get((receiver, sender))
         if last is None:  # the first step with its data: unscaled
             return cfg.dual_step_gain
-        elapsed = now - last
-        if self._event_rate is None:
-            return cfg.dual_step_gain * min(elapsed, self._elapsed_cap)
-        return cfg.dual_step_gain * self._event_rate * min(elapsed, self._elapsed_cap)
+        return cfg.dual_step_gain * self._rate * min(now - last, self._elapsed_cap)
 
 
 def make_protocol(config: NegotiationConfig, agents: Mapping[str, DmpcAgent], transport: Transport, period_ns: int,

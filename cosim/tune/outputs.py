@@ -91,6 +91,11 @@ def held(record: dict) -> bool:
     return record["within"] == len(record["seeds"])
 
 
+def none_held(checked: list[dict]) -> bool:
+    """Candidates were re-checked and not one of them held on the unseen seeds."""
+    return bool(checked) and not any(held(r) for r in checked)
+
+
 def best_trial(study):
     """The trial ``best.yaml`` is: the fastest within limits that also held on the unseen seeds, or None.
 
@@ -193,7 +198,7 @@ def _held_clause(study, best) -> str:
 
 def _recheck_warning(study) -> list[str]:
     checked = rechecks(study)
-    if not checked or any(held(r) for r in checked):
+    if not none_held(checked):
         return []
     return [f"# WARNING: none of the {len(checked)} fastest trials re-checked on unseen seeds (trials "
             f"{', '.join(str(r['trial']) for r in checked)}) held in all of them, this one included; see report.md"]

@@ -18,8 +18,8 @@ from cosim.tune.outputs import (
     draw_pareto_figure,
     failure_counts,
     finished_trials,
-    held,
     importances,
+    none_held,
     pareto_trials,
     rechecks,
     set_options,
@@ -132,7 +132,7 @@ def _recheck_lines(study) -> list[str]:
     for r in checked:
         lines.append(f"| {r['trial']} | {t_dock.get(r['trial'], float('nan')):.2f} | {r['within']} of {len(r['seeds'])} | "
                      f"{r['t_dock_worst_s']:.2f} | {r['failed_limit'] or '-'} |")
-    if not any(held(r) for r in checked):
+    if none_held(checked):
         lines += ["", f"**None of the {len(checked)} held on the unseen seeds**: `best.yaml` is the search's fastest, "
                   "lucky in its seeds. More seeds per trial (`--seeds`) or more candidates (`--check-candidates`) "
                   "may find one that holds."]

@@ -101,7 +101,6 @@ class SearchSpace:
                 values[param.path] = param.suggest(trial)
         return values
 
-
     def baseline(self, base: dict) -> tuple[dict[str, Any], list[str]]:
         """``base``'s own values of the parameters that apply to it, and the paths whose value the space cannot hold.
 

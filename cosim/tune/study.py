@@ -46,7 +46,7 @@ from cosim.plant.shipped import build_fmus
 from cosim.results.files import FolderLock, ensure_writable_folder, write_json_atomic
 from cosim.tune.evaluate import (TrialOutcome, check_budget, execute_trial_run, run_task, run_within_limits, seed_configs,
                                  trial_outcome)
-from cosim.tune.outputs import ranked_feasible
+from cosim.tune.outputs import held, ranked_feasible
 from cosim.tune.space import SearchSpace, load_space, trial_scenario
 
 STUDY_DB = "study.db"
@@ -250,7 +250,7 @@ def recheck_candidates(result: TuneResult, executor) -> list[dict]:
     for trial in ranked_feasible(study)[: settings.check_candidates]:
         records.append(recheck_trial(result, executor, trial))
         study.set_user_attr("rechecks", records)
-        if records[-1]["within"] == len(records[-1]["seeds"]):
+        if held(records[-1]):
             break
     return records
 

@@ -212,8 +212,11 @@ class NewtonKktSolver:
         if not predicted:
             self._warm_start(fn.inp, p, w0, lam_g0, own)
         # (a cold start is never left inexact: it may be far from any optimum)
-        inexact = one_step and own
-        ok, it, err = self._iterate(fn, p, opts.rti_max_error if inexact else opts.tol, inexact=inexact)
+        if one_step and own:  # a real-time step; one that misses rti_max_error iterates on (rti_converge_fully)
+            then = None if opts.rti_converge_fully else opts.rti_max_error
+            ok, it, err = self._iterate(fn, p, opts.rti_max_error, then=then)
+        else:
+            ok, it, err = self._iterate(fn, p, opts.tol)
         self.stats["fast_iters"] += it
         if not ok:
             ok, k, err = self._continuation(fn, p)
@@ -238,18 +241,17 @@ class NewtonKktSolver:
             self._initial_masks(y, lam_g0, inp)
 
     def _iterate(self, fn, p: np.ndarray, accept: float, line_search: bool | None = None,
-                 inexact: bool = False) -> tuple[bool, int, float]:
+                 then: float | None = None) -> tuple[bool, int, float]:
         """Newton iterations until the KKT error is at most ``accept``: ``(converged, iterations, error)``.
 
         ``accept`` is the first iteration's threshold (``rti_max_error`` for a
-        real-time step, ``inexact``); a real-time step that misses it converges
-        on to ``tol`` with ``options.rti_converge_fully``, else it keeps
-        ``accept``. ``line_search`` None: as ``options.line_search``.
+        real-time step), ``then`` the later ones' (None: ``tol``).
+        ``line_search`` None: as ``options.line_search``.
         """
         inp, out = fn.inp, fn.out
         lay = self._steps.layout.newton
         opts = self.options
-        tol_after = accept if (inexact and not opts.rti_converge_fully) else opts.tol
+        tol_after = opts.tol if then is None else then
         line_search = opts.line_search if line_search is None else line_search
         max_error = opts.line_search_max_error
         y_lg_in, y_lg_out, masks_in, next_masks_out, state_out, _, _ = self._newton_views(fn)
