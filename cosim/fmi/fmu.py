@@ -65,6 +65,7 @@ from fmpy.fmi2 import (
     fmi2LastSuccessfulTime,
     fmi2Terminated,
     fmi2True,
+    fmi2Warning,
 )
 from fmpy.fmi3 import FMU3Slave, fmi3Boolean, fmi3Float64
 from fmpy.model_description import read_model_description
@@ -345,13 +346,13 @@ class FMUInstance:
             addLoggerProxy(ctypes.byref(callbacks))
         self._callbacks = callbacks
         self._fmu.instantiate(callbacks=callbacks, loggingOn=logging_on)
-        self._do_step_function = self._fmu.fmi2DoStep
+        self._do_step_function = _unlogged(self._fmu, "fmi2DoStep")
         self._no_set_prior = fmi2True
 
     def _instantiate_fmi3(self, common: dict, logging_on: bool) -> None:
         self._fmu = FMU3Slave(**common)
         self._fmu.instantiate(loggingOn=logging_on, logMessage=self._on_fmi3_message)
-        self._do_step_function = self._fmu.fmi3DoStep
+        self._do_step_function = _unlogged(self._fmu, "fmi3DoStep")
         self._event_needed = fmi3Boolean()
         self._terminate_requested = fmi3Boolean()
         self._early_return = fmi3Boolean()
@@ -641,7 +642,9 @@ class FMUInstance:
         try:
             if self.fmi_version == "2.0":
                 return self._do_step_fmi2(t_ns, h_ns)
-            self._do_step_function(self._handle, t_ns / 1e9, h_ns / 1e9, True, *self._step_flags)
+            status = self._do_step_function(self._handle, t_ns / 1e9, h_ns / 1e9, True, *self._step_flags)
+            if status > fmi2Warning:  # (FMPy's rule, as in _unlogged; fmi3Warning is 1 too)
+                raise FMICallException(function="fmi3DoStep", status=status)
         except Exception as error:
             raise self._failure("doStep", error, t_ns) from error
         self._time_ns = t_ns + h_ns
@@ -649,7 +652,9 @@ class FMUInstance:
 
     def _do_step_fmi2(self, t_ns: int, h_ns: int) -> bool:
         try:
-            self._do_step_function(self._handle, t_ns / 1e9, h_ns / 1e9, self._no_set_prior)
+            status = self._do_step_function(self._handle, t_ns / 1e9, h_ns / 1e9, self._no_set_prior)
+            if status > fmi2Warning:  # (FMPy's rule, as in _unlogged)
+                raise FMICallException(function="fmi2DoStep", status=status)
         except FMICallException as error:
             if error.status != fmi2Discard or not self._fmu.getBooleanStatus(fmi2Terminated):
                 raise
@@ -698,6 +703,18 @@ class FMUInstance:
         return f"FMUInstance({str(self.path)!r}, {self.name!r}, fmi={self.fmi_version})"
 
 
+def _unlogged(fmu, name: str):
+    """The FMI function ``name``: its C function itself when FMPy's call logger is off, else FMPy's wrapper.
+
+    FMPy's wrapper looks the C function up, calls it, logs the call if its
+    ``fmiCallLogger`` is on, and raises :class:`FMICallException` for a status
+    past Warning. The step is the master's innermost call, so without a logger
+    it calls the C function directly and the caller checks the status as FMPy
+    would. With a call logger every call is logged, as before.
+    """
+    return getattr(fmu, name) if fmu.fmiCallLogger is not None else fmu._functions[name]
+
+
 __all__ = [
     "FMUInstance",
     "VariableBlock",
@@ -707,3 +724,4 @@ __all__ = [
     "settable_before_initialization",
     "settable_in_initialization",
 ]
+

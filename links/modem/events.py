@@ -101,6 +101,13 @@ class EventLog:
              tag.payload_bytes, tag.wire_bytes, cause, delay_ns, range_m)
         )
 
+    def message_to(self, time_ns: int, event: str, tag: MessageTag, dst: int, cause: Optional[str] = None) -> None:
+        """:meth:`message` with ``dst`` in place of the tag's (one row per receiver of a broadcast)."""
+        self._rows.append(
+            (time_ns, event, tag.src, dst, tag.message_id, tag.kind, -1, tag.fragment_count,
+             tag.payload_bytes, tag.wire_bytes, cause, None, None)
+        )
+
     def fragment(
         self,
         time_ns: int,

@@ -700,9 +700,11 @@ class Network:
                          payload_bytes, sum(wire_sizes))
         for node in destinations:
             self._offered += 1
-            self._events.message(t_ns, "send", tag._replace(dst=node))
+            self._events.message_to(t_ns, "send", tag, node)
 
-        transmitter = self._transmitters.setdefault(transmitter_key, _Transmitter(transmitter_key))
+        transmitter = self._transmitters.get(transmitter_key)
+        if transmitter is None:
+            transmitter = self._transmitters[transmitter_key] = _Transmitter(transmitter_key)
         place = len(transmitter.queue)
         if params.queue_policy == "replace":
             place = self._replace_queued(transmitter, t_ns, destinations, kind)
@@ -733,7 +735,7 @@ class Network:
     def _drop(self, t_ns: int, tag: MessageTag, destinations: Sequence[NodeId], cause: str) -> None:
         for node in destinations:
             self._drops[cause] += 1
-            self._events.message(t_ns, "drop", tag._replace(dst=node), cause=cause)
+            self._events.message_to(t_ns, "drop", tag, node, cause)
 
     # ------------------------------------------------------------------ medium access
 

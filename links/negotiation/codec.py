@@ -353,11 +353,11 @@ MAX_PLAN_MAGNITUDE = 1.0e7
 def _plan(eta: np.ndarray, theta: np.ndarray, encoding: Encoding) -> tuple[np.ndarray, np.ndarray]:
     """``eta``, ``theta`` if every value is finite and within :data:`MAX_PLAN_MAGNITUDE`, else LinkError."""
     with np.errstate(invalid="ignore"):
-        bad = ~(np.abs(eta) <= MAX_PLAN_MAGNITUDE) | ~(np.abs(theta) <= MAX_PLAN_MAGNITUDE)  # NaN compares False
-    if bad.any():
-        raise LinkError(f"{encoding} payload is not a plan: {int(bad.sum())} value(s) NaN, infinite or beyond "
-                        f"+-{MAX_PLAN_MAGNITUDE:g}")
-    return eta, theta
+        if (np.abs(eta) <= MAX_PLAN_MAGNITUDE).all() and (np.abs(theta) <= MAX_PLAN_MAGNITUDE).all():  # (NaN: False)
+            return eta, theta
+        bad = ~(np.abs(eta) <= MAX_PLAN_MAGNITUDE) | ~(np.abs(theta) <= MAX_PLAN_MAGNITUDE)
+    raise LinkError(f"{encoding} payload is not a plan: {int(bad.sum())} value(s) NaN, infinite or beyond "
+                    f"+-{MAX_PLAN_MAGNITUDE:g}")
 
 
 class _Interpolation(NamedTuple):
@@ -368,36 +368,50 @@ class _Interpolation(NamedTuple):
     sent knot); :meth:`full` does the same operations in the same order on whole arrays, so it is
     :func:`_interpolated` to the bit for finite values (a test checks it). A non-finite value
     goes through :func:`_interpolated` (numpy's own NaN fallbacks).
+
+    The tables index the flattened arrays (eta then theta, row by row, N E psi): one gather
+    and one scatter per operand is the cheapest numpy can do for a few hundred values.
     """
 
     indices: np.ndarray  # the sent knots
     horizon_knots: int
-    gaps: np.ndarray  # knots not sent
-    below: np.ndarray  # per gap: j, the place of the sent knot before it
-    offset: np.ndarray  # x - xp[j] (float64)
-    span: np.ndarray  # xp[j+1] - xp[j] (float64)
+    before: np.ndarray  # per value at a knot not sent: the flat place of fp[j] in the sent values
+    after: np.ndarray  # ... of fp[j + 1]
+    offset: np.ndarray  # ... its x - xp[j] (float64)
+    span: np.ndarray  # ... its xp[j+1] - xp[j] (float64)
+    gaps: np.ndarray  # ... its flat place in the full (2, K, 3) values
+    sent_places: np.ndarray  # flat places of the sent values in the full (2, K, 3) values
 
     @classmethod
     def between(cls, indices: np.ndarray, horizon_knots: int) -> _Interpolation:
         gaps = np.setdiff1d(np.arange(horizon_knots), indices)
-        below = np.searchsorted(indices, gaps, side="right") - 1
+        below = np.searchsorted(indices, gaps, side="right") - 1 if gaps.size else np.zeros(0, dtype=np.intp)
         points = indices.astype(np.float64)
         offset = gaps.astype(np.float64) - points[below] if gaps.size else np.zeros(0)
         span = points[below + 1] - points[below] if gaps.size else np.zeros(0)
-        return cls(indices, horizon_knots, gaps, below, offset, span)
+        m, column = len(indices), np.arange(3)
+
+        def places(knots: np.ndarray, per_part: int) -> np.ndarray:  # (2, len(knots), 3) flattened
+            return (np.arange(2)[:, None, None] * per_part * 3 + knots[None, :, None] * 3 + column).ravel()
+
+        def per_value(values: np.ndarray) -> np.ndarray:
+            return np.broadcast_to(values[None, :, None], (2, len(values), 3)).ravel().copy()
+
+        return cls(indices, horizon_knots, places(below, m), places(below + 1, m), per_value(offset),
+                   per_value(span), places(gaps, horizon_knots), places(indices, horizon_knots))
 
     def full(self, sent: np.ndarray, dtype) -> tuple[np.ndarray, np.ndarray]:
         """eta and theta at all K knots from their values ``sent`` (2, M, 3) at the sent knots."""
         if len(self.indices) == self.horizon_knots:
             return sent[0].astype(dtype), sent[1].astype(dtype)
-        values = sent.astype(np.float64)
+        values = np.asarray(sent, dtype=np.float64).ravel()
         if not np.isfinite(values).all():
             return _interpolated(sent, self.indices, self.horizon_knots, dtype)
-        before, after = values[:, self.below, :], values[:, self.below + 1, :]
-        slope = (after - before) / self.span[None, :, None]
-        full = np.empty((2, self.horizon_knots, 3), dtype=dtype)
-        full[:, self.gaps, :] = slope * self.offset[None, :, None] + before
-        full[:, self.indices, :] = sent  # sent knots exactly
+        before = values[self.before]
+        full = np.empty(2 * self.horizon_knots * 3, dtype=dtype)
+        full[self.gaps] = (values[self.after] - before) / self.span * self.offset + before
+        full[self.sent_places] = sent.ravel()  # sent knots exactly
+        full = full.reshape(2, self.horizon_knots, 3)
         return full[0], full[1]
 
 
