@@ -108,24 +108,36 @@ class Recorder:
     columns: dict[str, list] = field(default_factory=dict)
     solve_times_s: list[float] = field(default_factory=list)
     step_times_s: list[float] = field(default_factory=list)
+    _column_names: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = field(default_factory=dict, repr=False)
 
     def append(self, rec: StepRecord) -> None:
         row: dict[str, float | bool] = {"time_s": to_s(rec.t_ns)}
         for name, x in rec.states.items():
-            for k, s in enumerate(STATE_NAMES):
-                row[f"{name}.{s}"] = float(x[k])
-            for k, s in enumerate(INPUT_NAMES):
-                row[f"{name}.{s}"] = float(rec.taus[name][k])
+            state_columns, input_columns = self._vehicle_columns(name)
+            row.update(zip(state_columns, np.asarray(x, dtype=float).tolist()))  # (Python floats, as float())
+            row.update(zip(input_columns, np.asarray(rec.taus[name], dtype=float).tolist()))
             if rec.commands is not None and np.ndim(rec.commands.get(name)) == 1:
                 for k, c in enumerate(rec.commands[name]):
                     row[f"{name}.cmd{k + 1}"] = float(c)
         row.update(rec.controller_fields)
         row["step_ms"] = rec.step_wall_s * 1e3
         row.update(rec.timing)
+        columns = self.columns
         for key, value in row.items():
-            self.columns.setdefault(key, []).append(value)
+            column = columns.get(key)
+            if column is None:
+                column = columns[key] = []
+            column.append(value)
         self.solve_times_s.extend(rec.solve_times_s)
         self.step_times_s.append(rec.step_wall_s)
+
+    def _vehicle_columns(self, name: str) -> tuple[tuple[str, ...], tuple[str, ...]]:
+        """Vehicle ``name``'s state and input column names (made once per vehicle: append runs every step)."""
+        names = self._column_names.get(name)
+        if names is None:
+            names = self._column_names[name] = (tuple(f"{name}.{s}" for s in STATE_NAMES),
+                                                tuple(f"{name}.{s}" for s in INPUT_NAMES))
+        return names
 
     @property
     def rows(self) -> int:
