@@ -268,10 +268,13 @@ class CFunction:
         self._res = (dp * sz_res)()
         self._arg[0] = self.inp.ctypes.data_as(dp)
         self._res[0] = self.out.ctypes.data_as(dp)
-        f.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int]
+        # (no argtypes: the arguments are ctypes objects made once, passed as they are; converting Python ints
+        # through argtypes at every call costs a tenth of the call)
+        f.argtypes = None
         f.restype = ctypes.c_int
         self._f = f
-        self._args = (ctypes.addressof(self._arg), ctypes.addressof(self._res), ctypes.addressof(self._iw), ctypes.addressof(self._w), 0)
+        self._args = (*(ctypes.c_void_p(ctypes.addressof(a)) for a in (self._arg, self._res, self._iw, self._w)),
+                      ctypes.c_int(0))
 
     def ready(self) -> None:
         """Wait for the compiler and load the library now (else done at the first call)."""
