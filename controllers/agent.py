@@ -145,11 +145,6 @@ class DmpcAgent:
         self._x0 = x0
         self._step = 0
         self._round = -1
-        #: The planned inputs, or None: then the U block of ``_U_source`` (reshaped on demand, see :meth:`_inputs`).
-        self._U: np.ndarray | None = np.zeros((N, NU))
-        self._U_source: np.ndarray | None = None
-        self._X = np.tile(x0, (N, 1))
-        self._Theta = np.tile(x0[:3], (N, 1))
         self._lam_g = None
         # Hot-path constants: parameter and decision slices.
         pl, wl = self.nlp.param_layout, self.nlp.layout
@@ -169,8 +164,15 @@ class DmpcAgent:
         self._p[self._p_x0] = x0
         #: A view of ``_p``: its dual cost terms (a copy into a view made once costs half of one through a slice).
         self._p_cost_terms = self._p[self._p_cost]
-        #: The warm start: the last solution itself, or None when U, X, Theta were shifted.
-        self._w0 = None
+        #: Per shift (knots): where each entry of the shifted plan comes from (see :meth:`_shifted_plan`).
+        self._shift_sources: dict[int, np.ndarray] = {}
+        #: The plan, laid out as the decision vector: the last solution itself (the solver's own array, never
+        #: written), or the plan shifted to this step. The next solve starts from it; ``_X``, ``_Theta`` and
+        #: (on demand, see :meth:`_inputs`) ``_U`` are views of it.
+        self._w0 = self.nlp.pack({"U": np.zeros((N, NU)), "X": np.tile(x0, (N, 1)), "Theta": np.tile(x0[:3], (N, 1))})
+        self._use_plan(self._w0)
+        #: The keys of :meth:`dual_norms`, in the order of the dual round's maxima.
+        self._dual_norm_keys = (*(f"lambda[{k}]" for k in self.lam), *(f"mu[{i}-{j}]" for i, j in self.mu))
 
     # -- duals ---------------------------------------------------------------
 
@@ -214,10 +216,7 @@ class DmpcAgent:
         self._p[self._p_x0] = self._x0
         self._cost_terms_current = False
         if shift > 0:
-            self._w0 = None
-            self._U = shift_knots(self._inputs(), shift)
-            self._X = shift_knots(self._X, shift)
-            self._Theta = shift_knots(self._Theta, shift)
+            self._use_plan(self._shifted_plan(shift))
             if self.mpc.dual_warm_start == "shift":
                 self.lam = {k: shift_knots(v, shift) for k, v in self.lam.items()}
                 self.mu = {k: shift_knots(v, shift) for k, v in self.mu.items()}
@@ -239,26 +238,14 @@ class DmpcAgent:
             self._duals(update=False)
             self._cost_terms_current = True
         self._p_cost_terms[...] = self._duals.cost_terms
-        su, sx, st = self._w_sl
-        w0 = self._w0
-        if w0 is None:
-            w0 = np.empty(self._nw)
-            w0[su] = self._inputs().ravel()
-            w0[sx] = self._X.ravel()
-            w0[st] = self._Theta.ravel()
         # (positional: the intermediate flag by keyword costs a third of a microsecond each round)
         intermediate = round_index < self._last_round if last_of_step is None else not last_of_step
-        result = self.solver.solve(p, w0, self._lam_g, intermediate)
+        result = self.solver.solve(p, self._w0, self._lam_g, intermediate)
         if self.counters.record(result):
-            w = self._w0 = self._U_source = result.w
-            N = self.mpc.N
-            self._U = None  # (the inputs are read once a step, not every round: reshaped when asked for)
-            self._X = w[sx].reshape(N, -1)
-            self._Theta = w[st].reshape(N, 3)
+            self._use_plan(result.w)
             self._lam_g = result.lam_g
-        else:
+        else:  # (the plan stays: the next solve starts from it again)
             self._lam_g = None
-            self._w0 = None
         # (views, no copies: every solve returns a fresh w, and the agent never writes into one)
         return NegotiationMessage(self.name, self._step, round_index, self._X[:, :3], self._Theta)
 
@@ -336,7 +323,9 @@ class DmpcAgent:
         sent = self.last_transmitted
         if own_plan == "transmitted" and sent is not None:
             d = self._duals
-            d.own_eta[...], d.own_theta[...] = sent.aligned(self._step)
+            shift = self._step - sent.step
+            shift_knots(sent.eta, shift, out=d.own_eta)
+            shift_knots(sent.theta, shift, out=d.own_theta)
         self._duals(update=True, scales={j: scales.get(j, 1.0) for j in self.fresh})
         self._cost_terms_current = own_plan == "current" or sent is None
         self.counters.dual_updates += 1
@@ -357,14 +346,14 @@ class DmpcAgent:
                 stale += msg.round != self._round
                 eta[...] = msg.eta
                 theta[...] = msg.theta
-            else:
+            else:  # (shifted straight into the dual round's input: what msg.aligned(step) gives, without its copies)
                 stale += 1
-                eta[...], theta[...] = msg.aligned(step)
+                shift_knots(msg.eta, step - msg.step, out=eta)
+                shift_knots(msg.theta, step - msg.step, out=theta)
             heard[0] = 1.0
         d = self._duals
-        w0 = self._w0
-        if w0 is not None and self._w_plan is not None:  # (_X and _Theta are views of the last solution w0)
-            d.own_plan[...] = w0[self._w_plan]
+        if self._w_plan is not None:  # (_X and _Theta are views of the plan _w0)
+            d.own_plan[...] = self._w0[self._w_plan]
         else:
             d.own_states[...] = self._X
             d.own_theta[...] = self._Theta
@@ -378,10 +367,37 @@ class DmpcAgent:
         return self._inputs()[0].copy()
 
     def _inputs(self) -> np.ndarray:
-        """The planned inputs, shape (N, NU): the last solution's U block (a view), or the shifted plan."""
+        """The planned inputs, shape (N, NU): the U block of the plan (a view)."""
         if self._U is None:
-            self._U = self._U_source[self._w_sl[0]].reshape(self.mpc.N, NU)
+            self._U = self._w0[self._w_sl[0]].reshape(self.mpc.N, NU)
         return self._U
+
+    def _use_plan(self, w: np.ndarray) -> None:
+        """Make ``w`` (decision layout) the plan: the next warm start, with ``_X`` and ``_Theta`` its views."""
+        N = self.mpc.N
+        _, sx, st = self._w_sl
+        self._w0 = w
+        self._U = None  # (the inputs are read once a step, not every round: reshaped when asked for)
+        self._X = w[sx].reshape(N, -1)
+        self._Theta = w[st].reshape(N, 3)
+
+    def _shifted_plan(self, shift: int) -> np.ndarray:
+        """The plan with U, X and Theta each moved ``shift`` knots forward, last knot held (:func:`shift_knots`).
+
+        One gather through an index vector made once per shift, instead of a
+        shift and a copy per block: the same numbers.
+        """
+        N = self.mpc.N
+        shift = min(shift, N - 1)
+        sources = self._shift_sources.get(shift)
+        if sources is None:
+            sources = np.arange(self._nw)
+            rows = np.minimum(np.arange(N) + shift, N - 1)  # the knot each knot's values come from
+            for block in self._w_sl:
+                cols = (block.stop - block.start) // N
+                sources[block] = block.start + (rows[:, None] * cols + np.arange(cols)).ravel()
+            self._shift_sources[shift] = sources
+        return self._w0.take(sources)
 
     # -- read-only views for recorders ----------------------------------------
 
@@ -396,9 +412,7 @@ class DmpcAgent:
 
     def dual_norms(self) -> dict[str, float]:
         """Max |lambda| per camera and max |mu| per edge, for plots."""
-        out = {f"lambda[{k}]": float(np.max(np.abs(v))) for k, v in self.lam.items()}
-        out.update({f"mu[{i}-{j}]": float(np.max(np.abs(v))) for (i, j), v in self.mu.items()})
-        return out
+        return dict(zip(self._dual_norm_keys, self._duals.max_abs()))
 
 
 def _assign(views: dict, values: dict, what: str) -> None:

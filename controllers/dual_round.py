@@ -154,6 +154,9 @@ class DualRound:
         self._duals_out = slice(outs.slices[keys[0]].start, outs.slices[keys[-1]].stop) if keys else slice(0, 0)
         # (views made once: a copy between them costs half of one through slices made at the call)
         self._new_duals, self._new_duals_into = out[self._duals_out], inp[self._duals_in]
+        #: Where each dual (``lam`` then ``mu``, in their order) starts in ``_new_duals_into`` (for :meth:`max_abs`).
+        self._dual_starts = np.array([ins.slices[k].start - self._duals_in.start for k in keys], dtype=np.intp)
+        self._dual_magnitudes = np.empty(self._new_duals_into.size)
         self._c_pos = outs.view(out, "c_pos")
         self._c_theta = outs.view(out, "c_theta")
         #: c_pos then c_theta, flat (row-major): the order of the local problem's parameters.
@@ -209,6 +212,16 @@ class DualRound:
         self._fn.ready()
         if self._scaled_fn is not None:
             self._scaled_fn.ready()
+
+    def max_abs(self) -> list[float]:
+        """The largest magnitude in each dual: per camera of ``lam``, then per edge of ``mu``, in their order.
+
+        One reduction over all duals (a maximum is exact, so the same numbers as one reduction per dual).
+        """
+        if not self._dual_starts.size:
+            return []
+        magnitudes = np.abs(self._new_duals_into, out=self._dual_magnitudes)
+        return np.maximum.reduceat(magnitudes, self._dual_starts).tolist()
 
     def __call__(self, update: bool, scales: dict[str, float] | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Run the round: with ``update``, dual steps first; returns (c_pos, c_theta), valid until the next call.

@@ -63,17 +63,36 @@ class Nlp:
         return out
 
 
-def shift_knots(a: np.ndarray, by: int) -> np.ndarray:
+def shift_knots(a: np.ndarray, by: int, out: np.ndarray | None = None) -> np.ndarray:
     """Move a knot-indexed array ``by`` knots forward in time, holding the last knot.
 
     The warm start of the next control step (and the alignment of a neighbour's
     older trajectory to the current step).
+
+    Parameters
+    ----------
+    a : ndarray, shape (K, ...)
+        Values per knot.
+    by : int
+        Knots to move; none for ``by <= 0``.
+    out : ndarray, optional
+        Where to write the result (same shape as ``a``, not overlapping it).
+        Default: a new array, or ``a`` itself when there is nothing to move.
+
+    Returns
+    -------
+    ndarray
+        The moved values (``out`` when given).
     """
     if by <= 0:
-        return a
+        if out is None:
+            return a
+        out[...] = a
+        return out
     by = min(by, a.shape[0] - 1)
-    out = np.empty_like(a)  # (two slice copies: half the time of concatenate + repeat; once per step and array)
-    out[:-by] = a[by:]
+    if out is None:
+        out = np.empty_like(a)
+    out[:-by] = a[by:]  # (two slice copies: half the time of concatenate + repeat)
     out[-by:] = a[-1]
     return out
 
