@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import math
 import time
-from collections import deque
 from dataclasses import replace
 from typing import Callable
 
@@ -230,7 +229,8 @@ class NewtonKktSolver:
     def _warm_start(self, inp: np.ndarray, p: np.ndarray, w0, lam_g0, own: bool) -> None:
         """Write the first iterate, ``p`` and the first active set into the Newton step's input."""
         y, p_in, lam_g_in, masks_in = self._newton_in
-        np.asarray(w0, dtype=float).take(self.problem.ymap, out=y)
+        # (mode clip: the indices are in range, and take buffers its output in the default mode)
+        np.asarray(w0, dtype=float).take(self.problem.ymap, out=y, mode="clip")
         p_in[...] = p
         if own:
             # Warm start from our own last solution: its multipliers and the active set
@@ -250,34 +250,36 @@ class NewtonKktSolver:
         """
         inp, out = fn.inp, fn.out
         lay = self._steps.layout.newton
+        error_at, checksum_at = lay.error, lay.checksum
         opts = self.options
         tol_after = opts.tol if then is None else then
         line_search = opts.line_search if line_search is None else line_search
         max_error = opts.line_search_max_error
+        memory = self.LINE_SEARCH_MEMORY
         y_lg_in, y_lg_out, masks_in, next_masks_out, state_out, _, _ = self._newton_views(fn)
         ok = False
         it = 0
-        err = float("nan")
+        err = math.nan
         # The current iterate's KKT error and (y, lam_g, lam_u), for the line search (the warm start's
         # error is not computed: its step is taken in full).
         cur_err, cur = math.inf, None
-        recent = deque(maxlen=self.LINE_SEARCH_MEMORY)  # the non-monotone line search's reference errors
-        for it in range(1, self.options.max_iter + 1):
+        recent = []  # the non-monotone line search's reference errors: its last ``memory`` ones count
+        for it in range(1, opts.max_iter + 1):
             try:
                 fn()
             except RuntimeError:  # a failed evaluation is handed to IPOPT like a non-convergence
                 break
-            err = out[lay.error]
+            err = out.item(error_at)  # (a Python float: compared faster than a numpy scalar, the same value)
             if err <= accept:
                 # (C fmax ignores NaN: check the iterate itself before accepting; a sum carries any
                 # NaN or inf, and overflowing to inf only sends a finite iterate to the fallback)
-                ok = math.isfinite(out[lay.checksum])
+                ok = math.isfinite(out.item(checksum_at))
                 break
             if not math.isfinite(err):
                 break
             accept = tol_after  # (a real-time step that was not good enough: see rti_converge_fully)
             if line_search:
-                if recent and err >= max(recent) and cur_err <= max_error:
+                if recent and err >= max(recent[-memory:]) and cur_err <= max_error:
                     moved = self._backtrack(p, cur, cur_err, inp, out)
                     if moved is not None:
                         cur_err, cur = moved
@@ -320,7 +322,7 @@ class NewtonKktSolver:
         status = "Solve_Succeeded" if err <= self.options.tol else "Real_Time_Iteration"
         w = w_out.copy()
         self._keep_origin(w, lam_g, p, held_p)
-        return NlpResult(w, lam_g, float(out[lay.objective]), True, status, it, time.perf_counter() - start, float(err))
+        return NlpResult(w, lam_g, out.item(lay.objective), True, status, it, time.perf_counter() - start, float(err))
 
     def _keep_origin(self, w: np.ndarray, lam_g: np.ndarray, p: np.ndarray, held_p: np.ndarray | None = None) -> None:
         """Remember an accepted solution as the start of a later continuation (references, and ``p``).
@@ -391,21 +393,24 @@ class NewtonKktSolver:
         to IPOPT that the full step would have finished).
         """
         lay, newton = self._steps.layout.residual, self._steps.layout.newton
+        error_at, checksum_at = lay.error, lay.checksum
         r = self._steps.residual
         r_in = r.inp
         r_in[lay.p] = p
         direction = out[newton.state] - cur
         trial = r_in[lay.point]
         alpha = 0.5
+        stats = self.stats
         for _ in range(self.LINE_SEARCH_TRIALS):
             np.multiply(direction, alpha, out=trial)
             trial += cur
             res = r()
-            self.stats["line_search_trials"] += 1
-            if res[lay.error] <= (1.0 - 1e-4 * alpha) * cur_err and math.isfinite(res[lay.checksum]):
+            stats["line_search_trials"] += 1
+            error = res.item(error_at)
+            if error <= (1.0 - 1e-4 * alpha) * cur_err and math.isfinite(res.item(checksum_at)):
                 inp[newton.y_lam_g] = trial[newton.y_lam_g]
                 inp[newton.masks] = res[lay.next_masks]
-                return float(res[lay.error]), trial.copy()
+                return error, trial.copy()
             alpha *= 0.5
         return None
 
@@ -417,7 +422,7 @@ class NewtonKktSolver:
             out = fn()
         except RuntimeError:
             return None
-        if not math.isfinite(out[checksum]) or out[max_move] > self.options.sensitivity_max_step:
+        if not math.isfinite(out.item(checksum)) or out.item(max_move) > self.options.sensitivity_max_step:
             return None  # (a long move leaves the linearization: a Newton step instead)
         carry[...] = out_carry  # the next round moves on from here, from this p (now in p_prev)
         self.stats["sensitivity_steps"] += 1
@@ -425,7 +430,7 @@ class NewtonKktSolver:
         w = out_w.copy()
         self._keep_origin(w, lam_g, p, self._sens_p_prev)
         # (positional: a keyword call costs as much as the rest of this line; fields in NlpResult's order)
-        return NlpResult(w, lam_g, float(out[objective]), True, "Sensitivity_Step", 1, time.perf_counter() - start)
+        return NlpResult(w, lam_g, out.item(objective), True, "Sensitivity_Step", 1, time.perf_counter() - start)
 
     def _start_at_predictor(self, p: np.ndarray) -> bool:
         """Warm-start the Newton step at the rejected sensitivity step's point; False if it is not finite.
