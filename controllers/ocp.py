@@ -19,6 +19,7 @@ Multiple shooting: the states at knots 1..N are decision variables tied by
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import casadi as ca
 import numpy as np
@@ -89,12 +90,17 @@ def shift_knots(a: np.ndarray, by: int, out: np.ndarray | None = None) -> np.nda
             return a
         out[...] = a
         return out
-    by = min(by, a.shape[0] - 1)
-    if out is None:
-        out = np.empty_like(a)
-    out[:-by] = a[by:]  # (two slice copies: half the time of concatenate + repeat)
-    out[-by:] = a[-1]
-    return out
+    # (one gather along the knots instead of two slice copies; mode clip: the rows are in range,
+    # and the default mode buffers the output)
+    return a.take(_shifted_rows(a.shape[0], by), 0, out, "clip")  # (positional: axis, out, mode)
+
+
+@lru_cache(maxsize=256)
+def _shifted_rows(knots: int, by: int) -> np.ndarray:
+    """The knot each of ``knots`` knots takes its values from when moved ``by`` forward: ``min(k + by, knots - 1)``."""
+    rows = np.minimum(np.arange(knots) + by, knots - 1)
+    rows.flags.writeable = False
+    return rows
 
 
 class _Builder:
