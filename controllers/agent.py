@@ -161,18 +161,24 @@ class DmpcAgent:
         self._last_round = self.mpc.L - 1
         #: The parameter vector of the local problem (x0 set per step, dual terms per round).
         self._p = np.zeros(self._np)
-        self._p[self._p_x0] = x0
+        #: A view of ``_p``: its x0.
+        self._p_state = self._p[self._p_x0]
+        self._p_state[...] = x0
+        #: Where the first input sits in a decision vector (what :meth:`control` returns).
+        self._w_first_input = slice(su.start, su.start + NU)
         #: A view of ``_p``: its dual cost terms (a copy into a view made once costs half of one through a slice).
         self._p_cost_terms = self._p[self._p_cost]
         #: Per shift (knots): where each entry of the shifted plan comes from (see :meth:`_shifted_plan`).
         self._shift_sources: dict[int, np.ndarray] = {}
         #: The plan, laid out as the decision vector: the last solution itself (the solver's own array, never
-        #: written), or the plan shifted to this step. The next solve starts from it; ``_X``, ``_Theta`` and
-        #: (on demand, see :meth:`_inputs`) ``_U`` are views of it.
+        #: written), or the plan shifted to this step. The next solve starts from it.
         self._w0 = self.nlp.pack({"U": np.zeros((N, NU)), "X": np.tile(x0, (N, 1)), "Theta": np.tile(x0[:3], (N, 1))})
-        self._use_plan(self._w0)
+        #: Its X and Theta blocks as (N, NX) and (N, 3) views, or None until asked for (:meth:`_trajectories`).
+        self._plan_views: tuple[np.ndarray, np.ndarray] | None = None
         #: The keys of :meth:`dual_norms`, in the order of the dual round's maxima.
         self._dual_norm_keys = (*(f"lambda[{k}]" for k in self.lam), *(f"mu[{i}-{j}]" for i, j in self.mu))
+        #: The duals' bytes and their norms at the last :meth:`dual_norms` (the duals change on few steps).
+        self._dual_norms_of: tuple[bytes, dict[str, float]] | None = None
 
     # -- duals ---------------------------------------------------------------
 
@@ -212,11 +218,12 @@ class DmpcAgent:
         shift = step - self._step
         self._step = step
         self._round = -1
-        self._x0 = np.asarray(x_measured, dtype=float).copy()
-        self._p[self._p_x0] = self._x0
+        self._p_state[...] = x_measured
+        self._x0 = self._p_state.copy()
         self._cost_terms_current = False
         if shift > 0:
-            self._use_plan(self._shifted_plan(shift))
+            self._w0 = self._shifted_plan(shift)
+            self._plan_views = None
             if self.mpc.dual_warm_start == "shift":
                 self.lam = {k: shift_knots(v, shift) for k, v in self.lam.items()}
                 self.mu = {k: shift_knots(v, shift) for k, v in self.mu.items()}
@@ -242,12 +249,14 @@ class DmpcAgent:
         intermediate = round_index < self._last_round if last_of_step is None else not last_of_step
         result = self.solver.solve(p, self._w0, self._lam_g, intermediate)
         if self.counters.record(result):
-            self._use_plan(result.w)
+            self._w0 = result.w
+            self._plan_views = None
             self._lam_g = result.lam_g
         else:  # (the plan stays: the next solve starts from it again)
             self._lam_g = None
+        states, theta = self._trajectories()
         # (views, no copies: every solve returns a fresh w, and the agent never writes into one)
-        return NegotiationMessage(self.name, self._step, round_index, self._X[:, :3], self._Theta)
+        return NegotiationMessage(self.name, self._step, round_index, states[:, :3], theta)
 
     def receive(self, message: NegotiationMessage) -> bool:
         """Keep the newest message from each neighbour; True if it is newer than the one held.
@@ -295,8 +304,9 @@ class DmpcAgent:
         if sent is None:
             return float("inf")
         eta, theta = sent.aligned(self._step)
-        moved_eta = np.max(np.hypot(*(self._X[:, :2] - eta[:, :2]).T))
-        moved_theta = np.max(np.hypot(*(self._Theta[:, :2] - theta[:, :2]).T))
+        states, consensus = self._trajectories()
+        moved_eta = np.max(np.hypot(*(states[:, :2] - eta[:, :2]).T))
+        moved_theta = np.max(np.hypot(*(consensus[:, :2] - theta[:, :2]).T))
         return float(max(moved_eta, moved_theta))
 
     def update_duals_with_fresh_data(self, scales: dict[str, float], own_plan: str = "transmitted") -> bool:
@@ -352,11 +362,10 @@ class DmpcAgent:
                 shift_knots(msg.theta, step - msg.step, out=theta)
             heard[0] = 1.0
         d = self._duals
-        if self._w_plan is not None:  # (_X and _Theta are views of the plan _w0)
+        if self._w_plan is not None:  # (X and Theta of the plan _w0 in one copy)
             d.own_plan[...] = self._w0[self._w_plan]
         else:
-            d.own_states[...] = self._X
-            d.own_theta[...] = self._Theta
+            d.own_states[...], d.own_theta[...] = self._trajectories()
         for j, margin in d.cone_margin.items():  # (empty unless the cones are tightened)
             msg = inbox.get(j)
             margin[0] = self.mpc.cone_margin_rad(0 if msg is None else step - msg.step)
@@ -364,22 +373,20 @@ class DmpcAgent:
 
     def control(self) -> np.ndarray:
         """Line 7: the first input of the last solution."""
-        return self._inputs()[0].copy()
+        return self._w0[self._w_first_input].copy()
 
-    def _inputs(self) -> np.ndarray:
-        """The planned inputs, shape (N, NU): the U block of the plan (a view)."""
-        if self._U is None:
-            self._U = self._w0[self._w_sl[0]].reshape(self.mpc.N, NU)
-        return self._U
+    def _trajectories(self) -> tuple[np.ndarray, np.ndarray]:
+        """The plan's states (N, NX) and consensus sequence (N, 3), knots 1..N: views of ``_w0``.
 
-    def _use_plan(self, w: np.ndarray) -> None:
-        """Make ``w`` (decision layout) the plan: the next warm start, with ``_X`` and ``_Theta`` its views."""
-        N = self.mpc.N
-        _, sx, st = self._w_sl
-        self._w0 = w
-        self._U = None  # (the inputs are read once a step, not every round: reshaped when asked for)
-        self._X = w[sx].reshape(N, -1)
-        self._Theta = w[st].reshape(N, 3)
+        Made when first asked for after the plan changed (a shifted plan is often replaced by
+        the step's solution before anyone reads it).
+        """
+        views = self._plan_views
+        if views is None:
+            N, w = self.mpc.N, self._w0
+            _, sx, st = self._w_sl
+            views = self._plan_views = (w[sx].reshape(N, -1), w[st].reshape(N, 3))
+        return views
 
     def _shifted_plan(self, shift: int) -> np.ndarray:
         """The plan with U, X and Theta each moved ``shift`` knots forward, last knot held (:func:`shift_knots`).
@@ -404,15 +411,20 @@ class DmpcAgent:
     @property
     def predicted_states(self) -> np.ndarray:
         """The last planned state trajectory, knots 1..N, shape (N, 6)."""
-        return self._X.copy()
+        return self._trajectories()[0].copy()
 
     @property
     def consensus(self) -> np.ndarray:
-        return self._Theta.copy()
+        return self._trajectories()[1].copy()
 
     def dual_norms(self) -> dict[str, float]:
         """Max |lambda| per camera and max |mu| per edge, for plots."""
-        return dict(zip(self._dual_norm_keys, self._duals.max_abs()))
+        # (the norms of the same duals, to the bit, are those computed last: the duals change on few steps)
+        duals = self._duals.all_duals.tobytes()
+        held = self._dual_norms_of
+        if held is None or held[0] != duals:
+            held = self._dual_norms_of = (duals, dict(zip(self._dual_norm_keys, self._duals.max_abs())))
+        return dict(held[1])
 
 
 def _assign(views: dict, values: dict, what: str) -> None:

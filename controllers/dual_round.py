@@ -100,6 +100,8 @@ class DualRound:
         of the cones priced with the neighbour's data.
     lam, mu : dict of ndarray
         The duals per camera (N, 2) and per edge (N, 3); updated in place.
+    all_duals : ndarray
+        The same duals flat, one after the other: ``lam`` then ``mu``, in their order.
     """
 
     def __init__(self, name: str, N: int, step_sizes: tuple[float, float], neighbours: tuple[str, ...],
@@ -154,9 +156,11 @@ class DualRound:
         self._duals_out = slice(outs.slices[keys[0]].start, outs.slices[keys[-1]].stop) if keys else slice(0, 0)
         # (views made once: a copy between them costs half of one through slices made at the call)
         self._new_duals, self._new_duals_into = out[self._duals_out], inp[self._duals_in]
-        #: Where each dual (``lam`` then ``mu``, in their order) starts in ``_new_duals_into`` (for :meth:`max_abs`).
+        #: Input view: every dual, flat (``lam`` per camera, then ``mu`` per edge, in their order).
+        self.all_duals = self._new_duals_into
+        #: Where each dual starts in ``all_duals`` (for :meth:`max_abs`).
         self._dual_starts = np.array([ins.slices[k].start - self._duals_in.start for k in keys], dtype=np.intp)
-        self._dual_magnitudes = np.empty(self._new_duals_into.size)
+        self._dual_magnitudes = np.empty(self.all_duals.size)
         self._c_pos = outs.view(out, "c_pos")
         self._c_theta = outs.view(out, "c_theta")
         #: c_pos then c_theta, flat (row-major): the order of the local problem's parameters.
@@ -220,7 +224,7 @@ class DualRound:
         """
         if not self._dual_starts.size:
             return []
-        magnitudes = np.abs(self._new_duals_into, out=self._dual_magnitudes)
+        magnitudes = np.abs(self.all_duals, out=self._dual_magnitudes)
         return np.maximum.reduceat(magnitudes, self._dual_starts).tolist()
 
     def __call__(self, update: bool, scales: dict[str, float] | None = None) -> tuple[np.ndarray, np.ndarray]:
