@@ -142,7 +142,6 @@ class DmpcAgent:
         self.last_transmitted: NegotiationMessage | None = None
         self.counters = AgentCounters()
         x0 = problem.initial_state(name)
-        self._x0 = x0
         self._step = 0
         self._round = -1
         self._lam_g = None
@@ -161,9 +160,9 @@ class DmpcAgent:
         self._last_round = self.mpc.L - 1
         #: The parameter vector of the local problem (x0 set per step, dual terms per round).
         self._p = np.zeros(self._np)
-        #: A view of ``_p``: its x0.
-        self._p_state = self._p[self._p_x0]
-        self._p_state[...] = x0
+        #: The measured state of the current step: a view of ``_p`` (its x0).
+        self._x0 = self._p[self._p_x0]
+        self._x0[...] = x0
         #: Where the first input sits in a decision vector (what :meth:`control` returns).
         self._w_first_input = slice(su.start, su.start + NU)
         #: A view of ``_p``: its dual cost terms (a copy into a view made once costs half of one through a slice).
@@ -218,8 +217,7 @@ class DmpcAgent:
         shift = step - self._step
         self._step = step
         self._round = -1
-        self._p_state[...] = x_measured
-        self._x0 = self._p_state.copy()
+        self._x0[...] = x_measured
         self._cost_terms_current = False
         if shift > 0:
             self._w0 = self._shifted_plan(shift)

@@ -268,8 +268,8 @@ class CFunction:
         self._res = (dp * sz_res)()
         self._arg[0] = self.inp.ctypes.data_as(dp)
         self._res[0] = self.out.ctypes.data_as(dp)
-        # (no argtypes: the arguments are ctypes objects made once, passed as they are; converting Python ints
-        # through argtypes at every call costs a tenth of the call)
+        # (no argtypes: the arguments are ctypes objects made once and passed as they are, not Python ints
+        # converted through argtypes at every call)
         f.argtypes = None
         f.restype = ctypes.c_int
         self._f = f
