@@ -19,6 +19,7 @@ Multiple shooting: the states at knots 1..N are decision variables tied by
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import casadi as ca
 import numpy as np
@@ -63,19 +64,43 @@ class Nlp:
         return out
 
 
-def shift_knots(a: np.ndarray, by: int) -> np.ndarray:
+def shift_knots(a: np.ndarray, by: int, out: np.ndarray | None = None) -> np.ndarray:
     """Move a knot-indexed array ``by`` knots forward in time, holding the last knot.
 
     The warm start of the next control step (and the alignment of a neighbour's
     older trajectory to the current step).
+
+    Parameters
+    ----------
+    a : ndarray, shape (K, ...)
+        Values per knot.
+    by : int
+        Knots to move; none for ``by <= 0``.
+    out : ndarray, optional
+        Where to write the result (same shape as ``a``, not overlapping it).
+        Default: a new array, or ``a`` itself when there is nothing to move.
+
+    Returns
+    -------
+    ndarray
+        The moved values (``out`` when given).
     """
     if by <= 0:
-        return a
-    by = min(by, a.shape[0] - 1)
-    out = np.empty_like(a)  # (two slice copies: half the time of concatenate + repeat; once per step and array)
-    out[:-by] = a[by:]
-    out[-by:] = a[-1]
-    return out
+        if out is None:
+            return a
+        out[...] = a
+        return out
+    # (one gather along the knots instead of two slice copies; mode clip: the rows are in range,
+    # and the default mode buffers the output)
+    return a.take(_shifted_rows(a.shape[0], by), 0, out, "clip")  # (positional: axis, out, mode)
+
+
+@lru_cache(maxsize=256)
+def _shifted_rows(knots: int, by: int) -> np.ndarray:
+    """The knot each of ``knots`` knots takes its values from when moved ``by`` forward: ``min(k + by, knots - 1)``."""
+    rows = np.minimum(np.arange(knots) + by, knots - 1)
+    rows.flags.writeable = False
+    return rows
 
 
 class _Builder:
