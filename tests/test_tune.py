@@ -101,7 +101,9 @@ def test_a_space_extending_the_default_narrows_and_drops(tmp_path):
 
 
 @pytest.mark.parametrize("extra, message", [({"trials": 0}, "--trials"), ({"seeds": 0}, "--seeds"),
-                                             ({"run_timeout_s": -1.0}, "--run-timeout"), ({"sampler": "grid"}, "--sampler")])
+                                             ({"run_timeout_s": -1.0}, "--run-timeout"), ({"sampler": "grid"}, "--sampler"),
+                                             ({"safety_net_budget": 1.5}, "--safety-net-budget"),
+                                             ({"safety_net_budget": float("nan")}, "--safety-net-budget")])
 def test_a_zero_budget_or_bad_option_is_refused(tmp_path, extra, message):
     with pytest.raises(ConfigError, match=message):
         check_settings(settings(tmp_path, **extra))
@@ -198,7 +200,7 @@ def test_best_yaml_is_the_fastest_within_limits_and_cosim_run_reproduces_its_see
     again = json.loads((tmp_path / "again" / "metrics.json").read_text())
     recorded = json.loads((out / "runs" / seed0 / "metrics.json").read_text())
     assert again["run_id"] == seed0
-    skip = TIMING_COLUMNS | {"campaign", "wall_time_s"}
+    skip = TIMING_COLUMNS | {"campaign", "wall_time_s", "solver_budget"}  # (the tuning's: its budget, its counts)
     assert {k: v for k, v in again.items() if k not in skip} == {k: v for k, v in recorded.items() if k not in skip}
 
 

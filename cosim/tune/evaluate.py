@@ -3,7 +3,8 @@
 A trial's runs are campaign runs (:func:`cosim.campaign.worker.execute_case` on
 the campaign executors, with the campaign worker's run timeout). A trial
 counts (is feasible) only if every seed's run is ``within_limits``; its t_dock is the worst seed's, its wire rate the largest
-``wire_bits_per_s`` of any vehicle in any seed.
+``wire_bits_per_s`` of any vehicle in any seed. A run its solver budget stopped (status ``solver_budget``,
+:mod:`cosim.campaign.budget`) did not finish: like a timeout, it never counts.
 """
 
 from __future__ import annotations
@@ -35,10 +36,17 @@ def seed_configs(data: dict, seeds: int) -> list[dict]:
     return out
 
 
-def run_task(cfg, trial: int, seed_index: int, values: dict, timeout_s: float | None) -> dict:
-    """The campaign task of one run of a trial (no figures; ``run_timeout_s``: the campaign worker's timeout)."""
+def run_task(cfg, trial: int, seed_index: int, values: dict, timeout_s: float | None,
+             safety_net_budget: float | None = None) -> dict:
+    """The campaign task of one run of a trial.
+
+    No figures; ``run_timeout_s``: the campaign worker's wall-clock timeout;
+    ``safety_net_budget``: the share of the control steps a vehicle may hand
+    a solve to the solver's safety net (:mod:`cosim.campaign.budget`; 0 or None: no budget).
+    """
     return {"run_id": cfg.run_id(), "case": trial, "values": {"trial": trial, "seed_index": seed_index, **values},
-            "config": cfg.model_dump(mode="json"), "figures": False, "run_timeout_s": timeout_s}
+            "config": cfg.model_dump(mode="json"), "figures": False, "run_timeout_s": timeout_s,
+            "safety_net_budget": safety_net_budget}
 
 
 #: A trial's run is a campaign run: the campaign worker, with its ``--run-timeout`` (status ``timeout``).
@@ -68,7 +76,7 @@ def run_within_limits(metrics: dict) -> bool:
 
 
 def run_failure(metrics: dict) -> str | None:
-    """Why a run does not count: ``timeout``, ``failed``, its ``failed_limit``; None when it counts."""
+    """Why a run does not count: ``timeout``, ``solver_budget``, ``failed``, its ``failed_limit``; None when it counts."""
     if metrics.get("status") != "ok":
         return metrics.get("status") or "failed"
     return None if run_within_limits(metrics) else (metrics.get("failed_limit") or "not docked")

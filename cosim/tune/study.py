@@ -36,6 +36,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from cosim.campaign.budget import check_budget_share
 from cosim.campaign.executors import LocalExecutor, WorkerLost
 from cosim.campaign.store import commit_run, is_finished, run_dir
 from cosim.campaign.worker import failure_payload
@@ -54,6 +55,9 @@ STUDY_NAME = "cosim-tune"
 MANIFEST = "tune.json"
 #: A run whose worker died is tried this many times before it is recorded as failed.
 MAX_ATTEMPTS = 3
+#: The default solver budget of a trial's runs: a vehicle may hand solves to the safety net in 1 % of the control
+#: steps (:mod:`cosim.campaign.budget`; docs/tune.md, "Solver budget").
+DEFAULT_SAFETY_NET_BUDGET = 0.01
 
 
 @dataclass
@@ -74,6 +78,8 @@ class TuneSettings:
     check_candidates: int = 5
     stage_seeds: int = 3
     baseline: bool = True
+    #: Share of a run's control steps in which a vehicle may hand a solve to the safety net (0: no budget).
+    safety_net_budget: float = DEFAULT_SAFETY_NET_BUDGET
 
 
 @dataclass
@@ -152,6 +158,7 @@ def open_study(out_dir: Path, settings: TuneSettings, resume: bool):
 
 def _manifest(settings: TuneSettings, base: dict, space: SearchSpace) -> dict:
     return {"scenario": settings.scenario, "overrides": list(settings.overrides), "seeds": settings.seeds,
+            "safety_net_budget": settings.safety_net_budget,
             "base_hash": config_hash(base), "space": [asdict(p) for p in space.params], "space_source": space.source,
             "base": base}
 
@@ -165,7 +172,8 @@ def _check_manifest(out_dir: Path, manifest: dict, resume: bool) -> None:
     if not resume:
         raise ConfigError(f"{out_dir}: already holds a tuning ({MANIFEST}); pass --resume to continue it, or choose another --out")
     old = json.loads(path.read_text())
-    for key, what in (("base_hash", "scenario (after --set)"), ("seeds", "--seeds"), ("space", "search space")):
+    for key, what in (("base_hash", "scenario (after --set)"), ("seeds", "--seeds"), ("space", "search space"),
+                      ("safety_net_budget", "--safety-net-budget")):
         if json.dumps(old.get(key), sort_keys=True, default=str) != json.dumps(manifest[key], sort_keys=True, default=str):
             raise ConfigError(f"{out_dir}: the tuning there has another {what}; resume it with the same options, "
                               "or choose another --out")
@@ -174,6 +182,7 @@ def _check_manifest(out_dir: Path, manifest: dict, resume: bool) -> None:
 def check_settings(settings: TuneSettings) -> tuple[dict, SearchSpace]:
     """The base scenario and the space of ``settings``, every input checked (one-line :class:`ConfigError`)."""
     check_budget(settings.trials, settings.seeds, settings.run_timeout_s)
+    check_budget_share(settings.safety_net_budget)
     if settings.check_seeds < 0:
         raise ConfigError(f"--check-seeds: a count of seeds >= 0, got {settings.check_seeds}")
     if settings.stage_seeds < 1:
@@ -265,7 +274,8 @@ def recheck_trial(result: TuneResult, executor, trial) -> dict:
     settings = result.settings
     k, m = settings.seeds, settings.check_seeds
     configs = seed_configs(trial_scenario(result.base, dict(trial.params)), k + m)[k:]
-    tasks = [run_task(cfg, trial.number, k + j, dict(trial.params), settings.run_timeout_s) for j, cfg in enumerate(configs)]
+    tasks = [run_task(cfg, trial.number, k + j, dict(trial.params), settings.run_timeout_s, settings.safety_net_budget)
+             for j, cfg in enumerate(configs)]
     runs: dict[int, dict] = {}
     futures = {}
     for j, task in enumerate(tasks):
@@ -384,7 +394,8 @@ class _Driver:
         except (CosimError, ValueError) as exc:  # the settings do not make a valid scenario
             self._tell_invalid(number, values, str(exc).splitlines()[0])
             return
-        tasks = [run_task(cfg, number, k, values, self.settings.run_timeout_s) for k, cfg in enumerate(configs)]
+        tasks = [run_task(cfg, number, k, values, self.settings.run_timeout_s, self.settings.safety_net_budget)
+                 for k, cfg in enumerate(configs)]
         self.handles[number].set_user_attr("run_ids", [t["run_id"] for t in tasks])
         pending = _Pending(number, values, tasks)
         self.pending[number] = pending
