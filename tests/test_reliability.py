@@ -403,6 +403,7 @@ _ZERO_MEANS = {
     ("report", "--worst"): "no worst runs listed",
     ("tune", "--check-seeds"): "no re-check of the best trial on unseen seeds",
     ("tune", "--sampler-seed"): "the sampler's seed 0, the default",
+    ("tune", "--safety-net-budget"): "no solver budget: a run may hand any number of solves to the safety net",
 }
 
 
