@@ -1,4 +1,4 @@
-"""The solver budget of a tuning's runs (:mod:`cosim.campaign.budget`): a count of work, not of wall time.
+"""The solver budget of a tuning's runs (:mod:`cosim.loop.budget`): a count of work, not of wall time.
 
 A run whose vehicle hands more solves to the fast backend's safety net than
 its budget stops at that step, the same step on every run of it, with status
@@ -17,7 +17,7 @@ import json
 import pandas as pd
 import pytest
 
-from cosim.campaign.budget import check_budget_share, safety_net_limit
+from cosim.loop.budget import check_budget_share, safety_net_limit
 from cosim.campaign.store import TIMING_COLUMNS
 from cosim.errors import ConfigError
 from cosim.tune.evaluate import execute_trial_run, run_task, seed_configs, trial_outcome

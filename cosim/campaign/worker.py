@@ -13,8 +13,8 @@ import threading
 import time
 import traceback
 
-from cosim.campaign.budget import run_with_solver_budget
 from cosim.config.scenario import validate_scenario
+from cosim.loop.budget import SolverBudget
 from cosim.loop.session import RunTags, run_scenario, timeout_message
 from cosim.loop.shutdown import Shutdown
 from cosim.plant.shipped import locate_fmus
@@ -31,9 +31,8 @@ def execute_case(task: dict) -> dict:
     is recorded in its ``metrics.json`` (status ``failed``, the error text and the
     traceback); the campaign goes on. A run longer than ``task["run_timeout_s"]``
     is stopped (:func:`run_timer`) with what it recorded written, status ``timeout``.
-    A task with a ``safety_net_budget`` (a share of the control steps, 0 or
-    None: none; a run without figures, as a trial's) stops at that budget
-    (:mod:`cosim.campaign.budget`), status ``solver_budget``.
+    A task with a ``safety_net_budget`` (a share of the control steps; 0 or
+    None: none) stops at that budget (:mod:`cosim.loop.budget`), status ``solver_budget``.
     Nothing is written into the campaign folder here: the parent commits the
     returned files atomically.
     """
@@ -50,11 +49,8 @@ def execute_case(task: dict) -> dict:
                 if version not in _FMU_CACHE:
                     _FMU_CACHE[version] = locate_fmus(version)
                 share = task.get("safety_net_budget")
-                if share and not task.get("figures", True):
-                    run_with_solver_budget(cfg, tmp, _FMU_CACHE[version], share, shutdown, case_tags(task))
-                else:
-                    run_scenario(cfg, tmp, _FMU_CACHE[version], figures=task.get("figures", True), shutdown=shutdown,
-                                 tags=case_tags(task))
+                run_scenario(cfg, tmp, _FMU_CACHE[version], figures=task.get("figures", True), shutdown=shutdown,
+                             tags=case_tags(task), budget=SolverBudget(share) if share else None)
             except KeyboardInterrupt as exc:  # the timer fired outside the control loop (setup, a solver's build)
                 _write_failure(tmp, task, exc, start, shutdown, "before the control loop ran")
             except Exception as exc:  # noqa: BLE001 - a failed run is recorded, never raised

@@ -22,6 +22,7 @@ import pyarrow as pa
 
 from cosim.config.scenario import ScenarioConfig
 from cosim.config.spec import RunSpec, resolve_run
+from cosim.loop.budget import SOLVER_BUDGET, SolverBudget
 from cosim.loop.control_loop import ControlLoop, LoopOutcome, Pacer, Watchdog
 from cosim.loop.shutdown import Shutdown
 from cosim.loop.telemetry import telemetry_observer
@@ -64,13 +65,16 @@ def loop_metrics(cfg: ScenarioConfig, loop: ControlLoop) -> dict:
 
 
 def run_scenario(cfg: ScenarioConfig, out_dir: Path, fmu_paths: dict, progress=None, figures: bool = True,
-                 shutdown: Shutdown | None = None, tags: RunTags | None = None) -> dict:
+                 shutdown: Shutdown | None = None, tags: RunTags | None = None,
+                 budget: SolverBudget | None = None) -> dict:
     """Run one scenario on the virtual clock and write its outputs into ``out_dir``.
 
     A first signal (``shutdown``, see :mod:`cosim.loop.shutdown`; without one,
     Ctrl-C) ends the loop; what it recorded is written all the same, with
     status ``interrupted``, and no later signal interrupts the writing.
     ``tags``: a campaign's fields and constant columns, written with the records.
+    ``budget``: stop once a vehicle handed more solves to its solver's safety net
+    (:mod:`cosim.loop.budget`; status ``solver_budget``, ``stopped_at_s``).
     Returns the metrics dict (also written to ``out_dir/metrics.json``).
     """
     session_start = time.perf_counter()
@@ -83,7 +87,9 @@ def run_scenario(cfg: ScenarioConfig, out_dir: Path, fmu_paths: dict, progress=N
         observers.append(telemetry_observer(spec, out_dir / "telemetry.tlog"))
     try:
         with open_plant(cfg, fmu_paths) as plant:
-            loop = scenario_loop(spec, plant, observers=observers, shutdown=shutdown)
+            loop = scenario_loop(spec, plant, watchdog=Watchdog(), observers=observers, shutdown=shutdown)
+            if budget is not None:
+                budget.watch(loop, cfg.control_steps())
             wall_start = time.perf_counter()
             outcome = loop.run(cfg.control_steps(), progress)
             with shutdown.protected():
@@ -100,6 +106,11 @@ def run_scenario(cfg: ScenarioConfig, out_dir: Path, fmu_paths: dict, progress=N
         status, error = run_status(outcome), outcome.error
         if outcome.interrupted and tags is not None and tags.timeout_s is not None and shutdown.first_signal == "SIGALRM":
             status, error = "timeout", timeout_message(tags.timeout_s, error)
+        if budget is not None:
+            extra["solver_budget"] = budget.record(loop, cfg.control_steps())
+            if outcome.stop_reason is not None:  # (the budget's rule is the loop's only one)
+                status, error = SOLVER_BUDGET, outcome.stop_reason
+                extra |= {"stop_reason": outcome.stop_reason, "stopped_at_s": loop.recorder.columns["time_s"][-1]}
         metrics, events = write_run_records(RunRecords(cfg, out_dir, loop, status, error), extra, tags, session_start)
     loop.controller.release()  # (its agents, pristine again, serve this process's next run of the problem)
     shutdown.data_safe()

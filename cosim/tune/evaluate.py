@@ -4,7 +4,7 @@ A trial's runs are campaign runs (:func:`cosim.campaign.worker.execute_case` on
 the campaign executors, with the campaign worker's run timeout). A trial
 counts (is feasible) only if every seed's run is ``within_limits``; its t_dock is the worst seed's, its wire rate the largest
 ``wire_bits_per_s`` of any vehicle in any seed. A run its solver budget stopped (status ``solver_budget``,
-:mod:`cosim.campaign.budget`) did not finish: like a timeout, it never counts.
+:mod:`cosim.loop.budget`) did not finish: like a timeout, it never counts.
 """
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ def run_task(cfg, trial: int, seed_index: int, values: dict, timeout_s: float | 
 
     No figures; ``run_timeout_s``: the campaign worker's wall-clock timeout;
     ``safety_net_budget``: the share of the control steps a vehicle may hand
-    a solve to the solver's safety net (:mod:`cosim.campaign.budget`; 0 or None: no budget).
+    a solve to the solver's safety net (:mod:`cosim.loop.budget`; 0 or None: no budget).
     """
     return {"run_id": cfg.run_id(), "case": trial, "values": {"trial": trial, "seed_index": seed_index, **values},
             "config": cfg.model_dump(mode="json"), "figures": False, "run_timeout_s": timeout_s,

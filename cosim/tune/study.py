@@ -36,7 +36,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from cosim.campaign.budget import check_budget_share
+from cosim.loop.budget import check_budget_share
 from cosim.campaign.executors import LocalExecutor, WorkerLost
 from cosim.campaign.store import commit_run, is_finished, run_dir
 from cosim.campaign.worker import failure_payload
@@ -56,7 +56,7 @@ MANIFEST = "tune.json"
 #: A run whose worker died is tried this many times before it is recorded as failed.
 MAX_ATTEMPTS = 3
 #: The default solver budget of a trial's runs: a vehicle may hand solves to the safety net in 1 % of the control
-#: steps (:mod:`cosim.campaign.budget`; docs/tune.md, "Solver budget").
+#: steps (:mod:`cosim.loop.budget`; docs/tune.md, "Solver budget").
 DEFAULT_SAFETY_NET_BUDGET = 0.01
 
 
