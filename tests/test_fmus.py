@@ -132,6 +132,20 @@ def test_one_step_equals_python_rk4(built_fmus, version, substeps, current, quad
 
 
 @pytest.mark.parametrize("version", VERSIONS)
+def test_a_get_or_set_the_fmu_refuses_raises_naming_the_call(built_fmus, version):
+    # (the batched get and set call the FMU's C functions directly: the status is checked as FMPy checks it)
+    vehicle = open_vehicle(built_fmus["Vehicle3DOF"][version], np.zeros(6))
+    block = vehicle.real_block(TAU_NAMES)
+    block.c_references[1] = 99999  # a value reference the FMU does not have: it answers Error
+    accessor = "fmi2{}Real" if version == "2.0" else "fmi3{}Float64"
+    with pytest.raises(FMUError, match=f"reading tau_X, tau_Y, tau_N.*{accessor.format('Get')}"):
+        vehicle.read(block)
+    with pytest.raises(FMUError, match=f"setting tau_X, tau_Y, tau_N.*{accessor.format('Set')}"):
+        vehicle.write(block)
+    vehicle.close()
+
+
+@pytest.mark.parametrize("version", VERSIONS)
 def test_vehicle_rejects_non_finite_input_and_bad_steps(built_fmus, version):
     vehicle = open_vehicle(built_fmus["Vehicle3DOF"][version], np.zeros(6))
     tau = vehicle.real_block(TAU_NAMES)

@@ -471,8 +471,8 @@ class FMUInstance:
     def _bind(self, block: VariableBlock) -> None:
         """Precompute the block's FMI get and set calls (one per block, the version difference resolved here)."""
         prefix = "fmi2" if self.fmi_version == "2.0" else "fmi3"
-        getter = getattr(self._fmu, f"{prefix}Get{block.type.accessor}")
-        setter = getattr(self._fmu, f"{prefix}Set{block.type.accessor}")
+        getter = _unlogged(self._fmu, f"{prefix}Get{block.type.accessor}")
+        setter = _unlogged(self._fmu, f"{prefix}Set{block.type.accessor}")
         head = (self._handle, block.c_references, block.size)
         if block.type.category == BINARY:
             values = (block.c_sizes, block.c_values, block.count)
@@ -482,6 +482,12 @@ class FMUInstance:
             values = (block.c_values, block.count)
         block.get = functools.partial(getter, *head, *values)
         block.set = functools.partial(setter, *head, *values)
+
+    def _checked(self, verb: str, block: VariableBlock, status: int) -> None:
+        """FMPy's rule for the status of ``block``'s get or set call: past Warning raises (see :func:`_unlogged`)."""
+        if status > fmi2Warning:
+            raise FMICallException(function=f"{'fmi2' if self.fmi_version == '2.0' else 'fmi3'}{verb}{block.type.accessor}",
+                                   status=status)
 
     def real_block(self, names: Sequence[str]) -> VariableBlock:
         """Resolve Float64 / Real scalars once, for fast batched access (the master's and the plants' path).
@@ -505,7 +511,7 @@ class FMUInstance:
         """Fill ``block.values`` from the FMU and return it (no copy)."""
         if block.size:
             try:
-                block.get()
+                self._checked("Get", block, block.get())
             except Exception as error:
                 raise self._failure(f"reading {', '.join(block.names)}", error, self._time_ns) from error
             if block.text:
@@ -518,7 +524,7 @@ class FMUInstance:
             if block.text:
                 block.encode()
             try:
-                block.set()
+                self._checked("Set", block, block.set())
             except Exception as error:
                 raise self._failure(f"setting {', '.join(block.names)}", error, self._time_ns) from error
 
@@ -557,7 +563,7 @@ class FMUInstance:
         if block.text:
             block.encode()
         try:
-            block.set()
+            self._checked("Set", block, block.set())
         except Exception as error:
             raise self._failure(f"setting {name} = {value!r}", error, self._time_ns) from error
 
@@ -708,9 +714,10 @@ def _unlogged(fmu, name: str):
 
     FMPy's wrapper looks the C function up, calls it, logs the call if its
     ``fmiCallLogger`` is on, and raises :class:`FMICallException` for a status
-    past Warning. The step is the master's innermost call, so without a logger
-    it calls the C function directly and the caller checks the status as FMPy
-    would. With a call logger every call is logged, as before.
+    past Warning. The step and the batched get and set are the master's
+    innermost calls, so without a logger they call the C function directly and
+    the caller checks the status as FMPy would. With a call logger every call
+    goes through FMPy and is logged.
     """
     return getattr(fmu, name) if fmu.fmiCallLogger is not None else fmu._functions[name]
 
