@@ -178,6 +178,8 @@ class DmpcAgent:
         self._dual_norm_keys = (*(f"lambda[{k}]" for k in self.lam), *(f"mu[{i}-{j}]" for i, j in self.mu))
         #: The duals' bytes and their norms at the last :meth:`dual_norms` (the duals change on few steps).
         self._dual_norms_of: tuple[bytes, dict[str, float]] | None = None
+        #: :meth:`plan_change`'s work buffers: a transmitted trajectory shifted, its N-E gaps, their lengths.
+        self._move_buffers = (np.empty((N, 3)), np.empty((N, 2)), np.empty(N))
 
     # -- duals ---------------------------------------------------------------
 
@@ -301,11 +303,23 @@ class DmpcAgent:
         sent = self.last_transmitted
         if sent is None:
             return float("inf")
-        eta, theta = sent.aligned(self._step)
         states, consensus = self._trajectories()
-        moved_eta = np.max(np.hypot(*(states[:, :2] - eta[:, :2]).T))
-        moved_theta = np.max(np.hypot(*(consensus[:, :2] - theta[:, :2]).T))
+        shift = self._step - sent.step
+        moved_eta = self._largest_move(states, sent.eta, shift)
+        moved_theta = self._largest_move(consensus, sent.theta, shift)
         return float(max(moved_eta, moved_theta))
+
+    def _largest_move(self, current: np.ndarray, sent: np.ndarray, shift: int) -> np.floating:
+        """The largest horizontal distance between the knots of ``current`` and of ``sent`` moved ``shift`` knots.
+
+        What ``max(hypot(*(current[:, :2] - aligned[:, :2]).T))`` gives with ``aligned`` as
+        :meth:`NegotiationMessage.aligned` shifts it, in buffers made once (no temporary arrays).
+        """
+        aligned, gap, distance = self._move_buffers
+        if shift > 0:
+            sent = shift_knots(sent, shift, out=aligned)
+        np.subtract(current[:, :2], sent[:, :2], out=gap)
+        return np.hypot(gap[:, 0], gap[:, 1], out=distance).max()
 
     def update_duals_with_fresh_data(self, scales: dict[str, float], own_plan: str = "transmitted") -> bool:
         """Dual steps (27)-(28) with the neighbours whose data is fresh; True if any stepped.

@@ -103,3 +103,34 @@ def test_dual_norms_are_one_reduction_per_dual_and_follow_every_change_of_the_du
     first = next(iter(agent.lam.values()))
     first[0, 0] = np.nan
     assert np.isnan(agent.dual_norms()[f"lambda[{next(iter(agent.lam))}]"])
+
+
+def _aligned_plan_change(agent: DmpcAgent) -> float:
+    """plan_change as it was: the transmitted plan through aligned(), temporary arrays."""
+    eta, theta = agent.last_transmitted.aligned(agent._step)
+    states, consensus = agent._trajectories()
+    moved_eta = np.max(np.hypot(*(states[:, :2] - eta[:, :2]).T))
+    moved_theta = np.max(np.hypot(*(consensus[:, :2] - theta[:, :2]).T))
+    return float(max(moved_eta, moved_theta))
+
+
+def test_plan_change_is_the_distance_to_the_aligned_transmitted_plan_to_the_bit(problem):
+    agent = DmpcAgent(problem, "v1", backend="fast")
+    rng = np.random.default_rng(5)
+    N = problem.mpc.N
+    assert agent.plan_change() == float("inf")
+    agent.begin_step(0, problem.initial_state("v1"))
+    agent.solve_round(0)
+    plan = agent._w0.copy()
+    for shift in (0, 1, 3, N + 5):
+        for poison in (None, "eta", "theta"):
+            sent = rng.normal(size=(2, N, 3))
+            if poison is not None:  # (a NaN in either plan goes through as aligned() passes it)
+                sent[0 if poison == "eta" else 1, N - 1, 1] = np.nan
+            agent.transmitted(NegotiationMessage("v1", 0, 0, sent[0], sent[1]))
+            agent._w0 = plan + rng.normal(size=plan.shape)
+            agent._plan_views = None
+            agent._step = shift
+            got, expected = agent.plan_change(), _aligned_plan_change(agent)
+            assert got == expected or (np.isnan(got) and np.isnan(expected)), (shift, poison, got, expected)
+            assert type(got) is float
