@@ -105,7 +105,7 @@ def riccati_sweep(N: int, nx: int, nu: int) -> tuple[ca.Function, int]:
     return sweep, N * (flops(backward) + flops(forward))
 
 
-def matmul_gflops(n: int, products: int = 200, batches: int = 5) -> float:
+def matmul_gflops(n: int, products: int = 200, batches: int = 25) -> float:
     """Float64 ``n x n`` matrix products through numpy's BLAS, in GFLOP/s (2 n^3 flops each): the best of ``batches``.
 
     Below OpenBLAS's threading threshold (about 64^3 multiply-adds) a
