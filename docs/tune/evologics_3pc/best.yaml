@@ -1,7 +1,7 @@
-# cosim tune: the fastest trial within limits in every seed that also held on 3 unseen seeds (3, 4, 5): trial 56 of the tuning in docs/tune/evologics_3pc (`cosim tune docking_acoustic --out DIR --trials 60 --seeds 3 -j 2`)
-# worst-seed t_dock 26.000 s; wire rate 3600 bit/s per vehicle (busiest, any seed)
-# this file is its seed-0 run (a7ce27dfea4a): t_dock 25.9 s, max bearing violation 0.303 deg (limit 1.0)
-# its settings: --set 'network.encoding={"kind": "quantised", "knots": 3, "position": {"range": 20.475, "bits": 13}, "heading": {"range": 3.141592653589793, "bits": 8}}' --set 'network.mac={"kind": "tdma", "max_range_m": 20, "cycle_quantum_ms": 100}' --set 'negotiation.protocol="delay_tolerant"' --set negotiation.rounds_per_step=3 --set negotiation.send_period_rounds=3 --set negotiation.send_threshold_m=0.002 --set negotiation.keepalive_rounds=6 --set 'negotiation.dual_step_scale="fixed"' --set negotiation.dual_step_gain=0.9287960357153446 --set 'negotiation.own_plan="transmitted"' --set controller.kappa=101.67154959480304 --set controller.gamma=1.3452167250077989 --set controller.cone_margin_deg_per_s=4.148495380511248 --set 'network.queue_policy="replace"'
+# cosim tune: the fastest trial within limits in every seed that also held on 3 unseen seeds (3, 4, 5): trial 55 of the tuning in docs/tune/evologics_3pc (`cosim tune docking_acoustic --out DIR --trials 60 --seeds 3 -j 2`)
+# worst-seed t_dock 24.600 s; wire rate 3640 bit/s per vehicle (busiest, any seed)
+# this file is its seed-0 run (ad397b5f7049): t_dock 24.5 s, max bearing violation 0.455 deg (limit 1.0)
+# its settings: --set 'network.encoding={"kind": "quantised", "knots": 4, "position": {"range": 20.475, "bits": 9}, "heading": {"range": 3.141592653589793, "bits": 8}}' --set 'network.mac={"kind": "tdma", "max_range_m": 20, "cycle_quantum_ms": 50}' --set 'negotiation.protocol="delay_tolerant"' --set negotiation.rounds_per_step=3 --set negotiation.send_period_rounds=2 --set negotiation.send_threshold_m=0.05 --set negotiation.keepalive_rounds=6 --set 'negotiation.dual_step_scale="fixed"' --set negotiation.dual_step_gain=0.6519959694703873 --set 'negotiation.own_plan="transmitted"' --set controller.kappa=111.7916706449253 --set controller.gamma=2.036400107779022 --set controller.cone_margin_deg_per_s=4.072347271482771 --set 'network.queue_policy="replace"'
 # `cosim run best.yaml` reproduces the seed-0 run's metrics.
 actuation:
   bus:
@@ -37,12 +37,12 @@ controller:
   W: [10.0, 10.0, 10.0]
   backend: fast
   cone_margin_deg: 0.0
-  cone_margin_deg_per_s: 4.148495380511248
+  cone_margin_deg_per_s: 4.072347271482771
   cone_margin_max_deg: 10.0
   dt: 0.05
   dual_warm_start: keep
-  gamma: 1.3452167250077989
-  kappa: 101.67154959480304
+  gamma: 2.036400107779022
+  kappa: 111.7916706449253
   mode: distributed
   tau_max: [5.0, 5.0, 1.5]
 description: The docking scenario over the EvoLogics S2C R acoustic modem with 3 % loss, TDMA, compact messages and the delay-tolerant
@@ -54,19 +54,19 @@ graph:
 limits: {distance_tolerance_m: 0.05, max_bearing_violation_deg: 1.0}
 metrics: {dock_hold_s: 1.0, dock_radius_m: 0.25, dock_speed_mps: 0.05}
 name: docking_acoustic
-negotiation: {dual_step_gain: 0.9287960357153446, dual_step_scale: fixed, keepalive_rounds: 6, max_dual_step_scale: 4.0, own_plan: transmitted,
-  protocol: delay_tolerant, rounds_per_step: 3, send_period_rounds: 3, send_threshold_m: 0.002}
+negotiation: {dual_step_gain: 0.6519959694703873, dual_step_scale: fixed, keepalive_rounds: 6, max_dual_step_scale: 4.0, own_plan: transmitted,
+  protocol: delay_tolerant, rounds_per_step: 3, send_period_rounds: 2, send_threshold_m: 0.05}
 network:
   charge_solver_time: false
   edges: {}
   encoding:
     heading: {bits: 8, range: 3.141592653589793}
     kind: quantised
-    knots: 3
-    position: {bits: 13, range: 20.475}
+    knots: 4
+    position: {bits: 9, range: 20.475}
   key: dock-cosim-scenario-key
   loss: {kind: bernoulli, p: 0.03}
-  mac: {cycle_quantum_ms: 100, kind: tdma, max_range_m: 20}
+  mac: {cycle_quantum_ms: 50, kind: tdma, max_range_m: 20}
   preset: acoustic_evologics_s2c_r
   queue_policy: replace
   topology: shared_medium

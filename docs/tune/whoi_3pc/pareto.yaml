@@ -1,41 +1,42 @@
 # cosim tune: the trials within limits in every seed that no other beats in both t_dock and wire rate;
 # each runs as `cosim run SCENARIO --set ...` with the tuning's own --set (the modem) first
 pareto:
-- trial: 44
-  t_dock_s: 27.1
-  wire_bits_per_s: 1280.0
+- trial: 53
+  t_dock_s: 39.8
+  wire_bits_per_s: 1240.0
   set:
-  - 'network.encoding={"kind": "quantised", "knots": 5, "position": {"range": 20.475, "bits": 12}, "heading": {"range": 3.141592653589793, "bits": 8}}'
+  - 'network.encoding={"kind": "quantised", "knots": 4, "position": {"range": 20.475, "bits": 13}, "heading": {"range": 3.141592653589793, "bits": 11}}'
   - 'network.mac={"kind": "tdma", "max_range_m": 20, "cycle_quantum_ms": 100}'
   - negotiation.protocol="delay_tolerant"
-  - negotiation.rounds_per_step=1
+  - negotiation.rounds_per_step=3
   - negotiation.send_period_rounds=4
-  - negotiation.send_threshold_m=0.05
-  - negotiation.keepalive_rounds=5
-  - negotiation.dual_step_scale="fixed"
-  - negotiation.dual_step_gain=1.8819939380943453
+  - negotiation.send_threshold_m=0.002
+  - negotiation.keepalive_rounds=16
+  - negotiation.dual_step_scale="elapsed"
+  - negotiation.dual_step_gain=1.0781925248647017
+  - negotiation.max_dual_step_scale=7.321085654719388
   - negotiation.own_plan="current"
-  - controller.kappa=92.55398692467642
-  - controller.gamma=0.9031157292047083
-  - controller.cone_margin_deg_per_s=1.6126100926436742
+  - controller.kappa=49.33318297360475
+  - controller.gamma=1.0194262997315673
+  - controller.cone_margin_deg_per_s=1.1761997214558486
   - network.queue_policy="replace"
-- trial: 39
+- trial: 46
   t_dock_s: 25.95
-  wire_bits_per_s: 1299.2
+  wire_bits_per_s: 1296.0
   set:
-  - 'network.encoding={"kind": "quantised", "knots": 5, "position": {"range": 20.475, "bits": 12}, "heading": {"range": 3.141592653589793, "bits": 9}}'
+  - 'network.encoding={"kind": "quantised", "knots": 3, "position": {"range": 20.475, "bits": 11}, "heading": {"range": 3.141592653589793, "bits": 11}}'
   - 'network.mac={"kind": "tdma", "max_range_m": 20, "cycle_quantum_ms": 100}'
   - negotiation.protocol="delay_tolerant"
-  - negotiation.rounds_per_step=1
+  - negotiation.rounds_per_step=3
   - negotiation.send_period_rounds=4
-  - negotiation.send_threshold_m=0.05
-  - negotiation.keepalive_rounds=4
+  - negotiation.send_threshold_m=0.002
+  - negotiation.keepalive_rounds=17
   - negotiation.dual_step_scale="fixed"
-  - negotiation.dual_step_gain=1.7543554713483378
+  - negotiation.dual_step_gain=1.3118170113221719
   - negotiation.own_plan="current"
-  - controller.kappa=59.93329130935685
-  - controller.gamma=0.7578679713743884
-  - controller.cone_margin_deg_per_s=1.8888816039256104
+  - controller.kappa=73.018169059417
+  - controller.gamma=0.8275599003461231
+  - controller.cone_margin_deg_per_s=1.536575653478495
   - network.queue_policy="replace"
 - trial: 19
   t_dock_s: 25.9
