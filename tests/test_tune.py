@@ -29,7 +29,7 @@ from cosim.errors import ConfigError
 from cosim.tune.evaluate import trial_outcome
 from cosim.tune.report import write_outputs
 from cosim.tune.space import load_space, trial_scenario
-from cosim.tune.study import TuneSettings, check_settings, load_base, run_tune
+from cosim.tune.study import MANIFEST, TuneSettings, _check_manifest, check_settings, load_base, run_tune
 
 optuna = pytest.importorskip("optuna")
 
@@ -98,6 +98,14 @@ def test_a_space_extending_the_default_narrows_and_drops(tmp_path):
     by_path = {p.path: p for p in narrowed.params}
     assert "network.mac.kind" not in by_path and (by_path["controller.kappa"].low, by_path["controller.kappa"].high) == (20, 40)
     assert "negotiation.protocol" in by_path
+
+
+def test_a_tuning_from_before_the_solver_budget_resumes_only_without_one(tmp_path):
+    manifest = {"base_hash": "h", "seeds": 3, "space": [], "safety_net_budget": 0.0}
+    (tmp_path / MANIFEST).write_text(json.dumps({k: v for k, v in manifest.items() if k != "safety_net_budget"}))
+    _check_manifest(tmp_path, manifest, resume=True)  # (it ran without a budget: the same tuning)
+    with pytest.raises(ConfigError, match="another --safety-net-budget"):
+        _check_manifest(tmp_path, {**manifest, "safety_net_budget": 0.01}, resume=True)
 
 
 @pytest.mark.parametrize("extra, message", [({"trials": 0}, "--trials"), ({"seeds": 0}, "--seeds"),

@@ -36,13 +36,13 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from cosim.loop.budget import check_budget_share
 from cosim.campaign.executors import LocalExecutor, WorkerLost
 from cosim.campaign.store import commit_run, is_finished, run_dir
 from cosim.campaign.worker import failure_payload
 from cosim.config.base import apply_overrides, read_yaml
 from cosim.config.scenario import config_hash, resolve_scenario_path, validate_scenario
 from cosim.errors import ConfigError, CosimError
+from cosim.loop.budget import check_budget_share
 from cosim.plant.shipped import build_fmus
 from cosim.results.files import FolderLock, ensure_writable_folder, write_json_atomic
 from cosim.tune.evaluate import (TrialOutcome, check_budget, execute_trial_run, run_task, run_within_limits, seed_configs,
@@ -158,7 +158,7 @@ def open_study(out_dir: Path, settings: TuneSettings, resume: bool):
 
 def _manifest(settings: TuneSettings, base: dict, space: SearchSpace) -> dict:
     return {"scenario": settings.scenario, "overrides": list(settings.overrides), "seeds": settings.seeds,
-            "safety_net_budget": settings.safety_net_budget,
+            "safety_net_budget": float(settings.safety_net_budget),
             "base_hash": config_hash(base), "space": [asdict(p) for p in space.params], "space_source": space.source,
             "base": base}
 
@@ -172,6 +172,7 @@ def _check_manifest(out_dir: Path, manifest: dict, resume: bool) -> None:
     if not resume:
         raise ConfigError(f"{out_dir}: already holds a tuning ({MANIFEST}); pass --resume to continue it, or choose another --out")
     old = json.loads(path.read_text())
+    old.setdefault("safety_net_budget", 0.0)  # (a tuning from before the budget ran without one)
     for key, what in (("base_hash", "scenario (after --set)"), ("seeds", "--seeds"), ("space", "search space"),
                       ("safety_net_budget", "--safety-net-budget")):
         if json.dumps(old.get(key), sort_keys=True, default=str) != json.dumps(manifest[key], sort_keys=True, default=str):
