@@ -364,7 +364,7 @@ class DmpcAgent:
                 heard[0] = 0.0
                 stale += 1
                 continue
-            if msg.step == step:  # (no shift: the common case, without aligned()'s copies)
+            if msg.step == step:  # (this step's data: the paper's protocol on a fast link; over a modem most is older)
                 stale += msg.round != self._round
                 eta[...] = msg.eta
                 theta[...] = msg.theta
