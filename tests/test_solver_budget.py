@@ -46,6 +46,7 @@ def test_a_run_past_its_solver_budget_stops_at_the_same_step_every_time_and_the_
     budget = metrics["solver_budget"]
     assert metrics["status"] == "solver_budget" and budget["limit"] == 2  # 1 % of 200 control steps
     assert budget["safety_net_solves"]["v1"] > budget["limit"] and "v1" in metrics["stop_reason"]
+    assert metrics["safety_net_solves"] == sum(budget["safety_net_solves"].values())  # (every run records the total)
     assert metrics["error"] == metrics["stop_reason"] and metrics["stopped_at_s"] < 10
     assert series["time_s"].iloc[-1] == metrics["stopped_at_s"] and len(series) < 200
     again, _ = trial_run(SLOW_TRIAL, overrides, 0.01)
@@ -60,6 +61,7 @@ def test_a_run_within_its_budget_is_the_run_without_one(built_fmus):
     without, series_without = trial_run(shipped, ["duration_s=3"], None)
     assert with_budget["status"] == "ok" and with_budget["solver_budget"]["safety_net_solves"] == {"v1": 0, "v2": 0}
     assert "solver_budget" not in without and "stopped_at_s" not in with_budget
+    assert without["safety_net_solves"] == 0
     skip = TIMING_COLUMNS | {"campaign", "wall_time_s", "solver_budget"}
     assert {k: v for k, v in with_budget.items() if k not in skip} == {k: v for k, v in without.items() if k not in skip}
     pd.testing.assert_frame_equal(series.drop(columns="step_ms"), series_without.drop(columns="step_ms"))

@@ -45,6 +45,7 @@ SUMMARY_KEYS = (
     ("solve_ms_p50", "solve p50 [ms]"),
     ("step_ms_p50", "step p50 [ms]"),
     ("realtime_factor", "realtime factor (simulated s / controller wall s)"),
+    ("safety_net_solves", "solves handed to the safety net"),
     ("solver_fallbacks", "solver fallbacks"),
     ("stale_rounds", "stale rounds"),
     ("wire_bits_per_s", "wire rate [bit/s]"),

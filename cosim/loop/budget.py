@@ -47,11 +47,6 @@ def safety_net_limit(share: float, control_steps: int) -> int:
     return max(1, math.floor(share * control_steps))
 
 
-def safety_net_counts(loop: ControlLoop) -> dict[str, int]:
-    """Per vehicle, the solves its solver handed to the safety net so far (0 for a backend without one)."""
-    return {name: int(getattr(agent.solver, "safety_net_solves", 0)) for name, agent in loop.controller.agents.items()}
-
-
 @dataclass(frozen=True)
 class SolverBudget:
     """``share`` of a run's control steps (0 < share <= 1): the safety-net solves each vehicle may make.
@@ -70,7 +65,7 @@ class SolverBudget:
         limit = self.limit(control_steps)
 
         def over_budget(record: StepRecord) -> str | None:
-            over = {name: n for name, n in safety_net_counts(loop).items() if n > limit}
+            over = {name: n for name, n in loop.controller.safety_net_solves().items() if n > limit}
             if not over:
                 return None
             who = ", ".join(f"{name} {n}" for name, n in sorted(over.items()))
@@ -81,4 +76,4 @@ class SolverBudget:
 
     def record(self, loop: ControlLoop, control_steps: int) -> dict:
         """The metrics' ``solver_budget``: the share, the limit and each vehicle's safety-net solves."""
-        return {"share": self.share, "limit": self.limit(control_steps), "safety_net_solves": safety_net_counts(loop)}
+        return {"share": self.share, "limit": self.limit(control_steps), "safety_net_solves": loop.controller.safety_net_solves()}

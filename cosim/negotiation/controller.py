@@ -130,14 +130,29 @@ class Controller:
         return row
 
     def counters(self) -> dict:
-        """Solver counters summed over agents (or the centralized solver)."""
+        """Solver counters summed over agents (or the centralized solver).
+
+        ``safety_net_solves``: solves the fast backend could not finish and handed to its
+        safety net (FATROP, then IPOPT; each a control deadline at risk on a vehicle);
+        ``solver_fallbacks``: those the safety net failed too.
+        """
         solvers = self.solver_counters
         return {
             "solves": sum(c.solves for c in solvers),
             "solver_fallbacks": sum(c.fallbacks for c in solvers),
+            "safety_net_solves": sum(self.safety_net_solves().values()),
             "stale_rounds": sum(c.stale_rounds for c in solvers),
             **self.protocol.counters(),
         }
+
+    def safety_net_solves(self) -> dict[str, int]:
+        """Per vehicle, the solves its solver handed to a safety net so far (0 for a backend without one).
+
+        The centralized controller's are under the name ``central``.
+        """
+        if self.central is not None:
+            return {"central": int(getattr(self.central.solver, "safety_net_solves", 0))}
+        return {name: int(getattr(agent.solver, "safety_net_solves", 0)) for name, agent in self.agents.items()}
 
     def negotiation_metrics(self, duration_s: float) -> dict:
         """Data ages and dual update rates of the negotiation (empty for the centralized controller)."""
