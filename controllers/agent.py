@@ -176,8 +176,6 @@ class DmpcAgent:
         self._plan_views: tuple[np.ndarray, np.ndarray] | None = None
         #: The keys of :meth:`dual_norms`, in the order of the dual round's maxima.
         self._dual_norm_keys = (*(f"lambda[{k}]" for k in self.lam), *(f"mu[{i}-{j}]" for i, j in self.mu))
-        #: The duals' bytes and their norms at the last :meth:`dual_norms` (the duals change on few steps).
-        self._dual_norms_of: tuple[bytes, dict[str, float]] | None = None
         #: :meth:`plan_change`'s work buffers: a transmitted trajectory shifted, its N-E gaps, their lengths.
         self._move_buffers = (np.empty((N, 3)), np.empty((N, 2)), np.empty(N))
 
@@ -430,13 +428,8 @@ class DmpcAgent:
         return self._trajectories()[1].copy()
 
     def dual_norms(self) -> dict[str, float]:
-        """Max |lambda| per camera and max |mu| per edge, for plots."""
-        # (the norms of the same duals, to the bit, are those computed last: the duals change on few steps)
-        duals = self._duals.all_duals.tobytes()
-        held = self._dual_norms_of
-        if held is None or held[0] != duals:
-            held = self._dual_norms_of = (duals, dict(zip(self._dual_norm_keys, self._duals.max_abs())))
-        return dict(held[1])
+        """Max |lambda| per camera and max |mu| per edge, for plots (one reduction over every dual)."""
+        return dict(zip(self._dual_norm_keys, self._duals.max_abs()))
 
 
 def _assign(views: dict, values: dict, what: str) -> None:

@@ -18,6 +18,7 @@ from cosim.cli.campaign import _open_executor
 from cosim.config.base import SCENARIO_PACKAGE, shipped_names
 from cosim.console import SafeConsole, fail
 from cosim.errors import PROJECT_ERRORS
+from cosim.loop.budget import DEFAULT_SAFETY_NET_BUDGET
 
 console = SafeConsole()
 
@@ -40,7 +41,7 @@ def tune_command(
     stage_seeds: int = typer.Option(3, "--stage-seeds", help="Run a trial's seeds in stages of this many; a trial out of limits in a stage runs no more."),
     check_candidates: int = typer.Option(5, "--check-candidates", help="Re-check at most this many of the fastest trials, fastest first, until one holds on the unseen seeds."),
     baseline: bool = typer.Option(True, "--baseline/--no-baseline", help="Run the scenario's own settings as the first trial."),
-    safety_net_budget: float = typer.Option(0.01, "--safety-net-budget", help="Share of a run's control steps in which a vehicle may hand a solve to the solver's safety net; past it the run stops, status solver_budget (0: no budget)."),
+    safety_net_budget: float = typer.Option(DEFAULT_SAFETY_NET_BUDGET, "--safety-net-budget", help="Share of a run's control steps in which a vehicle may hand a solve to the solver's safety net; past it the run stops, status solver_budget (0: no budget)."),
 ) -> None:
     """Search negotiation settings: minimise worst-seed t_dock and wire rate, within limits in every seed.
 

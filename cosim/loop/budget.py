@@ -20,12 +20,17 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from cosim.errors import ConfigError
-from cosim.loop.control_loop import ControlLoop, StepRecord
+
+if TYPE_CHECKING:  # (annotations only: the CLI imports this module for its default, before any library)
+    from cosim.loop.control_loop import ControlLoop, StepRecord
 
 #: A run's status when its solver budget stopped it.
 SOLVER_BUDGET = "solver_budget"
+#: The default budget of a tuning's runs: solves handed to the safety net in 1 % of the control steps.
+DEFAULT_SAFETY_NET_BUDGET = 0.01
 
 
 def check_budget_share(share: float | None, option: str = "--safety-net-budget") -> None:

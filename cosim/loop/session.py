@@ -87,7 +87,7 @@ def run_scenario(cfg: ScenarioConfig, out_dir: Path, fmu_paths: dict, progress=N
         observers.append(telemetry_observer(spec, out_dir / "telemetry.tlog"))
     try:
         with open_plant(cfg, fmu_paths) as plant:
-            loop = scenario_loop(spec, plant, watchdog=Watchdog(), observers=observers, shutdown=shutdown)
+            loop = scenario_loop(spec, plant, observers=observers, shutdown=shutdown)
             if budget is not None:
                 budget.watch(loop, cfg.control_steps())
             wall_start = time.perf_counter()

@@ -42,7 +42,7 @@ from cosim.campaign.worker import failure_payload
 from cosim.config.base import apply_overrides, read_yaml
 from cosim.config.scenario import config_hash, resolve_scenario_path, validate_scenario
 from cosim.errors import ConfigError, CosimError
-from cosim.loop.budget import check_budget_share
+from cosim.loop.budget import DEFAULT_SAFETY_NET_BUDGET, check_budget_share
 from cosim.plant.shipped import build_fmus
 from cosim.results.files import FolderLock, ensure_writable_folder, write_json_atomic
 from cosim.tune.evaluate import (TrialOutcome, check_budget, execute_trial_run, run_task, run_within_limits, seed_configs,
@@ -55,9 +55,6 @@ STUDY_NAME = "cosim-tune"
 MANIFEST = "tune.json"
 #: A run whose worker died is tried this many times before it is recorded as failed.
 MAX_ATTEMPTS = 3
-#: The default solver budget of a trial's runs: a vehicle may hand solves to the safety net in 1 % of the control
-#: steps (:mod:`cosim.loop.budget`; docs/tune.md, "Solver budget").
-DEFAULT_SAFETY_NET_BUDGET = 0.01
 
 
 @dataclass

@@ -96,16 +96,14 @@ class EventLog:
         range_m: Optional[float] = None,
     ) -> None:
         """Log a message-level row (``send``, ``drop``, ``delivery``; ``fragment_index`` -1)."""
-        self._rows.append(
-            (time_ns, event, tag.src, tag.dst, tag.message_id, tag.kind, -1, tag.fragment_count,
-             tag.payload_bytes, tag.wire_bytes, cause, delay_ns, range_m)
-        )
+        self.message_to(time_ns, event, tag, tag.dst, cause, delay_ns, range_m)
 
-    def message_to(self, time_ns: int, event: str, tag: MessageTag, dst: int, cause: Optional[str] = None) -> None:
+    def message_to(self, time_ns: int, event: str, tag: MessageTag, dst: Optional[int], cause: Optional[str] = None,
+                   delay_ns: Optional[int] = None, range_m: Optional[float] = None) -> None:
         """:meth:`message` with ``dst`` in place of the tag's (one row per receiver of a broadcast)."""
         self._rows.append(
             (time_ns, event, tag.src, dst, tag.message_id, tag.kind, -1, tag.fragment_count,
-             tag.payload_bytes, tag.wire_bytes, cause, None, None)
+             tag.payload_bytes, tag.wire_bytes, cause, delay_ns, range_m)
         )
 
     def fragment(
