@@ -6,6 +6,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 FMUS   := fmus/build/.built
 PYC    := $(VENV)/.compiled
+WIRE   := $(VENV)/.wire-built
 
 .PHONY: run test test-all setup pyc fmus clean bench
 
@@ -23,7 +24,13 @@ $(STAMP): pyproject.toml | $(BIN)/python
 	else $(BIN)/python -m pip install --quiet -e '.[dask,test,tune]'; fi
 	touch $(STAMP)
 
-$(FMUS): $(STAMP) $(shell find fmus -path fmus/build -prune -o -type f \( -name '*.c' -o -name '*.h' -o -name '*.xml' \) -print) cosim/fmi/build.py
+# The negotiation codec's C layer (links/negotiation/_wire.c, setup.py), built in place: the editable
+# install builds it once; this rebuilds it when its source changes.
+$(WIRE): $(STAMP) setup.py links/negotiation/_wire.c
+	$(BIN)/python setup.py --quiet build_ext --inplace
+	touch $(WIRE)
+
+$(FMUS): $(WIRE) $(shell find fmus -path fmus/build -prune -o -type f \( -name '*.c' -o -name '*.h' -o -name '*.xml' \) -print) cosim/fmi/build.py
 	$(BIN)/cosim fmu build
 	touch $(FMUS)
 
@@ -35,7 +42,7 @@ $(PYC): $(STAMP)
 pyc: $(PYC)
 	$(BIN)/python -m compileall -q -j 0 cosim controllers links
 
-setup: $(STAMP)
+setup: $(WIRE)
 	$(MAKE) --no-print-directory -j 2 pyc fmus
 
 fmus: $(FMUS)
@@ -61,4 +68,4 @@ bench: setup
 	$(BIN)/cosim bench
 
 clean:
-	rm -rf fmus/build results build *.egg-info
+	rm -rf fmus/build results build *.egg-info links/negotiation/_wire.*.so $(WIRE)

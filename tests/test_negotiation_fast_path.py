@@ -1,7 +1,7 @@
 """The negotiation path's fast forms give exactly what their plain forms give (issue 22 section 3).
 
-Each fast form (quantised packing in Python integers, interpolation on whole
-arrays, frames built without pymavlink's message objects, air times in integer
+Each fast form (quantised packing, unpacking and interpolation in the C layer
+``links.negotiation._wire``, frames built without pymavlink's message objects, air times in integer
 arithmetic) is checked against an independent plain form on random inputs, to
 the bit: the closed loops over a modem must not move.
 """
@@ -263,3 +263,47 @@ def test_decoder_without_pymavlink_objects_accepts_and_rejects_as_pymavlink_does
     signing, reference_signing = fast._mav.signing, reference._mav.signing
     for counter in ("timestamp", "stream_timestamps", "sig_count", "goodsig_count", "badsig_count"):
         assert getattr(signing, counter) == getattr(reference_signing, counter), counter
+
+
+def test_the_c_layer_refuses_sizes_and_places_outside_its_arrays():
+    """The raw layer (links.negotiation._wire) checks every size and table place before it reads or writes."""
+    from links.negotiation.native import wire
+
+    layout = QuantisedLayout(4)._wire_layout
+    eta = np.zeros((5, 3))
+    with pytest.raises(IndexError):
+        wire.pack_quantised(eta, eta, np.array([0, 5], dtype=np.int64), layout)
+    with pytest.raises(ValueError):
+        wire.pack_quantised(eta, np.zeros((4, 3)), np.array([0, 1], dtype=np.int64), layout)
+    with pytest.raises(ValueError):
+        wire.pack_quantised(eta, eta, np.array([0, 1], dtype=np.int64), (1.0, 0.1, 40, 1.0, 0.1, 12))
+    payload = wire.pack_quantised(eta, eta, np.arange(4, dtype=np.int64), layout)
+    with pytest.raises(ValueError):
+        wire.unpack_quantised(payload[:-1], 4, layout, np.empty((2, 4, 3)))
+    with pytest.raises(ValueError):
+        wire.unpack_quantised(payload, 4, layout, np.empty((2, 3, 3)))
+    interpolation = _Interpolation.between(knot_indices(9, 4), 9)
+    sent = np.zeros((2, 4, 3))
+    hostile = interpolation.places.copy()
+    hostile[0, 0] = 10**6
+    with pytest.raises(IndexError):
+        wire.interpolate_plan(sent, hostile, interpolation.weights, interpolation.sent_places, np.empty((2, 9, 3)), 1.0)
+    with pytest.raises(ValueError):
+        wire.interpolate_plan(sent, interpolation.places, interpolation.weights, interpolation.sent_places,
+                              np.empty((2, 8, 3)), 1.0)
+    assert wire.interpolate_plan(sent, interpolation.places, interpolation.weights, interpolation.sent_places,
+                                 np.empty((2, 9, 3)), 1.0) == 0
+
+
+def test_a_plan_beyond_the_declared_range_is_refused_as_before():
+    """The C layer's magnitude check gives the LinkError the numpy check gave (float64 and float32 plans)."""
+    from links.errors import LinkError
+    from links.negotiation.codec import decode_payload
+
+    for name in ("quantised:6", "knots:6"):
+        encoding = Encoding.parse(name)
+        eta = np.zeros((31, 3))
+        eta[:, 0] = 2.0e7  # (beyond MAX_PLAN_MAGNITUDE; the quantised anchor carries it as float32)
+        payload = encode_payload(WireMessage(1, 0, 0, eta, eta), encoding)
+        with pytest.raises(LinkError, match="is not a plan"):
+            decode_payload(payload, encoding, 31)

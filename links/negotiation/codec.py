@@ -75,6 +75,7 @@ import numpy as np
 
 from links.errors import LinkConfigError, LinkError
 from links.negotiation.dialect import load_dialect
+from links.negotiation.native import wire as _wire
 from links.negotiation.quantise import (
     DEFAULT_HEADING,
     DEFAULT_POSITION,
@@ -305,7 +306,7 @@ def encode_payload(message: WireMessage, encoding: Union[str, Encoding] = "paper
     chosen = Encoding.parse(encoding)
     if chosen.name == "quantised":
         indices = chosen.sent_knots(message.horizon_knots)
-        return chosen.layout.encode(message.eta[indices], message.theta[indices])
+        return chosen.layout.encode(message.eta, message.theta, indices)
     if chosen.name in _WHOLE_TRAJECTORY_DTYPES:
         parts = (message.eta, message.theta)
         dtype = _WHOLE_TRAJECTORY_DTYPES[chosen.name]
@@ -340,10 +341,8 @@ def decode_payload(payload: bytes, encoding: Encoding, horizon_knots: int) -> tu
         return _plan(values[0].copy(), values[1].copy(), encoding)
     indices, interpolation = encoding._tables(horizon_knots)
     if encoding.name == "quantised":
-        sent = encoding.layout.decode_knots(payload, len(indices))
-        return _plan(*interpolation.full(sent, np.float64), encoding)
-    sent = np.frombuffer(payload, dtype="<f4").reshape(2, len(indices), 3)
-    return _plan(*interpolation.full(sent, np.float32), encoding)
+        return interpolation.plan(encoding.layout.decode_knots(payload, len(indices)), np.float64, encoding)
+    return interpolation.plan(np.frombuffer(payload, dtype="<f4").reshape(2, len(indices), 3), np.float32, encoding)
 
 
 MAX_PLAN_MAGNITUDE = 1.0e7
@@ -365,22 +364,20 @@ class _Interpolation(NamedTuple):
 
     For a knot ``x`` between sent knots ``xp[j] < x < xp[j + 1]``, ``numpy.interp`` gives
     ``(fp[j+1] - fp[j]) / (xp[j+1] - xp[j]) * (x - xp[j]) + fp[j]`` in float64 (and ``fp[j]`` at a
-    sent knot); :meth:`full` does the same operations in the same order on whole arrays, so it is
-    :func:`_interpolated` to the bit for finite values (a test checks it). A non-finite value
-    goes through :func:`_interpolated` (numpy's own NaN fallbacks).
+    sent knot); the C layer (``links.negotiation._wire.interpolate_plan``) does the same
+    operations in the same order, so :meth:`full` is :func:`_interpolated` to the bit for finite
+    values (a test checks it). A non-finite value goes through :func:`_interpolated` (numpy's own
+    NaN fallbacks).
 
-    The tables index the flattened arrays (eta then theta, row by row, N E psi): one gather
-    and one scatter per operand is the cheapest numpy can do for a few hundred values.
+    The tables index the flattened arrays (eta then theta, row by row, N E psi).
     """
 
     indices: np.ndarray  # the sent knots
     horizon_knots: int
-    before: np.ndarray  # per value at a knot not sent: the flat place of fp[j] in the sent values
-    after: np.ndarray  # ... of fp[j + 1]
-    offset: np.ndarray  # ... its x - xp[j] (float64)
-    span: np.ndarray  # ... its xp[j+1] - xp[j] (float64)
-    gaps: np.ndarray  # ... its flat place in the full (2, K, 3) values
-    sent_places: np.ndarray  # flat places of the sent values in the full (2, K, 3) values
+    places: np.ndarray  # int64 (3, n), per value at a knot not sent: the flat places of fp[j] and fp[j + 1]
+    # in the sent values, and its own in the full (2, K, 3) values
+    weights: np.ndarray  # float64 (2, n): its x - xp[j] and xp[j+1] - xp[j]
+    sent_places: np.ndarray  # int64: flat places of the sent values in the full (2, K, 3) values
 
     @classmethod
     def between(cls, indices: np.ndarray, horizon_knots: int) -> _Interpolation:
@@ -395,24 +392,36 @@ class _Interpolation(NamedTuple):
             return (np.arange(2)[:, None, None] * per_part * 3 + knots[None, :, None] * 3 + column).ravel()
 
         def per_value(values: np.ndarray) -> np.ndarray:
-            return np.broadcast_to(values[None, :, None], (2, len(values), 3)).ravel().copy()
+            return np.broadcast_to(values[None, :, None], (2, len(values), 3)).ravel()
 
-        return cls(indices, horizon_knots, places(below, m), places(below + 1, m), per_value(offset),
-                   per_value(span), places(gaps, horizon_knots), places(indices, horizon_knots))
+        table = np.stack([places(below, m), places(below + 1, m), places(gaps, horizon_knots)]).astype(np.int64)
+        weights = np.stack([per_value(offset), per_value(span)]).astype(np.float64)
+        return cls(indices, horizon_knots, table, weights, places(indices, horizon_knots).astype(np.int64))
 
     def full(self, sent: np.ndarray, dtype) -> tuple[np.ndarray, np.ndarray]:
         """eta and theta at all K knots from their values ``sent`` (2, M, 3) at the sent knots."""
-        if len(self.indices) == self.horizon_knots:
-            return sent[0].astype(dtype), sent[1].astype(dtype)
-        values = np.asarray(sent, dtype=np.float64).ravel()
-        if not np.isfinite(values).all():
-            return _interpolated(sent, self.indices, self.horizon_knots, dtype)
-        before = values[self.before]
-        full = np.empty(2 * self.horizon_knots * 3, dtype=dtype)
-        full[self.gaps] = (values[self.after] - before) / self.span * self.offset + before
-        full[self.sent_places] = sent.ravel()  # sent knots exactly
-        full = full.reshape(2, self.horizon_knots, 3)
-        return full[0], full[1]
+        eta, theta, _ = self._full(sent, dtype)
+        return eta, theta
+
+    def plan(self, sent: np.ndarray, dtype, encoding: Encoding) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`full`, checked as :func:`_plan` checks a received plan (LinkError if it is not one)."""
+        eta, theta, checked = self._full(sent, dtype)
+        return (eta, theta) if checked else _plan(eta, theta, encoding)
+
+    def _full(self, sent: np.ndarray, dtype) -> tuple[np.ndarray, np.ndarray, bool]:
+        """:meth:`full`, and whether the C layer found every value within :data:`MAX_PLAN_MAGNITUDE`
+        (float64 only: a float32 plan is checked as float32, by :func:`_plan`)."""
+        values = np.ascontiguousarray(sent, dtype=np.float64)
+        full = np.empty((2, self.horizon_knots, 3))
+        wide = np.dtype(dtype) == np.float64
+        status = _wire.interpolate_plan(values, self.places, self.weights, self.sent_places, full,
+                                        MAX_PLAN_MAGNITUDE if wide else np.inf)
+        if status == 1:  # a value not finite
+            eta, theta = _interpolated(sent, self.indices, self.horizon_knots, dtype)
+            return eta, theta, False
+        if not wide:
+            full = full.astype(dtype)
+        return full[0], full[1], status == 0 and wide
 
 
 def _interpolated(sent: np.ndarray, indices: np.ndarray, horizon_knots: int, dtype) -> tuple[np.ndarray, np.ndarray]:

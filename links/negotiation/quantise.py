@@ -24,6 +24,7 @@ of exactly 1 cm), headings within +-pi in 12 bits (0.088 deg).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any, Mapping
@@ -31,6 +32,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from links.errors import EncodingRangeError, LinkConfigError
+from links.negotiation.native import wire as _wire
 
 MAX_FIELD_BITS = 32
 ANCHOR_BYTES = 12
@@ -135,34 +137,29 @@ class QuantisedLayout:
         """Anchor + ``knots_sent - 1`` relative eta knots + ``knots_sent`` theta knots."""
         return ANCHOR_BYTES + math.ceil((2 * knots_sent - 1) * self.knot_bits() / 8)
 
-    def encode(self, eta: np.ndarray, theta: np.ndarray) -> bytes:
-        """The payload of the sent knots ``eta``, ``theta`` (each (M, 3)); raises on a range violation.
+    @functools.cached_property
+    def _wire_layout(self) -> tuple:
+        """The fields as the C layer takes them: (range, quantum, bits) of positions, then of headings."""
+        p, h = self.position, self.heading
+        return (p.range, p.quantum, p.bits, h.range, h.quantum, h.bits)
 
-        The fields go back to back, row by row (N, E, psi), least significant bit first. The
-        values are Python floats (float64, the same operations as
-        :meth:`QuantisedField.to_indices` in numpy, and ``round`` rounds half to even as
-        ``numpy.rint`` does): for a few dozen values that is three times faster than numpy. A
-        value out of range is named by :meth:`_out_of_range`.
+    def encode(self, eta: np.ndarray, theta: np.ndarray, knots: np.ndarray | None = None) -> bytes:
+        """The payload of the sent knots ``eta[knots]``, ``theta[knots]``; raises on a range violation.
+
+        ``knots`` (row indices, default every row) are the knots sent, ``knots[0]`` the
+        anchor's. The fields go back to back, row by row (N, E, psi), least significant bit
+        first, each value the float64 operations of :meth:`QuantisedField.to_indices` (rounded
+        half to even, as ``numpy.rint``), packed by the C layer :mod:`links.negotiation._wire`.
+        A value out of range is named by :meth:`_out_of_range`.
         """
-        anchor = np.asarray(eta[0], dtype=np.float32)
-        reference = anchor.astype(np.float64)
-        rows = np.asarray(eta[1:], dtype=np.float64).tolist() + np.asarray(theta, dtype=np.float64).tolist()
-        position, heading = self.position, self.heading
-        p_range, p_quantum, p_bits = position.range, position.quantum, position.bits
-        h_range, h_quantum = heading.range, heading.quantum
-        knot_bits = self.knot_bits()
-        north0, east0, psi0 = reference.tolist()
-        packed, offset = 0, 0
-        for north, east, psi in rows:
-            n, e, h = north - north0, east - east0, psi - psi0
-            if not (-p_range <= n <= p_range and -p_range <= e <= p_range and -h_range <= h <= h_range):  # (NaN: False)
-                relative = np.concatenate([np.asarray(eta[1:], dtype=np.float64) - reference,
-                                           np.asarray(theta, dtype=np.float64) - reference])
-                raise self._out_of_range(relative)
-            packed |= (round((n + p_range) / p_quantum) | round((e + p_range) / p_quantum) << p_bits
-                       | round((h + h_range) / h_quantum) << (2 * p_bits)) << offset
-            offset += knot_bits
-        return anchor.astype("<f4").tobytes() + packed.to_bytes(math.ceil(offset / 8), "little")
+        eta = np.ascontiguousarray(eta, dtype=np.float64)
+        theta = np.ascontiguousarray(theta, dtype=np.float64)
+        knots = np.arange(len(eta), dtype=np.int64) if knots is None else np.ascontiguousarray(knots, dtype=np.int64)
+        payload = _wire.pack_quantised(eta, theta, knots, self._wire_layout)
+        if payload is None:
+            reference = eta[knots[0]].astype(np.float32).astype(np.float64)
+            raise self._out_of_range(np.concatenate([eta[knots[1:]] - reference, theta[knots] - reference]))
+        return payload
 
     def _out_of_range(self, relative: np.ndarray) -> EncodingRangeError:
         """The error naming the first value of ``relative`` (the knots less the anchor) out of its field's range."""
@@ -193,21 +190,7 @@ class QuantisedLayout:
         if len(payload) != self.payload_bytes(knots_sent):
             raise EncodingRangeError(f"quantised payload: {len(payload)} bytes, the layout needs "
                                      f"{self.payload_bytes(knots_sent)} for {knots_sent} knots")
-        anchor = np.frombuffer(payload[:ANCHOR_BYTES], dtype="<f4").astype(np.float64).tolist()
-        packed = int.from_bytes(payload[ANCHOR_BYTES:], "little")
-        rows = 2 * knots_sent - 1
-        knot_bits = self.knot_bits()
-        if packed >> (rows * knot_bits):
+        sent = np.empty((2, knots_sent, 3))
+        if _wire.unpack_quantised(payload, knots_sent, self._wire_layout, sent):
             raise EncodingRangeError("quantised payload: padding bits after the last field are set")
-        # (QuantisedField.from_indices plus the anchor, in Python floats: the same float64 operations)
-        position, heading = self.position, self.heading
-        p_quantum, p_range, p_bits, p_mask = position.quantum, position.range, position.bits, position.levels - 1
-        h_quantum, h_range, h_mask = heading.quantum, heading.range, heading.levels - 1
-        north0, east0, psi0 = anchor
-        knots, knot_mask = [anchor], (1 << knot_bits) - 1
-        for _ in range(rows):
-            knot, packed = packed & knot_mask, packed >> knot_bits
-            knots.append((float(knot & p_mask) * p_quantum - p_range + north0,
-                          float((knot >> p_bits) & p_mask) * p_quantum - p_range + east0,
-                          float(knot >> (2 * p_bits) & h_mask) * h_quantum - h_range + psi0))
-        return np.array(knots).reshape(2, knots_sent, 3)
+        return sent
