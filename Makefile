@@ -27,7 +27,7 @@ $(STAMP): pyproject.toml | $(BIN)/python
 # The negotiation codec's C layer (links/negotiation/_wire.c, setup.py), built in place: the editable
 # install builds it once; this rebuilds it when its source changes.
 $(WIRE): $(STAMP) setup.py links/negotiation/_wire.c
-	$(BIN)/python setup.py --quiet build_ext --inplace
+	$(BIN)/python -W ignore setup.py --quiet build_ext --inplace
 	touch $(WIRE)
 
 $(FMUS): $(WIRE) $(shell find fmus -path fmus/build -prune -o -type f \( -name '*.c' -o -name '*.h' -o -name '*.xml' \) -print) cosim/fmi/build.py
