@@ -165,6 +165,7 @@ class NetworkTransport:
         self.latencies_ns: list[int] = []
         self.unencodable = 0  # plans outside the quantised encoding's ranges, not sent
         self._routes: dict[str, tuple[tuple[int, ...], int | None]] = {}
+        self._rejections_logged: dict[str, dict[str, int]] = {}  # per receiver, its decoder's counts at the last event
 
     def update_positions(self, states: dict[str, np.ndarray]) -> None:
         """Vehicle positions for ranges (held over the control period)."""
@@ -206,15 +207,23 @@ class NetworkTransport:
             decoder = self.decoders[receiver]
             self.latencies_ns.append(delivery.delay_ns)
             for frame in delivery.fragments:
-                before = dict(decoder.rejected)
+                rejected_before = decoder.frames_rejected
                 for wire in decoder.decode(frame):
                     out.append((receiver, NegotiationMessage(self.names[wire.sender_id], wire.step, wire.round,
                                                              np.asarray(wire.eta, dtype=float), np.asarray(wire.theta, dtype=float))))
-                for reason, count in decoder.rejected.items():
-                    if count > before.get(reason, 0):
-                        self.rejected_events.append({"time_ns": delivery.t_ns, "src": delivery.src, "dst": delivery.dst,
-                                                     "message_id": delivery.message_id, "cause": reason})
+                if decoder.frames_rejected != rejected_before:
+                    self._log_rejections(receiver, delivery)
         return out
+
+    def _log_rejections(self, receiver: str, delivery) -> None:
+        """A ``rejected`` event per reason whose count grew at ``receiver``'s decoder since the last one logged."""
+        counts = self.decoders[receiver].rejected
+        logged = self._rejections_logged.get(receiver, {})
+        for reason, count in counts.items():
+            if count > logged.get(reason, 0):
+                self.rejected_events.append({"time_ns": delivery.t_ns, "src": delivery.src, "dst": delivery.dst,
+                                             "message_id": delivery.message_id, "cause": reason})
+        self._rejections_logged[receiver] = dict(counts)
 
     def frames_rejected(self) -> int:
         return sum(d.frames_rejected for d in self.decoders.values())

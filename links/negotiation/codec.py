@@ -551,6 +551,7 @@ class NegotiationEncoder:
         self._next_message_id = 0
         self._fragment_msgid = self._dialect.MAVLINK_MSG_ID_DMPC_TRAJECTORY_FRAGMENT
         self._crc_extra = bytes([self._dialect.MAVLink_dmpc_trajectory_fragment_message.crc_extra])
+        self._encoding_fields = (ENCODING_IDS[self._encoding.name], self._encoding.knots)
         fixed = self._dialect.MAVLink_dmpc_trajectory_fragment_message.unpacker.size - MAX_DATA_BYTES
         if fixed != _FRAGMENT_FIELDS.size:
             raise LinkError(f"dialect DMPC_TRAJECTORY_FRAGMENT has {fixed} bytes of fixed fields, the encoder packs "
@@ -583,16 +584,15 @@ class NegotiationEncoder:
             raise LinkError(f"encoder of vehicle {self._sender_id} got a message from {message.sender_id}")
         payload = encode_payload(message, self._encoding)
         chunk = fragment_data_bytes(max_frame_bytes, len(payload))
-        pieces = [payload[i : i + chunk] for i in range(0, len(payload), chunk)] or [b""]
+        pieces = [payload[i : i + chunk] for i in range(0, len(payload), chunk)] if len(payload) > chunk else [payload]
         signing = self._mav.signing
         signing.timestamp = max(signing.timestamp, self._timestamp_base + int(t_ns) // NS_PER_SIGNING_UNIT)
         message_id = self._next_message_id
-        self._next_message_id = (self._next_message_id + 1) % 65536
+        self._next_message_id = (message_id + 1) % 65536
+        fixed = (message.step, message_id, message.horizon_knots, self._sender_id, message.round)
         frames = []
         for index, piece in enumerate(pieces):
-            fields = _FRAGMENT_FIELDS.pack(message.step, message_id, message.horizon_knots, self._sender_id,
-                                           message.round, index, len(pieces), ENCODING_IDS[self._encoding.name],
-                                           self._encoding.knots, len(piece))
+            fields = _FRAGMENT_FIELDS.pack(*fixed, index, len(pieces), *self._encoding_fields, len(piece))
             frames.append(self._signed_frame(fields + piece))
             self._mav.seq = (self._mav.seq + 1) % 256
         return EncodedMessage(
