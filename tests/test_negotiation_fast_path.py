@@ -282,6 +282,8 @@ def test_the_c_layer_refuses_sizes_and_places_outside_its_arrays():
         wire.unpack_quantised(payload[:-1], 4, layout, np.empty((2, 4, 3)))
     with pytest.raises(ValueError):
         wire.unpack_quantised(payload, 4, layout, np.empty((2, 3, 3)))
+    with pytest.raises(ValueError):  # (a knot count whose bit total would overflow)
+        wire.unpack_quantised(payload, 2**61, layout, np.empty(6))
     interpolation = _Interpolation.between(knot_indices(9, 4), 9)
     sent = np.zeros((2, 4, 3))
     hostile = interpolation.places.copy()

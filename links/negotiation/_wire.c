@@ -144,8 +144,8 @@ static PyObject *unpack_quantised(PyObject *self, PyObject *args) {
     if (!PyArg_ParseTuple(args, "y*nOw*", &payload, &m, &layout_tuple, &out)) return NULL;
     if (!parse_layout(layout_tuple, &L)) goto done;
     int knot_bits = 2 * L.p_bits + L.h_bits;
-    uint64_t total_bits = m >= 1 ? (uint64_t)(2 * m - 1) * (uint64_t)knot_bits : 0;
-    if (m < 1 || payload.len != ANCHOR_BYTES + (Py_ssize_t)((total_bits + 7) / 8) ||
+    uint64_t total_bits = m >= 1 && m <= 65535 ? (uint64_t)(2 * m - 1) * (uint64_t)knot_bits : 0;
+    if (m < 1 || m > 65535 || payload.len != ANCHOR_BYTES + (Py_ssize_t)((total_bits + 7) / 8) ||
         out.len != (Py_ssize_t)(6 * m * sizeof(double))) {
         PyErr_SetString(PyExc_ValueError, "unpack_quantised: payload or output size does not match the layout");
         goto done;
