@@ -6,9 +6,9 @@ into a ``pyarrow`` table with :data:`EVENTS_SCHEMA`, ordered by time.
 
 from __future__ import annotations
 
+from operator import itemgetter
 from typing import NamedTuple, Optional
 
-import numpy as np
 import pyarrow as pa
 
 DROP_CAUSES = (
@@ -144,9 +144,7 @@ class EventLog:
         """
         if not self._rows:
             return EVENTS_SCHEMA.empty_table()
-        times = np.fromiter((row[0] for row in self._rows), dtype=np.int64, count=len(self._rows))
-        order = np.argsort(times, kind="stable")
-        rows = [self._rows[i] for i in order]
-        columns = list(zip(*rows))
-        arrays = [pa.array(list(col), type=fld.type) for col, fld in zip(columns, EVENTS_SCHEMA)]
+        rows = sorted(self._rows, key=itemgetter(0))  # (a stable sort: ties keep the logged order)
+        columns = zip(*rows)  # (pyarrow takes each column's tuple as it is)
+        arrays = [pa.array(column, type=fld.type) for column, fld in zip(columns, EVENTS_SCHEMA)]
         return pa.Table.from_arrays(arrays, schema=EVENTS_SCHEMA)
