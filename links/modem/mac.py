@@ -66,6 +66,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Hashable, Mapping, Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Annotated, Any, ClassVar, Literal, NamedTuple, Optional, Protocol, Union, runtime_checkable
 
 import numpy as np
@@ -104,9 +105,9 @@ class Attempt:
     bitrate_bps: float
     state: Any = None
 
-    @property
+    @cached_property
     def airtime_ns(self) -> int:
-        """Air time of the whole message."""
+        """Air time of the whole message (worked out at the first attempt; a message's fragments do not change)."""
         return airtime_ns(self.wire_sizes, self.bitrate_bps)
 
 
@@ -359,17 +360,27 @@ class TdmaSchedule:
         ``None`` if it never may (the message is longer than a transmit window,
         or the node owns no slot).
         """
-        own = [k for k, owner in enumerate(self.schedule) if owner == node]
-        if not own or message_airtime_ns > self.window_ns:
+        own = self._slots_of.get(node)
+        window_ns = self.window_ns
+        if not own or message_airtime_ns > window_ns:
             return None
-        cycle = t_ns // self.cycle_ns
+        cycle_ns = self.cycle_ns
+        cycle = t_ns // cycle_ns
         for c in (cycle, cycle + 1):
             for k in own:
-                slot_start = c * self.cycle_ns + k * self.slot_ns
+                slot_start = c * cycle_ns + k * self.slot_ns
                 start = max(t_ns, slot_start)
-                if start + message_airtime_ns <= slot_start + self.window_ns:
+                if start + message_airtime_ns <= slot_start + window_ns:
                     return start
         return None  # unreachable: the next cycle's first own slot always fits
+
+    @cached_property
+    def _slots_of(self) -> dict[int, tuple[int, ...]]:
+        """Node -> the places of its slots in the cycle, in cycle order (worked out once: the rule is frozen)."""
+        slots: dict[int, list[int]] = {}
+        for k, owner in enumerate(self.schedule):
+            slots.setdefault(owner, []).append(k)
+        return {owner: tuple(places) for owner, places in slots.items()}
 
     def slot_start(self, t_ns: int) -> int:
         """Start of the slot that contains ``t_ns``."""
