@@ -58,4 +58,7 @@ def _round_half_even(numerator: int, denominator: int) -> int:
 
 def airtime_ns(fragment_wire_bytes: Iterable[int], bitrate_bps: float) -> int:
     """Air time of a message whose fragments (wire bytes each, overhead included) go back to back."""
-    return sum(serialization_ns(size, bitrate_bps) for size in fragment_wire_bytes)
+    total = 0
+    for size in fragment_wire_bytes:  # (a loop: most messages are one fragment, and a generator costs more)
+        total += serialization_ns(size, bitrate_bps)
+    return total

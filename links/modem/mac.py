@@ -105,9 +105,9 @@ class Attempt:
     bitrate_bps: float
     state: Any = None
 
-    @cached_property
+    @property
     def airtime_ns(self) -> int:
-        """Air time of the whole message (worked out at the first attempt; a message's fragments do not change)."""
+        """Air time of the whole message."""
         return airtime_ns(self.wire_sizes, self.bitrate_bps)
 
 
