@@ -204,54 +204,78 @@ class NetworkCounters:
     payload_bits_delivered: Mapping[NodeId, int]
 
 
-@dataclass
-class _Fragment:
-    index: int
-    data: bytes
-    wire_bytes: int
-    tx_start_ns: int
-    tx_end_ns: int
-    rx_start_ns: int
-    rx_end_ns: int
-    transmission_id: int
-    randomly_lost: bool
+class _LinkTiming:
+    """What one link's parameters fix for every message on it, worked out once (per transmitter).
+
+    Serialization times are kept per fragment size: a codec's frames come in a few sizes.
+    """
+
+    __slots__ = ("params", "fragment_capacity", "overhead", "replace", "latency_ns", "turnaround_ns",
+                 "_serialization")
+
+    def __init__(self, params: LinkParams) -> None:
+        self.params = params
+        self.fragment_capacity = params.fragment_capacity_bytes
+        self.overhead = params.frame_overhead_bytes
+        self.replace = params.queue_policy == "replace"
+        self.latency_ns = _ms_to_ns(params.latency_ms)
+        self.turnaround_ns = _ms_to_ns(params.turnaround_ms)
+        self._serialization: dict[int, int] = {}
+
+    def serialization_ns(self, wire_bytes: int) -> int:
+        ns = self._serialization.get(wire_bytes)
+        if ns is None:
+            ns = self._serialization[wire_bytes] = serialization_ns(wire_bytes, self.params.bitrate_bps)
+        return ns
+
+    def propagation_ns(self, range_m: float) -> int:
+        return propagation_ns(range_m, self.params.propagation_speed_mps)
 
 
-@dataclass
+@dataclass(slots=True)
 class _Queued:
     """A message accepted by a transmitter and not yet on the air."""
 
     offered_ns: int
-    src: NodeId
     destinations: tuple[NodeId, ...]
-    params: LinkParams
+    link: _LinkTiming
     pieces: list[bytes]
     wire_sizes: list[int]
-    message_id: int
-    kind: str
-    tag: MessageTag
+    tag: MessageTag  # sender, message id, kind, fragment count and the message's sizes
     orders: tuple[int, ...]  # per destination: its place among offers (ties between deliveries)
     ranges: dict  # node -> range at the offer time, for every node that hears the transmission
-    attempt: Attempt  # what the MAC sees of it (and its per-message MAC state)
+    # What the MAC sees of it (and its per-message MAC state); made at its first attempt, since
+    # most queued messages are replaced before they get one.
+    attempt: Optional[Attempt] = None
 
     @property
     def wire_total(self) -> int:
-        return sum(self.wire_sizes)
+        return self.tag.wire_bytes
 
 
-@dataclass
+@dataclass(slots=True)
 class _InFlight:
+    """One destination's reception of a message put on the air.
+
+    Fragment ``i`` is sent over ``schedule[i]`` = ``(tx_start, tx_end, transmission id)`` and
+    received ``propagation_ns`` later; ``randomly_lost[i]`` is its loss draw.
+    """
+
     order: int
-    src: NodeId
     dst: NodeId
-    message_id: int
-    kind: str
-    offered_ns: int
+    tag: MessageTag  # the message's, with this dst
+    message: _Queued
+    schedule: list[tuple[int, int, int]]
+    propagation_ns: int
+    randomly_lost: list[bool]
     delivery_ns: int
     range_m: float
-    params: LinkParams
-    fragments: list[_Fragment]
-    rx_deadline_ns: Optional[int] = None
+    rx_deadline_ns: Optional[int]
+
+    def reception(self, index: int) -> tuple[int, int, int]:
+        """Fragment ``index``'s reception start and end at ``dst``, and its transmission id."""
+        tx_start, tx_end, transmission_id = self.schedule[index]
+        return tx_start + self.propagation_ns, tx_end + self.propagation_ns, transmission_id
 
 
 @dataclass
@@ -268,6 +292,8 @@ class _Transmitter:
     """One FIFO transmitter: its queue and the message on the air (until ``free_at_ns``)."""
 
     key: object
+    link: _LinkTiming
+    hearers: tuple[NodeId, ...]  # every node its transmissions reach (ranges are taken at each offer)
     free_at_ns: int = 0
     on_air_bytes: int = 0
     queue: deque = field(default_factory=deque)  # of _Queued, oldest first
@@ -325,6 +351,14 @@ class _BusyIntervals:
         if cut:
             del self._starts[:cut]
             del self._items[:cut]
+
+
+def _busy_intervals(per_node: dict[NodeId, _BusyIntervals], node: NodeId) -> _BusyIntervals:
+    """``node``'s intervals in ``per_node``, made empty at first use."""
+    intervals = per_node.get(node)
+    if intervals is None:
+        intervals = per_node[node] = _BusyIntervals()
+    return intervals
 
 
 def _check_node_id(node: object) -> None:
@@ -634,24 +668,25 @@ class Network:
         self._last_offer_ns = t_ns
         return t_ns
 
-    def _fragments(self, payload: Union[bytes, Sequence[bytes]], params: LinkParams) -> list[bytes]:
-        capacity = params.fragment_capacity_bytes
+    @staticmethod
+    def _fragments(payload: Union[bytes, Sequence[bytes]], link: _LinkTiming) -> list[bytes]:
+        capacity = link.fragment_capacity
         if isinstance(payload, (bytes, bytearray, memoryview)):
             data = bytes(payload)
             if capacity is None or len(data) <= capacity:
                 return [data]
             return [data[i : i + capacity] for i in range(0, len(data), capacity)]
-        fragments = [bytes(piece) for piece in payload]
+        fragments = list(map(bytes, payload))
         if not fragments:
             raise LinkError("offer: empty fragment list")
-        if capacity is not None:
-            for index, piece in enumerate(fragments):
-                if len(piece) > capacity:
-                    raise LinkError(
-                        f"offer: fragment {index} has {len(piece)} bytes, more than the link carries "
-                        f"per fragment ({capacity} = mtu_bytes {params.mtu_bytes} - "
-                        f"frame_overhead_bytes {params.frame_overhead_bytes})"
-                    )
+        if capacity is not None and max(map(len, fragments)) > capacity:
+            index = next(i for i, piece in enumerate(fragments) if len(piece) > capacity)
+            params = link.params
+            raise LinkError(
+                f"offer: fragment {index} has {len(fragments[index])} bytes, more than the link carries "
+                f"per fragment ({capacity} = mtu_bytes {params.mtu_bytes} - "
+                f"frame_overhead_bytes {params.frame_overhead_bytes})"
+            )
         return fragments
 
     def _pair(self, src: NodeId, dst: NodeId) -> _PairState:
@@ -661,15 +696,31 @@ class Network:
             self._pairs[(src, dst)] = state
         return state
 
-    def _range_m(self, src: NodeId, dst: NodeId, t_ns: int) -> float:
-        if self._position_of is None:
-            return 0.0
-        here = self._position_of(src, t_ns)
-        there = self._position_of(dst, t_ns)
-        distance = math.dist([float(x) for x in here], [float(x) for x in there])
-        if not math.isfinite(distance):
-            raise LinkError(f"position_of gave a non-finite range {src}->{dst} at {t_ns} ns")
-        return distance
+    def _transmitter(self, key: object, src: NodeId, dst: NodeId) -> _Transmitter:
+        """The transmitter ``key`` of ``src`` (sending to ``dst`` among others), made at its first message."""
+        transmitter = self._transmitters.get(key)
+        if transmitter is None:
+            if self._medium is not None:
+                hearers = tuple(node for node in self._medium.nodes if node != src)
+            else:
+                hearers = (dst,)
+            link = _LinkTiming(self._links[(src, dst)])
+            transmitter = self._transmitters[key] = _Transmitter(key, link, hearers)
+        return transmitter
+
+    def _ranges(self, src: NodeId, hearers: tuple[NodeId, ...], t_ns: int) -> dict[NodeId, float]:
+        """Range from ``src`` to each of ``hearers`` at ``t_ns`` (``src``'s position asked for once)."""
+        position_of = self._position_of
+        if position_of is None:
+            return dict.fromkeys(hearers, 0.0)
+        here = tuple(map(float, position_of(src, t_ns)))
+        ranges = {}
+        for node in hearers:
+            distance = math.dist(here, tuple(map(float, position_of(node, t_ns))))
+            if not math.isfinite(distance):
+                raise LinkError(f"position_of gave a non-finite range {src}->{node} at {t_ns} ns")
+            ranges[node] = distance
+        return ranges
 
     def _queue_has_room(self, transmitter: _Transmitter, t_ns: int, wire_bytes: int, params: LinkParams) -> bool:
         on_air = transmitter.free_at_ns > t_ns
@@ -692,31 +743,28 @@ class Network:
         transmitter_key: object,
     ) -> None:
         """Accept a message into its transmitter's queue (or drop it) and attempt it if the transmitter is idle."""
-        params = self._links[(src, destinations[0])]
-        pieces = self._fragments(payload, params)
-        wire_sizes = [len(piece) + params.frame_overhead_bytes for piece in pieces]
-        payload_bytes = sum(len(piece) for piece in pieces)
+        transmitter = self._transmitter(transmitter_key, src, destinations[0])
+        link = transmitter.link
+        pieces = self._fragments(payload, link)
+        overhead = link.overhead
+        wire_sizes = [len(piece) + overhead for piece in pieces]
+        payload_bytes = sum(map(len, pieces))
         tag = MessageTag(src, destinations[0] if len(destinations) == 1 else None, message_id, kind, len(pieces),
-                         payload_bytes, sum(wire_sizes))
+                         payload_bytes, payload_bytes + overhead * len(pieces))
         for node in destinations:
             self._offered += 1
             self._events.message_to(t_ns, "send", tag, node)
 
-        transmitter = self._transmitters.get(transmitter_key)
-        if transmitter is None:
-            transmitter = self._transmitters[transmitter_key] = _Transmitter(transmitter_key)
         place = len(transmitter.queue)
-        if params.queue_policy == "replace":
+        if link.replace:
             place = self._replace_queued(transmitter, t_ns, destinations, kind)
-        if not self._queue_has_room(transmitter, t_ns, tag.wire_bytes, params):
+        if not self._queue_has_room(transmitter, t_ns, tag.wire_bytes, link.params):
             self._drop(t_ns, tag, destinations, "queue_overflow")
             return
-        hearers = self._medium.nodes if self._medium is not None else destinations
-        ranges = {node: self._range_m(src, node, t_ns) for node in hearers if node != src}
-        orders = tuple(range(self._order, self._order + len(destinations)))
+        ranges = self._ranges(src, transmitter.hearers, t_ns)
+        orders = (self._order,) if len(destinations) == 1 else tuple(range(self._order, self._order + len(destinations)))
         self._order += len(destinations)
-        queued = _Queued(t_ns, src, destinations, params, pieces, wire_sizes, message_id, kind, tag, orders, ranges,
-                         Attempt(src, wire_sizes, params.bitrate_bps))
+        queued = _Queued(t_ns, destinations, link, pieces, wire_sizes, tag, orders, ranges)
         transmitter.queue.insert(place, queued)
         self._payload_bits_sent[src] = self._payload_bits_sent.get(src, 0) + 8 * payload_bytes * len(destinations)
         if not transmitter.attempt_pending:
@@ -726,7 +774,7 @@ class Network:
     def _replace_queued(self, transmitter: _Transmitter, t_ns: int, destinations: tuple[NodeId, ...], kind: str) -> int:
         """Drop a queued message of the same stream (cause ``replaced``); the new one's place in the queue."""
         for index, queued in enumerate(transmitter.queue):
-            if queued.destinations == destinations and queued.kind == kind:
+            if queued.destinations == destinations and queued.tag.kind == kind:
                 del transmitter.queue[index]
                 self._drop(t_ns, queued.tag, destinations, "replaced")
                 return index
@@ -757,13 +805,15 @@ class Network:
         """The head of the queue at ``s_ns``: put it on the air, make it wait, or drop it (the MAC decides)."""
         while transmitter.queue:
             head = transmitter.queue[0]
+            if head.attempt is None:
+                head.attempt = Attempt(head.tag.src, head.wire_sizes, head.link.params.bitrate_bps)
             decision = self._mac_agent.attempt(head.attempt, s_ns)
             if decision.drop:
                 transmitter.queue.popleft()
                 self._drop(s_ns, head.tag, head.destinations, decision.cause)
                 continue
             if decision.wait_ns:
-                self._events.mac(s_ns, decision.event, head.src, head.tag, cause=decision.cause,
+                self._events.mac(s_ns, decision.event, head.tag.src, head.tag, cause=decision.cause,
                                  delay_ns=decision.wait_ns)
                 self._schedule_attempt(transmitter, s_ns + decision.wait_ns)
                 return
@@ -782,78 +832,53 @@ class Network:
 
     def _start_transmission(self, transmitter: _Transmitter, message: _Queued, start_ns: int) -> None:
         """Put ``message``'s fragments on the air back to back from ``start_ns``; schedule its receptions."""
-        params, src = message.params, message.src
-        schedule = []
+        link, src = message.link, message.tag.src
+        schedule = []  # per fragment: (tx_start, tx_end, transmission id)
         start = start_ns
         for size in message.wire_sizes:
-            end = start + serialization_ns(size, params.bitrate_bps)
+            end = start + link.serialization_ns(size)
             schedule.append((start, end, self._transmission_ids))
+            self._air_time.append((src, start, end, 8 * size))
             self._transmission_ids += 1
             start = end
         transmitter.free_at_ns = start
         transmitter.on_air_bytes = message.wire_total
         self._wire_bits[src] = self._wire_bits.get(src, 0) + 8 * message.wire_total
-        self._air_time.extend((src, tx_start, tx_end, 8 * size)
-                              for (tx_start, tx_end, _), size in zip(schedule, message.wire_sizes))
         on_air = self._mac_agent.on_air(transmitter.key, src, start_ns)
         for event in on_air.events:
             self._events.mac(event.t_ns, event.event, src, delay_ns=event.delay_ns)
-        for index, ((tx_start, _tx_end, _tid), size) in enumerate(zip(schedule, message.wire_sizes)):
-            self._events.fragment(tx_start, "fragment", message.tag, index, len(message.pieces[index]), size)
-        if params.half_duplex:
-            turnaround = _ms_to_ns(params.turnaround_ms)
-            self._deaf.setdefault(src, _BusyIntervals()).add(schedule[0][0], schedule[-1][1] + turnaround)
+        for index, (tx_start, _tx_end, _tid) in enumerate(schedule):
+            self._events.fragment(tx_start, "fragment", message.tag, index, len(message.pieces[index]),
+                                  message.wire_sizes[index])
+        if link.params.half_duplex:
+            _busy_intervals(self._deaf, src).add(start_ns, start + link.turnaround_ns)
+        # Propagation delay to every node that hears it: on a shared medium every member but the sender.
+        delays = {node: link.propagation_ns(range_m) for node, range_m in message.ranges.items()}
         if self._medium is not None:
-            for node in self._medium.nodes:
-                if node == src:
-                    continue
-                delay = propagation_ns(message.ranges[node], params.propagation_speed_mps)
-                arrivals = self._arrivals.setdefault(node, _BusyIntervals())
+            for node, delay in delays.items():
+                arrivals = _busy_intervals(self._arrivals, node)
                 for tx_start, tx_end, tid in schedule:
                     arrivals.add(tx_start + delay, tx_end + delay, tid)
         for node, order in zip(message.destinations, message.orders):
-            self._schedule_reception(message, schedule, node, order, on_air.rx_deadline_ns)
+            self._schedule_reception(message, schedule, node, order, delays[node], on_air.rx_deadline_ns)
 
     def _schedule_reception(self, message: _Queued, schedule: list[tuple[int, int, int]], dst: NodeId, order: int,
-                            rx_deadline_ns: Optional[int]) -> None:
-        params, src = message.params, message.src
-        pair = self._pair(src, dst)
+                            delay_ns: int, rx_deadline_ns: Optional[int]) -> None:
+        """Draw ``dst``'s losses (one per fragment, in order) and jitter; its delivery time; keep it pending."""
+        link, tag = message.link, message.tag
+        params = link.params
+        pair = self._pair(tag.src, dst)
         range_m = message.ranges[dst]
-        delay = propagation_ns(range_m, params.propagation_speed_mps)
-        fragments = []
-        for index, (piece, size, (tx_start, tx_end, tid)) in enumerate(zip(message.pieces, message.wire_sizes, schedule)):
-            fragments.append(
-                _Fragment(
-                    index=index,
-                    data=piece,
-                    wire_bytes=size,
-                    tx_start_ns=tx_start,
-                    tx_end_ns=tx_end,
-                    rx_start_ns=tx_start + delay,
-                    rx_end_ns=tx_end + delay,
-                    transmission_id=tid,
-                    randomly_lost=self._draw_loss(pair, params, range_m),
-                )
-            )
-        delivery = fragments[-1].rx_end_ns + _ms_to_ns(params.latency_ms) + self._draw_jitter_ns(pair, params)
+        randomly_lost = [self._draw_loss(pair, params, range_m) for _ in schedule]
+        delivery = schedule[-1][1] + delay_ns + link.latency_ns + self._draw_jitter_ns(pair, params)
         if not params.reorder:
             delivery = max(delivery, pair.last_delivery_ns)
             pair.last_delivery_ns = delivery
-        in_flight = _InFlight(
-            order=order,
-            src=src,
-            dst=dst,
-            message_id=message.message_id,
-            kind=message.kind,
-            offered_ns=message.offered_ns,
-            delivery_ns=delivery,
-            range_m=range_m,
-            params=params,
-            fragments=fragments,
-            rx_deadline_ns=rx_deadline_ns,
-        )
+        receiver_tag = tag if tag.dst is not None else tag._replace(dst=dst)  # (a broadcast's tag names no dst)
+        in_flight = _InFlight(order, dst, receiver_tag, message, schedule, delay_ns, randomly_lost, delivery, range_m,
+                              rx_deadline_ns)
         heapq.heappush(self._pending, (delivery, order, in_flight))
-        heapq.heappush(self._rx_starts, (fragments[0].rx_start_ns, order))
+        heapq.heappush(self._rx_starts, (schedule[0][0] + delay_ns, order))
         self._pending_orders.add(order)
 
     @staticmethod
@@ -930,55 +955,53 @@ class Network:
         self._prune()
         return delivered
 
-    def _fragment_fate(self, message: _InFlight, fragment: _Fragment) -> Optional[str]:
-        if fragment.randomly_lost:
+    def _fragment_fate(self, message: _InFlight, index: int, start: int, end: int, transmission_id: int) -> Optional[str]:
+        """Why fragment ``index``, received over ``[start, end)``, is lost at ``message.dst``; None if it is not."""
+        if message.randomly_lost[index]:
             return "loss"
-        start, end = fragment.rx_start_ns, fragment.rx_end_ns
         if message.rx_deadline_ns is not None and end > message.rx_deadline_ns:
             return "outside_slot"
-        if message.params.half_duplex and message.dst in self._deaf:
+        if message.message.link.params.half_duplex and message.dst in self._deaf:
             for deaf_start, deaf_end, _ in self._deaf[message.dst].candidates(start, end):
                 if deaf_start < end and start < deaf_end or deaf_start <= start < deaf_end:
                     return "half_duplex"
         if self._medium is not None and message.dst in self._arrivals:
             for other_start, other_end, tid in self._arrivals[message.dst].candidates(start, end):
-                if tid != fragment.transmission_id and other_start < end and start < other_end:
+                if tid != transmission_id and other_start < end and start < other_end:
                     return "collision"
         return None
 
     def _resolve(self, message: _InFlight) -> Optional[Delivery]:
-        count = len(message.fragments)
-        payload_bytes = sum(len(fragment.data) for fragment in message.fragments)
-        wire_bytes = sum(fragment.wire_bytes for fragment in message.fragments)
-        tag = MessageTag(message.src, message.dst, message.message_id, message.kind, count, payload_bytes, wire_bytes)
+        tag, sent = message.tag, message.message
         first_cause = None
         first_time = 0
-        for fragment in message.fragments:
-            cause = self._fragment_fate(message, fragment)
+        for index in range(tag.fragment_count):
+            start, end, transmission_id = message.reception(index)
+            cause = self._fragment_fate(message, index, start, end, transmission_id)
             if cause is None:
                 continue
-            self._events.fragment(fragment.rx_end_ns, "fragment_drop", tag, fragment.index, len(fragment.data),
-                                  fragment.wire_bytes, cause=cause, range_m=message.range_m)
+            self._events.fragment(end, "fragment_drop", tag, index, len(sent.pieces[index]), sent.wire_sizes[index],
+                                  cause=cause, range_m=message.range_m)
             if first_cause is None:
-                first_cause, first_time = cause, fragment.rx_end_ns
+                first_cause, first_time = cause, end
         if first_cause is not None:
             self._drops[first_cause] += 1
             self._events.message(first_time, "drop", tag, cause=first_cause, range_m=message.range_m)
             return None
         self._delivered += 1
         self._payload_bits_delivered[message.dst] = (
-            self._payload_bits_delivered.get(message.dst, 0) + 8 * payload_bytes
+            self._payload_bits_delivered.get(message.dst, 0) + 8 * tag.payload_bytes
         )
-        self._events.message(message.delivery_ns, "delivery", tag, delay_ns=message.delivery_ns - message.offered_ns,
+        self._events.message(message.delivery_ns, "delivery", tag, delay_ns=message.delivery_ns - sent.offered_ns,
                              range_m=message.range_m)
         return Delivery(
             t_ns=message.delivery_ns,
-            src=message.src,
+            src=tag.src,
             dst=message.dst,
-            message_id=message.message_id,
-            kind=message.kind,
-            fragments=tuple(fragment.data for fragment in message.fragments),
-            offered_ns=message.offered_ns,
+            message_id=tag.message_id,
+            kind=tag.kind,
+            fragments=tuple(sent.pieces),
+            offered_ns=sent.offered_ns,
         )
 
     def _prune(self) -> None:
