@@ -459,6 +459,7 @@ class Network:
         # Earliest reception start among pending messages: a heap with lazy deletion.
         self._rx_starts: list[tuple[int, int]] = []
         self._pending_orders: set[int] = set()
+        self._pruned_until_ns = -1  # the horizon of the last pruning
         self._events = EventLog()
         self._order = 0
         self._transmission_ids = 0
@@ -696,16 +697,13 @@ class Network:
             self._pairs[(src, dst)] = state
         return state
 
-    def _transmitter(self, key: object, src: NodeId, dst: NodeId) -> _Transmitter:
-        """The transmitter ``key`` of ``src`` (sending to ``dst`` among others), made at its first message."""
-        transmitter = self._transmitters.get(key)
-        if transmitter is None:
-            if self._medium is not None:
-                hearers = tuple(node for node in self._medium.nodes if node != src)
-            else:
-                hearers = (dst,)
-            link = _LinkTiming(self._links[(src, dst)])
-            transmitter = self._transmitters[key] = _Transmitter(key, link, hearers)
+    def _new_transmitter(self, key: object, src: NodeId, dst: NodeId) -> _Transmitter:
+        """The transmitter ``key`` of ``src`` (sending to ``dst`` among others), at its first message."""
+        if self._medium is not None:
+            hearers = tuple(node for node in self._medium.nodes if node != src)
+        else:
+            hearers = (dst,)
+        transmitter = self._transmitters[key] = _Transmitter(key, _LinkTiming(self._links[(src, dst)]), hearers)
         return transmitter
 
     def _ranges(self, src: NodeId, hearers: tuple[NodeId, ...], t_ns: int) -> dict[NodeId, float]:
@@ -743,12 +741,18 @@ class Network:
         transmitter_key: object,
     ) -> None:
         """Accept a message into its transmitter's queue (or drop it) and attempt it if the transmitter is idle."""
-        transmitter = self._transmitter(transmitter_key, src, destinations[0])
+        transmitter = self._transmitters.get(transmitter_key)
+        if transmitter is None:
+            transmitter = self._new_transmitter(transmitter_key, src, destinations[0])
         link = transmitter.link
         pieces = self._fragments(payload, link)
         overhead = link.overhead
-        wire_sizes = [len(piece) + overhead for piece in pieces]
-        payload_bytes = sum(map(len, pieces))
+        if len(pieces) == 1:  # (most messages: no comprehension, no sum)
+            payload_bytes = len(pieces[0])
+            wire_sizes = [payload_bytes + overhead]
+        else:
+            wire_sizes = [len(piece) + overhead for piece in pieces]
+            payload_bytes = sum(map(len, pieces))
         tag = MessageTag(src, destinations[0] if len(destinations) == 1 else None, message_id, kind, len(pieces),
                          payload_bytes, payload_bytes + overhead * len(pieces))
         for node in destinations:
@@ -1009,6 +1013,9 @@ class Network:
         while self._rx_starts and self._rx_starts[0][1] not in self._pending_orders:
             heapq.heappop(self._rx_starts)  # that message was resolved
         horizon = min(self._watermark_ns, self._rx_starts[0][0]) if self._rx_starts else self._watermark_ns
+        if horizon == self._pruned_until_ns:
+            return  # (a pending reception holds the horizon; what was added since goes when it moves on)
+        self._pruned_until_ns = horizon
         for intervals in self._deaf.values():
             intervals.prune(horizon)
         for intervals in self._arrivals.values():
