@@ -102,34 +102,84 @@ class Recorder:
 
     Row columns: ``time_s``; per vehicle its states, tau and (thruster path) the
     four commands ``cmd1..cmd4``; the controller's per-agent fields (duals,
-    stale rounds, fallbacks); ``step_ms``; the pacer's timing fields.
+    stale rounds, fallbacks); ``step_ms``; the pacer's timing fields. The
+    columns are as a dict per row would make them (a column appears at the first
+    row that has it; a name twice in a row keeps the last value), but the names
+    are worked out once per row shape, not per step: only :meth:`append` adds to them.
     """
 
     columns: dict[str, list] = field(default_factory=dict)
     solve_times_s: list[float] = field(default_factory=list)
     step_times_s: list[float] = field(default_factory=list)
     _column_names: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = field(default_factory=dict, repr=False)
+    #: A row's shape (see :meth:`_row`) -> the column of each of its values, in row order (None: a name repeats).
+    _targets: dict[tuple, list[list] | None] = field(default_factory=dict, repr=False)
 
     def append(self, rec: StepRecord) -> None:
-        row: dict[str, float | bool] = {"time_s": to_s(rec.t_ns)}
+        values, shape = self._row(rec)
+        try:
+            targets = self._targets[shape]
+        except KeyError:  # (the first row of this shape: every step of a run has the same one)
+            targets = self._targets[shape] = self._row_targets(shape)
+        if targets is None:
+            self._append_by_name(values, shape)
+        else:
+            for column, value in zip(targets, values):
+                column.append(value)
+        self.solve_times_s.extend(rec.solve_times_s)
+        self.step_times_s.append(rec.step_wall_s)
+
+    def _row(self, rec: StepRecord) -> tuple[list, tuple]:
+        """The row's values in column order, and its shape: what their column names follow from (:meth:`_row_names`)."""
+        values: list = [to_s(rec.t_ns)]
+        widths = []
         for name, x in rec.states.items():
             state_columns, input_columns = self._vehicle_columns(name)
-            row.update(zip(state_columns, np.asarray(x, dtype=float).tolist()))  # (Python floats, as float())
-            row.update(zip(input_columns, np.asarray(rec.taus[name], dtype=float).tolist()))
+            # (Python floats, as float(); values past the names are dropped, as zip drops them)
+            x = np.asarray(x, dtype=float).tolist()[:len(state_columns)]
+            tau = np.asarray(rec.taus[name], dtype=float).tolist()[:len(input_columns)]
+            values += x
+            values += tau
             if rec.commands is not None and np.ndim(rec.commands.get(name)) == 1:
-                for k, c in enumerate(rec.commands[name]):
-                    row[f"{name}.cmd{k + 1}"] = float(c)
-        row.update(rec.controller_fields)
-        row["step_ms"] = rec.step_wall_s * 1e3
-        row.update(rec.timing)
+                commands = [float(c) for c in rec.commands[name]]
+                values += commands
+                widths.append((len(x), len(tau), len(commands)))
+            else:
+                widths.append((len(x), len(tau), None))
+        values += rec.controller_fields.values()
+        values.append(rec.step_wall_s * 1e3)
+        values += rec.timing.values()
+        return values, (tuple(rec.states), tuple(widths), tuple(rec.controller_fields), tuple(rec.timing))
+
+    def _row_names(self, shape: tuple) -> list[str]:
+        """The column name of every value of a row of ``shape`` (:meth:`_row`), in order; a name may repeat."""
+        vehicles, widths, controller_fields, timing = shape
+        names = ["time_s"]
+        for name, (n_states, n_inputs, n_commands) in zip(vehicles, widths):
+            state_columns, input_columns = self._vehicle_columns(name)
+            names += state_columns[:n_states]
+            names += input_columns[:n_inputs]
+            names += (f"{name}.cmd{k + 1}" for k in range(n_commands or 0))
+        names += controller_fields
+        names.append("step_ms")
+        names += timing
+        return names
+
+    def _row_targets(self, shape: tuple) -> list[list] | None:
+        """The column of every value of a row of ``shape``, new ones made in row order; None if a name repeats."""
+        names = self._row_names(shape)
+        if len(set(names)) < len(names):
+            return None
+        return [self.columns.setdefault(name, []) for name in names]
+
+    def _append_by_name(self, values: list, shape: tuple) -> None:
+        """Append a row through a dict by column name (a repeated name: its last value, in its first place)."""
         columns = self.columns
-        for key, value in row.items():
+        for key, value in dict(zip(self._row_names(shape), values)).items():
             column = columns.get(key)
             if column is None:
                 column = columns[key] = []
             column.append(value)
-        self.solve_times_s.extend(rec.solve_times_s)
-        self.step_times_s.append(rec.step_wall_s)
 
     def _vehicle_columns(self, name: str) -> tuple[tuple[str, ...], tuple[str, ...]]:
         """Vehicle ``name``'s state and input column names (made once per vehicle: append runs every step)."""
@@ -165,11 +215,20 @@ class Watchdog:
     before: list[StopRule] = field(default_factory=list)
     after: list[AfterRule] = field(default_factory=list)
 
+    # (plain loops, not a generator per call: these run every step, mostly with no rule at all)
     def before_step(self, k: int, t_ns: int) -> str | None:
-        return next((reason for rule in self.before if (reason := rule(k, t_ns)) is not None), None)
+        for rule in self.before:
+            reason = rule(k, t_ns)
+            if reason is not None:
+                return reason
+        return None
 
     def after_step(self, record: StepRecord) -> str | None:
-        return next((reason for rule in self.after if (reason := rule(record)) is not None), None)
+        for rule in self.after:
+            reason = rule(record)
+            if reason is not None:
+                return reason
+        return None
 
 
 @dataclass

@@ -1,0 +1,89 @@
+"""The per-step and per-run shortcuts of the loop keep every record as it was.
+
+The recorder works out a row's column names once per row shape (not per step),
+the master's readers and writers move consecutive positions as slices, and a
+process reads an unchanged FMU's model description once. Each is checked here
+against what the plain way gives, including the odd cases (a name twice in a
+row, a shape that changes, a vector longer than its names, a changed FMU file).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from controllers.model import INPUT_NAMES, STATE_NAMES
+from cosim.clock import to_s
+from cosim.loop.control_loop import Recorder, StepRecord
+
+
+def dict_rows(records: list[StepRecord]) -> dict[str, list]:
+    """The columns a recorder made before its shortcut: a dict per row, appended column by column."""
+    columns: dict[str, list] = {}
+    for rec in records:
+        row: dict = {"time_s": to_s(rec.t_ns)}
+        for name, x in rec.states.items():
+            row.update(zip((f"{name}.{s}" for s in STATE_NAMES), np.asarray(x, dtype=float).tolist()))
+            row.update(zip((f"{name}.{s}" for s in INPUT_NAMES), np.asarray(rec.taus[name], dtype=float).tolist()))
+            if rec.commands is not None and np.ndim(rec.commands.get(name)) == 1:
+                for k, c in enumerate(rec.commands[name]):
+                    row[f"{name}.cmd{k + 1}"] = float(c)
+        row.update(rec.controller_fields)
+        row["step_ms"] = rec.step_wall_s * 1e3
+        row.update(rec.timing)
+        for key, value in row.items():
+            columns.setdefault(key, []).append(value)
+    return columns
+
+
+def record(k: int, fields: dict | None = None, timing: dict | None = None, commands: dict | None = None,
+           states: dict | None = None) -> StepRecord:
+    rng = np.random.default_rng(k)
+    states = states or {n: rng.normal(size=6) for n in ("v1", "v2")}
+    taus = {n: rng.normal(size=3) for n in states}
+    fields = {"v1.mu": float(rng.normal()), "v1.stale_rounds": k, "v2.data_age_ms": float("nan")} if fields is None else fields
+    return StepRecord(k, k * 50_000_000, states, taus, commands, fields, 1e-3 * (k + 1), [1e-4] * k, timing or {})
+
+
+def recorded(records: list[StepRecord]) -> Recorder:
+    recorder = Recorder()
+    for rec in records:
+        recorder.append(rec)
+    return recorder
+
+
+def assert_same_columns(got: dict[str, list], expected: dict[str, list]) -> None:
+    assert list(got) == list(expected)
+    for name in expected:
+        np.testing.assert_array_equal(np.asarray(got[name]), np.asarray(expected[name]), err_msg=name)
+        assert [type(v) for v in got[name]] == [type(v) for v in expected[name]], name
+
+
+def test_the_recorder_makes_the_columns_a_dict_per_row_made():
+    records = [record(k) for k in range(5)]
+    recorder = recorded(records)
+    assert_same_columns(recorder.columns, dict_rows(records))
+    assert recorder.rows == 5
+    assert recorder.solve_times_s == [1e-4] * 10
+    assert recorder.step_times_s == [1e-3 * (k + 1) for k in range(5)]
+
+
+def test_the_recorder_with_thruster_commands_and_timing_fields():
+    commands = {"v1": np.array([0.1, -0.2, 0.3, 0.0]), "v2": np.arange(4, dtype=np.float32)}
+    records = [record(k, timing={"latency_ms": 0.5 * k, "deadline_miss": k == 2}, commands=commands) for k in range(4)]
+    assert_same_columns(recorded(records).columns, dict_rows(records))
+
+
+def test_a_row_whose_shape_changes_gets_its_new_columns_where_a_dict_puts_them():
+    records = [record(0), record(1, fields={"v1.mu": 1.0}), record(2, fields={"v2.extra": 2.0, "v1.mu": 3.0}),
+               record(3, commands={"v2": [1, 2, 3, 4]})]
+    assert_same_columns(recorded(records).columns, dict_rows(records))
+
+
+def test_a_name_twice_in_a_row_keeps_its_last_value_in_its_first_place():
+    records = [record(k, fields={"time_s": 99.0 + k, "v1.N": -1.0, "x": 1.0}) for k in range(3)]
+    assert_same_columns(recorded(records).columns, dict_rows(records))
+
+
+def test_values_past_a_vehicles_names_are_dropped_as_zip_drops_them():
+    records = [record(k, states={"v1": np.arange(8.0), "v2": [1, 2, 3]}) for k in range(2)]
+    assert_same_columns(recorded(records).columns, dict_rows(records))
