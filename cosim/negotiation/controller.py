@@ -30,6 +30,9 @@ from cosim.negotiation.agent_pool import (
 from cosim.negotiation.protocols import make_protocol
 from cosim.negotiation.transports import Transport
 
+#: The per-agent counter fields of a step's record (:meth:`Controller.row_fields`), in column order.
+_COUNTER_FIELDS = ("stale_rounds", "fallbacks", "data_age_ms", "dual_updates")
+
 
 class Controller:
     """Every vehicle's controller of one scenario.
@@ -66,6 +69,10 @@ class Controller:
         else:
             self.agents = {}
             self.central = CentralizedMpc(problem, controller.backend)
+        # The record's column names per agent (row_fields runs every step): the dual norms' (made at the first
+        # step, with the keys they were made for) and the counters'.
+        self._norm_columns_of: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {}
+        self._counter_columns = {n: tuple(f"{n}.{k}" for k in _COUNTER_FIELDS) for n in self.agents}
         self.transport = transport
         self.protocol = make_protocol(negotiation.settings, self.agents, self.transport, self.period_ns,
                                       negotiation.paper_rounds, negotiation.charge_solver_time,
@@ -122,12 +129,23 @@ class Controller:
         row: dict[str, float] = {}
         ages = self.protocol.latest_data_age_ns if self.agents else {}
         for name, agent in self.agents.items():
-            row.update({f"{name}.{k}": v for k, v in agent.dual_norms().items()})
-            row[f"{name}.stale_rounds"] = agent.counters.stale_rounds
-            row[f"{name}.fallbacks"] = agent.counters.fallbacks
-            row[f"{name}.data_age_ms"] = float("nan") if ages[name] is None else ages[name] / 1e6
-            row[f"{name}.dual_updates"] = agent.counters.dual_updates
+            norms = agent.dual_norms()
+            row.update(zip(self._norm_columns(name, norms), norms.values()))
+            stale, fallbacks, data_age, dual_updates = self._counter_columns[name]
+            counters = agent.counters
+            row[stale] = counters.stale_rounds
+            row[fallbacks] = counters.fallbacks
+            row[data_age] = float("nan") if ages[name] is None else ages[name] / 1e6
+            row[dual_updates] = counters.dual_updates
         return row
+
+    def _norm_columns(self, name: str, norms: dict[str, float]) -> tuple[str, ...]:
+        """Agent ``name``'s dual norm columns (``<name>.<key>``), made once: :meth:`row_fields` runs every step."""
+        keys = tuple(norms)
+        cached = self._norm_columns_of.get(name)
+        if cached is None or cached[0] != keys:
+            cached = self._norm_columns_of[name] = (keys, tuple(f"{name}.{k}" for k in keys))
+        return cached[1]
 
     def counters(self) -> dict:
         """Solver counters summed over agents (or the centralized solver).
