@@ -35,6 +35,7 @@ steps that used neighbour data (``dual_updates_per_s``).
 
 from __future__ import annotations
 
+import collections
 import math
 from collections.abc import Mapping
 from typing import Protocol
@@ -140,13 +141,11 @@ class _Rounds:
 
     def _record_data_ages(self, agent: DmpcAgent, solve_ns: int) -> None:
         """The age of every neighbour plan ``agent`` holds, at a solve that uses it."""
-        oldest = None
-        for message in agent.inbox.values():
-            sent = self._sent_ns.get((message.sender, message.step, message.round))
-            if sent is not None:
-                self.data_ages_ns.append(solve_ns - sent)
-                oldest = solve_ns - sent if oldest is None else max(oldest, solve_ns - sent)
-        self.latest_data_age_ns[agent.name] = oldest
+        sent_ns = self._sent_ns
+        ages = [solve_ns - sent for message in agent.inbox.values()
+                if (sent := sent_ns.get((message.sender, message.step, message.round))) is not None]
+        self.data_ages_ns += ages
+        self.latest_data_age_ns[agent.name] = max(ages) if ages else None
 
     def _receive(self, receiver: str, message: NegotiationMessage) -> None:
         self.agents[receiver].receive(message)
@@ -162,12 +161,13 @@ class _Rounds:
 
     def metrics(self, duration_s: float) -> dict:
         ages_ms = np.asarray(self.data_ages_ns, dtype=float) / 1e6
+        transmitted = collections.Counter(sender for sender, _, _ in self._sent_ns)  # (one pass over every send)
         return {
             "data_age_ms_p50": float(np.percentile(ages_ms, 50)) if ages_ms.size else None,
             "data_age_ms_p99": float(np.percentile(ages_ms, 99)) if ages_ms.size else None,
             "data_age_ms_max": float(ages_ms.max()) if ages_ms.size else None,
             "dual_updates_per_s": {n: a.counters.dual_updates / duration_s for n, a in self.agents.items()},
-            "messages_transmitted": {n: sum(1 for key in self._sent_ns if key[0] == n) for n in self.agents},
+            "messages_transmitted": {n: transmitted[n] for n in self.agents},
         }
 
 
