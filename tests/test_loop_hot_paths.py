@@ -13,6 +13,7 @@ import numpy as np
 
 from controllers.model import INPUT_NAMES, STATE_NAMES
 from cosim.clock import to_s
+from cosim.fmi.master import FixedStepAlgorithm, System, _as_slice
 from cosim.loop.control_loop import Recorder, StepRecord
 
 
@@ -87,3 +88,31 @@ def test_a_name_twice_in_a_row_keeps_its_last_value_in_its_first_place():
 def test_values_past_a_vehicles_names_are_dropped_as_zip_drops_them():
     records = [record(k, states={"v1": np.arange(8.0), "v2": [1, 2, 3]}) for k in range(2)]
     assert_same_columns(recorded(records).columns, dict_rows(records))
+
+
+def test_consecutive_positions_become_a_slice_others_stay_an_index():
+    assert _as_slice(np.array([3, 4, 5], dtype=np.intp)) == slice(3, 6)
+    assert _as_slice(np.array([0], dtype=np.intp)) == slice(0, 1)
+    for positions in ([0, 2, 4], [5, 4, 3], []):
+        array = np.array(positions, dtype=np.intp)
+        assert _as_slice(array) is array
+
+
+def test_readers_and_writers_in_any_order_of_names(fmu_paths):
+    names = ("N", "E", "psi", "u", "v", "r")
+    with System(FixedStepAlgorithm(50_000_000)) as system:
+        for vehicle in ("a", "b"):
+            system.add_fmu(f"{vehicle}.vehicle", fmu_paths["Vehicle3DOF"], 5_000_000, {"u0": 0.5 if vehicle == "a" else -0.25})
+        system.setup(0)
+        forces = [f"{v}.vehicle.{f}" for f in ("tau_X", "tau_Y", "tau_N") for v in ("a", "b")]  # interleaved
+        system.input_writer(forces).write([1.0, -2.0, 0.5, 0.25, 0.0, 0.125])
+        system.step()
+        in_order = [f"{v}.vehicle.{n}" for v in ("a", "b") for n in names]
+        interleaved = [f"{v}.vehicle.{n}" for n in names for v in ("a", "b")]
+        x = system.output_reader(in_order).read()
+        y = system.output_reader(interleaved).read()
+        np.testing.assert_array_equal(y, x.reshape(2, 6).T.ravel())
+        one_by_one = [system.instance(q.rsplit(".", 1)[0]).get(q.rsplit(".", 1)[1]) for q in in_order]
+        np.testing.assert_array_equal(x, one_by_one)
+        assert system.instance("a.vehicle").get("tau_X") == 1.0
+        assert system.instance("b.vehicle").get("tau_X") == -2.0

@@ -511,7 +511,9 @@ class FMUInstance:
         """Fill ``block.values`` from the FMU and return it (no copy)."""
         if block.size:
             try:
-                self._checked("Get", block, block.get())
+                status = block.get()
+                if status > fmi2Warning:  # (the check inline: reads and writes are the master's innermost calls)
+                    self._checked("Get", block, status)
             except Exception as error:
                 raise self._failure(f"reading {', '.join(block.names)}", error, self._time_ns) from error
             if block.text:
@@ -524,7 +526,9 @@ class FMUInstance:
             if block.text:
                 block.encode()
             try:
-                self._checked("Set", block, block.set())
+                status = block.set()
+                if status > fmi2Warning:
+                    self._checked("Set", block, status)
             except Exception as error:
                 raise self._failure(f"setting {', '.join(block.names)}", error, self._time_ns) from error
 
@@ -646,8 +650,12 @@ class FMUInstance:
             Fatal; the message carries what the FMU logged.
         """
         try:
-            if self.fmi_version == "2.0":
-                return self._do_step_fmi2(t_ns, h_ns)
+            if self.fmi_version == "2.0":  # (inline, not a method of its own: the innermost call of every run)
+                status = self._do_step_function(self._handle, t_ns / 1e9, h_ns / 1e9, self._no_set_prior)
+                if status > fmi2Warning:  # (FMPy's rule, as in _unlogged)
+                    return self._fmi2_step_refused(status)
+                self._time_ns = t_ns + h_ns
+                return False
             status = self._do_step_function(self._handle, t_ns / 1e9, h_ns / 1e9, True, *self._step_flags)
             if status > fmi2Warning:  # (FMPy's rule, as in _unlogged; fmi3Warning is 1 too)
                 raise FMICallException(function="fmi3DoStep", status=status)
@@ -656,18 +664,13 @@ class FMUInstance:
         self._time_ns = t_ns + h_ns
         return bool(self._terminate_requested.value)
 
-    def _do_step_fmi2(self, t_ns: int, h_ns: int) -> bool:
-        try:
-            status = self._do_step_function(self._handle, t_ns / 1e9, h_ns / 1e9, self._no_set_prior)
-            if status > fmi2Warning:  # (FMPy's rule, as in _unlogged)
-                raise FMICallException(function="fmi2DoStep", status=status)
-        except FMICallException as error:
-            if error.status != fmi2Discard or not self._fmu.getBooleanStatus(fmi2Terminated):
-                raise
-            self._time_ns = to_ns(self._fmu.getRealStatus(fmi2LastSuccessfulTime))
-            return True
-        self._time_ns = t_ns + h_ns
-        return False
+    def _fmi2_step_refused(self, status: int) -> bool:
+        """An ``fmi2DoStep`` status past Warning: True if the FMU asked to end the simulation (the
+        instance then stands at its ``fmi2LastSuccessfulTime``), else the :class:`FMICallException`."""
+        if status != fmi2Discard or not self._fmu.getBooleanStatus(fmi2Terminated):
+            raise FMICallException(function="fmi2DoStep", status=status)
+        self._time_ns = to_ns(self._fmu.getRealStatus(fmi2LastSuccessfulTime))
+        return True
 
     def terminate(self) -> None:
         """End the simulation of this instance (idempotent)."""

@@ -253,6 +253,17 @@ class _Transfer:
         self.destination.slave.write(self.destination_block)
 
 
+def _as_slice(positions: np.ndarray) -> slice | np.ndarray:
+    """``positions`` as a slice when they are consecutive (the usual case: one instance's names in a row).
+
+    A slice moves the same values as the index array, without numpy's fancy indexing (the readers and
+    writers run every control step).
+    """
+    if positions.size and np.array_equal(positions, np.arange(positions[0], positions[0] + positions.size)):
+        return slice(int(positions[0]), int(positions[0]) + positions.size)
+    return positions
+
+
 class OutputReader:
     """Pre-resolved outputs of a system, read in the requested order.
 
@@ -262,7 +273,7 @@ class OutputReader:
 
     def __init__(self, names: Sequence[str], groups: list[tuple[Slave, VariableBlock, np.ndarray]]) -> None:
         self.names = tuple(names)
-        self._groups = groups
+        self._groups = [(slave, block, _as_slice(positions)) for slave, block, positions in groups]
 
     def read(self, out: np.ndarray | None = None) -> np.ndarray:
         """The current values; a new array unless ``out`` is given."""
@@ -281,12 +292,13 @@ class InputWriter:
 
     def __init__(self, names: Sequence[str], groups: list[tuple[Slave, VariableBlock, np.ndarray]]) -> None:
         self.names = tuple(names)
-        self._groups = groups
+        self._groups = [(slave, block, _as_slice(positions)) for slave, block, positions in groups]
+        self._shape = (len(self.names),)
 
     def write(self, values: Sequence[float] | np.ndarray) -> None:
         """Set the inputs; ``values`` in the order of :attr:`names`."""
         values = np.asarray(values, dtype=float)
-        if values.shape != (len(self.names),):
+        if values.shape != self._shape:
             raise ConfigError(f"input writer: expected {len(self.names)} values, got shape {values.shape}")
         for slave, block, positions in self._groups:
             block.values[:] = values[positions]
@@ -824,7 +836,7 @@ class System:
                     for transfer in member.incoming:
                         self._run_transfer(transfer, t_ns)
             for member in due:
-                if not jacobi:
+                if member.incoming and not jacobi:
                     for transfer in member.incoming:
                         self._run_transfer(transfer, t_ns)
                 try:
