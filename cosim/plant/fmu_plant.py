@@ -60,8 +60,8 @@ class _Plant:
         return self.system.time_ns
 
     def states(self) -> dict[str, np.ndarray]:
-        x = self._state.read().reshape(len(self.names), len(STATE_NAMES))
-        return {n: x[k].copy() for k, n in enumerate(self.names)}
+        # (the rows of a new array: no vehicle's state shares memory with another's or with an earlier step's)
+        return dict(zip(self.names, self._state.read().reshape(len(self.names), len(STATE_NAMES))))
 
     def advance_to(self, t_ns: int) -> None:
         self.system.step_until(t_ns)
@@ -97,15 +97,17 @@ class VehiclePlant(_Plant):
             self._tau = self.system.input_writer([f"{n}.{s}" for n in self.names
                                                   for s in self.models[n].forces or self.models[n].commands])
             self._allocator = ThrustAllocator() if any(self.models[n].commands for n in self.names) else None
+            #: Per vehicle, in input order: its name and whether tau goes to its inputs as it is (else allocated).
+            self._tau_sources = tuple((n, bool(self.models[n].forces)) for n in self.names)
         except BaseException:
             self.close()
             raise
 
     def set_tau(self, taus: dict[str, np.ndarray]) -> None:
         parts = []
-        for n in self.names:
+        for n, direct in self._tau_sources:
             tau = np.asarray(taus[n], dtype=float)
-            parts.append(tau if self.models[n].forces else self._allocator.allocate(tau))
+            parts.append(tau if direct else self._allocator.allocate(tau))
         self._tau.write(np.concatenate(parts))
 
 
