@@ -18,6 +18,7 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 import pyarrow as pa
 
 from cosim.config.scenario import ScenarioConfig
@@ -50,15 +51,19 @@ def scenario_loop(cfg: ScenarioConfig | RunSpec, plant, transport: Transport | N
     return ControlLoop(controller, plant, spec.controller.period_ns, pacer, watchdog, observers, interrupted)
 
 
-def loop_metrics(cfg: ScenarioConfig, loop: ControlLoop) -> dict:
-    """The docking metrics of what ``loop`` recorded (with ``cfg``'s criterion) and the controller's counters."""
+def loop_metrics(cfg: ScenarioConfig, loop: ControlLoop, arrays: dict[str, np.ndarray] | None = None) -> dict:
+    """The docking metrics of what ``loop`` recorded (with ``cfg``'s criterion) and the controller's counters.
+
+    ``arrays``: the record's ``loop.recorder.arrays()`` when the caller has them already (made here otherwise).
+    """
     rec = loop.recorder
     out: dict = {}
     if rec.rows:
         m, limits = cfg.metrics, cfg.limits
         verdict = Verdict(m.dock_radius_m, m.dock_speed_mps, m.dock_hold_s, limits.max_bearing_violation_deg,
                           limits.distance_tolerance_m)
-        out.update(compute_metrics(rec.arrays(), loop.controller.problem, verdict, rec.solve_times_s, rec.step_times_s))
+        ts = rec.arrays() if arrays is None else arrays
+        out.update(compute_metrics(ts, loop.controller.problem, verdict, rec.solve_times_s, rec.step_times_s))
     out.update(loop.controller.counters())
     out.update(loop.controller.negotiation_metrics(max(rec.rows, 1) * cfg.controller.dt))
     return out
@@ -182,8 +187,10 @@ def write_run_records(records: RunRecords, extra: dict, tags: RunTags | None = N
     metrics: dict = {"run_id": run_id, "scenario": cfg.name, "status": records.status, "error": records.error}
     events = None
     rows = loop.recorder.rows if loop is not None else 0
+    # (the record's columns as arrays, made once: for the metrics and for the table)
+    arrays = loop.recorder.arrays() if rows else None
     if loop is not None:
-        metrics.update(loop_metrics(cfg, loop))
+        metrics.update(loop_metrics(cfg, loop, arrays))
         transport = loop.controller.transport
         metrics.update(transport.communication_metrics(max(rows, 1) * cfg.controller.dt))
         metrics["failure_cause"] = failure_cause(metrics)
@@ -195,7 +202,7 @@ def write_run_records(records: RunRecords, extra: dict, tags: RunTags | None = N
         metrics["run_wall_s"] = time.perf_counter() - session_start
     metrics["config"] = cfg.model_dump(mode="json")
     if rows:
-        table = columns_to_table(loop.recorder.columns)
+        table = columns_to_table(arrays)
         write_parquet_atomic(out_dir / "timeseries.parquet", _with_constants(table, tags), run_id)
     if events is not None:
         write_parquet_atomic(out_dir / "events.parquet", events, run_id)

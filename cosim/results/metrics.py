@@ -177,6 +177,7 @@ def compute_metrics(ts: dict[str, np.ndarray], problem: DockingProblem, verdict:
             broken += _broken_limit("distance", f"{name}->{obj.name}", t, d, d_max + verdict.distance_tolerance_m)
 
     wall = float(np.sum(step_times_s)) if step_times_s else 0.0
+    solve_ms = np.asarray(solve_times_s) * 1e3
     simulated = float(t[-1] - t[0] + dt) if len(t) else 0.0
     return {
         "docked": t_dock is not None,
@@ -189,8 +190,8 @@ def compute_metrics(ts: dict[str, np.ndarray], problem: DockingProblem, verdict:
         "max_target_distance_m": max(target_dist.values(), default=None),
         "target_distance_m_by_pair": target_dist,
         "closed_loop_cost": float(np.sum(stage_cost_17(ts, problem))),
-        "solve_ms_p50": _percentile(np.asarray(solve_times_s) * 1e3, 50),
-        "solve_ms_p99": _percentile(np.asarray(solve_times_s) * 1e3, 99),
+        "solve_ms_p50": _percentile(solve_ms, 50),
+        "solve_ms_p99": _percentile(solve_ms, 99),
         "step_ms_p50": _percentile(np.asarray(step_times_s) * 1e3, 50),
         "realtime_factor": simulated / wall if wall > 0 else None,
         "simulated_s": simulated,
