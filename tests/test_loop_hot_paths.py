@@ -9,10 +9,16 @@ row, a shape that changes, a vector longer than its names, a changed FMU file).
 
 from __future__ import annotations
 
+import shutil
+
 import numpy as np
+import pytest
 
 from controllers.model import INPUT_NAMES, STATE_NAMES
 from cosim.clock import to_s
+from cosim.errors import FMUError
+from cosim.fmi import fmu as fmu_module
+from cosim.fmi.fmu import read_fmu_description
 from cosim.fmi.master import FixedStepAlgorithm, System, _as_slice
 from cosim.loop.control_loop import Recorder, StepRecord
 
@@ -116,3 +122,53 @@ def test_readers_and_writers_in_any_order_of_names(fmu_paths):
         np.testing.assert_array_equal(x, one_by_one)
         assert system.instance("a.vehicle").get("tau_X") == 1.0
         assert system.instance("b.vehicle").get("tau_X") == -2.0
+
+
+@pytest.fixture
+def no_kept_descriptions(monkeypatch):
+    monkeypatch.setattr(fmu_module, "_DESCRIPTIONS", type(fmu_module._DESCRIPTIONS)())
+    return fmu_module._DESCRIPTIONS
+
+
+def test_an_unchanged_fmu_is_described_once_a_changed_one_again(fmu_paths, tmp_path, no_kept_descriptions, monkeypatch):
+    path = tmp_path / "plant.fmu"
+    shutil.copyfile(fmu_paths["Vehicle3DOF"], path)
+    reads = []
+    real = fmu_module._read_checked_description
+    monkeypatch.setattr(fmu_module, "_read_checked_description", lambda p: reads.append(p) or real(p))
+    first = read_fmu_description(path)
+    assert read_fmu_description(str(path)) is first
+    assert len(reads) == 1
+    shutil.copyfile(fmu_paths["Thrusters4"], path)  # the same file, another content
+    second = read_fmu_description(path)
+    assert len(reads) == 2
+    assert (first.coSimulation.modelIdentifier, second.coSimulation.modelIdentifier) == ("Vehicle3DOF", "Thrusters4")
+    path.write_bytes(b"not a zip")
+    with pytest.raises(FMUError, match="not an FMU"):
+        read_fmu_description(path)
+    path.unlink()
+    with pytest.raises(FMUError, match="FMU file not found"):
+        read_fmu_description(path)
+
+
+def test_a_file_that_fails_a_check_is_not_kept(tmp_path, no_kept_descriptions):
+    path = tmp_path / "broken.fmu"
+    path.write_bytes(b"PK\x05\x06" + bytes(18))  # an empty zip archive: no modelDescription.xml
+    for _ in range(2):
+        with pytest.raises(FMUError, match="no modelDescription.xml"):
+            read_fmu_description(path)
+    assert not no_kept_descriptions
+
+
+def test_the_same_bytes_under_another_path_are_the_same_description(fmu_paths, tmp_path, no_kept_descriptions):
+    copy = tmp_path / "copy.fmu"  # (an SSP's component, extracted anew for every run)
+    shutil.copyfile(fmu_paths["Vehicle3DOF"], copy)
+    assert read_fmu_description(copy) is read_fmu_description(fmu_paths["Vehicle3DOF"])
+    assert len(no_kept_descriptions) == 1
+
+
+def test_the_process_keeps_a_bounded_number_of_descriptions(built_fmus, no_kept_descriptions, monkeypatch):
+    monkeypatch.setattr(fmu_module, "_KEPT_DESCRIPTIONS", 2)
+    paths = [built_fmus["Vehicle3DOF"]["2.0"], built_fmus["Thrusters4"]["2.0"], built_fmus["Vehicle3DOF"]["3.0"]]
+    descriptions = [read_fmu_description(path) for path in paths]
+    assert list(no_kept_descriptions.values()) == descriptions[1:]

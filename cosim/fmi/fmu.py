@@ -39,8 +39,10 @@ Typical use::
 
 from __future__ import annotations
 
+import collections
 import ctypes
 import functools
+import hashlib
 import itertools
 import logging
 import sys
@@ -198,8 +200,21 @@ def extract_archive(path: Path, kind: str, error: type[Exception]) -> ScratchFol
     return folder
 
 
+#: How many model descriptions a process keeps (:func:`read_fmu_description`): a run reads a few FMUs.
+_KEPT_DESCRIPTIONS = 32
+#: The model descriptions read in this process, by the SHA-256 of the FMU file's bytes.
+_DESCRIPTIONS: collections.OrderedDict[bytes, Any] = collections.OrderedDict()
+
+
 def read_fmu_description(path: str | Path):
     """The FMPy model description of a co-simulation FMU, after checking the file.
+
+    A process reads the description of an unchanged file once: it is kept by the
+    digest of the file's content (a campaign worker instantiates the same FMUs in
+    every run; an SSP's components are extracted anew for every run, the same
+    bytes under a new path). A file whose content changed is read and checked
+    again; a file that fails a check is never kept. The description is shared:
+    treat it as read-only.
 
     Raises
     ------
@@ -210,6 +225,34 @@ def read_fmu_description(path: str | Path):
         message names the file and the problem.
     """
     path = Path(path)
+    key = _content_digest(path)
+    if key is not None and key in _DESCRIPTIONS:
+        _DESCRIPTIONS.move_to_end(key)
+        return _DESCRIPTIONS[key]
+    description = _read_checked_description(path)
+    if key is not None and _content_digest(path) == key:  # (kept only if the file did not change while it was read)
+        _DESCRIPTIONS[key] = description
+        while len(_DESCRIPTIONS) > _KEPT_DESCRIPTIONS:
+            _DESCRIPTIONS.popitem(last=False)
+    return description
+
+
+def _content_digest(path: Path) -> bytes | None:
+    """The SHA-256 of the file's bytes (None if it is no file or cannot be read: the checks then say why)."""
+    try:
+        if not path.is_file():
+            return None
+        digest = hashlib.sha256()
+        with path.open("rb") as file:
+            for chunk in iter(lambda: file.read(1 << 20), b""):
+                digest.update(chunk)
+        return digest.digest()
+    except OSError:
+        return None
+
+
+def _read_checked_description(path: Path):
+    """:func:`read_fmu_description` without the process's store of descriptions."""
     if "modelDescription.xml" not in archive_members(path, "FMU", FMUError):
         raise FMUError(f"{path}: not an FMU (no modelDescription.xml in the archive)")
     try:
