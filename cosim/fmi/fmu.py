@@ -39,8 +39,10 @@ Typical use::
 
 from __future__ import annotations
 
+import collections
 import ctypes
 import functools
+import hashlib
 import itertools
 import logging
 import sys
@@ -198,8 +200,21 @@ def extract_archive(path: Path, kind: str, error: type[Exception]) -> ScratchFol
     return folder
 
 
+#: How many model descriptions a process keeps (:func:`read_fmu_description`): a run reads a few FMUs.
+_KEPT_DESCRIPTIONS = 32
+#: The model descriptions read in this process, by the SHA-256 of the FMU file's bytes.
+_DESCRIPTIONS: collections.OrderedDict[bytes, Any] = collections.OrderedDict()
+
+
 def read_fmu_description(path: str | Path):
     """The FMPy model description of a co-simulation FMU, after checking the file.
+
+    A process reads the description of an unchanged file once: it is kept by the
+    digest of the file's content (a campaign worker instantiates the same FMUs in
+    every run; an SSP's components are extracted anew for every run, the same
+    bytes under a new path). A file whose content changed is read and checked
+    again; a file that fails a check is never kept. The description is shared:
+    treat it as read-only.
 
     Raises
     ------
@@ -210,6 +225,34 @@ def read_fmu_description(path: str | Path):
         message names the file and the problem.
     """
     path = Path(path)
+    key = _content_digest(path)
+    if key is not None and key in _DESCRIPTIONS:
+        _DESCRIPTIONS.move_to_end(key)
+        return _DESCRIPTIONS[key]
+    description = _read_checked_description(path)
+    if key is not None and _content_digest(path) == key:  # (kept only if the file did not change while it was read)
+        _DESCRIPTIONS[key] = description
+        while len(_DESCRIPTIONS) > _KEPT_DESCRIPTIONS:
+            _DESCRIPTIONS.popitem(last=False)
+    return description
+
+
+def _content_digest(path: Path) -> bytes | None:
+    """The SHA-256 of the file's bytes (None if it is no file or cannot be read: the checks then say why)."""
+    try:
+        if not path.is_file():
+            return None
+        digest = hashlib.sha256()
+        with path.open("rb") as file:
+            for chunk in iter(lambda: file.read(1 << 20), b""):
+                digest.update(chunk)
+        return digest.digest()
+    except OSError:
+        return None
+
+
+def _read_checked_description(path: Path):
+    """:func:`read_fmu_description` without the process's store of descriptions."""
     if "modelDescription.xml" not in archive_members(path, "FMU", FMUError):
         raise FMUError(f"{path}: not an FMU (no modelDescription.xml in the archive)")
     try:
@@ -511,7 +554,9 @@ class FMUInstance:
         """Fill ``block.values`` from the FMU and return it (no copy)."""
         if block.size:
             try:
-                self._checked("Get", block, block.get())
+                status = block.get()
+                if status > fmi2Warning:  # (the check inline: reads and writes are the master's innermost calls)
+                    self._checked("Get", block, status)
             except Exception as error:
                 raise self._failure(f"reading {', '.join(block.names)}", error, self._time_ns) from error
             if block.text:
@@ -524,7 +569,9 @@ class FMUInstance:
             if block.text:
                 block.encode()
             try:
-                self._checked("Set", block, block.set())
+                status = block.set()
+                if status > fmi2Warning:
+                    self._checked("Set", block, status)
             except Exception as error:
                 raise self._failure(f"setting {', '.join(block.names)}", error, self._time_ns) from error
 
@@ -646,8 +693,12 @@ class FMUInstance:
             Fatal; the message carries what the FMU logged.
         """
         try:
-            if self.fmi_version == "2.0":
-                return self._do_step_fmi2(t_ns, h_ns)
+            if self.fmi_version == "2.0":  # (inline, not a method of its own: the innermost call of every run)
+                status = self._do_step_function(self._handle, t_ns / 1e9, h_ns / 1e9, self._no_set_prior)
+                if status > fmi2Warning:  # (FMPy's rule, as in _unlogged)
+                    return self._fmi2_step_refused(status)
+                self._time_ns = t_ns + h_ns
+                return False
             status = self._do_step_function(self._handle, t_ns / 1e9, h_ns / 1e9, True, *self._step_flags)
             if status > fmi2Warning:  # (FMPy's rule, as in _unlogged; fmi3Warning is 1 too)
                 raise FMICallException(function="fmi3DoStep", status=status)
@@ -656,18 +707,13 @@ class FMUInstance:
         self._time_ns = t_ns + h_ns
         return bool(self._terminate_requested.value)
 
-    def _do_step_fmi2(self, t_ns: int, h_ns: int) -> bool:
-        try:
-            status = self._do_step_function(self._handle, t_ns / 1e9, h_ns / 1e9, self._no_set_prior)
-            if status > fmi2Warning:  # (FMPy's rule, as in _unlogged)
-                raise FMICallException(function="fmi2DoStep", status=status)
-        except FMICallException as error:
-            if error.status != fmi2Discard or not self._fmu.getBooleanStatus(fmi2Terminated):
-                raise
-            self._time_ns = to_ns(self._fmu.getRealStatus(fmi2LastSuccessfulTime))
-            return True
-        self._time_ns = t_ns + h_ns
-        return False
+    def _fmi2_step_refused(self, status: int) -> bool:
+        """An ``fmi2DoStep`` status past Warning: True if the FMU asked to end the simulation (the
+        instance then stands at its ``fmi2LastSuccessfulTime``), else the :class:`FMICallException`."""
+        if status != fmi2Discard or not self._fmu.getBooleanStatus(fmi2Terminated):
+            raise FMICallException(function="fmi2DoStep", status=status)
+        self._time_ns = to_ns(self._fmu.getRealStatus(fmi2LastSuccessfulTime))
+        return True
 
     def terminate(self) -> None:
         """End the simulation of this instance (idempotent)."""
