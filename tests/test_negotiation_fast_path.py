@@ -151,6 +151,8 @@ def test_frames_are_pymavlinks_byte_for_byte(encoding):
         message = WireMessage(3, int(rng.integers(0, 2**32)), int(rng.integers(0, 256)), eta, theta)
         t_ns += int(rng.integers(0, 10**8))
         max_frame = [None, 60, 100, 280][trial % 4]
+        if trial % 5 == 1:  # (the sequence number wraps within a message's frames)
+            encoder._mav.seq = 254
         timestamp, seq = encoder._mav.signing.timestamp, encoder._mav.seq
         encoded = encoder.encode(message, t_ns, max_frame_bytes=max_frame)
         payload = encode_payload(message, chosen)
@@ -295,6 +297,25 @@ def test_the_c_layer_refuses_sizes_and_places_outside_its_arrays():
                               np.empty((2, 8, 3)), 1.0)
     assert wire.interpolate_plan(sent, interpolation.places, interpolation.weights, interpolation.sent_places,
                                  np.empty((2, 9, 3)), 1.0) == 0
+
+
+def test_the_c_layer_refuses_frames_it_cannot_build():
+    """A piece size or a field outside its MAVLink 2 width is a one-line ValueError, never a wrapped byte."""
+    from links.negotiation.native import wire
+
+    fields, header, signing = (1, 2, 31, 3, 0, 4, 6), (0, 3, 191, 50000, 77), (0, 10**9)
+    assert len(wire.unsigned_frames(b"x" * 100, 40, fields, header, signing)) == 3
+    for bad_chunk in (0, 241):
+        with pytest.raises(ValueError, match="fragments"):
+            wire.unsigned_frames(b"x" * 100, bad_chunk, fields, header, signing)
+    with pytest.raises(ValueError, match="fragments"):  # (256 fragments)
+        wire.unsigned_frames(b"x" * 256, 1, fields, header, signing)
+    with pytest.raises(ValueError, match="step"):
+        wire.unsigned_frames(b"x", 40, (2**32, *fields[1:]), header, signing)
+    with pytest.raises(ValueError, match="message id"):
+        wire.unsigned_frames(b"x", 40, fields, (0, 3, 191, 2**24, 77), signing)
+    with pytest.raises(ValueError, match="link id"):
+        wire.unsigned_frames(b"x", 40, fields, header, (256, 0))
 
 
 def test_a_plan_beyond_the_declared_range_is_refused_as_before():

@@ -13,6 +13,7 @@
 #include <Python.h>
 #include <math.h>
 #include <stdint.h>
+#include <limits.h>
 #include <string.h>
 
 #define ANCHOR_BYTES 12
@@ -242,15 +243,141 @@ done:
     return result;
 }
 
+/* ------------------------------------------------------------------ MAVLink 2 frames */
+
+#define MAVLINK2_MAGIC 0xFD
+#define SIGNED_FLAG 0x01
+#define HEADER_BYTES 10
+#define FIELDS_BYTES 15 /* DMPC_TRAJECTORY_FRAGMENT's fields before its data (dmpc.xml, wire order) */
+#define MAX_DATA_BYTES 240
+#define LINK_AND_STAMP_BYTES 7
+
+/* CRC-16/MCRF4XX, MAVLink's crc_accumulate (checksum.h), from `crc`. */
+static uint16_t crc_accumulate(const uint8_t *data, Py_ssize_t length, uint16_t crc) {
+    for (Py_ssize_t i = 0; i < length; i++) {
+        uint8_t tmp = (uint8_t)(data[i] ^ (uint8_t)(crc & 0xff));
+        tmp ^= (uint8_t)(tmp << 4);
+        crc = (uint16_t)((crc >> 8) ^ ((uint16_t)tmp << 8) ^ ((uint16_t)tmp << 3) ^ (tmp >> 4));
+    }
+    return crc;
+}
+
+static int in_range(long long value, long long high, const char *what) {
+    if (value < 0 || value > high) {
+        PyErr_Format(PyExc_ValueError, "unsigned_frames: %s %lld is outside 0..%lld", what, value, high);
+        return 0;
+    }
+    return 1;
+}
+
+static void put_le(uint8_t *out, unsigned long long value, int bytes) {
+    for (int b = 0; b < bytes; b++) out[b] = (uint8_t)(value >> (8 * b));
+}
+
+/* One frame of `piece`: its fields, data (trailing zero bytes cut, one kept), header, CRC, link id, stamp. */
+static PyObject *one_frame(const uint8_t fields[FIELDS_BYTES], const uint8_t *piece, Py_ssize_t piece_len,
+                           const long long header[5], long long link_id, unsigned long long stamp) {
+    uint8_t payload[FIELDS_BYTES + MAX_DATA_BYTES];
+    memcpy(payload, fields, FIELDS_BYTES);
+    if (piece_len > 0) memcpy(payload + FIELDS_BYTES, piece, (size_t)piece_len);
+    Py_ssize_t length = FIELDS_BYTES + piece_len;
+    while (length > 1 && payload[length - 1] == 0) length--; /* (MAVLink 2 truncation) */
+    Py_ssize_t size = HEADER_BYTES + length + 2 + LINK_AND_STAMP_BYTES;
+    PyObject *frame = PyBytes_FromStringAndSize(NULL, size);
+    if (frame == NULL) return NULL;
+    uint8_t *f = (uint8_t *)PyBytes_AS_STRING(frame);
+    f[0] = MAVLINK2_MAGIC;
+    f[1] = (uint8_t)length;
+    f[2] = SIGNED_FLAG;
+    f[3] = 0;
+    f[4] = (uint8_t)header[0];
+    f[5] = (uint8_t)header[1];
+    f[6] = (uint8_t)header[2];
+    put_le(f + 7, (unsigned long long)header[3], 3);
+    memcpy(f + HEADER_BYTES, payload, (size_t)length);
+    uint8_t crc_extra = (uint8_t)header[4];
+    uint16_t crc = crc_accumulate(&crc_extra, 1, crc_accumulate(f + 1, HEADER_BYTES - 1 + length, 0xFFFF));
+    uint8_t *tail = f + HEADER_BYTES + length;
+    put_le(tail, crc, 2);
+    tail[2] = (uint8_t)link_id;
+    put_le(tail + 3, stamp, 6); /* (the low 48 bits, as pymavlink packs a Q and keeps 6 bytes) */
+    return frame;
+}
+
+/* unsigned_frames(payload, chunk, fields, header, signing) -> list of bytes
+ *
+ * The DMPC_TRAJECTORY_FRAGMENT frames of one message, each up to its signature (what pymavlink's
+ * MAVLink_message.pack makes of it, less the last 6 bytes, sha256(key + frame)[:6], the caller's:
+ * OpenSSL's SHA-256 is faster than one written here). payload cut into pieces of `chunk` bytes (one
+ * empty piece for an empty payload); fields: (step, message_seq, horizon_knots, vehicle_id, round,
+ * encoding, encoding_param); header: (seq, system, component, message id, crc extra); signing:
+ * (link id, timestamp). Frame i has sequence number seq + i (mod 256) and timestamp + i. */
+static PyObject *unsigned_frames(PyObject *self, PyObject *args) {
+    Py_buffer payload;
+    Py_ssize_t chunk;
+    long long fv[7], header[5], link_id, timestamp;
+    if (!PyArg_ParseTuple(args, "y*n(LLLLLLL)(LLLLL)(LL)", &payload, &chunk, &fv[0], &fv[1], &fv[2], &fv[3], &fv[4],
+                          &fv[5], &fv[6], &header[0], &header[1], &header[2], &header[3], &header[4], &link_id,
+                          &timestamp))
+        return NULL;
+    PyObject *frames = NULL;
+    Py_ssize_t count = payload.len == 0 ? 1 : (payload.len + chunk - 1) / (chunk > 0 ? chunk : 1);
+    static const long long field_high[7] = {0xFFFFFFFFLL, 0xFFFF, 0xFFFF, 255, 255, 255, 255};
+    static const char *field_name[7] = {"step", "message_seq", "horizon_knots", "vehicle_id", "round", "encoding",
+                                        "encoding_param"};
+    static const long long header_high[5] = {255, 255, 255, 0xFFFFFF, 255};
+    static const char *header_name[5] = {"seq", "system", "component", "message id", "crc extra"};
+    if (chunk < 1 || chunk > MAX_DATA_BYTES || count > 255) {
+        PyErr_Format(PyExc_ValueError, "unsigned_frames: %zd-byte pieces of a %zd-byte payload are not 1..255 "
+                     "fragments of 1..%d bytes", chunk, payload.len, MAX_DATA_BYTES);
+        goto done;
+    }
+    for (int i = 0; i < 7; i++)
+        if (!in_range(fv[i], field_high[i], field_name[i])) goto done;
+    for (int i = 0; i < 5; i++)
+        if (!in_range(header[i], header_high[i], header_name[i])) goto done;
+    if (!in_range(link_id, 255, "link id") || !in_range(timestamp, LLONG_MAX - 256, "timestamp")) goto done;
+    frames = PyList_New(count);
+    if (frames == NULL) goto done;
+    const uint8_t *data = (const uint8_t *)payload.buf;
+    for (Py_ssize_t index = 0; index < count; index++) {
+        Py_ssize_t start = index * chunk, piece_len = payload.len - start < chunk ? payload.len - start : chunk;
+        uint8_t fields[FIELDS_BYTES];
+        put_le(fields, (unsigned long long)fv[0], 4);
+        put_le(fields + 4, (unsigned long long)fv[1], 2);
+        put_le(fields + 6, (unsigned long long)fv[2], 2);
+        fields[8] = (uint8_t)fv[3];
+        fields[9] = (uint8_t)fv[4];
+        fields[10] = (uint8_t)index;
+        fields[11] = (uint8_t)count;
+        fields[12] = (uint8_t)fv[5];
+        fields[13] = (uint8_t)fv[6];
+        fields[14] = (uint8_t)piece_len;
+        long long frame_header[5] = {(header[0] + index) % 256, header[1], header[2], header[3], header[4]};
+        PyObject *frame = one_frame(fields, data + start, piece_len, frame_header, link_id,
+                                    (unsigned long long)(timestamp + index));
+        if (frame == NULL) {
+            Py_CLEAR(frames);
+            goto done;
+        }
+        PyList_SET_ITEM(frames, index, frame);
+    }
+done:
+    PyBuffer_Release(&payload);
+    return frames;
+}
+
 static PyMethodDef methods[] = {
     {"pack_quantised", pack_quantised, METH_VARARGS, "pack_quantised(eta, theta, knots, layout) -> bytes | None"},
     {"unpack_quantised", unpack_quantised, METH_VARARGS, "unpack_quantised(payload, m, layout, out) -> 0 | 1"},
     {"interpolate_plan", interpolate_plan, METH_VARARGS,
      "interpolate_plan(sent, places, weights, sent_places, full, max_magnitude) -> 0 | 1 | 2"},
+    {"unsigned_frames", unsigned_frames, METH_VARARGS,
+     "unsigned_frames(payload, chunk, fields, header, signing) -> list of bytes (each frame less its signature)"},
     {NULL, NULL, 0, NULL},
 };
 
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "links.negotiation._wire",
-                                    "The quantised payload's packing, unpacking and interpolation in C.", -1, methods};
+                                    "The quantised payload's packing, unpacking and interpolation, and the negotiation's MAVLink 2 frames, in C.", -1, methods};
 
 PyMODINIT_FUNC PyInit__wire(void) { return PyModule_Create(&module); }

@@ -550,7 +550,9 @@ class NegotiationEncoder:
         self._mav.signing.timestamp = 0
         self._next_message_id = 0
         self._fragment_msgid = self._dialect.MAVLINK_MSG_ID_DMPC_TRAJECTORY_FRAGMENT
-        self._crc_extra = bytes([self._dialect.MAVLink_dmpc_trajectory_fragment_message.crc_extra])
+        # (the frames' header past the sequence number: system, component, message id, CRC extra)
+        self._frame_header = (self._sender_id, COMPONENT_ID, self._fragment_msgid,
+                              self._dialect.MAVLink_dmpc_trajectory_fragment_message.crc_extra)
         self._encoding_fields = (ENCODING_IDS[self._encoding.name], self._encoding.knots)
         fixed = self._dialect.MAVLink_dmpc_trajectory_fragment_message.unpacker.size - MAX_DATA_BYTES
         if fixed != _FRAGMENT_FIELDS.size:
@@ -579,51 +581,29 @@ class NegotiationEncoder:
         ------
         links.errors.LinkError
             Wrong sender, frame size below 41 bytes, or more than 255 fragments needed.
+
+        The frames are byte for byte what pymavlink's ``MAVLink_message.pack`` makes (a test
+        checks it): the C layer builds each up to its signature (MAVLink 2 truncation of
+        trailing zero bytes, header, CRC-16/MCRF4XX with the message's CRC extra, link id
+        and signing timestamp), then the first 6 bytes of ``sha256(key + frame)`` are
+        appended. The signing timestamp and the sequence number count up by one a frame.
         """
         if message.sender_id != self._sender_id:
             raise LinkError(f"encoder of vehicle {self._sender_id} got a message from {message.sender_id}")
         payload = encode_payload(message, self._encoding)
         chunk = fragment_data_bytes(max_frame_bytes, len(payload))
-        pieces = [payload[i : i + chunk] for i in range(0, len(payload), chunk)] if len(payload) > chunk else [payload]
-        signing = self._mav.signing
+        mav = self._mav
+        signing = mav.signing
         signing.timestamp = max(signing.timestamp, self._timestamp_base + int(t_ns) // NS_PER_SIGNING_UNIT)
         message_id = self._next_message_id
         self._next_message_id = (message_id + 1) % 65536
-        fixed = (message.step, message_id, message.horizon_knots, self._sender_id, message.round)
-        frames = []
-        for index, piece in enumerate(pieces):
-            fields = _FRAGMENT_FIELDS.pack(*fixed, index, len(pieces), *self._encoding_fields, len(piece))
-            frames.append(self._signed_frame(fields + piece))
-            self._mav.seq = (self._mav.seq + 1) % 256
-        return EncodedMessage(
-            message_id=message_id,
-            frames=tuple(frames),
-            payload_bits=8 * len(payload),
-            encoding=self._encoding,
-        )
-
-    def _signed_frame(self, payload: bytes) -> bytes:
-        """The signed MAVLink 2 frame of a ``DMPC_TRAJECTORY_FRAGMENT`` payload (its data field unpadded).
-
-        Byte for byte what pymavlink's ``MAVLink_message.pack`` makes of it (a test
-        checks it), without building a message object: trailing zero bytes cut
-        (MAVLink 2 truncation, at least one byte kept), header, CRC-16/MCRF4XX with
-        the message's CRC extra, then link id, signing timestamp and the first 6
-        bytes of ``sha256(key + frame)``. The signing timestamp then counts up by one.
-        """
-        mav = self._mav
-        signing = mav.signing
-        payload = payload.rstrip(b"\0") or payload[:1]
-        frame = bytearray(_HEADER.pack(MAVLINK2_MAGIC, len(payload), SIGNED_FLAG, 0, mav.seq, mav.srcSystem,
-                                       mav.srcComponent, self._fragment_msgid & 0xFFFF, self._fragment_msgid >> 16))
-        frame += payload
-        crc = self._dialect.x25crc(frame[1:])
-        crc.accumulate(self._crc_extra)
-        frame += _CRC.pack(crc.crc)
-        frame += _SIGNING_STAMP.pack(signing.link_id, signing.timestamp)[:7]
-        frame += hashlib.sha256(signing.secret_key + frame).digest()[:6]
-        signing.timestamp += 1
-        return bytes(frame)
+        fields = (message.step, message_id, message.horizon_knots, self._sender_id, message.round, *self._encoding_fields)
+        bodies = _wire.unsigned_frames(payload, chunk, fields, (mav.seq, *self._frame_header),
+                                       (signing.link_id, signing.timestamp))
+        frames = tuple([body + hashlib.sha256(signing.secret_key + body).digest()[:6] for body in bodies])
+        signing.timestamp += len(frames)
+        mav.seq = (mav.seq + len(frames)) % 256
+        return EncodedMessage(message_id=message_id, frames=frames, payload_bits=8 * len(payload), encoding=self._encoding)
 
 
 #: The fixed fields of ``DMPC_TRAJECTORY_FRAGMENT`` (``dmpc.xml``, wire order), before its 240-byte data field.
@@ -651,9 +631,6 @@ def _fragment_fields(frame: bytes, payload_length: int) -> _FragmentFields:
     size = _FRAGMENT_FIELDS.size + MAX_DATA_BYTES
     payload = frame[HEADER_BYTES:HEADER_BYTES + payload_length][:size].ljust(size, b"\0")
     return _FragmentFields(*_FRAGMENT_FIELDS.unpack_from(payload), payload[_FRAGMENT_FIELDS.size:])
-_HEADER = struct.Struct("<BBBBBBBHB")
-_CRC = struct.Struct("<H")
-_SIGNING_STAMP = struct.Struct("<BQ")
 
 
 # --------------------------------------------------------------------------- decoder
