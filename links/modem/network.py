@@ -264,7 +264,7 @@ class _InFlight:
     order: int
     dst: NodeId
     tag: MessageTag  # the message's, with this dst
-    message: _Queued
+    queued: _Queued  # the message as it was queued (its pieces, sizes, link and offer time)
     schedule: list[tuple[int, int, int]]
     propagation_ns: int
     randomly_lost: list[bool]
@@ -965,7 +965,7 @@ class Network:
             return "loss"
         if message.rx_deadline_ns is not None and end > message.rx_deadline_ns:
             return "outside_slot"
-        if message.message.link.params.half_duplex and message.dst in self._deaf:
+        if message.queued.link.params.half_duplex and message.dst in self._deaf:
             for deaf_start, deaf_end, _ in self._deaf[message.dst].candidates(start, end):
                 if deaf_start < end and start < deaf_end or deaf_start <= start < deaf_end:
                     return "half_duplex"
@@ -976,7 +976,7 @@ class Network:
         return None
 
     def _resolve(self, message: _InFlight) -> Optional[Delivery]:
-        tag, sent = message.tag, message.message
+        tag, sent = message.tag, message.queued
         first_cause = None
         first_time = 0
         for index in range(tag.fragment_count):
