@@ -330,3 +330,24 @@ def test_a_plan_beyond_the_declared_range_is_refused_as_before():
         payload = encode_payload(WireMessage(1, 0, 0, eta, eta), encoding)
         with pytest.raises(LinkError, match="is not a plan"):
             decode_payload(payload, encoding, 31)
+
+
+def test_a_c_layer_built_from_another_source_is_refused_in_one_line(monkeypatch):
+    """A checkout updated without `make setup` keeps an old extension: the import says so and what to run."""
+    import importlib
+    import sys
+    import types
+
+    import links.negotiation
+    import links.negotiation.native as native
+
+    stale = types.ModuleType("links.negotiation._wire")
+    stale.VERSION = native.WIRE_VERSION - 1
+    monkeypatch.setitem(sys.modules, "links.negotiation._wire", stale)
+    monkeypatch.setattr(links.negotiation, "_wire", stale)
+    monkeypatch.delitem(sys.modules, "links.negotiation.native")
+    expected = rf"interface version {stale.VERSION}, this checkout needs {native.WIRE_VERSION}\): run `make setup`"
+    with pytest.raises(ImportError, match=expected):
+        importlib.import_module("links.negotiation.native")
+    monkeypatch.undo()  # (the real modules back, before anything else imports them)
+    assert importlib.import_module("links.negotiation.native") is native

@@ -380,4 +380,15 @@ static PyMethodDef methods[] = {
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "links.negotiation._wire",
                                     "The quantised payload's packing, unpacking and interpolation, and the negotiation's MAVLink 2 frames, in C.", -1, methods};
 
-PyMODINIT_FUNC PyInit__wire(void) { return PyModule_Create(&module); }
+/* The layer's interface version: links/negotiation/native.py refuses a build of another one (a checkout
+ * updated without `make setup`). Raise it with any change of a function's arguments or results. */
+#define WIRE_VERSION 2
+
+PyMODINIT_FUNC PyInit__wire(void) {
+    PyObject *m = PyModule_Create(&module);
+    if (m != NULL && PyModule_AddIntConstant(m, "VERSION", WIRE_VERSION) < 0) {
+        Py_DECREF(m);
+        return NULL;
+    }
+    return m;
+}
