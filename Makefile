@@ -25,9 +25,11 @@ $(STAMP): pyproject.toml | $(BIN)/python
 	touch $(STAMP)
 
 # The negotiation codec's C layer (links/negotiation/_wire.c, setup.py), built in place: the editable
-# install builds it once; this rebuilds it when its source changes.
+# install builds it once; this rebuilds it when its source changes, and `setup` when it does not import
+# (deleted, or built from another source: links/negotiation/native.py checks its interface version).
+WIRE_BUILD := $(BIN)/python -W ignore setup.py --quiet build_ext --inplace
 $(WIRE): $(STAMP) setup.py links/negotiation/_wire.c
-	$(BIN)/python -W ignore setup.py --quiet build_ext --inplace
+	$(WIRE_BUILD)
 	touch $(WIRE)
 
 $(FMUS): $(WIRE) $(shell find fmus -path fmus/build -prune -o -type f \( -name '*.c' -o -name '*.h' -o -name '*.xml' \) -print) cosim/fmi/build.py
@@ -43,6 +45,7 @@ pyc: $(PYC)
 	$(BIN)/python -m compileall -q -j 0 cosim controllers links
 
 setup: $(WIRE)
+	@$(BIN)/python -c "import links.negotiation.native" 2>/dev/null || $(WIRE_BUILD)
 	$(MAKE) --no-print-directory -j 2 pyc fmus
 
 fmus: $(FMUS)
