@@ -37,7 +37,7 @@ import numpy as np
 from controllers.backends import make_solver
 from controllers.dual_round import DualRound
 from controllers.model import NU
-from controllers.ocp import local_problem, shift_knots
+from controllers.ocp import local_problem, shift_knots, shifted_rows
 from controllers.problem import Camera, DockingProblem
 
 
@@ -409,7 +409,7 @@ class DmpcAgent:
         sources = self._shift_sources.get(shift)
         if sources is None:
             sources = np.arange(self._nw)
-            rows = np.minimum(np.arange(N) + shift, N - 1)  # the knot each knot's values come from
+            rows = shifted_rows(N, shift)  # the knot each knot's values come from
             for block in self._w_sl:
                 cols = (block.stop - block.start) // N
                 sources[block] = block.start + (rows[:, None] * cols + np.arange(cols)).ravel()

@@ -92,11 +92,11 @@ def shift_knots(a: np.ndarray, by: int, out: np.ndarray | None = None) -> np.nda
         return out
     # (one gather along the knots instead of two slice copies; mode clip: the rows are in range,
     # and the default mode buffers the output)
-    return a.take(_shifted_rows(a.shape[0], by), 0, out, "clip")  # (positional: axis, out, mode)
+    return a.take(shifted_rows(a.shape[0], by), 0, out, "clip")  # (positional: axis, out, mode)
 
 
 @lru_cache(maxsize=256)
-def _shifted_rows(knots: int, by: int) -> np.ndarray:
+def shifted_rows(knots: int, by: int) -> np.ndarray:
     """The knot each of ``knots`` knots takes its values from when moved ``by`` forward: ``min(k + by, knots - 1)``."""
     rows = np.minimum(np.arange(knots) + by, knots - 1)
     rows.flags.writeable = False

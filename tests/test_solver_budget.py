@@ -17,7 +17,7 @@ import json
 import pandas as pd
 import pytest
 
-from cosim.loop.budget import check_budget_share, safety_net_limit
+from cosim.loop.budget import SolverBudget, check_budget_share
 from cosim.campaign.store import TIMING_COLUMNS
 from cosim.errors import ConfigError
 from cosim.tune.evaluate import execute_trial_run, run_task, seed_configs, trial_outcome
@@ -75,4 +75,4 @@ def test_a_budget_that_is_no_share_of_the_steps_is_refused_in_one_line(share):
 
 
 def test_the_limit_is_the_share_of_the_control_steps_and_at_least_one():
-    assert safety_net_limit(0.01, 1200) == 12 and safety_net_limit(0.01, 50) == 1 and safety_net_limit(1.0, 7) == 7
+    assert SolverBudget(0.01).limit(1200) == 12 and SolverBudget(0.01).limit(50) == 1 and SolverBudget(1.0).limit(7) == 7

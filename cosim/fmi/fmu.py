@@ -526,11 +526,10 @@ class FMUInstance:
         block.get = functools.partial(getter, *head, *values)
         block.set = functools.partial(setter, *head, *values)
 
-    def _checked(self, verb: str, block: VariableBlock, status: int) -> None:
-        """FMPy's rule for the status of ``block``'s get or set call: past Warning raises (see :func:`_unlogged`)."""
-        if status > fmi2Warning:
-            raise FMICallException(function=f"{'fmi2' if self.fmi_version == '2.0' else 'fmi3'}{verb}{block.type.accessor}",
-                                   status=status)
+    def _refused(self, verb: str, block: VariableBlock, status: int) -> FMICallException:
+        """The error of ``block``'s get or set call whose status is past Warning (FMPy's rule, see :func:`_unlogged`)."""
+        return FMICallException(function=f"{'fmi2' if self.fmi_version == '2.0' else 'fmi3'}{verb}{block.type.accessor}",
+                                status=status)
 
     def real_block(self, names: Sequence[str]) -> VariableBlock:
         """Resolve Float64 / Real scalars once, for fast batched access (the master's and the plants' path).
@@ -556,7 +555,7 @@ class FMUInstance:
             try:
                 status = block.get()
                 if status > fmi2Warning:  # (the check inline: reads and writes are the master's innermost calls)
-                    self._checked("Get", block, status)
+                    raise self._refused("Get", block, status)
             except Exception as error:
                 raise self._failure(f"reading {', '.join(block.names)}", error, self._time_ns) from error
             if block.text:
@@ -571,7 +570,7 @@ class FMUInstance:
             try:
                 status = block.set()
                 if status > fmi2Warning:
-                    self._checked("Set", block, status)
+                    raise self._refused("Set", block, status)
             except Exception as error:
                 raise self._failure(f"setting {', '.join(block.names)}", error, self._time_ns) from error
 
@@ -610,7 +609,9 @@ class FMUInstance:
         if block.text:
             block.encode()
         try:
-            self._checked("Set", block, block.set())
+            status = block.set()
+            if status > fmi2Warning:
+                raise self._refused("Set", block, status)
         except Exception as error:
             raise self._failure(f"setting {name} = {value!r}", error, self._time_ns) from error
 

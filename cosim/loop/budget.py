@@ -47,34 +47,35 @@ def check_budget_share(share: float | None, option: str = "--safety-net-budget")
         raise ConfigError(f"{option}: a share of the control steps in [0, 1] (e.g. 0.01; 0: no budget), got {share!r}")
 
 
-def safety_net_limit(share: float, control_steps: int) -> int:
-    """The most solves a vehicle may hand to the safety net in a run of ``control_steps`` steps (at least 1)."""
-    return max(1, math.floor(share * control_steps))
-
-
 @dataclass(frozen=True)
 class SolverBudget:
     """``share`` of a run's control steps (0 < share <= 1): the safety-net solves each vehicle may make.
 
     The call sequence (:func:`cosim.loop.session.run_scenario`): :meth:`watch`
-    once the loop is built, the run, then :meth:`record` for its metrics.
+    once the loop is built, the run, then :meth:`over` (did it stop the run?) and
+    :meth:`record` for its metrics.
     """
 
     share: float
 
     def limit(self, control_steps: int) -> int:
-        return safety_net_limit(self.share, control_steps)
+        """The most solves a vehicle may hand to the safety net in a run of ``control_steps`` steps (at least 1)."""
+        return max(1, math.floor(self.share * control_steps))
+
+    def over(self, loop: ControlLoop, control_steps: int) -> dict[str, int]:
+        """The vehicles past the budget, with their safety-net solves (empty: within it)."""
+        limit = self.limit(control_steps)
+        return {name: n for name, n in loop.controller.safety_net_solves().items() if n > limit}
 
     def watch(self, loop: ControlLoop, control_steps: int) -> None:
         """Add the rule that stops ``loop`` after the step where a vehicle went past the budget to its watchdog."""
-        limit = self.limit(control_steps)
 
         def over_budget(record: StepRecord) -> str | None:
-            over = {name: n for name, n in loop.controller.safety_net_solves().items() if n > limit}
+            over = self.over(loop, control_steps)
             if not over:
                 return None
             who = ", ".join(f"{name} {n}" for name, n in sorted(over.items()))
-            return (f"solver budget: solves handed to the safety net ({who}) exceed {limit} "
+            return (f"solver budget: solves handed to the safety net ({who}) exceed {self.limit(control_steps)} "
                     f"by t={record.t_ns / 1e9:.3f} s; the run stopped after that step")
 
         loop.watchdog.after.append(over_budget)

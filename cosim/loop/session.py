@@ -113,7 +113,7 @@ def run_scenario(cfg: ScenarioConfig, out_dir: Path, fmu_paths: dict, progress=N
             status, error = "timeout", timeout_message(tags.timeout_s, error)
         if budget is not None:
             extra["solver_budget"] = budget.record(loop, cfg.control_steps())
-            if outcome.stop_reason is not None:  # (the budget's rule is the loop's only one)
+            if outcome.stop_reason is not None and budget.over(loop, cfg.control_steps()):
                 status, error = SOLVER_BUDGET, outcome.stop_reason
                 extra |= {"stop_reason": outcome.stop_reason, "stopped_at_s": loop.recorder.columns["time_s"][-1]}
         metrics, events = write_run_records(RunRecords(cfg, out_dir, loop, status, error), extra, tags, session_start)
