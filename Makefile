@@ -6,7 +6,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 FMUS   := fmus/build/.built
 PYC    := $(VENV)/.compiled
-WIRE   := $(VENV)/.wire-built
+NATIVE := $(VENV)/.native-built
 
 .PHONY: run test test-all setup pyc fmus clean bench
 
@@ -24,15 +24,17 @@ $(STAMP): pyproject.toml | $(BIN)/python
 	else $(BIN)/python -m pip install --quiet -e '.[dask,test,tune]'; fi
 	touch $(STAMP)
 
-# The negotiation codec's C layer (links/negotiation/_wire.c, setup.py), built in place: the editable
-# install builds it once; this rebuilds it when its source changes, and `setup` when it does not import
-# (deleted, or built from another source: links/negotiation/native.py checks its interface version).
-WIRE_BUILD := $(BIN)/python -W ignore setup.py --quiet build_ext --inplace
-$(WIRE): $(STAMP) setup.py links/negotiation/_wire.c
-	$(WIRE_BUILD)
-	touch $(WIRE)
+# The C extensions (setup.py): the negotiation codec's C layer (links/negotiation/_wire.c) and the Newton
+# loop's (controllers/backends/newton_kkt/_loop.c), built in place: the editable install builds them once;
+# this rebuilds them when a source changes, and `setup` when one does not import (deleted, or built from
+# another source: each package's native.py checks its interface version).
+NATIVE_SOURCES := setup.py links/negotiation/_wire.c controllers/backends/newton_kkt/_loop.c
+NATIVE_BUILD := $(BIN)/python -W ignore setup.py --quiet build_ext --inplace
+$(NATIVE): $(STAMP) $(NATIVE_SOURCES)
+	$(NATIVE_BUILD)
+	touch $(NATIVE)
 
-$(FMUS): $(WIRE) $(shell find fmus -path fmus/build -prune -o -type f \( -name '*.c' -o -name '*.h' -o -name '*.xml' \) -print) cosim/fmi/build.py
+$(FMUS): $(NATIVE) $(shell find fmus -path fmus/build -prune -o -type f \( -name '*.c' -o -name '*.h' -o -name '*.xml' \) -print) cosim/fmi/build.py
 	$(BIN)/cosim fmu build
 	touch $(FMUS)
 
@@ -44,8 +46,8 @@ $(PYC): $(STAMP)
 pyc: $(PYC)
 	$(BIN)/python -m compileall -q -j 0 cosim controllers links
 
-setup: $(WIRE)
-	@$(BIN)/python -c "import links.negotiation.native" 2>/dev/null || $(WIRE_BUILD)
+setup: $(NATIVE)
+	@$(BIN)/python -c "import links.negotiation.native, controllers.backends.newton_kkt.native" 2>/dev/null || $(NATIVE_BUILD)
 	$(MAKE) --no-print-directory -j 2 pyc fmus
 
 fmus: $(FMUS)
@@ -71,4 +73,4 @@ bench: setup
 	$(BIN)/cosim bench
 
 clean:
-	rm -rf fmus/build results build *.egg-info links/negotiation/_wire.*.so $(WIRE)
+	rm -rf fmus/build results build *.egg-info links/negotiation/_wire.*.so controllers/backends/newton_kkt/_loop.*.so $(NATIVE)

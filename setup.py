@@ -1,10 +1,18 @@
-"""The one C extension, ``links.negotiation._wire`` (the rest of the build is pyproject.toml).
+"""The C extensions (the rest of the build is pyproject.toml).
 
-``-ffp-contract=off``: the extension must round as the Python it replaced does (no fused
-multiply-add), so a closed loop over a modem is the same to the bit.
+- ``links.negotiation._wire``: the negotiation codec's packing, interpolation and frames;
+- ``controllers.backends.newton_kkt._loop``: the Riccati path's Newton iterations and line search.
+
+``-ffp-contract=off``: each must round as the Python it replaced does (no fused multiply-add), so a
+closed loop is the same to the bit.
 """
 
 from setuptools import Extension, setup
 
-setup(ext_modules=[Extension("links.negotiation._wire", ["links/negotiation/_wire.c"],
-                             extra_compile_args=["-O2", "-ffp-contract=off"])])
+COMPILE_ARGS = ["-O2", "-ffp-contract=off"]
+
+setup(ext_modules=[
+    Extension("links.negotiation._wire", ["links/negotiation/_wire.c"], extra_compile_args=COMPILE_ARGS),
+    Extension("controllers.backends.newton_kkt._loop", ["controllers/backends/newton_kkt/_loop.c"],
+              extra_compile_args=COMPILE_ARGS),
+])

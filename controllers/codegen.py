@@ -281,6 +281,15 @@ class CFunction:
         if self._f is None:
             self._load()
 
+    def c_handle(self) -> tuple[int, int, int, int, int]:
+        """The addresses of the C function and of its work arrays ``(f, arg, res, iw, w)``, for a caller in C.
+
+        Valid while this object lives (it holds the library and the arrays); the
+        function reads ``inp`` and writes ``out``.
+        """
+        self.ready()
+        return (ctypes.cast(self._f, ctypes.c_void_p).value, *(ctypes.addressof(a) for a in (self._arg, self._res, self._iw, self._w)))
+
     def __call__(self) -> np.ndarray:
         if self._f is None:
             self._load()

@@ -15,6 +15,7 @@ import numpy as np
 
 from controllers.backends.newton_kkt.buffers import BufferLayout
 from controllers.backends.newton_kkt.description import StageStructure
+from controllers.backends.newton_kkt.native import loop
 from controllers.backends.newton_kkt.options import NewtonKktOptions
 from controllers.backends.newton_kkt.riccati import riccati_functions
 from controllers.backends.newton_kkt.sensitivity import sensitivity_step
@@ -101,14 +102,24 @@ class TimedFunction:
     """A generated function whose calls are counted and timed (an instrumentation hook: ``cosim bench``'s breakdown).
 
     The same calling convention as the function it wraps (``inp``, ``out``,
-    ``ready()``, ``()``); two clock reads per call on top.
+    ``ready()``, ``()``); two clock reads per call on top. The C Newton loop
+    (:func:`native_loop`) adds its own calls of the wrapped function to the
+    same ``counter``.
     """
 
     def __init__(self, fn: CFunction | VmFunction) -> None:
         self.fn = fn
         self.inp, self.out = fn.inp, fn.out
-        self.calls = 0
-        self.seconds = 0.0
+        #: ``[calls, seconds]``
+        self.counter = np.zeros(2)
+
+    @property
+    def calls(self) -> int:
+        return int(self.counter[0])
+
+    @property
+    def seconds(self) -> float:
+        return float(self.counter[1])
 
     def ready(self) -> None:
         """Wait for the compiler and load the library (the wrapped function's)."""
@@ -117,9 +128,57 @@ class TimedFunction:
     def __call__(self) -> np.ndarray:
         start = time.perf_counter()
         out = self.fn()
-        self.seconds += time.perf_counter() - start
-        self.calls += 1
+        self.counter[1] += time.perf_counter() - start
+        self.counter[0] += 1
         return out
+
+
+def native_loop(steps: CompiledSteps, fn, line_search: tuple[float, int, int]):
+    """The C layer's Newton loop of step ``fn`` (``steps.newton`` or ``steps.newton_with_factors``), or None.
+
+    None when ``fn`` or the residual function is not compiled C (CasADi's
+    virtual machine: the Python loop then runs). ``line_search``: the
+    largest KKT error it backtracks from, its memory and its trials.
+    """
+    newton, newton_counter = _compiled(fn)
+    residual, residual_counter = _compiled(steps.residual) if steps.residual is not None else (None, None)
+    if newton is None or (steps.residual is not None and residual is None):
+        return None
+    lay, rlay = steps.layout.newton, steps.layout.residual
+    # (the loop copies the iterate from the start of the output, of the residual's input and of its own
+    # current point: the layouts put it there)
+    if not lay.y_lam_g.start == lay.state.start == rlay.point.start == 0:
+        raise SolverError("newton_kkt: the C loop needs the iterate at the start of the Newton output and residual input")
+    current = np.empty(lay.state.stop)
+    layout = (lay.y_lam_g.stop, lay.masks.start, lay.masks.stop - lay.masks.start, lay.p.start, lay.p.stop - lay.p.start,
+              lay.state.stop, lay.error, lay.checksum, lay.next_masks.start,
+              rlay.p.start, rlay.error, rlay.checksum, rlay.next_masks.start)
+    r = steps.residual
+    return loop.NewtonLoop(newton.c_handle(), fn.inp, fn.out, residual.c_handle() if residual is not None else None,
+                           r.inp if r is not None else None, r.out if r is not None else None, current, layout,
+                           line_search, (newton_counter, residual_counter),
+                           (fn, r, current, newton_counter, residual_counter))
+
+
+def native_sensitivity(steps: CompiledSteps):
+    """The C layer's sensitivity step (its call and acceptance test), or None when it is not compiled C."""
+    step, counter = _compiled(steps.sensitivity)
+    if step is None:
+        return None
+    lay, fn = steps.layout.sensitivity, steps.sensitivity
+    if lay.carry.stop - lay.carry.start != lay.out_carry.stop - lay.out_carry.start:
+        raise SolverError("newton_kkt: the sensitivity step's carry has another size in its input and output")
+    layout = (lay.p.start, lay.p.stop - lay.p.start, lay.carry.start, lay.carry.stop - lay.carry.start,
+              lay.out_carry.start, lay.out_checksum, lay.out_step)
+    return loop.SensitivityStep(step.c_handle(), fn.inp, fn.out, layout, counter, (fn, counter))
+
+
+def _compiled(fn) -> tuple[CFunction | None, np.ndarray | None]:
+    """The compiled C function behind ``fn`` (None for CasADi's VM) and the call counter of its timing wrapper."""
+    counter = None
+    if isinstance(fn, TimedFunction):
+        fn, counter = fn.fn, fn.counter
+    return (fn if isinstance(fn, CFunction) else None), counter
 
 
 def timed_steps(steps: CompiledSteps) -> tuple[CompiledSteps, dict[str, TimedFunction]]:

@@ -70,6 +70,11 @@ class NewtonKktOptions:
         the solve crawls for tens of iterations; full steps leave such a point
         in a few. On that line 100 takes 55 % fewer residual evaluations and
         6 % fewer Newton iterations, with the same closed loop (1e-10 m).
+    native_loop : bool
+        Run the Newton iterations and the line search of compiled steps in the
+        C layer (:mod:`.native`); False: the same iterations in Python, which
+        a generated function evaluated by CasADi's virtual machine always takes.
+        The solves are the same to the bit.
     codegen : Codegen
         Cache directory and gcc flags of the generated code.
 
@@ -92,4 +97,5 @@ class NewtonKktOptions:
     riccati: bool = True
     line_search: bool = True
     line_search_max_error: float = 100.0
+    native_loop: bool = True
     codegen: Codegen = Codegen()

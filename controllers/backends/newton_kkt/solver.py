@@ -18,7 +18,13 @@ import numpy as np
 
 from controllers.backends.base import Fallback, NlpResult, NlpSolver
 from controllers.backends.ipopt import IpoptSolver
-from controllers.backends.newton_kkt.compiled import CompiledSteps, compile_steps, timed_steps
+from controllers.backends.newton_kkt.compiled import (
+    CompiledSteps,
+    compile_steps,
+    native_loop,
+    native_sensitivity,
+    timed_steps,
+)
 from controllers.backends.newton_kkt.description import reduced_problem, stage_structure
 from controllers.backends.newton_kkt.general import GeneralKktPath
 from controllers.backends.newton_kkt.options import NewtonKktOptions
@@ -112,6 +118,8 @@ class NewtonKktSolver:
             self._newton_in = (inp[lay.y], inp[lay.p], inp[lay.lam_g], inp[lay.masks])
         #: Per Newton step function: the views of its buffers every iteration reads or writes (:meth:`_newton_views`).
         self._views_of: dict = {}
+        #: Per Newton step function: its C loop (:func:`~.compiled.native_loop`; None: the Python loop), made at its first solve.
+        self._loops: dict = {}
         self._general = GeneralKktPath(self.problem, self.options) if stages is None else None
 
     @property
@@ -155,6 +163,7 @@ class NewtonKktSolver:
             return {}
         self._steps, timed = timed_steps(self._steps)
         self._bind_sensitivity()
+        self._loops = {}
         return timed
 
     def _bind_sensitivity(self) -> None:
@@ -170,6 +179,9 @@ class NewtonKktSolver:
         self._sens_p_prev = s_in[lay.p_prev]
         self._sens_views = (fn, s_in[lay.p], s_in[lay.carry], out[lay.out_carry], out[lay.out_lam_g], out[lay.out_w],
                             lay.out_checksum, lay.out_step, lay.out_objective)
+        #: The C layer's sensitivity step (:func:`~.compiled.native_sensitivity`; None: the Python one), made at its
+        #: first use (False: not yet), when the library is loaded.
+        self._sens_native = False
 
     # -- NlpSolver -------------------------------------------------------------
 
@@ -182,7 +194,7 @@ class NewtonKktSolver:
               intermediate: bool = False) -> NlpResult:
         """Solve from the warm start ``(w0, lam_g0)``; ``intermediate`` allows a real-time or sensitivity step."""
         start = time.perf_counter()
-        p = np.asarray(p, dtype=float)
+        p = np.ascontiguousarray(p, dtype=float)  # (the C layer reads it as a flat buffer)
         if self._steps is not None:
             return self._solve_fast(lam_g0, p, w0, start, intermediate and self.options.rti)
         result, it = self._general.solve(p, w0, lam_g0, start)
@@ -246,14 +258,34 @@ class NewtonKktSolver:
 
         ``accept`` is the first iteration's threshold (``rti_max_error`` for a
         real-time step), ``then`` the later ones' (None: ``tol``).
-        ``line_search`` None: as ``options.line_search``.
+        ``line_search`` None: as ``options.line_search``. The iterations run in
+        the C layer (``options.native_loop``, compiled steps), else in
+        :meth:`_iterate_python`: the same iterations, to the bit.
         """
+        opts = self.options
+        then = opts.tol if then is None else then
+        line_search = opts.line_search if line_search is None else line_search
+        loop = self._loops.get(fn, False)
+        if loop is False:
+            loop = self._loops[fn] = native_loop(self._steps, fn, (
+                opts.line_search_max_error, self.LINE_SEARCH_MEMORY, self.LINE_SEARCH_TRIALS)) if opts.native_loop else None
+        if loop is None:
+            return self._iterate_python(fn, p, accept, line_search, then)
+        try:
+            ok, it, err, trials = loop.run(accept, then, line_search, opts.max_iter)
+        except RuntimeError as failed:  # (a residual evaluation failed: raised as the Python loop's call does)
+            self.stats["line_search_trials"] += failed.args[0]
+            raise RuntimeError("generated function failed") from None
+        self.stats["line_search_trials"] += trials
+        return ok, it, err
+
+    def _iterate_python(self, fn, p: np.ndarray, accept: float, line_search: bool,
+                        then: float) -> tuple[bool, int, float]:
+        """:meth:`_iterate`'s iterations in Python (CasADi's VM, or ``native_loop`` off)."""
         inp, out = fn.inp, fn.out
         lay = self._steps.layout.newton
         error_at, checksum_at = lay.error, lay.checksum
         opts = self.options
-        tol_after = opts.tol if then is None else then
-        line_search = opts.line_search if line_search is None else line_search
         max_error = opts.line_search_max_error
         memory = self.LINE_SEARCH_MEMORY
         y_lg_in, y_lg_out, masks_in, next_masks_out, state_out, _, _ = self._newton_views(fn)
@@ -277,7 +309,7 @@ class NewtonKktSolver:
                 break
             if not math.isfinite(err):
                 break
-            accept = tol_after  # (a real-time step that was not good enough: see rti_converge_fully)
+            accept = then  # (a real-time step that was not good enough: see rti_converge_fully)
             if line_search:
                 if recent and err >= max(recent[-memory:]) and cur_err <= max_error:
                     moved = self._backtrack(p, cur, cur_err, inp, out)
@@ -416,21 +448,35 @@ class NewtonKktSolver:
 
     def _sensitivity_step(self, p, start) -> NlpResult | None:
         """The tangential predictor from the last Newton solve (see ``options.sensitivity``); None if it failed."""
-        fn, p_in, carry, out_carry, out_lam_g, out_w, checksum, max_move, objective = self._sens_views
-        p_in[...] = p
-        try:
-            out = fn()
-        except RuntimeError:
+        if not self._sensitivity_move(p):
             return None
-        if not math.isfinite(out.item(checksum)) or out.item(max_move) > self.options.sensitivity_max_step:
-            return None  # (a long move leaves the linearization: a Newton step instead)
-        carry[...] = out_carry  # the next round moves on from here, from this p (now in p_prev)
+        fn, _, _, _, out_lam_g, out_w, _, _, objective = self._sens_views
         self.stats["sensitivity_steps"] += 1
         self._last_lam_g = lam_g = out_lam_g.copy()
         w = out_w.copy()
         self._keep_origin(w, lam_g, p, self._sens_p_prev)
         # (positional: a keyword call costs as much as the rest of this line; fields in NlpResult's order)
-        return NlpResult(w, lam_g, out.item(objective), True, "Sensitivity_Step", 1, time.perf_counter() - start)
+        return NlpResult(w, lam_g, fn.out.item(objective), True, "Sensitivity_Step", 1, time.perf_counter() - start)
+
+    def _sensitivity_move(self, p: np.ndarray) -> bool:
+        """The sensitivity step's call at ``p``: True if it was taken (the carry moved on), False if it failed
+        or moved further than ``sensitivity_max_step``. In the C layer (``options.native_loop``, compiled
+        steps), else in Python: the same step, to the bit."""
+        native = self._sens_native
+        if native is False:
+            native = self._sens_native = native_sensitivity(self._steps) if self.options.native_loop else None
+        if native is not None:
+            return native.run(p, self.options.sensitivity_max_step)
+        fn, p_in, carry, out_carry, _, _, checksum, max_move, _ = self._sens_views
+        p_in[...] = p
+        try:
+            out = fn()
+        except RuntimeError:
+            return False
+        if not math.isfinite(out.item(checksum)) or out.item(max_move) > self.options.sensitivity_max_step:
+            return False  # (a long move leaves the linearization: a Newton step instead)
+        carry[...] = out_carry  # the next round moves on from here, from this p (now in p_prev)
+        return True
 
     def _start_at_predictor(self, p: np.ndarray) -> bool:
         """Warm-start the Newton step at the rejected sensitivity step's point; False if it is not finite.
