@@ -24,11 +24,11 @@ $(STAMP): pyproject.toml | $(BIN)/python
 	else $(BIN)/python -m pip install --quiet -e '.[dask,test,tune]'; fi
 	touch $(STAMP)
 
-# The C extensions (setup.py): the negotiation codec's C layer (links/negotiation/_wire.c) and the Newton
-# loop's (controllers/backends/newton_kkt/_loop.c), built in place: the editable install builds them once;
+# The C extensions (setup.py): the negotiation codec's C layer (links/negotiation/_wire.c), the Newton
+# loop's (controllers/backends/newton_kkt/_loop.c) and the FMI master's (cosim/fmi/_stepping.c), built in place: the editable install builds them once;
 # this rebuilds them when a source changes, and `setup` when one does not import (deleted, or built from
 # another source: each package's native.py checks its interface version).
-NATIVE_SOURCES := setup.py links/negotiation/_wire.c controllers/backends/newton_kkt/_loop.c
+NATIVE_SOURCES := setup.py links/negotiation/_wire.c controllers/backends/newton_kkt/_loop.c cosim/fmi/_stepping.c
 NATIVE_BUILD := $(BIN)/python -W ignore setup.py --quiet build_ext --inplace
 $(NATIVE): $(STAMP) $(NATIVE_SOURCES)
 	$(NATIVE_BUILD)
@@ -47,7 +47,7 @@ pyc: $(PYC)
 	$(BIN)/python -m compileall -q -j 0 cosim controllers links
 
 setup: $(NATIVE)
-	@$(BIN)/python -c "import links.negotiation.native, controllers.backends.newton_kkt.native" 2>/dev/null || $(NATIVE_BUILD)
+	@$(BIN)/python -c "import links.negotiation.native, controllers.backends.newton_kkt.native, cosim.fmi.native" 2>/dev/null || $(NATIVE_BUILD)
 	$(MAKE) --no-print-directory -j 2 pyc fmus
 
 fmus: $(FMUS)
@@ -73,4 +73,4 @@ bench: setup
 	$(BIN)/cosim bench
 
 clean:
-	rm -rf fmus/build results build *.egg-info links/negotiation/_wire.*.so controllers/backends/newton_kkt/_loop.*.so $(NATIVE)
+	rm -rf fmus/build results build *.egg-info links/negotiation/_wire.*.so controllers/backends/newton_kkt/_loop.*.so cosim/fmi/_stepping.*.so $(NATIVE)

@@ -708,6 +708,31 @@ class FMUInstance:
         self._time_ns = t_ns + h_ns
         return bool(self._terminate_requested.value)
 
+    def fmi2_step_call(self) -> tuple[int, int, int] | None:
+        """For a caller of ``fmi2DoStep`` in C (:mod:`cosim.fmi.native`): its address, the instance's and
+        ``noSetFMUStatePriorToCurrentPoint``.
+
+        None unless the instance is FMI 2.0 and FMPy's call logger is off (with it on, every call goes
+        through FMPy and is logged). After the C caller's steps, :meth:`stepped_to` or
+        :meth:`step_refused` tell the instance what happened.
+        """
+        if self.fmi_version != "2.0" or self._fmu is None or self._fmu.fmiCallLogger is not None:
+            return None
+        handle = self._handle  # (fmi2Instantiate's c_void_p result: ctypes hands it over as an int)
+        component = handle if isinstance(handle, int) else ctypes.cast(handle, ctypes.c_void_p).value
+        return ctypes.cast(self._do_step_function, ctypes.c_void_p).value, component, self._no_set_prior
+
+    def stepped_to(self, t_ns: int) -> None:
+        """Steps made by a C caller (:meth:`fmi2_step_call`) brought the instance to ``t_ns``."""
+        self._time_ns = t_ns
+
+    def step_refused(self, t_ns: int, status: int) -> bool:
+        """A C caller's step from ``t_ns`` returned ``status`` past Warning: what :meth:`do_step` makes of it."""
+        try:
+            return self._fmi2_step_refused(status)
+        except Exception as error:
+            raise self._failure("doStep", error, t_ns) from error
+
     def _fmi2_step_refused(self, status: int) -> bool:
         """An ``fmi2DoStep`` status past Warning: True if the FMU asked to end the simulation (the
         instance then stands at its ``fmi2LastSuccessfulTime``), else the :class:`FMICallException`."""

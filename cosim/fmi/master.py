@@ -101,6 +101,7 @@ import numpy as np
 from cosim.clock import decimation, to_s
 from cosim.errors import ConfigError, FMUError
 from cosim.fmi.fmu import FMUInstance
+from cosim.fmi.native import stepping
 from cosim.fmi.proxy import IN_PROCESS, open_instance
 from cosim.fmi.variables import (
     FLOAT64,
@@ -448,6 +449,8 @@ class System:
         self._readers: dict[tuple[str, ...], OutputReader] = {}
         self._writers: dict[tuple[str, ...], InputWriter] = {}
         self._schedule: list[tuple[int, list[_Member]]] = []
+        #: The C layer's calls of a master step (:meth:`_fmi2_batch`), or None: made at setup.
+        self._fmi2_calls: tuple | None = None
         self._time_ns = 0
         self._initialized = False
         self._failed: FMUError | None = None
@@ -756,6 +759,7 @@ class System:
         self._initialize(order, (start_ns, stop_ns, tolerance), initial_inputs)
         self._time_ns = start_ns
         self._initialized = True
+        self._fmi2_calls = self._fmi2_batch()
         # Initial outputs flow along the connections, so t = start is consistent.
         for member in order:
             for transfer in member.incoming:
@@ -824,17 +828,24 @@ class System:
         if self._failed is not None:
             raise FMUError(f"system: an earlier step failed ({self._failed}); create a new system")
 
-    def _macro_step(self, length_ns: int | None = None) -> None:
-        """One master step; ``length_ns`` (variable step) replaces every instance's step."""
+    def _macro_step(self, length_ns: int | None = None, resume: tuple[int, int] = (0, 0)) -> None:
+        """One master step; ``length_ns`` (variable step) replaces every instance's step.
+
+        ``resume``: the step's first (offset, instance) to call, by place in the schedule (the C
+        layer's batch stopped at the one before, :meth:`_batched_steps`; the system has no connections).
+        """
         start = self._time_ns
         jacobi = self.algorithm.method == JACOBI
         fixed = length_ns is None
-        for offset, due in self._schedule:
+        first_offset, first_member = resume
+        for offset, due in (self._schedule[first_offset:] if first_offset else self._schedule):
             t_ns = start + offset
             if jacobi:
                 for member in due:
                     for transfer in member.incoming:
                         self._run_transfer(transfer, t_ns)
+            if first_member:
+                due, first_member = due[first_member:], 0
             for member in due:
                 if member.incoming and not jacobi:
                     for transfer in member.incoming:
@@ -843,10 +854,69 @@ class System:
                     if member.slave.do_step(t_ns, member.step_ns if fixed else length_ns):
                         self._terminate_requested(member.name, t_ns)
                 except FMUError as error:
-                    self._fail(f"instance {member.name!r} failed at t = {to_s(t_ns):.9g} s: {error}", error)
+                    self._instance_failed(member, t_ns, error)
         self._time_ns = start + (self.algorithm.step_ns if fixed else length_ns)
         for observer in self._observers:
             observer(self._time_ns, self)
+
+    def _instance_failed(self, member: _Member, t_ns: int, error: FMUError) -> None:
+        self._fail(f"instance {member.name!r} failed at t = {to_s(t_ns):.9g} s: {error}", error)
+
+    def _fmi2_batch(self) -> tuple | None:
+        """The C layer's calls of the system's steps (:meth:`_batched_steps`), or None when they need Python.
+
+        Every instance an FMI 2.0 FMU (FMPy's call logger off), all stepping with one step (the
+        master step or a divisor of it), and no connections: the master steps are then the
+        instances' fmi2DoStep calls, in order, at every multiple of that step, and nothing else
+        (observers are checked at each call: they may be added after setup).
+        """
+        members = list(self._members.values())
+        if len({m.step_ns for m in members}) != 1 or any(due != self._schedule[0][1] for _, due in self._schedule):
+            return None
+        calls = []
+        for member in self._schedule[0][1]:
+            call = getattr(member.slave, "fmi2_step_call", None)
+            call = call() if call is not None and not member.incoming else None
+            if call is None:
+                return None
+            calls.append(call)
+        return tuple(calls)
+
+    def _batched_steps(self, steps: int) -> None:
+        """``steps`` master steps in one C call (:func:`cosim.fmi.native.stepping.step_fmi2`).
+
+        The same calls, arguments and order as ``steps`` times :meth:`_macro_step`. At a status past
+        Warning the failing instance's status is handled as its own ``do_step`` would, and the rest
+        is stepped in Python from there.
+        """
+        members = self._schedule[0][1]
+        start, h_ns = self._time_ns, members[0].step_ns
+        per_step = len(self._schedule)  # (instance steps per master step)
+        done, failed, status = stepping.step_fmi2(self._fmi2_calls, start, h_ns, steps * per_step)
+        for i, member in enumerate(members):  # (those before the failing one made step `done` too)
+            member.slave.stepped_to(start + (done + (0 <= i < failed)) * h_ns)
+        master_steps, offset = divmod(done, per_step)
+        self._time_ns = start + master_steps * self.algorithm.step_ns
+        if failed < 0:
+            return
+        t_ns, failing = self._time_ns + offset * h_ns, members[failed]
+        try:
+            if failing.slave.step_refused(t_ns, status):
+                self._terminate_requested(failing.name, t_ns)
+        except FMUError as error:
+            self._instance_failed(failing, t_ns, error)
+        last = failed == len(members) - 1
+        self._macro_step(resume=(offset + last, 0 if last else failed + 1))
+        for _ in range(steps - master_steps - 1):
+            self._macro_step()
+
+    def _steps(self, steps: int) -> None:
+        """``steps`` master steps: in one C call when the system allows it (:meth:`_fmi2_batch`)."""
+        if self._fmi2_calls is not None and not self._observers and steps * len(self._schedule) > 1:
+            self._batched_steps(steps)
+            return
+        for _ in range(steps):
+            self._macro_step()
 
     def step_variable(self, length_ns: int) -> None:
         """One macro step of ``length_ns`` instead of the master step (observers are called as after any step).
@@ -874,8 +944,7 @@ class System:
         """Advance by ``period_ns`` (default: one master step); it must be a multiple of the master step."""
         self._check_running()
         steps = 1 if period_ns is None else decimation(period_ns, self.algorithm.step_ns, "advance period")
-        for _ in range(steps):
-            self._macro_step()
+        self._steps(steps)
 
     def step_until(self, t_ns: int) -> None:
         """Step until the master time is ``t_ns`` (a master-step multiple past the current time)."""
@@ -883,8 +952,7 @@ class System:
         if t_ns < self._time_ns:
             raise ConfigError(f"step_until: {to_s(t_ns)} s is before the current time {to_s(self._time_ns)} s")
         steps = decimation(t_ns - self._time_ns, self.algorithm.step_ns, "step_until") if t_ns > self._time_ns else 0
-        for _ in range(steps):
-            self._macro_step()
+        self._steps(steps)
 
     def terminate(self) -> None:
         """Terminate every instance (errors are collected and raised once, after all were tried)."""

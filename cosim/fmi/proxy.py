@@ -295,6 +295,10 @@ class ProxyFMUInstance(FMUInstance):
         self._in_initialization = False
         self._initialized = True
 
+    def fmi2_step_call(self) -> None:
+        """None: the FMU's doStep runs in the child process, not at an address of this one (the master steps it in Python)."""
+        return None
+
     def do_step(self, t_ns: int, h_ns: int) -> bool:
         """Advance from ``t_ns`` by ``h_ns`` [ns] in the child (FMUError if the FMU refused or its process died).
 

@@ -2,7 +2,8 @@
  * model.c -- Faulty: the Vehicle3DOF model (fmus/vehicle3dof) with a fault
  * injected into doStep once comp->time >= fault_time, chosen by `mode`:
  * 0 none, 1 segfault (a write through a null pointer), 2 abort(), 3 exit(3),
- * 4 hang (doStep never returns; it says so on stderr first, for the tests to wait on). Built by the tests only (tests/test_fmu_proxy.py).
+ * 4 hang (doStep never returns; it says so on stderr first, for the tests to wait on), 5 doStep returns
+ * Error (logged). Built by the tests only (tests/test_fmu_proxy.py, tests/test_fmi_stepping.py).
  */
 
 
@@ -118,10 +119,11 @@ static void derivatives(const ModelInstance *comp, const double *x, double *xdot
     xdot[2] = x[5];
 }
 
-static void injectFault(const ModelInstance *comp) {
+/* OK, or Error for mode 5 once the fault time is reached; modes 1-4 do not return. */
+static Status injectFault(ModelInstance *comp) {
     volatile int *nowhere = NULL;
     if (comp->time < comp->data.float64[vr_fault_time]) {
-        return;
+        return OK;
     }
     switch (comp->data.int32[index_mode]) {
     case 1:
@@ -137,12 +139,18 @@ static void injectFault(const ModelInstance *comp) {
         for (;;) {
             pause();
         }
+    case 5:
+        logMessage(comp, Error, "logStatusError", "Faulty: an error at t = %g s.", comp->time);
+        return Error;
     default:
         break;
     }
+    return OK;
 }
 
 Status doStep(ModelInstance *comp, double h) {
-    injectFault(comp);
+    if (injectFault(comp) != OK) {
+        return Error;
+    }
     return integrateStates(comp, derivatives, vr_N, NX, vr_tau_X, vr_current_E, h, comp->data.int32[index_substeps]);
 }
