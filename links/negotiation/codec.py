@@ -264,6 +264,14 @@ class WireMessage:
     theta: np.ndarray
 
     def __post_init__(self) -> None:
+        sender_id, step, negotiation_round, eta, theta = self.sender_id, self.step, self.round, self.eta, self.theta
+        # (the usual message -- Python ints in range, float64 arrays (K, 3) alike -- passes one test; anything
+        # else takes the checks below, which name what is wrong: a message is made for every send)
+        if (type(sender_id) is int and type(step) is int and type(negotiation_round) is int
+                and 0 <= sender_id <= 255 and 0 <= step <= 0xFFFFFFFF and 0 <= negotiation_round <= 255
+                and type(eta) is np.ndarray and type(theta) is np.ndarray and eta.dtype == theta.dtype == np.float64
+                and eta.ndim == 2 and eta.shape == theta.shape and eta.shape[1] == 3 and 1 <= eta.shape[0] <= 65535):
+            return
         _check_int("sender_id", self.sender_id, 0, 255)
         _check_int("step", self.step, 0, 2**32 - 1)
         _check_int("round", self.round, 0, 255)
