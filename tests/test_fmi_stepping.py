@@ -18,6 +18,7 @@ from cosim.clock import to_ns
 from cosim.errors import FMUError
 from cosim.fmi.build import build_fmu
 from cosim.fmi.master import FixedStepAlgorithm, System
+from native_helpers import assert_stale_build_refused
 
 FAULTY_SOURCES = Path(__file__).resolve().parent / "fmus" / "faulty"
 STATES = ["N", "E", "psi", "u", "v", "r"]
@@ -131,23 +132,8 @@ def test_the_c_layer_refuses_what_it_cannot_step():
 
 
 def test_a_c_layer_built_from_another_source_is_refused_in_one_line(monkeypatch):
-    import importlib
-    import sys
-    import types
-
-    import cosim.fmi
-    import cosim.fmi.native as native
-
-    stale = types.ModuleType("cosim.fmi._stepping")
-    stale.VERSION = native.STEPPING_VERSION + 1
-    monkeypatch.setitem(sys.modules, "cosim.fmi._stepping", stale)
-    monkeypatch.setattr(cosim.fmi, "_stepping", stale)
-    monkeypatch.delitem(sys.modules, "cosim.fmi.native")
-    expected = rf"interface version {stale.VERSION}, this checkout needs {native.STEPPING_VERSION}\): run `make setup`"
-    with pytest.raises(ImportError, match=expected):
-        importlib.import_module("cosim.fmi.native")
-    monkeypatch.undo()
-    assert importlib.import_module("cosim.fmi.native") is native
+    """A checkout updated without `make setup` keeps an old extension: the import says so and what to run."""
+    assert_stale_build_refused(monkeypatch, "cosim.fmi._stepping", "cosim.fmi.native", "STEPPING_VERSION")
 
 
 class CallbackFMU:

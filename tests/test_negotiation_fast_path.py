@@ -35,6 +35,7 @@ from links.negotiation.codec import (
 )
 from links.negotiation.dialect import load_dialect
 from links.negotiation.quantise import ANCHOR_BYTES, QuantisedField, QuantisedLayout
+from native_helpers import assert_stale_build_refused
 
 
 def plain_encode(layout: QuantisedLayout, eta: np.ndarray, theta: np.ndarray) -> bytes:
@@ -334,20 +335,4 @@ def test_a_plan_beyond_the_declared_range_is_refused_as_before():
 
 def test_a_c_layer_built_from_another_source_is_refused_in_one_line(monkeypatch):
     """A checkout updated without `make setup` keeps an old extension: the import says so and what to run."""
-    import importlib
-    import sys
-    import types
-
-    import links.negotiation
-    import links.negotiation.native as native
-
-    stale = types.ModuleType("links.negotiation._wire")
-    stale.VERSION = native.WIRE_VERSION - 1
-    monkeypatch.setitem(sys.modules, "links.negotiation._wire", stale)
-    monkeypatch.setattr(links.negotiation, "_wire", stale)
-    monkeypatch.delitem(sys.modules, "links.negotiation.native")
-    expected = rf"interface version {stale.VERSION}, this checkout needs {native.WIRE_VERSION}\): run `make setup`"
-    with pytest.raises(ImportError, match=expected):
-        importlib.import_module("links.negotiation.native")
-    monkeypatch.undo()  # (the real modules back, before anything else imports them)
-    assert importlib.import_module("links.negotiation.native") is native
+    assert_stale_build_refused(monkeypatch, "links.negotiation._wire", "links.negotiation.native", "WIRE_VERSION")

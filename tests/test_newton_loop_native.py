@@ -15,6 +15,7 @@ from controllers.backends.newton_kkt import NewtonKktSolver
 from controllers.ocp import local_problem
 from cosim.config.problem import build_problem
 from cosim.config.scenario import load_scenario
+from native_helpers import assert_stale_build_refused
 
 
 @pytest.fixture(scope="module")
@@ -162,20 +163,5 @@ def test_the_sensitivity_steps_c_layer_refuses_places_outside_its_arrays_and_a_p
 
 def test_a_c_layer_built_from_another_source_is_refused_in_one_line(monkeypatch):
     """A checkout updated without `make setup` keeps an old extension: the import says so and what to run."""
-    import importlib
-    import sys
-    import types
-
-    import controllers.backends.newton_kkt as package
-    import controllers.backends.newton_kkt.native as native
-
-    stale = types.ModuleType("controllers.backends.newton_kkt._loop")
-    stale.VERSION = native.LOOP_VERSION - 1
-    monkeypatch.setitem(sys.modules, "controllers.backends.newton_kkt._loop", stale)
-    monkeypatch.setattr(package, "_loop", stale)
-    monkeypatch.delitem(sys.modules, "controllers.backends.newton_kkt.native")
-    expected = rf"interface version {stale.VERSION}, this checkout needs {native.LOOP_VERSION}\): run `make setup`"
-    with pytest.raises(ImportError, match=expected):
-        importlib.import_module("controllers.backends.newton_kkt.native")
-    monkeypatch.undo()  # (the real modules back, before anything else imports them)
-    assert importlib.import_module("controllers.backends.newton_kkt.native") is native
+    assert_stale_build_refused(monkeypatch, "controllers.backends.newton_kkt._loop",
+                               "controllers.backends.newton_kkt.native", "LOOP_VERSION")
