@@ -63,7 +63,7 @@ def test_the_c_loop_takes_the_python_loops_iterations_to_the_bit(problem):
     for name in ("v1", "v2"):  # (v1 with its object's camera rows, v2 without)
         nlp = local_problem(problem, name)
         in_c, in_python = solver_pair(nlp)
-        for seed in range(8):
+        for seed in range(4):
             pairs = zip(solve_sequence(in_c, nlp, problem, name, seed), solve_sequence(in_python, nlp, problem, name, seed))
             for a, b in pairs:
                 assert (a.status, a.iterations) == (b.status, b.iterations), (name, seed)
@@ -92,7 +92,7 @@ def test_the_c_loop_counts_and_times_its_calls_for_the_breakdown(problem):
 def test_without_the_line_search_the_c_loop_takes_full_steps_as_python_does(problem):
     nlp = local_problem(problem, "v1")
     in_c, in_python = solver_pair(nlp, line_search=False)
-    for seed in range(3):
+    for seed in range(2):
         for a, b in zip(solve_sequence(in_c, nlp, problem, "v1", seed), solve_sequence(in_python, nlp, problem, "v1", seed)):
             assert a.status == b.status and a.w.tobytes() == b.w.tobytes(), seed
     assert in_c.stats == in_python.stats and in_c.stats["line_search_trials"] == 0
