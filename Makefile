@@ -25,9 +25,10 @@ $(STAMP): pyproject.toml | $(BIN)/python
 	touch $(STAMP)
 
 # The C extensions (setup.py): the negotiation codec's C layer (links/negotiation/_wire.c), the Newton
-# loop's (controllers/backends/newton_kkt/_loop.c) and the FMI master's (cosim/fmi/_stepping.c), built in place: the editable install builds them once;
-# this rebuilds them when a source changes, and `setup` when one does not import (deleted, or built from
-# another source: each package's native.py checks its interface version).
+# loop's (controllers/backends/newton_kkt/_loop.c) and the FMI master's (cosim/fmi/_stepping.c), built in
+# place: the editable install builds them once; this rebuilds them when a source changes, and `setup` when
+# one does not import (deleted, or built from another source: each package's native.py checks its
+# interface version).
 NATIVE_SOURCES := setup.py links/negotiation/_wire.c controllers/backends/newton_kkt/_loop.c cosim/fmi/_stepping.c
 NATIVE_BUILD := $(BIN)/python -W ignore setup.py --quiet build_ext --inplace
 $(NATIVE): $(STAMP) $(NATIVE_SOURCES)

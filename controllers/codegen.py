@@ -288,7 +288,8 @@ class CFunction:
         function reads ``inp`` and writes ``out``.
         """
         self.ready()
-        return (ctypes.cast(self._f, ctypes.c_void_p).value, *(ctypes.addressof(a) for a in (self._arg, self._res, self._iw, self._w)))
+        arrays = (self._arg, self._res, self._iw, self._w)
+        return (ctypes.cast(self._f, ctypes.c_void_p).value, *(ctypes.addressof(a) for a in arrays))
 
     def __call__(self) -> np.ndarray:
         if self._f is None:

@@ -225,7 +225,8 @@ static int backtrack(NewtonLoop *self, double *cur_err, long *trials) {
     double alpha = 0.5;
     for (int t = 0; t < self->trials; t++) {
         for (Py_ssize_t i = 0; i < n; i++) {
-            double step = (out[i] - cur[i]) * alpha; /* (numpy: direction = out - cur; trial = direction * alpha + cur) */
+            /* (numpy's order: direction = out - cur; trial = direction * alpha; trial += cur) */
+            double step = (out[i] - cur[i]) * alpha;
             r_in[i] = step + cur[i];
         }
         if (call(&self->residual) != 0) return -1;
