@@ -9,7 +9,8 @@
  * noSetFMUStatePriorToCurrentPoint. The first status past fmi2Warning stops it: the Python layer
  * handles that instance's status as its own call would, and goes on from there.
  *
- * The GIL is held throughout: an FMU's logger callback calls back into Python.
+ * The GIL is released around the calls, as ctypes releases it around each: an FMU's logger callback
+ * (a ctypes callback) takes it back while it runs.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -60,18 +61,22 @@ static PyObject *step_fmi2(PyObject *self, PyObject *args) {
         components[i] = (void *)(uintptr_t)component;
     }
     double h = (double)h_ns / 1e9;
-    for (long long k = 0; k < steps; k++) {
+    long long k = 0;
+    Py_ssize_t failed = -1;
+    int status = 0;
+    Py_BEGIN_ALLOW_THREADS /* (as ctypes releases it around each call; a logger callback takes it back) */
+    for (; k < steps && failed < 0; k++) {
         double t = (double)(t0_ns + k * h_ns) / 1e9;
         for (Py_ssize_t i = 0; i < n; i++) {
-            int status = functions[i](components[i], t, h, no_set_prior[i]);
+            status = functions[i](components[i], t, h, no_set_prior[i]);
             if (status > FMI2_WARNING) {
-                result = Py_BuildValue("Lni", k, i, status);
-                goto done;
+                failed = i;
+                break;
             }
         }
-        if (PyErr_Occurred()) goto done; /* (a logger callback that raised: as ctypes would report it) */
     }
-    result = Py_BuildValue("Lni", steps, (Py_ssize_t)-1, 0);
+    Py_END_ALLOW_THREADS
+    result = failed < 0 ? Py_BuildValue("Lni", steps, failed, 0) : Py_BuildValue("Lni", k - 1, failed, status);
 done:
     PyMem_Free(functions);
     PyMem_Free(components);

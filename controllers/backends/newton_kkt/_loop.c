@@ -244,34 +244,26 @@ static int backtrack(NewtonLoop *self, double *cur_err, long *trials) {
     return 0;
 }
 
-/* run(accept, then, line_search, max_iter) -> (converged, iterations, error, line-search trials)
- *
- * NewtonKktSolver._iterate_python's loop: `accept` is the first iteration's threshold, `then` the later
- * ones'; a failed Newton step ends the loop unconverged (the caller hands the solve on), a failed
- * residual raises RuntimeError (as the Python layer's call does). */
-static PyObject *loop_run(NewtonLoop *self, PyObject *const *args, Py_ssize_t nargs) {
-    if (nargs != 4) {
-        PyErr_SetString(PyExc_TypeError, "run(accept, then, line_search, max_iter) takes 4 arguments");
-        return NULL;
-    }
-    double accept = PyFloat_AsDouble(args[0]), then = PyFloat_AsDouble(args[1]);
-    int line_search = PyObject_IsTrue(args[2]);
-    long max_iter = PyLong_AsLong(args[3]);
-    if (PyErr_Occurred()) return NULL;
-    if (line_search && !self->has_residual) {
-        PyErr_SetString(PyExc_ValueError, "run: a line search needs the residual function");
-        return NULL;
-    }
+typedef struct {
+    int ok;
+    long iterations, trials;
+    double error;
+} Outcome;
+
+/* NewtonKktSolver._iterate_python's loop, without the GIL (it touches no Python object): 0, or -1 when a
+ * residual evaluation failed. */
+static int iterate(NewtonLoop *self, double accept, double then, int line_search, long max_iter, Outcome *o) {
     double *in = self->buf[NEWTON_IN], *out = self->buf[NEWTON_OUT];
-    double err = NAN, cur_err = INFINITY, recent[MAX_MEMORY];
-    long it = 0, trials = 0, n_recent = 0;
-    int ok = 0, memory = self->memory;
+    double cur_err = INFINITY, recent[MAX_MEMORY];
+    long n_recent = 0;
+    int memory = self->memory;
+    o->ok = 0, o->iterations = 0, o->trials = 0, o->error = NAN;
     for (long k = 1; k <= max_iter; k++) {
-        it = k;
+        o->iterations = k;
         if (call(&self->newton) != 0) break;
-        err = out[self->error_at];
+        double err = o->error = out[self->error_at];
         if (err <= accept) {
-            ok = isfinite(out[self->checksum_at]);
+            o->ok = isfinite(out[self->checksum_at]);
             break;
         }
         if (!isfinite(err)) break;
@@ -283,13 +275,8 @@ static PyObject *loop_run(NewtonLoop *self, PyObject *const *args, Py_ssize_t na
                 for (long j = first + 1; j < n_recent; j++)
                     if (recent[j % memory] > reference) reference = recent[j % memory];
                 if (err >= reference) {
-                    int moved = backtrack(self, &cur_err, &trials);
-                    if (moved < 0) {
-                        PyObject *counts = Py_BuildValue("(l)", trials);
-                        PyErr_SetObject(PyExc_RuntimeError, counts);
-                        Py_XDECREF(counts);
-                        return NULL;
-                    }
+                    int moved = backtrack(self, &cur_err, &o->trials);
+                    if (moved < 0) return -1;
                     if (moved) {
                         recent[n_recent % memory] = cur_err;
                         n_recent++;
@@ -305,7 +292,40 @@ static PyObject *loop_run(NewtonLoop *self, PyObject *const *args, Py_ssize_t na
         memcpy(in, out, (size_t)self->n_y_lam_g * sizeof(double));
         memcpy(in + self->masks_at, out + self->next_masks_at, (size_t)self->n_masks * sizeof(double));
     }
-    return Py_BuildValue("Nldl", PyBool_FromLong(ok), it, err, trials);
+    return 0;
+}
+
+/* run(accept, then, line_search, max_iter) -> (converged, iterations, error, line-search trials)
+ *
+ * `accept` is the first iteration's threshold, `then` the later ones'; a failed Newton step ends the
+ * loop unconverged (the caller hands the solve on), a failed residual raises RuntimeError(trials so
+ * far) (the Python layer raises it as its own call does). The GIL is released meanwhile, as ctypes
+ * releases it around each call. */
+static PyObject *loop_run(NewtonLoop *self, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 4) {
+        PyErr_SetString(PyExc_TypeError, "run(accept, then, line_search, max_iter) takes 4 arguments");
+        return NULL;
+    }
+    double accept = PyFloat_AsDouble(args[0]), then = PyFloat_AsDouble(args[1]);
+    int line_search = PyObject_IsTrue(args[2]);
+    long max_iter = PyLong_AsLong(args[3]);
+    if (PyErr_Occurred()) return NULL;
+    if (line_search && !self->has_residual) {
+        PyErr_SetString(PyExc_ValueError, "run: a line search needs the residual function");
+        return NULL;
+    }
+    Outcome o;
+    int status;
+    Py_BEGIN_ALLOW_THREADS
+    status = iterate(self, accept, then, line_search, max_iter, &o);
+    Py_END_ALLOW_THREADS
+    if (status < 0) {
+        PyObject *counts = Py_BuildValue("(l)", o.trials);
+        if (counts != NULL) PyErr_SetObject(PyExc_RuntimeError, counts);
+        Py_XDECREF(counts);
+        return NULL;
+    }
+    return Py_BuildValue("Nldl", PyBool_FromLong(o.ok), o.iterations, o.error, o.trials);
 }
 
 static PyMethodDef loop_methods[] = {
@@ -404,8 +424,11 @@ static PyObject *step_run(SensitivityStep *self, PyObject *const *args, Py_ssize
     double *in = (double *)self->views[SENSITIVITY_IN].buf, *out = (double *)self->views[SENSITIVITY_OUT].buf;
     memcpy(in + self->p_at, p.buf, (size_t)p.len);
     PyBuffer_Release(&p);
-    if (call(&self->step) != 0 || !isfinite(out[self->checksum_at]) || out[self->move_at] > max_move)
-        Py_RETURN_FALSE;
+    int status;
+    Py_BEGIN_ALLOW_THREADS
+    status = call(&self->step);
+    Py_END_ALLOW_THREADS
+    if (status != 0 || !isfinite(out[self->checksum_at]) || out[self->move_at] > max_move) Py_RETURN_FALSE;
     memcpy(in + self->carry_at, out + self->out_carry_at, (size_t)self->n_carry * sizeof(double));
     Py_RETURN_TRUE;
 }
