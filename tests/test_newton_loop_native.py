@@ -138,6 +138,10 @@ def test_the_c_layer_refuses_buffers_and_places_outside_its_arrays(problem):
         without_residual.run(1e-9, 1e-9, True, 40)
     with pytest.raises(TypeError, match="takes 4 arguments"):
         without_residual.run(1e-9, 1e-9)
+    with pytest.raises(ValueError, match="the loop was not initialised"):  # (a loop whose __init__ never ran)
+        loop.NewtonLoop.__new__(loop.NewtonLoop).run(1e-9, 1e-9, False, 40)
+    with pytest.raises(TypeError, match="already initialised"):
+        loop.NewtonLoop.__init__(without_residual, **good)
 
 
 def test_the_sensitivity_steps_c_layer_refuses_places_outside_its_arrays_and_a_p_of_another_size(problem):
@@ -159,6 +163,8 @@ def test_the_sensitivity_steps_c_layer_refuses_places_outside_its_arrays_and_a_p
         loop.SensitivityStep(**dict(good, layout=wide))
     with pytest.raises(ValueError, match="SensitivityStep: the sensitivity step function or a work array has no address"):
         loop.SensitivityStep(**dict(good, step=(*good["step"][:4], 0)))
+    with pytest.raises(ValueError, match="the step was not initialised"):
+        loop.SensitivityStep.__new__(loop.SensitivityStep).run(np.zeros(lay.p.stop - lay.p.start), 0.02)
 
 
 def test_a_c_layer_built_from_another_source_is_refused_in_one_line(monkeypatch):

@@ -52,6 +52,7 @@ typedef struct {
     Py_ssize_t r_p_at, r_error_at, r_checksum_at, r_next_masks_at;
     double max_error;
     int memory, trials;
+    int ready; /* set by a successful __init__ only: run() refuses a loop made without one */
 } NewtonLoop;
 
 static double now_s(void) {
@@ -212,6 +213,7 @@ static int loop_init(NewtonLoop *self, PyObject *args, PyObject *kwargs) {
         self->residual.counter = counter_of(residual_counter, "NewtonLoop");
         if (PyErr_Occurred()) return -1;
     }
+    self->ready = 1;
     return 0;
 }
 
@@ -306,6 +308,10 @@ static PyObject *loop_run(NewtonLoop *self, PyObject *const *args, Py_ssize_t na
         PyErr_SetString(PyExc_TypeError, "run(accept, then, line_search, max_iter) takes 4 arguments");
         return NULL;
     }
+    if (!self->ready) {
+        PyErr_SetString(PyExc_ValueError, "NewtonLoop.run: the loop was not initialised");
+        return NULL;
+    }
     double accept = PyFloat_AsDouble(args[0]), then = PyFloat_AsDouble(args[1]);
     int line_search = PyObject_IsTrue(args[2]);
     long max_iter = PyLong_AsLong(args[3]);
@@ -358,6 +364,7 @@ typedef struct {
     int held[N_SENSITIVITY_BUFFERS];
     /* input: p, the carry (p_prev, y, lam_g, lam_u); output: the carry, checksum, the move's max-norm */
     Py_ssize_t p_at, n_p, carry_at, n_carry, out_carry_at, checksum_at, move_at;
+    int ready; /* set by a successful __init__ only */
 } SensitivityStep;
 
 static void step_dealloc(SensitivityStep *self) {
@@ -400,7 +407,9 @@ static int step_init(SensitivityStep *self, PyObject *args, PyObject *kwargs) {
           within_size(n_out, self->move_at, 1, type, "the output's move")))
         return -1;
     self->step.counter = counter_of(counter, type);
-    return PyErr_Occurred() ? -1 : 0;
+    if (PyErr_Occurred()) return -1;
+    self->ready = 1;
+    return 0;
 }
 
 /* run(p, max_move) -> bool: NewtonKktSolver._sensitivity_move -- p into the input, one call, and the
@@ -409,6 +418,10 @@ static int step_init(SensitivityStep *self, PyObject *args, PyObject *kwargs) {
 static PyObject *step_run(SensitivityStep *self, PyObject *const *args, Py_ssize_t nargs) {
     if (nargs != 2) {
         PyErr_SetString(PyExc_TypeError, "run(p, max_move) takes 2 arguments");
+        return NULL;
+    }
+    if (!self->ready) {
+        PyErr_SetString(PyExc_ValueError, "SensitivityStep.run: the step was not initialised");
         return NULL;
     }
     double max_move = PyFloat_AsDouble(args[1]);
