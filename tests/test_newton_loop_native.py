@@ -77,6 +77,16 @@ def test_the_c_loop_takes_the_python_loops_iterations_to_the_bit(problem):
     assert counts["line_search_trials"] > 0 and counts["continuations"] > 0 and counts["sensitivity_steps"] > 0, counts
 
 
+def test_functions_evaluated_by_casadis_vm_take_the_python_loop(problem):
+    """``compile=False`` (no gcc): the Riccati path's functions run in CasADi's VM, the iterations in Python."""
+    nlp = local_problem(problem, "v1")
+    in_vm, in_c = NewtonKktSolver(nlp, rti=True, sensitivity=True, compile=False), solver_pair(nlp)[0]
+    for a, b in zip(solve_sequence(in_vm, nlp, problem, "v1", 1), solve_sequence(in_c, nlp, problem, "v1", 1)):
+        assert a.status == b.status
+        np.testing.assert_allclose(a.w, b.w, atol=1e-7, rtol=0)  # (the VM rounds otherwise than gcc's code)
+    assert in_vm._loops and all(loop is None for loop in in_vm._loops.values()) and in_vm._sens_native is None
+
+
 def test_the_c_loop_counts_and_times_its_calls_for_the_breakdown(problem):
     """``time_generated_calls`` on the C path: the same calls per function as the Python path counts."""
     nlp = local_problem(problem, "v1")
