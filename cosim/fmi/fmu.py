@@ -718,9 +718,8 @@ class FMUInstance:
         """
         if self.fmi_version != "2.0" or self._fmu is None or self._fmu.fmiCallLogger is not None:
             return None
-        handle = self._handle  # (fmi2Instantiate's c_void_p result: ctypes hands it over as an int)
-        component = handle if isinstance(handle, int) else ctypes.cast(handle, ctypes.c_void_p).value
-        return ctypes.cast(self._do_step_function, ctypes.c_void_p).value, component, self._no_set_prior
+        # (the component is fmi2Instantiate's c_void_p result, which ctypes hands over as an int)
+        return ctypes.cast(self._do_step_function, ctypes.c_void_p).value, self._handle, self._no_set_prior
 
     def stepped_to(self, t_ns: int) -> None:
         """Steps made by a C caller (:meth:`fmi2_step_call`) brought the instance to ``t_ns``."""

@@ -36,16 +36,25 @@ typedef struct {
 /* The loop keeps at most this many reference errors (LINE_SEARCH_MEMORY of the Python layer). */
 #define MAX_MEMORY 64
 
-enum { NEWTON_IN, NEWTON_OUT, RESIDUAL_IN, RESIDUAL_OUT, CURRENT, N_BUFFERS };
+/* What both types hold for their lifetime: the owners (kept alive: the Python functions holding the work
+ * arrays, the libraries and the counters) and the float64 buffers, each held once it is taken. */
+#define MAX_BUFFERS 5
+
+typedef struct {
+    PyObject *owners;
+    Py_buffer views[MAX_BUFFERS];
+    int held[MAX_BUFFERS];
+    double *buf[MAX_BUFFERS];
+    Py_ssize_t size[MAX_BUFFERS]; /* in doubles; 0 for a buffer not taken */
+} Holdings;
+
+enum { NEWTON_IN, NEWTON_OUT, RESIDUAL_IN, RESIDUAL_OUT, CURRENT };
 
 typedef struct {
     PyObject_HEAD
-    PyObject *owners; /* kept alive while the loop exists: the Python functions holding the work arrays */
+    Holdings h;
     Generated newton, residual;
     int has_residual;
-    Py_buffer views[N_BUFFERS];
-    int held[N_BUFFERS];
-    double *buf[N_BUFFERS];
     /* Newton step: iterate and active set in the input, iterate (state), error, checksum, next masks in
      * the output; residual: point, p, error, checksum, next masks. */
     Py_ssize_t n_y_lam_g, masks_at, n_masks, p_at, n_p, n_state, error_at, checksum_at, next_masks_at;
@@ -87,15 +96,36 @@ static int parse_generated(PyObject *spec, Generated *g, const char *type, const
     return 1;
 }
 
-/* Hold `obj`'s buffer in `view` (a writable C-contiguous float64 buffer, else a ValueError naming it). */
-static int hold_doubles(PyObject *obj, Py_buffer *view, int *held, const char *type, const char *what) {
+/* Keep `owners` alive with the object; a TypeError for an object initialised already. */
+static int claim(Holdings *h, PyObject *owners, const char *type) {
+    if (h->owners != NULL) {
+        PyErr_Format(PyExc_TypeError, "%s: already initialised", type);
+        return 0;
+    }
+    Py_INCREF(owners);
+    h->owners = owners;
+    return 1;
+}
+
+/* Hold `obj`'s buffer as buffer `which` (a writable C-contiguous float64 buffer, else a ValueError naming it). */
+static int hold(Holdings *h, int which, PyObject *obj, const char *type, const char *what) {
+    Py_buffer *view = &h->views[which];
     if (PyObject_GetBuffer(obj, view, PyBUF_WRITABLE | PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) return 0;
-    *held = 1;
+    h->held[which] = 1;
     if (view->itemsize != sizeof(double) || view->format == NULL || strcmp(view->format, "d") != 0) {
         PyErr_Format(PyExc_ValueError, "%s: the %s buffer must be float64", type, what);
         return 0;
     }
+    h->buf[which] = (double *)view->buf;
+    h->size[which] = view->len / (Py_ssize_t)sizeof(double);
     return 1;
+}
+
+/* Give back every buffer held and the owners (the types' dealloc). */
+static void release(Holdings *h) {
+    for (int i = 0; i < MAX_BUFFERS; i++)
+        if (h->held[i]) PyBuffer_Release(&h->views[i]);
+    Py_CLEAR(h->owners);
 }
 
 /* Whether [at, at + n) lies in a buffer of `size` doubles; a one-line ValueError naming it when not. */
@@ -107,15 +137,8 @@ static int within_size(Py_ssize_t size, Py_ssize_t at, Py_ssize_t n, const char 
     return 1;
 }
 
-static int take_buffer(NewtonLoop *self, int which, PyObject *obj, const char *what) {
-    if (!hold_doubles(obj, &self->views[which], &self->held[which], "NewtonLoop", what)) return 0;
-    self->buf[which] = (double *)self->views[which].buf;
-    return 1;
-}
-
 static int within(NewtonLoop *self, int which, Py_ssize_t at, Py_ssize_t n, const char *what) {
-    Py_ssize_t size = self->held[which] ? self->views[which].len / (Py_ssize_t)sizeof(double) : 0;
-    return within_size(size, at, n, "NewtonLoop", what);
+    return within_size(self->h.size[which], at, n, "NewtonLoop", what);
 }
 
 static int check_layout(NewtonLoop *self) {
@@ -160,9 +183,7 @@ static double *counter_of(PyObject *obj, const char *type) {
 }
 
 static void loop_dealloc(NewtonLoop *self) {
-    for (int i = 0; i < N_BUFFERS; i++)
-        if (self->held[i]) PyBuffer_Release(&self->views[i]);
-    Py_XDECREF(self->owners);
+    release(&self->h);
     Py_TYPE(self)->tp_free((PyObject *)self);
 }
 
@@ -183,12 +204,7 @@ static int loop_init(NewtonLoop *self, PyObject *args, PyObject *kwargs) {
                                      &residual, &residual_in, &residual_out, &current, &layout, &line_search,
                                      &counters, &owners))
         return -1;
-    if (self->owners != NULL) {
-        PyErr_SetString(PyExc_TypeError, "NewtonLoop: already initialised");
-        return -1;
-    }
-    Py_INCREF(owners);
-    self->owners = owners;
+    if (!claim(&self->h, owners, "NewtonLoop")) return -1;
     if (!parse_generated(newton, &self->newton, "NewtonLoop", "Newton step")) return -1;
     self->has_residual = residual != Py_None;
     if (self->has_residual && !parse_generated(residual, &self->residual, "NewtonLoop", "residual")) return -1;
@@ -197,12 +213,13 @@ static int loop_init(NewtonLoop *self, PyObject *args, PyObject *kwargs) {
                           &self->r_p_at, &self->r_error_at, &self->r_checksum_at, &self->r_next_masks_at))
         return -1;
     if (!PyArg_ParseTuple(line_search, "dii", &self->max_error, &self->memory, &self->trials)) return -1;
-    if (!take_buffer(self, NEWTON_IN, newton_in, "Newton input") ||
-        !take_buffer(self, NEWTON_OUT, newton_out, "Newton output"))
+    Holdings *h = &self->h;
+    const char *type = "NewtonLoop";
+    if (!hold(h, NEWTON_IN, newton_in, type, "Newton input") || !hold(h, NEWTON_OUT, newton_out, type, "Newton output"))
         return -1;
-    if (self->has_residual && (!take_buffer(self, RESIDUAL_IN, residual_in, "residual input") ||
-                               !take_buffer(self, RESIDUAL_OUT, residual_out, "residual output") ||
-                               !take_buffer(self, CURRENT, current, "current iterate")))
+    if (self->has_residual && (!hold(h, RESIDUAL_IN, residual_in, type, "residual input") ||
+                               !hold(h, RESIDUAL_OUT, residual_out, type, "residual output") ||
+                               !hold(h, CURRENT, current, type, "current iterate")))
         return -1;
     if (!check_layout(self)) return -1;
     PyObject *newton_counter, *residual_counter;
@@ -220,8 +237,8 @@ static int loop_init(NewtonLoop *self, PyObject *args, PyObject *kwargs) {
 /* A shorter step along the Newton direction that lowers the KKT error (NewtonKktSolver._backtrack):
  * 1 and the new (error, current iterate) if one does, 0 if none does, -1 if the residual failed. */
 static int backtrack(NewtonLoop *self, double *cur_err, long *trials) {
-    double *in = self->buf[NEWTON_IN], *out = self->buf[NEWTON_OUT];
-    double *r_in = self->buf[RESIDUAL_IN], *r_out = self->buf[RESIDUAL_OUT], *cur = self->buf[CURRENT];
+    double *in = self->h.buf[NEWTON_IN], *out = self->h.buf[NEWTON_OUT];
+    double *r_in = self->h.buf[RESIDUAL_IN], *r_out = self->h.buf[RESIDUAL_OUT], *cur = self->h.buf[CURRENT];
     Py_ssize_t n = self->n_state;
     memcpy(r_in + self->r_p_at, in + self->p_at, (size_t)self->n_p * sizeof(double));
     double alpha = 0.5;
@@ -255,7 +272,7 @@ typedef struct {
 /* NewtonKktSolver._iterate_python's loop, without the GIL (it touches no Python object): 0, or -1 when a
  * residual evaluation failed. */
 static int iterate(NewtonLoop *self, double accept, double then, int line_search, long max_iter, Outcome *o) {
-    double *in = self->buf[NEWTON_IN], *out = self->buf[NEWTON_OUT];
+    double *in = self->h.buf[NEWTON_IN], *out = self->h.buf[NEWTON_OUT];
     double cur_err = INFINITY, recent[MAX_MEMORY];
     long n_recent = 0;
     int memory = self->memory;
@@ -287,7 +304,7 @@ static int iterate(NewtonLoop *self, double accept, double then, int line_search
                 }
             }
             cur_err = err;
-            memcpy(self->buf[CURRENT], out, (size_t)self->n_state * sizeof(double));
+            memcpy(self->h.buf[CURRENT], out, (size_t)self->n_state * sizeof(double));
             recent[n_recent % memory] = cur_err;
             n_recent++;
         }
@@ -354,23 +371,19 @@ static PyTypeObject NewtonLoopType = {
 
 /* ---- the sensitivity step ------------------------------------------------------------------------- */
 
-enum { SENSITIVITY_IN, SENSITIVITY_OUT, N_SENSITIVITY_BUFFERS };
+enum { SENSITIVITY_IN, SENSITIVITY_OUT };
 
 typedef struct {
     PyObject_HEAD
-    PyObject *owners;
+    Holdings h;
     Generated step;
-    Py_buffer views[N_SENSITIVITY_BUFFERS];
-    int held[N_SENSITIVITY_BUFFERS];
     /* input: p, the carry (p_prev, y, lam_g, lam_u); output: the carry, checksum, the move's max-norm */
     Py_ssize_t p_at, n_p, carry_at, n_carry, out_carry_at, checksum_at, move_at;
     int ready; /* set by a successful __init__ only */
 } SensitivityStep;
 
 static void step_dealloc(SensitivityStep *self) {
-    for (int i = 0; i < N_SENSITIVITY_BUFFERS; i++)
-        if (self->held[i]) PyBuffer_Release(&self->views[i]);
-    Py_XDECREF(self->owners);
+    release(&self->h);
     Py_TYPE(self)->tp_free((PyObject *)self);
 }
 
@@ -385,21 +398,15 @@ static int step_init(SensitivityStep *self, PyObject *args, PyObject *kwargs) {
     if (!PyArg_ParseTupleAndKeywords(args, kwargs, "OOOOOO", keywords, &step, &step_in, &step_out, &layout, &counter,
                                      &owners))
         return -1;
-    if (self->owners != NULL) {
-        PyErr_SetString(PyExc_TypeError, "SensitivityStep: already initialised");
-        return -1;
-    }
-    Py_INCREF(owners);
-    self->owners = owners;
+    if (!claim(&self->h, owners, type)) return -1;
     if (!parse_generated(step, &self->step, type, "sensitivity step")) return -1;
     if (!PyArg_ParseTuple(layout, "nnnnnnn", &self->p_at, &self->n_p, &self->carry_at, &self->n_carry,
                           &self->out_carry_at, &self->checksum_at, &self->move_at))
         return -1;
-    if (!hold_doubles(step_in, &self->views[SENSITIVITY_IN], &self->held[SENSITIVITY_IN], type, "input") ||
-        !hold_doubles(step_out, &self->views[SENSITIVITY_OUT], &self->held[SENSITIVITY_OUT], type, "output"))
+    if (!hold(&self->h, SENSITIVITY_IN, step_in, type, "input") ||
+        !hold(&self->h, SENSITIVITY_OUT, step_out, type, "output"))
         return -1;
-    Py_ssize_t n_in = self->views[SENSITIVITY_IN].len / (Py_ssize_t)sizeof(double);
-    Py_ssize_t n_out = self->views[SENSITIVITY_OUT].len / (Py_ssize_t)sizeof(double);
+    Py_ssize_t n_in = self->h.size[SENSITIVITY_IN], n_out = self->h.size[SENSITIVITY_OUT];
     if (!(within_size(n_in, self->p_at, self->n_p, type, "the input's p") &&
           within_size(n_in, self->carry_at, self->n_carry, type, "the input's carry") &&
           within_size(n_out, self->out_carry_at, self->n_carry, type, "the output's carry") &&
@@ -434,7 +441,7 @@ static PyObject *step_run(SensitivityStep *self, PyObject *const *args, Py_ssize
         PyBuffer_Release(&p);
         return NULL;
     }
-    double *in = (double *)self->views[SENSITIVITY_IN].buf, *out = (double *)self->views[SENSITIVITY_OUT].buf;
+    double *in = self->h.buf[SENSITIVITY_IN], *out = self->h.buf[SENSITIVITY_OUT];
     memcpy(in + self->p_at, p.buf, (size_t)p.len);
     PyBuffer_Release(&p);
     int status;
